@@ -1,0 +1,46 @@
+"""The ``lmkf-gym`` command line: one subcommand per module of this package.
+
+Each subcommand module defines ``add_parser(subparsers)`` (which registers its parser and sets
+``func``) and is listed in :data:`SUBCOMMANDS`. Errors in arguments are argparse errors
+(exit status 2, no traceback); a ``ValueError`` raised by the work is printed the same way.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand module names (experiments.<name>); each adds its own parser
+SUBCOMMANDS = ("demo", "compare", "sweep", "results", "victoria_park", "bench")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="lmkf-gym", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name in SUBCOMMANDS:
+        try:
+            module = importlib.import_module(f"experiments.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"experiments.{name}":
+                continue  # not written yet
+            raise
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ValueError as exc:
+        parser.exit(2, f"{parser.prog} {args.command}: error: {exc}\n")
+    except KeyboardInterrupt:
+        print("\ninterrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

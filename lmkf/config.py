@@ -1,0 +1,90 @@
+"""Configuration shared by every estimator: frozen, validated dataclasses.
+
+Each estimator module defines its own subclass of :class:`FilterConfig` with its specific
+fields (particles, use of G, ...). :func:`lmkf.make_estimator` builds one from flat keyword
+arguments and names the valid fields when a keyword is wrong.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """What every filter assumes about the noise, the vehicle and data association.
+
+    Attributes
+    ----------
+    sigma_v_mps, sigma_G_rad, sigma_theta_rad, sigma_r_m, sigma_phi_rad :
+        noise standard deviations the filter assumes (must be > 0).
+    wheelbase_m : distance D between the axles (eq. 1); the reference point is the front axle.
+    sensor_offset_m : (forward, left) position of the range-bearing sensor relative to the
+        reference point, in the vehicle frame (0, 0 in simulation; the laser lever arm on
+        Victoria Park).
+    initial_pose : known initial pose [x, y, theta] of the reference point (the map frame).
+    known_association : use the ids that come with detections (the simulator's); when False,
+        or for detections with id -1, gated nearest neighbour on the NIS is used.
+    gate_reject, gate_augment : NIS gates (Bailey): match below ``gate_reject``, new landmark
+        above ``gate_augment``, drop in between.
+    """
+
+    sigma_v_mps: float = 0.1
+    sigma_G_rad: float = math.radians(1.0)
+    sigma_theta_rad: float = math.radians(1.0)
+    sigma_r_m: float = 0.1
+    sigma_phi_rad: float = math.radians(1.0)
+    wheelbase_m: float = 1.0
+    sensor_offset_m: tuple[float, float] = (0.0, 0.0)
+    initial_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    known_association: bool = True
+    gate_reject: float = 4.0
+    gate_augment: float = 25.0
+
+    def __post_init__(self):
+        cls = type(self).__name__
+        for name in ("sigma_v_mps", "sigma_G_rad", "sigma_theta_rad", "sigma_r_m", "sigma_phi_rad",
+                     "wheelbase_m", "gate_reject", "gate_augment"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"{cls}.{name} must be a finite number, got {value!r}")
+            if value <= 0:
+                raise ValueError(f"{cls}.{name} must be > 0, got {value!r}")
+        if self.gate_augment < self.gate_reject:
+            raise ValueError(f"{cls}.gate_augment ({self.gate_augment}) must be >= gate_reject "
+                             f"({self.gate_reject})")
+        for name, size in (("sensor_offset_m", 2), ("initial_pose", 3)):
+            value = tuple(float(v) for v in getattr(self, name))
+            if len(value) != size or not all(math.isfinite(v) for v in value):
+                raise ValueError(f"{cls}.{name} must be {size} finite numbers, got {getattr(self, name)!r}")
+            object.__setattr__(self, name, value)
+        if not isinstance(self.known_association, bool):
+            raise ValueError(f"{cls}.known_association must be True or False, got {self.known_association!r}")
+
+    @classmethod
+    def field_names(cls) -> list[str]:
+        return [f.name for f in dataclasses.fields(cls)]
+
+    @classmethod
+    def from_kwargs(cls, **kwargs):
+        """Build from flat keywords; an unknown keyword -> ValueError listing the valid ones."""
+        valid = cls.field_names()
+        unknown = sorted(set(kwargs) - set(valid))
+        if unknown:
+            raise ValueError(f"unknown {cls.__name__} field(s) {unknown}; valid fields: {valid}")
+        return cls(**kwargs)
+
+    @classmethod
+    def matching(cls, noise, **overrides):
+        """Assume the noise of a :class:`lmkf.noise.NoiseConfig` (each sigma floored at 1e-6)."""
+        floor = 1e-6
+        values = dict(sigma_v_mps=max(noise.sigma_v_mps, floor), sigma_G_rad=max(noise.sigma_G_rad, floor),
+                      sigma_theta_rad=max(noise.sigma_theta_rad, floor),
+                      sigma_r_m=max(noise.sigma_r_m, floor), sigma_phi_rad=max(noise.sigma_phi_rad, floor))
+        values.update(overrides)
+        return cls.from_kwargs(**values)
+
+    def replace(self, **changes):
+        return dataclasses.replace(self, **changes)

@@ -1,0 +1,257 @@
+"""Sensor logs: one physics run recorded once, noise drawn at replay time from a seed.
+
+A :class:`SensorLog` holds the ground truth and the *noise-free* sensor values of one run,
+step by step. :meth:`SensorLog.with_noise` draws a noise sequence from a seed, so many noise
+seeds and every estimator reuse one physics run (``envs.record_log`` writes logs from the
+MuJoCo simulator; ``lmkf.victoria_park`` builds one from the real dataset).
+
+Step semantics (step k, time ``t[k]``):
+
+* ``true_pose[k]`` is the pose [x, y, theta] of the reference point at ``t[k]``;
+* detections of step k (if k is an observation epoch) are taken at ``t[k]``;
+* ``speed[k]``, ``steering[k]`` and ``heading[k]`` are the readings at ``t[k]``; the estimator
+  applies (speed, steering) over ``dt[k]`` to go from step k to step k + 1.
+
+File format (``.npz``, written by :meth:`save`, read by :meth:`load`):
+
+=================  ===========  ==============================================================
+key                shape        meaning
+=================  ===========  ==============================================================
+format_version     ()           int, currently 1
+t                  (K,)         time of each step (s)
+dt                 (K,)         control period of each step (s)
+true_pose          (K, 3)       reference-point pose (m, m, rad); NaN rows where unknown (real data)
+speed              (K,)         noise-free measured speed of the reference point (m/s)
+steering           (K,)         noise-free measured steering angle G (rad)
+heading            (K,)         noise-free compass heading (rad); NaN where there is none
+obs_steps          (E,)         indices of the observation epochs, increasing
+det_step           (M,)         step of each detection (one of obs_steps)
+det_range          (M,)         noise-free range to the landmark centre (m)
+det_bearing        (M,)         noise-free bearing (rad, 0 = forward, positive left)
+det_id             (M,)         true landmark id, -1 where unknown
+landmarks          (L, 2)       true landmark positions, row = id (may be empty)
+ref_step           (N,)         steps with an external position reference (e.g. GPS), may be empty
+ref_xy             (N, 2)       that reference position (m)
+meta               ()           JSON string: scenario, wheelbase_m, sensor_offset_m, noise
+                                already in the data ("recorded_noise"), sensing limits, ...
+=================  ===========  ==============================================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
+
+FORMAT_VERSION = 1
+
+_ARRAYS = ("t", "dt", "true_pose", "speed", "steering", "heading", "obs_steps", "det_step",
+           "det_range", "det_bearing", "det_id", "landmarks", "ref_step", "ref_xy")
+
+
+class LogFormatError(ValueError):
+    """A sensor log file is malformed; the message names the file and what is wrong."""
+
+
+@dataclass(frozen=True)
+class SensorLog:
+    """Truth and sensor values of one run (see the module docstring for every field)."""
+
+    t: np.ndarray
+    dt: np.ndarray
+    true_pose: np.ndarray
+    speed: np.ndarray
+    steering: np.ndarray
+    heading: np.ndarray
+    obs_steps: np.ndarray
+    det_step: np.ndarray
+    det_range: np.ndarray
+    det_bearing: np.ndarray
+    det_id: np.ndarray
+    landmarks: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    ref_step: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    ref_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        casts = dict(obs_steps=np.int64, det_step=np.int64, det_id=np.int64, ref_step=np.int64)
+        for name in _ARRAYS:
+            value = np.asarray(getattr(self, name), dtype=casts.get(name, float))
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "meta", dict(self.meta))
+        problem = self._problem()
+        if problem:
+            raise LogFormatError(f"invalid SensorLog: {problem}")
+        # Start index of each epoch's detections (det_* sorted by step).
+        starts = np.searchsorted(self.det_step, self.obs_steps, side="left")
+        ends = np.searchsorted(self.det_step, self.obs_steps, side="right")
+        object.__setattr__(self, "_epoch_slices", np.stack([starts, ends], axis=1))
+
+    # -- validation -------------------------------------------------------------------
+    def _problem(self) -> str | None:
+        K = self.t.shape[0]
+        for name in ("dt", "speed", "steering", "heading"):
+            if getattr(self, name).shape != (K,):
+                return f"{name} has shape {getattr(self, name).shape}, expected ({K},)"
+        if self.true_pose.shape != (K, 3):
+            return f"true_pose has shape {self.true_pose.shape}, expected ({K}, 3)"
+        if K == 0:
+            return "the log has no steps"
+        for name in ("t", "dt", "speed", "steering"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                return f"{name} contains NaN or inf"
+        if np.any(self.dt <= 0):
+            return "dt must be > 0 at every step"
+        if np.any(np.diff(self.t) <= 0):
+            return "t must increase strictly"
+        M = self.det_step.shape[0]
+        for name in ("det_range", "det_bearing", "det_id"):
+            if getattr(self, name).shape != (M,):
+                return f"{name} has shape {getattr(self, name).shape}, expected ({M},)"
+        if M and (not np.all(np.isfinite(self.det_range)) or not np.all(np.isfinite(self.det_bearing))):
+            return "det_range or det_bearing contains NaN or inf"
+        if M and np.any(self.det_range < 0):
+            return "det_range must be >= 0"
+        if self.obs_steps.ndim != 1 or np.any(np.diff(self.obs_steps) <= 0):
+            return "obs_steps must be a strictly increasing 1-D array"
+        if self.obs_steps.size and (self.obs_steps[0] < 0 or self.obs_steps[-1] >= K):
+            return f"obs_steps must lie in [0, {K})"
+        if M and np.any(np.diff(self.det_step) < 0):
+            return "det_step must be sorted"
+        if M and not np.all(np.isin(self.det_step, self.obs_steps)):
+            return "every det_step must be one of obs_steps"
+        if self.landmarks.ndim != 2 or self.landmarks.shape[1] != 2:
+            return f"landmarks has shape {self.landmarks.shape}, expected (L, 2)"
+        if M and self.det_id.max(initial=-1) >= self.landmarks.shape[0] and self.landmarks.shape[0]:
+            return "det_id refers to a landmark that is not in landmarks"
+        if self.ref_xy.shape != (self.ref_step.shape[0], 2):
+            return f"ref_xy has shape {self.ref_xy.shape}, expected ({self.ref_step.shape[0]}, 2)"
+        return None
+
+    # -- views ------------------------------------------------------------------------
+    @property
+    def n_steps(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1] - self.t[0] + self.dt[-1])
+
+    @property
+    def wheelbase_m(self) -> float:
+        return float(self.meta.get("wheelbase_m", 1.0))
+
+    @property
+    def sensor_offset_m(self) -> tuple[float, float]:
+        return tuple(self.meta.get("sensor_offset_m", (0.0, 0.0)))
+
+    def epoch(self, j: int):
+        """(step, ranges, bearings, ids) of the j-th observation epoch (views, do not modify)."""
+        a, b = self._epoch_slices[j]
+        return (int(self.obs_steps[j]), self.det_range[a:b], self.det_bearing[a:b], self.det_id[a:b])
+
+    def truncated(self, n_steps: int) -> "SensorLog":
+        """The first ``n_steps`` steps of the log (for short tests and previews)."""
+        n = int(n_steps)
+        if not 0 < n <= self.n_steps:
+            raise ValueError(f"n_steps must be in [1, {self.n_steps}], got {n_steps!r}")
+        d = self.det_step < n
+        r = self.ref_step < n
+        return dataclasses.replace(
+            self, t=self.t[:n], dt=self.dt[:n], true_pose=self.true_pose[:n], speed=self.speed[:n],
+            steering=self.steering[:n], heading=self.heading[:n],
+            obs_steps=self.obs_steps[self.obs_steps < n], det_step=self.det_step[d],
+            det_range=self.det_range[d], det_bearing=self.det_bearing[d], det_id=self.det_id[d],
+            ref_step=self.ref_step[r], ref_xy=self.ref_xy[r])
+
+    # -- noise ------------------------------------------------------------------------
+    def with_noise(self, noise: NoiseConfig, seed: int) -> "SensorLog":
+        """A new log whose sensor values carry noise drawn from ``seed``.
+
+        Speed, steering and heading get white noise (plus the compass bias and hard-iron
+        distortion of ``noise``); detections get range/bearing noise, missed detections and
+        clutter. Observation epochs are subsampled to ``noise.observation_period_s`` (which
+        must be a whole multiple of the recorded period) and detections beyond
+        ``noise.max_range_m`` are removed. Truth is unchanged. Same seed, same numbers.
+        """
+        if not isinstance(noise, NoiseConfig):
+            raise TypeError(f"noise must be a NoiseConfig, got {type(noise).__name__}")
+        rng = np.random.default_rng(seed)
+        speed, steering, heading = noisy_controls(self.speed, self.steering, self.heading, noise, rng)
+        obs = self._subsampled_epochs(noise.observation_period_s)
+        steps, ranges, bearings, ids = [], [], [], []
+        for j in obs:
+            k, r, b, i = self.epoch(j)
+            keep = r <= noise.max_range_m
+            rr, bb, ii = noisy_detections(r[keep], b[keep], i[keep], noise, rng)
+            steps.append(np.full(rr.shape[0], k, dtype=np.int64))
+            ranges.append(rr)
+            bearings.append(bb)
+            ids.append(ii)
+        cat = lambda xs, dtype: np.concatenate(xs) if xs else np.zeros(0, dtype=dtype)  # noqa: E731
+        meta = dict(self.meta)
+        meta["noise"] = _noise_to_json(noise)
+        meta["noise_seed"] = int(seed)
+        return dataclasses.replace(
+            self, speed=speed, steering=steering, heading=heading, obs_steps=self.obs_steps[obs],
+            det_step=cat(steps, np.int64), det_range=cat(ranges, float),
+            det_bearing=cat(bearings, float), det_id=cat(ids, np.int64), meta=meta)
+
+    def _subsampled_epochs(self, period_s: float) -> np.ndarray:
+        """Indices into obs_steps that keep one epoch every ``period_s`` seconds."""
+        E = self.obs_steps.shape[0]
+        if E < 2:
+            return np.arange(E)
+        recorded = float(self.meta.get("observation_period_s", np.median(np.diff(self.t[self.obs_steps]))))
+        ratio = period_s / recorded
+        if ratio < 1 - 1e-6 or abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(f"observation_period_s {period_s} must be a whole multiple of the log's "
+                             f"recorded period {recorded}")
+        return np.arange(0, E, int(round(ratio)))
+
+    # -- files ------------------------------------------------------------------------
+    def save(self, path) -> None:
+        """Write the log as ``.npz`` (see the module docstring for the keys)."""
+        arrays = {name: getattr(self, name) for name in _ARRAYS}
+        tmp = os.fspath(path) + ".tmp.npz"
+        np.savez_compressed(tmp, format_version=np.int64(FORMAT_VERSION),
+                            meta=np.array(json.dumps(self.meta)), **arrays)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path) -> "SensorLog":
+        """Read a log written by :meth:`save`; a malformed file -> LogFormatError naming it."""
+        path = os.fspath(path)
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                data = {k: f[k] for k in f.files}
+        except FileNotFoundError:
+            raise
+        except Exception as exc:  # zip/npy errors
+            raise LogFormatError(f"{path}: not a readable .npz sensor log ({exc})") from exc
+        missing = [k for k in ("format_version", "meta", *_ARRAYS) if k not in data]
+        if missing:
+            raise LogFormatError(f"{path}: missing keys {missing}")
+        if int(data["format_version"]) != FORMAT_VERSION:
+            raise LogFormatError(f"{path}: format_version {int(data['format_version'])} is not "
+                                 f"supported (expected {FORMAT_VERSION})")
+        try:
+            meta = json.loads(str(data["meta"]))
+        except json.JSONDecodeError as exc:
+            raise LogFormatError(f"{path}: meta is not valid JSON ({exc})") from exc
+        try:
+            return cls(**{k: data[k] for k in _ARRAYS}, meta=meta)
+        except LogFormatError as exc:
+            raise LogFormatError(f"{path}: {exc}") from exc
+
+
+def _noise_to_json(noise: NoiseConfig) -> dict:
+    d = dataclasses.asdict(noise)
+    d["hard_iron"] = list(d["hard_iron"])
+    return d
