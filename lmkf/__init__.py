@@ -9,15 +9,14 @@ from lmkf.estimator import Control, Detections, Estimator, EstimatorStats
 from lmkf.log import LogFormatError, SensorLog
 from lmkf.noise import NoiseConfig
 from lmkf.registry import ESTIMATORS, estimator_class, make_estimator
+# Imported eagerly: a lazy module __getattr__ would be shadowed by the submodule lmkf.replay
+# as soon as it is imported, turning lmkf.replay into the module instead of the function.
+from lmkf.replay import RunResult, replay  # noqa: E402  (cheap: numpy only at import)
 
 __all__ = [
     "Control", "Detections", "ESTIMATORS", "Estimator", "EstimatorStats", "FilterConfig",
-    "LogFormatError", "NoiseConfig", "SensorLog", "estimator_class", "make_estimator", "wrap_angle",
+    "LogFormatError", "NoiseConfig", "RunResult", "SensorLog", "estimator_class", "make_estimator",
+    "replay", "wrap_angle",
 ]
 
 
-def __getattr__(name):  # lazy: replay pulls in metrics
-    if name in ("replay", "RunResult"):
-        from lmkf import replay as _replay
-        return getattr(_replay, name)
-    raise AttributeError(f"module 'lmkf' has no attribute {name!r}")

@@ -1,0 +1,447 @@
+"""LMKF SLAM: the linear-model Kalman filter of Bahreinian et al., Algorithm 1 (eqs. 4-22).
+
+The compass heading theta_bar_k is an *input*, not a state, so both models become linear in
+the state x = [x, y, x^1, y^1, ..., x^n, y^n] (eq. 11).
+
+Prediction (eqs. 4-13), with a = theta_bar_k + G_bar_k::
+
+    u_k = v_bar_k dt [cos a, sin a]                                   # eq. (5)
+    G_k = dt [[cos a, -v_bar_k sin a], [sin a, v_bar_k cos a]]          # eq. (9)
+    Q_k = diag(sigma_v^2, sigma_G^2 + sigma_theta^2)                    # eq. (10)
+    x_{k+1|k} = x_{k|k} + [u_k; 0],  Sigma_{k+1|k} = Sigma_{k|k} + blkdiag(G_k Q_k G_k^T, 0)
+
+Only the 2x2 robot block of the covariance changes: O(1), the map is not touched.
+
+Observation (eqs. 14-22): each range-bearing detection (r_bar, phi_bar) is converted with the
+compass into the Cartesian vector from the robot to the landmark::
+
+    zeta = R(theta_bar) o + r_bar [cos, sin](theta_bar + phi_bar)      # eq. (14) + lever arm
+    zeta = l_i - p + S_k^i vartheta^i = H^i x + noise                  # eqs. (18)-(22)
+    H^i  = [-1, delta_{i-1}, ..., delta_{i-n}] (x) I_2                 # eq. (22)
+
+with o the sensor lever arm (``FilterConfig.sensor_offset_m``; zero in the paper). The noise
+covariance is S R S^T (eqs. 17, 18). With o = 0 it is exactly the paper's::
+
+    S = [[cos(theta_bar + phi_bar), -r_bar sin(.)], [sin(.), r_bar cos(.)]],
+    R = diag(sigma_r^2, sigma_phi^2 + sigma_theta^2).
+
+With a lever arm the compass error also moves the sensor, so the noise vector is
+[n_r, n_phi, n_theta] with Jacobians J_r = [cos, sin](.), J_phi = r_bar [-sin, cos](.) and
+J_theta = J_phi + dR(theta)/dtheta o, and the noise covariance is
+sigma_r^2 J_r J_r^T + sigma_phi^2 J_phi J_phi^T + sigma_theta^2 J_theta J_theta^T (which reduces
+to S R S^T when o = 0).
+
+Data update (Algorithm 1, line 1): detections are fused one by one (sequential KF). Since H^i
+has one -I and one +I block, P H^T = P[:, l] - P[:, p] =: W (n x 2) and the innovation
+covariance is P_pp + P_ll - P_pl - P_lp + S R S^T; the update Sigma -= W S_inn^-1 W^T is a
+rank-2 update, O(n^2), done in place by BLAS ``dgemm`` (V V^T with V = W L^-T,
+S_inn = L L^T). No dense H is ever built.
+
+New landmarks (not in the paper, which does not say how the state grows): l = p + zeta is
+linear in the state, so it is appended exactly (linear augmentation)::
+
+    l_hat = p_hat + zeta,  P_ll = P_pp + S R S^T,  P_{l,*} = P_{p,*},  P_{l_j, l_k} = P_pp.
+
+Association: known ids (the simulator's), or, with ``known_association=False`` or id -1, the
+shared gated nearest neighbour of :mod:`lmkf.association` on the NIS of the Cartesian
+innovation zeta - (l_hat - p_hat) (Bailey's rule, computed for the whole epoch against the
+map before the epoch's updates, as in Bailey's ``data_associate``; new landmarks are appended
+after the epoch's updates, which the linear model makes order-independent).
+
+``use_steering=False`` is the paper's experimental setting: G is ignored, u_k and G_k are
+evaluated with G = 0 (the robot is assumed to move along the compass heading). The heading
+noise variance is then still sigma_G^2 + sigma_theta^2 (eq. 10 as the paper states it): the
+sigma_G^2 term stands in for the direction error that ignoring G causes. That error is the
+true steering angle itself, systematic rather than white, so this setting is not consistent
+on turns; it is kept as the paper ran it so that the sweeps can measure what ignoring G costs.
+
+References
+----------
+M. Bahreinian et al., "Linear Model KF (LMKF) SLAM", Section 2, Algorithm 1 (the paper in
+``../shared/paper``). T. Bailey, ekfslam_v1 (augmentation and association conventions).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import blas
+
+from lmkf.angles import wrap_angle
+from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
+from lmkf.config import FilterConfig
+from lmkf.estimator import Control, Detections, Estimator
+from lmkf.validation import check_control, clean_detections
+
+_dgemm = blas.dgemm
+
+
+@dataclass(frozen=True)
+class LMKFConfig(FilterConfig):
+    """Configuration of :class:`LMKF` (the fields of :class:`FilterConfig` plus these).
+
+    Attributes
+    ----------
+    use_steering : move along theta + G (eq. 1, default); False ignores G (the paper's
+        experimental setting, see the module docstring).
+    initial_position_std_m : standard deviation of the initial (x, y) (0: the known origin of
+        the map frame, as in Bailey's simulator).
+    initial_capacity : number of landmarks the covariance is preallocated for; it doubles
+        when exceeded.
+    """
+
+    use_steering: bool = True
+    initial_position_std_m: float = 0.0
+    initial_capacity: int = 64
+
+    def __post_init__(self):
+        super().__post_init__()
+        cls = type(self).__name__
+        if not isinstance(self.use_steering, bool):
+            raise ValueError(f"{cls}.use_steering must be True or False, got {self.use_steering!r}")
+        v = self.initial_position_std_m
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            raise ValueError(f"{cls}.initial_position_std_m must be a finite number >= 0, got {v!r}")
+        c = self.initial_capacity
+        if isinstance(c, bool) or not isinstance(c, int) or c < 1:
+            raise ValueError(f"{cls}.initial_capacity must be an integer >= 1, got {c!r}")
+
+
+def _need_heading(value: float, where: str) -> float:
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"LMKF needs a compass heading: {where} is {value!r}")
+    return value
+
+
+class LMKF(Estimator):
+    """LMKF SLAM (Algorithm 1 of the paper); see the module docstring for the equations.
+
+    Parameters
+    ----------
+    config : :class:`LMKFConfig` (defaults: the paper's Table 1 noise).
+
+    Attributes
+    ----------
+    stats : :class:`lmkf.EstimatorStats` counters.
+    """
+
+    name = "lmkf"
+    config_class = LMKFConfig
+
+    def __init__(self, config: LMKFConfig | None = None):
+        super().__init__()
+        if config is None:
+            config = self.config_class()
+        if not isinstance(config, self.config_class):
+            raise TypeError(f"{type(self).__name__} needs a {self.config_class.__name__}, "
+                            f"got {type(config).__name__}")
+        self.config = config
+        c = config
+        self._var_v = c.sigma_v_mps ** 2
+        self._var_psi = c.sigma_G_rad ** 2 + c.sigma_theta_rad ** 2       # eq. (10)
+        self._var_r = c.sigma_r_m ** 2
+        self._var_phi = c.sigma_phi_rad ** 2
+        self._var_theta = c.sigma_theta_rad ** 2
+        self._offset = (float(c.sensor_offset_m[0]), float(c.sensor_offset_m[1]))
+        self._has_offset = self._offset != (0.0, 0.0)
+        self._cap = 2 + 2 * int(c.initial_capacity)
+        self._buf = np.zeros(self._cap * self._cap)
+        self._spare: np.ndarray | None = None
+        self._xbuf = np.zeros(self._cap)
+        self._n = 2
+        self._set_views()
+        self._x[0] = c.initial_pose[0]
+        self._x[1] = c.initial_pose[1]
+        var0 = c.initial_position_std_m ** 2
+        self._P[0, 0] = var0
+        self._P[1, 1] = var0
+        self._theta = float(c.initial_pose[2])
+        self._ids: list[int] = []
+        self._id_to_index: dict[int, int] = {}
+
+    # -- storage ------------------------------------------------------------------------
+    def _set_views(self) -> None:
+        n = self._n
+        self._P = self._buf[: n * n].reshape(n, n)       # C-contiguous n x n view
+        self._x = self._xbuf[:n]
+        self._Ppp = self._P[0:2, 0:2]
+
+    def _grow(self, n_new: int) -> None:
+        """Make room for ``n_new`` more state entries (the caller fills the new rows/columns).
+
+        The covariance lives contiguously in the first n*n entries of a flat buffer (so BLAS
+        can update it in place); growing re-lays it out into a spare buffer (O(n^2), like the
+        augmentation itself). Capacity doubles when exceeded, so buffers are rarely allocated.
+        """
+        n, n2 = self._n, self._n + n_new
+        if n2 > self._cap:
+            self._cap = max(2 * self._cap, n2)
+            xbuf = np.zeros(self._cap)
+            xbuf[:n] = self._xbuf[:n]
+            self._xbuf = xbuf
+        size = self._cap * self._cap
+        target = self._spare if self._spare is not None and self._spare.shape[0] >= size else np.empty(size)
+        target[: n2 * n2].reshape(n2, n2)[:n, :n] = self._P
+        old = self._buf
+        self._buf = target
+        self._spare = old if old.shape[0] >= size else None
+        self._n = n2
+        self._set_views()
+
+    # -- models ---------------------------------------------------------------------------
+    def _motion(self, control: Control, dt: float):
+        """u_k (eq. 5) and G_k Q_k G_k^T (eqs. 9, 10) as floats."""
+        v = float(control.speed_mps)
+        a = self._theta + float(control.steering_rad) if self.config.use_steering else self._theta
+        c, s = math.cos(a), math.sin(a)
+        vdt = v * dt
+        # G_k = dt [[c, -v s], [s, v c]];  G Q G^T with Q = diag(var_v, var_psi)
+        qv = self._var_v * dt * dt
+        qp = self._var_psi * vdt * vdt
+        return (vdt * c, vdt * s), (qv * c * c + qp * s * s, (qv - qp) * c * s, qv * s * s + qp * c * c)
+
+    def _convert(self, r, b, theta):
+        """Converted measurements zeta (m, 2) and their noise covariances (m, 2, 2), eqs. 14-18."""
+        a = theta + b
+        ca, sa = np.cos(a), np.sin(a)
+        zeta = np.empty((r.shape[0], 2))
+        zeta[:, 0] = r * ca
+        zeta[:, 1] = r * sa
+        Rz = np.empty((r.shape[0], 2, 2))
+        # S R S^T with S = [[ca, -r sa], [sa, r ca]], R = diag(var_r, var_phi + var_theta) (eqs. 17, 18)
+        if not self._has_offset:
+            va = (self._var_phi + self._var_theta) * r * r
+            Rz[:, 0, 0] = self._var_r * ca * ca + va * sa * sa
+            Rz[:, 0, 1] = (self._var_r - va) * ca * sa
+            Rz[:, 1, 1] = self._var_r * sa * sa + va * ca * ca
+        else:
+            ox, oy = self._offset
+            ct, st = math.cos(theta), math.sin(theta)
+            lx, ly = ct * ox - st * oy, st * ox + ct * oy      # R(theta) o
+            zeta[:, 0] += lx
+            zeta[:, 1] += ly
+            jp = np.stack([-r * sa, r * ca], axis=-1)            # d zeta / d phi
+            jt = jp + np.array([-ly, lx])                        # d zeta / d theta (lever arm)
+            jr = np.stack([ca, sa], axis=-1)
+            Rz[:] = (self._var_r * jr[:, :, None] * jr[:, None, :]
+                     + self._var_phi * jp[:, :, None] * jp[:, None, :]
+                     + self._var_theta * jt[:, :, None] * jt[:, None, :])
+        Rz[:, 1, 0] = Rz[:, 0, 1]
+        return zeta, Rz
+
+    # -- the two verbs --------------------------------------------------------------------
+    def predict(self, control: Control, dt: float) -> None:
+        """Prediction step of Algorithm 1 (eq. 13): O(1), only the robot block changes."""
+        check_control(control, dt)
+        self._theta = _need_heading(control.heading_rad, "Control.heading_rad")
+        (ux, uy), (q00, q01, q11) = self._motion(control, dt)
+        x = self._x
+        x[0] += ux
+        x[1] += uy
+        P = self._Ppp
+        P[0, 0] += q00
+        P[0, 1] += q01
+        P[1, 0] += q01
+        P[1, 1] += q11
+        self.stats.predictions += 1
+
+    def update(self, detections: Detections) -> None:
+        """Data update step of Algorithm 1: sequential updates, then new landmarks."""
+        r, b, ids, n_bad = clean_detections(detections)
+        self.stats.detections_dropped += n_bad
+        self.stats.updates += 1
+        if r.shape[0] == 0:
+            return
+        theta = _need_heading(detections.heading_rad, "Detections.heading_rad")
+        self._theta = theta
+        zeta, Rz = self._convert(r, b, theta)
+        decisions = self._associate(zeta, Rz, ids)
+        new = []
+        for i in range(r.shape[0]):
+            j = int(decisions[i])
+            if j >= 0:
+                self._update_one(j, zeta[i], Rz[i])
+            elif j == NEW:
+                new.append(i)
+            else:
+                self.stats.associations_rejected += 1
+        if new:
+            self._add_new(new, zeta, Rz, ids)
+        self._check_health()
+
+    # -- update internals -----------------------------------------------------------------
+    def _associate(self, zeta, Rz, ids):
+        """Map index, NEW or DROP for each detection (known ids, or the shared NN)."""
+        m = zeta.shape[0]
+        out = np.full(m, NEW, dtype=np.int64)
+        if self.config.known_association:
+            known = ids >= 0
+            if known.any():
+                out[known] = associate_known(ids[known], self._id_to_index)
+            unknown = ~known
+        else:
+            unknown = np.ones(m, dtype=bool)
+        if unknown.any() and self._n > 2:
+            nis, logdet = self._nis(zeta[unknown], Rz[unknown])
+            out[unknown] = associate_nearest(nis, logdet, self.config.gate_reject, self.config.gate_augment)
+        return out
+
+    def _nis(self, zeta, Rz):
+        """NIS and log det of the Cartesian innovations of m detections against every landmark."""
+        n, P, x = self._n, self._P, self._x
+        L = (n - 2) // 2
+        lm = x[2:].reshape(L, 2)
+        Pb = P[2:, 2:].reshape(L, 2, L, 2)
+        ar = np.arange(L)
+        Pll = Pb[ar, :, ar, :]                                   # (L, 2, 2)
+        Plp = P[2:, 0:2].reshape(L, 2, 2)
+        Sl = Pll - Plp - np.swapaxes(Plp, 1, 2) + P[0:2, 0:2]
+        nu = zeta[:, None, :] - (lm[None, :, :] - x[0:2])
+        S = Sl[None, :, :, :] + Rz[:, None, :, :]
+        return nis_and_logdet(nu, S)
+
+    def _update_one(self, j: int, zeta, Rz) -> None:
+        """Sequential KF update with landmark j (Algorithm 1 loop body), rank-2 in place."""
+        P, x = self._P, self._x
+        li = 2 + 2 * j
+        Wt = P[li:li + 2] - P[0:2]                               # (P H^T)^T, 2 x n
+        s00 = Wt[0, li] - Wt[0, 0] + Rz[0, 0]
+        s11 = Wt[1, li + 1] - Wt[1, 1] + Rz[1, 1]
+        s01 = 0.5 * ((Wt[0, li + 1] - Wt[0, 1]) + (Wt[1, li] - Wt[1, 0])) + Rz[0, 1]
+        det = s00 * s11 - s01 * s01
+        if not (s00 > 0 and det > 0 and math.isfinite(det)):
+            self._repair()
+            P, x = self._P, self._x
+            Wt = P[li:li + 2] - P[0:2]
+            s00 = Wt[0, li] - Wt[0, 0] + Rz[0, 0]
+            s11 = Wt[1, li + 1] - Wt[1, 1] + Rz[1, 1]
+            s01 = 0.5 * ((Wt[0, li + 1] - Wt[0, 1]) + (Wt[1, li] - Wt[1, 0])) + Rz[0, 1]
+            det = s00 * s11 - s01 * s01
+            if not (s00 > 0 and det > 0 and math.isfinite(det)):
+                self.stats.detections_dropped += 1
+                return
+        # S_inn = L L^T (2x2 Cholesky); V^T = L^-1 W^T; P -= V V^T; x += V^T.T L^-1 nu
+        l00 = math.sqrt(s00)
+        l10 = s01 / l00
+        l11 = math.sqrt(det / s00)
+        nu0 = zeta[0] - (x[li] - x[0])
+        nu1 = zeta[1] - (x[li + 1] - x[1])
+        g0 = nu0 / l00
+        g1 = (nu1 - l10 * g0) / l11
+        Wt[0] *= 1.0 / l00
+        Wt[1] -= l10 * Wt[0]
+        Wt[1] *= 1.0 / l11
+        x += g0 * Wt[0]
+        x += g1 * Wt[1]
+        _dgemm(-1.0, Wt.T, Wt.T, 1.0, P.T, trans_b=1, overwrite_c=1)
+        self.stats.detections_used += 1
+
+    def _add_new(self, new, zeta, Rz, ids) -> None:
+        """Append landmarks l = p + zeta with exact cross-covariances (linear augmentation)."""
+        known = self.config.known_association
+        first: dict[int, int] = {}
+        add, later = [], []
+        for i in new:
+            tid = int(ids[i])
+            if known and tid >= 0:
+                if tid in first:
+                    later.append(i)      # same new id twice in one epoch: update after adding
+                    continue
+                first[tid] = i
+            add.append(i)
+        k = len(add)
+        n = self._n
+        self._grow(2 * k)
+        P, x = self._P, self._x
+        x[n:] = (zeta[add] + x[0:2]).reshape(-1)
+        P[n:, :n] = np.tile(P[0:2, :n], (k, 1))                  # P_{l,*} = P_{p,*}
+        P[:n, n:] = P[n:, :n].T
+        P[n:, n:] = np.tile(P[0:2, 0:2], (k, k))                 # P_{l_j,l_k} = P_pp
+        for q, i in enumerate(add):
+            a = n + 2 * q
+            P[a:a + 2, a:a + 2] += Rz[i]                         # P_ll = P_pp + S R S^T
+            tid = int(ids[i])
+            if known:
+                lid = tid
+            else:
+                lid = len(self._ids)
+            self._ids.append(lid)
+            if lid >= 0:
+                self._id_to_index.setdefault(lid, len(self._ids) - 1)
+        self.stats.landmarks_added += k
+        for i in later:
+            self._update_one(self._id_to_index[int(ids[i])], zeta[i], Rz[i])
+
+    # -- numerical health -----------------------------------------------------------------
+    def _check_health(self) -> None:
+        d = np.diagonal(self._P)
+        if not (np.all(np.isfinite(self._x)) and np.all(d >= 0) and np.all(np.isfinite(d))):
+            self._repair()
+
+    def _repair(self) -> None:
+        """Make the covariance symmetric PSD again (counted in ``stats.covariance_repairs``).
+
+        Non-finite entries are zeroed, the matrix symmetrised and its eigenvalues clipped at a
+        small positive floor; a non-finite mean entry is reset to the robot position (a
+        landmark) or kept from the last finite value. Rare: O(n^3).
+        """
+        self.stats.covariance_repairs += 1
+        P, x = self._P, self._x
+        bad_x = ~np.isfinite(x)
+        if bad_x.any():
+            x[bad_x] = 0.0
+        np.nan_to_num(P, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        P += P.T
+        P *= 0.5
+        w, V = np.linalg.eigh(P)
+        floor = 1e-12 * max(1.0, float(np.abs(w).max(initial=0.0)))
+        w = np.maximum(w, floor)
+        P[:] = (V * w) @ V.T
+        P += P.T
+        P *= 0.5
+
+    # -- read-only views --------------------------------------------------------------------
+    @property
+    def pose(self) -> np.ndarray:
+        """[x, y, theta_bar]: the position estimate and the compass reading last used."""
+        return np.array([self._x[0], self._x[1], wrap_angle(self._theta)])
+
+    @property
+    def pose_cov(self) -> np.ndarray:
+        """2x2 covariance of (x, y) (LMKF has no heading state)."""
+        return self._Ppp.copy()
+
+    @property
+    def position_cov(self) -> np.ndarray:
+        return self._Ppp.copy()
+
+    @property
+    def landmark_ids(self) -> np.ndarray:
+        return np.array(self._ids, dtype=np.int64)
+
+    @property
+    def landmark_means(self) -> np.ndarray:
+        return self._x[2:].reshape(-1, 2).copy()
+
+    @property
+    def landmark_covs(self) -> np.ndarray:
+        L = (self._n - 2) // 2
+        ar = np.arange(L)
+        return self._P[2:, 2:].reshape(L, 2, L, 2)[ar, :, ar, :].copy()
+
+    @property
+    def state_size(self) -> int:
+        return self._n
+
+    @property
+    def mean(self) -> np.ndarray:
+        """The whole state mean [x, y, landmarks] (eq. 11), a copy."""
+        return self._x.copy()
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """The whole state covariance Sigma, a copy (n x n)."""
+        return self._P.copy()

@@ -1,0 +1,212 @@
+"""Replay a :class:`~lmkf.log.SensorLog` through an estimator: ``lmkf.replay(log, est, ...)``.
+
+Per control step k (the order of :mod:`lmkf.estimator`)::
+
+    if k is an observation epoch: est.update(Detections(r, b, ids, heading_rad=heading[k]))
+    record est.pose, est.position_cov          # the estimate at t[k], data up to step k
+    est.predict(Control(speed[k], steering[k], heading[k]), dt[k])
+
+The recorded estimate of step k is compared with ``log.true_pose[k]``. Noise is drawn from
+``seed`` by :meth:`SensorLog.with_noise` when ``noise`` is given, so the same (log, noise,
+seed, estimator) gives the same result bit for bit.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lmkf import metrics as M
+from lmkf.estimator import Control, Detections, Estimator
+from lmkf.log import SensorLog
+from lmkf.noise import NoiseConfig
+from lmkf.registry import estimator_class
+
+
+@dataclass
+class RunResult:
+    """Everything one replay produced.
+
+    Attributes
+    ----------
+    estimator : registered name (or class name) of the estimator.
+    pose : (K, 3) estimated pose per step (after the epoch's update, before the prediction).
+    position_cov : (K, 2, 2) covariance of the (x, y) estimate per step.
+    true_pose : (K, 3) true pose (NaN rows where unknown).
+    position_error : (K,) Euclidean position error (NaN where the truth is unknown).
+    nees : (K,) NEES of the (x, y) marginal per step.
+    map_ids, map_means, map_covs : the final map.
+    metrics : rmse_position_m, mae_position_m (maximum absolute error), rmse_landmarks_m,
+        nees_mean, ms_per_step, landmarks (mapped), landmarks_matched, landmarks_unmatched,
+        landmarks_spurious; with an external reference (GPS): rmse_ref_m, mae_ref_m.
+    stats : the estimator's :class:`~lmkf.estimator.EstimatorStats` as a dict.
+    runtime_s : wall time of the estimator loop (s).
+    seed : the noise seed (None when the log was used as is).
+    """
+
+    estimator: str
+    pose: np.ndarray
+    position_cov: np.ndarray
+    true_pose: np.ndarray
+    position_error: np.ndarray
+    nees: np.ndarray
+    map_ids: np.ndarray
+    map_means: np.ndarray
+    map_covs: np.ndarray
+    metrics: dict
+    stats: dict
+    runtime_s: float
+    seed: int | None = None
+    config: dict = field(default_factory=dict)
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.pose.shape[0])
+
+    def summary(self) -> dict:
+        """Flat dict of floats (metrics, runtime, counters) for JSON or SQLite."""
+        out = {k: float(v) for k, v in self.metrics.items()}
+        out["runtime_s"] = float(self.runtime_s)
+        out["n_steps"] = float(self.n_steps)
+        for k, v in self.stats.items():
+            out[f"stats_{k}"] = float(v)
+        return out
+
+
+def _noise_of(log: SensorLog, noise: NoiseConfig | None) -> NoiseConfig:
+    if noise is not None:
+        return noise
+    for key in ("noise", "recorded_noise"):
+        d = log.meta.get(key)
+        if isinstance(d, dict):
+            return NoiseConfig(**d)
+    return NoiseConfig()
+
+
+def build_estimator(name: str, log: SensorLog, noise: NoiseConfig | None = None,
+                    estimator_config: dict | None = None) -> Estimator:
+    """The estimator ``name`` configured for ``log``.
+
+    Its FilterConfig assumes the noise of ``noise`` (else the noise recorded in ``log.meta``,
+    else :class:`NoiseConfig` defaults), the log's wheelbase and sensor offset, and the true
+    initial pose where it is known; ``estimator_config`` overrides any field.
+    """
+    cls = estimator_class(name)
+    fields = dict(wheelbase_m=log.wheelbase_m, sensor_offset_m=tuple(log.sensor_offset_m))
+    p0 = log.true_pose[0]
+    if np.all(np.isfinite(p0)):
+        fields["initial_pose"] = tuple(float(v) for v in p0)
+    elif "initial_pose" in log.meta:
+        fields["initial_pose"] = tuple(float(v) for v in log.meta["initial_pose"])
+    fields.update(estimator_config or {})
+    return cls(cls.config_class.matching(_noise_of(log, noise), **fields))
+
+
+def _reraise_with_step(exc: Exception, k: int, t: float, name: str):
+    msg = f"{name} failed at step {k} (t = {t:.3f} s): {exc}"
+    try:
+        new = type(exc)(msg)
+    except Exception:
+        exc.add_note(msg)
+        raise exc
+    raise new from exc
+
+
+def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: int | None = None, *,
+           estimator_config: dict | None = None, progress: bool = False,
+           landmark_gate_m: float = 5.0) -> RunResult:
+    """Run ``estimator`` over ``log`` and compute the metrics of :mod:`lmkf.metrics`.
+
+    Parameters
+    ----------
+    log : the sensor log (noise-free values if ``noise`` is given, else used as is).
+    estimator : an :class:`~lmkf.estimator.Estimator` instance (used as is, consumed), or a
+        registered name (built by :func:`build_estimator`).
+    noise, seed : when ``noise`` is given, ``log.with_noise(noise, seed)`` is replayed; the
+        seed is then required.
+    estimator_config : field overrides when ``estimator`` is a name.
+    progress : show a tqdm progress bar over the steps.
+    landmark_gate_m : gate of the nearest-estimate landmark matching (unknown ids).
+
+    Errors raised by the estimator propagate, with the step in the message.
+    """
+    if noise is not None:
+        if seed is None:
+            raise ValueError("replay: a seed is required when noise is given (reproducibility)")
+        log = log.with_noise(noise, seed)
+    if isinstance(estimator, str):
+        name = estimator
+        est = build_estimator(estimator, log, noise, estimator_config)
+    elif isinstance(estimator, Estimator):
+        if estimator_config:
+            raise ValueError("replay: estimator_config applies only when the estimator is given by name")
+        est = estimator
+        name = getattr(est, "name", type(est).__name__)
+    else:
+        raise TypeError(f"estimator must be a name or an Estimator, got {type(estimator).__name__}")
+
+    K = log.n_steps
+    pose = np.empty((K, 3))
+    cov = np.empty((K, 2, 2))
+    epoch_of = np.full(K, -1, dtype=np.int64)
+    epoch_of[log.obs_steps] = np.arange(log.obs_steps.shape[0])
+    epoch_of = epoch_of.tolist()
+    slices = log._epoch_slices
+    speed, steer, head, dts, ts = (log.speed.tolist(), log.steering.tolist(), log.heading.tolist(),
+                                   log.dt.tolist(), log.t.tolist())
+    det_r, det_b, det_i = log.det_range, log.det_bearing, log.det_id
+    steps = range(K)
+    if progress:
+        from tqdm import tqdm
+        steps = tqdm(steps, desc=f"replay {name}", unit="step", leave=False)
+    update, predict = est.update, est.predict
+    k = 0
+    t0 = time.perf_counter()
+    try:
+        for k in steps:
+            j = epoch_of[k]
+            if j >= 0:
+                a, b = slices[j]
+                update(Detections(det_r[a:b], det_b[a:b], det_i[a:b], head[k]))
+            pose[k] = est.pose
+            cov[k] = est.position_cov
+            predict(Control(speed[k], steer[k], head[k]), dts[k])
+    except Exception as exc:  # noqa: BLE001 - re-raised with the step
+        _reraise_with_step(exc, k, ts[k], name)
+    runtime = time.perf_counter() - t0
+
+    true_pose = log.true_pose
+    err_xy = pose[:, :2] - true_pose[:, :2]
+    err = np.hypot(err_xy[:, 0], err_xy[:, 1])
+    eps = M.nees(err_xy, cov)
+    ids, means, covs = est.landmark_ids, est.landmark_means, est.landmark_covs
+    cfg = getattr(est, "config", None)
+    by_id = bool(getattr(cfg, "known_association", True)) and bool(np.all(ids >= 0))
+    seen = log.det_id[log.det_id >= 0]
+    lm = (M.landmark_errors(ids, means, log.landmarks, by_id=by_id, gate_m=landmark_gate_m,
+                            true_ids=np.unique(seen))
+          if log.landmarks.shape[0] else M.LandmarkMatch(float("nan"), 0, 0, int(ids.shape[0])))
+    finite_eps = eps[np.isfinite(eps)]
+    metrics = dict(
+        rmse_position_m=M.rmse(err), mae_position_m=M.max_abs_error(err),
+        rmse_landmarks_m=lm.rmse_m,
+        nees_mean=float(finite_eps.mean()) if finite_eps.size else float("nan"),
+        ms_per_step=1e3 * runtime / K, landmarks=int(ids.shape[0]),
+        landmarks_matched=lm.matched, landmarks_unmatched=lm.unmatched_true,
+        landmarks_spurious=lm.spurious)
+    if log.ref_step.shape[0]:
+        ref_err = M.position_errors(pose[log.ref_step], log.ref_xy)
+        metrics["rmse_ref_m"] = M.rmse(ref_err)
+        metrics["mae_ref_m"] = M.max_abs_error(ref_err)
+    config = {}
+    if cfg is not None and hasattr(cfg, "__dataclass_fields__"):
+        config = json.loads(json.dumps({f: getattr(cfg, f) for f in cfg.__dataclass_fields__},
+                                       default=list))
+    return RunResult(estimator=name, pose=pose, position_cov=cov, true_pose=true_pose.copy(),
+                     position_error=err, nees=eps, map_ids=ids, map_means=means, map_covs=covs,
+                     metrics=metrics, stats=est.stats.as_dict(), runtime_s=runtime,
+                     seed=None if seed is None or noise is None else int(seed), config=config)
