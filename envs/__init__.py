@@ -1,1 +1,38 @@
-"""envs package."""
+"""envs: the MuJoCo car simulation, its noisy sensors, Gymnasium envs and sensor-log recording.
+
+Importing this package registers (idempotently) the Gymnasium ids below, so
+``gym.make("LMKF/CarSensors-v0", ...)`` works after ``import envs`` and
+``gym.make("envs:LMKF/CarSensors-v0", ...)`` works without a prior import.
+"""
+
+import gymnasium as gym
+
+from envs.car_sensors import CarSensorsEnv, SensorReadings
+from envs.physics import CarPhysics
+from envs.record import record_log
+from envs.sensors import LandmarkSensor, Lidar
+from lmkf.noise import NoiseConfig
+
+# id -> entry point. Other env modules add their line here.
+ENV_IDS = {
+    "LMKF/CarSensors-v0": "envs.car_sensors:CarSensorsEnv",
+}
+
+
+def _register() -> None:
+    for env_id, entry_point in ENV_IDS.items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, entry_point=entry_point)
+
+
+_register()
+
+__all__ = ["CarPhysics", "CarSensorsEnv", "ENV_IDS", "LandmarkSensor", "Lidar", "NoiseConfig",
+           "SensorReadings", "record_log"]
+
+
+def __getattr__(name):  # lazy: the SLAM wrapper pulls in the estimators
+    if name == "SlamObservation":
+        from envs.slam_wrapper import SlamObservation
+        return SlamObservation
+    raise AttributeError(f"module 'envs' has no attribute {name!r}")

@@ -1,1 +1,14 @@
-"""models package."""
+"""models: the MuJoCo car (MJCF generated from its parameters), the world built from a
+scenario, and the scenario data files. Imports only MuJoCo and numpy."""
+
+from models.car import (TIMESTEP_S, TREE_GROUP, CarParams, ackermann_angles, bicycle_angle,
+                        car_xml)
+from models.scenarios import (SCENARIO_NAMES, Scenario, ScenarioFormatError, load_scenario,
+                              random_scenario)
+from models.world import build_model, tree_geom_ids, world_xml
+
+__all__ = [
+    "CarParams", "SCENARIO_NAMES", "Scenario", "ScenarioFormatError", "TIMESTEP_S", "TREE_GROUP",
+    "ackermann_angles", "bicycle_angle", "build_model", "car_xml", "load_scenario",
+    "random_scenario", "tree_geom_ids", "world_xml",
+]

@@ -1,0 +1,386 @@
+"""``LMKF/CarSensors-v0``: the MuJoCo car in a scenario world, observed through noisy sensors."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from envs.physics import CarPhysics
+from envs.render import Overlay
+from envs.sensors import LandmarkSensor, Lidar
+from lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
+from models.car import CarParams
+from models.scenarios import load_scenario
+
+
+class SensorReadings:
+    """Noise-free sensor values of one control step (what a sensor log records).
+
+    Attributes: ``speed`` (reference point, m/s), ``steering`` (G, rad), ``heading`` (compass,
+    rad), ``rear_speed`` (raw encoder speed, m/s), ``pose`` (true [x, y, theta]), ``epoch``
+    (bool), ``det_range``, ``det_bearing``, ``det_id`` (visible landmarks, empty off-epoch),
+    ``scan`` (lidar ranges or None), ``collision`` (bool).
+    """
+
+    __slots__ = ("speed", "steering", "heading", "rear_speed", "pose", "epoch", "det_range",
+                 "det_bearing", "det_id", "scan", "collision")
+
+    def __init__(self, **kw):
+        for k in self.__slots__:
+            setattr(self, k, kw.get(k))
+
+    def __repr__(self):
+        return f"SensorReadings(speed={self.speed:.3f}, steering={self.steering:.4f}, heading={self.heading:.4f}, " \
+               f"epoch={self.epoch}, n_det={0 if self.det_id is None else len(self.det_id)})"
+
+
+_EMPTY_F = np.zeros(0)
+_EMPTY_I = np.zeros(0, dtype=np.int64)
+
+
+class CarSensorsEnv(gym.Env):
+    """A car-like robot driving among trees, observed through noisy odometry, compass and
+    landmark (or lidar) sensors.
+
+    ## Description
+
+    The MuJoCo car of :mod:`models.car` (rear-wheel drive, Ackermann steering, wheelbase D) in
+    the world of a scenario (:mod:`models.scenarios`: ground plane and one cylinder tree per
+    landmark). Each control step (``noise.control_period_s``, 0.1 s by default) the action is
+    applied and the physics advances ``control_period_s / timestep_s`` MuJoCo steps
+    (10 at the defaults). The observation holds the readings of the step, with noise drawn from
+    ``self.np_random`` by :func:`lmkf.noise.noisy_controls` / :func:`lmkf.noise.noisy_detections`
+    (the one noise implementation, shared with log replay). There is no task: the reward is 0
+    and the episode never terminates (see ``LMKF/CarNav-v0`` for the navigation task).
+
+    The **reference point** of the robot is the centre of the front axle (the point of eq. (1)
+    of the paper, which moves along theta + G); ``info["true_pose"]`` is its pose and the
+    landmark sensor sits there (``sensor_offset_m = (0, 0)``).
+
+    ## Action Space
+
+    ``Box([-max_speed_mps, -max_steer_rad], [max_speed_mps, max_steer_rad], float64)``:
+    ``[speed, steering]``: the speed of the reference point in m/s (the rear drive is commanded
+    ``speed * cos(G)``, so the front-axle centre moves at ``speed``) and the bicycle steering
+    angle G in rad. Out-of-range actions are **clipped** to the space; then the change of G is
+    limited to ``steer_rate_rad_s * dt`` per step (Bailey's RATEG). NaN or inf raises
+    ``ValueError`` naming the field.
+
+    ## Observation Space
+
+    A flat ``Dict`` of ``Box`` es (fresh arrays every step; ``M = max_detections``):
+
+    ============  =========  =====  ==============================================================
+    key           shape      dtype  meaning
+    ============  =========  =====  ==============================================================
+    speed         (1,)       f64    measured speed of the reference point, v_rear / cos G (m/s)
+    steering      (1,)       f64    measured steering angle G from the steering joints (rad)
+    heading       (1,)       f64    compass heading from the magnetometer (rad, wrapped)
+    det_range     (M,)       f64    ranges to the detected landmark centres (m), 0 padding
+    det_bearing   (M,)       f64    bearings, 0 = forward, positive left (rad), 0 padding
+    det_id        (M,)       i64    true landmark id of each detection, -1 clutter/padding
+    det_mask      (M,)       i8     1 for a valid detection
+    epoch         (1,)       i8     1 on observation epochs (every ``steps_per_observation``
+                                    steps, the first at reset); detections only then
+    scan          (B,)       f64    lidar ranges (only with ``lidar=True``; ``max_range_m`` where
+                                    no return; refreshed on epochs, ``max_range_m`` otherwise)
+    ============  =========  =====  ==============================================================
+
+    Detections are sorted by true range (clutter last); beyond ``M`` the rest are dropped
+    (``info["detections_dropped"]``).
+
+    ## Rewards
+
+    Always 0 (this env is a sensor stream; tasks wrap it).
+
+    ## Starting State
+
+    At rest with the reference point at ``scenario.start_pose`` (or ``options["start_pose"]``).
+
+    ## Episode End
+
+    Never terminates. Truncated when MuJoCo becomes unstable (a warning reset the state, or a
+    NaN): then ``info["sim_unstable"] = True``. Use ``max_episode_steps`` for a time limit.
+
+    ## Info
+
+    ``true_pose`` (x, y, theta of the reference point), ``true_ids`` (true ids of the reported
+    detections, -1 for clutter), ``collision`` (chassis touching a tree), ``sim_unstable``,
+    ``epoch``, ``step``, ``time_s``, ``rear_wheel_speed`` (noise-free raw encoder speed),
+    ``detections_dropped``. The noise-free readings of the step are
+    ``env.unwrapped.clean_readings`` (a :class:`SensorReadings`).
+
+    ## Arguments
+
+    ================  ==============  ==============  =============================================
+    name              type            default         meaning
+    ================  ==============  ==============  =============================================
+    scenario          str|Scenario    "closed_loop"   scenario name, .json path or object
+    noise             NoiseConfig     NoiseConfig()   sensor noise, ranges, timing (Table 1)
+    wheelbase_m       float           1.0             D (m), > 0
+    max_steer_rad     float           30 deg          |G| limit
+    steer_rate_rad_s  float           20 deg/s        |dG/dt| limit
+    max_speed_mps     float           5.0             speed limit of the action space
+    max_detections    int             64              size M of the detection arrays
+    lidar             bool            False           add the ``scan`` observation
+    lidar_beams       int             361             beams of the scan
+    lidar_fov_rad     float           pi              field of view of the scan
+    render_mode       str|None        None            "rgb_array" (top-down view)
+    render_width      int             480             frame width (pixels)
+    render_height     int             480             frame height (pixels)
+    render_camera     str             "follow"        "follow" (centred on the car) or "map"
+    render_distance_m float           60.0            camera height for "follow"
+    timestep_s        float           0.01            MuJoCo timestep
+    ================  ==============  ==============  =============================================
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, scenario="closed_loop", noise: NoiseConfig | None = None, *,
+                 wheelbase_m: float = 1.0, max_steer_rad: float = math.radians(30.0),
+                 steer_rate_rad_s: float = math.radians(20.0), max_speed_mps: float = 5.0,
+                 max_detections: int = 64, lidar: bool = False, lidar_beams: int = 361,
+                 lidar_fov_rad: float = math.pi, render_mode: str | None = None,
+                 render_width: int = 480, render_height: int = 480, render_camera: str = "follow",
+                 render_distance_m: float = 60.0, timestep_s: float = 0.01):
+        noise = NoiseConfig() if noise is None else noise
+        if not isinstance(noise, NoiseConfig):
+            raise ValueError(f"noise must be a NoiseConfig, got {type(noise).__name__}")
+        if not (isinstance(wheelbase_m, (int, float)) and math.isfinite(wheelbase_m) and wheelbase_m > 0):
+            raise ValueError(f"wheelbase_m must be a finite number > 0, got {wheelbase_m!r}")
+        if not (math.isfinite(max_speed_mps) and max_speed_mps > 0):
+            raise ValueError(f"max_speed_mps must be a finite number > 0, got {max_speed_mps!r}")
+        if int(max_detections) < 1:
+            raise ValueError(f"max_detections must be >= 1, got {max_detections!r}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be one of [None, 'rgb_array'], got {render_mode!r}")
+        if render_camera not in ("follow", "map"):
+            raise ValueError(f"render_camera must be one of ['follow', 'map'], got {render_camera!r}")
+        if not (math.isfinite(timestep_s) and timestep_s > 0):
+            raise ValueError(f"timestep_s must be a finite number > 0, got {timestep_s!r}")
+        substeps = noise.control_period_s / timestep_s
+        if abs(substeps - round(substeps)) > 1e-6 or round(substeps) < 1:
+            raise ValueError(f"noise.control_period_s ({noise.control_period_s}) must be a whole multiple "
+                             f"of timestep_s ({timestep_s})")
+        self.scenario = load_scenario(scenario)
+        self.noise = noise
+        self.params = CarParams(wheelbase_m=float(wheelbase_m), max_steer_rad=float(max_steer_rad),
+                                steer_rate_rad_s=float(steer_rate_rad_s))
+        self.wheelbase_m = float(wheelbase_m)
+        self.sensor_offset_m = (0.0, 0.0)
+        self.dt = float(noise.control_period_s)
+        self.steps_per_observation = noise.steps_per_observation
+        self.max_speed_mps = float(max_speed_mps)
+        self.max_detections = int(max_detections)
+        self._substeps = int(round(substeps))
+        self.render_mode = render_mode
+        self.render_width, self.render_height = int(render_width), int(render_height)
+        self.render_camera = render_camera
+        self.render_distance_m = float(render_distance_m)
+        self.physics = CarPhysics(self.scenario, self.params, timestep_s=timestep_s,
+                                  render_width=max(640, self.render_width),
+                                  render_height=max(480, self.render_height))
+        self.landmark_sensor = LandmarkSensor(self.physics, noise.max_range_m, noise.fov_rad)
+        self.lidar = Lidar(self.physics, lidar_beams, lidar_fov_rad, noise.max_range_m) if lidar else None
+
+        M, L = self.max_detections, self.scenario.n_landmarks
+        ms = self.params.max_steer_rad
+        self.action_space = spaces.Box(np.array([-self.max_speed_mps, -ms]),
+                                       np.array([self.max_speed_mps, ms]), dtype=np.float64)
+        inf = np.inf
+        obs = {
+            "speed": spaces.Box(-inf, inf, (1,), np.float64),
+            "steering": spaces.Box(-inf, inf, (1,), np.float64),
+            "heading": spaces.Box(-np.pi, np.pi, (1,), np.float64),
+            "det_range": spaces.Box(0.0, inf, (M,), np.float64),
+            "det_bearing": spaces.Box(-np.pi, np.pi, (M,), np.float64),
+            "det_id": spaces.Box(-1, max(L - 1, 0), (M,), np.int64),
+            "det_mask": spaces.Box(0, 1, (M,), np.int8),
+            "epoch": spaces.Box(0, 1, (1,), np.int8),
+        }
+        if self.lidar is not None:
+            obs["scan"] = spaces.Box(0.0, noise.max_range_m, (self.lidar.n_beams,), np.float64)
+        self.observation_space = spaces.Dict(obs)
+
+        self._k = 0
+        self._G_cmd = 0.0
+        self._lo = self.action_space.low.tolist()
+        self._hi = self.action_space.high.tolist()
+        self._rate_step = self.params.steer_rate_rad_s * self.dt
+        self.clean_readings: SensorReadings | None = None
+        self._renderer = None
+        self._camera = None
+        self._scene_option = None
+        self.overlay = Overlay()
+        self.render_callbacks = []
+
+    # -- gymnasium API ------------------------------------------------------------------
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        pose = None
+        if options and options.get("start_pose") is not None:
+            pose = np.asarray(options["start_pose"], dtype=float)
+            if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+                raise ValueError(f"options['start_pose'] must be 3 finite numbers, got {options['start_pose']!r}")
+        self.physics.reset(pose)
+        self._k = 0
+        self._G_cmd = 0.0
+        self.physics.set_controls(0.0, 0.0)
+        return self._observe(False)
+
+    def step(self, action):
+        v, G = self._check_action(action)
+        lim = self._rate_step
+        G = min(max(G, self._G_cmd - lim), self._G_cmd + lim)
+        self._G_cmd = G
+        self.physics.set_controls(v * math.cos(G), G)
+        ok = self.physics.step(self._substeps)
+        self._k += 1
+        obs, info = self._observe(not ok)
+        return obs, 0.0, False, not ok, info
+
+    def _check_action(self, action):
+        a = np.asarray(action, dtype=float)
+        if a.shape != (2,):
+            a = a.reshape(-1)
+            if a.shape != (2,):
+                raise ValueError(f"action must have 2 elements [speed, steering], got shape {np.shape(action)}")
+        v, G = a.tolist()
+        if not math.isfinite(v):
+            raise ValueError(f"action[0] (speed) must be finite, got {v!r}")
+        if not math.isfinite(G):
+            raise ValueError(f"action[1] (steering) must be finite, got {G!r}")
+        lo, hi = self._lo, self._hi
+        return min(max(v, lo[0]), hi[0]), min(max(G, lo[1]), hi[1])
+
+    # -- sensing --------------------------------------------------------------------------
+    def _observe(self, unstable: bool):
+        speed, G, heading, v_rear, pose, collision = self.physics.readings()
+        if not (math.isfinite(speed) and math.isfinite(heading) and math.isfinite(pose[0])):
+            unstable = True
+            speed, G, heading = 0.0, 0.0, 0.0
+        rng = self.np_random
+        noise = self.noise
+        m_v, m_G, m_h = noisy_controls(speed, G, heading, noise, rng)
+        epoch = self._k % self.steps_per_observation == 0
+        M = self.max_detections
+        det_range = np.zeros(M)
+        det_bearing = np.zeros(M)
+        det_id = np.full(M, -1, dtype=np.int64)
+        det_mask = np.zeros(M, dtype=np.int8)
+        dropped = 0
+        scan = clean_scan = None
+        r = b = ids = None
+        if epoch and not unstable:
+            r, b, ids = self.landmark_sensor.detect(pose[2])
+            nr, nb, nid = noisy_detections(r, b, ids, noise, rng)
+            n = nr.shape[0]
+            if n > M:
+                dropped = n - M
+                nr, nb, nid = nr[:M], nb[:M], nid[:M]
+                n = M
+            det_range[:n] = nr
+            det_bearing[:n] = nb
+            det_id[:n] = nid
+            det_mask[:n] = 1
+            true_ids = nid.copy()
+            if self.lidar is not None:
+                clean_scan = self.lidar.scan(pose[2])
+                hit = clean_scan < self.lidar.max_range_m
+                scan = clean_scan + noise.sigma_r_m * rng.standard_normal(clean_scan.shape) * hit
+                np.clip(scan, 0.0, self.lidar.max_range_m, out=scan)
+        else:
+            true_ids = _EMPTY_I.copy()
+        if self.lidar is not None and scan is None:
+            scan = np.full(self.lidar.n_beams, self.lidar.max_range_m)
+        self.clean_readings = SensorReadings(
+            speed=speed, steering=G, heading=heading, rear_speed=v_rear, pose=pose, epoch=epoch,
+            det_range=_EMPTY_F if r is None else r, det_bearing=_EMPTY_F if b is None else b,
+            det_id=_EMPTY_I if ids is None else ids, scan=clean_scan, collision=collision)
+        obs = {
+            "speed": np.array([float(m_v)]),
+            "steering": np.array([float(m_G)]),
+            "heading": np.array([float(m_h)]),
+            "det_range": det_range,
+            "det_bearing": det_bearing,
+            "det_id": det_id,
+            "det_mask": det_mask,
+            "epoch": np.array([1 if epoch else 0], dtype=np.int8),
+        }
+        if scan is not None:
+            obs["scan"] = scan
+        info = {
+            "true_pose": np.array(pose),
+            "true_ids": true_ids,
+            "collision": bool(collision),
+            "sim_unstable": bool(unstable),
+            "epoch": bool(epoch),
+            "step": self._k,
+            "time_s": self._k * self.dt,
+            "rear_wheel_speed": v_rear,
+            "detections_dropped": dropped,
+        }
+        return obs, info
+
+    # -- rendering ------------------------------------------------------------------------
+    def set_overlay(self, *, poses=None, points=None, ellipses=None, paths=None) -> None:
+        """Markers drawn on every frame until changed (see :class:`envs.render.Overlay`).
+
+        ``poses``: list of ([x, y, theta], rgba); ``points``: list of ((n, 2) array, rgba,
+        radius); ``ellipses``: list of (centre (2,), cov (2, 2), rgba); ``paths``: list of
+        ((n, 2) array, rgba). Arguments left as None keep their current value.
+        """
+        for name, value in (("poses", poses), ("points", points), ("ellipses", ellipses), ("paths", paths)):
+            if value is not None:
+                setattr(self.overlay, name, list(value))
+
+    def add_render_callback(self, fn) -> None:
+        """Call ``fn(scene, env)`` after the scene is updated and before each frame is drawn;
+        ``fn`` may append ``mjvGeom`` s (see :mod:`envs.render`)."""
+        self.render_callbacks.append(fn)
+
+    def render(self):
+        if self.render_mode != "rgb_array":
+            return None
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.physics.model, self.render_height, self.render_width,
+                                             max_geom=10000)
+            self._camera = mujoco.MjvCamera()
+            self._camera.type = mujoco.mjtCamera.mjCAMERA_FREE
+            self._camera.elevation = -90.0
+            self._camera.azimuth = 90.0
+            self._scene_option = mujoco.MjvOption()
+            self._scene_option.geomgroup[:] = 0
+            for g in (0, 1, 2, 3):
+                self._scene_option.geomgroup[g] = 1
+        cam = self._camera
+        if self.render_camera == "follow":
+            p = self.physics.reference_position_3d()
+            cam.lookat[:] = [p[0], p[1], 0.0]
+            cam.distance = self.render_distance_m
+        else:
+            xmin, ymin, xmax, ymax = self.scenario.bounds(margin=10.0)
+            cam.lookat[:] = [0.5 * (xmin + xmax), 0.5 * (ymin + ymax), 0.0]
+            fovy = math.radians(float(self.physics.model.vis.global_.fovy))
+            half = 0.5 * max(xmax - xmin, (ymax - ymin)) * max(1.0, self.render_height / self.render_width)
+            cam.distance = half / math.tan(0.5 * fovy)
+        self._renderer.update_scene(self.physics.data, cam, self._scene_option)
+        scene = self._renderer.scene
+        self.overlay.draw(scene)
+        for fn in self.render_callbacks:
+            fn(scene, self)
+        return self._renderer.render()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        super().close()

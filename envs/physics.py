@@ -1,0 +1,191 @@
+"""The car's physics: ``MjModel``/``MjData`` of a scenario world with named accessors.
+
+dm_control style: the rest of the code never indexes ``qpos`` or ``sensordata`` by hand; it asks
+:class:`CarPhysics` for ``reference_pose()``, ``compass_field()``, ``steering_angle()``, ...
+Sensor addresses are looked up by name once, in the constructor.
+
+Noise-free sensor values (the "readings" of one control step)
+--------------------------------------------------------------
+* **steering** G: the bicycle angle recovered from the two steering ``jointpos`` sensors by
+  inverting the Ackermann geometry (:func:`models.car.bicycle_angle`).
+* **rear wheel speed** v_r = r (omega_rl + omega_rr) / 2 from the two ``jointvel`` encoders of the
+  driven wheels (the raw encoder speed, the speed of the rear-axle centre when rolling).
+* **speed** of the reference point (front-axle centre), as eq. (1) uses it: with the rear axle
+  turning on radius R = D / tan G, the front-axle centre turns on radius D / sin G at the same
+  yaw rate, so v = v_r / cos G.
+* **heading** from the ``magnetometer``: the world field is along +x, so in the compass frame
+  b = [cos psi, -sin psi, .] and psi = atan2(-b_y, b_x) (:func:`lmkf.noise.heading_from_field`).
+* **pose** [x, y, theta] of the reference point from ``framepos``/``framequat`` (ground truth).
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from models.car import TREE_GROUP, CarParams, ackermann_angles
+from models.world import build_model, rear_axle_from_reference, tree_geom_ids
+
+
+def yaw_from_quat(w: float, x: float, y: float, z: float) -> float:
+    """Yaw (rotation about world z) of a unit quaternion [w, x, y, z]."""
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+class CarPhysics:
+    """MuJoCo model and data of a scenario world with the car, plus named accessors.
+
+    Parameters
+    ----------
+    scenario : :class:`models.Scenario`.
+    params : :class:`models.CarParams` (wheelbase, steering limits, ...).
+    timestep_s : MuJoCo timestep (default 0.01 s).
+    render_width, render_height : size of the offscreen framebuffer.
+    """
+
+    def __init__(self, scenario, params: CarParams | None = None, *, timestep_s: float = 0.01,
+                 render_width: int = 640, render_height: int = 480):
+        self.scenario = scenario
+        self.params = params or CarParams()
+        self.model = build_model(scenario, self.params, render_width=render_width,
+                                 render_height=render_height, timestep_s=timestep_s)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.tree_geoms = tree_geom_ids(m, scenario.n_landmarks)
+        self.tree_radii = np.asarray(scenario.landmark_radii, dtype=float)
+        self.chassis_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "chassis")
+        self.ranging_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ranging")
+        self.geomgroup = np.zeros(6, dtype=np.uint8)
+        self.geomgroup[TREE_GROUP] = 1
+
+        def adr(name):
+            return int(m.sensor_adr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, name)])
+
+        self._i_compass = adr("compass")
+        self._i_steer_l = adr("steer_left")
+        self._i_steer_r = adr("steer_right")
+        self._i_wheel_l = adr("wheel_rl")
+        self._i_wheel_r = adr("wheel_rr")
+        self._i_pos = adr("reference_pos")
+        self._i_quat = adr("reference_quat")
+        self._i_rear = adr("rear_axle_pos")
+        self._i_bumper = adr("bumper")
+        self._a_drive = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "drive")
+        self._a_steer_l = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "steer_left")
+        self._a_steer_r = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, "steer_right")
+        self._root_qpos = int(m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "root")])
+        # cached views (MjData buffers are not reallocated by mj_resetData)
+        self._sd = self.data.sensordata
+        self._ctrl = self.data.ctrl
+        self.reset(scenario.start_pose)
+
+    # -- state ------------------------------------------------------------------------
+    @property
+    def timestep(self) -> float:
+        return float(self.model.opt.timestep)
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def reset(self, pose=None) -> None:
+        """Reset MjData and put the car at rest with its reference point at ``pose``."""
+        pose = self.scenario.start_pose if pose is None else np.asarray(pose, dtype=float)
+        mujoco.mj_resetData(self.model, self.data)
+        x, y = rear_axle_from_reference(pose, self.params.wheelbase_m)
+        th = float(pose[2])
+        q = self._root_qpos
+        self.data.qpos[q:q + 7] = [x, y, self.params.wheel_radius_m, math.cos(th / 2), 0.0, 0.0,
+                                   math.sin(th / 2)]
+        mujoco.mj_forward(self.model, self.data)
+
+    def set_controls(self, rear_speed_mps: float, steering_rad: float) -> None:
+        """Rear-axle speed command (m/s) and bicycle steering angle G (Ackermann per wheel)."""
+        t = math.tan(steering_rad)
+        D, h = self.params.wheelbase_m, 0.5 * self.params.track_m
+        ctrl = self._ctrl
+        ctrl[self._a_drive] = rear_speed_mps
+        ctrl[self._a_steer_l] = math.atan2(D * t, D - h * t)
+        ctrl[self._a_steer_r] = math.atan2(D * t, D + h * t)
+
+    def step(self, n_substeps: int) -> bool:
+        """Advance ``n_substeps`` MuJoCo steps; False if MuJoCo reset the state (instability)."""
+        t0 = self.data.time
+        mujoco.mj_step(self.model, self.data, nstep=n_substeps)
+        # MuJoCo resets MjData (time -> 0) when it detects bad qpos/qvel/qacc (a warning).
+        ok = self.data.time > t0 + 0.5 * n_substeps * self.model.opt.timestep
+        return bool(ok and math.isfinite(self._sd[self._i_pos]))
+
+    # -- named accessors (noise-free) --------------------------------------------------
+    def compass_field(self) -> np.ndarray:
+        """Magnetometer reading in the compass-site frame (3,)."""
+        i = self._i_compass
+        return self._sd[i:i + 3].copy()
+
+    def compass_heading(self) -> float:
+        """Heading psi = atan2(-b_y, b_x) from the magnetometer (rad)."""
+        i = self._i_compass
+        return math.atan2(-self._sd[i + 1], self._sd[i])
+
+    def steering_joint_angles(self) -> tuple[float, float]:
+        """Measured left and right front-wheel angles (rad)."""
+        return float(self._sd[self._i_steer_l]), float(self._sd[self._i_steer_r])
+
+    def steering_angle(self) -> float:
+        """Bicycle angle G from the two steering joints (inverse Ackermann, mean of both)."""
+        D, h = self.params.wheelbase_m, 0.5 * self.params.track_m
+        tl = math.tan(self._sd[self._i_steer_l])
+        tr = math.tan(self._sd[self._i_steer_r])
+        return 0.5 * (math.atan2(D * tl, D + h * tl) + math.atan2(D * tr, D - h * tr))
+
+    def rear_wheel_speed(self) -> float:
+        """Raw encoder speed r (omega_rl + omega_rr) / 2 of the rear axle (m/s)."""
+        return 0.5 * self.params.wheel_radius_m * (self._sd[self._i_wheel_l] + self._sd[self._i_wheel_r])
+
+    def reference_speed(self) -> float:
+        """Speed of the front-axle centre v = v_rear / cos G (eq. 1's v)."""
+        return self.rear_wheel_speed() / math.cos(self.steering_angle())
+
+    def reference_pose(self) -> np.ndarray:
+        """Ground-truth pose [x, y, theta] of the reference point (front-axle centre)."""
+        i, j = self._i_pos, self._i_quat
+        sd = self._sd
+        return np.array([sd[i], sd[i + 1], yaw_from_quat(sd[j], sd[j + 1], sd[j + 2], sd[j + 3])])
+
+    def reference_position_3d(self) -> np.ndarray:
+        i = self._i_pos
+        return self._sd[i:i + 3].copy()
+
+    def rear_axle_position(self) -> np.ndarray:
+        i = self._i_rear
+        return self._sd[i:i + 2].copy()
+
+    def ranging_origin(self) -> np.ndarray:
+        """World position of the ranging site (3,)."""
+        return self.data.site_xpos[self.ranging_site].copy()
+
+    def bumper_force(self) -> float:
+        """Normal force on the chassis (N); > 0 only when the chassis touches a tree."""
+        return float(self._sd[self._i_bumper])
+
+    def collision(self) -> bool:
+        """True while the chassis is in contact with a tree."""
+        return self._sd[self._i_bumper] > 0.0
+
+    def readings(self):
+        """(speed, steering, heading, rear_speed, pose) noise-free, in one pass over sensordata."""
+        sd = self._sd.tolist()
+        D, h = self.params.wheelbase_m, 0.5 * self.params.track_m
+        tl, tr = math.tan(sd[self._i_steer_l]), math.tan(sd[self._i_steer_r])
+        G = 0.5 * (math.atan2(D * tl, D + h * tl) + math.atan2(D * tr, D - h * tr))
+        v_rear = 0.5 * self.params.wheel_radius_m * (sd[self._i_wheel_l] + sd[self._i_wheel_r])
+        c = self._i_compass
+        heading = math.atan2(-sd[c + 1], sd[c])
+        i, j = self._i_pos, self._i_quat
+        pose = (sd[i], sd[i + 1], yaw_from_quat(sd[j], sd[j + 1], sd[j + 2], sd[j + 3]))
+        return v_rear / math.cos(G), G, heading, v_rear, pose, sd[self._i_bumper] > 0.0
+
+
+__all__ = ["CarPhysics", "ackermann_angles", "yaw_from_quat"]

@@ -1,0 +1,107 @@
+"""Exteroceptive sensors of the car: ray-cast landmark detection and an N-beam lidar.
+
+Both cast rays from the ``ranging`` site (at the reference point, so the lever arm is (0, 0))
+against the trees only (geom group 3, ``flg_static=1`` since trees are world geoms), with ONE
+``mj_multiRay`` call per observation epoch.
+
+Landmark detection (noise-free)
+    For every landmark whose centre is within ``max_range_m`` of the sensor and whose bearing
+    lies inside the forward field of view (|bearing| <= fov / 2, 180 deg by default), one ray is
+    cast horizontally toward the landmark centre. The landmark is reported only when that ray
+    first hits its own trunk (otherwise it is occluded by another tree). Then
+
+        range   = ray hit distance + trunk radius      (= distance to the centre, exactly)
+        bearing = atan2(l_y - s_y, l_x - s_x) - theta   (0 = forward, positive to the left)
+
+    with theta the vehicle heading (true yaw). Detections are sorted by range.
+
+Lidar (noise-free)
+    ``n_beams`` rays evenly spread over ``fov_rad`` centred on the heading (default 361 beams
+    over 180 deg, 0.5 deg apart, as the Victoria Park laser); beam i points at bearing
+    -fov/2 + i fov/(n-1). A beam without a return within ``max_range_m`` reads ``max_range_m``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+
+class LandmarkSensor:
+    """Range-bearing landmark detector by ray casting (see the module docstring)."""
+
+    def __init__(self, physics, max_range_m: float = 25.0, fov_rad: float = math.pi):
+        self.physics = physics
+        self.max_range_m = float(max_range_m)
+        self.half_fov = 0.5 * float(fov_rad)
+        self.landmarks = np.ascontiguousarray(physics.scenario.landmarks, dtype=float)
+        self.radii = physics.tree_radii
+        self.geoms = physics.tree_geoms
+        self._cutoff = self.max_range_m + 1.0
+        n = self.landmarks.shape[0]
+        self._geomid = np.empty(max(n, 1), dtype=np.int32)
+        self._dist = np.empty(max(n, 1), dtype=float)
+        self._vec = np.zeros((max(n, 1), 3), dtype=float)
+
+    def detect(self, theta: float | None = None):
+        """Noise-free (ranges, bearings, ids) of the landmarks visible now (sorted by range)."""
+        ph = self.physics
+        origin = ph.data.site_xpos[ph.ranging_site].copy()
+        if theta is None:
+            theta = float(ph.reference_pose()[2])
+        if self.landmarks.shape[0] == 0:
+            return np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64)
+        dx = self.landmarks[:, 0] - origin[0]
+        dy = self.landmarks[:, 1] - origin[1]
+        r_c = np.hypot(dx, dy)
+        b = np.mod(np.arctan2(dy, dx) - theta + math.pi, 2.0 * math.pi) - math.pi
+        cand = np.flatnonzero((r_c <= self.max_range_m) & (np.abs(b) <= self.half_fov) & (r_c > 0))
+        n = cand.size
+        if n == 0:
+            return np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64)
+        vec = self._vec[:n]
+        vec[:, 0] = dx[cand] / r_c[cand]
+        vec[:, 1] = dy[cand] / r_c[cand]
+        geomid, dist = self._geomid[:n], self._dist[:n]
+        mujoco.mj_multiRay(ph.model, ph.data, origin, vec.reshape(-1), ph.geomgroup, 1, -1,
+                           geomid, dist, None, n, self._cutoff)
+        seen = geomid == self.geoms[cand]
+        ids = cand[seen]
+        ranges = dist[seen] + self.radii[ids]
+        bearings = b[ids]
+        order = np.argsort(ranges, kind="stable")
+        return ranges[order], bearings[order], ids[order].astype(np.int64)
+
+
+class Lidar:
+    """N-beam planar laser scanner by ray casting (see the module docstring)."""
+
+    def __init__(self, physics, n_beams: int = 361, fov_rad: float = math.pi, max_range_m: float = 25.0):
+        if int(n_beams) < 2:
+            raise ValueError(f"lidar_beams must be >= 2, got {n_beams!r}")
+        if not (0 < fov_rad <= 2 * math.pi):
+            raise ValueError(f"lidar_fov_rad must be in (0, 2 pi], got {fov_rad!r}")
+        self.physics = physics
+        self.n_beams = int(n_beams)
+        self.angles = np.linspace(-0.5 * fov_rad, 0.5 * fov_rad, self.n_beams)
+        self.max_range_m = float(max_range_m)
+        self._geomid = np.empty(self.n_beams, dtype=np.int32)
+        self._dist = np.empty(self.n_beams, dtype=float)
+        self._vec = np.zeros((self.n_beams, 3), dtype=float)
+
+    def scan(self, theta: float | None = None) -> np.ndarray:
+        """Noise-free ranges (n_beams,), ``max_range_m`` where a beam has no return."""
+        ph = self.physics
+        origin = ph.data.site_xpos[ph.ranging_site].copy()
+        if theta is None:
+            theta = float(ph.reference_pose()[2])
+        a = self.angles + theta
+        self._vec[:, 0] = np.cos(a)
+        self._vec[:, 1] = np.sin(a)
+        mujoco.mj_multiRay(ph.model, ph.data, origin, self._vec.reshape(-1), ph.geomgroup, 1, -1,
+                           self._geomid, self._dist, None, self.n_beams, self.max_range_m)
+        out = self._dist.copy()
+        out[(out < 0) | (out > self.max_range_m)] = self.max_range_m
+        return out

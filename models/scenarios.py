@@ -1,0 +1,418 @@
+"""Scenarios: a route (waypoints), landmarks ("trees") with trunk radii, and a start pose.
+
+The paper's two test paths (Bahreinian et al., Section 3) are stored as data files in
+``models/scenarios/`` and loaded by :func:`load_scenario`:
+
+* ``closed_loop``: four closed loops (a clover of rounded squares through the start at the
+  origin) inside a 200 m x 200 m area, 1350 m long, 139 landmarks;
+* ``open_loop``: a meander with no loops, 577 m long, 63 landmarks.
+
+The files were written by ``python -m models.make_scenarios`` (seeded, reproducible).
+:func:`random_scenario` makes new ones with the same construction.
+
+Construction: a polyline of corner points is rounded with circular arcs (radius 10 m, so the
+bicycle angle needed is atan(D / R) = 5.7 deg for D = 1 m, 15.8 deg for D = 2.83 m, well inside
+the 30 deg limit and reachable at 20 deg/s at 3 m/s) and sampled into waypoints (every 2 m on
+straights, every ~1.5 m on arcs). Landmarks are placed by stratified sampling along the route:
+one per slice of arc length, on a random side, 4 m + radius to 14 m from the route, never
+closer than 4 m + radius to any part of the route and 5 m to another landmark.
+
+JSON file format::
+
+    {"name": str, "description": str, "seed": int,
+     "start_pose": [x, y, theta],            # of the reference point (front-axle centre)
+     "waypoints": [[x, y], ...],             # waypoints[0] is the start position
+     "landmarks": [[x, y], ...],             # row index = landmark id
+     "landmark_radii": [r, ...]}             # trunk radius of each landmark (m)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+
+SCENARIO_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scenarios")
+
+#: names of the stored scenarios
+SCENARIO_NAMES = ("closed_loop", "open_loop")
+
+CORNER_RADIUS_M = 10.0
+
+
+class ScenarioFormatError(ValueError):
+    """A scenario file is malformed; the message names the file and the problem."""
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A route with landmarks (SI units).
+
+    Attributes
+    ----------
+    name : scenario name.
+    waypoints : (N, 2) route points in driving order; ``waypoints[0]`` is the start position.
+    landmarks : (L, 2) landmark (tree centre) positions; the row index is the landmark id.
+    landmark_radii : (L,) trunk radii (m).
+    start_pose : (3,) start pose [x, y, theta] of the reference point (front-axle centre).
+    description : free text.
+    seed : seed the generator used (or -1).
+    """
+
+    name: str
+    waypoints: np.ndarray
+    landmarks: np.ndarray
+    landmark_radii: np.ndarray
+    start_pose: np.ndarray
+    description: str = ""
+    seed: int = -1
+    _length: float = field(init=False, repr=False)
+
+    def __post_init__(self):
+        wp = np.array(self.waypoints, dtype=float)
+        lm = np.array(self.landmarks, dtype=float).reshape(-1, 2) if np.size(self.landmarks) else np.zeros((0, 2))
+        rad = np.array(self.landmark_radii, dtype=float).reshape(-1)
+        start = np.array(self.start_pose, dtype=float).reshape(-1)
+        problem = _problem(wp, lm, rad, start)
+        if problem:
+            raise ValueError(f"invalid Scenario {self.name!r}: {problem}")
+        for name, value in (("waypoints", wp), ("landmarks", lm), ("landmark_radii", rad),
+                            ("start_pose", start)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "_length", float(np.sum(np.hypot(*np.diff(wp, axis=0).T))))
+
+    @property
+    def path_length(self) -> float:
+        """Length of the route: the polyline through the waypoints (m)."""
+        return self._length
+
+    @property
+    def n_landmarks(self) -> int:
+        return int(self.landmarks.shape[0])
+
+    def bounds(self, margin: float = 0.0) -> tuple[float, float, float, float]:
+        """(xmin, ymin, xmax, ymax) of the route and landmarks, widened by ``margin``."""
+        pts = np.vstack([self.waypoints, self.landmarks]) if self.n_landmarks else self.waypoints
+        lo, hi = pts.min(axis=0) - margin, pts.max(axis=0) + margin
+        return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+    def to_json(self) -> dict:
+        r6 = lambda a: np.round(np.asarray(a, dtype=float), 6).tolist()  # noqa: E731
+        return {"name": self.name, "description": self.description, "seed": int(self.seed),
+                "start_pose": r6(self.start_pose), "waypoints": r6(self.waypoints),
+                "landmarks": r6(self.landmarks), "landmark_radii": r6(self.landmark_radii)}
+
+    def save(self, path) -> None:
+        with open(path, "w") as f:
+            json.dump(self.to_json(), f, indent=None, separators=(",", ":"))
+            f.write("\n")
+
+
+def _problem(wp, lm, rad, start) -> str | None:
+    if wp.ndim != 2 or wp.shape[1] != 2 or wp.shape[0] < 2:
+        return f"waypoints must be an (N, 2) array with N >= 2, got shape {wp.shape}"
+    if lm.ndim != 2 or lm.shape[1] != 2:
+        return f"landmarks must be an (L, 2) array, got shape {lm.shape}"
+    if rad.shape != (lm.shape[0],):
+        return f"landmark_radii has {rad.shape[0]} entries for {lm.shape[0]} landmarks"
+    if start.shape != (3,):
+        return f"start_pose must have 3 numbers [x, y, theta], got {start.shape[0]}"
+    for name, a in (("waypoints", wp), ("landmarks", lm), ("landmark_radii", rad), ("start_pose", start)):
+        if not np.all(np.isfinite(a)):
+            return f"{name} contains NaN or inf"
+    if np.any(rad <= 0):
+        return "landmark_radii must all be > 0"
+    return None
+
+
+# -- loading -------------------------------------------------------------------------------
+def scenario_path(name: str) -> str:
+    return os.path.join(SCENARIO_DIR, f"{name}.json")
+
+
+def load_scenario(name) -> Scenario:
+    """Load a stored scenario by name (``closed_loop``, ``open_loop``) or a JSON file by path.
+
+    Raises
+    ------
+    ValueError
+        for an unknown name (the message lists the valid names).
+    ScenarioFormatError
+        (a ValueError) for a malformed file; the message names the file and the problem.
+    """
+    if isinstance(name, Scenario):
+        return name
+    if not isinstance(name, (str, os.PathLike)):
+        raise ValueError(f"scenario must be one of {list(SCENARIO_NAMES)} or a path to a .json file, "
+                         f"got {name!r}")
+    name = os.fspath(name)
+    if name in SCENARIO_NAMES:
+        path = scenario_path(name)
+    elif name.endswith(".json") and os.path.exists(name):
+        path = name
+    else:
+        raise ValueError(f"unknown scenario {name!r}; valid names: {list(SCENARIO_NAMES)} "
+                         "(or a path to a scenario .json file)")
+    return load_scenario_file(path)
+
+
+def load_scenario_file(path) -> Scenario:
+    path = os.fspath(path)
+    try:
+        with open(path) as f:
+            data = json.load(f)
+    except json.JSONDecodeError as exc:
+        raise ScenarioFormatError(f"{path}: not valid JSON ({exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise ScenarioFormatError(f"{path}: not a text file ({exc})") from exc
+    if not isinstance(data, dict):
+        raise ScenarioFormatError(f"{path}: expected a JSON object, got {type(data).__name__}")
+    missing = [k for k in ("waypoints", "landmarks", "landmark_radii", "start_pose") if k not in data]
+    if missing:
+        raise ScenarioFormatError(f"{path}: missing keys {missing}")
+    try:
+        arrays = {k: np.array(data[k], dtype=float) for k in
+                  ("waypoints", "landmarks", "landmark_radii", "start_pose")}
+    except (TypeError, ValueError) as exc:
+        raise ScenarioFormatError(f"{path}: a field is not a numeric array ({exc})") from exc
+    if arrays["landmarks"].size == 0:
+        arrays["landmarks"] = arrays["landmarks"].reshape(0, 2)
+    problem = _problem(arrays["waypoints"], arrays["landmarks"], arrays["landmark_radii"].reshape(-1),
+                       arrays["start_pose"].reshape(-1))
+    if problem:
+        raise ScenarioFormatError(f"{path}: {problem}")
+    name = str(data.get("name", os.path.splitext(os.path.basename(path))[0]))
+    return Scenario(name=name, description=str(data.get("description", "")),
+                    seed=int(data.get("seed", -1)), **arrays)
+
+
+# -- construction --------------------------------------------------------------------------
+def rounded_route(corners, radius: float = CORNER_RADIUS_M, straight_step: float = 2.0,
+                  arc_step: float = 1.5) -> np.ndarray:
+    """Waypoints along a polyline whose interior corners are replaced by circular arcs.
+
+    Each corner P_i with incoming direction u1 and outgoing u2 (turn angle phi) is cut at the
+    tangent points P_i - u1 t and P_i + u2 t, t = R tan(phi / 2), joined by an arc of radius R.
+    Collinear corners pass straight through. Raises ValueError when an arc does not fit.
+    """
+    P = np.asarray(corners, dtype=float)
+    pieces = [P[:1]]
+    cursor = P[0]
+    for i in range(1, len(P)):
+        a, b = P[i - 1], P[i]
+        end = b
+        arc = None
+        if i < len(P) - 1:
+            c = P[i + 1]
+            u1 = (b - a) / np.linalg.norm(b - a)
+            u2 = (c - b) / np.linalg.norm(c - b)
+            cross = u1[0] * u2[1] - u1[1] * u2[0]
+            phi = math.atan2(cross, float(u1 @ u2))
+            if abs(phi) > 1e-9:
+                t = radius * math.tan(abs(phi) / 2)
+                if t > 0.5 * min(np.linalg.norm(b - a), np.linalg.norm(c - b)) + 1e-9:
+                    raise ValueError(f"corner {i} at {b.tolist()} is too sharp for radius {radius}")
+                t1, t2 = b - u1 * t, b + u2 * t
+                normal = np.array([-u1[1], u1[0]]) * math.copysign(1.0, phi)
+                centre = t1 + normal * radius
+                a0 = math.atan2(*(t1 - centre)[::-1])
+                n = max(2, int(math.ceil(abs(phi) * radius / arc_step)))
+                ang = a0 + phi * np.arange(1, n + 1) / n
+                arc = centre + radius * np.c_[np.cos(ang), np.sin(ang)]
+                arc[-1] = t2
+                end = t1
+        seg = end - cursor
+        length = float(np.linalg.norm(seg))
+        if length > 1e-9:
+            n = max(1, int(math.ceil(length / straight_step)))
+            pieces.append(cursor + seg * (np.arange(1, n + 1) / n)[:, None])
+        if arc is not None:
+            pieces.append(arc)
+            cursor = arc[-1]
+        else:
+            cursor = end
+    wp = np.vstack(pieces)
+    keep = np.r_[True, np.hypot(*np.diff(wp, axis=0).T) > 1e-9]
+    return wp[keep]
+
+
+def densify(waypoints, step: float = 0.5) -> np.ndarray:
+    """Points every ``step`` metres (or closer) along the polyline through ``waypoints``."""
+    wp = np.asarray(waypoints, dtype=float)
+    out = [wp[:1]]
+    for a, b in zip(wp[:-1], wp[1:]):
+        n = max(1, int(math.ceil(np.linalg.norm(b - a) / step)))
+        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+    return np.vstack(out)
+
+
+def distance_to_polyline(points, waypoints) -> np.ndarray:
+    """Shortest distance from each point (M, 2) to the polyline through ``waypoints`` (N, 2)."""
+    p = np.asarray(points, dtype=float)[:, None, :]
+    a = np.asarray(waypoints, dtype=float)[:-1][None]
+    ab = np.asarray(waypoints, dtype=float)[1:][None] - a
+    t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-12), 0, 1)
+    d = p - (a + t[..., None] * ab)
+    return np.sqrt(np.min(np.sum(d * d, axis=-1), axis=1))
+
+
+def place_landmarks(waypoints, n: int, rng: np.random.Generator, *, clearance_m: float = 4.0,
+                    max_offset_m: float = 14.0, min_spacing_m: float = 5.0,
+                    radius_range_m=(0.15, 0.4), bounds=None, max_tries: int = 400):
+    """Stratified landmark placement along a route (see the module docstring).
+
+    Returns (landmarks (n, 2), radii (n,)). ``bounds`` = (xmin, ymin, xmax, ymax) confines them.
+    """
+    dense = densify(waypoints, 0.5)
+    seg = np.hypot(*np.diff(dense, axis=0).T)
+    s = np.r_[0.0, np.cumsum(seg)]
+    total = s[-1]
+    heading = np.arctan2(*np.diff(dense, axis=0).T[::-1])
+    heading = np.r_[heading, heading[-1]]
+    lms, radii = [], []
+    for j in range(n):
+        for _ in range(max_tries):
+            sj = (j + rng.random()) * total / n
+            k = min(int(np.searchsorted(s, sj)), len(dense) - 1)
+            r = rng.uniform(*radius_range_m)
+            side = rng.choice((-1.0, 1.0))
+            off = rng.uniform(clearance_m + r, max_offset_m)
+            nrm = np.array([-math.sin(heading[k]), math.cos(heading[k])])
+            p = dense[k] + side * off * nrm
+            if bounds is not None and not (bounds[0] <= p[0] <= bounds[2] and bounds[1] <= p[1] <= bounds[3]):
+                continue
+            if distance_to_polyline(p[None], dense)[0] < clearance_m + r:
+                continue
+            if lms and np.min(np.hypot(*(np.array(lms) - p).T)) < min_spacing_m:
+                continue
+            lms.append(p)
+            radii.append(r)
+            break
+        else:
+            raise RuntimeError(f"could not place landmark {j} of {n}; relax the constraints")
+    return np.array(lms), np.array(radii)
+
+
+def visibility_fraction(waypoints, landmarks, *, max_range_m: float = 25.0, fov_rad: float = math.pi,
+                        min_count: int = 2, step: float = 1.0) -> float:
+    """Fraction of route points (every ``step`` m, heading along the route) that have at least
+    ``min_count`` landmarks within ``max_range_m`` inside the forward field of view."""
+    dense = densify(waypoints, step)
+    hd = np.arctan2(*np.diff(dense, axis=0).T[::-1])
+    pts = dense[:-1]
+    d = np.asarray(landmarks)[None, :, :] - pts[:, None, :]
+    r = np.hypot(d[..., 0], d[..., 1])
+    b = np.mod(np.arctan2(d[..., 1], d[..., 0]) - hd[:, None] + np.pi, 2 * np.pi) - np.pi
+    count = np.sum((r <= max_range_m) & (np.abs(b) <= fov_rad / 2), axis=1)
+    return float(np.mean(count >= min_count))
+
+
+def _clover_corners(side: float):
+    s = side
+    return [(0, 0), (s, 0), (s, s), (0, s), (0, 0), (0, -s), (s, -s), (s, 0), (0, 0),
+            (-s, 0), (-s, -s), (0, -s), (0, 0), (0, s), (-s, s), (-s, 0), (0, 0)]
+
+
+def _meander_corners(last: float):
+    return [(0, 0), (130, 0), (130, 90), (40, 90), (40, 180), (40 + last, 180)]
+
+
+def _solve_length(make_corners, target: float, lo: float, hi: float) -> float:
+    """Bisection on the corner-polyline parameter so that the rounded route has ``target`` length."""
+    def length(x):
+        wp = rounded_route(make_corners(x))
+        return float(np.sum(np.hypot(*np.diff(wp, axis=0).T)))
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if length(mid) < target:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def paper_scenario(name: str, seed: int) -> Scenario:
+    """Build one of the paper's scenarios from scratch (what ``make_scenarios`` stores)."""
+    rng = np.random.default_rng(seed)
+    if name == "closed_loop":
+        side = _solve_length(_clover_corners, 1350.0, 60.0, 95.0)
+        wp = rounded_route(_clover_corners(side))
+        lm, rad = place_landmarks(wp, 139, rng, bounds=(-100, -100, 100, 100))
+        desc = ("Four closed loops (a clover of rounded squares of side %.1f m through the origin), "
+                "1350 m, 139 landmarks in a 200 m x 200 m area; the paper's closed-loop path" % side)
+        start = np.array([0.0, 0.0, 0.0])
+    elif name == "open_loop":
+        last = _solve_length(_meander_corners, 577.0, 60.0, 200.0)
+        wp = rounded_route(_meander_corners(last))
+        lm, rad = place_landmarks(wp, 63, rng)
+        desc = "A meander with no loops, 577 m, 63 landmarks; the paper's open-loop path"
+        start = np.array([0.0, 0.0, 0.0])
+    else:
+        raise ValueError(f"unknown scenario {name!r}; valid names: {list(SCENARIO_NAMES)}")
+    return Scenario(name=name, waypoints=wp, landmarks=lm, landmark_radii=rad, start_pose=start,
+                    description=desc, seed=seed)
+
+
+def random_scenario(seed: int, *, kind: str = "loop", n_corners: int = 6, size_m: float = 150.0,
+                    n_landmarks: int | None = None, landmarks_per_100m: float = 10.0,
+                    name: str | None = None) -> Scenario:
+    """A new random scenario with the same construction as the stored ones.
+
+    Parameters
+    ----------
+    seed : seed of the generator (same seed, same scenario).
+    kind : ``"loop"`` (a closed route around a random star-shaped polygon, start and end at
+        the middle of its first edge) or ``"open"`` (a random non-self-intersecting meander).
+    n_corners : number of corners of the polygon / meander.
+    size_m : typical extent of the route (m).
+    n_landmarks : number of landmarks (default ``landmarks_per_100m`` per 100 m of route).
+    """
+    if kind not in ("loop", "open"):
+        raise ValueError(f"kind must be one of ['loop', 'open'], got {kind!r}")
+    if int(n_corners) < 3:
+        raise ValueError(f"n_corners must be >= 3, got {n_corners!r}")
+    if not (math.isfinite(size_m) and size_m >= 40):
+        raise ValueError(f"size_m must be >= 40, got {size_m!r}")
+    rng = np.random.default_rng(seed)
+    for _attempt in range(200):
+        try:
+            if kind == "loop":
+                ang = np.sort(rng.uniform(0, 2 * np.pi, n_corners))
+                if np.min(np.diff(np.r_[ang, ang[0] + 2 * np.pi])) < 0.5 * 2 * np.pi / n_corners:
+                    continue
+                rad = rng.uniform(0.6, 1.0, n_corners) * size_m / 2
+                poly = np.c_[rad * np.cos(ang), rad * np.sin(ang)]
+                mid = 0.5 * (poly[0] + poly[1])
+                corners = np.vstack([mid, poly[1:], poly[0], mid])
+                # close smoothly: the last corner (poly[0]) is rounded, the start is on an edge
+            else:
+                pts = [np.zeros(2)]
+                hd = 0.0
+                for _ in range(n_corners):
+                    hd += rng.uniform(-1.8, 1.8) if len(pts) > 1 else 0.0
+                    length = rng.uniform(0.3, 0.7) * size_m
+                    pts.append(pts[-1] + length * np.array([math.cos(hd), math.sin(hd)]))
+                corners = np.array(pts)
+            wp = rounded_route(corners)
+            if kind == "open":
+                dense = densify(wp, 2.0)
+                # no loops: points far along the route stay away from each other
+                far = np.abs(np.arange(len(dense))[:, None] - np.arange(len(dense))[None]) > 40
+                dd = np.hypot(*(dense[:, None] - dense[None]).transpose(2, 0, 1))
+                if np.any(dd[far] < 30.0):
+                    continue
+            start_dir = wp[1] - wp[0]
+            start = np.array([wp[0, 0], wp[0, 1], math.atan2(start_dir[1], start_dir[0])])
+            length = float(np.sum(np.hypot(*np.diff(wp, axis=0).T)))
+            n = int(n_landmarks) if n_landmarks is not None else max(2, int(round(length * landmarks_per_100m / 100)))
+            lm, radii = place_landmarks(wp, n, rng)
+        except (ValueError, RuntimeError):
+            continue
+        return Scenario(name=name or f"random_{kind}_{seed}", waypoints=wp, landmarks=lm,
+                        landmark_radii=radii, start_pose=start, seed=int(seed),
+                        description=f"random {kind} scenario, seed {seed}")
+    raise RuntimeError(f"random_scenario(seed={seed}) found no valid route in 200 attempts")

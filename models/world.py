@@ -1,0 +1,76 @@
+"""The world MJCF built from a scenario: ground plane, one cylinder ("tree") per landmark in
+geom group :data:`~models.car.TREE_GROUP` (3), and the car (see :mod:`models.car`).
+
+Trees are static world geoms named ``tree_<id>`` in landmark order (so the geom ids of the trees
+are contiguous). They collide with the car's chassis only (contact bit 2), never with the wheels
+or the ground, so the chassis ``touch`` sensor flags a crash. The car's geoms are in groups 0, 1
+and 4, never in the tree group, so a ray cast restricted to group 3 sees only trees.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from models.car import TIMESTEP_S, TREE_GROUP, CarParams, car_actuators_xml, car_body_xml
+
+TREE_HEIGHT_M = 4.0
+
+
+def rear_axle_from_reference(pose, wheelbase_m: float):
+    """Rear-axle centre (x, y) of a car whose reference point (front axle) has ``pose``."""
+    x, y, th = (float(v) for v in pose)
+    return x - wheelbase_m * math.cos(th), y - wheelbase_m * math.sin(th)
+
+
+def world_xml(scenario, params: CarParams | None = None, *, render_width: int = 640,
+              render_height: int = 480, timestep_s: float = TIMESTEP_S) -> str:
+    """MJCF string of the scenario's world with the car at the scenario's start pose."""
+    p = params or CarParams()
+    xmin, ymin, xmax, ymax = scenario.bounds(margin=30.0)
+    cx, cy = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
+    hx, hy = 0.5 * (xmax - xmin), 0.5 * (ymax - ymin)
+    trees = "\n".join(
+        f'    <geom name="tree_{i}" type="cylinder" pos="{x:.6f} {y:.6f} {TREE_HEIGHT_M / 2}" '
+        f'size="{r:.6f} {TREE_HEIGHT_M / 2}" group="{TREE_GROUP}" contype="2" conaffinity="2" '
+        f'rgba="0.25 0.45 0.15 1"/>'
+        for i, ((x, y), r) in enumerate(zip(scenario.landmarks, scenario.landmark_radii)))
+    rx, ry = rear_axle_from_reference(scenario.start_pose, p.wheelbase_m)
+    car = car_body_xml(p, pos=(rx, ry, None), yaw=float(scenario.start_pose[2]))
+    extent = max(hx, hy)
+    return f"""<mujoco model="lmkf_world_{scenario.name}">
+  <compiler angle="radian" autolimits="true"/>
+  <option timestep="{timestep_s}" integrator="implicitfast" magnetic="0.25 0 -0.4"/>
+  <statistic center="{cx:.3f} {cy:.3f} 0" extent="{extent:.3f}"/>
+  <visual>
+    <global offwidth="{int(render_width)}" offheight="{int(render_height)}"/>
+    <quality offsamples="0"/>
+    <map znear="0.01" zfar="{4 * extent + 100:.1f}"/>
+    <headlight ambient="0.5 0.5 0.5" diffuse="0.5 0.5 0.5"/>
+  </visual>
+  <asset>
+    <texture name="grid" type="2d" builtin="checker" rgb1="0.62 0.66 0.55" rgb2="0.56 0.6 0.5"
+             width="256" height="256"/>
+    <material name="grid" texture="grid" texrepeat="{hx / 5:.1f} {hy / 5:.1f}"/>
+  </asset>
+  <worldbody>
+    <geom name="ground" type="plane" pos="{cx:.3f} {cy:.3f} 0" size="{hx:.3f} {hy:.3f} 0.1"
+          contype="1" conaffinity="1" friction="1.2 0.005 0.0001" material="grid"/>
+{trees}
+{car}
+  </worldbody>
+{car_actuators_xml(p)}
+</mujoco>"""
+
+
+def build_model(scenario, params: CarParams | None = None, **kw) -> mujoco.MjModel:
+    """Compile :func:`world_xml` into an ``MjModel``."""
+    return mujoco.MjModel.from_xml_string(world_xml(scenario, params, **kw))
+
+
+def tree_geom_ids(model: mujoco.MjModel, n_landmarks: int) -> np.ndarray:
+    """Geom ids of ``tree_0 .. tree_{n-1}`` (landmark id -> geom id)."""
+    return np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"tree_{i}")
+                     for i in range(n_landmarks)], dtype=np.int32)
