@@ -1,0 +1,589 @@
+"""Unscented FastSLAM (Kim, Sakthivel and Chung), vectorised over particles.
+
+References
+----------
+C. Kim, R. Sakthivel, W. K. Chung, "Unscented FastSLAM: a robust and efficient solution to the
+SLAM problem", IEEE Trans. Robotics 24(4):808-820, 2008 (and ICRA 2007); their public MATLAB
+code, OpenSLAM ``ufastslam`` (``uslam.m``, ``predictACFRu.m``, ``sample_proposaluf.m``,
+``feature_updateu.m``, ``resample_particles.m``, ``setconfigfile.m``).
+
+What is implemented (per particle i, all particles at once as stacked arrays)
+----------------------------------------------------------------------------
+Each particle carries a Gaussian over the vehicle pose (x_v, P_v), a log-weight and a map of
+independent 2-D Gaussian landmarks (x_f, P_f). The scaled unscented transform (SUT) with
+``lambda = alpha^2 (n + kappa) - n`` and weights
+
+    W_m^0 = lambda / (n + lambda),  W_c^0 = W_m^0 + 1 - alpha^2 + beta,
+    W_m^k = W_c^k = 1 / (2 (n + lambda)),  k = 1..2n,
+
+sigma points x, x +- columns of chol((n + lambda) P + eps I) (the code adds ``eps I``), is used
+in four places, as in the code:
+
+1. **Vehicle prediction** (``predictACFRu.m``), every control step: SUT of the augmented state
+   [x_v; v; G] ~ N([x_v; v_meas; G_meas], blkdiag(P_v, Q)), n = 5, through eq. (1)
+   (:func:`lmkf.vehicle.motion`); x_v, P_v <- mean and covariance of the transformed points.
+   P_v accumulates the motion uncertainty between observation epochs.
+2. **Proposal** (``sample_proposaluf.m``), for each detection associated with landmark j:
+   SUT of [x_v; x_f,j] ~ N(., blkdiag(P_v, P_f,j)), n = 5, through the observation model
+   (:func:`lmkf.vehicle.observe`); S = sum W_c (z_k - z_hat)(z_k - z_hat)^T + R,
+   U = sum W_c (x_v,k - x_v)(z_k - z_hat)^T, K = U S^-1, x_v += K nu, P_v -= K U^T.
+   The particle's log-weight gains log N(nu; 0, S) (the innovation likelihood). Then the pose is
+   **sampled** from the refined proposal, x_v ~ N(x_v, P_v), and P_v <- eps I.
+3. **Landmark update** (``feature_updateu.m``), with the sampled pose held exact: SUT of
+   [x_f,j; w], w ~ N(0, R), n = 4, through z = h(x_v, x_f) + w; S_t = sum W_c dz dz^T (the
+   noise is in the sigma points), Sigma = sum W_c (x_f,k - x_f)(dz)^T, K = Sigma S_t^-1,
+   x_f += K nu, P_f -= K S_t K^T.
+4. **New landmarks**: SUT of the detection z ~ N([r, b], R), n = 2, through the inverse
+   observation (:func:`lmkf.landmarks.landmark_position`) from the particle's sampled pose.
+
+After the landmark updates the weights are normalised (log-sum-exp) and the particles are
+resampled (stratified by default) when N_eff = 1 / sum w^2 < ``resample_threshold`` * N;
+resampled particles get equal weights. New landmarks are added after resampling, as in
+``uslam.m``; a particle that had no associated detection samples its pose first.
+
+Defaults are the code's (``setconfigfile.m``): alpha = 0.9, beta = 2, kappa = 0 for every SUT;
+for the two SUTs that leave the observation noise out of the sigma points (prediction and
+proposal) the code adds dim(R) = 2 to lambda ("to obtain an equivalent effect with full
+augmentation"); ``lambda_shift_code=True`` does the same. That equals filterpy's
+``MerweScaledSigmaPoints(5, alpha, beta, kappa + 2 / alpha^2)``, which the tests check.
+
+Where this deviates from the public code (deliberately; each is a documented choice)
+----------------------------------------------------------------------------------
+* Motion and observation models are this project's shared eq. (1) front-axle model and
+  range-bearing model with lever arm (``lmkf.vehicle``), not the code's ACFR Victoria Park model.
+* Proposal: the code stacks the sigma deviations of all features of an epoch into one batch
+  update using the *same* sigma columns for the landmark parts of different features, which
+  correlates the innovations of distinct, independent landmarks (its own comment marks the line
+  "ISSUE"). Here the proposal is refined sequentially, one associated landmark at a time, each
+  with sigma points of [pose; that landmark] (the paper's per-landmark recursion); the
+  product of the per-landmark likelihoods is the particle's weight factor.
+* Weight: the exact Gaussian density log N(nu; 0, S) = -(nu^T S^-1 nu + log det S)/2 - log 2 pi
+  (the code's normaliser sqrt(2 pi det S) differs by a constant factor that only matters when
+  particles associate different numbers of detections).
+* Bearing wrapping: the code's sign-unification of sigma-point bearings is replaced by taking
+  every sigma point's bearing relative to the central one, wrapped; equal for spreads < pi.
+* New landmarks: ``add_feature.m`` is not in the public repository; ``setconfigfile.m`` sets
+  SUT parameters for "feature initialization" (n = 2), so the SUT of the inverse observation
+  is used (item 4).
+* Data association uses the project's one association path (:mod:`lmkf.association`): known
+  ids through ``associate_known``; otherwise, per particle, gated nearest neighbour on the NIS
+  of the linearised innovation (``nis_and_logdet`` + ``associate_nearest``). The code
+  (``data_associateNN.m``) gates with S_f = H_f P_f H_f^T + R only;
+  ``association_pose_cov=True`` (default) adds H_v P_v H_v^T, the pose uncertainty accumulated
+  since the last epoch (``False`` reproduces the code's S_f).
+* Resampling: filterpy's ``stratified_resample`` / ``systematic_resample`` draw from NumPy's
+  global random state, which would break per-estimator seeding; :func:`resample_indices` draws
+  the positions from the estimator's own Generator and maps them to indices exactly as filterpy
+  does (tested against filterpy). The threshold test is strict (N_eff < 0.5 N; the code uses <=).
+
+Interface views
+---------------
+``pose`` is the weighted mean over particles (circular mean of theta); ``pose_cov`` the
+covariance of the particle mixture, sum_i w_i (P_v,i + d_i d_i^T), d_i = x_v,i - mean (theta
+wrapped). The map (``landmark_ids/means/covs``) is the **highest-weight particle's** map.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from lmkf.angles import wrap_angle
+from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
+from lmkf.config import FilterConfig
+from lmkf.estimator import Control, Detections, Estimator, EstimatorStats
+from lmkf.landmarks import landmark_position
+from lmkf.validation import check_control, clean_detections
+from lmkf.vehicle import motion, observe, observe_jacobians
+
+EPS = np.finfo(float).eps
+RESAMPLING = ("stratified", "systematic")
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class UnFSConfig(FilterConfig):
+    """Unscented FastSLAM settings (on top of :class:`lmkf.config.FilterConfig`).
+
+    Attributes
+    ----------
+    n_particles : number of particles N (5, as the LMKF paper runs UnFS).
+    alpha, beta, kappa : scaled-unscented-transform parameters of every SUT (the code's 0.9, 2, 0).
+    lambda_shift_code : add dim(R) = 2 to lambda of the prediction and proposal SUTs, as
+        ``setconfigfile.m`` does.
+    resampling : "stratified" (the code's) or "systematic".
+    resample_threshold : resample when N_eff < resample_threshold * N (the code's 0.5).
+    association_pose_cov : include the pose covariance in the association NIS (see module doc).
+    seed : seed of the estimator's own random generator (pose sampling and resampling).
+    """
+
+    n_particles: int = 5
+    alpha: float = 0.9
+    beta: float = 2.0
+    kappa: float = 0.0
+    lambda_shift_code: bool = True
+    resampling: str = "stratified"
+    resample_threshold: float = 0.5
+    association_pose_cov: bool = True
+    seed: int = 0
+
+    def __post_init__(self):
+        super().__post_init__()
+        cls = type(self).__name__
+        if isinstance(self.n_particles, bool) or not isinstance(self.n_particles, (int, np.integer)) \
+                or self.n_particles < 1:
+            raise ValueError(f"{cls}.n_particles must be an integer >= 1, got {self.n_particles!r}")
+        for name in ("alpha", "beta", "kappa", "resample_threshold"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"{cls}.{name} must be a finite number, got {value!r}")
+        if not 0 < self.alpha <= 1:
+            raise ValueError(f"{cls}.alpha must be in (0, 1], got {self.alpha!r}")
+        if not 0 <= self.resample_threshold <= 1:
+            raise ValueError(f"{cls}.resample_threshold must be in [0, 1], got {self.resample_threshold!r}")
+        if self.resampling not in RESAMPLING:
+            raise ValueError(f"{cls}.resampling must be one of {list(RESAMPLING)}, got {self.resampling!r}")
+        for name in ("lambda_shift_code", "association_pose_cov"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{cls}.{name} must be True or False, got {getattr(self, name)!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
+            raise ValueError(f"{cls}.seed must be an integer, got {self.seed!r}")
+        # The smallest SUT (n = 2) must have n + lambda = alpha^2 (2 + kappa) > 0.
+        if self.alpha ** 2 * (2 + self.kappa) <= 0:
+            raise ValueError(f"{cls}.kappa must be > -2, got {self.kappa!r}")
+
+
+@dataclass
+class UnFSStats(EstimatorStats):
+    """:class:`EstimatorStats` plus the particle-weight resets (all weights underflowed)."""
+
+    weight_resets: int = 0
+
+
+def sut_weights(n, alpha, beta, kappa, lambda_shift=0.0):
+    """Scaled-UT weights (Wm, Wc) and the spread c = n + lambda.
+
+    lambda = alpha^2 (n + kappa) - n + lambda_shift (the code's ``lambda += dimR``).
+    """
+    lam = alpha ** 2 * (n + kappa) - n + lambda_shift
+    c = n + lam
+    wm = np.full(2 * n + 1, 1.0 / (2.0 * c))
+    wm[0] = lam / c
+    wc = wm.copy()
+    wc[0] += 1.0 - alpha ** 2 + beta
+    return wm, wc, c
+
+
+def resample_indices(weights, positions):
+    """Indices of the resampled particles for given positions in [0, 1).
+
+    The mapping of filterpy's ``stratified_resample`` / ``systematic_resample``: index i is
+    the first j with positions[i] < cumsum(weights)[j].
+    """
+    cumulative = np.cumsum(weights)
+    cumulative[-1] = 1.0  # guard against round-off
+    return np.searchsorted(cumulative, positions, side="right")
+
+
+def _inv2(S):
+    """Closed-form inverse of (..., 2, 2) matrices."""
+    a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
+    det = a * d - b * c
+    out = np.empty_like(S)
+    out[..., 0, 0] = d / det
+    out[..., 0, 1] = -b / det
+    out[..., 1, 0] = -c / det
+    out[..., 1, 1] = a / det
+    return out
+
+
+def _sym(P):
+    return 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
+class UnscentedFastSLAM(Estimator):
+    """Unscented FastSLAM (Kim et al. 2008) with N particles held in stacked arrays.
+
+    State (``i`` = particle): ``xv`` (N, 3), ``Pv`` (N, 3, 3), ``logw`` (N,), landmark means
+    ``lm`` (N, cap, 2) and covariances ``lP`` (N, cap, 2, 2) with ``nlm`` (N,) landmarks each
+    (capacity grown geometrically), ``slot_id`` (N, cap) the true id of each landmark (-1 when
+    made from a detection without id). Known ids map to per-particle slots through
+    ``known_slots`` (K, N), indexed by :func:`lmkf.association.associate_known`.
+    """
+
+    name = "unfs"
+    config_class = UnFSConfig
+
+    def __init__(self, config: UnFSConfig | None = None):
+        super().__init__()
+        self.config = config = config or UnFSConfig()
+        self.stats = UnFSStats()
+        N = int(config.n_particles)
+        self.rng = np.random.default_rng(int(config.seed))
+        self.Q = np.diag([config.sigma_v_mps ** 2, config.sigma_G_rad ** 2])
+        self.R = np.diag([config.sigma_r_m ** 2, config.sigma_phi_rad ** 2])
+        self.offset = tuple(config.sensor_offset_m)
+        shift = 2.0 if config.lambda_shift_code else 0.0
+        a, b, k = config.alpha, config.beta, config.kappa
+        self._w_pred = sut_weights(5, a, b, k, shift)     # [pose; v, G]
+        self._w_prop = sut_weights(5, a, b, k, shift)     # [pose; landmark]
+        self._w_feat = sut_weights(4, a, b, k)            # [landmark; range, bearing noise]
+        self._w_init = sut_weights(2, a, b, k)            # [range, bearing]
+        self.xv = np.tile(np.asarray(config.initial_pose, dtype=float), (N, 1))
+        self.Pv = np.tile(EPS * np.eye(3), (N, 1, 1))     # the code's initial eps * I
+        self.logw = np.full(N, -math.log(N))
+        cap = 16
+        self.lm = np.zeros((N, cap, 2))
+        self.lP = np.tile(np.eye(2), (N, cap, 1, 1))
+        self.nlm = np.zeros(N, dtype=np.int64)
+        self.slot_id = np.full((N, cap), -1, dtype=np.int64)
+        self.known_index: dict[int, int] = {}
+        self.known_slots = np.zeros((0, N), dtype=np.int64)
+        self.last_resampled = False
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def n_particles(self) -> int:
+        return int(self.xv.shape[0])
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Normalised particle weights (fresh array)."""
+        w = np.exp(self.logw - self.logw.max())
+        return w / w.sum()
+
+    def _repair(self, P):
+        """Symmetrise and clip eigenvalues of matrices that are not positive definite."""
+        P = _sym(P)
+        w, V = np.linalg.eigh(P)
+        scale = np.maximum(np.abs(w).max(axis=-1, keepdims=True), 1.0)
+        floor = 1e-12 * scale
+        bad = (w < floor).any(axis=-1)
+        if bad.any():
+            self.stats.covariance_repairs += int(bad.sum())
+            w = np.maximum(w, floor)
+            fixed = (V * w[..., None, :]) @ np.swapaxes(V, -1, -2)
+            P = np.where(bad[..., None, None], _sym(fixed), P)
+        return P
+
+    def _chol(self, c, P):
+        """Lower Cholesky factor of c P + eps I (the code's sigma spread); repairs P if needed.
+
+        Returns (L, P) with P possibly repaired.
+        """
+        eye = EPS * np.eye(P.shape[-1])
+        try:
+            return np.linalg.cholesky(c * P + eye), P
+        except np.linalg.LinAlgError:
+            P = self._repair(P)
+            return np.linalg.cholesky(c * P + eye), P
+
+    def _grow(self, needed: int) -> None:
+        cap = self.lm.shape[1]
+        if needed <= cap:
+            return
+        new = max(needed, 2 * cap)
+        N = self.n_particles
+        lm = np.zeros((N, new, 2))
+        lP = np.tile(np.eye(2), (N, new, 1, 1))
+        sid = np.full((N, new), -1, dtype=np.int64)
+        lm[:, :cap] = self.lm
+        lP[:, :cap] = self.lP
+        sid[:, :cap] = self.slot_id
+        self.lm, self.lP, self.slot_id = lm, lP, sid
+
+    def _sample_pose(self, mask) -> None:
+        """x_v ~ N(x_v, P_v) for the particles in ``mask``; then P_v <- eps I (the code's)."""
+        idx = np.flatnonzero(mask)
+        if idx.size == 0:
+            return
+        L, P = self._chol(1.0, self.Pv[idx])
+        self.Pv[idx] = P
+        xs = self.xv[idx] + np.einsum("nij,nj->ni", L, self.rng.standard_normal((idx.size, 3)))
+        xs[:, 2] = wrap_angle(xs[:, 2])
+        self.xv[idx] = xs
+        self.Pv[idx] = EPS * np.eye(3)
+
+    # ------------------------------------------------------------------ prediction
+    def predict(self, control: Control, dt: float) -> None:
+        """SUT of [x_v; v; G] through eq. (1) for every particle (``predictACFRu.m``)."""
+        check_control(control, dt)
+        wm, wc, c = self._w_pred
+        L, self.Pv = self._chol(c, self.Pv)                 # (N, 3, 3)
+        cols = np.swapaxes(L, -1, -2)                       # row i = column i of L
+        X = np.repeat(self.xv[:, None, :], 11, axis=1)      # sigma order: 0, +1..5, -1..5
+        X[:, 1:4] += cols
+        X[:, 6:9] -= cols
+        sv = math.sqrt(c * self.Q[0, 0] + EPS)              # chol of the diagonal Q block
+        sg = math.sqrt(c * self.Q[1, 1] + EPS)
+        v = np.full(11, float(control.speed_mps))
+        G = np.full(11, float(control.steering_rad))
+        v[4] += sv
+        v[9] -= sv
+        G[5] += sg
+        G[10] -= sg
+        Y = motion(X, v, G, dt, self.config.wheelbase_m)    # (N, 11, 3), theta wrapped
+        dth = wrap_angle(Y[:, :, 2] - Y[:, :1, 2])          # angles relative to the centre point
+        mean = np.einsum("k,nki->ni", wm, Y)
+        mth = dth @ wm
+        mean[:, 2] = Y[:, 0, 2] + mth
+        d = Y - mean[:, None, :]
+        d[:, :, 2] = dth - mth[:, None]
+        self.Pv = _sym(np.einsum("k,nki,nkj->nij", wc, d, d))
+        mean[:, 2] = wrap_angle(mean[:, 2])
+        self.xv = mean
+        self.stats.predictions += 1
+
+    # ------------------------------------------------------------------ update
+    def update(self, detections: Detections) -> None:
+        """Associate, refine each particle's proposal, sample, update landmarks, resample, add."""
+        r, b, ids, n_bad = clean_detections(detections)
+        self.stats.detections_dropped += n_bad
+        self.stats.updates += 1
+        self.last_resampled = False
+        m = r.shape[0]
+        if m == 0:
+            return
+        z = np.stack([r, b], axis=1)
+        N = self.n_particles
+        dec = self._associate(z, ids)                       # (N, m): slot, NEW or DROP
+        best = int(np.argmax(self.logw))
+        self.stats.detections_used += int((dec[best] >= 0).sum())
+        self.stats.associations_rejected += int((dec[best] == DROP).sum())
+
+        matched = dec >= 0
+        any_match = matched.any(axis=1)
+        for j in range(m):                                  # sequential proposal refinement
+            p = np.flatnonzero(matched[:, j])
+            if p.size:
+                self._proposal(p, dec[p, j], z[j])
+        self._sample_pose(any_match)
+        pi, dj = np.nonzero(matched)
+        if pi.size:
+            self._feature_update(pi, dec[pi, dj], z[dj])
+        self._normalise()
+        idx = self._maybe_resample()
+        if idx is not None:
+            dec = dec[idx]
+            any_match = any_match[idx]
+        new = dec == NEW
+        if new.any():
+            self._sample_pose(new.any(axis=1) & ~any_match)
+            self._add_landmarks(new, z, ids)
+
+    def _associate(self, z, ids):
+        """Decisions (N, m) through the shared association code (known ids, else per-particle NN)."""
+        cfg = self.config
+        N, m = self.n_particles, z.shape[0]
+        dec = np.full((N, m), NEW, dtype=np.int64)
+        known = (ids >= 0) if cfg.known_association else np.zeros(m, dtype=bool)
+        if known.any():
+            k = associate_known(ids[known], self.known_index)
+            cols = np.flatnonzero(known)
+            hit = k >= 0
+            if hit.any():
+                dec[:, cols[hit]] = self.known_slots[k[hit]].T
+            # one new landmark per id and epoch; repeats of a new id in one epoch are dropped
+            new_cols = cols[~hit]
+            if new_cols.size:
+                _, first = np.unique(ids[new_cols], return_index=True)
+                rep = np.setdiff1d(np.arange(new_cols.size), first)
+                dec[:, new_cols[rep]] = DROP
+        unk = np.flatnonzero(~known)
+        if unk.size:
+            zu = z[unk]
+            for i in range(N):                              # per-particle decision, NIS vectorised
+                n = int(self.nlm[i])
+                if n == 0:
+                    continue
+                zp, Hv, Hf = observe_jacobians(self.xv[i], self.lm[i, :n], self.offset)
+                S = Hf @ self.lP[i, :n] @ np.swapaxes(Hf, -1, -2) + self.R
+                if cfg.association_pose_cov:
+                    S = S + Hv @ self.Pv[i] @ np.swapaxes(Hv, -1, -2)
+                nu = zu[:, None, :] - zp[None, :, :]
+                nu[..., 1] = wrap_angle(nu[..., 1])
+                nis, logdet = nis_and_logdet(nu, np.broadcast_to(S, (unk.size,) + S.shape))
+                dec[i, unk] = associate_nearest(nis, logdet, cfg.gate_reject, cfg.gate_augment)
+        return dec
+
+    def _proposal(self, p, slots, zj):
+        """SUT of [x_v; x_f] for particles ``p`` and one detection ``zj`` (``sample_proposaluf.m``)."""
+        wm, wc, c = self._w_prop
+        xv, Pv = self.xv[p], self.Pv[p]
+        lm, lP = self.lm[p, slots], self.lP[p, slots]
+        Lv, Pv = self._chol(c, Pv)
+        Lf, lP = self._chol(c, lP)
+        self.lP[p, slots] = lP
+        P = p.size
+        X = np.repeat(xv[:, None, :], 11, axis=1)
+        F = np.repeat(lm[:, None, :], 11, axis=1)
+        cv = np.swapaxes(Lv, -1, -2)
+        cf = np.swapaxes(Lf, -1, -2)
+        X[:, 1:4] += cv
+        X[:, 6:9] -= cv
+        F[:, 4:6] += cf
+        F[:, 9:11] -= cf
+        Z = observe(X, F, self.offset)                      # (P, 11, 2)
+        db = wrap_angle(Z[:, :, 1] - Z[:, :1, 1])
+        zhat = np.einsum("k,nki->ni", wm, Z)
+        mb = db @ wm
+        zhat[:, 1] = Z[:, 0, 1] + mb
+        A = Z - zhat[:, None, :]
+        A[:, :, 1] = db - mb[:, None]
+        S = np.einsum("k,nki,nkj->nij", wc, A, A) + self.R
+        S = _sym(S)
+        U = np.einsum("k,nki,nkj->nij", wc, X - xv[:, None, :], A)     # (P, 3, 2)
+        K = U @ _inv2(S)
+        nu = zj[None, :] - zhat
+        nu[:, 1] = wrap_angle(nu[:, 1])
+        xv = xv + np.einsum("nij,nj->ni", K, nu)
+        xv[:, 2] = wrap_angle(xv[:, 2])
+        self.xv[p] = xv
+        self.Pv[p] = _sym(Pv - K @ np.swapaxes(U, -1, -2))
+        nis, logdet = nis_and_logdet(nu, S)
+        self.logw[p] += -0.5 * (nis + logdet) - _LOG_2PI
+
+    def _feature_update(self, pi, slots, z):
+        """SUT of [x_f; w] with the sampled pose exact (``feature_updateu.m``), all pairs at once."""
+        wm, wc, c = self._w_feat
+        lm, lP = self.lm[pi, slots], self.lP[pi, slots]
+        Lf, lP = self._chol(c, lP)
+        cf = np.swapaxes(Lf, -1, -2)
+        F = np.repeat(lm[:, None, :], 9, axis=1)            # sigma order: 0, +f1 +f2 +w1 +w2, -...
+        F[:, 1:3] += cf
+        F[:, 5:7] -= cf
+        W = np.zeros((9, 2))
+        W[3, 0] = math.sqrt(c * self.R[0, 0] + EPS)
+        W[4, 1] = math.sqrt(c * self.R[1, 1] + EPS)
+        W[7:9] = -W[3:5]
+        Z = observe(self.xv[pi][:, None, :], F, self.offset) + W
+        db = wrap_angle(Z[:, :, 1] - Z[:, :1, 1])
+        zhat = np.einsum("k,nki->ni", wm, Z)
+        mb = db @ wm
+        zhat[:, 1] = Z[:, 0, 1] + mb
+        D = Z - zhat[:, None, :]
+        D[:, :, 1] = db - mb[:, None]
+        St = _sym(np.einsum("k,nki,nkj->nij", wc, D, D))
+        Sig = np.einsum("k,nki,nkj->nij", wc, F - lm[:, None, :], D)
+        K = Sig @ _inv2(St)
+        nu = z - zhat
+        nu[:, 1] = wrap_angle(nu[:, 1])
+        self.lm[pi, slots] = lm + np.einsum("nij,nj->ni", K, nu)
+        self.lP[pi, slots] = _sym(lP - K @ St @ np.swapaxes(K, -1, -2))
+
+    def _normalise(self) -> None:
+        """Normalise the log-weights (log-sum-exp); all -inf/NaN -> uniform, counted."""
+        N = self.n_particles
+        lw = np.where(np.isnan(self.logw), -np.inf, self.logw)
+        top = lw.max()
+        if not np.isfinite(top):
+            self.stats.weight_resets += 1
+            self.logw = np.full(N, -math.log(N))
+            return
+        self.logw = lw - (top + math.log(np.exp(lw - top).sum()))
+
+    def effective_particles(self) -> float:
+        """N_eff = 1 / sum w^2 of the normalised weights."""
+        w = self.weights
+        return float(1.0 / np.sum(w * w))
+
+    def _maybe_resample(self):
+        """Resample (copies, never views) when N_eff < threshold * N; returns the indices or None."""
+        N = self.n_particles
+        if not self.effective_particles() < self.config.resample_threshold * N:
+            return None
+        if self.config.resampling == "stratified":
+            positions = (self.rng.random(N) + np.arange(N)) / N
+        else:
+            positions = (self.rng.random() + np.arange(N)) / N
+        idx = resample_indices(self.weights, positions)
+        # fancy indexing makes new arrays: resampled particles share no memory
+        self.xv = self.xv[idx]
+        self.Pv = self.Pv[idx]
+        self.lm = self.lm[idx]
+        self.lP = self.lP[idx]
+        self.nlm = self.nlm[idx]
+        self.slot_id = self.slot_id[idx]
+        self.known_slots = self.known_slots[:, idx]
+        self.logw = np.full(N, -math.log(N))
+        self.stats.resamples += 1
+        self.last_resampled = True
+        return idx
+
+    def _add_landmarks(self, new, z, ids) -> None:
+        """SUT of the inverse observation of each new detection, per particle."""
+        wm, wc, c = self._w_init
+        pi, dj = np.nonzero(new)
+        rank = np.cumsum(new, axis=1)[pi, dj] - 1           # order of the new detection in its particle
+        slots = self.nlm[pi] + rank
+        self._grow(int(slots.max()) + 1)
+        sr = math.sqrt(c * self.R[0, 0])
+        sb = math.sqrt(c * self.R[1, 1])
+        dr = np.array([0.0, sr, 0.0, -sr, 0.0])
+        dbb = np.array([0.0, 0.0, sb, 0.0, -sb])
+        rs = z[dj, 0][:, None] + dr
+        bs = z[dj, 1][:, None] + dbb
+        Lk = landmark_position(self.xv[pi][:, None, :], rs, bs, self.offset)   # (P, 5, 2)
+        mean = np.einsum("k,nki->ni", wm, Lk)
+        d = Lk - mean[:, None, :]
+        self.lm[pi, slots] = mean
+        self.lP[pi, slots] = _sym(np.einsum("k,nki,nkj->nij", wc, d, d))
+        sid = ids[dj] if self.config.known_association else np.full(dj.size, -1, dtype=np.int64)
+        self.slot_id[pi, slots] = sid
+        self.nlm += new.sum(axis=1)
+        best = int(np.argmax(self.logw))
+        self.stats.landmarks_added += int(new[best].sum())
+        if self.config.known_association:
+            N = self.n_particles
+            cols = np.flatnonzero(new.all(axis=0) & (ids >= 0))
+            if cols.size:
+                table = np.empty((cols.size, N), dtype=np.int64)
+                sel = np.isin(dj, cols)
+                table[np.searchsorted(cols, dj[sel]), pi[sel]] = slots[sel]
+                for k, j in enumerate(cols):
+                    self.known_index[int(ids[j])] = self.known_slots.shape[0] + k
+                self.known_slots = np.concatenate([self.known_slots, table], axis=0)
+
+    # ------------------------------------------------------------------ views
+    @property
+    def pose(self) -> np.ndarray:
+        w = self.weights
+        xy = w @ self.xv[:, :2]
+        th = math.atan2(float(w @ np.sin(self.xv[:, 2])), float(w @ np.cos(self.xv[:, 2])))
+        return np.array([xy[0], xy[1], th])
+
+    @property
+    def pose_cov(self) -> np.ndarray:
+        w = self.weights
+        d = self.xv - self.pose
+        d[:, 2] = wrap_angle(d[:, 2])
+        P = np.einsum("n,nij->ij", w, self.Pv) + np.einsum("n,ni,nj->ij", w, d, d)
+        return _sym(P)
+
+    @property
+    def best_particle(self) -> int:
+        return int(np.argmax(self.logw))
+
+    @property
+    def landmark_ids(self) -> np.ndarray:
+        i = self.best_particle
+        n = int(self.nlm[i])
+        if self.config.known_association:
+            return self.slot_id[i, :n].copy()
+        return np.arange(n, dtype=np.int64)
+
+    @property
+    def landmark_means(self) -> np.ndarray:
+        i = self.best_particle
+        return self.lm[i, :int(self.nlm[i])].copy()
+
+    @property
+    def landmark_covs(self) -> np.ndarray:
+        i = self.best_particle
+        return self.lP[i, :int(self.nlm[i])].copy()
+
+    @property
+    def state_size(self) -> int:
+        return 3 + 2 * int(self.nlm[self.best_particle])
