@@ -1,0 +1,311 @@
+"""``lmkf-gym victoria-park``: every estimator on the real Victoria Park data against GPS
+(the paper's Table 2).
+
+Each estimator runs over the log of :mod:`lmkf.victoria_park` with unknown data association
+(``known_association=False``; detections carry id -1; Bailey's gated nearest neighbour on the
+NIS with the gates ``--gate-reject`` / ``--gate-augment``), the car's wheelbase (2.83 m) and
+the laser lever arm (0.95 m ahead of the front axle, 0.50 m left) in the observation model,
+and the same initial pose (from GPS). Call order per step (lmkf.estimator): update with the
+scan of the step, record the estimate at t[k], predict over dt[k].
+
+Detections: only ranges up to ``--max-range`` (default 30 m) are passed to the filters; the
+trunk diameter is not used. Errors are the distance between GPS and the estimate of the GPS
+point (``--gps-point``, default the laser position, which fits GPS best) at the GPS steps,
+excluding the fixes flagged as jumps by :func:`lmkf.victoria_park.flag_gps_outliers`.
+RMSE = sqrt(mean e^2); MAE = max |e| (the paper's "maximum absolute error").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+# the paper's Table 2 (a part of the run, 620 scans; MATLAB): RMSE m, MAE m, time s
+PAPER_TABLE2 = {
+    "ekf": (2.58, 4.41, 52.56),
+    "unfs": (2.10, 3.92, 92.88),
+    "ickf": (2.33, 4.20, 70.66),
+    "lmkf": (1.20, 3.46, 45.43),
+}
+DEAD_RECKONING = "dead_reckoning"
+DEFAULT_ESTIMATORS = (DEAD_RECKONING, "lmkf", "lmkf_corr", "ekf", "ekf_compass", "unfs", "ckf", "ickf")
+USES_HEADING = ("lmkf", "lmkf_corr", "ekf_compass")
+
+#: Noise the filters assume on this car (the same for every filter). Physical reasons:
+#: sigma_v covers the encoder's slip and scale error (a few %) at ~2.6 m/s; sigma_G the
+#: steering sensor's bias (~0.3 deg, measured by the heading smoother) and the unmodelled
+#: understeer/slip on turns; sigma_r and sigma_phi the tree detector (trunks are not
+#: cylinders seen by a 0.5 deg laser: the centre is uncertain by a fraction of a diameter).
+DEFAULT_NOISE = dict(sigma_v_mps=1.0, sigma_G_deg=5.0, sigma_r_m=0.5, sigma_phi_deg=2.0)
+
+
+@dataclass
+class RunOutput:
+    """One estimator's run: poses at every step, runtime, final map, counters."""
+
+    name: str
+    poses: np.ndarray          # (K, 3) estimate at t[k] (after the update of step k)
+    runtime_s: float
+    landmarks: np.ndarray      # (n, 2)
+    stats: dict
+    error: str | None = None
+
+
+def make_estimator(name: str, log, *, sigma_v_mps, sigma_G_rad, sigma_r_m, sigma_phi_rad,
+                   sigma_theta_rad, gate_reject, gate_augment):
+    """Build estimator ``name`` for the Victoria Park log (unknown association, car geometry)."""
+    import lmkf
+    from lmkf.config import FilterConfig
+    from lmkf.victoria_park import DeadReckoning
+
+    common = dict(sigma_v_mps=sigma_v_mps, sigma_G_rad=sigma_G_rad, sigma_r_m=sigma_r_m,
+                  sigma_phi_rad=sigma_phi_rad, sigma_theta_rad=sigma_theta_rad,
+                  wheelbase_m=log.wheelbase_m, sensor_offset_m=tuple(log.sensor_offset_m),
+                  initial_pose=tuple(log.meta["initial_pose"]), known_association=False,
+                  gate_reject=gate_reject, gate_augment=gate_augment)
+    if name == DEAD_RECKONING:
+        return DeadReckoning(FilterConfig(**common))
+    return lmkf.make_estimator(name, **common)
+
+
+def run_estimator(log, estimator, *, max_range_m=30.0, name=None, progress=None) -> RunOutput:
+    """Run ``estimator`` over ``log`` (update at scans, record, predict), timing the filter."""
+    from lmkf.estimator import Control, Detections
+
+    K = log.n_steps
+    poses = np.empty((K, 3))
+    speed, steering, heading, dt = log.speed, log.steering, log.heading, log.dt
+    is_epoch = np.zeros(K, dtype=np.int64) - 1
+    is_epoch[log.obs_steps] = np.arange(log.obs_steps.shape[0])
+    err = None
+    elapsed = 0.0
+    k = 0
+    try:
+        for k in range(K):
+            t0 = time.perf_counter()
+            j = is_epoch[k]
+            if j >= 0:
+                _, r, b, ids = log.epoch(j)
+                keep = r <= max_range_m
+                if keep.any():
+                    estimator.update(Detections(r[keep], b[keep], ids[keep], heading_rad=float(heading[k])))
+            poses[k] = estimator.pose
+            estimator.predict(Control(float(speed[k]), float(steering[k]), float(heading[k])), float(dt[k]))
+            elapsed += time.perf_counter() - t0
+            if progress is not None and k % 2000 == 0:
+                progress(k, K)
+    except Exception as exc:  # a filter that fails on real data is reported, not hidden
+        err = f"{type(exc).__name__} at step {k}: {exc}"
+        poses[k:] = np.nan
+    if not np.all(np.isfinite(poses)) and err is None:
+        bad = int(np.argmax(~np.all(np.isfinite(poses), axis=1)))
+        err = f"non-finite pose from step {bad}"
+    stats = estimator.stats.as_dict() if hasattr(estimator, "stats") else {}
+    lm = np.asarray(estimator.landmark_means, dtype=float).reshape(-1, 2)
+    return RunOutput(name=name or getattr(estimator, "name", "?"), poses=poses, runtime_s=elapsed,
+                     landmarks=lm, stats=stats, error=err)
+
+
+def gps_errors(log, poses) -> tuple[np.ndarray, np.ndarray]:
+    """(errors at the unflagged GPS fixes (m), mask of the fixes used) for poses (K, 3)."""
+    from lmkf.victoria_park import point_at
+
+    used = np.ones(log.ref_step.shape[0], dtype=bool)
+    used[np.asarray(log.meta.get("ref_flagged", []), dtype=np.int64)] = False
+    est = point_at(poses[log.ref_step], tuple(log.meta["gps_offset_m"]))
+    e = np.hypot(*(est - log.ref_xy).T)
+    return e[used], used
+
+
+def summarise(log, out: RunOutput) -> dict:
+    e, _ = gps_errors(log, out.poses)
+    finite = np.isfinite(e)
+    ok = out.error is None and finite.all() and e.size > 0
+    return {
+        "estimator": out.name,
+        "rmse_position_m": float(np.sqrt(np.mean(e ** 2))) if ok else float("nan"),
+        "mae_position_m": float(np.max(e)) if ok else float("nan"),
+        "runtime_s": out.runtime_s,
+        "realtime_factor": (log.meta.get("odometry_span_s", log.duration_s) / out.runtime_s
+                            if out.runtime_s > 0 else float("inf")),
+        "landmarks": int(out.landmarks.shape[0]),
+        "gps_fixes_used": int(e.size),
+        "error": out.error,
+    }
+
+
+def format_table(rows, log) -> str:
+    """Table 2 with the paper's numbers beside ours."""
+    lines = []
+    span = log.meta.get("odometry_span_s", log.duration_s)
+    lines.append(f"Victoria Park: {log.obs_steps.shape[0]} scans, {span:.1f} s of odometry, "
+                 f"{rows[0]['gps_fixes_used'] if rows else 0} GPS fixes used "
+                 f"({len(log.meta.get('ref_flagged', []))} flagged jumps excluded), "
+                 f"GPS point: {log.meta['gps_point']}")
+    head = (f"{'estimator':<15}{'RMSE m':>9}{'MAE m':>9}{'time s':>9}{'x real':>9}{'landm.':>8}"
+            f"   {'paper RMSE':>10}{'MAE':>6}{'time':>7}")
+    lines += [head, "-" * len(head)]
+    for r in rows:
+        p = PAPER_TABLE2.get(r["estimator"])
+        paper = f"   {p[0]:>10.2f}{p[1]:>6.2f}{p[2]:>7.2f}" if p else f"   {'-':>10}{'-':>6}{'-':>7}"
+        lines.append(f"{r['estimator']:<15}{r['rmse_position_m']:>9.2f}{r['mae_position_m']:>9.2f}"
+                     f"{r['runtime_s']:>9.2f}{r['realtime_factor']:>9.0f}{r['landmarks']:>8d}{paper}")
+        if r.get("error"):
+            lines.append(f"    ! {r['error']}")
+    lines.append("paper: 620 scans (~133 s) of the run, MATLAB; ours: Python, times of the filter calls.")
+    return "\n".join(lines)
+
+
+def plot_paths(log, outputs, title="Victoria Park: GPS and estimated paths"):
+    """Figure: GPS fixes (flagged jumps marked), the estimated GPS-point paths, the maps."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from lmkf.victoria_park import point_at
+
+    fig, ax = plt.subplots(figsize=(9, 9))
+    flagged = np.zeros(log.ref_step.shape[0], dtype=bool)
+    flagged[np.asarray(log.meta.get("ref_flagged", []), dtype=np.int64)] = True
+    ax.plot(log.ref_xy[~flagged, 0], log.ref_xy[~flagged, 1], ".", ms=2, color="k", label="GPS")
+    if flagged.any():
+        ax.plot(log.ref_xy[flagged, 0], log.ref_xy[flagged, 1], "x", ms=5, color="r",
+                label="GPS jumps (excluded)")
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for i, out in enumerate(outputs):
+        c = colors[i % len(colors)]
+        p = point_at(out.poses, tuple(log.meta["gps_offset_m"]))
+        ax.plot(p[:, 0], p[:, 1], "-", lw=0.8, color=c, label=out.name)
+        if out.landmarks.size:
+            ax.plot(out.landmarks[:, 0], out.landmarks[:, 1], "+", ms=4, color=c, alpha=0.7)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(title + " (+: mapped trees)")
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _positive(kind):
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}")
+        if not (math.isfinite(value) and value > 0):
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+        return value
+    return parse
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("victoria-park", help="every estimator on the real Victoria Park data vs GPS "
+                       "(the paper's Table 2)", description=__doc__.split("\n\n")[0])
+    p.add_argument("--estimators", default=",".join(DEFAULT_ESTIMATORS),
+                   help="comma-separated names (lmkf.ESTIMATORS and dead_reckoning); default: all")
+    p.add_argument("--max-scans", type=_positive(int), default=None,
+                   help="use the run up to the N-th scan (the paper used 620); default: all 7230")
+    p.add_argument("--data", default=None, help="dataset folder (else $LMKF_VICTORIA_PARK, else "
+                   "../shared/data/victoria_park beside the checkout)")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    p.add_argument("--out", default="out/victoria_park", help="folder for the PNG (default: %(default)s)")
+    p.add_argument("--no-plot", action="store_true", help="do not write the PNG")
+    p.add_argument("--gps-point", default="laser", choices=("rear_axle", "front_axle", "laser"),
+                   help="vehicle point compared with GPS (default: %(default)s)")
+    p.add_argument("--max-range", type=_positive(float), default=30.0,
+                   help="detections beyond this range (m) are not used (default: %(default)s)")
+    p.add_argument("--gate-reject", type=_positive(float), default=4.0,
+                   help="NIS below which a detection matches a landmark (default: %(default)s)")
+    p.add_argument("--gate-augment", type=_positive(float), default=25.0,
+                   help="NIS above which a detection is a new landmark (default: %(default)s)")
+    p.add_argument("--sigma-v", type=_positive(float), default=DEFAULT_NOISE["sigma_v_mps"],
+                   help="assumed speed noise, m/s (default: %(default)s)")
+    p.add_argument("--sigma-g-deg", type=_positive(float), default=DEFAULT_NOISE["sigma_G_deg"],
+                   help="assumed steering noise, deg (default: %(default)s)")
+    p.add_argument("--sigma-r", type=_positive(float), default=DEFAULT_NOISE["sigma_r_m"],
+                   help="assumed range noise, m (default: %(default)s)")
+    p.add_argument("--sigma-phi-deg", type=_positive(float), default=DEFAULT_NOISE["sigma_phi_deg"],
+                   help="assumed bearing noise, deg (default: %(default)s)")
+    p.add_argument("--sigma-theta-deg", type=_positive(float), default=None,
+                   help="assumed heading noise, deg (default: the derived heading's measured error)")
+    p.set_defaults(func=main)
+
+
+def _parse_estimators(text: str) -> list[str]:
+    import lmkf
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise ValueError("--estimators is empty; valid choices: "
+                         f"{', '.join((DEAD_RECKONING,) + tuple(lmkf.ESTIMATORS))}")
+    valid = (DEAD_RECKONING,) + tuple(lmkf.ESTIMATORS)
+    bad = [n for n in names if n not in valid]
+    if bad:
+        raise ValueError(f"unknown estimator(s) {', '.join(bad)}; valid choices: {', '.join(valid)}")
+    return list(dict.fromkeys(names))
+
+
+def run(args) -> tuple[object, list[RunOutput], list[dict]]:
+    """Load the data and run every estimator of ``args``; returns (log, outputs, rows)."""
+    from lmkf import victoria_park as vp
+
+    names = _parse_estimators(args.estimators)
+    try:
+        vpd = vp.load_dataset(args.data, args.max_scans, gps_point=args.gps_point)
+    except FileNotFoundError as exc:
+        raise ValueError(str(exc)) from exc
+    log = vpd.log
+    sigma_theta = (math.radians(args.sigma_theta_deg) if args.sigma_theta_deg is not None
+                   else float(log.meta["heading_sigma_rad"]))
+    kw = dict(sigma_v_mps=args.sigma_v, sigma_G_rad=math.radians(args.sigma_g_deg), sigma_r_m=args.sigma_r,
+              sigma_phi_rad=math.radians(args.sigma_phi_deg), sigma_theta_rad=sigma_theta,
+              gate_reject=args.gate_reject, gate_augment=args.gate_augment)
+    if args.gate_augment < args.gate_reject:
+        raise ValueError(f"--gate-augment ({args.gate_augment}) must be >= --gate-reject ({args.gate_reject})")
+    outputs, rows = [], []
+    for name in names:
+        est = make_estimator(name, log, **kw)
+        if not args.json:
+            print(f"running {name} ...", file=sys.stderr, flush=True)
+        out = run_estimator(log, est, max_range_m=args.max_range, name=name)
+        outputs.append(out)
+        rows.append(summarise(log, out))
+    return log, outputs, rows
+
+
+def main(args) -> int:
+    log, outputs, rows = run(args)
+    png = None
+    if not args.no_plot:
+        out_dir = Path(args.out)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        png = out_dir / "victoria_park_paths.png"
+        fig = plot_paths(log, outputs)
+        fig.savefig(png, dpi=130)
+        import matplotlib.pyplot as plt
+        plt.close(fig)
+    if args.json:
+        json.dump({"results": rows, "config": _config(args, log), "figure": str(png) if png else None},
+                  sys.stdout, indent=2, default=float)
+        print()
+    else:
+        print(format_table(rows, log))
+        if png:
+            print(f"figure: {png}")
+    return 0
+
+
+def _config(args, log) -> dict:
+    return {"max_scans": args.max_scans, "gps_point": args.gps_point, "max_range_m": args.max_range,
+            "gate_reject": args.gate_reject, "gate_augment": args.gate_augment,
+            "sigma_v_mps": args.sigma_v, "sigma_G_deg": args.sigma_g_deg, "sigma_r_m": args.sigma_r,
+            "sigma_phi_deg": args.sigma_phi_deg,
+            "sigma_theta_deg": (args.sigma_theta_deg if args.sigma_theta_deg is not None
+                                else math.degrees(log.meta["heading_sigma_rad"])),
+            "steps": log.n_steps, "scans": int(log.obs_steps.shape[0])}
