@@ -16,6 +16,8 @@ from lmkf.noise import NoiseConfig
 # id -> entry point. Other env modules add their line here.
 ENV_IDS = {
     "LMKF/CarSensors-v0": "envs.car_sensors:CarSensorsEnv",
+    "LMKF/CarNav-v0": "envs.car_nav:CarNavEnv",
+    "LMKF/CarSlamNav-v0": "envs.car_nav:CarSlamNavEnv",
 }
 
 

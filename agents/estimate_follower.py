@@ -1,0 +1,69 @@
+"""Bailey's waypoint follower acting on a SLAM estimate (the observation of ``SlamObservation``).
+
+The steering law is :class:`agents.WaypointFollower` (``compute_steering`` of ekfslam_v1:
+next waypoint within 1 m, steering-rate and steering limits, constant speed), fed with the
+*estimated* pose ``obs["pose"]`` instead of the true one. The car therefore follows the route
+as the estimator sees it; the error of the estimate becomes the car's error.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from agents.waypoint_follower import WaypointFollower
+
+
+class EstimateFollower:
+    """:class:`WaypointFollower` on the estimated pose of a :class:`envs.SlamObservation`.
+
+    Parameters
+    ----------
+    waypoints : the route (N, 2) the env observes (``env.unwrapped.route.waypoints``).
+    speed_mps : commanded speed (m/s).
+    accel_mps2 : the commanded speed ramps up (and down) at most this fast (m/s^2). Bailey's
+        kinematic vehicle jumps to V at once; the MuJoCo car's rear wheels would spin and the
+        encoders report speed the car does not have, so the ramp keeps the odometry honest.
+        ``None`` or ``inf``: no ramp (Bailey's behaviour).
+    **kwargs : ``max_steer_rad``, ``rate_rad_s``, ``at_waypoint_m`` of :class:`WaypointFollower`.
+
+    Its waypoint index follows the same switching rule as the wrapper's ``waypoint``
+    observation (Bailey's AT_WAYPOINT on the estimated position), so both point at the same
+    waypoint.
+    """
+
+    def __init__(self, waypoints, speed_mps: float = 2.0, *, accel_mps2: float | None = 1.0, **kwargs):
+        self.follower = WaypointFollower(waypoints, speed_mps, **kwargs)
+        accel = math.inf if accel_mps2 is None else float(accel_mps2)
+        if not accel > 0:
+            raise ValueError(f"EstimateFollower.accel_mps2 must be > 0 (or None), got {accel_mps2!r}")
+        self.accel_mps2 = accel
+        self.reset()
+
+    def reset(self) -> None:
+        self.follower.reset()
+        self.speed_cmd = 0.0
+
+    @property
+    def done(self) -> bool:
+        """True once the estimate has reached the last waypoint (the follower then stops)."""
+        return self.follower.done
+
+    @property
+    def index(self) -> int:
+        return self.follower.index
+
+    def act(self, obs, dt: float = 0.1) -> np.ndarray:
+        """Action [speed, steering] from the observation's estimated pose."""
+        pose = np.asarray(obs["pose"], dtype=float)
+        if not np.all(np.isfinite(pose)):
+            raise ValueError(f"EstimateFollower: the observed pose is not finite: {pose}")
+        action = self.follower.act(pose, dt)
+        step = self.accel_mps2 * dt
+        self.speed_cmd = min(max(float(action[0]), self.speed_cmd - step), self.speed_cmd + step)
+        action[0] = self.speed_cmd
+        return action
+
+    def __call__(self, obs, dt: float = 0.1) -> np.ndarray:
+        return self.act(obs, dt)
