@@ -62,8 +62,8 @@ def max_abs_error(errors) -> float:
 def nees(errors_xy, covariances) -> np.ndarray:
     """NEES eps = e^T P^-1 e for position errors (..., 2) and covariances (..., 2, 2).
 
-    Closed-form 2x2 inverse; a singular or non-finite covariance gives inf (or NaN where the
-    error itself is NaN).
+    Closed-form 2x2 inverse. A singular covariance gives inf, or NaN (undefined, left out of
+    averages) when the error is exactly zero too (the known start pose); a NaN error gives NaN.
     """
     e = np.asarray(errors_xy, dtype=float)
     P = np.asarray(covariances, dtype=float)
@@ -71,8 +71,10 @@ def nees(errors_xy, covariances) -> np.ndarray:
     det = a * d - b * c
     with np.errstate(divide="ignore", invalid="ignore"):
         q = (d * e[..., 0] ** 2 - (b + c) * e[..., 0] * e[..., 1] + a * e[..., 1] ** 2) / det
-    bad = ~(det > 0) & np.isfinite(e).all(axis=-1)
-    return np.where(bad, np.inf, q)
+    singular = ~(det > 0) & np.isfinite(e).all(axis=-1)
+    # singular covariance: NaN (undefined) for a zero error (e.g. the known start), else inf
+    zero = (e[..., 0] == 0) & (e[..., 1] == 0)
+    return np.where(singular, np.where(zero, np.nan, np.inf), q)
 
 
 def nees_bounds(n_runs: int, dim: int = 2, confidence: float = 0.95) -> tuple[float, float]:
@@ -144,7 +146,8 @@ def landmark_errors(ids, means, true_landmarks, *, by_id: bool = True, gate_m: f
     ids, means : the map (n,) and (n, 2).
     true_landmarks : (L, 2) true positions, row = id.
     by_id : match by id (ids >= 0 index ``true_landmarks``; ids < 0 are spurious). When False,
-        each true landmark is matched to its nearest estimate within ``gate_m`` metres.
+        each true landmark is matched to its nearest estimate within ``gate_m`` metres,
+        one to one (greedily, closest pairs first), so one estimate never serves two trees.
     true_ids : the true landmarks that count (e.g. those the sensor ever saw); default all.
     """
     ids = np.asarray(ids, dtype=np.int64).reshape(-1)
@@ -164,15 +167,21 @@ def landmark_errors(ids, means, true_landmarks, *, by_id: bool = True, gate_m: f
         return LandmarkMatch(r, int(valid.sum()), unmatched, spurious)
     if means.shape[0] == 0 or consider.size == 0:
         return LandmarkMatch(float("nan"), 0, int(consider.size), int(means.shape[0]))
+    # one-to-one greedy matching: closest (true, estimate) pairs inside the gate first
     t = truth[consider]
     d2 = np.sum((t[:, None, :] - means[None, :, :]) ** 2, axis=2)
-    nearest = np.argmin(d2, axis=1)
-    best = d2[np.arange(t.shape[0]), nearest]
-    ok = best <= gate_m * gate_m
-    used = np.zeros(means.shape[0], dtype=bool)
-    used[nearest[ok]] = True
-    r = float(np.sqrt(best[ok].mean())) if ok.any() else float("nan")
-    return LandmarkMatch(r, int(ok.sum()), int((~ok).sum()), int((~used).sum()))
+    ti, ei = np.nonzero(d2 <= gate_m * gate_m)
+    order = np.argsort(d2[ti, ei], kind="stable")
+    t_used = np.zeros(t.shape[0], dtype=bool)
+    e_used = np.zeros(means.shape[0], dtype=bool)
+    sq = []
+    for q in order:
+        a, b = ti[q], ei[q]
+        if not (t_used[a] or e_used[b]):
+            t_used[a] = e_used[b] = True
+            sq.append(d2[a, b])
+    r = float(np.sqrt(np.mean(sq))) if sq else float("nan")
+    return LandmarkMatch(r, len(sq), int((~t_used).sum()), int((~e_used).sum()))
 
 
 class _quiet:

@@ -190,7 +190,7 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
     lm = (M.landmark_errors(ids, means, log.landmarks, by_id=by_id, gate_m=landmark_gate_m,
                             true_ids=np.unique(seen))
           if log.landmarks.shape[0] else M.LandmarkMatch(float("nan"), 0, 0, int(ids.shape[0])))
-    finite_eps = eps[np.isfinite(eps)]
+    finite_eps = eps[~np.isnan(eps)]   # inf (singular covariance, nonzero error) is kept
     metrics = dict(
         rmse_position_m=M.rmse(err), mae_position_m=M.max_abs_error(err),
         rmse_landmarks_m=lm.rmse_m,
