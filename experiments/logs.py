@@ -1,0 +1,175 @@
+"""Physics logs of the sweeps: one recorded run per (source, scenario, speed, wheelbase), cached.
+
+The paper's runs follow a fixed route: the true path does not depend on the estimator, so one
+physics run per path and speed serves every estimator and every noise seed
+(:meth:`lmkf.log.SensorLog.with_noise` draws the noise at replay). Logs are recorded once,
+noise-free, by the waypoint follower (``agents.WaypointFollower``) driving on ground truth, and
+cached as ``.npz`` under ``out/logs/`` with a file name keyed by a hash of the source, scenario,
+speed, wheelbase and the *code version* (a hash of the source files that make the log), so a
+change of the simulator re-records it.
+
+Sources
+-------
+``mujoco``
+    the MuJoCo car (``envs.record_log``): wheel-encoder speed, steering-joint angle, magnetometer
+    heading, ray-cast detections (occlusion included).
+``kinematic``
+    Bailey's kinematic simulator (``lmkf.kinematic.simulate_log``, eq. 1 exactly, no occlusion)
+    on the same scenario: the paper's own simulation setting.
+``tiny``
+    a 30 m x 20 m loop with 12 landmarks on the kinematic simulator, for fast tests.
+
+The results store keys configurations by the *digest of the log's contents*
+(:func:`log_digest`), not by the code version: a re-recorded log that comes out identical
+keeps its results; one that differs gets new rows.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lmkf.log import SensorLog
+from lmkf.noise import NoiseConfig
+
+SOURCES = ("mujoco", "kinematic", "tiny")
+ROOT = Path(__file__).resolve().parent.parent
+
+# files whose contents define each source's logs (the code version)
+_CODE = {
+    "mujoco": ("envs", "models", "agents/waypoint_follower.py", "lmkf/log.py", "lmkf/noise.py"),
+    "kinematic": ("models", "agents/waypoint_follower.py", "lmkf/kinematic.py", "lmkf/vehicle.py",
+                  "lmkf/log.py", "lmkf/noise.py"),
+    "tiny": ("agents/waypoint_follower.py", "lmkf/kinematic.py", "lmkf/vehicle.py", "lmkf/log.py",
+             "lmkf/noise.py", "experiments/logs.py"),
+}
+
+# the recorded geometry: noise-free, Table 1 sensing limits and timing
+RECORD_NOISE = NoiseConfig.noiseless()
+
+TINY_WAYPOINTS = np.array([[0, 0], [20, 0], [30, 10], [20, 20], [0, 20], [-10, 10], [0, 0]], float)
+TINY_LANDMARKS = np.array([[5, -6], [15, -6], [28, -2], [38, 10], [28, 22], [15, 26], [5, 26],
+                           [-8, 22], [-18, 10], [-8, -2], [10, 10], [20, 10]], float)
+
+
+@dataclass(frozen=True)
+class LogKey:
+    """What defines a recorded log."""
+
+    source: str
+    scenario: str
+    speed_mps: float
+    wheelbase_m: float = 1.0
+
+    def __post_init__(self):
+        if self.source not in SOURCES:
+            raise ValueError(f"unknown log source {self.source!r}; valid choices: {', '.join(SOURCES)}")
+        if not (math.isfinite(self.speed_mps) and self.speed_mps > 0):
+            raise ValueError(f"speed_mps must be > 0, got {self.speed_mps!r}")
+        if not (math.isfinite(self.wheelbase_m) and self.wheelbase_m > 0):
+            raise ValueError(f"wheelbase_m must be > 0, got {self.wheelbase_m!r}")
+
+
+def code_version(source: str) -> str:
+    """Hash of the source files that produce logs of ``source`` (16 hex digits)."""
+    h = hashlib.sha256()
+    for rel in _CODE[source]:
+        p = ROOT / rel
+        files = sorted(p.rglob("*")) if p.is_dir() else [p]
+        for f in files:
+            if f.is_file() and f.suffix in (".py", ".xml", ".json") and "__pycache__" not in f.parts:
+                h.update(str(f.relative_to(ROOT)).encode())
+                h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def log_digest(log: SensorLog) -> str:
+    """Digest (16 hex digits) of a log's contents: every array and the wheelbase."""
+    h = hashlib.sha256()
+    for name in ("t", "dt", "true_pose", "speed", "steering", "heading", "obs_steps", "det_step",
+                 "det_range", "det_bearing", "det_id", "landmarks"):
+        a = np.ascontiguousarray(getattr(log, name))
+        h.update(name.encode())
+        h.update(str(a.dtype).encode() + str(a.shape).encode())
+        h.update(a.tobytes())
+    h.update(json.dumps([log.wheelbase_m, list(log.sensor_offset_m)]).encode())
+    return h.hexdigest()[:16]
+
+
+def log_path(key: LogKey, log_dir) -> Path:
+    ident = json.dumps([key.source, key.scenario, key.speed_mps, key.wheelbase_m, code_version(key.source)])
+    h = hashlib.sha256(ident.encode()).hexdigest()[:12]
+    return Path(log_dir) / f"{key.source}-{key.scenario}-v{key.speed_mps:g}-D{key.wheelbase_m:g}-{h}.npz"
+
+
+def check_scenario(source: str, scenario: str) -> None:
+    """ValueError if ``scenario`` is not available for ``source`` (before any work starts)."""
+    if source == "tiny":
+        return
+    import models
+    if scenario not in models.SCENARIO_NAMES:
+        raise ValueError(f"unknown scenario {scenario!r}; valid choices: {', '.join(models.SCENARIO_NAMES)}")
+
+
+def record(key: LogKey) -> SensorLog:
+    """Record the noise-free log of ``key`` (physics once); see the module docstring."""
+    from agents.waypoint_follower import WaypointFollower
+    if key.source == "tiny":
+        from lmkf.kinematic import simulate_log
+        driver = WaypointFollower(TINY_WAYPOINTS, key.speed_mps)
+        n_max = int(3 * 120.0 / key.speed_mps / RECORD_NOISE.control_period_s)
+        return simulate_log(TINY_LANDMARKS, driver, n_max, noise=RECORD_NOISE, wheelbase_m=key.wheelbase_m,
+                            name="tiny")
+    import models
+    scn = models.load_scenario(key.scenario)
+    driver = WaypointFollower(scn.waypoints, key.speed_mps)
+    if key.source == "kinematic":
+        from lmkf.kinematic import simulate_log
+        n_max = int(2 * scn.path_length / key.speed_mps / RECORD_NOISE.control_period_s) + 100
+        log = simulate_log(scn.landmarks, driver, n_max, start_pose=scn.start_pose, noise=RECORD_NOISE,
+                           wheelbase_m=key.wheelbase_m, name=key.scenario)
+    else:
+        import envs
+        log = envs.record_log(key.scenario, driver, speed_mps=key.speed_mps, noise=RECORD_NOISE,
+                              wheelbase_m=key.wheelbase_m)
+    if not getattr(driver, "done", True):
+        raise RuntimeError(f"the waypoint follower did not finish the route of {key.scenario!r} at "
+                           f"{key.speed_mps} m/s ({log.n_steps} steps recorded)")
+    return log
+
+
+def get_log(key: LogKey, log_dir, *, record_fn=record) -> tuple[Path, SensorLog, bool]:
+    """The cached log of ``key`` (recorded and saved on first use): (path, log, recorded now).
+
+    ``log.meta["record_seconds"]`` is the wall time the recording took (physics and sensors).
+    """
+    path = log_path(key, log_dir)
+    if path.exists():
+        return path, SensorLog.load(path), False
+    t0 = time.perf_counter()
+    log = record_fn(key)
+    log.meta["record_seconds"] = time.perf_counter() - t0
+    log.meta["log_key"] = [key.source, key.scenario, key.speed_mps, key.wheelbase_m]
+    log.meta["code_version"] = code_version(key.source)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    log.save(path)
+    return path, SensorLog.load(path), True  # what workers will read, bit for bit
+
+
+_WORKER_CACHE: dict[str, SensorLog] = {}
+
+
+def load_cached(path) -> SensorLog:
+    """Load a log once per process (the sweep's workers call this for every task)."""
+    p = os.fspath(path)
+    log = _WORKER_CACHE.get(p)
+    if log is None:
+        log = _WORKER_CACHE[p] = SensorLog.load(p)
+    return log

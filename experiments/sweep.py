@@ -1,0 +1,386 @@
+"""``lmkf-gym sweep``: Monte-Carlo sweeps of the paper's simulation study, resumable.
+
+    lmkf-gym sweep --preset fig4 --runs 50 [--estimators lmkf,ekf,...] [--workers N]
+                   [--scheduler tcp://HOST:PORT] [--db out/sweeps.db] [--out out/sweeps]
+
+Each preset (:mod:`experiments.presets`) is a grid of cells (path, speed, noise); every
+estimator runs on every cell with the seeds 0..runs-1 (paired: the same seed is the same noise
+sequence for every estimator). A physics log is recorded once per path and speed
+(:mod:`experiments.logs`) and replayed with the noise of each seed (:mod:`experiments.tasks`).
+
+Rows go to an SQLite store (:mod:`experiments.store`) in one transaction per finished chunk,
+so a rerun of the same command skips the finished rows, Ctrl-C (or SIGTERM, or SIGKILL) keeps
+every finished row, and the next run resumes. Work runs in local worker processes (spawned,
+BLAS pinned to one thread each) or, with ``--scheduler``, on a dask.distributed cluster.
+All input is checked before any work starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from experiments import logs as logs_mod
+from experiments.presets import PRESETS, preset_cells
+from experiments.store import StoreError, open_store
+from experiments.tasks import (Task, all_estimators, check_estimators, config_hash, config_record,
+                               parse_task_kind, run_chunk)
+
+BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS",
+            "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+_ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ws|wss|ucx)://)?(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.\-]+):(\d{1,5})$")
+
+
+class SweepInterrupted(Exception):
+    """Raised after Ctrl-C once the worker processes are stopped (rows so far are stored)."""
+
+
+# -- input checks --------------------------------------------------------------------------
+def check_scheduler_address(address: str) -> str:
+    """``[scheme://]host:port`` with a port in 1..65535; ValueError naming the problem."""
+    m = _ADDRESS.match(address.strip())
+    if not m or not 0 < int(m.group(3)) < 65536:
+        raise ValueError(f"malformed scheduler address {address!r}; expected [tcp://]HOST:PORT, "
+                         "e.g. tcp://10.0.0.5:8786")
+    return address.strip() if m.group(1) else f"tcp://{address.strip()}"
+
+
+def connect_scheduler(address: str, timeout_s: float = 10.0):
+    """A dask.distributed Client on ``address`` (ValueError if dask is missing or unreachable)."""
+    try:
+        from distributed import Client
+    except ImportError as exc:
+        raise ValueError("--scheduler needs dask.distributed: pip install 'lmkf-gym[dist]'") from exc
+    try:
+        return Client(address, timeout=f"{timeout_s}s")
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"cannot reach the dask scheduler at {address}: {exc}") from exc
+
+
+def git_version() -> str:
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=logs_mod.ROOT,
+                             capture_output=True, text=True, timeout=10)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+# -- planning ------------------------------------------------------------------------------
+@dataclass
+class Plan:
+    """Every task of a sweep, grouped in chunks of one configuration and one seed."""
+
+    chunks: list  # [(log path, [Task, ...]), ...] in execution order (seeds outer)
+    configs: dict  # config_hash -> record
+    n_total: int
+    n_skipped: int
+    log_seconds: float  # physics time spent recording logs in this run
+    log_paths: dict = field(default_factory=dict)  # LogKey -> path
+
+
+def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mujoco", wheelbase_m=1.0,
+               first_seed=0, retry_failed=False, record_fn=logs_mod.record, log=print) -> Plan:
+    """Record or load the logs of ``preset``, register its configurations, list pending tasks."""
+    cells = [c for c in preset_cells(preset) if c.kind == "replay"]
+    keys = sorted({logs_mod.LogKey(source, c.scenario, c.speed_mps, wheelbase_m) for c in cells},
+                  key=lambda k: (k.scenario, k.speed_mps))
+    log_paths, logs_info, log_seconds = {}, {}, 0.0
+    for key in keys:
+        path, lg, recorded = logs_mod.get_log(key, log_dir, record_fn=record_fn)
+        log_paths[key] = path
+        logs_info[key] = (logs_mod.log_digest(lg), lg.n_steps)
+        rec_s = float(lg.meta.get("record_seconds", 0.0))
+        log_seconds += rec_s if recorded else 0.0
+        log(f"log {key.source}/{key.scenario} v={key.speed_mps:g} m/s: {lg.n_steps} steps, "
+            f"{lg.duration_s:.0f} s driven, {len(lg.landmarks)} landmarks "
+            f"({'recorded' if recorded else 'cached'}: {path.name}, physics {rec_s:.1f} s)")
+    # one entry per configuration; a cell asking for curves wins over the same cell without
+    per_config: dict[str, tuple] = {}
+    configs = {}
+    for c in cells:
+        key = logs_mod.LogKey(source, c.scenario, c.speed_mps, wheelbase_m)
+        digest, n_steps = logs_info[key]
+        rec = config_record(key, digest, n_steps, c.noise)
+        h = config_hash(rec)
+        configs[h] = rec
+        prev = per_config.get(h)
+        per_config[h] = (key, c.noise, c.curve or (prev is not None and prev[2]))
+    store.add_configs(configs)
+    if retry_failed:
+        store.delete_failed(list(configs))
+    done = store.finished_keys()
+    # a curve task is finished once its curve is stored (or it failed: failed rows have none)
+    done_curves = store.finished_keys(with_curves=True) | store.failed_keys()
+    chunks, n_total, n_skipped = [], 0, 0
+    for seed in range(first_seed, first_seed + runs):
+        for h, (key, noise, curve) in per_config.items():
+            tasks = []
+            for est in estimators:
+                n_total += 1
+                k = (h, est, seed)
+                if k in (done_curves if curve else done):
+                    n_skipped += 1
+                    continue
+                tasks.append(Task(h, noise, est, seed, curve))
+            if tasks:
+                chunks.append((log_paths[key], tasks))
+    return Plan(chunks, configs, n_total, n_skipped, log_seconds, log_paths)
+
+
+# -- execution -----------------------------------------------------------------------------
+def _init_worker():
+    """Worker process set-up: one BLAS thread, Ctrl-C handled by the parent only."""
+    for k in BLAS_ENV:
+        os.environ[k] = "1"
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _pinned_env():
+    """Set the BLAS thread variables to 1 (inherited by spawned workers); returns a restorer."""
+    saved = {k: os.environ.get(k) for k in BLAS_ENV}
+    for k in BLAS_ENV:
+        os.environ[k] = "1"
+
+    def restore():
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return restore
+
+
+def run_local(chunks, workers: int, on_rows, *, kind="replay", options=None, code_version="unknown"):
+    """Run chunks in ``workers`` spawned processes; ``on_rows(rows)`` for each finished chunk."""
+    restore = _pinned_env()
+    ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
+                             initializer=_init_worker)
+    try:
+        futures = [ex.submit(run_chunk, os.fspath(path), tasks, kind, options, code_version)
+                   for path, tasks in chunks]
+        for fut in as_completed(futures):
+            on_rows(fut.result())
+    except KeyboardInterrupt:
+        for p in list(getattr(ex, "_processes", {}).values()):
+            p.terminate()
+        ex.shutdown(wait=False, cancel_futures=True)
+        raise SweepInterrupted() from None
+    finally:
+        restore()
+    ex.shutdown(wait=True)
+
+
+def run_dask(chunks, client, on_rows, *, kind="replay", options=None, code_version="unknown"):
+    """Run chunks on a dask.distributed cluster; each log is scattered once to every worker."""
+    from distributed import as_completed as dask_completed
+
+    from lmkf.log import SensorLog
+    scattered = {}
+    futures = []
+    try:
+        for path, tasks in chunks:
+            p = os.fspath(path)
+            if p not in scattered:
+                scattered[p] = client.scatter(SensorLog.load(p), broadcast=True)
+            futures.append(client.submit(run_chunk, scattered[p], tasks, kind, options, code_version,
+                                         pure=False))
+        for fut in dask_completed(futures):
+            on_rows(fut.result())
+    except KeyboardInterrupt:
+        client.cancel(futures)
+        raise SweepInterrupted() from None
+
+
+@dataclass
+class Summary:
+    n_total: int
+    n_skipped: int
+    n_ok: int = 0
+    n_failed: int = 0
+    wall_s: float = 0.0
+    replay_s: float = 0.0
+    log_s: float = 0.0
+    interrupted: bool = False
+    errors: dict = field(default_factory=dict)  # first error per estimator
+
+    @property
+    def n_pending(self) -> int:
+        return self.n_total - self.n_skipped - self.n_ok - self.n_failed
+
+    def lines(self) -> list[str]:
+        out = [f"tasks: {self.n_total} planned, {self.n_skipped} already in the database, "
+               f"{self.n_ok} ran ok, {self.n_failed} failed"
+               + (f", {self.n_pending} left (interrupted; rerun the same command to resume)"
+                  if self.interrupted else ""),
+               f"time: {self.wall_s:.1f} s wall; replays {self.replay_s:.1f} s of worker time; "
+               f"physics (log recording) {self.log_s:.1f} s"]
+        for est, err in self.errors.items():
+            out.append(f"  failed {est}: {err}")
+        return out
+
+
+def execute(plan: Plan, store, *, workers=1, client=None, kind="replay", options=None, progress=True,
+            code_version=None) -> Summary:
+    """Run the pending tasks of ``plan`` and store their rows as they finish."""
+    from tqdm import tqdm
+    code_version = code_version or git_version()
+    summary = Summary(plan.n_total, plan.n_skipped, log_s=plan.log_seconds)
+    n_pending = sum(len(t) for _, t in plan.chunks)
+    bar = tqdm(total=n_pending, unit="run", disable=not progress or n_pending == 0, dynamic_ncols=True,
+               mininterval=0.5 if sys.stderr.isatty() else 30.0, desc="sweep")
+    t0 = time.perf_counter()
+
+    def on_rows(rows):
+        store.add_rows(rows)
+        for r in rows:
+            if r["status"] == "ok":
+                summary.n_ok += 1
+            else:
+                summary.n_failed += 1
+                summary.errors.setdefault(r["estimator"], r["error"])
+            summary.replay_s += float(r["runtime_s"])
+        bar.update(len(rows))
+        if summary.n_failed:
+            bar.set_postfix(failed=summary.n_failed, refresh=False)
+
+    try:
+        if n_pending:
+            if client is not None:
+                run_dask(plan.chunks, client, on_rows, kind=kind, options=options, code_version=code_version)
+            else:
+                run_local(plan.chunks, workers, on_rows, kind=kind, options=options, code_version=code_version)
+    except SweepInterrupted:
+        summary.interrupted = True
+    finally:
+        bar.close()
+        summary.wall_s = time.perf_counter() - t0
+    return summary
+
+
+# -- CLI -----------------------------------------------------------------------------------
+def add_parser(sub) -> None:
+    p = sub.add_parser("sweep", help="Monte-Carlo sweeps of the paper's simulation study (figs. 3-7)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--preset", required=True, help=f"one of {', '.join(PRESETS)}")
+    p.add_argument("--runs", type=int, default=50, help="noise seeds per cell (default 50)")
+    p.add_argument("--first-seed", type=int, default=0, help="first seed (default 0)")
+    p.add_argument("--estimators", default=None,
+                   help="comma-separated estimators (default: all of lmkf.ESTIMATORS and lmkf_nosteer)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None, help="local worker processes (default: cores)")
+    g.add_argument("--scheduler", default=None, help="dask.distributed scheduler address tcp://HOST:PORT")
+    p.add_argument("--db", default="out/sweeps.db", help="SQLite results database (default out/sweeps.db)")
+    p.add_argument("--out", default="out/sweeps", help="directory for figures (default out/sweeps)")
+    p.add_argument("--log-dir", default="out/logs", help="cache of recorded physics logs (default out/logs)")
+    p.add_argument("--log-source", default="mujoco", choices=logs_mod.SOURCES,
+                   help="physics of the logs: mujoco (default), kinematic (Bailey's eq. 1 simulator), "
+                        "tiny (a small kinematic test loop)")
+    p.add_argument("--wheelbase", type=float, default=1.0, help="wheelbase D in m (default 1.0)")
+    p.add_argument("--retry-failed", action="store_true", help="rerun rows stored as failed")
+    p.add_argument("--no-figures", action="store_true", help="do not write the preset's figures")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--task", default="replay", help=argparse.SUPPRESS)  # 'synthetic:...' for tests
+    p.set_defaults(func=main)
+
+
+def main(args) -> int:
+    # 1. everything is checked before any work starts
+    if args.preset not in PRESETS:
+        raise ValueError(f"unknown preset {args.preset!r}; valid choices: {', '.join(PRESETS)}")
+    if args.runs < 1:
+        raise ValueError(f"--runs must be >= 1, got {args.runs}")
+    if args.first_seed < 0:
+        raise ValueError(f"--first-seed must be >= 0, got {args.first_seed}")
+    estimators = check_estimators(args.estimators.split(",") if args.estimators else all_estimators())
+    kind, options = parse_task_kind(args.task)
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
+    if not args.wheelbase > 0:
+        raise ValueError(f"--wheelbase must be > 0, got {args.wheelbase}")
+    cells = preset_cells(args.preset)
+    for scenario in sorted({c.scenario for c in cells}):
+        if args.log_source != "tiny":
+            logs_mod.check_scenario(args.log_source, scenario)
+    address = check_scheduler_address(args.scheduler) if args.scheduler else None
+    for d in (args.out, args.log_dir):
+        _check_writable_dir(d)
+    try:
+        store = open_store(args.db)
+    except StoreError as exc:
+        raise ValueError(str(exc)) from None
+    nav_cells = [c for c in cells if c.kind == "nav"]
+    if nav_cells:
+        _check_nav_available()
+    client = connect_scheduler(address) if address else None
+
+    prev_term = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
+    try:
+        with store:
+            plan = plan_sweep(args.preset, args.runs, estimators, store=store, log_dir=args.log_dir,
+                              source=args.log_source, wheelbase_m=args.wheelbase, first_seed=args.first_seed,
+                              retry_failed=args.retry_failed)
+            where = f"dask at {address}" if client else f"{workers} local worker process(es)"
+            print(f"sweep {args.preset}: {len(plan.configs)} configurations x {len(estimators)} estimators x "
+                  f"{args.runs} runs = {plan.n_total} tasks; {plan.n_skipped} already stored; "
+                  f"running {plan.n_total - plan.n_skipped} on {where}; db {args.db}", flush=True)
+            summary = execute(plan, store, workers=workers, client=client, kind=kind, options=options,
+                              progress=not args.no_progress)
+            if nav_cells:
+                from experiments import nav_sweep
+                summary = nav_sweep.run(nav_cells, args, estimators, store, summary, workers=workers)
+            for line in summary.lines():
+                print(line)
+            if not args.no_figures and not summary.interrupted:
+                _write_figures(args.preset, store, args.out, estimators)
+    finally:
+        signal.signal(signal.SIGTERM, prev_term)
+        if client is not None:
+            client.close()
+    if summary.interrupted:
+        return 130
+    return 1 if summary.n_failed else 0
+
+
+def _check_nav_available() -> None:
+    try:
+        from experiments import nav_sweep  # noqa: F401
+    except ImportError as exc:
+        raise ValueError(f"the nav preset needs the closed-loop navigation task (envs.SlamObservation); "
+                         f"not available: {exc}") from None
+
+
+def _sigterm_as_interrupt(signum, frame):
+    raise KeyboardInterrupt()
+
+
+def _check_writable_dir(d) -> None:
+    path = Path(d)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"cannot create directory {path}: {exc.strerror or exc}") from None
+    if not os.access(path, os.W_OK):
+        raise ValueError(f"directory {path} is not writable")
+
+
+def _write_figures(preset, store, out, estimators) -> None:
+    try:
+        from experiments import figures
+    except ImportError:
+        return
+    for name, fig in figures.figures_for_preset(preset, store, estimators=estimators):
+        path = Path(out) / f"{name}.png"
+        fig.savefig(path, dpi=120)
+        print(f"figure {path}")

@@ -1,0 +1,235 @@
+"""One task of a sweep: (log, noise configuration, estimator, seed) -> one row of metrics.
+
+A task replays a recorded log through one estimator (``lmkf.replay``), with the noise of
+``NoiseConfig`` drawn from ``seed`` (:meth:`lmkf.log.SensorLog.with_noise`): the same log,
+configuration and seed give every estimator the same noisy data (paired runs). The filter
+assumes the true noise (``FilterConfig.matching(noise)``), the log's wheelbase and sensor
+offset, and the true initial pose (the map frame, as in Bailey's simulator).
+
+Estimator names are those of ``lmkf.ESTIMATORS`` plus the variants of
+:data:`ESTIMATOR_VARIANTS` (``lmkf_nosteer``: LMKF with ``use_steering=False``, the paper's
+experimental setting, to measure what ignoring G costs).
+
+Workers run :func:`run_chunk` (several tasks on one log); exceptions become ``failed`` rows
+with the error's summary, so one crash never stops a sweep.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import time
+import traceback
+from dataclasses import dataclass
+
+import numpy as np
+
+from lmkf.noise import NoiseConfig
+
+#: estimator name -> (registered estimator, config overrides)
+ESTIMATOR_VARIANTS = {"lmkf_nosteer": ("lmkf", {"use_steering": False})}
+
+TASK_KINDS = ("replay", "synthetic")
+
+
+def all_estimators() -> tuple[str, ...]:
+    from lmkf.registry import ESTIMATORS
+    return tuple(ESTIMATORS) + tuple(ESTIMATOR_VARIANTS)
+
+
+def check_estimators(names) -> tuple[str, ...]:
+    """Validate a list of estimator names; ValueError listing the valid ones."""
+    valid = all_estimators()
+    names = tuple(names)
+    if not names:
+        raise ValueError(f"no estimator given; valid choices: {', '.join(valid)}")
+    bad = [n for n in names if n not in valid]
+    if bad:
+        raise ValueError(f"unknown estimator(s) {', '.join(map(repr, bad))}; valid choices: {', '.join(valid)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"estimator listed twice in {', '.join(names)}")
+    return names
+
+
+# -- configurations ------------------------------------------------------------------------
+def noise_record(noise: NoiseConfig) -> dict:
+    d = dataclasses.asdict(noise)
+    d["hard_iron"] = list(d["hard_iron"])
+    return d
+
+
+def config_record(log_key, digest: str, n_steps: int, noise: NoiseConfig) -> dict:
+    """The columns of the ``configs`` table (and what the configuration hash is taken of)."""
+    return dict(
+        scenario=log_key.scenario, speed_mps=float(log_key.speed_mps), wheelbase_m=float(log_key.wheelbase_m),
+        log_source=log_key.source, log_digest=digest, n_steps=int(n_steps),
+        sigma_v_mps=noise.sigma_v_mps, sigma_G_deg=round(math.degrees(noise.sigma_G_rad), 9),
+        sigma_theta_deg=round(math.degrees(noise.sigma_theta_rad), 9), sigma_r_m=noise.sigma_r_m,
+        sigma_phi_deg=round(math.degrees(noise.sigma_phi_rad), 9),
+        compass_bias_deg=round(math.degrees(noise.compass_bias_rad), 9),
+        hard_iron_x=noise.hard_iron[0], hard_iron_y=noise.hard_iron[1], p_miss=noise.p_miss,
+        clutter_per_epoch=noise.clutter_per_epoch, noise=noise_record(noise))
+
+
+def config_hash(record: dict) -> str:
+    """Hash (16 hex digits) of a configuration: the log (by content digest) and the noise."""
+    ident = dict(log=[record["log_source"], record["scenario"], record["speed_mps"], record["wheelbase_m"],
+                      record["log_digest"]], noise=record["noise"])
+    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class Task:
+    """One run: configuration (hash and noise), estimator name, seed, whether to keep the curve."""
+
+    config_hash: str
+    noise: NoiseConfig
+    estimator: str
+    seed: int
+    curve: bool = False
+
+    @property
+    def key(self) -> tuple[str, str, int]:
+        return (self.config_hash, self.estimator, int(self.seed))
+
+
+# -- estimators ----------------------------------------------------------------------------
+_VERSIONS: dict[str, str] = {}
+
+
+def estimator_version(name: str) -> str:
+    """Hash (12 hex digits) of the lmkf source files an estimator runs: its module, the lmkf
+    modules it imports (transitively) and the replay and metrics. Stored with every row, so a
+    report can tell results of changed code from current ones."""
+    if name in _VERSIONS:
+        return _VERSIONS[name]
+    import re
+    from pathlib import Path
+
+    from lmkf import registry
+    base, _ = estimator_spec(name)
+    pkg = Path(registry.__file__).resolve().parent
+    todo = [registry._REGISTRY[base][0].split(".")[-1], "replay", "metrics"]
+    seen: set[str] = set()
+    h = hashlib.sha256()
+    while todo:
+        mod = todo.pop()
+        f = pkg / f"{mod}.py"
+        if mod in seen or not f.exists():
+            continue
+        seen.add(mod)
+        text = f.read_bytes()
+        h.update(mod.encode() + text)
+        todo += [m.decode() for m in re.findall(rb"^\s*from lmkf\.(\w+) import", text, flags=re.M)]
+    _VERSIONS[name] = h.hexdigest()[:12]
+    return _VERSIONS[name]
+
+
+def estimator_spec(name: str) -> tuple[str, dict]:
+    """(registered estimator, config overrides) of a sweep estimator name."""
+    return ESTIMATOR_VARIANTS.get(name, (name, {}))
+
+
+# -- task functions ------------------------------------------------------------------------
+def replay_task(log, task: Task) -> dict:
+    """Replay ``log`` through ``task.estimator`` with the task's noise and seed (a row)."""
+    from lmkf.replay import replay
+    base, overrides = estimator_spec(task.estimator)
+    t0 = time.perf_counter()
+    # replay builds the filter with FilterConfig.matching(noise), the log's wheelbase and
+    # sensor offset and the true initial pose (lmkf.replay.build_estimator)
+    result = replay(log, base, noise=task.noise, seed=int(task.seed), estimator_config=overrides or None)
+    runtime = time.perf_counter() - t0
+    metrics = dict(result.summary())
+    metrics["max_error_m"] = metrics.get("mae_position_m")  # maximum absolute position error
+    row = dict(metrics=metrics, runtime_s=runtime)
+    if task.curve:
+        row["curve"] = np.asarray(result.position_error, dtype=np.float32)
+        row["curve_dt_s"] = float(np.median(log.dt))
+    return row
+
+
+def synthetic_task(log, task: Task, *, sleep_s: float = 0.0, fail: str = "") -> dict:
+    """A stand-in task for testing the store and the schedulers (never used for results).
+
+    Deterministic fake metrics from (log, estimator, seed); sleeps ``sleep_s``; raises for
+    the estimator named ``fail``.
+    """
+    if task.estimator == fail:
+        raise RuntimeError(f"synthetic failure of {fail}")
+    h = int(hashlib.sha256(f"{task.config_hash}/{task.estimator}".encode()).hexdigest()[:8], 16)
+    rng = np.random.default_rng([h, int(task.seed)])
+    noisy = log.with_noise(task.noise, int(task.seed))
+    err = np.abs(noisy.speed - log.speed).mean() + rng.random()
+    if sleep_s:
+        time.sleep(sleep_s)
+    row = dict(metrics=dict(rmse_position_m=float(err), mae_position_m=float(err) / 2,
+                            nees_mean=float(rng.random() * 3), ms_per_step=0.0,
+                            omp_num_threads=os.environ.get("OMP_NUM_THREADS")),
+               runtime_s=0.0)
+    if task.curve:
+        row["curve"] = np.abs(noisy.speed - log.speed).astype(np.float32)
+        row["curve_dt_s"] = float(np.median(log.dt))
+    return row
+
+
+def parse_task_kind(spec: str):
+    """'replay' or 'synthetic[:sleep=S,fail=NAME]' -> (kind, options); ValueError otherwise."""
+    kind, _, opts = spec.partition(":")
+    if kind not in TASK_KINDS:
+        raise ValueError(f"unknown task kind {kind!r}; valid choices: {', '.join(TASK_KINDS)}")
+    options = {}
+    for item in filter(None, opts.split(",")):
+        k, _, v = item.partition("=")
+        if kind != "synthetic" or k not in ("sleep", "fail"):
+            raise ValueError(f"unknown option {k!r} for task kind {kind!r}")
+        options["sleep_s" if k == "sleep" else "fail"] = float(v) if k == "sleep" else v
+    return kind, options
+
+
+def error_summary(exc: BaseException) -> str:
+    """'Type: message (at file:line in function)' of an exception, at most 500 characters."""
+    tb = traceback.extract_tb(exc.__traceback__)
+    where = f" (at {os.path.basename(tb[-1].filename)}:{tb[-1].lineno} in {tb[-1].name})" if tb else ""
+    return f"{type(exc).__name__}: {exc}{where}"[:500]
+
+
+def _safe_version(name: str) -> str:
+    try:
+        return estimator_version(name)
+    except Exception:  # noqa: BLE001 - unknown in tests with synthetic estimators
+        return "unknown"
+
+
+def run_chunk(log_ref, tasks, kind: str = "replay", options=None, code_version: str = "unknown"):
+    """Worker entry: run ``tasks`` on one log (a path, loaded once per process, or a SensorLog).
+
+    Returns one row per task (dicts for :meth:`experiments.store.ResultsStore.add_rows`).
+    """
+    from experiments.logs import load_cached
+    from lmkf.log import SensorLog
+    options = options or {}
+    rows = []
+    try:
+        log = log_ref if isinstance(log_ref, SensorLog) else load_cached(log_ref)
+        load_error = None
+    except Exception as exc:  # noqa: BLE001 - stored as failed rows
+        log, load_error = None, error_summary(exc)
+    fn = replay_task if kind == "replay" else synthetic_task
+    for task in tasks:
+        base = dict(config_hash=task.config_hash, estimator=task.estimator, seed=int(task.seed),
+                    code_version=code_version, estimator_version=_safe_version(task.estimator))
+        t0 = time.perf_counter()
+        if load_error is not None:
+            rows.append(dict(base, status="failed", error=load_error, runtime_s=0.0, metrics={}))
+            continue
+        try:
+            out = fn(log, task, **options)
+            rows.append(dict(base, status="ok", error=None, **out))
+        except Exception as exc:  # noqa: BLE001 - a crash is a failed row; the sweep goes on
+            rows.append(dict(base, status="failed", error=error_summary(exc),
+                             runtime_s=time.perf_counter() - t0, metrics={}))
+    return rows

@@ -1,0 +1,87 @@
+"""The SQLite results store: unique rows, atomic batches, curves, unusable paths."""
+
+import sqlite3
+
+import numpy as np
+import pytest
+
+from experiments.store import StoreError, open_store
+
+CONFIG = dict(scenario="tiny", speed_mps=2.0, wheelbase_m=1.0, log_source="tiny", log_digest="d",
+              n_steps=10, sigma_v_mps=0.1, sigma_G_deg=1.0, sigma_theta_deg=1.0, sigma_r_m=0.1,
+              sigma_phi_deg=1.0, compass_bias_deg=0.0, hard_iron_x=0.0, hard_iron_y=0.0, p_miss=0.0,
+              clutter_per_epoch=0.0)
+
+
+def _row(seed, est="lmkf", rmse=1.0, status="ok", **kw):
+    return dict(config_hash="h1", estimator=est, seed=seed, status=status, error=None if status == "ok" else "E",
+                runtime_s=0.1, metrics=dict(rmse_position_m=rmse, nees_mean=2.0), **kw)
+
+
+@pytest.fixture
+def store(tmp_path):
+    s = open_store(tmp_path / "r.db")
+    s.add_configs({"h1": CONFIG})
+    yield s
+    s.close()
+
+
+def test_a_row_is_stored_once_and_a_rerun_does_not_overwrite_it(store):
+    assert store.add_rows([_row(0, rmse=1.0), _row(1)]) == 2
+    assert store.add_rows([_row(0, rmse=99.0), _row(2)]) == 1
+    rows = store.rows()
+    assert [(r["seed"], r["rmse_position_m"]) for r in rows] == [(0, 1.0), (1, 1.0), (2, 1.0)]
+    assert store.finished_keys() == {("h1", "lmkf", 0), ("h1", "lmkf", 1), ("h1", "lmkf", 2)}
+
+
+def test_the_database_rejects_a_duplicate_key_even_outside_the_store(store):
+    store.add_rows([_row(0)])
+    conn = sqlite3.connect(store.path)
+    with pytest.raises(sqlite3.IntegrityError):
+        conn.execute("INSERT INTO runs (config_hash, estimator, seed, status, runtime_s, metrics_json, "
+                     "code_version, estimator_version, host, finished_at) "
+                     "VALUES ('h1', 'lmkf', 0, 'ok', 0, '{}', 'x', 'x', 'x', 0)")
+    conn.close()
+
+
+def test_a_batch_that_fails_midway_leaves_no_row_of_it(store):
+    bad = dict(_row(5), status="unknown-status")  # violates the CHECK constraint
+    with pytest.raises(sqlite3.IntegrityError):
+        store.add_rows([_row(3), _row(4), bad])
+    assert store.finished_keys() == set()
+
+
+def test_curves_round_trip_as_float32_and_count_as_finished(store):
+    curve = np.linspace(0, 1, 7)
+    store.add_rows([_row(0, curve=curve, curve_dt_s=0.1), _row(1)])
+    got = store.curves("h1")
+    np.testing.assert_allclose(got["lmkf"][0], curve.astype(np.float32))
+    assert store.curve_dt("h1") == pytest.approx(0.1)
+    assert store.finished_keys(with_curves=True) == {("h1", "lmkf", 0)}
+
+
+def test_failed_rows_are_kept_with_their_error_and_can_be_deleted_for_a_retry(store):
+    store.add_rows([_row(0, status="failed"), _row(1)])
+    assert store.count() == {"failed": 1, "ok": 1}
+    assert store.failed_keys() == {("h1", "lmkf", 0)}
+    assert store.rows("r.status='failed'")[0]["error"] == "E"
+    assert store.delete_failed(["h1"]) == 1
+    assert store.count() == {"ok": 1}
+
+
+def test_a_database_under_a_regular_file_is_a_clear_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    with pytest.raises(StoreError, match="cannot create the directory"):
+        open_store(blocker / "r.db")
+
+
+def test_a_file_that_is_not_sqlite_is_a_clear_error(tmp_path):
+    p = tmp_path / "junk.db"
+    p.write_bytes(b"this is not a database" * 100)
+    with pytest.raises(StoreError, match="cannot write the results database"):
+        open_store(p)
+
+
+def test_the_store_uses_a_write_ahead_log(store):
+    assert store.conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"

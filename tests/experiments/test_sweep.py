@@ -1,0 +1,157 @@
+"""`lmkf-gym sweep`: presets, input checks, resume, failed tasks, pinned BLAS, real replays.
+
+Fast: tiny kinematic logs (``--log-source tiny``, ~500 steps), 2-3 seeds, 1-2 estimators;
+the scheduler tests use the synthetic stand-in task (``--task synthetic``).
+"""
+
+import json
+import math
+import sqlite3
+
+import pytest
+
+from experiments import cli
+from experiments.presets import preset_cells
+from experiments.store import open_store
+from experiments.sweep import check_scheduler_address
+
+
+def run_cli(tmp_path, *args, db="r.db"):
+    argv = ["sweep", "--db", str(tmp_path / db), "--log-dir", str(tmp_path / "logs"),
+            "--out", str(tmp_path / "out"), "--log-source", "tiny", "--no-progress", "--no-figures", *args]
+    try:
+        return cli.main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+def result_rows(db_path):
+    """Stored rows without timings: (scenario, speed, sigma, estimator, seed, status, metrics)."""
+    with open_store(db_path) as s:
+        rows = s.rows()
+    out = []
+    for r in rows:
+        m = json.loads(r["metrics_json"])
+        m = {k: v for k, v in m.items() if k not in ("ms_per_step", "runtime_s")}
+        out.append((r["scenario"], r["speed_mps"], r["sigma_theta_deg"], r["sigma_v_mps"], r["estimator"],
+                    r["seed"], r["status"], json.dumps(m, sort_keys=True)))
+    return sorted(out)
+
+
+# -- presets --------------------------------------------------------------------------------
+def test_fig4_and_fig5_are_three_speeds_by_five_noise_levels_with_sigma_G_equal_sigma_theta():
+    for name, path in (("fig4", "closed_loop"), ("fig5", "open_loop")):
+        cells = preset_cells(name)
+        assert len(cells) == 15
+        assert {c.scenario for c in cells} == {path}
+        assert {c.speed_mps for c in cells} == {1.0, 2.0, 3.0}
+        assert sorted({round(c.sigma_deg, 9) for c in cells}) == [1.0, 2.0, 3.0, 4.0, 5.0]
+        assert all(c.noise.sigma_G_rad == c.noise.sigma_theta_rad for c in cells)
+        assert all(c.noise.sigma_v_mps == 0.1 for c in cells)
+
+
+def test_fig6_reuses_the_cells_of_fig4_and_fig5_and_all_has_each_cell_once():
+    assert set(preset_cells("fig6")) == set(preset_cells("fig4")) | set(preset_cells("fig5"))
+    everything = preset_cells("all")
+    assert len(everything) == len(set(everything))
+    assert set(preset_cells("fig7")) <= set(everything)
+
+
+def test_fig7_varies_sigma_v_at_two_metres_per_second_and_fig3_keeps_curves():
+    cells = preset_cells("fig7")
+    assert len(cells) == 2 * 4 * 5
+    assert {c.speed_mps for c in cells} == {2.0}
+    assert sorted({c.noise.sigma_v_mps for c in cells}) == [0.1, 0.2, 0.3, 0.4]
+    fig3 = preset_cells("fig3")
+    assert all(c.curve and c.noise.sigma_v_mps == 0.2 and math.isclose(c.sigma_deg, 2.0) for c in fig3)
+
+
+# -- bad input: a clear error before any work ------------------------------------------------
+@pytest.mark.parametrize("args, message", [
+    (["--preset", "fig99"], "unknown preset 'fig99'; valid choices: fig3"),
+    (["--preset", "fig4", "--estimators", "lmkf,kalman"], "unknown estimator(s) 'kalman'; valid choices: lmkf"),
+    (["--preset", "fig4", "--scheduler", "tcp://localhost"], "malformed scheduler address"),
+    (["--preset", "fig4", "--scheduler", "localhost:99999"], "malformed scheduler address"),
+    (["--preset", "fig4", "--runs", "0"], "--runs must be >= 1"),
+])
+def test_bad_input_is_a_clear_error_before_any_work(tmp_path, capsys, args, message):
+    assert run_cli(tmp_path, *args) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())
+    assert not (tmp_path / "r.db").exists()
+
+
+def test_an_unwritable_database_path_is_a_clear_error_before_any_work(tmp_path, capsys):
+    (tmp_path / "blocker").write_text("a file, not a directory")
+    code = run_cli(tmp_path, "--preset", "fig4", "--runs", "1", db="blocker/r.db")
+    assert code == 2
+    assert "results database" in capsys.readouterr().err
+    assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").iterdir())
+
+
+def test_scheduler_addresses_get_a_scheme_and_are_otherwise_kept():
+    assert check_scheduler_address("10.0.0.5:8786") == "tcp://10.0.0.5:8786"
+    assert check_scheduler_address("tls://sched.example:8786") == "tls://sched.example:8786"
+    with pytest.raises(ValueError, match="malformed"):
+        check_scheduler_address("http//x:1")
+
+
+# -- running ---------------------------------------------------------------------------------
+def test_a_rerun_skips_finished_rows_and_adds_only_the_new_seeds(tmp_path, capsys):
+    common = ["--preset", "fig3", "--estimators", "lmkf,ekf", "--task", "synthetic", "--workers", "2"]
+    assert run_cli(tmp_path, *common, "--runs", "2") == 0
+    first = result_rows(tmp_path / "r.db")
+    assert len(first) == 2 * 2 * 2  # paths x estimators x seeds
+    capsys.readouterr()
+    assert run_cli(tmp_path, *common, "--runs", "3") == 0
+    out = capsys.readouterr().out
+    assert "12 planned, 8 already in the database, 4 ran ok, 0 failed" in out
+    second = result_rows(tmp_path / "r.db")
+    assert set(first) <= set(second) and len(second) == 12
+
+
+def test_a_crashing_task_is_a_failed_row_and_the_sweep_goes_on(tmp_path, capsys):
+    code = run_cli(tmp_path, "--preset", "fig3", "--estimators", "lmkf,ekf", "--runs", "2",
+                   "--task", "synthetic:fail=ekf", "--workers", "1")
+    assert code == 1
+    out = capsys.readouterr().out
+    assert "4 ran ok, 4 failed" in out and "synthetic failure of ekf" in out
+    with open_store(tmp_path / "r.db") as s:
+        failed = s.rows("r.status='failed'")
+        assert {r["estimator"] for r in failed} == {"ekf"} and len(failed) == 4
+        assert all("RuntimeError: synthetic failure of ekf" in r["error"] for r in failed)
+        assert all(r["rmse_position_m"] is None for r in failed)
+        assert len(s.rows("r.status='ok'")) == 4
+
+
+def test_worker_processes_run_with_one_blas_thread(tmp_path):
+    assert run_cli(tmp_path, "--preset", "fig3", "--estimators", "lmkf", "--runs", "2", "--task", "synthetic",
+                   "--workers", "2") == 0
+    with open_store(tmp_path / "r.db") as s:
+        values = {json.loads(r["metrics_json"])["omp_num_threads"] for r in s.rows()}
+    assert values == {"1"}
+
+
+def test_real_replays_are_reproducible_across_worker_counts_and_paired_across_estimators(tmp_path):
+    common = ["--preset", "fig3", "--estimators", "lmkf,lmkf_nosteer", "--runs", "2"]
+    assert run_cli(tmp_path, *common, "--workers", "2", db="a.db") == 0
+    assert run_cli(tmp_path, *common, "--workers", "1", db="b.db") == 0
+    a, b = result_rows(tmp_path / "a.db"), result_rows(tmp_path / "b.db")
+    assert a == b and len(a) == 8 and all(r[6] == "ok" for r in a)
+    rmse = {(r[0], r[4], r[5]): json.loads(r[7])["rmse_position_m"] for r in a}
+    # different seeds give different noise, different estimators different results
+    assert rmse[("closed_loop", "lmkf", 0)] != rmse[("closed_loop", "lmkf", 1)]
+    assert rmse[("closed_loop", "lmkf", 0)] != rmse[("closed_loop", "lmkf_nosteer", 0)]
+    with open_store(tmp_path / "a.db") as s:
+        (cfg,) = [c for c in s.configs() if c["scenario"] == "closed_loop"]
+        curves = s.curves(cfg["config_hash"])
+    assert set(curves) == {"lmkf", "lmkf_nosteer"}
+    assert all(len(c) == cfg["n_steps"] for per_seed in curves.values() for c in per_seed.values())
+
+
+def test_rows_record_the_estimator_code_version(tmp_path):
+    assert run_cli(tmp_path, "--preset", "fig3", "--estimators", "lmkf", "--runs", "1", "--workers", "1") == 0
+    conn = sqlite3.connect(tmp_path / "r.db")
+    versions = {v for (v,) in conn.execute("SELECT estimator_version FROM runs")}
+    conn.close()
+    assert len(versions) == 1 and len(versions.pop()) == 12
