@@ -133,7 +133,7 @@ class CarSensorsEnv(gym.Env):
     render_width      int             480             frame width (pixels)
     render_height     int             480             frame height (pixels)
     render_camera     str             "follow"        "follow" (centred on the car) or "map"
-    render_distance_m float           60.0            camera height for "follow"
+    render_distance_m float           60.0            visible height (m) for "follow"
     timestep_s        float           0.01            MuJoCo timestep
     ================  ==============  ==============  =============================================
 
@@ -357,21 +357,23 @@ class CarSensorsEnv(gym.Env):
             self._camera.type = mujoco.mjtCamera.mjCAMERA_FREE
             self._camera.elevation = -90.0
             self._camera.azimuth = 90.0
+            self._camera.orthographic = 1  # fovy is then the visible height in metres
             self._scene_option = mujoco.MjvOption()
             self._scene_option.geomgroup[:] = 0
             for g in (0, 1, 2, 3):
                 self._scene_option.geomgroup[g] = 1
         cam = self._camera
+        aspect = self.render_width / self.render_height
         if self.render_camera == "follow":
             p = self.physics.reference_position_3d()
             cam.lookat[:] = [p[0], p[1], 0.0]
-            cam.distance = self.render_distance_m
+            height = self.render_distance_m
         else:
             xmin, ymin, xmax, ymax = self.scenario.bounds(margin=10.0)
             cam.lookat[:] = [0.5 * (xmin + xmax), 0.5 * (ymin + ymax), 0.0]
-            fovy = math.radians(float(self.physics.model.vis.global_.fovy))
-            half = 0.5 * max(xmax - xmin, (ymax - ymin)) * max(1.0, self.render_height / self.render_width)
-            cam.distance = half / math.tan(0.5 * fovy)
+            height = max(ymax - ymin, (xmax - xmin) / aspect)
+        cam.distance = 50.0
+        self.physics.model.vis.global_.fovy = height
         self._renderer.update_scene(self.physics.data, cam, self._scene_option)
         scene = self._renderer.scene
         self.overlay.draw(scene)

@@ -17,6 +17,10 @@ import numpy as np
 
 _EYE = np.eye(3).reshape(-1)
 
+#: default height of overlay markers: above the tree canopies (top at 5.2 m), so a top-down
+#: camera always sees them
+OVERLAY_Z = 5.5
+
 
 def _next_geom(scene):
     if scene.ngeom >= scene.maxgeom:
@@ -26,7 +30,7 @@ def _next_geom(scene):
     return g
 
 
-def add_sphere(scene, xy, radius=0.3, rgba=(0.1, 0.3, 1.0, 1.0), z=0.5) -> None:
+def add_sphere(scene, xy, radius=0.3, rgba=(0.1, 0.3, 1.0, 1.0), z=OVERLAY_Z) -> None:
     """A sphere at (x, y, z)."""
     g = _next_geom(scene)
     if g is None:
@@ -35,7 +39,7 @@ def add_sphere(scene, xy, radius=0.3, rgba=(0.1, 0.3, 1.0, 1.0), z=0.5) -> None:
                         np.array([xy[0], xy[1], z], dtype=float), _EYE, np.asarray(rgba, dtype=np.float32))
 
 
-def add_ellipse(scene, xy, cov, nsigma=2.0, rgba=(0.1, 0.3, 1.0, 0.35), z=0.05, min_axis=0.05) -> None:
+def add_ellipse(scene, xy, cov, nsigma=2.0, rgba=(0.1, 0.3, 1.0, 0.35), z=OVERLAY_Z - 0.1, min_axis=0.05) -> None:
     """A flat ellipsoid: the ``nsigma`` contour of the 2x2 covariance ``cov`` centred at ``xy``."""
     cov = np.asarray(cov, dtype=float)
     if not np.all(np.isfinite(cov)):
@@ -54,7 +58,7 @@ def add_ellipse(scene, xy, cov, nsigma=2.0, rgba=(0.1, 0.3, 1.0, 0.35), z=0.05, 
                         np.array([xy[0], xy[1], z], dtype=float), mat, np.asarray(rgba, dtype=np.float32))
 
 
-def add_segment(scene, a, b, width=0.15, rgba=(1.0, 1.0, 1.0, 1.0), z=0.1) -> None:
+def add_segment(scene, a, b, width=0.15, rgba=(1.0, 1.0, 1.0, 1.0), z=OVERLAY_Z) -> None:
     """A capsule from (a_x, a_y) to (b_x, b_y) at height z."""
     g = _next_geom(scene)
     if g is None:
@@ -65,7 +69,7 @@ def add_segment(scene, a, b, width=0.15, rgba=(1.0, 1.0, 1.0, 1.0), z=0.1) -> No
                          np.array([a[0], a[1], z], dtype=float), np.array([b[0], b[1], z], dtype=float))
 
 
-def add_pose(scene, pose, length=1.5, rgba=(0.1, 0.3, 1.0, 1.0), z=0.6) -> None:
+def add_pose(scene, pose, length=1.5, rgba=(0.1, 0.3, 1.0, 1.0), z=OVERLAY_Z + 0.1) -> None:
     """A pose [x, y, theta]: a sphere at the position and a segment along the heading."""
     x, y, th = (float(v) for v in pose[:3])
     add_sphere(scene, (x, y), 0.35, rgba, z)

@@ -4,13 +4,17 @@ The car (Bailey's vehicle, the paper's eq. 1, Table 1) is a chassis on a free jo
 
 * rear-wheel drive: one ``<velocity>`` actuator on a fixed tendon that averages the two rear
   wheel hinges (an open differential); its gear is the wheel radius, so ``ctrl`` is the rear-axle
-  speed in m/s;
+  speed in m/s and the actuator force is the total drive force at the rear contacts in N
+  (limited to ``drive_force_n``);
 * Ackermann front steering: a stiff ``<position>`` servo on each front steering hinge; the angle
   of each wheel is computed from the bicycle angle G by :func:`ackermann_angles`;
 * sphere collision wheels (visual cylinders without contacts), see ../shared/NOTES.md;
 * native sensors: ``magnetometer`` on the ``compass`` site (the world field is set by
-  ``<option magnetic>``, along world +x), ``jointpos`` on both steering hinges, ``jointvel`` on
-  both rear (driven) wheels, ``framepos``/``framequat`` of the ``reference`` site and of the
+  ``<option magnetic="0.25 0 0">``: 0.25 gauss along world +x, horizontal. With zero
+  inclination the heading psi = atan2(-b_y, b_x) errs only to second order in the chassis
+  roll and pitch; with a realistic vertical component (e.g. -0.4) the ~0.4 deg body roll in a
+  tight turn would leak into the heading by ~0.7 deg, a bias no compass model here carries),
+  ``jointpos`` on both steering hinges, ``jointvel`` on both rear (driven) wheels, ``framepos``/``framequat`` of the ``reference`` site and of the
   ``rear_axle`` site, and a ``touch`` sensor over the chassis (``bumper`` site) that reads a
   force only when the chassis hits a tree (the chassis collides with trees only).
 
@@ -51,6 +55,8 @@ class CarParams:
     steer_rate_rad_s : limit of dG/dt (20 deg/s, Bailey's RATEG); applied by the env.
     chassis_mass_kg : mass of the chassis box.
     drive_kv : gain of the rear velocity actuator (N per m/s at the rear axle).
+    drive_force_n : limit of the drive force at the rear contacts (N): about 3 m/s^2 of
+        acceleration, no wheel spin and no wheelie.
     steer_kp : stiffness of the steering servos (N m / rad).
     """
 
@@ -61,11 +67,12 @@ class CarParams:
     steer_rate_rad_s: float = math.radians(20.0)
     chassis_mass_kg: float = 40.0
     drive_kv: float = 2000.0
+    drive_force_n: float = 150.0
     steer_kp: float = 400.0
 
     def __post_init__(self):
         for name in ("wheelbase_m", "wheel_radius_m", "max_steer_rad", "steer_rate_rad_s",
-                     "chassis_mass_kg", "drive_kv", "steer_kp"):
+                     "chassis_mass_kg", "drive_kv", "drive_force_n", "steer_kp"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"CarParams.{name} must be a finite number > 0, got {value!r}")
@@ -179,7 +186,7 @@ def car_actuators_xml(p: CarParams) -> str:
   </tendon>
   <actuator>
     <velocity name="drive" tendon="rear_drive" gear="{_f(r)}" kv="{_f(p.drive_kv)}"
-              ctrlrange="-20 20"/>
+              ctrlrange="-20 20" forcerange="{_f(-p.drive_force_n)} {_f(p.drive_force_n)}"/>
     <position name="steer_left" joint="fl_steer" kp="{_f(p.steer_kp)}" kv="10" ctrlrange="-1.4 1.4"/>
     <position name="steer_right" joint="fr_steer" kp="{_f(p.steer_kp)}" kv="10" ctrlrange="-1.4 1.4"/>
   </actuator>
@@ -201,7 +208,7 @@ def car_xml(params: CarParams | None = None) -> str:
     p = params or CarParams()
     return f"""<mujoco model="lmkf_car">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{TIMESTEP_S}" integrator="implicitfast" magnetic="0.25 0 -0.4"/>
+  <option timestep="{TIMESTEP_S}" integrator="implicitfast" magnetic="0.25 0 0"/>
   <worldbody>
     <geom name="ground" type="plane" size="200 200 0.1" contype="1" conaffinity="1"
           friction="1.2 0.005 0.0001" rgba="0.55 0.6 0.5 1"/>

@@ -1,8 +1,10 @@
 """The world MJCF built from a scenario: ground plane, one cylinder ("tree") per landmark in
 geom group :data:`~models.car.TREE_GROUP` (3), and the car (see :mod:`models.car`).
 
-Trees are static world geoms named ``tree_<id>`` in landmark order (so the geom ids of the trees
-are contiguous). They collide with the car's chassis only (contact bit 2), never with the wheels
+Trees are static world geoms named ``tree_<id>`` (the trunk: a cylinder of the landmark's
+radius, 4 m high; a decorative canopy sphere in group 2, without contacts, sits on top so the
+tree shows in a top-down view) in landmark order ( :func:`tree_geom_ids` maps
+landmark id -> geom id). They collide with the car's chassis only (contact bit 2), never with the wheels
 or the ground, so the chassis ``touch`` sensor flags a crash. The car's geoms are in groups 0, 1
 and 4, never in the tree group, so a ray cast restricted to group 3 sees only trees.
 """
@@ -17,6 +19,8 @@ import numpy as np
 from models.car import TIMESTEP_S, TREE_GROUP, CarParams, car_actuators_xml, car_body_xml
 
 TREE_HEIGHT_M = 4.0
+#: radius of the decorative canopy (group 2, no contacts, above the ray height)
+CANOPY_RADIUS_M = 1.2
 
 
 def rear_axle_from_reference(pose, wheelbase_m: float):
@@ -35,14 +39,16 @@ def world_xml(scenario, params: CarParams | None = None, *, render_width: int = 
     trees = "\n".join(
         f'    <geom name="tree_{i}" type="cylinder" pos="{x:.6f} {y:.6f} {TREE_HEIGHT_M / 2}" '
         f'size="{r:.6f} {TREE_HEIGHT_M / 2}" group="{TREE_GROUP}" contype="2" conaffinity="2" '
-        f'rgba="0.25 0.45 0.15 1"/>'
+        f'rgba="0.35 0.25 0.12 1"/>'
+        f'<geom type="sphere" pos="{x:.6f} {y:.6f} {TREE_HEIGHT_M}" size="{CANOPY_RADIUS_M}" '
+        f'group="2" contype="0" conaffinity="0" rgba="0.2 0.5 0.15 0.9"/>'
         for i, ((x, y), r) in enumerate(zip(scenario.landmarks, scenario.landmark_radii)))
     rx, ry = rear_axle_from_reference(scenario.start_pose, p.wheelbase_m)
     car = car_body_xml(p, pos=(rx, ry, None), yaw=float(scenario.start_pose[2]))
     extent = max(hx, hy)
     return f"""<mujoco model="lmkf_world_{scenario.name}">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{timestep_s}" integrator="implicitfast" magnetic="0.25 0 -0.4"/>
+  <option timestep="{timestep_s}" integrator="implicitfast" magnetic="0.25 0 0"/>
   <statistic center="{cx:.3f} {cy:.3f} 0" extent="{extent:.3f}"/>
   <visual>
     <global offwidth="{int(render_width)}" offheight="{int(render_height)}"/>
