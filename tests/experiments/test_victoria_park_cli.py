@@ -1,0 +1,111 @@
+"""`lmkf-gym victoria-park` on the real data: estimators vs GPS, JSON, figure, bad input.
+
+LMKF and EKF run on the first 2,500 scans (534 s of the 1,549 s run) to keep the file within
+about a minute; there (measured: LMKF 1.7 m, EKF 2.1 m RMSE against GPS, DR 122 m) both must
+stay below 3.5 m: about the paper's EKF figure (2.58 m) plus the GPS's own error (local
+rigid fits leave 0.5 m RMS residual, jumps of 2-5 m remain after flagging), while dead
+reckoning drifts by more than 20 m. The full run is measured in the README, not here.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from experiments.cli import main
+from experiments import victoria_park as cli_vp
+
+N_SCANS = 2500
+BOUND_M = 3.5
+
+
+def _json_run(capsys, *argv):
+    assert main(["victoria-park", "--json", *argv]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory):
+    out = tmp_path_factory.mktemp("vp")
+    import io
+    import contextlib
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["victoria-park", "--json", "--estimators", "dead_reckoning,lmkf,ekf",
+                     "--max-scans", str(N_SCANS), "--out", str(out)]) == 0
+    return json.loads(buf.getvalue()), out
+
+
+def test_lmkf_and_ekf_track_gps_while_dead_reckoning_drifts(results):
+    rows = {r["estimator"]: r for r in results[0]["results"]}
+    assert rows["dead_reckoning"]["rmse_position_m"] > 20.0
+    for name in ("lmkf", "ekf"):
+        assert rows[name]["rmse_position_m"] < BOUND_M, rows[name]
+        assert rows[name]["mae_position_m"] >= rows[name]["rmse_position_m"]
+        assert rows[name]["landmarks"] > 50
+
+
+def test_json_has_the_documented_fields_and_no_nan(results):
+    data, out = results
+    for r in data["results"]:
+        for key in ("estimator", "rmse_position_m", "mae_position_m", "runtime_s", "landmarks"):
+            assert key in r
+        for key in ("rmse_position_m", "mae_position_m", "runtime_s"):
+            assert np.isfinite(r[key])
+        assert r["error"] is None
+    assert (out / "victoria_park_paths.png").stat().st_size > 10_000
+
+
+def test_same_run_twice_gives_the_same_numbers(capsys):
+    args = ("--estimators", "lmkf,dead_reckoning", "--max-scans", "300", "--no-plot")
+    a = _json_run(capsys, *args)["results"]
+    b = _json_run(capsys, *args)["results"]
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in ("runtime_s", "realtime_factor")} for r in rows]  # noqa: E731
+    assert strip(a) == strip(b)
+
+
+def test_table_prints_paper_numbers_beside_ours(capsys):
+    assert main(["victoria-park", "--estimators", "lmkf", "--max-scans", "100", "--no-plot"]) == 0
+    text = capsys.readouterr().out
+    assert "1.20" in text and "3.46" in text and "45.43" in text and "lmkf" in text
+
+
+def test_unknown_estimator_is_an_argparse_error_listing_the_names(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["victoria-park", "--estimators", "lmkf,nope", "--no-plot"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "nope" in err and "ekf_compass" in err and "ickf" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("argv", [["--max-scans", "0"], ["--max-scans", "x"], ["--max-range", "-1"],
+                                  ["--sigma-v", "nan"], ["--max-scans", "99999"]])
+def test_bad_arguments_are_argparse_errors(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["victoria-park", "--no-plot", "--estimators", "dead_reckoning", *argv])
+    assert exc.value.code == 2
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_missing_data_is_a_clear_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["victoria-park", "--data", str(tmp_path), "--no-plot"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "LMKF_VICTORIA_PARK" in err and "shared/data/victoria_park" in err
+
+
+def test_run_estimator_reports_a_failing_filter_instead_of_crashing():
+    from lmkf import victoria_park as vp
+
+    class Broken(vp.DeadReckoning):
+        def update(self, detections):
+            raise RuntimeError("boom")
+
+    log = vp.load(max_scans=5)
+    out = cli_vp.run_estimator(log, Broken(), name="broken")
+    assert out.error and "boom" in out.error
+    row = cli_vp.summarise(log, out)
+    assert np.isnan(row["rmse_position_m"]) and row["error"]
