@@ -242,6 +242,17 @@ class UnscentedFastSLAM(Estimator):
         self.known_index: dict[int, int] = {}
         self.known_slots = np.zeros((0, N), dtype=np.int64)
         self.last_resampled = False
+        self._post = None          # refined proposals of the last update (until the next predict)
+        self._moments = None       # cached pose moments
+        c = self._w_pred[2]
+        sv = math.sqrt(c * self.Q[0, 0] + EPS)             # chol of the diagonal Q block (+ eps I)
+        sg = math.sqrt(c * self.Q[1, 1] + EPS)
+        self._dv = np.zeros(11)
+        self._dG = np.zeros(11)
+        self._dv[4], self._dv[9] = sv, -sv
+        self._dG[5], self._dG[10] = sg, -sg
+        self._Xp = np.empty((N, 11, 3))                     # scratch sigma points
+        self._Xq = np.empty((N, 11, 3))
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -308,32 +319,34 @@ class UnscentedFastSLAM(Estimator):
 
     # ------------------------------------------------------------------ prediction
     def predict(self, control: Control, dt: float) -> None:
-        """SUT of [x_v; v; G] through eq. (1) for every particle (``predictACFRu.m``)."""
+        """SUT of [x_v; v; G] through eq. (1) for every particle (``predictACFRu.m``).
+
+        Sigma points (order 0, +1..+5, -1..-5): the pose columns are the columns of
+        chol(c P_v + eps I); since P_aug = blkdiag(P_v, Q) and Q is diagonal, the noise columns
+        only shift v or G by +-sqrt(c q + eps).
+        """
         check_control(control, dt)
         wm, wc, c = self._w_pred
         L, self.Pv = self._chol(c, self.Pv)                 # (N, 3, 3)
         cols = np.swapaxes(L, -1, -2)                       # row i = column i of L
-        X = np.repeat(self.xv[:, None, :], 11, axis=1)      # sigma order: 0, +1..5, -1..5
+        X = self._Xp
+        X[:] = self.xv[:, None, :]
         X[:, 1:4] += cols
         X[:, 6:9] -= cols
-        sv = math.sqrt(c * self.Q[0, 0] + EPS)              # chol of the diagonal Q block
-        sg = math.sqrt(c * self.Q[1, 1] + EPS)
-        v = np.full(11, float(control.speed_mps))
-        G = np.full(11, float(control.steering_rad))
-        v[4] += sv
-        v[9] -= sv
-        G[5] += sg
-        G[10] -= sg
-        Y = motion(X, v, G, dt, self.config.wheelbase_m)    # (N, 11, 3), theta wrapped
-        dth = wrap_angle(Y[:, :, 2] - Y[:, :1, 2])          # angles relative to the centre point
-        mean = np.einsum("k,nki->ni", wm, Y)
+        Y = motion(X, self._dv + float(control.speed_mps), self._dG + float(control.steering_rad),
+                   dt, self.config.wheelbase_m)             # (N, 11, 3), theta wrapped
+        th0 = Y[:, 0, 2]
+        dth = wrap_angle(Y[:, :, 2] - th0[:, None])         # angles relative to the centre point
+        mean = wm @ Y
         mth = dth @ wm
-        mean[:, 2] = Y[:, 0, 2] + mth
         d = Y - mean[:, None, :]
         d[:, :, 2] = dth - mth[:, None]
-        self.Pv = _sym(np.einsum("k,nki,nkj->nij", wc, d, d))
-        mean[:, 2] = wrap_angle(mean[:, 2])
+        P = (np.swapaxes(d, 1, 2) * wc) @ d
+        self.Pv = 0.5 * (P + np.swapaxes(P, 1, 2))
+        mean[:, 2] = wrap_angle(th0 + mth)
         self.xv = mean
+        self._post = None
+        self._moments = None
         self.stats.predictions += 1
 
     # ------------------------------------------------------------------ update
@@ -346,8 +359,8 @@ class UnscentedFastSLAM(Estimator):
         m = r.shape[0]
         if m == 0:
             return
+        self._moments = None
         z = np.stack([r, b], axis=1)
-        N = self.n_particles
         dec = self._associate(z, ids)                       # (N, m): slot, NEW or DROP
         best = int(np.argmax(self.logw))
         self.stats.detections_used += int((dec[best] >= 0).sum())
@@ -355,12 +368,11 @@ class UnscentedFastSLAM(Estimator):
 
         matched = dec >= 0
         any_match = matched.any(axis=1)
-        for j in range(m):                                  # sequential proposal refinement
-            p = np.flatnonzero(matched[:, j])
-            if p.size:
-                self._proposal(p, dec[p, j], z[j])
-        self._sample_pose(any_match)
         pi, dj = np.nonzero(matched)
+        if pi.size:
+            self._proposals(matched, pi, dj, dec[pi, dj], z)
+        post = (self.xv.copy(), self.Pv.copy())             # the refined proposals
+        self._sample_pose(any_match)
         if pi.size:
             self._feature_update(pi, dec[pi, dj], z[dj])
         self._normalise()
@@ -368,6 +380,8 @@ class UnscentedFastSLAM(Estimator):
         if idx is not None:
             dec = dec[idx]
             any_match = any_match[idx]
+            post = (post[0][idx], post[1][idx])
+        self._post = post
         new = dec == NEW
         if new.any():
             self._sample_pose(new.any(axis=1) & ~any_match)
@@ -408,42 +422,67 @@ class UnscentedFastSLAM(Estimator):
                 dec[i, unk] = associate_nearest(nis, logdet, cfg.gate_reject, cfg.gate_augment)
         return dec
 
-    def _proposal(self, p, slots, zj):
-        """SUT of [x_v; x_f] for particles ``p`` and one detection ``zj`` (``sample_proposaluf.m``)."""
+    def _proposals(self, matched, pi, dj, slots, z):
+        """Sequential unscented refinement of each particle's pose proposal (``sample_proposaluf.m``).
+
+        For each detection j in turn, for the particles that associated it with a landmark:
+        SUT of [x_v; x_f] ~ N(., blkdiag(P_v, P_f)) (n = 5) through the observation model;
+        x_v += K nu, P_v -= K U^T, log w += log N(nu; 0, S).
+        """
         wm, wc, c = self._w_prop
-        xv, Pv = self.xv[p], self.Pv[p]
-        lm, lP = self.lm[p, slots], self.lP[p, slots]
-        Lv, Pv = self._chol(c, Pv)
-        Lf, lP = self._chol(c, lP)
-        self.lP[p, slots] = lP
-        P = p.size
-        X = np.repeat(xv[:, None, :], 11, axis=1)
-        F = np.repeat(lm[:, None, :], 11, axis=1)
-        cv = np.swapaxes(Lv, -1, -2)
+        N, m = matched.shape
+        # landmark sigma columns (the landmarks do not change during the proposal loop)
+        Lf, lP = self._chol(c, self.lP[pi, slots])
+        self.lP[pi, slots] = lP
+        F = np.empty((pi.size, 11, 2))
+        F[:] = self.lm[pi, slots][:, None, :]
         cf = np.swapaxes(Lf, -1, -2)
-        X[:, 1:4] += cv
-        X[:, 6:9] -= cv
         F[:, 4:6] += cf
         F[:, 9:11] -= cf
-        Z = observe(X, F, self.offset)                      # (P, 11, 2)
-        db = wrap_angle(Z[:, :, 1] - Z[:, :1, 1])
-        zhat = np.einsum("k,nki->ni", wm, Z)
-        mb = db @ wm
-        zhat[:, 1] = Z[:, 0, 1] + mb
-        A = Z - zhat[:, None, :]
-        A[:, :, 1] = db - mb[:, None]
-        S = np.einsum("k,nki,nkj->nij", wc, A, A) + self.R
-        S = _sym(S)
-        U = np.einsum("k,nki,nkj->nij", wc, X - xv[:, None, :], A)     # (P, 3, 2)
-        K = U @ _inv2(S)
-        nu = zj[None, :] - zhat
-        nu[:, 1] = wrap_angle(nu[:, 1])
-        xv = xv + np.einsum("nij,nj->ni", K, nu)
-        xv[:, 2] = wrap_angle(xv[:, 2])
-        self.xv[p] = xv
-        self.Pv[p] = _sym(Pv - K @ np.swapaxes(U, -1, -2))
-        nis, logdet = nis_and_logdet(nu, S)
-        self.logw[p] += -0.5 * (nis + logdet) - _LOG_2PI
+        Fall = np.empty((N, m, 11, 2))
+        Fall[pi, dj] = F
+        X = self._Xq
+        R = self.R
+        every = matched.all(axis=0)
+        for j in range(m):
+            if every[j]:
+                p = slice(None)
+                xv, Pv, Fj, Xj = self.xv, self.Pv, Fall[:, j], X
+            else:
+                p = np.flatnonzero(matched[:, j])
+                if p.size == 0:
+                    continue
+                xv, Pv, Fj, Xj = self.xv[p], self.Pv[p], Fall[p, j], X[p]
+            Lv, Pv = self._chol(c, Pv)
+            cv = np.swapaxes(Lv, -1, -2)
+            Xj[:] = xv[:, None, :]
+            Xj[:, 1:4] += cv
+            Xj[:, 6:9] -= cv
+            Z = observe(Xj, Fj, self.offset)                # (P, 11, 2)
+            b0 = Z[:, 0, 1]
+            db = wrap_angle(Z[:, :, 1] - b0[:, None])
+            zhat = wm @ Z
+            mb = db @ wm
+            A = Z - zhat[:, None, :]
+            A[:, :, 1] = db - mb[:, None]
+            At = np.swapaxes(A, 1, 2) * wc
+            S = At @ A + R
+            S = 0.5 * (S + np.swapaxes(S, 1, 2))
+            U = np.swapaxes(Xj - xv[:, None, :], 1, 2) @ np.swapaxes(At, 1, 2)   # (P, 3, 2)
+            Si = _inv2(S)
+            K = U @ Si
+            nu = z[j] - zhat
+            nu[:, 1] = wrap_angle(z[j, 1] - (b0 + mb))
+            xn = xv + (K @ nu[:, :, None])[:, :, 0]
+            xn[:, 2] = wrap_angle(xn[:, 2])
+            Pn = Pv - K @ np.swapaxes(U, 1, 2)
+            self.xv[p] = xn
+            self.Pv[p] = 0.5 * (Pn + np.swapaxes(Pn, 1, 2))
+            det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
+            nis = np.einsum("ni,nij,nj->n", nu, Si, nu)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ll = -0.5 * (nis + np.log(det)) - _LOG_2PI
+            self.logw[p] += np.where((det > 0) & np.isfinite(ll), ll, -np.inf)
 
     def _feature_update(self, pi, slots, z):
         """SUT of [x_f; w] with the sampled pose exact (``feature_updateu.m``), all pairs at once."""
@@ -547,20 +586,35 @@ class UnscentedFastSLAM(Estimator):
                 self.known_slots = np.concatenate([self.known_slots, table], axis=0)
 
     # ------------------------------------------------------------------ views
+    def _pose_moments(self):
+        """(mean, covariance) of the weighted mixture of per-particle pose Gaussians (cached).
+
+        After an update the components are the refined proposals N(x_v,i, P_v,i) the particles
+        were drawn from (Rao-Blackwellised); after a prediction, the propagated particles.
+        """
+        if self._moments is None:
+            xv, Pv = self._post if self._post is not None else (self.xv, self.Pv)
+            w = self.weights
+            xy = w @ xv[:, :2]
+            th = math.atan2(float(w @ np.sin(xv[:, 2])), float(w @ np.cos(xv[:, 2])))
+            mean = np.array([xy[0], xy[1], th])
+            d = xv - mean
+            d[:, 2] = wrap_angle(d[:, 2])
+            P = np.tensordot(w, Pv, axes=1) + (d.T * w) @ d
+            self._moments = (mean, 0.5 * (P + P.T))
+        return self._moments
+
     @property
     def pose(self) -> np.ndarray:
-        w = self.weights
-        xy = w @ self.xv[:, :2]
-        th = math.atan2(float(w @ np.sin(self.xv[:, 2])), float(w @ np.cos(self.xv[:, 2])))
-        return np.array([xy[0], xy[1], th])
+        return self._pose_moments()[0].copy()
 
     @property
     def pose_cov(self) -> np.ndarray:
-        w = self.weights
-        d = self.xv - self.pose
-        d[:, 2] = wrap_angle(d[:, 2])
-        P = np.einsum("n,nij->ij", w, self.Pv) + np.einsum("n,ni,nj->ij", w, d, d)
-        return _sym(P)
+        return self._pose_moments()[1].copy()
+
+    @property
+    def position_cov(self) -> np.ndarray:
+        return self._pose_moments()[1][:2, :2].copy()
 
     @property
     def best_particle(self) -> int:
