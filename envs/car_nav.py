@@ -203,6 +203,14 @@ class CarNavEnv(gym.Env):
     def render(self):
         return self.sim.render()
 
+    def set_overlay(self, **markers) -> None:
+        """Markers drawn on every frame (``LMKF/CarSensors-v0``'s overlay hook)."""
+        self.sim.set_overlay(**markers)
+
+    def add_render_callback(self, fn) -> None:
+        """``fn(scene, env)`` before each frame (``LMKF/CarSensors-v0``'s render hook)."""
+        self.sim.add_render_callback(fn)
+
     def close(self):
         self.sim.close()
         super().close()
@@ -226,10 +234,11 @@ class CarSlamNavEnv(gym.Env):
 
     Observation Space
     -----------------
-    :class:`envs.SlamObservation`'s flat ``Dict`` of ``Box`` es (float64): ``pose`` (3,),
-    ``position_cov`` (2, 2), ``heading_var`` (1,), ``waypoint`` (2,) [range, bearing],
-    ``route_done`` (1,), ``landmarks`` (k, 2), ``landmarks_cov`` (k, 2, 2), ``landmarks_mask``
-    (k,), ``speed`` (1,), ``steering`` (1,).
+    :class:`envs.SlamObservation`'s flat ``Dict`` of 1-D ``Box`` es (float64): ``pose`` (3,),
+    ``position_cov`` (4,) (the 2x2 (x, y) covariance, row-major), ``heading_var`` (1,),
+    ``waypoint`` (2,) [range, bearing] in the estimated vehicle frame, ``route_done`` (1,),
+    ``landmarks`` (2k,) (k nearest, vehicle frame, row-major (k, 2)), ``landmarks_cov`` (4k,)
+    (row-major (k, 2, 2)), ``landmarks_mask`` (k,), ``speed`` (1,), ``steering`` (1,).
 
     Rewards
     -------
@@ -254,6 +263,9 @@ class CarSlamNavEnv(gym.Env):
     k_landmarks          int             8            nearest landmarks observed
     at_waypoint_m        float           1.0          waypoint switching distance on the estimate
     estimator_config     dict, None      None         fields of the estimator's config class
+    timing_info          bool            True         ``info["estimator_ms"]`` = wall time of the
+                                                      step's estimator calls (False: 0.0, for
+                                                      infos that must repeat exactly per seed)
     (others)                                          as ``LMKF/CarNav-v0``: scenario, noise,
                                                       route_length_m, max_waypoints, goal and
                                                       reward weights, time_limit_s, render_mode
@@ -268,10 +280,11 @@ class CarSlamNavEnv(gym.Env):
 
     def __init__(self, estimator="lmkf", scenario="closed_loop", noise: NoiseConfig | None = None, *,
                  k_landmarks: int = 8, at_waypoint_m: float = 1.0, estimator_config: dict | None = None,
-                 render_mode: str | None = None, **nav_kwargs):
+                 timing_info: bool = True, render_mode: str | None = None, **nav_kwargs):
         self.nav = CarNavEnv(scenario, noise, render_mode=render_mode, **nav_kwargs)
         self.slam = SlamObservation(self.nav, estimator, k_landmarks=k_landmarks,
-                                    at_waypoint_m=at_waypoint_m, **(estimator_config or {}))
+                                    at_waypoint_m=at_waypoint_m, timing_info=timing_info,
+                                    **(estimator_config or {}))
         self.render_mode = render_mode
         self.action_space = self.nav.action_space
         self.observation_space = self.slam.observation_space

@@ -36,8 +36,20 @@ from lmkf.metrics import landmark_errors, nees as nees_of
 
 from envs.route import Route
 
+OVERLAY_POSE_RGBA = (0.1, 0.3, 1.0, 1.0)
+OVERLAY_ELLIPSE_RGBA = (0.1, 0.3, 1.0, 0.35)
+OVERLAY_MAP_RGBA = (0.9, 0.1, 0.1, 1.0)
+OVERLAY_MAP_ELLIPSE_RGBA = (0.9, 0.1, 0.1, 0.3)
+
 #: keys of the raw CarSensors observation the wrapper reads
 RAW_KEYS = ("speed", "steering", "heading", "det_range", "det_bearing", "det_id", "det_mask", "epoch")
+
+
+def overlay_height_m() -> float:
+    """Height of the estimate markers: above the tree tops (trunk and canopy of models.world)."""
+    from models import world
+
+    return float(world.TREE_HEIGHT_M + getattr(world, "CANOPY_RADIUS_M", 0.0) + 0.3)
 
 
 class EstimatorFailure(RuntimeError):
@@ -63,10 +75,17 @@ class SlamObservation(gym.Wrapper):
         is within this distance (Bailey's AT_WAYPOINT, 1 m).
     max_position_var_m2 : the estimate counts as diverged when the trace of its position
         covariance exceeds this (m^2), or when any pose or covariance entry is not finite.
+    timing_info : put the estimator's wall time of the step in ``info["estimator_ms"]``. Wall time
+        is not deterministic, so an info that must repeat exactly for the same seed (gymnasium's
+        ``check_env`` compares them) needs ``False``: then ``info["estimator_ms"]`` is 0.0 and the
+        time is only summed in :attr:`estimator_seconds`.
     **estimator_config : fields of the estimator's config class (e.g. ``use_steering=False``,
         ``n_particles=5``, ``known_association=False``); they override the matched noise.
 
-    Observation space (a flat ``Dict`` of ``Box`` es, float64, fresh arrays every step)
+    Observation space (a flat ``Dict`` of 1-D ``Box`` es, float64, fresh arrays every step;
+    matrices are stored row-major: ``obs["position_cov"].reshape(2, 2)``,
+    ``obs["landmarks"].reshape(k, 2)``, ``obs["landmarks_cov"].reshape(k, 2, 2)``; 1-D keeps
+    stable-baselines3's ``MultiInputPolicy`` and env checker happy)
     -------------------------------------------------------------------------------
     ============== ========= ===================================================================
     key            shape     meaning
@@ -75,15 +94,15 @@ class SlamObservation(gym.Wrapper):
                              heading state (LMKF) theta is the compass reading of this step
                              (the heading input the filter uses next; ``estimator.pose[2]`` is
                              the previous one, a step old, which lags by v sin(G) dt / D)
-    position_cov   (2, 2)    covariance of the estimated (x, y): the same marginal for every filter
+    position_cov   (4,)      2x2 covariance of the estimated (x, y): the same marginal for every filter
     heading_var    (1,)      variance of theta (rad^2): ``pose_cov[2, 2]`` for filters with a
                              heading state; for LMKF (no heading state) the compass variance its
                              configuration assumes, sigma_theta^2
     waypoint       (2,)      current waypoint in the estimated vehicle frame: [range m, bearing rad]
     route_done     (1,)      1 once the estimate has reached the last waypoint, else 0
-    landmarks      (k, 2)    the k nearest estimated landmarks, in the estimated vehicle frame
+    landmarks      (2k,)     the k nearest estimated landmarks, in the estimated vehicle frame
                              (x forward, y left, m), nearest first; zeros where masked
-    landmarks_cov  (k, 2, 2) their covariances rotated into the vehicle frame (m^2)
+    landmarks_cov  (4k,)     their 2x2 covariances rotated into the vehicle frame (m^2)
     landmarks_mask (k,)      1 for a real landmark, 0 for padding
     speed          (1,)      measured speed (m/s), the raw reading
     steering       (1,)      measured steering angle G (rad), the raw reading
@@ -98,7 +117,8 @@ class SlamObservation(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, estimator="lmkf", *, k_landmarks: int = 8,
-                 at_waypoint_m: float = 1.0, max_position_var_m2: float = 1e6, **estimator_config):
+                 at_waypoint_m: float = 1.0, max_position_var_m2: float = 1e6,
+                 timing_info: bool = True, **estimator_config):
         super().__init__(env)
         base = env.unwrapped
         for attr in ("scenario", "noise", "dt", "wheelbase_m"):
@@ -114,6 +134,9 @@ class SlamObservation(gym.Wrapper):
         self.k_landmarks = int(k_landmarks)
         self.at_waypoint_m = float(at_waypoint_m)
         self.max_position_var_m2 = float(max_position_var_m2)
+        self.timing_info = bool(timing_info)
+        self.estimator_seconds = 0.0  # wall time in the estimator this episode
+        self._estimator_config = dict(estimator_config)
 
         if isinstance(estimator, Estimator):
             if estimator_config:
@@ -130,23 +153,24 @@ class SlamObservation(gym.Wrapper):
         else:
             raise ValueError(f"estimator must be one of {', '.join(lmkf.ESTIMATORS)} or an "
                              f"lmkf.Estimator object, got {estimator!r}")
-        self._estimator_config = dict(estimator_config)
 
         route = getattr(base, "route", None)
         self.route = route if isinstance(route, Route) else Route(base.scenario.waypoints)
         self._true_landmarks = np.asarray(base.scenario.landmarks, dtype=float).reshape(-1, 2)
         self.estimator: Estimator | None = None
+        self._last_obs = None
+        self._overlay_registered = False
         k = self.k_landmarks
         inf = np.inf
         box = lambda shape, lo=-inf, hi=inf: gym.spaces.Box(lo, hi, shape=shape, dtype=np.float64)  # noqa: E731
         self.observation_space = gym.spaces.Dict({
             "pose": box((3,)),
-            "position_cov": box((2, 2)),
+            "position_cov": box((4,)),
             "heading_var": box((1,), 0.0, inf),
             "waypoint": box((2,)),
             "route_done": box((1,), 0.0, 1.0),
-            "landmarks": box((k, 2)),
-            "landmarks_cov": box((k, 2, 2)),
+            "landmarks": box((2 * k,)),
+            "landmarks_cov": box((4 * k,)),
             "landmarks_mask": box((k,), 0.0, 1.0),
             "speed": box((1,)),
             "steering": box((1,)),
@@ -157,7 +181,7 @@ class SlamObservation(gym.Wrapper):
         base = self.env.unwrapped
         fields = dict(wheelbase_m=float(base.wheelbase_m),
                       initial_pose=tuple(float(v) for v in np.asarray(start_pose)[:3]))
-        fields.update(getattr(self, "_estimator_config", {}))
+        fields.update(self._estimator_config)
         fields.update(extra)
         return self._estimator_class.config_class.matching(base.noise, **fields)
 
@@ -181,6 +205,7 @@ class SlamObservation(gym.Wrapper):
         self._lm_rmse = float("nan")
         self._failure = ""
         self._last_obs = None
+        self.estimator_seconds = 0.0
         self._seen = np.zeros(len(self._true_landmarks), dtype=bool)
         t0 = time.perf_counter()
         try:
@@ -206,6 +231,30 @@ class SlamObservation(gym.Wrapper):
         if self._failure:
             truncated = True
         return obs, reward, terminated, truncated, info
+
+    def render(self):
+        """The env's frame with the estimate drawn in the scene (the simulator's render hook):
+        the estimated pose (blue) with its 2-sigma position ellipse, and the estimated map (red
+        points with their 2-sigma ellipses), above the tree tops so the top-down view shows them."""
+        add_callback = getattr(self.env.unwrapped, "add_render_callback", None)
+        if add_callback is not None and not self._overlay_registered:
+            add_callback(self._draw_estimate)
+            self._overlay_registered = True
+        return self.env.render()
+
+    def _draw_estimate(self, scene, _env=None) -> None:
+        from envs import render as draw
+
+        if self.estimator is None or self._last_obs is None:
+            return
+        z = overlay_height_m()
+        pose = self._last_obs["pose"]
+        draw.add_ellipse(scene, pose[:2], self._last_obs["position_cov"].reshape(2, 2),
+                         rgba=OVERLAY_ELLIPSE_RGBA, z=z)
+        draw.add_pose(scene, pose, rgba=OVERLAY_POSE_RGBA, z=z + 0.2)
+        for m, c in zip(self.estimator.landmark_means, self.estimator.landmark_covs):
+            draw.add_ellipse(scene, m, c, rgba=OVERLAY_MAP_ELLIPSE_RGBA, z=z)
+            draw.add_sphere(scene, m, 0.3, OVERLAY_MAP_RGBA, z=z + 0.1)
 
     # -- internals ---------------------------------------------------------------------------
     @staticmethod
@@ -258,7 +307,8 @@ class SlamObservation(gym.Wrapper):
         true_pose = np.asarray(info["true_pose"], dtype=float)
         info["estimator_failed"] = bool(self._failure)
         info["estimator_failure"] = self._failure
-        info["estimator_ms"] = float(ms)
+        self.estimator_seconds += 1e-3 * ms
+        info["estimator_ms"] = float(ms) if self.timing_info else 0.0
         if self._failure:
             if self._last_obs is None:  # failed at reset: a neutral observation at the start pose
                 self._last_obs = self._zero_obs(raw, true_pose)
@@ -311,12 +361,12 @@ class SlamObservation(gym.Wrapper):
 
         obs = {
             "pose": pose.copy(),
-            "position_cov": pcov.copy(),
+            "position_cov": pcov.reshape(4).copy(),
             "heading_var": np.array([heading_var]),
             "waypoint": waypoint,
             "route_done": np.array([1.0 if self._route_done else 0.0]),
-            "landmarks": lm,
-            "landmarks_cov": lm_cov,
+            "landmarks": lm.reshape(2 * k),
+            "landmarks_cov": lm_cov.reshape(4 * k),
             "landmarks_mask": mask,
             "speed": np.array([float(raw["speed"][0])]),
             "steering": np.array([float(raw["steering"][0])]),
