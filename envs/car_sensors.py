@@ -215,7 +215,11 @@ class CarSensorsEnv(gym.Env):
         self._lo = self.action_space.low.tolist()
         self._hi = self.action_space.high.tolist()
         self._rate_step = self.params.steer_rate_rad_s * self.dt
-        self.clean_readings: SensorReadings | None = None
+        self._clean = None
+        self._zeros_f = np.zeros(M)
+        self._minus_one = np.full(M, -1, dtype=np.int64)
+        self._zeros_i8 = np.zeros(M, dtype=np.int8)
+        self._epoch_flag = (np.zeros(1, dtype=np.int8), np.ones(1, dtype=np.int8))
         self._renderer = None
         self._camera = None
         self._scene_option = None
@@ -264,22 +268,23 @@ class CarSensorsEnv(gym.Env):
     # -- sensing --------------------------------------------------------------------------
     def _observe(self, unstable: bool):
         speed, G, heading, v_rear, pose, collision = self.physics.readings()
-        if not (math.isfinite(speed) and math.isfinite(heading) and math.isfinite(pose[0])):
+        if not (math.isfinite(speed) and math.isfinite(heading) and math.isfinite(pose[0])
+                and math.isfinite(G)):
             unstable = True
-            speed, G, heading = 0.0, 0.0, 0.0
+            speed, G, heading, v_rear, pose = 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0)
         rng = self.np_random
         noise = self.noise
         m_v, m_G, m_h = noisy_controls(speed, G, heading, noise, rng)
         epoch = self._k % self.steps_per_observation == 0
-        M = self.max_detections
-        det_range = np.zeros(M)
-        det_bearing = np.zeros(M)
-        det_id = np.full(M, -1, dtype=np.int64)
-        det_mask = np.zeros(M, dtype=np.int8)
+        det_range = self._zeros_f.copy()
+        det_bearing = self._zeros_f.copy()
+        det_id = self._minus_one.copy()
+        det_mask = self._zeros_i8.copy()
         dropped = 0
         scan = clean_scan = None
         r = b = ids = None
         if epoch and not unstable:
+            M = self.max_detections
             r, b, ids = self.landmark_sensor.detect(pose[2])
             nr, nb, nid = noisy_detections(r, b, ids, noise, rng)
             n = nr.shape[0]
@@ -301,10 +306,8 @@ class CarSensorsEnv(gym.Env):
             true_ids = _EMPTY_I.copy()
         if self.lidar is not None and scan is None:
             scan = np.full(self.lidar.n_beams, self.lidar.max_range_m)
-        self.clean_readings = SensorReadings(
-            speed=speed, steering=G, heading=heading, rear_speed=v_rear, pose=pose, epoch=epoch,
-            det_range=_EMPTY_F if r is None else r, det_bearing=_EMPTY_F if b is None else b,
-            det_id=_EMPTY_I if ids is None else ids, scan=clean_scan, collision=collision)
+        # noise-free readings, turned into a SensorReadings only when asked for
+        self._clean = (speed, G, heading, v_rear, pose, epoch, r, b, ids, clean_scan, collision)
         obs = {
             "speed": np.array([float(m_v)]),
             "steering": np.array([float(m_G)]),
@@ -313,22 +316,34 @@ class CarSensorsEnv(gym.Env):
             "det_bearing": det_bearing,
             "det_id": det_id,
             "det_mask": det_mask,
-            "epoch": np.array([1 if epoch else 0], dtype=np.int8),
+            "epoch": self._epoch_flag[epoch].copy(),
         }
         if scan is not None:
             obs["scan"] = scan
         info = {
             "true_pose": np.array(pose),
             "true_ids": true_ids,
-            "collision": bool(collision),
-            "sim_unstable": bool(unstable),
-            "epoch": bool(epoch),
+            "collision": collision,
+            "sim_unstable": unstable,
+            "epoch": epoch,
             "step": self._k,
             "time_s": self._k * self.dt,
             "rear_wheel_speed": v_rear,
             "detections_dropped": dropped,
         }
         return obs, info
+
+    @property
+    def clean_readings(self) -> SensorReadings | None:
+        """The noise-free readings of the last step (what :func:`envs.record_log` records)."""
+        c = self._clean
+        if c is None:
+            return None
+        speed, G, heading, v_rear, pose, epoch, r, b, ids, scan, collision = c
+        return SensorReadings(
+            speed=speed, steering=G, heading=heading, rear_speed=v_rear, pose=np.array(pose),
+            epoch=epoch, det_range=_EMPTY_F if r is None else r, det_bearing=_EMPTY_F if b is None else b,
+            det_id=_EMPTY_I if ids is None else ids, scan=scan, collision=collision)
 
     # -- rendering ------------------------------------------------------------------------
     def set_overlay(self, *, poses=None, points=None, ellipses=None, paths=None) -> None:

@@ -79,6 +79,10 @@ class CarPhysics:
         # cached views (MjData buffers are not reallocated by mj_resetData)
         self._sd = self.data.sensordata
         self._ctrl = self.data.ctrl
+        self._timestep = float(m.opt.timestep)
+        self._D = float(self.params.wheelbase_m)
+        self._half_track = 0.5 * float(self.params.track_m)
+        self._radius = float(self.params.wheel_radius_m)
         self.reset(scenario.start_pose)
 
     # -- state ------------------------------------------------------------------------
@@ -104,7 +108,7 @@ class CarPhysics:
     def set_controls(self, rear_speed_mps: float, steering_rad: float) -> None:
         """Rear-axle speed command (m/s) and bicycle steering angle G (Ackermann per wheel)."""
         t = math.tan(steering_rad)
-        D, h = self.params.wheelbase_m, 0.5 * self.params.track_m
+        D, h = self._D, self._half_track
         ctrl = self._ctrl
         ctrl[self._a_drive] = rear_speed_mps
         ctrl[self._a_steer_l] = math.atan2(D * t, D - h * t)
@@ -112,11 +116,11 @@ class CarPhysics:
 
     def step(self, n_substeps: int) -> bool:
         """Advance ``n_substeps`` MuJoCo steps; False if MuJoCo reset the state (instability)."""
-        t0 = self.data.time
-        mujoco.mj_step(self.model, self.data, nstep=n_substeps)
+        d = self.data
+        t0 = d.time
+        mujoco.mj_step(self.model, d, nstep=n_substeps)
         # MuJoCo resets MjData (time -> 0) when it detects bad qpos/qvel/qacc (a warning).
-        ok = self.data.time > t0 + 0.5 * n_substeps * self.model.opt.timestep
-        return bool(ok and math.isfinite(self._sd[self._i_pos]))
+        return d.time > t0 + 0.5 * n_substeps * self._timestep
 
     # -- named accessors (noise-free) --------------------------------------------------
     def compass_field(self) -> np.ndarray:
@@ -177,10 +181,10 @@ class CarPhysics:
     def readings(self):
         """(speed, steering, heading, rear_speed, pose) noise-free, in one pass over sensordata."""
         sd = self._sd.tolist()
-        D, h = self.params.wheelbase_m, 0.5 * self.params.track_m
+        D, h = self._D, self._half_track
         tl, tr = math.tan(sd[self._i_steer_l]), math.tan(sd[self._i_steer_r])
         G = 0.5 * (math.atan2(D * tl, D + h * tl) + math.atan2(D * tr, D - h * tr))
-        v_rear = 0.5 * self.params.wheel_radius_m * (sd[self._i_wheel_l] + sd[self._i_wheel_r])
+        v_rear = 0.5 * self._radius * (sd[self._i_wheel_l] + sd[self._i_wheel_r])
         c = self._i_compass
         heading = math.atan2(-sd[c + 1], sd[c])
         i, j = self._i_pos, self._i_quat

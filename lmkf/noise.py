@@ -145,7 +145,18 @@ def noisy_controls(speed, steering, heading, noise: NoiseConfig, rng: np.random.
 
     Draw order is fixed (speed, steering, heading) so a seed gives the same numbers.
     The heading includes the hard-iron distortion and the constant bias, and is wrapped.
+    Three Python floats (one live control step) take a scalar fast path that draws the same
+    three normals (``standard_normal(3)`` yields the same stream as three single draws) and
+    returns the same 0-d arrays.
     """
+    if type(speed) is float and type(steering) is float and type(heading) is float:
+        n_v, n_g, n_t = rng.standard_normal(3).tolist()
+        hx, hy = noise.hard_iron
+        psi = heading if (hx == 0.0 and hy == 0.0) else \
+            math.atan2(-(-math.sin(heading) + hy), math.cos(heading) + hx)
+        h = psi + noise.compass_bias_rad + noise.sigma_theta_rad * n_t
+        return (np.array(speed + noise.sigma_v_mps * n_v), np.array(steering + noise.sigma_G_rad * n_g),
+                np.array((h + math.pi) % (2.0 * math.pi) - math.pi))
     speed = np.asarray(speed, dtype=float)
     steering = np.asarray(steering, dtype=float)
     heading = np.asarray(heading, dtype=float)

@@ -136,3 +136,14 @@ def test_lidar_noise_is_added_to_returns_only():
     diff = obs["scan"] - clean
     assert np.all(diff[~hits] == 0) and np.all(diff[hits] != 0)
     assert np.all(np.abs(diff[hits]) < 5 * 0.2)
+
+
+@pytest.mark.parametrize("hard_iron,bias", [((0.0, 0.0), 0.0), ((0.1, -0.05), 0.03)])
+def test_scalar_fast_path_of_noisy_controls_equals_the_array_path(hard_iron, bias):
+    from lmkf.noise import noisy_controls
+    noise = NoiseConfig(hard_iron=hard_iron, compass_bias_rad=bias, sigma_theta_rad=0.5)
+    for seed, (v, G, h) in enumerate([(1.0, 0.1, 3.1), (2.5, -0.4, -3.14), (0.0, 0.0, 0.0)]):
+        fast = noisy_controls(v, G, h, noise, np.random.default_rng(seed))
+        slow = noisy_controls(np.array([v]), np.array([G]), np.array([h]), noise, np.random.default_rng(seed))
+        for f, s in zip(fast, slow):
+            assert f.shape == () and f == pytest.approx(s[0], abs=1e-12)
