@@ -11,8 +11,9 @@ In one process, on the same ``closed_loop`` world (car + 139 trees):
 * ``realtime_factor`` = env_steps_per_s * control_period_s (simulated seconds per wall-clock
   second; target >= 300).
 
-The two are timed in alternating rounds and the best round of each is kept, so a busy shared
-machine slows both alike. The text output adds the lidar-mode rate (361 beams).
+The two are timed in alternating short rounds (16 rounds of 500 steps by default, the order
+swapped every round). Rates are the medians over rounds; the ratio is the median of the ratios
+of adjacent (paired) rounds, so a busy shared machine slows both sides of each pair alike. The text output adds the lidar-mode rate (361 beams).
 """
 
 from __future__ import annotations
@@ -29,8 +30,8 @@ TARGET_REALTIME = 300.0
 
 def add_arguments(parser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--steps", type=int, default=3000, help="control steps per timed round")
-    parser.add_argument("--rounds", type=int, default=3, help="alternating timing rounds")
+    parser.add_argument("--steps", type=int, default=500, help="control steps per timed round")
+    parser.add_argument("--rounds", type=int, default=16, help="alternating timing rounds")
 
 
 def _actions(env, n: int):
@@ -75,7 +76,7 @@ def _time_physics(env, actions) -> float:
     return len(cmds) * n / (time.perf_counter() - t0)
 
 
-def run_bench_sim(steps: int = 3000, rounds: int = 3) -> dict:
+def run_bench_sim(steps: int = 500, rounds: int = 16):
     import gymnasium as gym
 
     import envs  # noqa: F401  (registers the ids)
@@ -85,27 +86,35 @@ def run_bench_sim(steps: int = 3000, rounds: int = 3) -> dict:
     actions = _actions(env, steps)
     _time_env(env, actions[:200])                       # warm-up
     mj, es, ls = [], [], []
-    for _ in range(max(1, rounds)):
-        mj.append(_time_physics(env, actions))
-        es.append(_time_env(env, actions))
-        ls.append(_time_env(lidar_env, actions))
+    for i in range(max(1, rounds)):
+        # alternate the order so neither side always runs first after a pause
+        if i % 2:
+            es.append(_time_env(env, actions))
+            mj.append(_time_physics(env, actions))
+        else:
+            mj.append(_time_physics(env, actions))
+            es.append(_time_env(env, actions))
+        if i < 3:
+            ls.append(_time_env(lidar_env, actions))
     u = env.unwrapped
-    env_rate, mj_rate = max(es), max(mj)
+    env_rate, mj_rate = float(np.median(es)), float(np.median(mj))
+    paired = np.array(es) * u._substeps / np.array(mj)
     result = {
         "mj_steps_per_s": mj_rate,
         "env_steps_per_s": env_rate,
-        "ratio_to_physics_bound": env_rate * u._substeps / mj_rate,
+        "ratio_to_physics_bound": float(np.median(paired)),
         "realtime_factor": env_rate * u.dt,
     }
-    extra = {"substeps": u._substeps, "control_period_s": u.dt, "lidar_env_steps_per_s": max(ls),
-             "steps_per_round": steps, "rounds": rounds}
+    extra = {"substeps": u._substeps, "control_period_s": u.dt, "lidar_env_steps_per_s": float(np.median(ls)),
+             "steps_per_round": steps, "rounds": rounds, "ratio_range": (float(paired.min()), float(paired.max())),
+             "best_env_steps_per_s": max(es), "best_mj_steps_per_s": max(mj)}
     env.close()
     lidar_env.close()
     return result, extra
 
 
 def main(args) -> int:
-    result, extra = run_bench_sim(getattr(args, "steps", 3000), getattr(args, "rounds", 3))
+    result, extra = run_bench_sim(getattr(args, "steps", 500), getattr(args, "rounds", 16))
     if getattr(args, "json", False):
         print(json.dumps(result))
         return 0
@@ -119,5 +128,8 @@ def main(args) -> int:
     print(f"  real-time factor       {r['realtime_factor']:10.0f} x (target >= {TARGET_REALTIME:.0f})"
           f"  {'ok' if r['realtime_factor'] >= TARGET_REALTIME else 'BELOW TARGET'}")
     print(f"  lidar mode (361 beams) {extra['lidar_env_steps_per_s']:10.0f} steps/s")
-    print(f"  best of {extra['rounds']} alternating rounds of {extra['steps_per_round']} steps")
+    lo, hi = extra["ratio_range"]
+    print(f"  medians of {extra['rounds']} alternating rounds of {extra['steps_per_round']} steps; "
+          f"paired ratio range {lo:.2f}-{hi:.2f}; best rounds: {extra['best_mj_steps_per_s']:.0f} MuJoCo "
+          f"steps/s, {extra['best_env_steps_per_s']:.0f} env steps/s")
     return 0
