@@ -56,8 +56,8 @@ class EstimateFollower:
 
     def act(self, obs, dt: float = 0.1) -> np.ndarray:
         """Action [speed, steering] from the observation's estimated pose."""
-        pose = np.asarray(obs["pose"], dtype=float)
-        if not np.all(np.isfinite(pose)):
+        pose = obs["pose"]
+        if not math.isfinite(float(pose[0]) + float(pose[1]) + float(pose[2])):
             raise ValueError(f"EstimateFollower: the observed pose is not finite: {pose}")
         action = self.follower.act(pose, dt)
         step = self.accel_mps2 * dt

@@ -149,6 +149,8 @@ class CarNavEnv(gym.Env):
         self.action_space = self.sim.action_space
         self.observation_space = self.sim.observation_space
         self.tracker = RouteTracker(self.route)
+        self._goal = tuple(float(v) for v in self.route.goal)
+        self._goal_progress = self.route.length - self.goal_radius_m
         self._steps = 0
 
     # the attributes SlamObservation and the experiments read
@@ -179,11 +181,11 @@ class CarNavEnv(gym.Env):
         raw, _, terminated, truncated, info = self.sim.step(action)
         self._steps += 1
         before = self.tracker.progress_m
-        progress, _ = self.tracker.update(np.asarray(info["true_pose"])[:2])
+        x, y = float(info["true_pose"][0]), float(info["true_pose"][1])
+        progress, _ = self.tracker.update((x, y))
         reward = self.progress_weight * (progress - before)
-        xy = np.asarray(info["true_pose"], dtype=float)[:2]
-        goal = bool(progress >= self.route.length - self.goal_radius_m
-                    and math.hypot(*(xy - self.route.goal)) <= self.goal_radius_m)
+        goal = bool(progress >= self._goal_progress
+                    and math.hypot(x - self._goal[0], y - self._goal[1]) <= self.goal_radius_m)
         collision = bool(info.get("collision", False))
         if goal:
             reward += self.goal_bonus

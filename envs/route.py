@@ -67,6 +67,8 @@ class Route:
 
         Returns (segment index, arc length s, distance). A one-point route projects on its point.
         """
+        if len(self.seg_len) and last is not None and last - first < 32:
+            return self._project_few(float(xy[0]), float(xy[1]), first, min(last, len(self.seg_len) - 1))
         p = np.asarray(xy, dtype=float)[:2]
         if len(self.seg_len) == 0:
             return 0, 0.0, float(np.hypot(*(p - self.waypoints[0])))
@@ -79,6 +81,23 @@ class Route:
         dist = np.hypot(foot[:, 0] - p[0], foot[:, 1] - p[1])
         i = int(np.argmin(dist))
         return first + i, float(self.cum[first + i] + t[i] * L[i]), float(dist[i])
+
+
+    def _project_few(self, px: float, py: float, first: int, last: int):
+        if not hasattr(self, "_pts"):
+            self._pts = [(float(x), float(y)) for x, y in self.waypoints]
+            self._cum = [float(c) for c in self.cum]
+            self._len = [float(v) for v in self.seg_len]
+        pts, best = self._pts, None
+        for j in range(first, last + 1):
+            (ax, ay), (bx, by) = pts[j], pts[j + 1]
+            dx, dy, L = bx - ax, by - ay, self._len[j]
+            t = ((px - ax) * dx + (py - ay) * dy) / (L * L)
+            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+            d = math.hypot(ax + t * dx - px, ay + t * dy - py)
+            if best is None or d < best[2]:
+                best = (j, self._cum[j] + t * L, d)
+        return best
 
 
 class RouteTracker:
@@ -98,6 +117,7 @@ class RouteTracker:
     def __init__(self, route: Route, lookahead_m: float = 15.0):
         self.route = route
         self.lookahead_m = float(lookahead_m)
+        self._cum = [float(c) for c in route.cum]
         self.reset()
 
     def reset(self, xy=None) -> None:
@@ -111,8 +131,10 @@ class RouteTracker:
         """Project ``xy``; returns (progress_m, cross_track_m)."""
         r = self.route
         if len(r.seg_len):
-            s_limit = r.cum[self.segment + 1] + self.lookahead_m
-            last = int(np.searchsorted(r.cum, s_limit, side="left"))
+            s_limit = self._cum[self.segment + 1] + self.lookahead_m
+            last = self.segment + 1
+            while last < len(self._cum) - 1 and self._cum[last] < s_limit:
+                last += 1
             self.segment, self.progress_m, self.cross_track_m = r.project(xy, self.segment, last)
         else:
             _, self.progress_m, self.cross_track_m = r.project(xy)

@@ -29,10 +29,9 @@ import gymnasium as gym
 import numpy as np
 
 import lmkf
-from lmkf.angles import wrap_angle
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
-from lmkf.metrics import landmark_errors, nees as nees_of
+from lmkf.metrics import landmark_errors
 
 from envs.route import Route
 
@@ -50,6 +49,16 @@ def overlay_height_m() -> float:
     from models import world
 
     return float(world.TREE_HEIGHT_M + getattr(world, "CANOPY_RADIUS_M", 0.0) + 0.3)
+
+
+def _nees_2d(ex: float, ey: float, P) -> float:
+    """e^T P^-1 e of a 2x2 covariance in closed form: the scalar case of :func:`lmkf.metrics.nees`
+    (same formula; inf for a singular P), without numpy's per-call overhead."""
+    a, b, c, d = float(P[0, 0]), float(P[0, 1]), float(P[1, 0]), float(P[1, 1])
+    det = a * d - b * c
+    if not det > 0:
+        return math.inf
+    return (d * ex * ex - (b + c) * ex * ey + a * ey * ey) / det
 
 
 class EstimatorFailure(RuntimeError):
@@ -156,6 +165,8 @@ class SlamObservation(gym.Wrapper):
 
         route = getattr(base, "route", None)
         self.route = route if isinstance(route, Route) else Route(base.scenario.waypoints)
+        self._waypoints = [(float(wx), float(wy)) for wx, wy in self.route.waypoints]
+        self._dt = float(base.dt)
         self._true_landmarks = np.asarray(base.scenario.landmarks, dtype=float).reshape(-1, 2)
         self.estimator: Estimator | None = None
         self._last_obs = None
@@ -205,6 +216,8 @@ class SlamObservation(gym.Wrapper):
         self._lm_rmse = float("nan")
         self._failure = ""
         self._last_obs = None
+        self._map_means = None
+        self._heading_state = None
         self.estimator_seconds = 0.0
         self._seen = np.zeros(len(self._true_landmarks), dtype=bool)
         t0 = time.perf_counter()
@@ -262,49 +275,62 @@ class SlamObservation(gym.Wrapper):
         return (float(raw["speed"][0]), float(raw["steering"][0]), float(raw["heading"][0]))
 
     def _fuse(self, raw, *, predict: bool) -> None:
-        """predict(previous readings) then update(this epoch), guarded against failures."""
+        """predict(previous readings) then update(this epoch), guarded against failures.
+
+        Reads back the pose, its covariance and, after an update, the map (which only an
+        update changes: prediction moves the vehicle, not the landmarks).
+        """
         est = self.estimator
+        epoch = bool(raw["epoch"][0])
         try:
             if predict:
                 v, G, theta = self._pending
-                est.predict(Control(v, G, theta), float(self.env.unwrapped.dt))
-            epoch = bool(raw["epoch"][0] > 0.5)
+                est.predict(Control(v, G, theta), self._dt)
             if epoch:
-                mask = np.asarray(raw["det_mask"]) > 0.5
-                ids = np.asarray(raw["det_id"])[mask].astype(np.int64)
+                mask = raw["det_mask"] > 0
+                ids = raw["det_id"][mask].astype(np.int64)
                 self._seen[ids[ids >= 0]] = True
-                est.update(Detections(np.asarray(raw["det_range"], dtype=float)[mask],
-                                      np.asarray(raw["det_bearing"], dtype=float)[mask], ids,
+                est.update(Detections(raw["det_range"][mask].astype(float),
+                                      raw["det_bearing"][mask].astype(float), ids,
                                       heading_rad=float(raw["heading"][0])))
+            pose = est.pose
+            cov = est.position_cov
+            full = est.pose_cov if self._heading_state is None or self._heading_state else None
+            if epoch or self._map_means is None:
+                self._map_ids = est.landmark_ids
+                self._map_means = est.landmark_means
+                self._map_covs = est.landmark_covs
         except Exception as exc:  # an estimator bug must end the episode, not the program
             raise EstimatorFailure(f"{self.estimator_name} raised {type(exc).__name__}: {exc}") from exc
-        pose = est.pose
-        cov = est.position_cov
-        if not (np.all(np.isfinite(pose)) and np.all(np.isfinite(cov))):
+        # one sum catches any NaN or inf (inf - inf is NaN too)
+        if not math.isfinite(float(pose.sum()) + float(cov.sum())):
             raise EstimatorFailure(f"{self.estimator_name} diverged: non-finite pose or covariance")
-        if float(np.trace(cov)) > self.max_position_var_m2:
+        trace = float(cov[0, 0] + cov[1, 1])
+        if trace > self.max_position_var_m2:
             raise EstimatorFailure(f"{self.estimator_name} diverged: position variance "
-                                   f"{float(np.trace(cov)):.3g} m^2 > {self.max_position_var_m2:.3g}")
+                                   f"{trace:.3g} m^2 > {self.max_position_var_m2:.3g}")
+        if self._heading_state is None:
+            self._heading_state = full.shape == (3, 3)
+        self._pose, self._cov = pose, cov
+        self._heading_var = float(full[2, 2]) if self._heading_state else self.heading_var_assumed
         if epoch:
+            if not math.isfinite(float(self._map_means.sum())):
+                raise EstimatorFailure(f"{self.estimator_name} diverged: non-finite landmark estimate")
             self._lm_rmse = self._landmark_rmse(est)
 
     def _landmark_rmse(self, est) -> float:
         """RMSE of the map (:func:`lmkf.metrics.landmark_errors`: by id with known association,
         else each true landmark matched to its nearest estimate within 5 m)."""
-        ids = est.landmark_ids
+        ids, means = self._map_ids, self._map_means
         if len(ids) == 0:
             return float("nan")
-        means = est.landmark_means
-        if not np.all(np.isfinite(means)):
-            raise EstimatorFailure(f"{self.estimator_name} diverged: non-finite landmark estimate")
         by_id = bool(getattr(getattr(est, "config", None), "known_association", True))
         seen = None if by_id else np.flatnonzero(self._seen)
         return landmark_errors(ids, means, self._true_landmarks, by_id=by_id, true_ids=seen).rmse_m
 
     def _observe(self, raw, info, ms):
-        est = self.estimator
         info = dict(info)
-        true_pose = np.asarray(info["true_pose"], dtype=float)
+        true_pose = info["true_pose"]
         info["estimator_failed"] = bool(self._failure)
         info["estimator_failure"] = self._failure
         self.estimator_seconds += 1e-3 * ms
@@ -317,52 +343,49 @@ class SlamObservation(gym.Wrapper):
                         landmarks_mapped=0, nees=float("nan"))
             return obs, info
 
-        pose = np.array(est.pose, dtype=np.float64)
-        pcov = np.asarray(est.position_cov, dtype=np.float64)
-        full = est.pose_cov
-        if full.shape == (3, 3):
-            heading_var = float(full[2, 2])
-        else:  # no heading state (LMKF): the compass is the heading estimate, use the newest one
+        pose = np.array(self._pose, dtype=np.float64)
+        pcov = self._cov
+        if not self._heading_state:  # no heading state (LMKF): the compass is the heading estimate
             pose[2] = float(raw["heading"][0])
-            heading_var = self.heading_var_assumed
-        x, y, th = pose
+        x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
         c, s = math.cos(th), math.sin(th)
-        R = np.array([[c, -s], [s, c]])
 
         # current waypoint: Bailey's switching rule on the estimated position
-        wps = self.route.waypoints
+        wps = self._waypoints
+        r2 = self.at_waypoint_m ** 2
         while True:
-            w = wps[self._waypoint]
-            dx, dy = w[0] - x, w[1] - y
-            if dx * dx + dy * dy < self.at_waypoint_m ** 2 and not self._route_done:
+            wx, wy = wps[self._waypoint]
+            dx, dy = wx - x, wy - y
+            if dx * dx + dy * dy < r2 and not self._route_done:
                 if self._waypoint + 1 < len(wps):
                     self._waypoint += 1
                     continue
                 self._route_done = True
             break
-        waypoint = np.array([math.hypot(dx, dy), wrap_angle(math.atan2(dy, dx) - th)])
+        bearing = (math.atan2(dy, dx) - th + math.pi) % (2.0 * math.pi) - math.pi
+        waypoint = np.array([math.hypot(dx, dy), bearing])
 
         k = self.k_landmarks
         lm = np.zeros((k, 2))
         lm_cov = np.zeros((k, 2, 2))
         mask = np.zeros(k)
-        means = est.landmark_means
+        means = self._map_means
         n = means.shape[0]
         if n:
+            R = np.array([[c, -s], [s, c]])
             rel = (means - pose[:2]) @ R          # rows: R^T (m - p)
-            d2 = np.einsum("ij,ij->i", rel, rel)
+            d2 = rel[:, 0] * rel[:, 0] + rel[:, 1] * rel[:, 1]
             m = min(k, n)
             near = np.argpartition(d2, m - 1)[:m] if n > m else np.arange(n)
             near = near[np.argsort(d2[near], kind="stable")]
-            covs = est.landmark_covs[near]
             lm[:m] = rel[near]
-            lm_cov[:m] = R.T @ covs @ R
+            lm_cov[:m] = R.T @ self._map_covs[near] @ R
             mask[:m] = 1.0
 
         obs = {
-            "pose": pose.copy(),
+            "pose": pose,
             "position_cov": pcov.reshape(4).copy(),
-            "heading_var": np.array([heading_var]),
+            "heading_var": np.array([self._heading_var]),
             "waypoint": waypoint,
             "route_done": np.array([1.0 if self._route_done else 0.0]),
             "landmarks": lm.reshape(2 * k),
@@ -371,11 +394,10 @@ class SlamObservation(gym.Wrapper):
             "speed": np.array([float(raw["speed"][0])]),
             "steering": np.array([float(raw["steering"][0])]),
         }
-        self._last_obs = {kk: v.copy() for kk, v in obs.items()}
-        e = pose[:2] - true_pose[:2]
-        nees = float(nees_of(e, pcov))
-        info.update(position_error_m=float(math.hypot(e[0], e[1])), landmark_rmse_m=self._lm_rmse,
-                    landmarks_mapped=int(n), nees=nees, waypoint_index=int(self._waypoint))
+        self._last_obs = obs  # drawn by render(), copied if the estimator fails next
+        ex, ey = x - float(true_pose[0]), y - float(true_pose[1])
+        info.update(position_error_m=math.hypot(ex, ey), landmark_rmse_m=self._lm_rmse,
+                    landmarks_mapped=int(n), nees=_nees_2d(ex, ey, pcov), waypoint_index=self._waypoint)
         return obs, info
 
     def _zero_obs(self, raw, true_pose):
