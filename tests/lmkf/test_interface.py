@@ -7,7 +7,6 @@ unknown name is a ValueError listing the names.
 
 from __future__ import annotations
 
-import importlib.util
 import math
 
 import numpy as np
@@ -15,21 +14,11 @@ import pytest
 
 import lmkf
 from lmkf.estimator import Control, Detections
-from lmkf.registry import _REGISTRY
 from lmkf.replay import build_estimator
 from lmkf_scenes import square_log
 
 
-def _estimator_params():
-    params = []
-    for name in lmkf.ESTIMATORS:
-        module = _REGISTRY[name][0]
-        missing = importlib.util.find_spec(module) is None
-        params.append(pytest.param(name, marks=pytest.mark.skipif(missing, reason=f"{module} not written yet")))
-    return params
-
-
-ESTIMATOR_PARAMS = _estimator_params()
+ESTIMATOR_PARAMS = list(lmkf.ESTIMATORS)
 
 
 def _is_psd(P, tol=1e-9):
