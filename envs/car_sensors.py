@@ -249,7 +249,7 @@ class CarSensorsEnv(gym.Env):
         ok = self.physics.step(self._substeps)
         self._k += 1
         obs, info = self._observe(not ok)
-        return obs, 0.0, False, not ok, info
+        return obs, 0.0, False, info["sim_unstable"], info
 
     def _check_action(self, action):
         a = np.asarray(action, dtype=float)

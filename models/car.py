@@ -14,9 +14,10 @@ The car (Bailey's vehicle, the paper's eq. 1, Table 1) is a chassis on a free jo
   inclination the heading psi = atan2(-b_y, b_x) errs only to second order in the chassis
   roll and pitch; with a realistic vertical component (e.g. -0.4) the ~0.4 deg body roll in a
   tight turn would leak into the heading by ~0.7 deg, a bias no compass model here carries),
-  ``jointpos`` on both steering hinges, ``jointvel`` on both rear (driven) wheels, ``framepos``/``framequat`` of the ``reference`` site and of the
-  ``rear_axle`` site, and a ``touch`` sensor over the chassis (``bumper`` site) that reads a
-  force only when the chassis hits a tree (the chassis collides with trees only).
+  ``jointpos`` on both steering hinges, ``jointvel`` on both rear (driven) wheels,
+  ``framepos``/``framequat`` of the ``reference`` site and of the ``rear_axle`` site, and a
+  ``touch`` sensor over the chassis (``bumper`` site) that reads a force only when the chassis
+  hits a tree (the chassis collides with trees only).
 
 Frames: the chassis body origin is the rear-axle centre, x forward, y left, z up. The
 reference point of the robot, whose pose is "the robot pose" for ground truth and every
