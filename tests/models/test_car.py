@@ -80,3 +80,12 @@ def test_car_model_uses_implicitfast_at_10ms_with_native_sensors():
     assert types["steer_left"] == types["steer_right"] == S.mjSENS_JOINTPOS
     assert types["wheel_rl"] == types["wheel_rr"] == S.mjSENS_JOINTVEL
     assert types["reference_pos"] == S.mjSENS_FRAMEPOS and types["reference_quat"] == S.mjSENS_FRAMEQUAT
+
+
+def test_models_package_imports_only_mujoco_and_numpy():
+    import subprocess
+    import sys
+    code = ("import sys, models; bad = [m for m in ('gymnasium', 'lmkf', 'envs', 'agents', 'scipy') "
+            "if m in sys.modules]; print(bad); sys.exit(1 if bad else 0)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stdout + out.stderr
