@@ -5,8 +5,9 @@ physics run per path and speed serves every estimator and every noise seed
 (:meth:`lmkf.log.SensorLog.with_noise` draws the noise at replay). Logs are recorded once,
 noise-free, by the waypoint follower (``agents.WaypointFollower``) driving on ground truth, and
 cached as ``.npz`` under ``out/logs/`` with a file name keyed by a hash of the source, scenario,
-speed, wheelbase and the *code version* (a hash of the source files that make the log), so a
-change of the simulator re-records it.
+speed, wheelbase and the *code version* (the last git commit of the files that make the log),
+so a committed change of the simulator re-records it (``--pin-logs`` keeps the newest cached
+recording instead, so that all presets of one study share their logs).
 
 Sources
 -------
@@ -30,6 +31,7 @@ import hashlib
 import json
 import math
 import os
+import subprocess
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -78,9 +80,18 @@ class LogKey:
 
 
 def code_version(source: str) -> str:
-    """Hash of the source files that produce logs of ``source`` (16 hex digits)."""
+    """Version of the code that makes logs of ``source``: the last git commit touching its files
+    (uncommitted edits do not count), or a hash of the files outside a git checkout."""
+    paths = [rel for rel in _CODE[source] if (ROOT / rel).exists()]
+    try:
+        out = subprocess.run(["git", "log", "-1", "--format=%h", "--", *paths], cwd=ROOT, capture_output=True,
+                             text=True, timeout=10)
+        if out.returncode == 0 and out.stdout.strip():
+            return out.stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        pass
     h = hashlib.sha256()
-    for rel in _CODE[source]:
+    for rel in paths:
         p = ROOT / rel
         files = sorted(p.rglob("*")) if p.is_dir() else [p]
         for f in files:
@@ -103,10 +114,21 @@ def log_digest(log: SensorLog) -> str:
     return h.hexdigest()[:16]
 
 
-def log_path(key: LogKey, log_dir) -> Path:
-    ident = json.dumps([key.source, key.scenario, key.speed_mps, key.wheelbase_m, code_version(key.source)])
+def _stem(key: LogKey) -> str:
+    return f"{key.source}-{key.scenario}-v{key.speed_mps:g}-D{key.wheelbase_m:g}"
+
+
+def log_path(key: LogKey, log_dir, version: str | None = None) -> Path:
+    version = code_version(key.source) if version is None else version
+    ident = json.dumps([key.source, key.scenario, key.speed_mps, key.wheelbase_m, version])
     h = hashlib.sha256(ident.encode()).hexdigest()[:12]
-    return Path(log_dir) / f"{key.source}-{key.scenario}-v{key.speed_mps:g}-D{key.wheelbase_m:g}-{h}.npz"
+    return Path(log_dir) / f"{_stem(key)}-{h}.npz"
+
+
+def newest_cached(key: LogKey, log_dir) -> Path | None:
+    """The most recently written cached log of ``key`` of any code version (None if none)."""
+    files = sorted(Path(log_dir).glob(f"{_stem(key)}-*.npz"), key=lambda f: f.stat().st_mtime)
+    return files[-1] if files else None
 
 
 def check_scenario(source: str, scenario: str) -> None:
@@ -145,19 +167,26 @@ def record(key: LogKey) -> SensorLog:
     return log
 
 
-def get_log(key: LogKey, log_dir, *, record_fn=record) -> tuple[Path, SensorLog, bool]:
+def get_log(key: LogKey, log_dir, *, record_fn=record, pin: bool = False) -> tuple[Path, SensorLog, bool]:
     """The cached log of ``key`` (recorded and saved on first use): (path, log, recorded now).
 
+    ``pin``: reuse the newest cached log of ``key`` even if the code changed since (a study
+    keeps one recording for all its presets; ``meta["code_version"]`` says which code made it).
     ``log.meta["record_seconds"]`` is the wall time the recording took (physics and sensors).
     """
-    path = log_path(key, log_dir)
+    if pin:
+        old = newest_cached(key, log_dir)
+        if old is not None:
+            return old, SensorLog.load(old), False
+    version = code_version(key.source)
+    path = log_path(key, log_dir, version)
     if path.exists():
         return path, SensorLog.load(path), False
     t0 = time.perf_counter()
     log = record_fn(key)
     log.meta["record_seconds"] = time.perf_counter() - t0
     log.meta["log_key"] = [key.source, key.scenario, key.speed_mps, key.wheelbase_m]
-    log.meta["code_version"] = code_version(key.source)
+    log.meta["code_version"] = version
     path.parent.mkdir(parents=True, exist_ok=True)
     log.save(path)
     return path, SensorLog.load(path), True  # what workers will read, bit for bit

@@ -186,6 +186,24 @@ class ResultsStore:
                                        (h,)).rowcount
             return n
 
+    def stale_keys(self, config_hashes, versions: dict[str, str]) -> set[tuple[str, str, int]]:
+        """Keys of rows of these configurations run by another version of their estimator."""
+        out = set()
+        hs = set(config_hashes)
+        for h, e, seed, v in self.conn.execute("SELECT config_hash, estimator, seed, estimator_version FROM runs"):
+            if h in hs and e in versions and v != versions[e]:
+                out.add((h, e, int(seed)))
+        return out
+
+    def delete_keys(self, keys) -> int:
+        """Delete the rows (and curves) of these keys, in one transaction."""
+        n = 0
+        with self.transaction():
+            for k in keys:
+                n += self.conn.execute("DELETE FROM runs WHERE config_hash=? AND estimator=? AND seed=?", k).rowcount
+                self.conn.execute("DELETE FROM curves WHERE config_hash=? AND estimator=? AND seed=?", k)
+        return n
+
     # -- reading ------------------------------------------------------------------------
     def finished_keys(self, with_curves: bool = False) -> set[tuple[str, str, int]]:
         """Keys (config_hash, estimator, seed) of stored rows (with a stored curve if asked)."""

@@ -24,8 +24,9 @@ import re
 import signal
 import subprocess
 import sys
+import threading
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -86,25 +87,28 @@ class Plan:
     n_total: int
     n_skipped: int
     log_seconds: float  # physics time spent recording logs in this run
+    n_stale: int = 0  # stored rows of another estimator version (kept unless rerun_stale)
     log_paths: dict = field(default_factory=dict)  # LogKey -> path
 
 
 def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mujoco", wheelbase_m=1.0,
-               first_seed=0, retry_failed=False, record_fn=logs_mod.record, log=print) -> Plan:
+               first_seed=0, retry_failed=False, rerun_stale=False, record_fn=logs_mod.record, pin_logs=False,
+               log=print) -> Plan:
     """Record or load the logs of ``preset``, register its configurations, list pending tasks."""
     cells = [c for c in preset_cells(preset) if c.kind == "replay"]
     keys = sorted({logs_mod.LogKey(source, c.scenario, c.speed_mps, wheelbase_m) for c in cells},
                   key=lambda k: (k.scenario, k.speed_mps))
     log_paths, logs_info, log_seconds = {}, {}, 0.0
     for key in keys:
-        path, lg, recorded = logs_mod.get_log(key, log_dir, record_fn=record_fn)
+        path, lg, recorded = logs_mod.get_log(key, log_dir, record_fn=record_fn, pin=pin_logs)
         log_paths[key] = path
         logs_info[key] = (logs_mod.log_digest(lg), lg.n_steps)
         rec_s = float(lg.meta.get("record_seconds", 0.0))
         log_seconds += rec_s if recorded else 0.0
         log(f"log {key.source}/{key.scenario} v={key.speed_mps:g} m/s: {lg.n_steps} steps, "
             f"{lg.duration_s:.0f} s driven, {len(lg.landmarks)} landmarks "
-            f"({'recorded' if recorded else 'cached'}: {path.name}, physics {rec_s:.1f} s)")
+            f"({'recorded' if recorded else 'cached'}: {path.name}, code {lg.meta.get('code_version', '?')}, "
+            f"physics {rec_s:.1f} s)", flush=True)
     # one entry per configuration; a cell asking for curves wins over the same cell without
     per_config: dict[str, tuple] = {}
     configs = {}
@@ -119,6 +123,14 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
     store.add_configs(configs)
     if retry_failed:
         store.delete_failed(list(configs))
+    from experiments.tasks import estimator_version
+    stale = store.stale_keys(configs, {e: estimator_version(e) for e in estimators})
+    if stale and rerun_stale:
+        store.delete_keys(stale)
+        log(f"deleted {len(stale)} rows of older estimator code; they are rerun")
+    elif stale:
+        log(f"note: {len(stale)} stored rows come from another version of their estimator's code "
+            "(kept; --rerun-stale reruns them)")
     done = store.finished_keys()
     # a curve task is finished once its curve is stored (or it failed: failed rows have none)
     done_curves = store.finished_keys(with_curves=True) | store.failed_keys()
@@ -135,15 +147,24 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
                 tasks.append(Task(h, noise, est, seed, curve))
             if tasks:
                 chunks.append((log_paths[key], tasks))
-    return Plan(chunks, configs, n_total, n_skipped, log_seconds, log_paths)
+    return Plan(chunks, configs, n_total, n_skipped, log_seconds, n_stale=0 if rerun_stale else len(stale),
+                log_paths=log_paths)
 
 
 # -- execution -----------------------------------------------------------------------------
-def _init_worker():
-    """Worker process set-up: one BLAS thread, Ctrl-C handled by the parent only."""
+def _init_worker(parent_pid: int | None = None):
+    """Worker process set-up: one BLAS thread, Ctrl-C handled by the parent only, and exit when
+    the parent is gone (a killed sweep leaves no orphan burning a core)."""
     for k in BLAS_ENV:
         os.environ[k] = "1"
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent_pid is not None:
+        def watch():
+            while True:
+                time.sleep(1.0)
+                if os.getppid() != parent_pid:
+                    os._exit(3)
+        threading.Thread(target=watch, daemon=True, name="parent-watch").start()
 
 
 def _pinned_env():
@@ -161,45 +182,80 @@ def _pinned_env():
     return restore
 
 
-def run_local(chunks, workers: int, on_rows, *, kind="replay", options=None, code_version="unknown"):
+class _StopFlag:
+    """SIGINT / SIGTERM set a flag (the loops poll it), so the stop never lands mid-write."""
+
+    def __init__(self):
+        self.event = threading.Event()
+        self.saved = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.saved[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def _handler(self, signum, frame):
+        if self.event.is_set() and signum == signal.SIGINT:
+            raise KeyboardInterrupt()  # a second Ctrl-C: stop now
+        self.event.set()
+
+    def __exit__(self, *exc):
+        for sig, h in self.saved.items():
+            signal.signal(sig, h)
+        return False
+
+    def is_set(self) -> bool:
+        return self.event.is_set()
+
+
+def run_local(chunks, workers: int, on_rows, *, kind="replay", options=None, code_version="unknown",
+              stop=None):
     """Run chunks in ``workers`` spawned processes; ``on_rows(rows)`` for each finished chunk."""
+    stop = stop or _StopFlag()
     restore = _pinned_env()
     ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
-                             initializer=_init_worker)
+                             initializer=_init_worker, initargs=(os.getpid(),))
     try:
-        futures = [ex.submit(run_chunk, os.fspath(path), tasks, kind, options, code_version)
-                   for path, tasks in chunks]
-        for fut in as_completed(futures):
-            on_rows(fut.result())
-    except KeyboardInterrupt:
-        for p in list(getattr(ex, "_processes", {}).values()):
-            p.terminate()
-        ex.shutdown(wait=False, cancel_futures=True)
-        raise SweepInterrupted() from None
+        pending = {ex.submit(run_chunk, os.fspath(path), tasks, kind, options, code_version)
+                   for path, tasks in chunks}
+        while pending and not stop.is_set():
+            done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            for fut in done:
+                on_rows(fut.result())
+        if stop.is_set():
+            for p in list((getattr(ex, "_processes", None) or {}).values()):
+                p.terminate()
+            ex.shutdown(wait=False, cancel_futures=True)
+            raise SweepInterrupted()
     finally:
         restore()
     ex.shutdown(wait=True)
 
 
-def run_dask(chunks, client, on_rows, *, kind="replay", options=None, code_version="unknown"):
+def run_dask(chunks, client, on_rows, *, kind="replay", options=None, code_version="unknown", stop=None):
     """Run chunks on a dask.distributed cluster; each log is scattered once to every worker."""
     from distributed import as_completed as dask_completed
 
     from lmkf.log import SensorLog
+    stop = stop or _StopFlag()
     scattered = {}
     futures = []
-    try:
-        for path, tasks in chunks:
-            p = os.fspath(path)
-            if p not in scattered:
-                scattered[p] = client.scatter(SensorLog.load(p), broadcast=True)
-            futures.append(client.submit(run_chunk, scattered[p], tasks, kind, options, code_version,
-                                         pure=False))
-        for fut in dask_completed(futures):
+    for path, tasks in chunks:
+        p = os.fspath(path)
+        if p not in scattered:
+            scattered[p] = client.scatter(SensorLog.load(p), broadcast=True)
+        futures.append(client.submit(run_chunk, scattered[p], tasks, kind, options, code_version, pure=False))
+    ac = dask_completed(futures)
+    while not ac.is_empty() and not stop.is_set():
+        batch = ac.next_batch(block=False)
+        if not batch:
+            time.sleep(0.2)
+        for fut in batch:
             on_rows(fut.result())
-    except KeyboardInterrupt:
+    if stop.is_set():
         client.cancel(futures)
-        raise SweepInterrupted() from None
+        raise SweepInterrupted()
 
 
 @dataclass
@@ -255,12 +311,14 @@ def execute(plan: Plan, store, *, workers=1, client=None, kind="replay", options
             bar.set_postfix(failed=summary.n_failed, refresh=False)
 
     try:
-        if n_pending:
-            if client is not None:
-                run_dask(plan.chunks, client, on_rows, kind=kind, options=options, code_version=code_version)
-            else:
-                run_local(plan.chunks, workers, on_rows, kind=kind, options=options, code_version=code_version)
-    except SweepInterrupted:
+        with _StopFlag() as stop:
+            if n_pending and client is not None:
+                run_dask(plan.chunks, client, on_rows, kind=kind, options=options, code_version=code_version,
+                         stop=stop)
+            elif n_pending:
+                run_local(plan.chunks, workers, on_rows, kind=kind, options=options, code_version=code_version,
+                          stop=stop)
+    except (SweepInterrupted, KeyboardInterrupt):
         summary.interrupted = True
     finally:
         bar.close()
@@ -287,7 +345,11 @@ def add_parser(sub) -> None:
                    help="physics of the logs: mujoco (default), kinematic (Bailey's eq. 1 simulator), "
                         "tiny (a small kinematic test loop)")
     p.add_argument("--wheelbase", type=float, default=1.0, help="wheelbase D in m (default 1.0)")
+    p.add_argument("--pin-logs", action="store_true",
+                   help="reuse the newest cached physics logs even if the simulator changed since")
     p.add_argument("--retry-failed", action="store_true", help="rerun rows stored as failed")
+    p.add_argument("--rerun-stale", action="store_true",
+                   help="rerun rows made by another version of their estimator's code")
     p.add_argument("--no-figures", action="store_true", help="do not write the preset's figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--task", default="replay", help=argparse.SUPPRESS)  # 'synthetic:...' for tests
@@ -325,12 +387,12 @@ def main(args) -> int:
         _check_nav_available()
     client = connect_scheduler(address) if address else None
 
-    prev_term = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)
     try:
         with store:
             plan = plan_sweep(args.preset, args.runs, estimators, store=store, log_dir=args.log_dir,
                               source=args.log_source, wheelbase_m=args.wheelbase, first_seed=args.first_seed,
-                              retry_failed=args.retry_failed)
+                              retry_failed=args.retry_failed, rerun_stale=args.rerun_stale,
+                              pin_logs=args.pin_logs)
             where = f"dask at {address}" if client else f"{workers} local worker process(es)"
             print(f"sweep {args.preset}: {len(plan.configs)} configurations x {len(estimators)} estimators x "
                   f"{args.runs} runs = {plan.n_total} tasks; {plan.n_skipped} already stored; "
@@ -345,7 +407,6 @@ def main(args) -> int:
             if not args.no_figures and not summary.interrupted:
                 _write_figures(args.preset, store, args.out, estimators)
     finally:
-        signal.signal(signal.SIGTERM, prev_term)
         if client is not None:
             client.close()
     if summary.interrupted:
@@ -359,10 +420,6 @@ def _check_nav_available() -> None:
     except ImportError as exc:
         raise ValueError(f"the nav preset needs the closed-loop navigation task (envs.SlamObservation); "
                          f"not available: {exc}") from None
-
-
-def _sigterm_as_interrupt(signum, frame):
-    raise KeyboardInterrupt()
 
 
 def _check_writable_dir(d) -> None:

@@ -155,3 +155,22 @@ def test_rows_record_the_estimator_code_version(tmp_path):
     versions = {v for (v,) in conn.execute("SELECT estimator_version FROM runs")}
     conn.close()
     assert len(versions) == 1 and len(versions.pop()) == 12
+
+
+def test_rows_of_changed_estimator_code_are_reported_and_rerun_on_request(tmp_path, capsys):
+    common = ["--preset", "fig3", "--estimators", "lmkf", "--runs", "2", "--task", "synthetic", "--workers", "1"]
+    assert run_cli(tmp_path, *common) == 0
+    conn = sqlite3.connect(tmp_path / "r.db")
+    with conn:
+        conn.execute("UPDATE runs SET estimator_version='old' WHERE seed=0")
+    conn.close()
+    capsys.readouterr()
+    assert run_cli(tmp_path, *common) == 0
+    assert "note: 2 stored rows come from another version" in capsys.readouterr().out
+    assert run_cli(tmp_path, *common, "--rerun-stale") == 0
+    out = capsys.readouterr().out
+    assert "deleted 2 rows of older estimator code" in out and "2 ran ok" in out
+    conn = sqlite3.connect(tmp_path / "r.db")
+    assert {v for (v,) in conn.execute("SELECT estimator_version FROM runs")} != {"old"}
+    assert conn.execute("SELECT COUNT(*) FROM runs WHERE estimator_version='old'").fetchone()[0] == 0
+    conn.close()

@@ -101,3 +101,37 @@ def test_ctrl_c_stops_cleanly_and_the_next_run_resumes(tmp_path, reference):
     rerun = subprocess.run(sweep_cmd(tmp_path, "c.db", 0.0), capture_output=True, text=True, timeout=300)
     assert rerun.returncode == 0, rerun.stdout + rerun.stderr
     assert result_rows(db) == reference
+
+
+def test_sigterm_stops_cleanly_like_ctrl_c(tmp_path, reference):
+    proc = start_and_wait_for_rows(tmp_path, "t.db", 10)
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, out
+    kept, _ = check_integrity(tmp_path / "t.db")
+    assert kept < N_TASKS
+
+
+def _alive(pid):
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            return "\nState:\tZ" not in f.read()
+    except FileNotFoundError:
+        return False
+
+
+def test_workers_exit_when_the_sweep_process_is_killed(tmp_path):
+    proc = start_and_wait_for_rows(tmp_path, "w.db", 5)
+    children = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+    workers = [int(p) for p in children]
+    assert workers, "the sweep has no worker processes"
+    proc.kill()  # the sweep only, not its workers
+    proc.wait(timeout=30)
+    proc.stdout.close()
+    t0 = time.monotonic()
+    while any(_alive(p) for p in workers) and time.monotonic() - t0 < 15:
+        time.sleep(0.2)
+    left = [p for p in workers if _alive(p)]
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    assert not left, f"orphan workers {left} kept running"

@@ -1,0 +1,258 @@
+"""Figures of the sweeps, laid out like the paper's figs. 3-7: one function per figure, taking
+results (a :class:`experiments.results.Dataset`, or curves for fig. 3) and returning a
+matplotlib Figure; the CLI saves them.
+
+Conventions: a line per estimator (fixed colours, :data:`experiments.results.ORDER`), a panel
+per speed or path; error bars are +- one standard deviation over the runs (the spread
+sigma_RMSE of the paper's figs. 6 and 7) unless the caption says otherwise; the panel title
+gives the number of runs (min-max over the points when they differ).
+"""
+
+from __future__ import annotations
+
+import math
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from experiments.presets import COMPASS_BIAS_DEG, HARD_IRON, SIGMA_V_MPS, SIGMAS_DEG, SPEEDS_MPS  # noqa: E402
+from experiments.results import LABELS, order_key, stat  # noqa: E402
+
+COLORS = {"lmkf": "tab:blue", "lmkf_corr": "tab:cyan", "lmkf_nosteer": "tab:purple", "ekf": "tab:red",
+          "ekf_compass": "tab:orange", "unfs": "tab:green", "ckf": "tab:olive", "ickf": "tab:brown"}
+MARKERS = {"lmkf": "o", "lmkf_corr": "s", "lmkf_nosteer": "v", "ekf": "^", "ekf_compass": "D", "unfs": "P",
+           "ckf": "x", "ickf": "*"}
+PATH_TITLES = {"closed_loop": "closed-loop path (1350 m, 139 landmarks)",
+               "open_loop": "open-loop path (577 m, 63 landmarks)"}
+
+
+def _style(est):
+    return dict(color=COLORS.get(est, "k"), marker=MARKERS.get(est, "."), label=LABELS.get(est, est))
+
+
+def _runs_label(ns) -> str:
+    ns = [n for n in ns if n]
+    if not ns:
+        return "no runs"
+    return f"{min(ns)} runs" if min(ns) == max(ns) else f"{min(ns)}-{max(ns)} runs"
+
+
+def _series(ds, est, metric, xname, xs, reduce="mean", **conds):
+    """(x, y, yerr, n) of ``metric`` for one estimator along ``xname`` (other conditions fixed)."""
+    X, Y, E, N = [], [], [], []
+    for x in xs:
+        vals = ds.values(metric, est, **{xname: x}, **conds).values()
+        s = stat(vals)
+        if s.n == 0:
+            continue
+        X.append(x)
+        Y.append(s.mean if reduce == "mean" else s.std)
+        E.append(s.std if reduce == "mean" else float("nan"))
+        N.append(s.n)
+    return np.array(X), np.array(Y), np.array(E), N
+
+
+def _sigma_conds(sig):
+    return dict(sigma_theta_deg=sig, sigma_G_deg=sig)
+
+
+def _grid_vs_sigma(ds, estimators, rows, cols, row_conds, col_conds, metric, reduce, ylabel, title,
+                   col_titles, row_titles, logy=True):
+    fig, axes = plt.subplots(len(rows), len(cols), figsize=(5.2 * len(cols), 3.3 * len(rows)), squeeze=False,
+                             sharex=True)
+    for i, rv in enumerate(rows):
+        for j, cv in enumerate(cols):
+            ax = axes[i][j]
+            ns = []
+            m = metric(cv) if callable(metric) else metric
+            for est in sorted(estimators, key=order_key):
+                xs, ys, es, n = [], [], [], []
+                for sig in SIGMAS_DEG:
+                    vals = list(ds.values(m, est, **_sigma_conds(sig), **row_conds(rv), **col_conds(cv)).values())
+                    s = stat(vals)
+                    if s.n:
+                        xs.append(sig)
+                        ys.append(s.mean if reduce == "mean" else s.std)
+                        es.append(s.std if reduce == "mean" else 0.0)
+                        n.append(s.n)
+                if not xs:
+                    continue
+                ns += n
+                if reduce == "mean":
+                    ax.errorbar(xs, ys, yerr=es, capsize=3, ms=4, lw=1.2, **_style(est))
+                else:
+                    ax.plot(xs, ys, ms=4, lw=1.2, **_style(est))
+            if logy:
+                ax.set_yscale("log")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.set_title(f"{col_titles(cv)}, {row_titles(rv)} ({_runs_label(ns)})", fontsize=9)
+            if i == len(rows) - 1:
+                ax.set_xlabel(r"$\sigma_G = \sigma_\theta$ (deg)")
+            if j == 0:
+                ax.set_ylabel(ylabel)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    for ax in axes.flat:
+        h, lab = ax.get_legend_handles_labels()
+        if len(h) > len(handles):
+            handles, labels = h, lab
+    fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 8), fontsize=8, frameon=False)
+    fig.suptitle(title, y=0.995, fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    return fig
+
+
+def fig3_rmse_over_time(curves: dict, estimators=None):
+    """Position RMSE over time: ``curves[scenario][estimator] = (dt_s, {seed: errors})``.
+
+    RMSE_k = sqrt(mean over runs of |p_hat_k - p_k|^2) (paper fig. 3; v = 2 m/s,
+    sigma_v 0.2 m/s, sigma_G = sigma_theta = 2 deg).
+    """
+    scen = [s for s in ("closed_loop", "open_loop") if s in curves]
+    fig, axes = plt.subplots(1, max(len(scen), 1), figsize=(6.5 * max(len(scen), 1), 3.8), squeeze=False)
+    for ax, s in zip(axes[0], scen):
+        ns = []
+        for est in sorted(curves[s], key=order_key):
+            if estimators and est not in estimators:
+                continue
+            dt, per_seed = curves[s][est]
+            if not per_seed:
+                continue
+            n = min(len(v) for v in per_seed.values())
+            E = np.stack([v[:n] for v in per_seed.values()])
+            rmse = np.sqrt(np.nanmean(E ** 2, axis=0))
+            ns.append(E.shape[0])
+            st = _style(est)
+            st.pop("marker")
+            ax.plot(np.arange(n) * dt, rmse, lw=1.1, **st)
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("position RMSE (m)")
+        ax.set_title(f"{PATH_TITLES.get(s, s)} ({_runs_label(ns)})", fontsize=9)
+    axes[0][0].legend(fontsize=8, ncol=2)
+    fig.suptitle(r"Fig. 3: robot position RMSE over time, $v$ = 2 m/s, $\sigma_v$ = 0.2 m/s, "
+                 r"$\sigma_G = \sigma_\theta$ = 2 deg", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def fig45_rmse_vs_noise(ds, scenario: str, estimators, figno: int):
+    """Figs. 4 (closed loop) / 5 (open loop): robot and landmark RMSE against sigma_G = sigma_theta,
+    a row per speed (sigma_v 0.1 m/s); error bars +- 1 std over the runs."""
+    metric = {"robot": "rmse_position_m", "landmarks": "rmse_landmarks_m"}
+    return _grid_vs_sigma(
+        ds, estimators, SPEEDS_MPS, ("robot", "landmarks"), lambda v: dict(speed_mps=v, sigma_v_mps=0.1),
+        lambda c: dict(scenario=scenario), lambda c: metric[c], "mean", "time-averaged RMSE (m)",
+        f"Fig. {figno}: RMSE of a) robot position and b) landmark positions, {PATH_TITLES[scenario]}, "
+        r"$\sigma_v$ = 0.1 m/s (error bars: $\pm$1 std over runs)",
+        lambda c: f"{c} RMSE", lambda v: f"v = {v:g} m/s")
+
+
+def fig6_rmse_spread(ds, estimators):
+    """Fig. 6: standard deviation over the runs of the robot RMSE, a column per path, a row per speed."""
+    return _grid_vs_sigma(
+        ds, estimators, SPEEDS_MPS, ("closed_loop", "open_loop"), lambda v: dict(speed_mps=v, sigma_v_mps=0.1),
+        lambda s: dict(scenario=s), "rmse_position_m", "std", r"$\sigma_{RMSE}$ (m)",
+        r"Fig. 6: $\sigma_{RMSE}$ of the robot position over the runs, $\sigma_v$ = 0.1 m/s",
+        lambda s: s.replace("_", " "), lambda v: f"v = {v:g} m/s")
+
+
+def fig7_speed_noise(ds, estimators):
+    """Fig. 7: robot RMSE (error bars +- 1 std = sigma_RMSE) at v = 2 m/s, a row per sigma_v."""
+    return _grid_vs_sigma(
+        ds, estimators, SIGMA_V_MPS, ("closed_loop", "open_loop"), lambda sv: dict(speed_mps=2.0, sigma_v_mps=sv),
+        lambda s: dict(scenario=s), "rmse_position_m", "mean", "robot RMSE (m)",
+        r"Fig. 7: robot RMSE at v = 2 m/s for $\sigma_v$ = 0.1-0.4 m/s (error bars: $\pm$1 std = "
+        r"$\sigma_{RMSE}$)", lambda s: s.replace("_", " "), lambda sv: rf"$\sigma_v$ = {sv:g} m/s")
+
+
+def fig_compass_bias(ds, estimators):
+    """Beyond the paper: robot RMSE against a constant compass bias and a hard-iron offset
+    (v = 2 m/s, Table 1 noise; the filters assume white compass noise)."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 3.8), squeeze=False)
+    base = dict(speed_mps=2.0, sigma_v_mps=0.1, sigma_theta_deg=1.0, sigma_G_deg=1.0)
+    for ax, s in zip(axes[0], ("closed_loop", "open_loop")):
+        ns = []
+        for est in sorted(estimators, key=order_key):
+            xs, ys, es = [], [], []
+            for b in COMPASS_BIAS_DEG:
+                st = stat(ds.values("rmse_position_m", est, scenario=s, compass_bias_deg=b, hard_iron_x=0.0,
+                                    **base).values())
+                if st.n:
+                    xs.append(b)
+                    ys.append(st.mean)
+                    es.append(st.std)
+                    ns.append(st.n)
+            for k, h in enumerate(HARD_IRON):
+                st = stat(ds.values("rmse_position_m", est, scenario=s, compass_bias_deg=0.0, hard_iron_x=h[0],
+                                    hard_iron_y=h[1], **base).values())
+                if st.n:
+                    xs.append(6.5 + k)
+                    ys.append(st.mean)
+                    es.append(st.std)
+                    ns.append(st.n)
+            if xs:
+                ax.errorbar(xs, ys, yerr=es, capsize=3, ms=4, lw=0, elinewidth=1, **_style(est))
+                nb = sum(1 for x in xs if x <= 5)
+                ax.plot(xs[:nb], ys[:nb], color=COLORS.get(est, "k"), lw=1)
+        ax.set_yscale("log")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.set_xticks(list(COMPASS_BIAS_DEG) + [6.5 + k for k in range(len(HARD_IRON))])
+        ax.set_xticklabels([f"{b:g}" for b in COMPASS_BIAS_DEG] + [f"HI {h[0]:g}" for h in HARD_IRON])
+        ax.set_xlabel("constant compass bias (deg) | hard-iron offset (fraction of the field)")
+        ax.set_ylabel("robot RMSE (m)")
+        ax.set_title(f"{PATH_TITLES[s]} ({_runs_label(ns)})", fontsize=9)
+    axes[0][0].legend(fontsize=7, ncol=2)
+    fig.suptitle(r"Compass bias and hard iron (v = 2 m/s, $\sigma_G = \sigma_\theta$ = 1 deg; error bars "
+                 r"$\pm$1 std)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def fig3_curves(store, ds, estimators=None) -> dict:
+    """The fig. 3 curves from the store: {scenario: {estimator: (dt_s, {seed: errors})}}."""
+    out = {}
+    cells = {(r["scenario"], r["config_hash"]) for r in ds.select(speed_mps=2.0, sigma_v_mps=0.2,
+                                                                 sigma_theta_deg=2.0, sigma_G_deg=2.0,
+                                                                 compass_bias_deg=0.0, hard_iron_x=0.0)}
+    for scenario, h in cells:
+        dt = store.curve_dt(h)
+        if dt is None:
+            continue
+        cur = store.curves(h)
+        out[scenario] = {e: (dt, v) for e, v in cur.items() if not estimators or e in estimators}
+    return out
+
+
+def figures_for_preset(preset: str, store, estimators=None):
+    """[(name, Figure)] of a preset from the store (the sweep CLI saves them)."""
+    from experiments.results import Dataset, load
+    ds = load(store.path) if not isinstance(store, Dataset) else store
+    est = estimators or ds.estimators()
+    out = []
+    if preset in ("fig3", "all"):
+        curves = fig3_curves(store, ds, est)
+        if curves:
+            out.append(("fig3_rmse_over_time", fig3_rmse_over_time(curves, est)))
+    if preset in ("fig4", "all"):
+        out.append(("fig4_closed_loop_rmse", fig45_rmse_vs_noise(ds, "closed_loop", est, 4)))
+    if preset in ("fig5", "all"):
+        out.append(("fig5_open_loop_rmse", fig45_rmse_vs_noise(ds, "open_loop", est, 5)))
+    if preset in ("fig6", "all"):
+        out.append(("fig6_rmse_spread", fig6_rmse_spread(ds, est)))
+    if preset in ("fig7", "all"):
+        out.append(("fig7_speed_noise", fig7_speed_noise(ds, est)))
+    if preset in ("compass-bias", "all"):
+        out.append(("compass_bias", fig_compass_bias(ds, est)))
+    return out
+
+
+def close(fig) -> None:
+    plt.close(fig)
+
+
+__all__ = ["fig3_rmse_over_time", "fig45_rmse_vs_noise", "fig6_rmse_spread", "fig7_speed_noise",
+           "fig_compass_bias", "figures_for_preset", "math"]
