@@ -47,7 +47,10 @@ def sensor_position(pose, offset):
     pose = np.asarray(pose, dtype=float)
     c, s = np.cos(pose[..., 2]), np.sin(pose[..., 2])
     ox, oy = offset
-    return np.stack([pose[..., 0] + c * ox - s * oy, pose[..., 1] + s * ox + c * oy], axis=-1)
+    out = np.empty(pose.shape[:-1] + (2,))          # (filled in place: np.stack is slow for small arrays)
+    out[..., 0] = pose[..., 0] + c * ox - s * oy
+    out[..., 1] = pose[..., 1] + s * ox + c * oy
+    return out
 
 
 def observe(pose, landmark, offset=(0.0, 0.0)):
@@ -59,7 +62,10 @@ def observe(pose, landmark, offset=(0.0, 0.0)):
     d = np.asarray(landmark, dtype=float) - sensor_position(pose, offset)
     r = np.hypot(d[..., 0], d[..., 1])
     b = wrap_angle(np.arctan2(d[..., 1], d[..., 0]) - pose[..., 2])
-    return np.stack([r, np.broadcast_to(b, r.shape)], axis=-1)
+    out = np.empty(r.shape + (2,))
+    out[..., 0] = r
+    out[..., 1] = b
+    return out
 
 
 def observe_jacobians(pose, landmark, offset=(0.0, 0.0)):
