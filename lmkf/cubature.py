@@ -103,11 +103,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dpotrf, dtrtri
 
 from lmkf.angles import wrap_angle
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control
-from lmkf.gaussian_map import GaussianSLAMBase
+from lmkf.gaussian_map import GaussianSLAMBase, chol2_inv
 from lmkf.landmarks import landmark_position
 from lmkf.validation import check_control
 from lmkf.vehicle import motion, observe
@@ -141,20 +142,22 @@ class ICKFConfig(CKFConfig):
 def sqrt_and_pinv(P):
     """Square root L (P = L L^T) and its (pseudo-)inverse, for a small symmetric PSD ``P``.
 
-    The lower Cholesky factor when P is positive definite; otherwise (a singular P, e.g. the
-    exactly known initial pose) the eigen-square root V sqrt(w) with the pseudo-inverse.
+    The lower Cholesky factor (LAPACK dpotrf, inverse by dtrtri) when P is positive definite;
+    otherwise (a singular P, e.g. the exactly known initial pose) the eigen-square root
+    V sqrt(w) with its pseudo-inverse.
     """
-    try:
-        L = np.linalg.cholesky(P)
-        return L, np.linalg.inv(L)
-    except np.linalg.LinAlgError:
-        w, V = np.linalg.eigh(0.5 * (P + P.T))
-        tol = max(float(w.max(initial=0.0)), 1e-300) * P.shape[0] * 1e-14
-        keep = w > tol
-        s = np.sqrt(np.where(keep, w, 0.0))
-        L = V * s
-        Linv = (V * np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)).T
-        return L, Linv
+    L, info = dpotrf(P, lower=1, clean=1)
+    if info == 0:
+        Linv, info = dtrtri(L, lower=1)
+        if info == 0:
+            return L, Linv
+    w, V = np.linalg.eigh(0.5 * (P + P.T))
+    tol = max(float(w.max(initial=0.0)), 1e-300) * P.shape[0] * 1e-14
+    keep = w > tol
+    s = np.sqrt(np.where(keep, w, 0.0))
+    L = V * s
+    Linv = (V * np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)).T
+    return L, Linv
 
 
 def cubature_points(mean, L):
@@ -180,6 +183,10 @@ class CKF(GaussianSLAMBase):
 
     def __init__(self, config: CKFConfig | None = None):
         super().__init__(config or self.config_class())
+        self._sqrt_q = np.sqrt(np.diag(self.Q))
+        self._X = np.empty((11, 3))
+        self._vv = np.empty(11)
+        self._GG = np.empty(11)
 
     # -- prediction ----------------------------------------------------------------------
     def predict(self, control: Control, dt: float) -> None:
@@ -192,23 +199,30 @@ class CKF(GaussianSLAMBase):
         x, P = m.x, m.P
         D = self.config.wheelbase_m
         Lv, Lv_inv = sqrt_and_pinv(P[:3, :3])
-        Lq = np.sqrt(np.diag(self.Q))
-        # points over [pose, w] with a block-diagonal factor: pose directions, then noise
+        # points over [pose, w] with the block-diagonal factor blockdiag(Lv, sqrt(Q)): rows
+        # 0-2 pose +, 3-4 noise +, 5-7 pose -, 8-9 noise -; row 10 is the centre (mean).
         d = 5
         s = math.sqrt(d)
-        X = np.zeros((2 * d, 3))
-        W = np.zeros((2 * d, 2))
+        X, vv, GG = self._X, self._vv, self._GG                    # preallocated (11, 3), (11,)
         X[:] = x[:3]
-        X[:3] += s * Lv.T
-        X[5:8] -= s * Lv.T
-        W[3:5] = s * np.diag(Lq)
-        W[8:10] = -s * np.diag(Lq)
-        Y = motion(X, v + W[:, 0], G + W[:, 1], dt, D)
-        centre = motion(x[:3], v, G, dt, D)
-        mean = Y.mean(axis=0)
-        mean[2] = _angle_mean(Y[:, 2], centre[2])
-        dY = Y - mean
-        dY[:, 2] = wrap_angle(dY[:, 2])
+        sLt = s * Lv.T
+        X[:3] += sLt
+        X[5:8] -= sLt
+        vv.fill(v)
+        GG.fill(G)
+        dv, dG = s * self._sqrt_q
+        vv[3] += dv
+        vv[8] -= dv
+        GG[4] += dG
+        GG[9] -= dG
+        Y = motion(X, vv, GG, dt, D)
+        centre = Y[10, 2]
+        dth = wrap_angle(Y[:10, 2] - centre)                        # heading around the centre
+        mdev = dth.sum() / 10.0
+        mean = Y[:10].sum(axis=0) / 10.0
+        mean[2] = wrap_angle(centre + mdev)
+        dY = Y[:10] - mean
+        dY[:, 2] = dth - mdev
         Pvv = dY.T @ dY / (2 * d)
         if m.n > 3:
             # C = sum w (X_k - pose) dY_k^T; only the pose points deviate in the pose.
@@ -221,24 +235,37 @@ class CKF(GaussianSLAMBase):
         x[:3] = mean
 
     # -- observation by cubature over [pose, landmark] --------------------------------------
-    def _observe_cubature(self, j: int):
-        """z_bar (2,), Pzz (2x2, with R), B = P_aa^-1 Paz (5x2) and the state indices a."""
+    def _observe_cubature(self, j: int, r: float, b: float):
+        """Cubature observation of landmark j: innovation nu (2,) of the detection (r, b),
+        Pzz (2x2, with R), B = P_aa^-1 Paz (5x2) and the state index i of the landmark."""
         m = self.map
         x, P = m.x, m.P
         i = m.index(j)
-        a = np.array([0, 1, 2, i, i + 1])
-        Paa = P[np.ix_(a, a)]
+        Paa = np.empty((5, 5))
+        Paa[:3, :3] = P[:3, :3]
+        Paa[:3, 3:] = P[:3, i:i + 2]
+        Paa[3:, :3] = P[i:i + 2, :3]
+        Paa[3:, 3:] = P[i:i + 2, i:i + 2]
         L, Linv = sqrt_and_pinv(Paa)
-        Xa = cubature_points(x[a], L)                               # (10, 5)
-        Z = observe(Xa[:, :3], Xa[:, 3:], self.offset)              # (10, 2)
-        centre = observe(x[:3], x[i:i + 2], self.offset)
-        zbar = np.array([Z[:, 0].mean(), _angle_mean(Z[:, 1], centre[1])])
-        dZ = Z - zbar
-        dZ[:, 1] = wrap_angle(dZ[:, 1])
+        a_bar = np.concatenate([x[:3], x[i:i + 2]])
+        U = math.sqrt(5.0) * L.T
+        Xa = np.empty((11, 5))
+        Xa[:5] = a_bar + U
+        Xa[5:10] = a_bar - U
+        Xa[10] = a_bar                                              # the centre
+        Z = observe(Xa[:, :3], Xa[:, 3:], self.offset)              # (11, 2)
+        zc = Z[10, 1]
+        db = wrap_angle(np.append(Z[:10, 1], b) - zc)               # bearings around the centre
+        mdev = db[:10].sum() / 10.0
+        zr = Z[:10, 0].sum() / 10.0
+        dZ = Z[:10].copy()
+        dZ[:, 0] -= zr
+        dZ[:, 1] = db[:10] - mdev
+        nu = np.array([r - zr, db[10] - mdev])                     # [r - r_bar, wrap(b - b_bar)]
         Pzz = dZ.T @ dZ / 10.0 + self.R
-        Paz = (Xa - x[a]).T @ dZ / 10.0
+        Paz = (Xa[:10] - a_bar).T @ dZ / 10.0
         B = Linv.T @ (Linv @ Paz)
-        return zbar, 0.5 * (Pzz + Pzz.T), B, a
+        return nu, 0.5 * (Pzz + Pzz.T), B, i
 
     def _candidate_innovations(self, r, b):
         m = self.map
@@ -276,17 +303,14 @@ class CKF(GaussianSLAMBase):
 
     def _update_one(self, r: float, b: float, j: int) -> None:
         m = self.map
-        zbar, Pzz, B, a = self._observe_cubature(j)
+        nu, Pzz, B, i = self._observe_cubature(j, r, b)
         x, P = m.x, m.P
-        nu = np.array([r - zbar[0], wrap_angle(b - zbar[1])])
-        Pxz = P[:, :3] @ B[:3] + P[:, a[3]:a[3] + 2] @ B[3:]       # (*) n x 2
-        try:
-            Lz = np.linalg.cholesky(Pzz)
-        except np.linalg.LinAlgError:
+        Pxz = P[:, :3] @ B[:3] + P[:, i:i + 2] @ B[3:]             # (*) n x 2
+        Lz_inv = chol2_inv(Pzz)
+        if Lz_inv is None:                                          # cannot happen with R > 0
             m.check_and_repair()
             self.stats.covariance_repairs += 1
             return
-        Lz_inv = np.linalg.inv(Lz)
         W1 = Pxz @ Lz_inv.T
         x += W1 @ (Lz_inv @ nu)
         x[2] = wrap_angle(x[2])
@@ -346,8 +370,7 @@ class ICKF(CKF):
         I_T = np.zeros((t, t))
         i_T = np.zeros(t)                                           # sum H^T R^-1 nu
         for rr, bb, j in zip(r, b, index):
-            zbar, _, B, _ = self._observe_cubature(int(j))          # B = P_aa^-1 Paz, H_j E_j = B^T
-            nu = np.array([rr - zbar[0], wrap_angle(bb - zbar[1])])
+            nu, _, B, _ = self._observe_cubature(int(j), float(rr), float(bb))  # H_j E_j = B^T
             loc = np.r_[0:3, pos[int(j)]:pos[int(j)] + 2]
             HtRinv = B @ Rinv                                       # 5 x 2
             I_T[np.ix_(loc, loc)] += HtRinv @ B.T
@@ -359,7 +382,11 @@ class ICKF(CKF):
         M = 0.5 * (M + M.T)
         x += Wt @ (i_T - M @ (P_TT @ i_T))
         x[2] = wrap_angle(x[2])
-        m.downdate(Wt @ M, Wt)
+        # M is symmetric PSD (rank <= 2 m): M = F F^T, so the downdate W M W^T = (W F)(W F)^T
+        # is exactly symmetric in floating point.
+        w, V = np.linalg.eigh(M)
+        F = V * np.sqrt(np.maximum(w, 0.0))
+        m.downdate(Wt @ F)
 
     def information(self):
         """The information pair (Y, y) = (P^-1, P^-1 x), formed densely (O(n^3); inspection)."""

@@ -60,10 +60,10 @@ import numpy as np
 from lmkf.angles import wrap_angle
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control
-from lmkf.gaussian_map import GaussianSLAMBase
+from lmkf.gaussian_map import GaussianSLAMBase, chol2_inv
 from lmkf.landmarks import initialise_landmark
 from lmkf.validation import check_control
-from lmkf.vehicle import motion, motion_jacobians, observe_jacobians
+from lmkf.vehicle import motion_jacobians, observe_jacobians
 
 
 @dataclass(frozen=True)
@@ -90,21 +90,6 @@ class EKFCompassConfig(EKFConfig):
     """EKF-SLAM fusing the compass; ``sigma_theta_rad`` is the heading variance it assumes."""
 
 
-def _chol2_inv(S):
-    """Inverse of the lower Cholesky factor L of a 2x2 SPD matrix S = L L^T (closed form),
-    or None when S is not positive definite."""
-    a = S[0, 0]
-    if not a > 0.0:
-        return None
-    l11 = math.sqrt(a)
-    l21 = S[1, 0] / l11
-    d = S[1, 1] - l21 * l21
-    if not d > 0.0:
-        return None
-    l22 = math.sqrt(d)
-    return np.array([[1.0 / l11, 0.0], [-l21 / (l11 * l22), 1.0 / l22]])
-
-
 class EKF(GaussianSLAMBase):
     """EKF-SLAM (Bailey's equations; module docstring). Registered as ``"ekf"``."""
 
@@ -113,6 +98,7 @@ class EKF(GaussianSLAMBase):
 
     def __init__(self, config: EKFConfig | None = None):
         super().__init__(config or self.config_class())
+        self._q = np.diag(self.Q).copy()
 
     # -- prediction ----------------------------------------------------------------------
     def predict(self, control: Control, dt: float) -> None:
@@ -125,14 +111,17 @@ class EKF(GaussianSLAMBase):
         x, P = m.x, m.P
         D = self.config.wheelbase_m
         Gv, Gu = motion_jacobians(x[2], v, G, dt, D)
-        Pvv = Gv @ P[:3, :3] @ Gv.T + Gu @ self.Q @ Gu.T
+        Pvv = Gv @ P[:3, :3] @ Gv.T + (Gu * self._q) @ Gu.T              # Gu Q Gu^T, Q diagonal
         P[:3, :3] = 0.5 * (Pvv + Pvv.T)
         if m.n > 3:
             # Gv = I except its last column: rows 0, 1 of Pvm gain a multiple of row 2.
             P[0, 3:] += Gv[0, 2] * P[2, 3:]
             P[1, 3:] += Gv[1, 2] * P[2, 3:]
             P[3:, :2] = P[:2, 3:].T
-        x[:3] = motion(x[:3], v, G, dt, D)
+        # eq. (1): f is linear in v, f(pose) - pose = v * Gu[:, 0] = v dt [cos(th+G), sin(th+G),
+        # sin(G)/D] (Bailey's vehicle_model), so the Jacobian column gives the mean step.
+        x[:3] += v * Gu[:, 0]
+        x[2] = wrap_angle(x[2])
 
     # -- update ----------------------------------------------------------------------------
     def _candidate_innovations(self, r, b):
@@ -164,14 +153,14 @@ class EKF(GaussianSLAMBase):
         PHt = P[:, :3] @ Hv.T + P[:, i:i + 2] @ Hf.T                      # n x 2
         S = Hv @ PHt[:3] + Hf @ PHt[i:i + 2] + self.R
         S = 0.5 * (S + S.T)
-        Linv = _chol2_inv(S)
+        Linv = chol2_inv(S)
         if Linv is None:                      # P lost PSD: repair and retry once
             m.check_and_repair(floor=0.0)
             self.stats.covariance_repairs += 1
             x, P = m.x, m.P
             PHt = P[:, :3] @ Hv.T + P[:, i:i + 2] @ Hf.T
             S = Hv @ PHt[:3] + Hf @ PHt[i:i + 2] + self.R
-            Linv = _chol2_inv(0.5 * (S + S.T))
+            Linv = chol2_inv(0.5 * (S + S.T))
             if Linv is None:
                 return
         W1 = PHt @ Linv.T

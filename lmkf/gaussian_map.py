@@ -24,6 +24,8 @@ again afterwards. Read-only copies for the :class:`~lmkf.estimator.Estimator` vi
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from scipy.linalg.blas import dgemm
 
@@ -32,6 +34,21 @@ from lmkf.estimator import Detections, Estimator
 from lmkf.validation import clean_detections
 
 POSE_DIM = 3
+
+
+def chol2_inv(S):
+    """Inverse of the lower Cholesky factor L of a 2x2 SPD matrix S = L L^T (closed form),
+    or None when S is not positive definite."""
+    a = S[0, 0]
+    if not a > 0.0:
+        return None
+    l11 = math.sqrt(a)
+    l21 = S[1, 0] / l11
+    d = S[1, 1] - l21 * l21
+    if not d > 0.0:
+        return None
+    l22 = math.sqrt(d)
+    return np.array([[1.0 / l11, 0.0], [-l21 / (l11 * l22), 1.0 / l22]])
 
 
 class GaussianMap:
@@ -129,20 +146,24 @@ class GaussianMap:
     def check_and_repair(self, floor: float = 0.0) -> bool:
         """Repair a covariance that lost positive semi-definiteness; return True if repaired.
 
-        Cheap test each call: finite entries and a non-negative diagonal, and every 2x2/3x3
-        diagonal block with a non-negative determinant (O(n^2) for the finiteness scan). On
-        failure the full matrix is symmetrised and its negative eigenvalues clipped to
-        ``floor`` (O(n^3), rare; counted by the caller).
+        Cheap test (once per epoch): every entry finite (via the sum, O(n^2) without a
+        temporary), a non-negative diagonal, non-negative determinants of the landmark 2x2
+        blocks and of the leading minors of the pose block. On failure the matrix is
+        symmetrised and its negative eigenvalues clipped to ``floor`` (O(n^3), rare; counted
+        by the caller). Not a full PSD test (that is O(n^3)); the tests check full PSD.
         """
         P = self.P
         d = np.diagonal(P)
-        ok = np.all(np.isfinite(d)) and np.all(d >= 0.0)
-        if ok:
+        ok = math.isfinite(float(P.sum())) and bool(np.all(d >= 0.0))
+        if ok and self.n > 3:
             blocks = self.landmark_blocks()
             det = blocks[:, 0, 0] * blocks[:, 1, 1] - blocks[:, 0, 1] * blocks[:, 1, 0]
-            ok = bool(np.all(det >= -1e-12 * (blocks[:, 0, 0] * blocks[:, 1, 1] + 1e-300)))
-            ok = ok and bool(np.all(np.linalg.eigvalsh(0.5 * (P[:3, :3] + P[:3, :3].T)) >= -1e-12))
-        if ok and np.isfinite(P).all():
+            ok = bool(np.all(det >= -1e-12 * blocks[:, 0, 0] * blocks[:, 1, 1]))
+        if ok:
+            V = P[:3, :3]
+            m2 = V[0, 0] * V[1, 1] - V[0, 1] * V[1, 0]
+            ok = m2 >= -1e-12 * V[0, 0] * V[1, 1] and np.linalg.det(V) >= -1e-12 * V[0, 0] * V[1, 1] * V[2, 2]
+        if ok:
             return False
         Pc = np.where(np.isfinite(P), P, 0.0)
         Pc = 0.5 * (Pc + Pc.T)
@@ -247,7 +268,12 @@ class GaussianSLAMBase(Estimator):
             self.stats.landmarks_added += int(new.sum())
         self.stats.detections_used += int(matched.sum() + new.sum())
         self.stats.associations_rejected += int((dec == DROP).sum())
-        self.map.symmetrise()
+        # The downdates are W W^T products (exactly symmetric in floating point, since dgemm
+        # gets the same array twice) and the prediction copies Pvm into Pmv, so P stays
+        # bitwise symmetric; a spot check of the pose rows guards against drift.
+        P = self.map.P
+        if not np.array_equal(P[:3], P[:, :3].T):
+            self.map.symmetrise()
         if self.map.check_and_repair():
             self.stats.covariance_repairs += 1
 
