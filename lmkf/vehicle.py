@@ -23,10 +23,11 @@ def motion(pose, v, G, dt, wheelbase):
     """Eq. (1) without noise. ``pose`` (..., 3); v, G broadcast against pose[..., 0]."""
     pose = np.asarray(pose, dtype=float)
     a = pose[..., 2] + G
-    out = np.empty(np.broadcast_shapes(pose.shape, np.shape(a) + (3,)))
-    out[..., 0] = pose[..., 0] + v * dt * np.cos(a)
-    out[..., 1] = pose[..., 1] + v * dt * np.sin(a)
-    out[..., 2] = wrap_angle(pose[..., 2] + v * dt * np.sin(G) / wheelbase)
+    out = np.empty(np.shape(a) + (3,))              # a already has the broadcast shape
+    vdt = v * dt
+    out[..., 0] = pose[..., 0] + vdt * np.cos(a)
+    out[..., 1] = pose[..., 1] + vdt * np.sin(a)
+    out[..., 2] = wrap_angle(pose[..., 2] + vdt * np.sin(G) / wheelbase)
     return out
 
 
