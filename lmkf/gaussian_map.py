@@ -67,18 +67,23 @@ class GaussianMap:
         self._Pbuf = np.zeros(self._cap * self._cap)
         self.n = POSE_DIM
         self._xbuf[:3] = np.asarray(pose, dtype=float)
+        self._refresh_views()
         self.ids: list[int] = []          # id of each landmark, by map index
         self.index_of: dict[int, int] = {}  # known id -> map index
 
     # -- raw views (invalidated by add_landmarks) --------------------------------------
     @property
     def x(self) -> np.ndarray:
-        return self._xbuf[:self.n]
+        return self._x
 
     @property
     def P(self) -> np.ndarray:
+        return self._P
+
+    def _refresh_views(self) -> None:
         n = self.n
-        return self._Pbuf[:n * n].reshape(n, n)
+        self._x = self._xbuf[:n]
+        self._P = self._Pbuf[:n * n].reshape(n, n)
 
     @property
     def n_landmarks(self) -> int:
@@ -117,6 +122,7 @@ class GaussianMap:
             new[n:, :] = 0.0
             self._xbuf[n:m] = 0.0
         self.n = m
+        self._refresh_views()
         for offset, i in enumerate(ids):
             self.ids.append(i)
             if i >= 0:
