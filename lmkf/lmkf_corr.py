@@ -103,7 +103,7 @@ from lmkf.estimator import Control, Detections
 from lmkf.lmkf_filter import LMKF, LMKFConfig, _need_heading
 from lmkf.validation import check_control, clean_detections
 
-_dgemm = blas.dgemm
+_dsyrk = blas.dsyrk
 
 
 @dataclass(frozen=True)
@@ -316,17 +316,21 @@ class LMKFCorrelated(LMKF):
             c = self._c
             x[0] -= g2[0] * self._ehat
             x[1] -= g2[1] * self._ehat
-            R = np.outer(g2, c)
-            P[0:2, :] -= R
-            P[:, 0:2] -= R.T
-            P[0:2, 0:2] += self._see * np.outer(g2, g2)
+            # lower triangle: column p of every row, and the robot block's rows
+            P[:, 0:2] -= np.outer(c, g2)
+            P[1, 0] -= g2[1] * c[0]
+            P[0, 0] -= g2[0] * c[0]
+            P[1, 1] -= g2[1] * c[1]
+            sg = self._see * np.outer(g2, g2)
+            P[0, 0] += sg[0, 0]
+            P[1, 0] += sg[1, 0]
+            P[1, 1] += sg[1, 1]
             self._e_on = False
         else:
             var_psi = self._var_psi
         qp = var_psi * (v * dt) ** 2
         P[0, 0] += qv * ca * ca + qp * sa * sa
         q01 = (qv - qp) * ca * sa
-        P[0, 1] += q01
         P[1, 0] += q01
         P[1, 1] += qv * sa * sa + qp * ca * ca
         self.stats.predictions += 1
@@ -336,7 +340,7 @@ class LMKFCorrelated(LMKF):
         """Sequential update (A2) on [x; e], in place: O(n^2) for P, O(n) for c."""
         P, x, c = self._P, self._x, self._c
         li = 2 + 2 * j
-        Wt = P[li:li + 2] - P[0:2]
+        Wt = self._rows(li) - self._rows(0)
         Wt += J[:, None] * c[None, :]                       # (P H^T + c J^T)^T
         we = c[li:li + 2] - c[0:2] + self._see * J          # c^T H^T + s_ee J^T
         S = (Wt[:, li:li + 2] - Wt[:, 0:2]).T + J[:, None] * we[None, :] + Rv
@@ -365,7 +369,7 @@ class LMKFCorrelated(LMKF):
         c -= ve0 * Wt[0]
         c -= ve1 * Wt[1]
         self._see -= ve0 * ve0 + ve1 * ve1
-        _dgemm(-1.0, Wt.T, Wt.T, 1.0, P.T, trans_b=1, overwrite_c=1)
+        _dsyrk(-1.0, Wt.T, beta=1.0, c=P.T, lower=0, overwrite_c=1)
         self.stats.detections_used += 1
 
     def _split_new(self, new, ids):
@@ -407,11 +411,10 @@ class LMKFCorrelated(LMKF):
         cp = c_old[0:2].copy()
         Js = J.reshape(-1)                                            # (2k,)
         x[n:] = (m - J * self._ehat + x[0:2]).reshape(-1)
-        rows = np.tile(P[0:2, :n], (k, 1)) - Js[:, None] * c_old[None, :n]
-        P[n:, :n] = rows
-        P[:n, n:] = rows.T
+        rows = np.tile(self._rows(0)[:, :n], (k, 1)) - Js[:, None] * c_old[None, :n]
+        P[n:, :n] = rows                       # lower triangle only
         cpt = np.tile(cp, k)
-        P[n:, n:] = (np.tile(P[0:2, 0:2], (k, k)) - Js[:, None] * cpt[None, :]
+        P[n:, n:] = (np.tile(self._robot_block(), (k, k)) - Js[:, None] * cpt[None, :]
                      - cpt[:, None] * Js[None, :] + self._see * Js[:, None] * Js[None, :])
         for q in range(k):
             a = n + 2 * q

@@ -34,8 +34,12 @@ to S R S^T when o = 0).
 Data update (Algorithm 1, line 1): detections are fused one by one (sequential KF). Since H^i
 has one -I and one +I block, P H^T = P[:, l] - P[:, p] =: W (n x 2) and the innovation
 covariance is P_pp + P_ll - P_pl - P_lp + S R S^T; the update Sigma -= W S_inn^-1 W^T is a
-rank-2 update, O(n^2), done in place by BLAS ``dgemm`` (V V^T with V = W L^-T,
-S_inn = L L^T). No dense H is ever built.
+rank-2 update, O(n^2), done in place by BLAS ``dsyrk`` (V V^T with V = W L^-T,
+S_inn = L L^T) on one triangle only: the covariance is stored as an n x n C-ordered block whose
+*lower* triangle (row >= column) is the valid one, which halves the memory traffic of the
+update (the cost at large n). Rows are read from that triangle (a row slice and a column
+slice); every view (``covariance``, ``pose_cov``, ``landmark_covs``) is symmetric. No dense H is
+ever built.
 
 New landmarks (not in the paper, which does not say how the state grows): l = p + zeta is
 linear in the state, so it is appended exactly (linear augmentation)::
@@ -75,7 +79,7 @@ from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
 from lmkf.validation import check_control, clean_detections
 
-_dgemm = blas.dgemm
+_dsyrk = blas.dsyrk
 
 
 @dataclass(frozen=True)
@@ -169,6 +173,21 @@ class LMKF(Estimator):
         self._x = self._xbuf[:n]
         self._Ppp = self._P[0:2, 0:2]
 
+    def _rows(self, i: int) -> np.ndarray:
+        """Rows i, i + 1 of the symmetric covariance (2 x n, fresh) from its lower triangle."""
+        P = self._P
+        out = np.empty((2, self._n))
+        out[0, :i + 1] = P[i, :i + 1]
+        out[0, i + 1:] = P[i + 1:, i]
+        out[1, :i + 2] = P[i + 1, :i + 2]
+        out[1, i + 2:] = P[i + 2:, i + 1]
+        return out
+
+    def _robot_block(self) -> np.ndarray:
+        """Symmetric 2x2 covariance of (x, y), a fresh array."""
+        P = self._P
+        return np.array([[P[0, 0], P[1, 0]], [P[1, 0], P[1, 1]]])
+
     def _grow(self, n_new: int) -> None:
         """Make room for ``n_new`` more state entries (the caller fills the new rows/columns).
 
@@ -241,9 +260,8 @@ class LMKF(Estimator):
         x = self._x
         x[0] += ux
         x[1] += uy
-        P = self._Ppp
+        P = self._Ppp                  # lower triangle: (0, 0), (1, 0), (1, 1)
         P[0, 0] += q00
-        P[0, 1] += q01
         P[1, 0] += q01
         P[1, 1] += q11
         self.stats.predictions += 1
@@ -297,8 +315,9 @@ class LMKF(Estimator):
         Pb = P[2:, 2:].reshape(L, 2, L, 2)
         ar = np.arange(L)
         Pll = Pb[ar, :, ar, :]                                   # (L, 2, 2)
+        Pll[:, 0, 1] = Pll[:, 1, 0]                              # from the lower triangle
         Plp = P[2:, 0:2].reshape(L, 2, 2)
-        Sl = Pll - Plp - np.swapaxes(Plp, 1, 2) + P[0:2, 0:2]
+        Sl = Pll - Plp - np.swapaxes(Plp, 1, 2) + self._robot_block()
         nu = zeta[:, None, :] - (lm[None, :, :] - x[0:2])
         S = Sl[None, :, :, :] + Rz[:, None, :, :]
         return nis_and_logdet(nu, S)
@@ -307,7 +326,7 @@ class LMKF(Estimator):
         """Sequential KF update with landmark j (Algorithm 1 loop body), rank-2 in place."""
         P, x = self._P, self._x
         li = 2 + 2 * j
-        Wt = P[li:li + 2] - P[0:2]                               # (P H^T)^T, 2 x n
+        Wt = self._rows(li) - self._rows(0)                      # (P H^T)^T, 2 x n
         s00 = Wt[0, li] - Wt[0, 0] + Rz[0, 0]
         s11 = Wt[1, li + 1] - Wt[1, 1] + Rz[1, 1]
         s01 = 0.5 * ((Wt[0, li + 1] - Wt[0, 1]) + (Wt[1, li] - Wt[1, 0])) + Rz[0, 1]
@@ -315,7 +334,7 @@ class LMKF(Estimator):
         if not (s00 > 0 and det > 0 and math.isfinite(det)):
             self._repair()
             P, x = self._P, self._x
-            Wt = P[li:li + 2] - P[0:2]
+            Wt = self._rows(li) - self._rows(0)
             s00 = Wt[0, li] - Wt[0, 0] + Rz[0, 0]
             s11 = Wt[1, li + 1] - Wt[1, 1] + Rz[1, 1]
             s01 = 0.5 * ((Wt[0, li + 1] - Wt[0, 1]) + (Wt[1, li] - Wt[1, 0])) + Rz[0, 1]
@@ -336,7 +355,8 @@ class LMKF(Estimator):
         Wt[1] *= 1.0 / l11
         x += g0 * Wt[0]
         x += g1 * Wt[1]
-        _dgemm(-1.0, Wt.T, Wt.T, 1.0, P.T, trans_b=1, overwrite_c=1)
+        # P -= V V^T on the lower triangle of P (= upper of the F-ordered P^T), in place
+        _dsyrk(-1.0, Wt.T, beta=1.0, c=P.T, lower=0, overwrite_c=1)
         self.stats.detections_used += 1
 
     def _add_new(self, new, zeta, Rz, ids) -> None:
@@ -357,9 +377,8 @@ class LMKF(Estimator):
         self._grow(2 * k)
         P, x = self._P, self._x
         x[n:] = (zeta[add] + x[0:2]).reshape(-1)
-        P[n:, :n] = np.tile(P[0:2, :n], (k, 1))                  # P_{l,*} = P_{p,*}
-        P[:n, n:] = P[n:, :n].T
-        P[n:, n:] = np.tile(P[0:2, 0:2], (k, k))                 # P_{l_j,l_k} = P_pp
+        P[n:, :n] = np.tile(self._rows(0)[:, :n], (k, 1))        # P_{l,*} = P_{p,*}
+        P[n:, n:] = np.tile(self._robot_block(), (k, k))         # P_{l_j,l_k} = P_pp
         for q, i in enumerate(add):
             a = n + 2 * q
             P[a:a + 2, a:a + 2] += Rz[i]                         # P_ll = P_pp + S R S^T
@@ -393,15 +412,13 @@ class LMKF(Estimator):
         bad_x = ~np.isfinite(x)
         if bad_x.any():
             x[bad_x] = 0.0
-        np.nan_to_num(P, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
-        P += P.T
-        P *= 0.5
-        w, V = np.linalg.eigh(P)
+        S = self.covariance
+        np.nan_to_num(S, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        w, V = np.linalg.eigh(S)
         floor = 1e-12 * max(1.0, float(np.abs(w).max(initial=0.0)))
         w = np.maximum(w, floor)
-        P[:] = (V * w) @ V.T
-        P += P.T
-        P *= 0.5
+        S = (V * w) @ V.T
+        P[:] = 0.5 * (S + S.T)
 
     # -- read-only views --------------------------------------------------------------------
     @property
@@ -412,11 +429,11 @@ class LMKF(Estimator):
     @property
     def pose_cov(self) -> np.ndarray:
         """2x2 covariance of (x, y) (LMKF has no heading state)."""
-        return self._Ppp.copy()
+        return self._robot_block()
 
     @property
     def position_cov(self) -> np.ndarray:
-        return self._Ppp.copy()
+        return self._robot_block()
 
     @property
     def landmark_ids(self) -> np.ndarray:
@@ -430,7 +447,9 @@ class LMKF(Estimator):
     def landmark_covs(self) -> np.ndarray:
         L = (self._n - 2) // 2
         ar = np.arange(L)
-        return self._P[2:, 2:].reshape(L, 2, L, 2)[ar, :, ar, :].copy()
+        out = self._P[2:, 2:].reshape(L, 2, L, 2)[ar, :, ar, :]    # a fresh array
+        out[:, 0, 1] = out[:, 1, 0]
+        return out
 
     @property
     def state_size(self) -> int:
@@ -443,5 +462,6 @@ class LMKF(Estimator):
 
     @property
     def covariance(self) -> np.ndarray:
-        """The whole state covariance Sigma, a copy (n x n)."""
-        return self._P.copy()
+        """The whole state covariance Sigma, a symmetric copy (n x n), from the lower triangle."""
+        low = np.tril(self._P)
+        return low + np.tril(self._P, -1).T

@@ -246,7 +246,7 @@ def test_broken_covariance_is_repaired_and_counted_not_propagated():
     est = LMKF()
     est.update(Detections(np.array([5.0, 9.0]), np.array([0.1, -0.4]), np.array([0, 1]), 0.0))
     est._P[0, 0] = -4.0       # corrupt the robot block (as round-off could, in a worse case)
-    est._P[2, 3] = np.nan
+    est._P[3, 2] = np.nan     # (the lower triangle is the stored one)
     est.update(Detections(np.array([5.0]), np.array([0.1]), np.array([0]), 0.0))
     assert est.stats.covariance_repairs >= 1
     P = est.covariance
