@@ -101,6 +101,7 @@ from lmkf.vehicle import motion, observe, observe_jacobians
 EPS = np.finfo(float).eps
 RESAMPLING = ("stratified", "systematic")
 _LOG_2PI = math.log(2.0 * math.pi)
+_EPS_EYE = {n: EPS * np.eye(n) for n in (2, 3, 4, 5)}
 
 
 @dataclass(frozen=True)
@@ -199,6 +200,24 @@ def _inv2(S):
     return out
 
 
+def _wrapped(a):
+    """``wrap_angle(a)``, skipped when every entry is already inside (-pi, pi) (the common case:
+    spreads of sigma points and particles); equal to within the rounding of wrap_angle."""
+    if np.abs(a).max() < np.pi:
+        return a
+    return wrap_angle(a)
+
+
+def _weighted_gram(A, wc):
+    """sum_k wc_k A_k A_k^T for A (P, K, d): as B^T B with B = sqrt(wc) A (exactly symmetric)
+    when every weight is >= 0, else the plain weighted sum, symmetrised."""
+    if wc.min() >= 0:
+        B = A * np.sqrt(wc)[:, None]
+        return np.swapaxes(B, 1, 2) @ B
+    G = (np.swapaxes(A, 1, 2) * wc) @ A
+    return 0.5 * (G + np.swapaxes(G, 1, 2))
+
+
 def _sym(P):
     return 0.5 * (P + np.swapaxes(P, -1, -2))
 
@@ -244,6 +263,7 @@ class UnscentedFastSLAM(Estimator):
         self.last_resampled = False
         self._post = None          # refined proposals of the last update (until the next predict)
         self._moments = None       # cached pose moments
+        self._wcache = None        # (logw array, weights, sqrt weights), valid while logw is that array
         c = self._w_pred[2]
         sv = math.sqrt(c * self.Q[0, 0] + EPS)             # chol of the diagonal Q block (+ eps I)
         sg = math.sqrt(c * self.Q[1, 1] + EPS)
@@ -251,6 +271,8 @@ class UnscentedFastSLAM(Estimator):
         self._dG = np.zeros(11)
         self._dv[4], self._dv[9] = sv, -sv
         self._dG[5], self._dG[10] = sg, -sg
+        wc = self._w_pred[1]
+        self._swc_pred = np.sqrt(wc)[:, None] if np.all(wc >= 0) else None
         self._Xp = np.empty((N, 11, 3))                     # scratch sigma points
         self._Xq = np.empty((N, 11, 3))
 
@@ -284,7 +306,7 @@ class UnscentedFastSLAM(Estimator):
 
         Returns (L, P) with P possibly repaired.
         """
-        eye = EPS * np.eye(P.shape[-1])
+        eye = _EPS_EYE[P.shape[-1]]
         try:
             return np.linalg.cholesky(c * P + eye), P
         except np.linalg.LinAlgError:
@@ -336,14 +358,18 @@ class UnscentedFastSLAM(Estimator):
         Y = motion(X, self._dv + float(control.speed_mps), self._dG + float(control.steering_rad),
                    dt, self.config.wheelbase_m)             # (N, 11, 3), theta wrapped
         th0 = Y[:, 0, 2]
-        dth = wrap_angle(Y[:, :, 2] - th0[:, None])         # angles relative to the centre point
+        dth = _wrapped(Y[:, :, 2] - th0[:, None])           # angles relative to the centre point
         mean = wm @ Y
         mth = dth @ wm
         d = Y - mean[:, None, :]
         d[:, :, 2] = dth - mth[:, None]
-        P = (np.swapaxes(d, 1, 2) * wc) @ d
-        self.Pv = 0.5 * (P + np.swapaxes(P, 1, 2))
-        mean[:, 2] = wrap_angle(th0 + mth)
+        if self._swc_pred is not None:                      # B^T B is exactly symmetric
+            B = d * self._swc_pred
+            self.Pv = np.swapaxes(B, 1, 2) @ B
+        else:                                               # a negative W_c^0 (small alpha)
+            P = (np.swapaxes(d, 1, 2) * wc) @ d
+            self.Pv = 0.5 * (P + np.swapaxes(P, 1, 2))
+        mean[:, 2] = _wrapped(th0 + mth)
         self.xv = mean
         self._post = None
         self._moments = None
@@ -459,22 +485,19 @@ class UnscentedFastSLAM(Estimator):
             Xj[:, 1:4] += cv
             Xj[:, 6:9] -= cv
             Z = observe(Xj, Fj, self.offset)                # (P, 11, 2)
-            b0 = Z[:, 0, 1]
-            db = wrap_angle(Z[:, :, 1] - b0[:, None])
+            b0 = Z[:, 0, 1].copy()
+            Z[:, :, 1] = _wrapped(Z[:, :, 1] - b0[:, None])     # bearings relative to the centre
             zhat = wm @ Z
-            mb = db @ wm
             A = Z - zhat[:, None, :]
-            A[:, :, 1] = db - mb[:, None]
-            At = np.swapaxes(A, 1, 2) * wc
-            S = At @ A + R
-            S = 0.5 * (S + np.swapaxes(S, 1, 2))
-            U = np.swapaxes(Xj - xv[:, None, :], 1, 2) @ np.swapaxes(At, 1, 2)   # (P, 3, 2)
-            Si = _inv2(S)
+            S = _weighted_gram(A, wc) + R
+            # U = sum_k Wc_k (X_k - x_v) A_k^T: only the +-pose columns are nonzero
+            U = wc[1] * (Lv @ (A[:, 1:4] - A[:, 6:9]))     # (P, 3, 2)
+            Si = np.linalg.inv(S)
             K = U @ Si
             nu = z[j] - zhat
-            nu[:, 1] = wrap_angle(z[j, 1] - (b0 + mb))
+            nu[:, 1] = wrap_angle(nu[:, 1] - b0)
             xn = xv + (K @ nu[:, :, None])[:, :, 0]
-            xn[:, 2] = wrap_angle(xn[:, 2])
+            xn[:, 2] = _wrapped(xn[:, 2])
             Pn = Pv - K @ np.swapaxes(U, 1, 2)
             self.xv[p] = xn
             self.Pv[p] = 0.5 * (Pn + np.swapaxes(Pn, 1, 2))
@@ -498,19 +521,18 @@ class UnscentedFastSLAM(Estimator):
         W[4, 1] = math.sqrt(c * self.R[1, 1] + EPS)
         W[7:9] = -W[3:5]
         Z = observe(self.xv[pi][:, None, :], F, self.offset) + W
-        db = wrap_angle(Z[:, :, 1] - Z[:, :1, 1])
-        zhat = np.einsum("k,nki->ni", wm, Z)
-        mb = db @ wm
-        zhat[:, 1] = Z[:, 0, 1] + mb
+        b0 = Z[:, 0, 1].copy()
+        Z[:, :, 1] = _wrapped(Z[:, :, 1] - b0[:, None])
+        zhat = wm @ Z
         D = Z - zhat[:, None, :]
-        D[:, :, 1] = db - mb[:, None]
-        St = _sym(np.einsum("k,nki,nkj->nij", wc, D, D))
-        Sig = np.einsum("k,nki,nkj->nij", wc, F - lm[:, None, :], D)
-        K = Sig @ _inv2(St)
+        St = _weighted_gram(D, wc)
+        Sig = wc[1] * (Lf @ (D[:, 1:3] - D[:, 5:7]))      # only the +-landmark columns move x_f
+        K = Sig @ np.linalg.inv(St)
         nu = z - zhat
-        nu[:, 1] = wrap_angle(nu[:, 1])
-        self.lm[pi, slots] = lm + np.einsum("nij,nj->ni", K, nu)
-        self.lP[pi, slots] = _sym(lP - K @ St @ np.swapaxes(K, -1, -2))
+        nu[:, 1] = wrap_angle(nu[:, 1] - b0)
+        self.lm[pi, slots] = lm + (K @ nu[:, :, None])[:, :, 0]
+        Pn = lP - K @ St @ np.swapaxes(K, 1, 2)
+        self.lP[pi, slots] = 0.5 * (Pn + np.swapaxes(Pn, 1, 2))
 
     def _normalise(self) -> None:
         """Normalise the log-weights (log-sum-exp); all -inf/NaN -> uniform, counted."""
@@ -594,13 +616,18 @@ class UnscentedFastSLAM(Estimator):
         """
         if self._moments is None:
             xv, Pv = self._post if self._post is not None else (self.xv, self.Pv)
-            w = self.weights
-            xy = w @ xv[:, :2]
-            th = math.atan2(float(w @ np.sin(xv[:, 2])), float(w @ np.cos(xv[:, 2])))
-            mean = np.array([xy[0], xy[1], th])
+            if self._wcache is None or self._wcache[0] is not self.logw:
+                self._wcache = (self.logw, self.weights)
+                self._wcache += (np.sqrt(self._wcache[1])[:, None],)
+            _, w, sw = self._wcache
+            th = xv[:, 2]
+            mean = np.empty(3)
+            mean[:2] = w @ xv[:, :2]
+            mean[2] = math.atan2(w @ np.sin(th), w @ np.cos(th))
             d = xv - mean
-            d[:, 2] = wrap_angle(d[:, 2])
-            P = np.tensordot(w, Pv, axes=1) + (d.T * w) @ d
+            d[:, 2] = _wrapped(d[:, 2])
+            B = d * sw
+            P = (w @ Pv.reshape(-1, 9)).reshape(3, 3) + B.T @ B
             self._moments = (mean, 0.5 * (P + P.T))
         return self._moments
 
