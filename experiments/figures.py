@@ -98,7 +98,10 @@ def _grid_vs_sigma(ds, estimators, rows, cols, row_conds, col_conds, metric, red
         h, lab = ax.get_legend_handles_labels()
         if len(h) > len(handles):
             handles, labels = h, lab
-    fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 8), fontsize=8, frameon=False)
+    if labels:
+        fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 8), fontsize=8, frameon=False)
+    else:
+        fig.text(0.5, 0.5, "no data yet", ha="center", va="center", fontsize=14, color="0.5")
     fig.suptitle(title, y=0.995, fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.95))
     return fig
@@ -132,7 +135,8 @@ def fig3_rmse_over_time(curves: dict, estimators=None):
         ax.set_xlabel("time (s)")
         ax.set_ylabel("position RMSE (m)")
         ax.set_title(f"{PATH_TITLES.get(s, s)} ({_runs_label(ns)})", fontsize=9)
-    axes[0][0].legend(fontsize=8, ncol=2)
+    if axes[0][0].get_legend_handles_labels()[1]:
+        axes[0][0].legend(fontsize=8, ncol=2)
     fig.suptitle(r"Fig. 3: robot position RMSE over time, $v$ = 2 m/s, $\sigma_v$ = 0.2 m/s, "
                  r"$\sigma_G = \sigma_\theta$ = 2 deg", fontsize=10)
     fig.tight_layout()
@@ -205,7 +209,8 @@ def fig_compass_bias(ds, estimators):
         ax.set_xlabel("constant compass bias (deg) | hard-iron offset (fraction of the field)")
         ax.set_ylabel("robot RMSE (m)")
         ax.set_title(f"{PATH_TITLES[s]} ({_runs_label(ns)})", fontsize=9)
-    axes[0][0].legend(fontsize=7, ncol=2)
+    if axes[0][0].get_legend_handles_labels()[1]:
+        axes[0][0].legend(fontsize=7, ncol=2)
     fig.suptitle(r"Compass bias and hard iron (v = 2 m/s, $\sigma_G = \sigma_\theta$ = 1 deg; error bars "
                  r"$\pm$1 std)", fontsize=10)
     fig.tight_layout()

@@ -10,6 +10,9 @@ Tables
     one row per (``config_hash``, ``estimator``, ``seed``), ``UNIQUE``: status (``ok`` or
     ``failed`` with the error's summary), the metrics of :meth:`lmkf.replay.RunResult.summary`
     as columns (and all of them as JSON), the replay's wall time, the code version and host.
+``sweeps``
+    one row per sweep invocation: preset, command line, tasks planned/skipped/ok/failed, wall
+    time, summed replay time and log-recording (physics) time.
 ``curves``
     per-step position error ``|p_hat_k - p_k|`` (m) of one run as a float32 BLOB (only for
     presets that plot error over time, fig3); same key as ``runs``.
@@ -76,6 +79,12 @@ CREATE TABLE IF NOT EXISTS curves (
     n INTEGER NOT NULL,
     errors BLOB NOT NULL,
     UNIQUE (config_hash, estimator, seed)
+);
+CREATE TABLE IF NOT EXISTS sweeps (
+    started_at REAL NOT NULL, finished_at REAL NOT NULL, preset TEXT NOT NULL, argv TEXT NOT NULL,
+    workers TEXT NOT NULL, n_planned INTEGER NOT NULL, n_skipped INTEGER NOT NULL, n_ok INTEGER NOT NULL,
+    n_failed INTEGER NOT NULL, interrupted INTEGER NOT NULL, wall_s REAL NOT NULL, replay_s REAL NOT NULL,
+    log_s REAL NOT NULL, code_version TEXT NOT NULL
 );
 CREATE INDEX IF NOT EXISTS runs_by_config ON runs (config_hash, estimator);
 """
@@ -174,6 +183,17 @@ class ResultsStore:
                         (r["config_hash"], r["estimator"], int(r["seed"]), float(r["curve_dt_s"]),
                          int(arr.size), arr.tobytes()))
         return inserted
+
+    def add_sweep(self, **rec) -> None:
+        """Log one sweep invocation (what ran, how long) for the report's compute budget."""
+        cols = ("started_at", "finished_at", "preset", "argv", "workers", "n_planned", "n_skipped", "n_ok",
+                "n_failed", "interrupted", "wall_s", "replay_s", "log_s", "code_version")
+        with self.transaction():
+            self.conn.execute(f"INSERT INTO sweeps ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})",
+                              tuple(rec[c] for c in cols))
+
+    def sweeps(self) -> list[dict]:
+        return [dict(r) for r in self.conn.execute("SELECT * FROM sweeps ORDER BY started_at")]
 
     def delete_failed(self, config_hashes=None) -> int:
         """Delete failed rows (of the given configurations, or all) so that they are retried."""

@@ -397,8 +397,15 @@ def main(args) -> int:
             print(f"sweep {args.preset}: {len(plan.configs)} configurations x {len(estimators)} estimators x "
                   f"{args.runs} runs = {plan.n_total} tasks; {plan.n_skipped} already stored; "
                   f"running {plan.n_total - plan.n_skipped} on {where}; db {args.db}", flush=True)
+            started = time.time()
             summary = execute(plan, store, workers=workers, client=client, kind=kind, options=options,
                               progress=not args.no_progress)
+            store.add_sweep(started_at=started, finished_at=time.time(), preset=args.preset,
+                            argv=" ".join(sys.argv[1:]) if sys.argv else "", workers=where,
+                            n_planned=plan.n_total, n_skipped=plan.n_skipped, n_ok=summary.n_ok,
+                            n_failed=summary.n_failed, interrupted=int(summary.interrupted),
+                            wall_s=summary.wall_s, replay_s=summary.replay_s, log_s=summary.log_s,
+                            code_version=git_version())
             if nav_cells:
                 from experiments import nav_sweep
                 summary = nav_sweep.run(nav_cells, args, estimators, store, summary, workers=workers)

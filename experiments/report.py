@@ -1,0 +1,505 @@
+"""RESULTS.md: the paper's claims next to our measurements, from the sweep database.
+
+Written by ``lmkf-gym results report``; every number in it is computed here from the stored
+rows (nothing is typed in by hand), with the run count of each cell. Verdict rules (stated in
+the report too):
+
+* a ratio claim "X is a to b times LMKF's RMSE" is *confirmed* when the median over the cells
+  of the paired ratio lies in [a, b] and LMKF is better in every cell (bootstrap 95 % interval
+  above 1); *partly* when LMKF is significantly better in at least 80 % of the cells but the
+  median ratio is outside [a, b] (or inside but some cells are not significant); *not
+  confirmed* otherwise;
+* "nearly flat" means: the largest mean RMSE along the varied parameter is at most
+  :data:`FLAT` times the smallest, at every value of the other parameters; *confirmed* when
+  LMKF is nearly flat everywhere and flatter than every paper baseline (EKF, UnFS, ICKF);
+  *partly* when flatter than every baseline in at least 80 % of the curves but not nearly
+  flat everywhere; *not confirmed* otherwise;
+* "lowest spread": LMKF's standard deviation of the RMSE over the runs is the lowest of the
+  paper's four methods in every cell (*confirmed*), in at least half of the cells (*partly*).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from experiments.presets import COMPASS_BIAS_DEG, HARD_IRON, SIGMA_V_MPS, SIGMAS_DEG, SPEEDS_MPS
+from experiments.results import LABELS, Dataset, export_rows, markdown_summary, nees_band, order_key, \
+    paired_ratio, stat
+
+FLAT = 1.5
+PAPER_BASELINES = ("ekf", "unfs", "ickf")
+OPEN_LOOP_CLAIMS = (("ekf", 6, 15), ("ickf", 5, 10), ("unfs", 3, 4))
+PATHS = ("closed_loop", "open_loop")
+
+
+def _sig(s):
+    return dict(sigma_theta_deg=s, sigma_G_deg=s)
+
+
+def _base(**kw):
+    d = dict(compass_bias_deg=0.0, hard_iron_x=0.0, hard_iron_y=0.0)
+    d.update(kw)
+    return d
+
+
+def grid_cells(scenario, sigma_v=0.1):
+    """Conditions of the fig4/fig5 cells of a path (speed x sigma)."""
+    return [(v, s, _base(scenario=scenario, speed_mps=v, sigma_v_mps=sigma_v, **_sig(s)))
+            for v in SPEEDS_MPS for s in SIGMAS_DEG]
+
+
+def ratio_cells(ds, estimator, cells, metric="rmse_position_m", ref="lmkf"):
+    out = []
+    for v, s, cond in cells:
+        num, den = ds.values(metric, estimator, **cond), ds.values(metric, ref, **cond)
+        r = paired_ratio(num, den)
+        if r.n:
+            out.append(((v, s), r))
+    return out
+
+
+def _n_range(ns) -> str:
+    ns = [n for n in ns if n]
+    if not ns:
+        return "0"
+    return f"{min(ns)}" if min(ns) == max(ns) else f"{min(ns)}-{max(ns)}"
+
+
+# -- claims ---------------------------------------------------------------------------------
+def ratio_claim(ds, scenario, est, lo, hi):
+    rs = ratio_cells(ds, est, grid_cells(scenario))
+    if not rs:
+        return None
+    vals = np.array([r.ratio for _, r in rs])
+    sig = np.array([r.lo > 1 for _, r in rs])
+    med = float(np.median(vals))
+    in_range = lo <= med <= hi
+    if in_range and sig.all():
+        verdict = "confirmed"
+    elif sig.mean() >= 0.8:
+        verdict = "partly"
+    else:
+        verdict = "not confirmed"
+    per_speed = {v: float(np.median([r.ratio for (vv, _), r in rs if vv == v])) for v in SPEEDS_MPS
+                 if any(vv == v for (vv, _), _r in rs)}
+    return dict(verdict=verdict, median=med, min=float(vals.min()), max=float(vals.max()),
+                n_cells=len(rs), n_sig=int(sig.sum()), runs=_n_range([r.n for _, r in rs]), per_speed=per_speed)
+
+
+def flatness(ds, est, curves):
+    """[(label, max/min of the mean RMSE along one curve, n range)] for the given curves
+    (each a list of condition dicts along the varied parameter)."""
+    out = []
+    for label, conds in curves:
+        means, ns = [], []
+        for c in conds:
+            st = stat(ds.values("rmse_position_m", est, **c).values())
+            if st.n:
+                means.append(st.mean)
+                ns.append(st.n)
+        if len(means) == len(conds) and min(means) > 0:
+            out.append((label, max(means) / min(means), _n_range(ns)))
+    return out
+
+
+def flat_claim(ds, curves):
+    lm = dict((lab, f) for lab, f, _ in flatness(ds, "lmkf", curves))
+    if not lm:
+        return None
+    base = {b: dict((lab, f) for lab, f, _ in flatness(ds, b, curves)) for b in PAPER_BASELINES}
+    flatter = []
+    for lab, f in lm.items():
+        others = [base[b][lab] for b in PAPER_BASELINES if lab in base[b]]
+        flatter.append(bool(others) and all(f < o for o in others))
+    nearly = all(f <= FLAT for f in lm.values())
+    frac = float(np.mean(flatter))
+    if nearly and all(flatter):
+        verdict = "confirmed"
+    elif frac >= 0.8:
+        verdict = "partly"
+    else:
+        verdict = "not confirmed"
+    worst_base = {b: (max(v.values()) if v else float("nan")) for b, v in base.items()}
+    return dict(verdict=verdict, lmkf_max=max(lm.values()), lmkf_min=min(lm.values()), frac_flatter=frac,
+                n_curves=len(lm), base_max=worst_base,
+                base_min={b: (min(v.values()) if v else float("nan")) for b, v in base.items()})
+
+
+def speed_curves(scenario):
+    return [(f"{scenario} sigma={s:g}", [_base(scenario=scenario, speed_mps=v, sigma_v_mps=0.1, **_sig(s))
+                                         for v in SPEEDS_MPS]) for s in SIGMAS_DEG]
+
+
+def sigma_curves(scenario):
+    return [(f"{scenario} v={v:g}", [_base(scenario=scenario, speed_mps=v, sigma_v_mps=0.1, **_sig(s))
+                                     for s in SIGMAS_DEG]) for v in SPEEDS_MPS]
+
+
+def sigma_v_curves(scenario):
+    return [(f"{scenario} sigma={s:g}", [_base(scenario=scenario, speed_mps=2.0, sigma_v_mps=sv, **_sig(s))
+                                         for sv in SIGMA_V_MPS]) for s in SIGMAS_DEG]
+
+
+def spread_claim(ds):
+    wins, total, ns, detail = 0, 0, [], []
+    for scenario in PATHS:
+        for v, s, cond in grid_cells(scenario):
+            stds = {e: stat(ds.values("rmse_position_m", e, **cond).values()) for e in ("lmkf",) + PAPER_BASELINES}
+            if any(st.n < 2 for st in stds.values()):
+                continue
+            total += 1
+            ns += [st.n for st in stds.values()]
+            best = min(stds, key=lambda e: stds[e].std)
+            wins += best == "lmkf"
+            detail.append((scenario, v, s, stds))
+    if not total:
+        return None
+    verdict = "confirmed" if wins == total else "partly" if wins >= total / 2 else "not confirmed"
+    return dict(verdict=verdict, wins=wins, total=total, runs=_n_range(ns), detail=detail)
+
+
+# -- report ---------------------------------------------------------------------------------
+def _fmt(x, d=2):
+    return "n/a" if x is None or not math.isfinite(x) else f"{x:.{d}f}"
+
+
+def cell_table(ds, cells, estimators, metric="rmse_position_m", what="mean"):
+    head = "| v (m/s) | sigma (deg) | " + " | ".join(LABELS.get(e, e) for e in estimators) + " | runs |"
+    lines = [head, "|" + "---|" * (len(estimators) + 3)]
+    for v, s, cond in cells:
+        vals, ns = [], []
+        for e in estimators:
+            st = stat(ds.values(metric, e, **cond).values())
+            ns.append(st.n)
+            if not st.n:
+                vals.append("-")
+            elif what == "mean":
+                vals.append(f"{st.mean:.3f} +- {st.std:.3f}" if st.n > 1 else f"{st.mean:.3f}")
+            else:
+                vals.append(f"{st.std:.3f}")
+        if any(ns):
+            lines.append(f"| {v:g} | {s:g} | " + " | ".join(vals) + f" | {_n_range(ns)} |")
+    return "\n".join(lines)
+
+
+def ratio_table(ds, cells, estimators, ref="lmkf"):
+    ests = [e for e in estimators if e != ref]
+    head = "| v (m/s) | sigma (deg) | " + " | ".join(f"{LABELS.get(e, e)} / {LABELS[ref]}" for e in ests) + " | runs |"
+    lines = [head, "|" + "---|" * (len(ests) + 3)]
+    for v, s, cond in cells:
+        cols, ns = [], []
+        for e in ests:
+            r = paired_ratio(ds.values("rmse_position_m", e, **cond), ds.values("rmse_position_m", ref, **cond))
+            cols.append(r.fmt())
+            ns.append(r.n)
+        if any(ns):
+            lines.append(f"| {v:g} | {s:g} | " + " | ".join(cols) + f" | {_n_range(ns)} |")
+    return "\n".join(lines)
+
+
+def nees_table(ds, scenario):
+    lines = ["| v (m/s) | sigma (deg) | runs | 95 % band | LMKF mean (median) | LMKF-corr mean (median) "
+             "| EKF+compass mean (median) |", "|---|---|---|---|---|---|---|"]
+    for v, s, cond in grid_cells(scenario):
+        cols, ns = [], []
+        for e in ("lmkf", "lmkf_corr", "ekf_compass"):
+            vals = np.array(list(ds.values("nees_mean", e, **cond).values()), dtype=float)
+            vals = vals[np.isfinite(vals)]
+            ns.append(vals.size)
+            cols.append(f"{vals.mean():.2f} ({np.median(vals):.2f})" if vals.size else "-")
+        if any(ns):
+            n = max(ns)
+            lo, hi = nees_band(n)
+            lines.append(f"| {v:g} | {s:g} | {_n_range(ns)} | [{lo:.2f}, {hi:.2f}] | " + " | ".join(cols) + " |")
+    return "\n".join(lines)
+
+
+def timing_section(ds: Dataset, sweeps, logs_info) -> list[str]:
+    out = []
+    per = defaultdict(list)
+    for r in ds.select():
+        per[(r["scenario"], r["speed_mps"], r["estimator"])].append(r["runtime_s"])
+    ests = sorted({k[2] for k in per}, key=order_key)
+    out.append("Mean wall time of one replay (s), measured inside the sweep's worker processes "
+               "(2 workers on the shared 2-core machine, so these include contention):\n")
+    out.append("| path | v (m/s) | steps | " + " | ".join(LABELS.get(e, e) for e in ests) + " |")
+    out.append("|" + "---|" * (len(ests) + 3))
+    steps = {(r["scenario"], r["speed_mps"]): r["n_steps"] for r in ds.rows}
+    for scenario in PATHS:
+        for v in SPEEDS_MPS:
+            if not any((scenario, v, e) in per for e in ests):
+                continue
+            cols = [f"{np.mean(per[(scenario, v, e)]):.2f}" if (scenario, v, e) in per else "-" for e in ests]
+            out.append(f"| {scenario} | {v:g} | {steps.get((scenario, v), '?')} | " + " | ".join(cols) + " |")
+    # fig4 budget: full grid = 5 sigmas x 50 runs x every estimator on the 3 closed-loop logs
+    cost = 0.0
+    missing = []
+    for v in SPEEDS_MPS:
+        for e in ests:
+            if (("closed_loop", v, e)) in per:
+                cost += 5 * 50 * float(np.mean(per[("closed_loop", v, e)]))
+            else:
+                missing.append(f"{e}@{v:g}")
+    phys = sum(s for (scen, _v), s in logs_info.items() if scen == "closed_loop")
+    out.append("")
+    out.append(f"Full fig4 grid (3 speeds x 5 noise levels x 50 runs x {len(ests)} estimators = "
+               f"{3 * 5 * 50 * len(ests)} replays), extrapolated from these means: {cost / 3600:.2f} h of worker "
+               f"time, i.e. about {cost / 2 / 60:.0f} min wall on 2 workers if both cores were ours"
+               + (f" (estimators without closed-loop timings left out: {', '.join(missing)})" if missing else "")
+               + f"; physics: the 3 closed-loop logs took {phys:.1f} s to record, once (the split is "
+                 f"{phys / max(phys + cost, 1e-9) * 100:.2f} % physics, "
+                 f"{cost / max(phys + cost, 1e-9) * 100:.2f} % filters).")
+    if sweeps:
+        out.append("")
+        out.append("Sweep invocations recorded in the database:\n")
+        out.append("| started (UTC) | preset | ran ok | failed | skipped | wall (min) | worker time (min) | interrupted |")
+        out.append("|---|---|---|---|---|---|---|---|")
+        for s in sweeps:
+            t = _dt.datetime.fromtimestamp(s["started_at"], _dt.timezone.utc).strftime("%H:%M")
+            out.append(f"| {t} | {s['preset']} | {s['n_ok']} | {s['n_failed']} | {s['n_skipped']} | "
+                       f"{s['wall_s'] / 60:.1f} | {s['replay_s'] / 60:.1f} | {'yes' if s['interrupted'] else 'no'} |")
+    return out
+
+
+def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures", csv_path=None,
+                 store=None, extra_sections=()):
+    from experiments import figures
+    from experiments.store import open_store
+    figures_dir = Path(figures_dir)
+    figures_dir.mkdir(parents=True, exist_ok=True)
+    with open_store(db) as st:
+        sweeps = st.sweeps()
+        fig_list = figures.figures_for_preset("all", st, estimators=ds.estimators())
+    rel = lambda p: Path(p).resolve().relative_to(Path(out).resolve().parent).as_posix()  # noqa: E731
+    fig_paths = {}
+    for name, fig in fig_list:
+        path = figures_dir / f"{name}.png"
+        fig.savefig(path, dpi=110)
+        figures.close(fig)
+        fig_paths[name] = rel(path)
+    if csv_path:
+        Path(csv_path).parent.mkdir(parents=True, exist_ok=True)
+        Path(csv_path).write_text(export_rows(ds, "csv"))
+        Path(csv_path).with_suffix(".md").write_text(markdown_summary(ds))
+    logs_info = {}
+    for r in ds.rows:
+        logs_info[(r["scenario"], r["speed_mps"])] = 0.0
+    logs_info.update(_log_record_seconds(ds))
+    ests = ds.estimators()
+    n_ok, n_failed = len(ds.select()), len(ds.select(status="failed"))
+    L = []
+    w = L.append
+    w("# Results: the paper's simulation study (Section 3.1, figs. 3-7), reproduced\n")
+    w(f"Generated by `lmkf-gym results report --db {db}` on "
+      f"{_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')} from {n_ok} finished runs "
+      f"({n_failed} failed runs stored){'; ' + str(ds.dropped) + ' rows of older log recordings not used' if ds.dropped else ''}. "
+      "Every number below is computed from the stored rows by `experiments/report.py`; each table gives its "
+      "run counts. The rows used are exported in "
+      f"[`{csv_path}`]({rel(csv_path) if csv_path else ''}) (one line per run) and "
+      f"[`{Path(csv_path).with_suffix('.md') if csv_path else ''}`]"
+      f"({rel(Path(csv_path).with_suffix('.md')) if csv_path else ''}) (per-cell summary).\n")
+    for section in extra_sections:
+        w(section)
+    L += claims_section(ds)
+    L += open_questions_section(ds)
+    L += figure_sections(ds, ests, fig_paths)
+    w("## Compute budget\n")
+    L += timing_section(ds, sweeps, logs_info)
+    w("")
+    Path(out).write_text("\n".join(L) + "\n")
+    return out
+
+
+def _log_record_seconds(ds) -> dict:
+    """Physics time of each log used, from the cached log files when present."""
+    import glob
+    import json as _json
+    out = {}
+    for path in glob.glob("out/study-logs/*.npz") + glob.glob("out/logs/*.npz"):
+        try:
+            with np.load(path, allow_pickle=False) as f:
+                meta = _json.loads(str(f["meta"]))
+        except Exception:  # noqa: BLE001 - a missing or odd cache file only loses the timing
+            continue
+        key = (meta.get("scenario"), float(meta.get("speed", meta.get("log_key", [0, 0, 0])[2] or 0)))
+        if "record_seconds" in meta:
+            out.setdefault(key, float(meta["record_seconds"]))
+    return out
+
+
+VERDICT_MARK = {"confirmed": "**confirmed**", "partly": "**partly**", "not confirmed": "**not confirmed**",
+                None: "not measured"}
+
+
+def claims_section(ds) -> list[str]:
+    L = ["## The paper's claims\n",
+         "Paired ratios are mean(RMSE of the baseline) / mean(RMSE of LMKF) over the seeds both ran in a cell, "
+         "with a 95 % bootstrap interval over seeds. Verdict rules: see the top of `experiments/report.py` "
+         f"(ratio claims: median over cells inside the claimed range and LMKF better in every cell; "
+         f"\"nearly flat\": largest/smallest mean RMSE along the curve <= {FLAT}).\n",
+         "| claim (paper) | measured | runs per cell | verdict |", "|---|---|---|---|"]
+    for est, lo, hi in OPEN_LOOP_CLAIMS:
+        c = ratio_claim(ds, "open_loop", est, lo, hi)
+        name = LABELS[est]
+        if c is None:
+            L.append(f"| open loop: {name} RMSE is {lo}-{hi}x LMKF's (fig. 5) | no data | 0 | not measured |")
+            continue
+        sp = ", ".join(f"{v:g} m/s: {m:.2f}" for v, m in c["per_speed"].items())
+        L.append(f"| open loop: {name} RMSE is {lo}-{hi}x LMKF's (fig. 5) | median {c['median']:.2f}x "
+                 f"(range {c['min']:.2f}-{c['max']:.2f} over {c['n_cells']} cells; per speed {sp}); LMKF "
+                 f"significantly better in {c['n_sig']}/{c['n_cells']} | {c['runs']} | {VERDICT_MARK[c['verdict']]} |")
+    # closed loop: smaller ratios than open loop
+    parts, ok_all, any_data, runs = [], True, False, []
+    for est, _lo, _hi in OPEN_LOOP_CLAIMS:
+        co = ratio_claim(ds, "closed_loop", est, 1, float("inf"))
+        op = ratio_claim(ds, "open_loop", est, 1, float("inf"))
+        if co is None or op is None:
+            ok_all = False
+            continue
+        any_data = True
+        runs.append(co["runs"])
+        parts.append(f"{LABELS[est]} {co['median']:.2f}x closed vs {op['median']:.2f}x open "
+                     f"(LMKF better in {co['n_sig']}/{co['n_cells']} closed-loop cells)")
+        ok_all &= co["median"] < op["median"] and co["median"] > 1
+    verdict = None if not any_data else "confirmed" if ok_all else "partly" if any(
+        "x closed" in p for p in parts) else "not confirmed"
+    if any_data and not ok_all:
+        verdict = "partly"
+    L.append(f"| closed loop: the advantage is smaller than in open loop, still several times (fig. 4) | "
+             f"{'; '.join(parts) or 'no data'} | {', '.join(runs) or '0'} | {VERDICT_MARK[verdict]} |")
+    # nearly flat in speed
+    for label, curves_fn in (("nearly flat in speed v = 1-3 m/s (figs. 4, 5)", speed_curves),
+                             ("nearly flat in compass noise sigma_theta = 1-5 deg (figs. 4, 5)", sigma_curves)):
+        curves = curves_fn("closed_loop") + curves_fn("open_loop")
+        c = flat_claim(ds, curves)
+        if c is None:
+            L.append(f"| LMKF {label} | no data | 0 | not measured |")
+            continue
+        base = ", ".join(f"{LABELS[b]} {c['base_min'][b]:.2f}-{c['base_max'][b]:.2f}" for b in PAPER_BASELINES)
+        L.append(f"| LMKF {label} | LMKF max/min {c['lmkf_min']:.2f}-{c['lmkf_max']:.2f} over {c['n_curves']} "
+                 f"curves; baselines {base}; LMKF flattest in {c['frac_flatter'] * 100:.0f} % of the curves | "
+                 f"{_runs_of(ds, curves)} | {VERDICT_MARK[c['verdict']]} |")
+    curves = sigma_v_curves("closed_loop") + sigma_v_curves("open_loop")
+    c = flat_claim(ds, curves)
+    if c is None:
+        L.append("| LMKF robust to speed noise sigma_v = 0.1-0.4 m/s (fig. 7) | no data | 0 | not measured |")
+    else:
+        base = ", ".join(f"{LABELS[b]} {c['base_min'][b]:.2f}-{c['base_max'][b]:.2f}" for b in PAPER_BASELINES)
+        L.append(f"| LMKF robust to speed noise sigma_v = 0.1-0.4 m/s (fig. 7) | LMKF max/min "
+                 f"{c['lmkf_min']:.2f}-{c['lmkf_max']:.2f} over {c['n_curves']} curves; baselines {base}; LMKF "
+                 f"flattest in {c['frac_flatter'] * 100:.0f} % | {_runs_of(ds, curves)} | {VERDICT_MARK[c['verdict']]} |")
+    sc = spread_claim(ds)
+    if sc is None:
+        L.append("| LMKF has the lowest spread of the RMSE over the runs (fig. 6) | no data | 0 | not measured |")
+    else:
+        L.append(f"| LMKF has the lowest spread (std over runs) of the RMSE of the four methods (fig. 6) | lowest in "
+                 f"{sc['wins']}/{sc['total']} cells | {sc['runs']} | {VERDICT_MARK[sc['verdict']]} |")
+    L.append("")
+    return L
+
+
+def _runs_of(ds, curves) -> str:
+    ns = []
+    for _, conds in curves:
+        for c in conds:
+            n = len(ds.values("rmse_position_m", "lmkf", **c))
+            if n:
+                ns.append(n)
+    return _n_range(ns)
+
+
+def open_questions_section(ds) -> list[str]:
+    L = ["## Three questions the paper leaves open\n"]
+    cells = grid_cells("closed_loop") + grid_cells("open_loop")
+    # Q1
+    L.append("**1. Does LMKF's advantage survive against `ekf_compass`, the EKF that fuses the same compass?** "
+             "Paired ratio EKF+compass / LMKF of the position RMSE (above 1: LMKF better):\n")
+    summary = _ratio_summary(ds, "ekf_compass", cells)
+    L.append(summary + "\n")
+    # Q2
+    L.append("**2. What does ignoring G cost?** Paired ratio LMKF without G (`use_steering=False`, the paper's "
+             "setting) / LMKF with G:\n")
+    L.append(_ratio_summary(ds, "lmkf_nosteer", cells) + "\n")
+    # Q3
+    L.append("**3. Does `lmkf_corr` keep LMKF consistent at high compass noise?** Mean over runs of the "
+             "time-averaged NEES of the (x, y) estimate (median in brackets), against the two-sided 95 % band of "
+             "an N-run average of chi-square(2) values; a consistent filter sits inside the band.\n")
+    for scenario in PATHS:
+        L.append(f"{scenario}:\n")
+        L.append(nees_table(ds, scenario) + "\n")
+    return L
+
+
+def _ratio_summary(ds, est, cells) -> str:
+    rs = ratio_cells(ds, est, cells)
+    if not rs:
+        return f"no data for {est} yet."
+    better = sum(r.lo > 1 for _, r in rs)
+    worse = sum(r.hi < 1 for _, r in rs)
+    vals = [r.ratio for _, r in rs]
+    by_path = []
+    for scenario in PATHS:
+        sub = ratio_cells(ds, est, grid_cells(scenario))
+        if sub:
+            by_path.append(f"{scenario}: median {np.median([r.ratio for _, r in sub]):.2f} "
+                           f"(range {min(r.ratio for _, r in sub):.2f}-{max(r.ratio for _, r in sub):.2f})")
+    return (f"over {len(rs)} cells (figs. 4 + 5 grids, {_n_range([r.n for _, r in rs])} paired runs each): "
+            f"median {np.median(vals):.2f}, {'; '.join(by_path)}; LMKF significantly better in {better}, "
+            f"significantly worse in {worse}, not distinguishable in {len(rs) - better - worse} cells. "
+            "Per-cell values with intervals are in the fig. 4 / fig. 5 ratio tables below.")
+
+
+def figure_sections(ds, ests, fig_paths) -> list[str]:
+    L = []
+
+    def img(name, caption):
+        if name in fig_paths:
+            L.append(f"![{caption}]({fig_paths[name]})\n")
+
+    L.append("## Fig. 3: RMSE over time\n")
+    img("fig3_rmse_over_time", "fig3")
+    for figno, scenario in ((4, "closed_loop"), (5, "open_loop")):
+        L.append(f"## Fig. {figno}: {scenario.replace('_', ' ')} path, RMSE against sigma_G = sigma_theta\n")
+        img(f"fig{figno}_{scenario}_rmse", f"fig{figno}")
+        L.append("Robot position RMSE (m), mean +- std over runs:\n")
+        L.append(cell_table(ds, grid_cells(scenario), ests) + "\n")
+        L.append("Landmark RMSE (m), mean +- std over runs:\n")
+        L.append(cell_table(ds, grid_cells(scenario), ests, metric="rmse_landmarks_m") + "\n")
+        L.append("Paired ratios of the robot RMSE to LMKF's, with 95 % bootstrap intervals over seeds:\n")
+        L.append(ratio_table(ds, grid_cells(scenario), ests) + "\n")
+    L.append("## Fig. 6: spread of the RMSE over the runs\n")
+    img("fig6_rmse_spread", "fig6")
+    for scenario in PATHS:
+        L.append(f"{scenario}, standard deviation over runs of the robot RMSE (m):\n")
+        L.append(cell_table(ds, grid_cells(scenario), ests, what="std") + "\n")
+    L.append("## Fig. 7: speed noise\n")
+    img("fig7_speed_noise", "fig7")
+    for scenario in PATHS:
+        for sv in SIGMA_V_MPS:
+            cells = [(2.0, s, _base(scenario=scenario, speed_mps=2.0, sigma_v_mps=sv, **_sig(s))) for s in SIGMAS_DEG]
+            t = cell_table(ds, cells, ests)
+            if t.count("\n") > 1:
+                L.append(f"{scenario}, sigma_v = {sv:g} m/s, robot RMSE (m):\n")
+                L.append(t + "\n")
+    L.append("## Beyond the paper: compass bias and hard iron\n")
+    img("compass_bias", "compass bias")
+    for scenario in PATHS:
+        cells = [(2.0, 1.0, _base(scenario=scenario, speed_mps=2.0, sigma_v_mps=0.1, compass_bias_deg=b, **_sig(1.0)))
+                 for b in COMPASS_BIAS_DEG]
+        t = cell_table(ds, cells, ests)
+        if t.count("\n") > 1:
+            L.append(f"{scenario}, constant compass bias 0/1/2/5 deg (rows in that order), robot RMSE (m):\n")
+            L.append(t + "\n")
+        cells = [(2.0, 1.0, _base(scenario=scenario, speed_mps=2.0, sigma_v_mps=0.1, hard_iron_x=h[0],
+                                  hard_iron_y=h[1], **_sig(1.0))) for h in HARD_IRON]
+        t = cell_table(ds, cells, ests)
+        if t.count("\n") > 1:
+            L.append(f"{scenario}, hard-iron offset {', '.join(str(h) for h in HARD_IRON)} (rows in that order), "
+                     "robot RMSE (m):\n")
+            L.append(t + "\n")
+    return L

@@ -1,0 +1,83 @@
+"""`lmkf-gym results`: paired ratios, export, figures and the report, on a tiny real sweep."""
+
+import csv
+import io
+import math
+
+import numpy as np
+import pytest
+
+from experiments import cli, figures
+from experiments.results import load, paired_ratio
+from test_sweep import run_cli
+
+
+def test_paired_ratio_is_the_ratio_of_means_over_common_seeds_with_an_interval_around_it():
+    num = {0: 2.0, 1: 4.0, 2: 6.0, 3: 100.0}
+    den = {0: 1.0, 1: 2.0, 2: 3.0}
+    r = paired_ratio(num, den)
+    assert r.n == 3 and r.ratio == pytest.approx(2.0)
+    assert r.lo == pytest.approx(2.0) and r.hi == pytest.approx(2.0)  # every pair has ratio 2
+    noisy = paired_ratio({i: 2.0 + 0.5 * math.sin(i) for i in range(30)}, {i: 1.0 for i in range(30)})
+    assert noisy.lo < noisy.ratio < noisy.hi
+    assert noisy.ratio == pytest.approx(np.mean([2.0 + 0.5 * math.sin(i) for i in range(30)]))
+
+
+def test_pairing_matters_the_interval_is_tighter_than_for_shuffled_pairs():
+    rng = np.random.default_rng(0)
+    common = rng.lognormal(0, 0.5, 40)  # a hard seed is hard for both filters
+    num = {i: 3 * c * rng.lognormal(0, 0.05) for i, c in enumerate(common)}
+    den = {i: c for i, c in enumerate(common)}
+    paired = paired_ratio(num, den)
+    shuffled = paired_ratio(num, dict(zip(rng.permutation(40).tolist(), den.values())))
+    assert paired.hi - paired.lo < 0.5 * (shuffled.hi - shuffled.lo)
+
+
+@pytest.fixture(scope="module")
+def tiny_db(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("res")
+    assert run_cli(tmp, "--preset", "fig3", "--estimators", "lmkf,ekf", "--runs", "3", "--workers", "2") == 0
+    return tmp / "r.db"
+
+
+def test_csv_export_has_one_line_per_run_with_metrics(tiny_db, capsys):
+    assert cli.main(["results", "export", "--db", str(tiny_db), "--format", "csv"]) == 0
+    rows = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
+    assert len(rows) == 2 * 2 * 3
+    assert {r["estimator"] for r in rows} == {"lmkf", "ekf"}
+    assert all(float(r["rmse_position_m"]) > 0 and r["status"] == "ok" for r in rows)
+
+
+def test_markdown_export_summarises_each_cell_and_estimator(tiny_db, capsys):
+    assert cli.main(["results", "export", "--db", str(tiny_db), "--format", "markdown"]) == 0
+    out = capsys.readouterr().out
+    lines = [ln for ln in out.splitlines() if ln.startswith("| closed_loop") or ln.startswith("| open_loop")]
+    assert len(lines) == 4 and all("| 3 | 0 |" in ln for ln in lines)
+
+
+def test_export_of_a_missing_database_is_a_clear_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["results", "export", "--db", str(tmp_path / "none.db")])
+    assert exc.value.code == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_fig3_plots_one_line_per_estimator_per_path(tiny_db):
+    from experiments.store import open_store
+    with open_store(tiny_db) as s:
+        ds = load(tiny_db)
+        curves = figures.fig3_curves(s, ds)
+    assert set(curves) == {"closed_loop", "open_loop"}
+    fig = figures.fig3_rmse_over_time(curves)
+    assert [len(ax.get_lines()) for ax in fig.axes] == [2, 2]
+    figures.close(fig)
+
+
+def test_the_report_states_verdicts_run_counts_and_writes_its_figures(tiny_db, tmp_path):
+    out = tmp_path / "RESULTS.md"
+    assert cli.main(["results", "report", "--db", str(tiny_db), "--out", str(out), "--figures",
+                     str(tmp_path / "figs"), "--csv", str(tmp_path / "rows.csv")]) == 0
+    text = out.read_text()
+    assert "## The paper's claims" in text and "not measured" in text  # tiny logs: no fig4/5 cells
+    assert "## Fig. 3" in text and (tmp_path / "figs" / "fig3_rmse_over_time.png").stat().st_size > 1000
+    assert (tmp_path / "rows.csv").read_text().count("\n") == 1 + 12
