@@ -1,0 +1,363 @@
+"""``lmkf-gym compare``: closed-loop navigation on each estimator's SLAM estimate.
+
+Each estimator drives Bailey's waypoint follower (:class:`agents.EstimateFollower`) on its own
+estimate, in ``LMKF/CarSlamNav-v0``, over the same scenario. Run i uses the noise seed
+``seed + i`` for every estimator (paired runs). The car's true path then depends on the
+estimator: a worse estimate drives the car off its route, into trees or past its goal.
+
+Metrics per estimator (over the runs; see the README's navigation section):
+
+* success rate: runs that reached the goal; the others crashed into a tree, missed (the time
+  limit passed, or the estimate "arrived" away from the true goal) or their estimator failed (``info["goal_reached"]``: true position within the
+  goal radius of the last waypoint after driving the route), and the mean time to the goal over
+  the successful runs;
+* true cross-track error: mean distance of the true reference point to the route
+  (:class:`envs.route.RouteTracker`), over every step of every run;
+* position RMSE: per run sqrt(mean_k |p_hat_k - p_k|^2), averaged over the runs; maximum error:
+  the largest |p_hat_k - p_k| of any step of any run (``mae_position_m``);
+* landmark RMSE: of the final map against the true landmarks (by id), averaged over the runs;
+* mean NEES of the (x, y) marginal: the NEES averaged over the runs at each step, then over the
+  steps, with the two-sided 95 % chi-square bounds for N runs (chi2(2N) / N);
+* estimator ms per step: wall time spent in the estimator (predict + update), per control step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+#: the scenarios compare accepts
+SCENARIOS = ("closed_loop", "open_loop")
+
+
+# -- argument types (argparse errors: exit status 2, no traceback) ----------------------------
+def _estimator_list(text: str) -> list[str]:
+    from lmkf.registry import ESTIMATORS
+
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("no estimator given")
+    bad = [n for n in names if n not in ESTIMATORS]
+    if bad:
+        raise argparse.ArgumentTypeError(f"unknown estimator(s) {', '.join(bad)}; "
+                                         f"valid choices: {', '.join(ESTIMATORS)}")
+    if len(set(names)) != len(names):
+        raise argparse.ArgumentTypeError(f"estimator listed twice in {text!r}")
+    return names
+
+
+def _number(kind, low=None, low_open=False):
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, "
+                                             f"got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+        if low is not None and (value <= low if low_open else value < low):
+            raise argparse.ArgumentTypeError(f"must be {'>' if low_open else '>='} {low}, got {text!r}")
+        return value
+    return parse
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenario", choices=SCENARIOS, default="closed_loop", help="route and map")
+    p.add_argument("--estimators", type=_estimator_list, default="lmkf,lmkf_corr,ekf,ekf_compass,unfs,ckf,ickf",
+                   help="comma-separated names of lmkf.ESTIMATORS (default: all)")
+    p.add_argument("--runs", type=_number(int, 1), default=5, help="runs per estimator (paired noise seeds)")
+    p.add_argument("--seed", type=_number(int, 0), default=0, help="noise seed of run 0 (run i: seed + i)")
+    p.add_argument("--speed", type=_number(float, 0.0, low_open=True), default=2.0,
+                   help="commanded speed (m/s), at most the car's speed limit")
+    p.add_argument("--route-length", type=_number(float, 0.0, low_open=True), default=None, metavar="M",
+                   help="drive only the first M metres of the route (quick runs)")
+    p.add_argument("--max-time", type=_number(float, 0.0, low_open=True), default=None, metavar="S",
+                   help="time limit per run in simulated seconds (default 1.5 L / speed + 60 s)")
+    p.add_argument("--at-waypoint", type=_number(float, 0.0, low_open=True), default=1.0, metavar="M",
+                   help="waypoint switching distance of the follower on the estimate (Bailey: 1 m)")
+    p.add_argument("--sigma-v", type=_number(float, 0.0), default=0.1, help="speed noise (m/s)")
+    p.add_argument("--sigma-g-deg", type=_number(float, 0.0), default=1.0, help="steering noise (deg)")
+    p.add_argument("--sigma-theta-deg", type=_number(float, 0.0), default=1.0, help="compass noise (deg)")
+    p.add_argument("--sigma-r", type=_number(float, 0.0), default=0.1, help="range noise (m)")
+    p.add_argument("--sigma-phi-deg", type=_number(float, 0.0), default=1.0, help="bearing noise (deg)")
+    p.add_argument("--out", default=os.path.join("out", "compare"), help="directory for the PNGs")
+    p.add_argument("--no-figures", action="store_true", help="do not write the PNGs")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def add_parser(sub) -> argparse.ArgumentParser:
+    p = sub.add_parser("compare", help="closed-loop navigation on each estimator's estimate",
+                       description=__doc__.splitlines()[0])
+    add_arguments(p)
+    p.set_defaults(func=main)
+    return p
+
+
+# -- one run ---------------------------------------------------------------------------------
+def noise_from_args(args):
+    from lmkf.noise import NoiseConfig
+
+    return NoiseConfig.from_degrees(sigma_v_mps=args.sigma_v, sigma_G_deg=args.sigma_g_deg,
+                                    sigma_theta_deg=args.sigma_theta_deg, sigma_r_m=args.sigma_r,
+                                    sigma_phi_deg=args.sigma_phi_deg)
+
+
+def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
+                route_length_m=None, max_time_s=None, estimator_config=None,
+                at_waypoint_m: float = 1.0) -> dict:
+    """Drive one episode of CarSlamNav with the waypoint follower on ``estimator``'s estimate.
+
+    Returns per-step arrays (``t``, ``true_xy``, ``est_xy``, ``pos_cov``, ``error``, ``nees``,
+    ``cross_track``, ``estimator_ms``) and the outcome (``success``, ``time_to_goal_s``,
+    ``collision``, ``estimator_failed``, ``failure``, ``stopped_short``), the final map
+    (``map_ids``, ``map_means``, ``map_covs``) and ``landmark_rmse_m``.
+    """
+    from agents.estimate_follower import EstimateFollower
+    from envs.car_nav import CarSlamNavEnv
+
+    nav_kw = {}
+    if route_length_m is not None:
+        nav_kw["route_length_m"] = route_length_m
+    env = CarSlamNavEnv(estimator, scenario, noise, estimator_config=estimator_config,
+                        at_waypoint_m=at_waypoint_m, **nav_kw)
+    length = env.route.length
+    env.nav.time_limit_s = float(max_time_s) if max_time_s else 1.5 * length / speed_mps + 60.0
+    env.nav.max_steps = int(math.ceil(env.nav.time_limit_s / env.dt - 1e-9))
+    try:
+        vmax = float(env.action_space.high[0])
+        if speed_mps > vmax + 1e-12:
+            raise ValueError(f"--speed {speed_mps} exceeds the car's speed limit {vmax} m/s")
+        follower = EstimateFollower(env.route.waypoints, speed_mps, at_waypoint_m=at_waypoint_m)
+        obs, info = env.reset(seed=int(seed))
+        rows = []
+        ms = [info["estimator_ms"]]
+        rows.append((0.0, *info["true_pose"][:2], *obs["pose"][:2], *obs["position_cov"].ravel(),
+                     info["position_error_m"], info["nees"], info["cross_track_m"]))
+        terminated = truncated = False
+        stopped_short = False
+        while not (terminated or truncated):
+            action = follower.act(obs, env.dt)
+            if follower.done:  # the estimate says "arrived" but the episode goes on: it missed
+                stopped_short = True
+                break
+            obs, _, terminated, truncated, info = env.step(action)
+            ms.append(info["estimator_ms"])
+            if info["estimator_failed"]:
+                break
+            rows.append((info["time_s"], *info["true_pose"][:2], *obs["pose"][:2],
+                         *obs["position_cov"].ravel(), info["position_error_m"], info["nees"],
+                         info["cross_track_m"]))
+        a = np.asarray(rows, dtype=float)
+        est = env.estimator
+        success = bool(info.get("goal_reached", False))
+        out = dict(
+            estimator=estimator, seed=int(seed), t=a[:, 0], true_xy=a[:, 1:3], est_xy=a[:, 3:5],
+            pos_cov=a[:, 5:9].reshape(-1, 2, 2), error=a[:, 9], nees=a[:, 10], cross_track=a[:, 11],
+            estimator_ms=np.asarray(ms), success=success,
+            time_to_goal_s=float(info["time_s"]) if success else float("nan"),
+            collision=bool(info.get("collision", False)), estimator_failed=bool(info["estimator_failed"]),
+            failure=info["estimator_failure"], stopped_short=stopped_short,
+            landmark_rmse_m=float(info.get("landmark_rmse_m", float("nan"))),
+            map_ids=est.landmark_ids, map_means=est.landmark_means, map_covs=est.landmark_covs,
+            route=env.route.waypoints.copy(), landmarks=np.asarray(env.scenario.landmarks).copy(),
+            route_length_m=length)
+        if out["estimator_failed"]:
+            out["landmark_rmse_m"] = float("nan")
+        return out
+    finally:
+        env.close()
+
+
+# -- summary ---------------------------------------------------------------------------------
+def summarise(runs: list[dict]) -> dict:
+    """The table row of one estimator from its runs (see the module docstring)."""
+    from lmkf.metrics import nees_bounds
+
+    n = len(runs)
+    ok = [r for r in runs if r["success"]]
+    rmse = [float(np.sqrt(np.mean(r["error"] ** 2))) for r in runs]
+    k = max(len(r["nees"]) for r in runs)
+    nees = np.full((n, k), np.nan)
+    for i, r in enumerate(runs):
+        nees[i, :len(r["nees"])] = r["nees"]
+    with np.errstate(all="ignore"):
+        per_step = np.nanmean(nees[:, 1:], axis=0) if k > 1 else np.array([np.nan])
+    lo, hi = nees_bounds(n, 2)
+    steps = sum(len(r["estimator_ms"]) for r in runs)
+    return {
+        "estimator": runs[0]["estimator"],
+        "runs": n,
+        "success_rate": len(ok) / n,
+        "time_to_goal_s": float(np.mean([r["time_to_goal_s"] for r in ok])) if ok else float("nan"),
+        "collisions": sum(r["collision"] for r in runs),
+        "estimator_failures": sum(r["estimator_failed"] for r in runs),
+        "missed": sum(not (r["success"] or r["collision"] or r["estimator_failed"]) for r in runs),
+        "cross_track_m": float(np.mean(np.concatenate([r["cross_track"] for r in runs]))),
+        "rmse_position_m": float(np.mean(rmse)),
+        "mae_position_m": float(max(np.max(r["error"]) for r in runs)),
+        "rmse_landmarks_m": float(np.nanmean([r["landmark_rmse_m"] for r in runs]))
+        if any(np.isfinite(r["landmark_rmse_m"]) for r in runs) else float("nan"),
+        "nees_mean": float(np.nanmean(per_step)),
+        "nees_bounds_95": [float(lo), float(hi)],
+        "ms_per_step": float(sum(np.sum(r["estimator_ms"]) for r in runs) / max(steps, 1)),
+    }
+
+
+def format_table(rows: list[dict]) -> str:
+    head = ("estimator", "success", "crash/miss/fail", "t_goal s", "xtrack m", "RMSE m", "max m", "lm RMSE m",
+            "NEES (95% band)", "ms/step")
+    lines = []
+    for r in rows:
+        lo, hi = r["nees_bounds_95"]
+        lines.append((r["estimator"], f"{r['success_rate'] * 100:.0f}% ({round(r['success_rate'] * r['runs'])}/{r['runs']})",
+                      f"{r['collisions']}/{r['missed']}/{r['estimator_failures']}",
+                      f"{r['time_to_goal_s']:.1f}", f"{r['cross_track_m']:.2f}", f"{r['rmse_position_m']:.3f}",
+                      f"{r['mae_position_m']:.3f}", f"{r['rmse_landmarks_m']:.3f}",
+                      f"{r['nees_mean']:.2f} [{lo:.2f}, {hi:.2f}]", f"{r['ms_per_step']:.3f}"))
+    widths = [max(len(h), *(len(l[i]) for l in lines)) for i, h in enumerate(head)]
+    fmt = lambda cells: "  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths)))  # noqa: E731
+    return "\n".join([fmt(head), fmt(["-" * w for w in widths])] + [fmt(l) for l in lines])
+
+
+# -- figures (one function per figure, returning a Figure) -----------------------------------
+def _ellipse_xy(mean, cov, nsigma=2.0, n=40):
+    w, v = np.linalg.eigh(0.5 * (cov + cov.T))
+    a = np.linspace(0, 2 * np.pi, n)
+    circle = np.stack([np.cos(a), np.sin(a)])
+    pts = v @ (nsigma * np.sqrt(np.maximum(w, 0.0))[:, None] * circle)
+    return mean[0] + pts[0], mean[1] + pts[1]
+
+
+def figure_paths(results: dict, run: int = 0):
+    """True vs estimated paths of run ``run``, one panel per estimator, with the true and the
+    estimated map and 2-sigma covariance ellipses (pose every ~20 s, landmarks at the end)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(results)
+    ncol = min(len(names), 4)
+    nrow = math.ceil(len(names) / ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 4.2 * nrow), squeeze=False)
+    for ax, name in zip(axes.ravel(), names):
+        r = results[name][run]
+        ax.plot(*r["route"].T, color="0.75", lw=1, ls="--", label="route")
+        ax.plot(*r["landmarks"].T, "g^", ms=3, label="true landmarks")
+        ax.plot(*r["true_xy"].T, "k", lw=1, label="true path")
+        ax.plot(*r["est_xy"].T, "C0", lw=1, label="estimated path")
+        step = max(1, int(round(20.0 / max(r["t"][1] - r["t"][0], 1e-9)))) if len(r["t"]) > 1 else 1
+        for i in range(0, len(r["t"]), step):
+            ax.plot(*_ellipse_xy(r["est_xy"][i], r["pos_cov"][i]), "C0", lw=0.6)
+        if len(r["map_means"]):
+            ax.plot(*r["map_means"].T, "r+", ms=4, label="estimated map")
+            for m, c in zip(r["map_means"], r["map_covs"]):
+                ax.plot(*_ellipse_xy(m, c), "r", lw=0.5)
+        outcome = "goal" if r["success"] else ("collision" if r["collision"] else
+                                               ("estimator failed" if r["estimator_failed"] else "missed"))
+        ax.set_title(f"{name} (run {run}: {outcome})", fontsize=9)
+        ax.set_aspect("equal")
+        ax.tick_params(labelsize=7)
+    for ax in axes.ravel()[len(names):]:
+        ax.axis("off")
+    axes[0, 0].legend(fontsize=6, loc="best")
+    fig.suptitle("true vs estimated paths (2-sigma ellipses), x/y in m", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def figure_errors(results: dict):
+    """Position error |p_hat - p| over time per estimator: the mean over the runs (line) and the
+    individual runs (thin)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    for j, (name, runs) in enumerate(results.items()):
+        k = max(len(r["error"]) for r in runs)
+        e = np.full((len(runs), k), np.nan)
+        for i, r in enumerate(runs):
+            e[i, :len(r["error"])] = r["error"]
+            ax.plot(r["t"], r["error"], color=f"C{j}", lw=0.4, alpha=0.35)
+        longest = max(runs, key=lambda r: len(r["t"]))
+        with np.errstate(all="ignore"):
+            ax.plot(longest["t"], np.nanmean(e, axis=0), color=f"C{j}", lw=1.5, label=name)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("position error (m)")
+    ax.set_title(f"position error over time ({len(next(iter(results.values())))} runs; thick: mean)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+# -- main ------------------------------------------------------------------------------------
+def main(args) -> int:
+    from tqdm import tqdm
+
+    noise = noise_from_args(args)
+    estimators = args.estimators if isinstance(args.estimators, list) else _estimator_list(args.estimators)
+    results = {name: [] for name in estimators}
+    t0 = time.perf_counter()
+    tasks = [(i, name) for i in range(args.runs) for name in estimators]
+    bar = tqdm(tasks, desc="compare", unit="run", file=sys.stderr, disable=args.no_progress)
+    for i, name in bar:
+        bar.set_postfix_str(f"{name} run {i}")
+        results[name].append(run_episode(name, args.scenario, noise, args.seed + i, args.speed,
+                                         route_length_m=args.route_length, max_time_s=args.max_time,
+                                         at_waypoint_m=args.at_waypoint))
+    bar.close()
+    wall = time.perf_counter() - t0
+    rows = [summarise(results[name]) for name in estimators]
+
+    figures = []
+    if not args.no_figures:
+        os.makedirs(args.out, exist_ok=True)
+        import matplotlib.pyplot as plt
+        for fname, fig in (("compare_paths.png", figure_paths(results)), ("compare_errors.png", figure_errors(results))):
+            path = os.path.join(args.out, fname)
+            fig.savefig(path, dpi=120)
+            plt.close(fig)
+            figures.append(path)
+
+    config = {"scenario": args.scenario, "estimators": estimators, "runs": args.runs, "seed": args.seed,
+              "speed_mps": args.speed, "at_waypoint_m": args.at_waypoint, "route_length_m": results[estimators[0]][0]["route_length_m"],
+              "max_time_s": args.max_time, "noise": _noise_dict(noise), "figures": figures,
+              "wall_time_s": round(wall, 2)}
+    if args.json:
+        print(json.dumps(_jsonable({"results": rows, "config": config})))
+    else:
+        print(f"closed-loop navigation on the estimate: {args.scenario} "
+              f"({config['route_length_m']:.0f} m), v = {args.speed} m/s, {args.runs} run(s) each, "
+              f"noise seeds {args.seed}..{args.seed + args.runs - 1}")
+        print(format_table(rows))
+        lo, hi = rows[0]["nees_bounds_95"]
+        print(f"NEES of the (x, y) marginal: consistent when inside [{lo:.2f}, {hi:.2f}] "
+              f"(95 %, {args.runs} run(s)); wall time {wall:.1f} s")
+        if figures:
+            print("figures: " + ", ".join(figures))
+    return 0
+
+
+def _noise_dict(noise) -> dict:
+    import dataclasses
+    return {f.name: getattr(noise, f.name) for f in dataclasses.fields(noise)}
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, np.generic):
+        return _jsonable(x.item())
+    return x
