@@ -102,6 +102,7 @@ EPS = np.finfo(float).eps
 RESAMPLING = ("stratified", "systematic")
 _LOG_2PI = math.log(2.0 * math.pi)
 _EPS_EYE = {n: EPS * np.eye(n) for n in (2, 3, 4, 5)}
+_MAX = np.maximum.reduce
 
 
 @dataclass(frozen=True)
@@ -203,7 +204,7 @@ def _inv2(S):
 def _wrapped(a):
     """``wrap_angle(a)``, skipped when every entry is already inside (-pi, pi) (the common case:
     spreads of sigma points and particles); equal to within the rounding of wrap_angle."""
-    if np.abs(a).max() < np.pi:
+    if _MAX(np.abs(a), axis=None) < np.pi:
         return a
     return wrap_angle(a)
 
@@ -503,9 +504,9 @@ class UnscentedFastSLAM(Estimator):
             self.Pv[p] = 0.5 * (Pn + np.swapaxes(Pn, 1, 2))
             det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
             nis = np.einsum("ni,nij,nj->n", nu, Si, nu)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                ll = -0.5 * (nis + np.log(det)) - _LOG_2PI
-            self.logw[p] += np.where((det > 0) & np.isfinite(ll), ll, -np.inf)
+            ok = det > 0                                    # S = Gram + R is PD; guard anyway
+            ll = -0.5 * (nis + np.log(np.where(ok, det, 1.0))) - _LOG_2PI
+            self.logw[p] += np.where(ok & np.isfinite(ll), ll, -np.inf)
 
     def _feature_update(self, pi, slots, z):
         """SUT of [x_f; w] with the sampled pose exact (``feature_updateu.m``), all pairs at once."""
