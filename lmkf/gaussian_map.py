@@ -152,23 +152,28 @@ class GaussianMap:
     def check_and_repair(self, floor: float = 0.0) -> bool:
         """Repair a covariance that lost positive semi-definiteness; return True if repaired.
 
-        Cheap test (once per epoch): every entry finite (via the sum, O(n^2) without a
-        temporary), a non-negative diagonal, non-negative determinants of the landmark 2x2
-        blocks and of the leading minors of the pose block. On failure the matrix is
-        symmetrised and its negative eigenvalues clipped to ``floor`` (O(n^3), rare; counted
-        by the caller). Not a full PSD test (that is O(n^3)); the tests check full PSD.
+        Cheap test (once per epoch, O(n)): a finite mean and diagonal, a non-negative diagonal,
+        non-negative determinants of the landmark 2x2 blocks and of the leading minors of the
+        pose block. (Off-diagonal entries can only become non-finite through a non-finite gain,
+        which would reach the diagonal too.) Not a full PSD test, which is O(n^3); the tests
+        check full PSD. On failure the matrix is symmetrised and its negative eigenvalues
+        clipped to ``floor`` (O(n^3), rare; counted by the caller).
         """
-        P = self.P
+        P, x = self.P, self.x
         d = np.diagonal(P)
-        ok = math.isfinite(float(P.sum())) and bool(np.all(d >= 0.0))
+        ok = math.isfinite(float(d.sum()) + float(x.sum())) and float(d.min()) >= 0.0
         if ok and self.n > 3:
-            blocks = self.landmark_blocks()
-            det = blocks[:, 0, 0] * blocks[:, 1, 1] - blocks[:, 0, 1] * blocks[:, 1, 0]
-            ok = bool(np.all(det >= -1e-12 * blocks[:, 0, 0] * blocks[:, 1, 1]))
+            a, c = d[3::2], d[4::2]
+            b = np.diagonal(P, 1)[3::2]                              # P[3+2j, 4+2j]
+            ok = bool(np.all(a * c - b * b >= -1e-12 * a * c))
         if ok:
-            V = P[:3, :3]
-            m2 = V[0, 0] * V[1, 1] - V[0, 1] * V[1, 0]
-            ok = m2 >= -1e-12 * V[0, 0] * V[1, 1] and np.linalg.det(V) >= -1e-12 * V[0, 0] * V[1, 1] * V[2, 2]
+            p = P[:3, :3].tolist()
+            m2 = p[0][0] * p[1][1] - p[0][1] * p[1][0]
+            m3 = (p[0][0] * (p[1][1] * p[2][2] - p[1][2] * p[2][1])
+                  - p[0][1] * (p[1][0] * p[2][2] - p[1][2] * p[2][0])
+                  + p[0][2] * (p[1][0] * p[2][1] - p[1][1] * p[2][0]))
+            scale = p[0][0] * p[1][1]
+            ok = m2 >= -1e-12 * scale and m3 >= -1e-12 * scale * p[2][2]
         if ok:
             return False
         Pc = np.where(np.isfinite(P), P, 0.0)
@@ -177,7 +182,6 @@ class GaussianMap:
         w = np.maximum(w, floor)
         P[...] = (V * w) @ V.T
         self.symmetrise()
-        x = self.x
         x[~np.isfinite(x)] = 0.0
         return True
 
