@@ -78,9 +78,19 @@ Where this deviates from the public code (deliberately; each is a documented cho
 
 Interface views
 ---------------
-``pose`` is the weighted mean over particles (circular mean of theta); ``pose_cov`` the
-covariance of the particle mixture, sum_i w_i (P_v,i + d_i d_i^T), d_i = x_v,i - mean (theta
-wrapped). The map (``landmark_ids/means/covs``) is the **highest-weight particle's** map.
+``pose`` is the weighted mean over particles (circular mean of theta) and ``pose_cov`` the
+covariance of the weighted mixture of the particles' pose Gaussians,
+sum_i w_i (P_v,i + d_i d_i^T), d_i = x_v,i - mean (theta wrapped). Between an update and the next
+prediction the components are the refined proposals N(x_v,i, P_v,i) the particles were just
+drawn from (Rao-Blackwellised; re-indexed through resampling), because the 5 samples themselves,
+often duplicated by resampling and with P_v = eps I, would give a near-singular covariance.
+After a prediction they are the propagated particles. The map (``landmark_ids/means/covs``)
+is the **highest-weight particle's** map; ``state_size`` is 3 + 2 n of that particle.
+
+Known limits (of the algorithm with 5 particles, measured, not bugs): the particle set
+collapses at resampling, so ``pose_cov`` is much smaller than the actual error over long runs
+(mean NEES >> 2; with 300 particles on a short log it comes back to 1.4-5.6), and with unknown
+association a drifted particle can map a revisited landmark twice at a loop closure.
 """
 
 from __future__ import annotations
