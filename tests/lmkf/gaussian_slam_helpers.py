@@ -31,11 +31,12 @@ def loop_log(n_landmarks=20, n_steps=2000, seed=0, noise=None, loops=20, speed=2
     return log.with_noise(noise, noise_seed)
 
 
-def run(est, log, n_steps=None, every=None, check=None):
-    """Replay ``log`` into ``est``; call ``check(est, k)`` every ``every`` steps."""
+def run(est, log, n_steps=None, every=None, check=None, start=0):
+    """Replay steps [start, n_steps) of ``log`` into ``est``; call ``check(est, k)`` every
+    ``every`` steps."""
     epochs = {int(k): j for j, k in enumerate(log.obs_steps)}
     n = log.n_steps if n_steps is None else min(n_steps, log.n_steps)
-    for k in range(n):
+    for k in range(start, n):
         if k in epochs:
             _, r, b, i = log.epoch(epochs[k])
             est.update(Detections(r, b, i, heading_rad=log.heading[k]))

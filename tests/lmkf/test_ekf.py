@@ -251,3 +251,17 @@ def test_same_input_same_numbers():
     b = run(make_estimator("ekf_compass"), log)
     np.testing.assert_array_equal(a.mean, b.mean)
     np.testing.assert_array_equal(a.covariance, b.covariance)
+
+
+@pytest.mark.parametrize("name", ["ekf", "ekf_compass", "ckf", "ickf"])
+def test_covariance_that_lost_psd_is_repaired_and_counted(name):
+    log = loop_log(n_landmarks=10, n_steps=300, seed=10)
+    est = run(make_estimator(name), log, n_steps=150)
+    P = est.map.P
+    i = 3 + 2 * 1
+    P[i, i] = -0.5                       # corrupt one landmark variance
+    before = est.stats.covariance_repairs
+    run(est, log, start=150)
+    assert est.stats.covariance_repairs > before
+    assert is_symmetric_psd(est.covariance)
+    assert np.all(np.isfinite(est.mean))
