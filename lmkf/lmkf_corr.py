@@ -100,7 +100,7 @@ from scipy.linalg import blas
 
 from lmkf.association import NEW
 from lmkf.estimator import Control, Detections
-from lmkf.lmkf_filter import LMKF, LMKFConfig, _need_heading
+from lmkf.lmkf_filter import LMKF, LMKFConfig, _need_heading, _wrap
 from lmkf.validation import check_control, clean_detections
 
 _dsyrk = blas.dsyrk
@@ -258,13 +258,14 @@ class LMKFCorrelated(LMKF):
     # -- the two verbs --------------------------------------------------------------------
     def update(self, detections: Detections) -> None:
         """One epoch: nuisance compass error, sequential updates (A2), new landmarks."""
+        self._flush()
         r, b, ids, n_bad = clean_detections(detections)
         self.stats.detections_dropped += n_bad
         self.stats.updates += 1
         self._e_on = False
         if r.shape[0] == 0:
             return
-        theta = _need_heading(detections.heading_rad, "Detections.heading_rad")
+        theta = _wrap(_need_heading(detections.heading_rad, "Detections.heading_rad"))
         self._theta = theta
         zeta = self._zeta(r, b, theta)
         _, _, cov_m = self._noise_model(r, theta + b, theta)   # measured geometry: association
@@ -296,43 +297,45 @@ class LMKFCorrelated(LMKF):
                 self._update_predicted(self._id_to_index[int(ids[i])], zeta[i])
         self._e_on = self._nuis
         self._check_health()
+        self._P[0, 1] = self._P[1, 0]            # keep the robot block in full
 
     def predict(self, control: Control, dt: float) -> None:
         """LMKF's prediction with a debiased u_k; after an epoch, the e-coupled step then
         marginalisation of e (module docstring)."""
-        check_control(control, dt)
-        self._theta = _need_heading(control.heading_rad, "Control.heading_rad")
-        v = float(control.speed_mps)
-        a = self._theta + float(control.steering_rad) if self.config.use_steering else self._theta
+        v, G = control.speed_mps, control.steering_rad
+        if not (math.isfinite(v) and math.isfinite(G) and math.isfinite(dt) and dt > 0):
+            check_control(control, dt)          # raises, naming the field
+        self._theta = _wrap(_need_heading(control.heading_rad, "Control.heading_rad"))
+        a = self._theta + G if self._use_G else self._theta
         ca, sa = math.cos(a), math.sin(a)
-        vdt = v * dt / self._lam_m
-        x, P = self._x, self._P
-        x[0] += vdt * ca
-        x[1] += vdt * sa
+        vdt = v * dt
         qv = self._var_v * dt * dt
+        var_psi = self._var_psi
         if self._e_on:
-            var_psi = self._var_psi - self._var_theta
-            g2 = np.array([-v * dt * sa, v * dt * ca])
-            c = self._c
+            self._flush()
+            x, P, c = self._x, self._P, self._c
+            var_psi = self._var_psi - self._var_theta       # the compass part is carried by e
+            g2 = np.array([-vdt * sa, vdt * ca])
             x[0] -= g2[0] * self._ehat
             x[1] -= g2[1] * self._ehat
-            # lower triangle: column p of every row, and the robot block's rows
+            # p' = p - g2 e: column p of every row (lower triangle) and the robot block's rows
             P[:, 0:2] -= np.outer(c, g2)
             P[1, 0] -= g2[1] * c[0]
             P[0, 0] -= g2[0] * c[0]
             P[1, 1] -= g2[1] * c[1]
-            sg = self._see * np.outer(g2, g2)
-            P[0, 0] += sg[0, 0]
-            P[1, 0] += sg[1, 0]
-            P[1, 1] += sg[1, 1]
-            self._e_on = False
-        else:
-            var_psi = self._var_psi
-        qp = var_psi * (v * dt) ** 2
-        P[0, 0] += qv * ca * ca + qp * sa * sa
-        q01 = (qv - qp) * ca * sa
-        P[1, 0] += q01
-        P[1, 1] += qv * sa * sa + qp * ca * ca
+            P[0, 0] += self._see * g2[0] * g2[0]
+            P[1, 0] += self._see * g2[1] * g2[0]
+            P[1, 1] += self._see * g2[1] * g2[1]
+            P[0, 1] = P[1, 0]
+            self._e_on = False                              # e is marginalised out
+        qp = var_psi * vdt * vdt
+        step = vdt / self._lam_m                            # debiased u_k
+        self._dx += step * ca
+        self._dy += step * sa
+        self._d00 += qv * ca * ca + qp * sa * sa
+        self._d01 += (qv - qp) * ca * sa
+        self._d11 += qv * sa * sa + qp * ca * ca
+        self._pending = True
         self.stats.predictions += 1
 
     # -- internals ----------------------------------------------------------------------------
@@ -340,7 +343,7 @@ class LMKFCorrelated(LMKF):
         """Sequential update (A2) on [x; e], in place: O(n^2) for P, O(n) for c."""
         P, x, c = self._P, self._x, self._c
         li = 2 + 2 * j
-        Wt = self._rows(li) - self._rows(0)
+        Wt = self._gain_rows(li)
         Wt += J[:, None] * c[None, :]                       # (P H^T + c J^T)^T
         we = c[li:li + 2] - c[0:2] + self._see * J          # c^T H^T + s_ee J^T
         S = (Wt[:, li:li + 2] - Wt[:, 0:2]).T + J[:, None] * we[None, :] + Rv

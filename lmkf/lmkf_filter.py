@@ -73,7 +73,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import blas
 
-from lmkf.angles import wrap_angle
 from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
@@ -111,6 +110,11 @@ class LMKFConfig(FilterConfig):
         c = self.initial_capacity
         if isinstance(c, bool) or not isinstance(c, int) or c < 1:
             raise ValueError(f"{cls}.initial_capacity must be an integer >= 1, got {c!r}")
+
+
+def _wrap(a: float) -> float:
+    """Scalar :func:`lmkf.angles.wrap_angle` (same formula, Python floats)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _need_heading(value: float, where: str) -> float:
@@ -151,6 +155,7 @@ class LMKF(Estimator):
         self._var_theta = c.sigma_theta_rad ** 2
         self._offset = (float(c.sensor_offset_m[0]), float(c.sensor_offset_m[1]))
         self._has_offset = self._offset != (0.0, 0.0)
+        self._use_G = bool(c.use_steering)
         self._cap = 2 + 2 * int(c.initial_capacity)
         self._buf = np.zeros(self._cap * self._cap)
         self._spare: np.ndarray | None = None
@@ -162,7 +167,9 @@ class LMKF(Estimator):
         var0 = c.initial_position_std_m ** 2
         self._P[0, 0] = var0
         self._P[1, 1] = var0
-        self._theta = float(c.initial_pose[2])
+        self._theta = _wrap(float(c.initial_pose[2]))
+        self._dx = self._dy = self._d00 = self._d01 = self._d11 = 0.0
+        self._pending = False
         self._ids: list[int] = []
         self._id_to_index: dict[int, int] = {}
 
@@ -211,17 +218,6 @@ class LMKF(Estimator):
         self._set_views()
 
     # -- models ---------------------------------------------------------------------------
-    def _motion(self, control: Control, dt: float):
-        """u_k (eq. 5) and G_k Q_k G_k^T (eqs. 9, 10) as floats."""
-        v = float(control.speed_mps)
-        a = self._theta + float(control.steering_rad) if self.config.use_steering else self._theta
-        c, s = math.cos(a), math.sin(a)
-        vdt = v * dt
-        # G_k = dt [[c, -v s], [s, v c]];  G Q G^T with Q = diag(var_v, var_psi)
-        qv = self._var_v * dt * dt
-        qp = self._var_psi * vdt * vdt
-        return (vdt * c, vdt * s), (qv * c * c + qp * s * s, (qv - qp) * c * s, qv * s * s + qp * c * c)
-
     def _convert(self, r, b, theta):
         """Converted measurements zeta (m, 2) and their noise covariances (m, 2, 2), eqs. 14-18."""
         a = theta + b
@@ -253,35 +249,61 @@ class LMKF(Estimator):
 
     # -- the two verbs --------------------------------------------------------------------
     def predict(self, control: Control, dt: float) -> None:
-        """Prediction step of Algorithm 1 (eq. 13): O(1), only the robot block changes."""
-        check_control(control, dt)
-        self._theta = _need_heading(control.heading_rad, "Control.heading_rad")
-        (ux, uy), (q00, q01, q11) = self._motion(control, dt)
-        x = self._x
-        x[0] += ux
-        x[1] += uy
-        P = self._Ppp                  # lower triangle: (0, 0), (1, 0), (1, 1)
-        P[0, 0] += q00
-        P[1, 0] += q01
-        P[1, 1] += q11
+        """Prediction step of Algorithm 1 (eq. 13): O(1), only the robot block changes.
+
+        u_k (eq. 5), G_k (eq. 9) and Q_k (eq. 10) with a = theta_bar + G_bar (or theta_bar
+        without steering); G Q G^T is written out for the 2x2 block.
+        """
+        v, G = control.speed_mps, control.steering_rad
+        if not (math.isfinite(v) and math.isfinite(G) and math.isfinite(dt) and dt > 0):
+            check_control(control, dt)          # raises, naming the field
+        theta = _wrap(_need_heading(control.heading_rad, "Control.heading_rad"))
+        self._theta = theta
+        a = theta + G if self._use_G else theta
+        c, s = math.cos(a), math.sin(a)
+        vdt = v * dt
+        qv = self._var_v * dt * dt               # G Q G^T, Q = diag(var_v, var_psi)
+        qp = self._var_psi * vdt * vdt
+        # The prediction only adds to x[0:2] and the robot block: the increments are summed
+        # in Python floats and added to the state by _flush() before anything reads it.
+        self._dx += vdt * c                      # u_k, eq. (5)
+        self._dy += vdt * s
+        self._d00 += qv * c * c + qp * s * s
+        self._d01 += (qv - qp) * c * s
+        self._d11 += qv * s * s + qp * c * c
+        self._pending = True
         self.stats.predictions += 1
+
+    def _flush(self) -> None:
+        """Add the pending prediction increments to the state (x[0:2], the robot block)."""
+        if self._pending:
+            x, P = self._x, self._Ppp
+            x[0] += self._dx
+            x[1] += self._dy
+            P[0, 0] += self._d00
+            P[1, 0] += self._d01
+            P[0, 1] += self._d01
+            P[1, 1] += self._d11
+            self._dx = self._dy = self._d00 = self._d01 = self._d11 = 0.0
+            self._pending = False
 
     def update(self, detections: Detections) -> None:
         """Data update step of Algorithm 1: sequential updates, then new landmarks."""
+        self._flush()
         r, b, ids, n_bad = clean_detections(detections)
         self.stats.detections_dropped += n_bad
         self.stats.updates += 1
         if r.shape[0] == 0:
             return
-        theta = _need_heading(detections.heading_rad, "Detections.heading_rad")
+        theta = _wrap(_need_heading(detections.heading_rad, "Detections.heading_rad"))
         self._theta = theta
         zeta, Rz = self._convert(r, b, theta)
         decisions = self._associate(zeta, Rz, ids)
+        zl, Rl = zeta.tolist(), Rz.reshape(-1, 4).tolist()
         new = []
-        for i in range(r.shape[0]):
-            j = int(decisions[i])
+        for i, j in enumerate(decisions.tolist()):
             if j >= 0:
-                self._update_one(j, zeta[i], Rz[i])
+                self._update_one(j, zl[i], Rl[i])
             elif j == NEW:
                 new.append(i)
             else:
@@ -289,6 +311,7 @@ class LMKF(Estimator):
         if new:
             self._add_new(new, zeta, Rz, ids)
         self._check_health()
+        self._P[0, 1] = self._P[1, 0]            # keep the robot block in full
 
     # -- update internals -----------------------------------------------------------------
     def _associate(self, zeta, Rz, ids):
@@ -322,39 +345,56 @@ class LMKF(Estimator):
         S = Sl[None, :, :, :] + Rz[:, None, :, :]
         return nis_and_logdet(nu, S)
 
-    def _update_one(self, j: int, zeta, Rz) -> None:
-        """Sequential KF update with landmark j (Algorithm 1 loop body), rank-2 in place."""
-        P, x = self._P, self._x
+    def _innovation_cov(self, li: int, R):
+        """(s00, s01, s11) of P_pp + P_ll - P_pl - P_lp + R from the lower triangle."""
+        it = self._P.item
+        s00 = it(li, li) - 2.0 * it(li, 0) + it(0, 0) + R[0]
+        s11 = it(li + 1, li + 1) - 2.0 * it(li + 1, 1) + it(1, 1) + R[3]
+        s01 = it(li + 1, li) - it(li, 1) - it(li + 1, 0) + it(1, 0) + 0.5 * (R[1] + R[2])
+        return s00, s01, s11
+
+    def _gain_rows(self, li: int) -> np.ndarray:
+        """W^T = (P H^T)^T = rows (l, l+1) minus rows (0, 1) of P (2 x n, fresh)."""
+        P = self._P
+        out = np.empty((2, self._n))
+        out[0, :li + 1] = P[li, :li + 1]
+        out[0, li + 1:] = P[li + 1:, li]
+        out[1, :li + 2] = P[li + 1, :li + 2]
+        out[1, li + 2:] = P[li + 2:, li + 1]
+        out -= P[:, 0:2].T                      # columns 0, 1 = rows 0, 1 (lower triangle) ...
+        out[1, 0] += P[0, 1] - P[1, 0]          # ... except P[0, 1], which may be stale
+        return out
+
+    def _update_one(self, j: int, zeta, R) -> None:
+        """Sequential KF update with landmark j (Algorithm 1 loop body), rank-2 in place.
+
+        ``zeta`` (2,) and ``R`` (4 entries of the 2x2 S R S^T) are Python sequences.
+        """
         li = 2 + 2 * j
-        Wt = self._rows(li) - self._rows(0)                      # (P H^T)^T, 2 x n
-        s00 = Wt[0, li] - Wt[0, 0] + Rz[0, 0]
-        s11 = Wt[1, li + 1] - Wt[1, 1] + Rz[1, 1]
-        s01 = 0.5 * ((Wt[0, li + 1] - Wt[0, 1]) + (Wt[1, li] - Wt[1, 0])) + Rz[0, 1]
+        s00, s01, s11 = self._innovation_cov(li, R)
         det = s00 * s11 - s01 * s01
         if not (s00 > 0 and det > 0 and math.isfinite(det)):
             self._repair()
-            P, x = self._P, self._x
-            Wt = self._rows(li) - self._rows(0)
-            s00 = Wt[0, li] - Wt[0, 0] + Rz[0, 0]
-            s11 = Wt[1, li + 1] - Wt[1, 1] + Rz[1, 1]
-            s01 = 0.5 * ((Wt[0, li + 1] - Wt[0, 1]) + (Wt[1, li] - Wt[1, 0])) + Rz[0, 1]
+            s00, s01, s11 = self._innovation_cov(li, R)
             det = s00 * s11 - s01 * s01
             if not (s00 > 0 and det > 0 and math.isfinite(det)):
                 self.stats.detections_dropped += 1
                 return
+        P, x = self._P, self._x
+        Wt = self._gain_rows(li)
         # S_inn = L L^T (2x2 Cholesky); V^T = L^-1 W^T; P -= V V^T; x += V^T.T L^-1 nu
         l00 = math.sqrt(s00)
         l10 = s01 / l00
         l11 = math.sqrt(det / s00)
-        nu0 = zeta[0] - (x[li] - x[0])
-        nu1 = zeta[1] - (x[li + 1] - x[1])
+        xi = x.item
+        nu0 = zeta[0] - (xi(li) - xi(0))
+        nu1 = zeta[1] - (xi(li + 1) - xi(1))
         g0 = nu0 / l00
         g1 = (nu1 - l10 * g0) / l11
         Wt[0] *= 1.0 / l00
         Wt[1] -= l10 * Wt[0]
         Wt[1] *= 1.0 / l11
-        x += g0 * Wt[0]
-        x += g1 * Wt[1]
+        x += g0 * Wt[0] + g1 * Wt[1]
         # P -= V V^T on the lower triangle of P (= upper of the F-ordered P^T), in place
         _dsyrk(-1.0, Wt.T, beta=1.0, c=P.T, lower=0, overwrite_c=1)
         self.stats.detections_used += 1
@@ -392,12 +432,13 @@ class LMKF(Estimator):
                 self._id_to_index.setdefault(lid, len(self._ids) - 1)
         self.stats.landmarks_added += k
         for i in later:
-            self._update_one(self._id_to_index[int(ids[i])], zeta[i], Rz[i])
+            self._update_one(self._id_to_index[int(ids[i])], zeta[i].tolist(), Rz[i].reshape(-1).tolist())
 
     # -- numerical health -----------------------------------------------------------------
     def _check_health(self) -> None:
-        d = np.diagonal(self._P)
-        if not (np.all(np.isfinite(self._x)) and np.all(d >= 0) and np.all(np.isfinite(d))):
+        d = self._P.diagonal()
+        total = float(np.add.reduce(self._x)) + float(np.add.reduce(d))   # NaN/inf anywhere -> not finite
+        if not (math.isfinite(total) and d.min() >= 0):
             self._repair()
 
     def _repair(self) -> None:
@@ -408,6 +449,7 @@ class LMKF(Estimator):
         landmark) or kept from the last finite value. Rare: O(n^3).
         """
         self.stats.covariance_repairs += 1
+        self._flush()
         P, x = self._P, self._x
         bad_x = ~np.isfinite(x)
         if bad_x.any():
@@ -424,16 +466,27 @@ class LMKF(Estimator):
     @property
     def pose(self) -> np.ndarray:
         """[x, y, theta_bar]: the position estimate and the compass reading last used."""
-        return np.array([self._x[0], self._x[1], wrap_angle(self._theta)])
+        self._flush()
+        return np.array([self._x[0], self._x[1], self._theta])
 
     @property
     def pose_cov(self) -> np.ndarray:
         """2x2 covariance of (x, y) (LMKF has no heading state)."""
+        self._flush()
         return self._robot_block()
 
     @property
     def position_cov(self) -> np.ndarray:
+        self._flush()
         return self._robot_block()
+
+    def estimate_row(self) -> tuple:
+        """(x, y, theta, P_xx, P_xy, P_yy) as Python floats: the allocation-free fast path of
+        :func:`lmkf.replay` (equal to :attr:`pose` and :attr:`position_cov`)."""
+        it = self._P.item
+        xi = self._x.item
+        return (xi(0) + self._dx, xi(1) + self._dy, self._theta, it(0, 0) + self._d00,
+                it(1, 0) + self._d01, it(1, 1) + self._d11)
 
     @property
     def landmark_ids(self) -> np.ndarray:
@@ -458,10 +511,12 @@ class LMKF(Estimator):
     @property
     def mean(self) -> np.ndarray:
         """The whole state mean [x, y, landmarks] (eq. 11), a copy."""
+        self._flush()
         return self._x.copy()
 
     @property
     def covariance(self) -> np.ndarray:
         """The whole state covariance Sigma, a symmetric copy (n x n), from the lower triangle."""
+        self._flush()
         low = np.tril(self._P)
         return low + np.tril(self._P, -1).T

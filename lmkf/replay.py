@@ -4,6 +4,7 @@ Per control step k (the order of :mod:`lmkf.estimator`)::
 
     if k is an observation epoch: est.update(Detections(r, b, ids, heading_rad=heading[k]))
     record est.pose, est.position_cov          # the estimate at t[k], data up to step k
+                                               # (or est.estimate_row(), if it has one)
     est.predict(Control(speed[k], steering[k], heading[k]), dt[k])
 
 The recorded estimate of step k is compared with ``log.true_pose[k]``. Noise is drawn from
@@ -164,6 +165,10 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
         from tqdm import tqdm
         steps = tqdm(steps, desc=f"replay {name}", unit="step", leave=False)
     update, predict = est.update, est.predict
+    row = getattr(est, "estimate_row", None)       # optional allocation-free recording
+    rows = []
+    record = rows.append
+    slices = slices.tolist()
     k = 0
     t0 = time.perf_counter()
     try:
@@ -172,11 +177,20 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
             if j >= 0:
                 a, b = slices[j]
                 update(Detections(det_r[a:b], det_b[a:b], det_i[a:b], head[k]))
-            pose[k] = est.pose
-            cov[k] = est.position_cov
+            if row is not None:
+                record(row())
+            else:
+                pose[k] = est.pose
+                cov[k] = est.position_cov
             predict(Control(speed[k], steer[k], head[k]), dts[k])
     except Exception as exc:  # noqa: BLE001 - re-raised with the step
         _reraise_with_step(exc, k, ts[k], name)
+    if row is not None:
+        arr = np.array(rows, dtype=float).reshape(K, 6)
+        pose[:] = arr[:, 0:3]
+        cov[:, 0, 0] = arr[:, 3]
+        cov[:, 0, 1] = cov[:, 1, 0] = arr[:, 4]
+        cov[:, 1, 1] = arr[:, 5]
     runtime = time.perf_counter() - t0
 
     true_pose = log.true_pose
