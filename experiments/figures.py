@@ -217,6 +217,46 @@ def fig_compass_bias(ds, estimators):
     return fig
 
 
+def fig_nav(ds, estimators):
+    """Beyond the paper: closed-loop navigation on the estimate (the waypoint follower acts on
+    each estimator's pose): success rate and mean true cross-track error against
+    sigma_G = sigma_theta, a column per speed."""
+    from experiments.presets import NAV_SIGMAS_DEG, NAV_SPEEDS_MPS
+    fig, axes = plt.subplots(2, len(NAV_SPEEDS_MPS), figsize=(4.6 * len(NAV_SPEEDS_MPS), 6.4), squeeze=False,
+                             sharex=True)
+    for j, v in enumerate(NAV_SPEEDS_MPS):
+        ns = []
+        for est in sorted(estimators, key=order_key):
+            xs, sr, ct, ce = [], [], [], []
+            for sig in NAV_SIGMAS_DEG:
+                cond = dict(log_source="nav", speed_mps=v, **_sigma_conds(sig))
+                succ = list(ds.values("success", est, **cond).values())
+                if not succ:
+                    continue
+                cts = stat(ds.values("cross_track_m", est, **cond).values())
+                xs.append(sig)
+                sr.append(100 * float(np.mean(succ)))
+                ct.append(cts.mean)
+                ce.append(cts.std)
+                ns.append(len(succ))
+            if xs:
+                axes[0][j].plot(xs, sr, ms=4, lw=1.2, **_style(est))
+                axes[1][j].errorbar(xs, ct, yerr=ce, capsize=3, ms=4, lw=1.2, **_style(est))
+        axes[0][j].set_title(f"v = {v:g} m/s ({_runs_label(ns)})", fontsize=9)
+        axes[0][j].set_ylim(-5, 105)
+        axes[1][j].set_yscale("log")
+        axes[1][j].set_xlabel(r"$\sigma_G = \sigma_\theta$ (deg)")
+        for ax in axes[:, j]:
+            ax.grid(True, which="both", alpha=0.3)
+    axes[0][0].set_ylabel("success rate (%)")
+    axes[1][0].set_ylabel("mean |cross-track error| (m)")
+    if axes[0][0].get_legend_handles_labels()[1]:
+        axes[0][0].legend(fontsize=7, ncol=2)
+    fig.suptitle("Navigation on the estimate (CarSlamNav, waypoint follower; error bars +-1 std)", fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
 def fig3_curves(store, ds, estimators=None) -> dict:
     """The fig. 3 curves from the store: {scenario: {estimator: (dt_s, {seed: errors})}}."""
     out = {}
@@ -252,6 +292,8 @@ def figures_for_preset(preset: str, store, estimators=None):
         out.append(("fig7_speed_noise", fig7_speed_noise(ds, est)))
     if preset in ("compass-bias", "all"):
         out.append(("compass_bias", fig_compass_bias(ds, est)))
+    if preset in ("nav", "all") and any(r["log_source"] == "nav" for r in ds.rows):
+        out.append(("nav_closed_loop", fig_nav(ds, est)))
     return out
 
 
@@ -260,4 +302,4 @@ def close(fig) -> None:
 
 
 __all__ = ["fig3_rmse_over_time", "fig45_rmse_vs_noise", "fig6_rmse_spread", "fig7_speed_noise",
-           "fig_compass_bias", "figures_for_preset", "math"]
+           "fig_compass_bias", "fig_nav", "figures_for_preset", "math"]

@@ -21,8 +21,8 @@ compass-bias   beyond the paper: v = 2 m/s, Table 1 noise, plus a constant compa
                {0, 1, 2, 5} deg or a hard-iron offset of 0.05 or 0.1 of the earth field, both
                paths; the filters assume white compass noise (they do not know the bias)
 nav            beyond the paper: closed-loop navigation on the estimate (the waypoint follower
-               acts on each estimator's pose) on the closed loop, v in {1, 2, 3} m/s,
-               sigma_G = sigma_theta in {1, 3, 5} deg
+               acts on each estimator's pose, ``LMKF/CarSlamNav-v0``) on the first 200 m of the
+               closed loop, v in {1, 2, 3} m/s, sigma_G = sigma_theta in {1, 3, 5} deg
 all            every cell above (each configuration once)
 =============  =============================================================================
 """
@@ -42,6 +42,7 @@ COMPASS_BIAS_DEG = (0.0, 1.0, 2.0, 5.0)
 HARD_IRON = ((0.05, 0.0), (0.1, 0.0))
 NAV_SPEEDS_MPS = (1.0, 2.0, 3.0)
 NAV_SIGMAS_DEG = (1.0, 3.0, 5.0)
+NAV_ROUTE_M = 200.0  # the first 200 m of the closed-loop route
 
 
 @dataclass(frozen=True)

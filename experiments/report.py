@@ -486,6 +486,10 @@ def figure_sections(ds, ests, fig_paths) -> list[str]:
             if t.count("\n") > 1:
                 L.append(f"{scenario}, sigma_v = {sv:g} m/s, robot RMSE (m):\n")
                 L.append(t + "\n")
+    nav = [r for r in ds.rows if r["log_source"] == "nav"]
+    if nav:
+        L += nav_section(ds, ests, nav)
+        img("nav_closed_loop", "navigation")
     L.append("## Beyond the paper: compass bias and hard iron\n")
     img("compass_bias", "compass bias")
     for scenario in PATHS:
@@ -502,4 +506,33 @@ def figure_sections(ds, ests, fig_paths) -> list[str]:
             L.append(f"{scenario}, hard-iron offset {', '.join(str(h) for h in HARD_IRON)} (rows in that order), "
                      "robot RMSE (m):\n")
             L.append(t + "\n")
+    return L
+
+
+def nav_section(ds, ests, nav_rows) -> list[str]:
+    from experiments.presets import NAV_SIGMAS_DEG, NAV_SPEEDS_MPS
+    route = sorted({r.get("route_length_m") for r in nav_rows if r.get("route_length_m")})
+    L = [f"## Beyond the paper: navigation on the estimate (`nav`)\n",
+         f"The waypoint follower acts on each estimator's pose in `LMKF/CarSlamNav-v0` on the first "
+         f"{', '.join(f'{x:.0f}' for x in route)} m of the closed-loop route; success = goal reached without a "
+         "collision; cross-track error measured in true coordinates. Cells: success % / mean |cross-track| (m) / "
+         "mean time to goal (s).\n",
+         "| v (m/s) | sigma (deg) | " + " | ".join(LABELS.get(e, e) for e in ests) + " | runs |",
+         "|" + "---|" * (len(ests) + 3)]
+    for v in NAV_SPEEDS_MPS:
+        for sig in NAV_SIGMAS_DEG:
+            cond = dict(log_source="nav", speed_mps=v, **_sig(sig))
+            cols, ns = [], []
+            for e in ests:
+                succ = list(ds.values("success", e, **cond).values())
+                if not succ:
+                    cols.append("-")
+                    continue
+                ns.append(len(succ))
+                ct = stat(ds.values("cross_track_m", e, **cond).values())
+                tg = stat(v_ for v_ in ds.values("time_to_goal_s", e, **cond).values() if v_ is not None)
+                cols.append(f"{100 * np.mean(succ):.0f} / {ct.mean:.2f} / {_fmt(tg.mean, 0)}")
+            if ns:
+                L.append(f"| {v:g} | {sig:g} | " + " | ".join(cols) + f" | {_n_range(ns)} |")
+    L.append("")
     return L

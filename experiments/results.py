@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import csv
 import io
+import json
 import math
 import sys
 from collections import defaultdict
@@ -93,6 +94,9 @@ def load(db) -> Dataset:
     """All rows of ``db`` joined with their configuration, one recording per log."""
     with open_store(db) as store:
         rows = store.rows()
+    for r in rows:  # metrics without a column of their own (nav outcomes, counters)
+        for k, v in json.loads(r["metrics_json"]).items():
+            r.setdefault(k, v)
     counts: dict[tuple, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     for r in rows:
         counts[(r["log_source"], r["scenario"], r["speed_mps"], r["wheelbase_m"])][r["log_digest"]] += 1

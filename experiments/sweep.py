@@ -93,9 +93,11 @@ class Plan:
 
 def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mujoco", wheelbase_m=1.0,
                first_seed=0, retry_failed=False, rerun_stale=False, record_fn=logs_mod.record, pin_logs=False,
-               log=print) -> Plan:
+               nav_route_m=None, log=print) -> Plan:
     """Record or load the logs of ``preset``, register its configurations, list pending tasks."""
-    cells = [c for c in preset_cells(preset) if c.kind == "replay"]
+    all_cells = preset_cells(preset)
+    cells = [c for c in all_cells if c.kind == "replay"]
+    nav_cells = [c for c in all_cells if c.kind == "nav"]
     keys = sorted({logs_mod.LogKey(source, c.scenario, c.speed_mps, wheelbase_m) for c in cells},
                   key=lambda k: (k.scenario, k.speed_mps))
     log_paths, logs_info, log_seconds = {}, {}, 0.0
@@ -119,7 +121,19 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
         h = config_hash(rec)
         configs[h] = rec
         prev = per_config.get(h)
-        per_config[h] = (key, c.noise, c.curve or (prev is not None and prev[2]))
+        per_config[h] = (key, c.noise, c.curve or (prev is not None and prev[2]), None)
+    if nav_cells:
+        from experiments.presets import NAV_ROUTE_M
+        route_m = float(nav_route_m or NAV_ROUTE_M)
+        sim_version = logs_mod.code_version("mujoco")
+        for c in nav_cells:
+            key = logs_mod.LogKey("mujoco", c.scenario, c.speed_mps, wheelbase_m)
+            n_steps = int(round(route_m / c.speed_mps / c.noise.control_period_s))
+            rec = config_record(key, f"nav{route_m:g}m-sim{sim_version}", n_steps, c.noise)
+            rec["log_source"] = "nav"
+            h = config_hash(rec)
+            configs[h] = rec
+            per_config[h] = (None, c.noise, False, (c.scenario, c.speed_mps, route_m))
     store.add_configs(configs)
     if retry_failed:
         store.delete_failed(list(configs))
@@ -136,7 +150,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
     done_curves = store.finished_keys(with_curves=True) | store.failed_keys()
     chunks, n_total, n_skipped = [], 0, 0
     for seed in range(first_seed, first_seed + runs):
-        for h, (key, noise, curve) in per_config.items():
+        for h, (key, noise, curve, nav) in per_config.items():
             tasks = []
             for est in estimators:
                 n_total += 1
@@ -144,8 +158,14 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
                 if k in (done_curves if curve else done):
                     n_skipped += 1
                     continue
-                tasks.append(Task(h, noise, est, seed, curve))
-            if tasks:
+                if nav is None:
+                    tasks.append(Task(h, noise, est, seed, curve))
+                else:
+                    tasks.append(Task(h, noise, est, seed, kind="nav", scenario=nav[0], speed_mps=nav[1],
+                                      route_length_m=nav[2]))
+            if nav is not None:  # one episode a chunk: episodes are long
+                chunks += [(None, [t]) for t in tasks]
+            elif tasks:
                 chunks.append((log_paths[key], tasks))
     return Plan(chunks, configs, n_total, n_skipped, log_seconds, n_stale=0 if rerun_stale else len(stale),
                 log_paths=log_paths)
@@ -217,8 +237,8 @@ def run_local(chunks, workers: int, on_rows, *, kind="replay", options=None, cod
     ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                              initializer=_init_worker, initargs=(os.getpid(),))
     try:
-        pending = {ex.submit(run_chunk, os.fspath(path), tasks, kind, options, code_version)
-                   for path, tasks in chunks}
+        pending = {ex.submit(run_chunk, None if path is None else os.fspath(path), tasks, kind, options,
+                             code_version) for path, tasks in chunks}
         while pending and not stop.is_set():
             done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
             for fut in done:
@@ -242,10 +262,11 @@ def run_dask(chunks, client, on_rows, *, kind="replay", options=None, code_versi
     scattered = {}
     futures = []
     for path, tasks in chunks:
-        p = os.fspath(path)
-        if p not in scattered:
+        p = None if path is None else os.fspath(path)
+        if p is not None and p not in scattered:
             scattered[p] = client.scatter(SensorLog.load(p), broadcast=True)
-        futures.append(client.submit(run_chunk, scattered[p], tasks, kind, options, code_version, pure=False))
+        ref = None if p is None else scattered[p]
+        futures.append(client.submit(run_chunk, ref, tasks, kind, options, code_version, pure=False))
     ac = dask_completed(futures)
     while not ac.is_empty() and not stop.is_set():
         batch = ac.next_batch(block=False)
@@ -345,6 +366,8 @@ def add_parser(sub) -> None:
                    help="physics of the logs: mujoco (default), kinematic (Bailey's eq. 1 simulator), "
                         "tiny (a small kinematic test loop)")
     p.add_argument("--wheelbase", type=float, default=1.0, help="wheelbase D in m (default 1.0)")
+    p.add_argument("--nav-route-m", type=float, default=None,
+                   help="route length of the nav preset's episodes in m (default 200)")
     p.add_argument("--pin-logs", action="store_true",
                    help="reuse the newest cached physics logs even if the simulator changed since")
     p.add_argument("--retry-failed", action="store_true", help="rerun rows stored as failed")
@@ -369,6 +392,8 @@ def main(args) -> int:
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
+    if args.nav_route_m is not None and not args.nav_route_m > 0:
+        raise ValueError(f"--nav-route-m must be > 0, got {args.nav_route_m}")
     if not args.wheelbase > 0:
         raise ValueError(f"--wheelbase must be > 0, got {args.wheelbase}")
     cells = preset_cells(args.preset)
@@ -382,8 +407,7 @@ def main(args) -> int:
         store = open_store(args.db)
     except StoreError as exc:
         raise ValueError(str(exc)) from None
-    nav_cells = [c for c in cells if c.kind == "nav"]
-    if nav_cells:
+    if any(c.kind == "nav" for c in cells):
         _check_nav_available()
     client = connect_scheduler(address) if address else None
 
@@ -392,7 +416,7 @@ def main(args) -> int:
             plan = plan_sweep(args.preset, args.runs, estimators, store=store, log_dir=args.log_dir,
                               source=args.log_source, wheelbase_m=args.wheelbase, first_seed=args.first_seed,
                               retry_failed=args.retry_failed, rerun_stale=args.rerun_stale,
-                              pin_logs=args.pin_logs)
+                              pin_logs=args.pin_logs, nav_route_m=args.nav_route_m)
             where = f"dask at {address}" if client else f"{workers} local worker process(es)"
             print(f"sweep {args.preset}: {len(plan.configs)} configurations x {len(estimators)} estimators x "
                   f"{args.runs} runs = {plan.n_total} tasks; {plan.n_skipped} already stored; "
@@ -406,9 +430,6 @@ def main(args) -> int:
                             n_failed=summary.n_failed, interrupted=int(summary.interrupted),
                             wall_s=summary.wall_s, replay_s=summary.replay_s, log_s=summary.log_s,
                             code_version=git_version())
-            if nav_cells:
-                from experiments import nav_sweep
-                summary = nav_sweep.run(nav_cells, args, estimators, store, summary, workers=workers)
             for line in summary.lines():
                 print(line)
             if not args.no_figures and not summary.interrupted:
@@ -423,7 +444,8 @@ def main(args) -> int:
 
 def _check_nav_available() -> None:
     try:
-        from experiments import nav_sweep  # noqa: F401
+        from envs.car_nav import CarSlamNavEnv  # noqa: F401
+        from experiments.compare import run_episode  # noqa: F401
     except ImportError as exc:
         raise ValueError(f"the nav preset needs the closed-loop navigation task (envs.SlamObservation); "
                          f"not available: {exc}") from None

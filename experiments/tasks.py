@@ -90,6 +90,10 @@ class Task:
     estimator: str
     seed: int
     curve: bool = False
+    kind: str = "replay"  # or "nav": a closed-loop episode, no log
+    scenario: str = ""  # nav only
+    speed_mps: float = 0.0  # nav only
+    route_length_m: float = 0.0  # nav only
 
     @property
     def key(self) -> tuple[str, str, int]:
@@ -150,6 +154,34 @@ def replay_task(log, task: Task) -> dict:
         row["curve"] = np.asarray(result.position_error, dtype=np.float32)
         row["curve_dt_s"] = float(np.median(log.dt))
     return row
+
+
+def nav_task(log, task: Task) -> dict:
+    """One closed-loop episode of ``LMKF/CarSlamNav-v0``: the waypoint follower acts on the
+    estimate of ``task.estimator`` (``experiments.compare.run_episode``); the metrics are the
+    outcome (success, collision, time to goal) and the errors measured in true coordinates."""
+    from experiments.compare import run_episode
+    base, overrides = estimator_spec(task.estimator)
+    t0 = time.perf_counter()
+    ep = run_episode(base, task.scenario, task.noise, int(task.seed), task.speed_mps,
+                     route_length_m=task.route_length_m or None, estimator_config=overrides or None)
+    runtime = time.perf_counter() - t0
+    err = np.asarray(ep["error"], dtype=float)
+    ct = np.abs(np.asarray(ep["cross_track"], dtype=float))
+    nees = np.asarray(ep["nees"], dtype=float)[1:]
+    nees = nees[np.isfinite(nees)]
+    metrics = dict(
+        success=float(ep["success"]), collision=float(ep["collision"]),
+        estimator_failed=float(ep["estimator_failed"]), stopped_short=float(ep["stopped_short"]),
+        time_to_goal_s=ep["time_to_goal_s"], cross_track_m=float(ct.mean()) if ct.size else float("nan"),
+        max_cross_track_m=float(ct.max()) if ct.size else float("nan"),
+        rmse_position_m=float(np.sqrt(np.mean(err ** 2))) if err.size else float("nan"),
+        mae_position_m=float(err.max()) if err.size else float("nan"),
+        rmse_landmarks_m=ep["landmark_rmse_m"], nees_mean=float(nees.mean()) if nees.size else float("nan"),
+        ms_per_step=float(np.mean(ep["estimator_ms"])), n_steps=float(err.size),
+        route_length_m=float(ep["route_length_m"]))
+    metrics["max_error_m"] = metrics["mae_position_m"]
+    return dict(metrics=metrics, runtime_s=runtime)
 
 
 def synthetic_task(log, task: Task, *, sleep_s: float = 0.0, fail: str = "") -> dict:
@@ -214,11 +246,10 @@ def run_chunk(log_ref, tasks, kind: str = "replay", options=None, code_version: 
     options = options or {}
     rows = []
     try:
-        log = log_ref if isinstance(log_ref, SensorLog) else load_cached(log_ref)
+        log = log_ref if (log_ref is None or isinstance(log_ref, SensorLog)) else load_cached(log_ref)
         load_error = None
     except Exception as exc:  # noqa: BLE001 - stored as failed rows
         log, load_error = None, error_summary(exc)
-    fn = replay_task if kind == "replay" else synthetic_task
     for task in tasks:
         base = dict(config_hash=task.config_hash, estimator=task.estimator, seed=int(task.seed),
                     code_version=code_version, estimator_version=_safe_version(task.estimator))
@@ -226,6 +257,7 @@ def run_chunk(log_ref, tasks, kind: str = "replay", options=None, code_version: 
         if load_error is not None:
             rows.append(dict(base, status="failed", error=load_error, runtime_s=0.0, metrics={}))
             continue
+        fn = synthetic_task if kind == "synthetic" else nav_task if task.kind == "nav" else replay_task
         try:
             out = fn(log, task, **options)
             rows.append(dict(base, status="ok", error=None, **out))

@@ -174,3 +174,18 @@ def test_rows_of_changed_estimator_code_are_reported_and_rerun_on_request(tmp_pa
     assert {v for (v,) in conn.execute("SELECT estimator_version FROM runs")} != {"old"}
     assert conn.execute("SELECT COUNT(*) FROM runs WHERE estimator_version='old'").fetchone()[0] == 0
     conn.close()
+
+
+def test_the_nav_preset_drives_episodes_on_the_estimate_and_stores_their_outcome(tmp_path):
+    code = run_cli(tmp_path, "--preset", "nav", "--estimators", "lmkf", "--runs", "1", "--workers", "2",
+                   "--nav-route-m", "15")
+    assert code == 0
+    with open_store(tmp_path / "r.db") as s:
+        rows = s.rows()
+    assert len(rows) == 9 and all(r["status"] == "ok" and r["log_source"] == "nav" for r in rows)
+    for r in rows:
+        m = json.loads(r["metrics_json"])
+        assert m["route_length_m"] == pytest.approx(15.0, abs=0.5)
+        if m["success"]:
+            assert m["time_to_goal_s"] == pytest.approx(15.0 / r["speed_mps"], rel=0.5)
+    assert sum(json.loads(r["metrics_json"])["success"] for r in rows) >= 6
