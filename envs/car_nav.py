@@ -264,6 +264,8 @@ class CarSlamNavEnv(gym.Env):
     estimator            str, Estimator  "lmkf"       a name of ``lmkf.ESTIMATORS`` or an object
     k_landmarks          int             8            nearest landmarks observed
     at_waypoint_m        float           1.0          waypoint switching distance on the estimate
+    at_goal_m            float, None     None         the same for the last waypoint (None: as
+                                                      ``at_waypoint_m``)
     estimator_config     dict, None      None         fields of the estimator's config class
     timing_info          bool            True         ``info["estimator_ms"]`` = wall time of the
                                                       step's estimator calls (False: 0.0, for
@@ -281,11 +283,13 @@ class CarSlamNavEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, estimator="lmkf", scenario="closed_loop", noise: NoiseConfig | None = None, *,
-                 k_landmarks: int = 8, at_waypoint_m: float = 1.0, estimator_config: dict | None = None,
+                 k_landmarks: int = 8, at_waypoint_m: float = 1.0, at_goal_m: float | None = None,
+                 estimator_config: dict | None = None,
                  timing_info: bool = True, render_mode: str | None = None, **nav_kwargs):
         self.nav = CarNavEnv(scenario, noise, render_mode=render_mode, **nav_kwargs)
         self.slam = SlamObservation(self.nav, estimator, k_landmarks=k_landmarks,
-                                    at_waypoint_m=at_waypoint_m, timing_info=timing_info,
+                                    at_waypoint_m=at_waypoint_m, at_goal_m=at_goal_m,
+                                    timing_info=timing_info,
                                     **(estimator_config or {}))
         self.render_mode = render_mode
         self.action_space = self.nav.action_space

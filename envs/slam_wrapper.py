@@ -82,6 +82,8 @@ class SlamObservation(gym.Wrapper):
     k_landmarks : how many of the nearest estimated landmarks are observed (padded with a mask).
     at_waypoint_m : the current waypoint switches to the next one once the *estimated* position
         is within this distance (Bailey's AT_WAYPOINT, 1 m).
+    at_goal_m : the same for the last waypoint (``route_done``); default ``at_waypoint_m``. A
+        larger ``at_waypoint_m`` acts as a lookahead; keep the goal tight with this.
     max_position_var_m2 : the estimate counts as diverged when the trace of its position
         covariance exceeds this (m^2), or when any pose or covariance entry is not finite.
     timing_info : put the estimator's wall time of the step in ``info["estimator_ms"]``. Wall time
@@ -126,7 +128,8 @@ class SlamObservation(gym.Wrapper):
     """
 
     def __init__(self, env: gym.Env, estimator="lmkf", *, k_landmarks: int = 8,
-                 at_waypoint_m: float = 1.0, max_position_var_m2: float = 1e6,
+                 at_waypoint_m: float = 1.0, at_goal_m: float | None = None,
+                 max_position_var_m2: float = 1e6,
                  timing_info: bool = True, **estimator_config):
         super().__init__(env)
         base = env.unwrapped
@@ -142,6 +145,9 @@ class SlamObservation(gym.Wrapper):
             raise ValueError(f"SlamObservation.max_position_var_m2 must be > 0, got {max_position_var_m2!r}")
         self.k_landmarks = int(k_landmarks)
         self.at_waypoint_m = float(at_waypoint_m)
+        if at_goal_m is not None and not (math.isfinite(at_goal_m) and at_goal_m > 0):
+            raise ValueError(f"SlamObservation.at_goal_m must be > 0 or None, got {at_goal_m!r}")
+        self.at_goal_m = self.at_waypoint_m if at_goal_m is None else float(at_goal_m)
         self.max_position_var_m2 = float(max_position_var_m2)
         self.timing_info = bool(timing_info)
         self.estimator_seconds = 0.0  # wall time in the estimator this episode
@@ -350,18 +356,20 @@ class SlamObservation(gym.Wrapper):
         x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
         c, s = math.cos(th), math.sin(th)
 
-        # current waypoint: Bailey's switching rule on the estimated position
+        # current waypoint: Bailey's switching rule on the estimated position (at most one
+        # switch per step, as compute_steering does)
         wps = self._waypoints
-        r2 = self.at_waypoint_m ** 2
-        while True:
-            wx, wy = wps[self._waypoint]
-            dx, dy = wx - x, wy - y
-            if dx * dx + dy * dy < r2 and not self._route_done:
-                if self._waypoint + 1 < len(wps):
-                    self._waypoint += 1
-                    continue
+        last = len(wps) - 1
+        wx, wy = wps[self._waypoint]
+        dx, dy = wx - x, wy - y
+        r = self.at_goal_m if self._waypoint == last else self.at_waypoint_m
+        if dx * dx + dy * dy < r * r and not self._route_done:
+            if self._waypoint < last:
+                self._waypoint += 1
+                wx, wy = wps[self._waypoint]
+                dx, dy = wx - x, wy - y
+            else:
                 self._route_done = True
-            break
         bearing = (math.atan2(dy, dx) - th + math.pi) % (2.0 * math.pi) - math.pi
         waypoint = np.array([math.hypot(dx, dy), bearing])
 

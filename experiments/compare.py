@@ -80,7 +80,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-time", type=_number(float, 0.0, low_open=True), default=None, metavar="S",
                    help="time limit per run in simulated seconds (default 1.5 L / speed + 60 s)")
     p.add_argument("--at-waypoint", type=_number(float, 0.0, low_open=True), default=1.0, metavar="M",
-                   help="waypoint switching distance of the follower on the estimate (Bailey: 1 m)")
+                   help="waypoint switching distance of the follower on the estimate (Bailey's "
+                        "AT_WAYPOINT: 1 m; larger values act as a lookahead)")
+    p.add_argument("--at-goal", type=_number(float, 0.0, low_open=True), default=1.0, metavar="M",
+                   help="switching distance for the last waypoint: the follower stops there (1 m)")
     p.add_argument("--sigma-v", type=_number(float, 0.0), default=0.1, help="speed noise (m/s)")
     p.add_argument("--sigma-g-deg", type=_number(float, 0.0), default=1.0, help="steering noise (deg)")
     p.add_argument("--sigma-theta-deg", type=_number(float, 0.0), default=1.0, help="compass noise (deg)")
@@ -111,7 +114,7 @@ def noise_from_args(args):
 
 def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
                 route_length_m=None, max_time_s=None, estimator_config=None,
-                at_waypoint_m: float = 1.0) -> dict:
+                at_waypoint_m: float = 1.0, at_goal_m: float | None = None) -> dict:
     """Drive one episode of CarSlamNav with the waypoint follower on ``estimator``'s estimate.
 
     Returns per-step arrays (``t``, ``true_xy``, ``est_xy``, ``pos_cov``, ``error``, ``nees``,
@@ -126,7 +129,7 @@ def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
     if route_length_m is not None:
         nav_kw["route_length_m"] = route_length_m
     env = CarSlamNavEnv(estimator, scenario, noise, estimator_config=estimator_config,
-                        at_waypoint_m=at_waypoint_m, **nav_kw)
+                        at_waypoint_m=at_waypoint_m, at_goal_m=at_goal_m, **nav_kw)
     length = env.route.length
     env.nav.time_limit_s = float(max_time_s) if max_time_s else 1.5 * length / speed_mps + 60.0
     env.nav.max_steps = int(math.ceil(env.nav.time_limit_s / env.dt - 1e-9))
@@ -134,7 +137,8 @@ def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
         vmax = float(env.action_space.high[0])
         if speed_mps > vmax + 1e-12:
             raise ValueError(f"--speed {speed_mps} exceeds the car's speed limit {vmax} m/s")
-        follower = EstimateFollower(env.route.waypoints, speed_mps, at_waypoint_m=at_waypoint_m)
+        follower = EstimateFollower(env.route.waypoints, speed_mps, at_waypoint_m=at_waypoint_m,
+                                    at_goal_m=at_goal_m)
         obs, info = env.reset(seed=int(seed))
         rows = []
         ms = [info["estimator_ms"]]
@@ -312,7 +316,7 @@ def main(args) -> int:
         bar.set_postfix_str(f"{name} run {i}")
         results[name].append(run_episode(name, args.scenario, noise, args.seed + i, args.speed,
                                          route_length_m=args.route_length, max_time_s=args.max_time,
-                                         at_waypoint_m=args.at_waypoint))
+                                         at_waypoint_m=args.at_waypoint, at_goal_m=args.at_goal))
     bar.close()
     wall = time.perf_counter() - t0
     rows = [summarise(results[name]) for name in estimators]
@@ -328,7 +332,8 @@ def main(args) -> int:
             figures.append(path)
 
     config = {"scenario": args.scenario, "estimators": estimators, "runs": args.runs, "seed": args.seed,
-              "speed_mps": args.speed, "at_waypoint_m": args.at_waypoint, "route_length_m": results[estimators[0]][0]["route_length_m"],
+              "speed_mps": args.speed, "at_waypoint_m": args.at_waypoint,
+              "at_goal_m": args.at_goal, "route_length_m": results[estimators[0]][0]["route_length_m"],
               "max_time_s": args.max_time, "noise": _noise_dict(noise), "figures": figures,
               "wall_time_s": round(wall, 2)}
     if args.json:

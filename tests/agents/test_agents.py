@@ -54,6 +54,25 @@ def test_estimate_follower_is_bailey_on_the_estimated_pose_and_shares_the_wrappe
         assert obs["waypoint"][0] == pytest.approx(math.hypot(w[0] - x, w[1] - y))
 
 
+def test_lookahead_follower_and_wrapper_agree_and_stop_at_the_goal_radius():
+    env = CarSlamNavEnv("lmkf", "open_loop", route_length_m=30.0, at_waypoint_m=5.0, at_goal_m=1.0)
+    obs, info = env.reset(seed=1)
+    f = EstimateFollower(env.route.waypoints, 3.0, at_waypoint_m=5.0, at_goal_m=1.0)
+    for k in range(400):
+        a = f.act(obs, env.dt)
+        if f.done:
+            break
+        obs, r, term, trunc, info = env.step(a)
+        assert f.index == info["waypoint_index"] or f.index == info["waypoint_index"] - 1
+        if term or trunc:
+            break
+    goal = env.route.waypoints[-1]
+    # the 5 m lookahead did not stop the car short: it drove on to the goal's 2 m radius (the
+    # episode ends there), which is inside the follower's 5 m
+    assert term and info["goal_reached"] and not f.done
+    assert np.hypot(*(info["true_pose"][:2] - goal)) <= env.nav.goal_radius_m
+
+
 def test_estimate_follower_ramps_the_speed():
     f = EstimateFollower([[0.0, 0.0], [50.0, 0.0]], 3.0, accel_mps2=1.0)
     speeds = [f.act({"pose": np.array([0.0, 0.0, 0.0])}, 0.1)[0] for _ in range(40)]
