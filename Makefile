@@ -16,8 +16,9 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
+# the main job: closed-loop navigation on each estimator's estimate (about 1 minute on 2 cores)
 demo: $(STAMP)
-	$(BIN)/lmkf-gym demo
+	$(BIN)/lmkf-gym compare --scenario closed_loop --runs 2 --speed 3 --at-waypoint 5 --out out/demo
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
