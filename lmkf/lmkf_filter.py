@@ -218,34 +218,49 @@ class LMKF(Estimator):
         self._set_views()
 
     # -- models ---------------------------------------------------------------------------
-    def _convert(self, r, b, theta):
-        """Converted measurements zeta (m, 2) and their noise covariances (m, 2, 2), eqs. 14-18."""
-        a = theta + b
-        ca, sa = np.cos(a), np.sin(a)
-        zeta = np.empty((r.shape[0], 2))
-        zeta[:, 0] = r * ca
-        zeta[:, 1] = r * sa
-        Rz = np.empty((r.shape[0], 2, 2))
-        # S R S^T with S = [[ca, -r sa], [sa, r ca]], R = diag(var_r, var_phi + var_theta) (eqs. 17, 18)
+    def _convert_lists(self, r, b, theta):
+        """Converted measurements (eq. 14, lever arm included) and their noise covariances
+        (eqs. 17, 18) as Python lists: zeta [(zx, zy)], R [(r00, r01, r01, r11)].
+
+        Without a lever arm, R = S diag(var_r, var_phi + var_theta) S^T with
+        S = [[c, -r s], [s, r c]] (c, s of theta + phi); with one, the compass error's
+        Jacobian J_theta = J_phi + dR(theta)/dtheta o gets its own term (module docstring).
+        Scalar math: epochs hold a handful of detections.
+        """
+        vr, vp, vt = self._var_r, self._var_phi, self._var_theta
+        zl, Rl = [], []
+        cos, sin = math.cos, math.sin
         if not self._has_offset:
-            va = (self._var_phi + self._var_theta) * r * r
-            Rz[:, 0, 0] = self._var_r * ca * ca + va * sa * sa
-            Rz[:, 0, 1] = (self._var_r - va) * ca * sa
-            Rz[:, 1, 1] = self._var_r * sa * sa + va * ca * ca
-        else:
-            ox, oy = self._offset
-            ct, st = math.cos(theta), math.sin(theta)
-            lx, ly = ct * ox - st * oy, st * ox + ct * oy      # R(theta) o
-            zeta[:, 0] += lx
-            zeta[:, 1] += ly
-            jp = np.stack([-r * sa, r * ca], axis=-1)            # d zeta / d phi
-            jt = jp + np.array([-ly, lx])                        # d zeta / d theta (lever arm)
-            jr = np.stack([ca, sa], axis=-1)
-            Rz[:] = (self._var_r * jr[:, :, None] * jr[:, None, :]
-                     + self._var_phi * jp[:, :, None] * jp[:, None, :]
-                     + self._var_theta * jt[:, :, None] * jt[:, None, :])
-        Rz[:, 1, 0] = Rz[:, 0, 1]
-        return zeta, Rz
+            vw = vp + vt
+            for ri, bi in zip(r, b):
+                a = theta + bi
+                c, s = cos(a), sin(a)
+                va = vw * ri * ri
+                r01 = (vr - va) * c * s
+                zl.append((ri * c, ri * s))
+                Rl.append((vr * c * c + va * s * s, r01, r01, vr * s * s + va * c * c))
+            return zl, Rl
+        ox, oy = self._offset
+        ct, st = cos(theta), sin(theta)
+        lx, ly = ct * ox - st * oy, st * ox + ct * oy              # R(theta) o
+        for ri, bi in zip(r, b):
+            a = theta + bi
+            c, s = cos(a), sin(a)
+            px, py = -ri * s, ri * c                               # d zeta / d phi
+            tx, ty = px - ly, py + lx                              # d zeta / d theta
+            r00 = vr * c * c + vp * px * px + vt * tx * tx
+            r01 = vr * c * s + vp * px * py + vt * tx * ty
+            r11 = vr * s * s + vp * py * py + vt * ty * ty
+            zl.append((lx + ri * c, ly + ri * s))
+            Rl.append((r00, r01, r01, r11))
+        return zl, Rl
+
+    def _convert(self, r, b, theta):
+        """:meth:`_convert_lists` as arrays: zeta (m, 2) and R (m, 2, 2)."""
+        r = np.asarray(r, dtype=float).reshape(-1)
+        zl, Rl = self._convert_lists(r.tolist(), np.asarray(b, dtype=float).reshape(-1).tolist(), theta)
+        m = r.shape[0]
+        return np.array(zl, dtype=float).reshape(m, 2), np.array(Rl, dtype=float).reshape(m, 2, 2)
 
     # -- the two verbs --------------------------------------------------------------------
     def predict(self, control: Control, dt: float) -> None:
@@ -297,9 +312,8 @@ class LMKF(Estimator):
             return
         theta = _wrap(_need_heading(detections.heading_rad, "Detections.heading_rad"))
         self._theta = theta
-        zeta, Rz = self._convert(r, b, theta)
-        decisions = self._associate(zeta, Rz, ids)
-        zl, Rl = zeta.tolist(), Rz.reshape(-1, 4).tolist()
+        zl, Rl = self._convert_lists(r.tolist(), b.tolist(), theta)
+        decisions = self._associate(zl, Rl, ids)
         new = []
         for i, j in enumerate(decisions.tolist()):
             if j >= 0:
@@ -309,14 +323,17 @@ class LMKF(Estimator):
             else:
                 self.stats.associations_rejected += 1
         if new:
-            self._add_new(new, zeta, Rz, ids)
+            self._add_new(new, zl, Rl, ids)
         self._check_health()
         self._P[0, 1] = self._P[1, 0]            # keep the robot block in full
 
     # -- update internals -----------------------------------------------------------------
     def _associate(self, zeta, Rz, ids):
-        """Map index, NEW or DROP for each detection (known ids, or the shared NN)."""
-        m = zeta.shape[0]
+        """Map index, NEW or DROP for each detection (known ids, or the shared NN).
+
+        ``zeta`` (m, 2) and ``Rz`` (m, 2, 2), arrays or nested lists.
+        """
+        m = len(ids)
         out = np.full(m, NEW, dtype=np.int64)
         if self.config.known_association:
             known = ids >= 0
@@ -326,6 +343,8 @@ class LMKF(Estimator):
         else:
             unknown = np.ones(m, dtype=bool)
         if unknown.any() and self._n > 2:
+            zeta = np.asarray(zeta, dtype=float).reshape(m, 2)
+            Rz = np.asarray(Rz, dtype=float).reshape(m, 2, 2)
             nis, logdet = self._nis(zeta[unknown], Rz[unknown])
             out[unknown] = associate_nearest(nis, logdet, self.config.gate_reject, self.config.gate_augment)
         return out
@@ -400,7 +419,10 @@ class LMKF(Estimator):
         self.stats.detections_used += 1
 
     def _add_new(self, new, zeta, Rz, ids) -> None:
-        """Append landmarks l = p + zeta with exact cross-covariances (linear augmentation)."""
+        """Append landmarks l = p + zeta with exact cross-covariances (linear augmentation).
+
+        ``zeta`` and ``Rz`` are the lists of :meth:`_convert_lists`.
+        """
         known = self.config.known_association
         first: dict[int, int] = {}
         add, later = [], []
@@ -416,23 +438,25 @@ class LMKF(Estimator):
         n = self._n
         self._grow(2 * k)
         P, x = self._P, self._x
-        x[n:] = (zeta[add] + x[0:2]).reshape(-1)
+        za = np.array([zeta[i] for i in add], dtype=float)
+        x[n:] = (za + x[0:2]).reshape(-1)                         # l = p + zeta
         P[n:, :n] = np.tile(self._rows(0)[:, :n], (k, 1))        # P_{l,*} = P_{p,*}
         P[n:, n:] = np.tile(self._robot_block(), (k, k))         # P_{l_j,l_k} = P_pp
         for q, i in enumerate(add):
             a = n + 2 * q
-            P[a:a + 2, a:a + 2] += Rz[i]                         # P_ll = P_pp + S R S^T
+            R = Rz[i]
+            P[a, a] += R[0]                                      # P_ll = P_pp + S R S^T
+            P[a + 1, a] += R[2]
+            P[a, a + 1] += R[1]
+            P[a + 1, a + 1] += R[3]
             tid = int(ids[i])
-            if known:
-                lid = tid
-            else:
-                lid = len(self._ids)
+            lid = tid if known else len(self._ids)
             self._ids.append(lid)
             if lid >= 0:
                 self._id_to_index.setdefault(lid, len(self._ids) - 1)
         self.stats.landmarks_added += k
         for i in later:
-            self._update_one(self._id_to_index[int(ids[i])], zeta[i].tolist(), Rz[i].reshape(-1).tolist())
+            self._update_one(self._id_to_index[int(ids[i])], zeta[i], Rz[i])
 
     # -- numerical health -----------------------------------------------------------------
     def _check_health(self) -> None:
