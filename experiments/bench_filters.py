@@ -1,0 +1,254 @@
+"""Filter benchmark: predict/update time vs map size, whole closed-loop replays, dense KF ratio.
+
+``lmkf-gym bench filters [--json] [--quick]`` measures, in one run and on one core (BLAS
+threads pinned to 1 in a child process, as the sweep workers run):
+
+* for every estimator of :data:`lmkf.ESTIMATORS`, the time of one ``predict`` and of one
+  ``update`` with a single re-observed landmark, against the number of mapped landmarks
+  (50, 139, 500, 1000, 2000), and the fitted log-log scaling exponent of each;
+* the dense ``filterpy.kalman.KalmanFilter`` update of the same linear model (LMKF's state,
+  covariance, dense H and R) at 139 landmarks, for LMKF's update speed-up;
+* a whole replay (``lmkf.replay``, metrics included) of the closed-loop log for every
+  estimator: the MuJoCo recording of ``closed_loop`` at 1 m/s (about 13,500 control steps,
+  2 s observation period, 139 landmarks; cached under ``out/logs``), or, with
+  ``--log kinematic`` or when MuJoCo is unavailable, the kinematic log of the same scenario.
+
+Timings are the minimum over repeats (predict/update) and the median over alternating rounds
+(replays), since the machine is shared; replays report wall time (``seconds``, the figure the
+targets use) and process CPU time (``cpu_seconds``, less sensitive to other load). ``--json`` prints one JSON object::
+
+    {"scaling": {name: {"predict_exponent", "update_exponent", "predict_us", "update_us"}},
+     "replay": {name: {"seconds", "realtime_factor"}},
+     "lmkf_update_speedup_vs_dense_kf", "lmkf_replay_speedup_vs_ekf", "targets", "log"}
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+SIZES = (50, 139, 500, 1000, 2000)
+QUICK_SIZES = (50, 139, 500)
+_CHILD = "LMKF_BENCH_FILTERS_CHILD"
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke test: sizes 50/139/500, a 2000-step replay, one round")
+    parser.add_argument("--log", choices=("auto", "mujoco", "kinematic"), default="auto",
+                        help="closed-loop log to replay (auto: MuJoCo if available)")
+    parser.add_argument("--rounds", type=int, default=3, help="replay rounds (median), default 3")
+    parser.add_argument("--estimators", default=",".join(_names()),
+                        help="comma-separated estimators (default: all registered)")
+
+
+def _names():
+    import lmkf
+    return list(lmkf.ESTIMATORS)
+
+
+def main(args) -> int:
+    """Run the benchmark in a child process with BLAS threads pinned to 1."""
+    if os.environ.get(_CHILD) != "1":
+        env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1",
+                   **{_CHILD: "1"})
+        argv = [sys.executable, "-m", "experiments.bench_filters", "--log", args.log,
+                "--rounds", str(args.rounds), "--estimators", args.estimators]
+        argv += ["--json"] * bool(args.json) + ["--quick"] * bool(args.quick)
+        return subprocess.call(argv, env=env, cwd=ROOT)
+    return _run(args)
+
+
+# -- measurements -------------------------------------------------------------------------
+def _best_time(fn, min_total=0.05, repeats=3, max_calls=100_000) -> float:
+    """Minimum over ``repeats`` of the mean time of ``fn()``, each repeat >= ``min_total`` s."""
+    t0 = time.perf_counter()
+    fn()
+    one = max(time.perf_counter() - t0, 1e-7)
+    calls = int(min(max_calls, max(3, math.ceil(min_total / one))))
+    best = math.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / calls)
+    return best
+
+
+def _map_detections(n, seed=0):
+    import numpy as np
+    rng = np.random.default_rng(seed)
+    return rng.uniform(3.0, 25.0, n), rng.uniform(-1.5, 1.5, n), np.arange(n)
+
+
+def _estimator_with_map(name, n):
+    import lmkf
+    from lmkf.estimator import Detections
+    est = lmkf.make_estimator(name)
+    r, b, ids = _map_detections(n)
+    est.update(Detections(r, b, ids, heading_rad=0.0))
+    if est.n_landmarks != n:
+        raise RuntimeError(f"{name}: expected {n} landmarks after the first update, got {est.n_landmarks}")
+    return est
+
+
+def scaling(name, sizes, quick=False):
+    """Predict and single-landmark update time (s) per map size, and the log-log exponents."""
+    import numpy as np
+    from lmkf.estimator import Control, Detections
+    pred, upd = {}, {}
+    for n in sizes:
+        est = _estimator_with_map(name, n)
+        control = Control(0.01, 0.01, 0.0)
+        pred[n] = _best_time(lambda: est.predict(control, 0.1), 0.02 if quick else 0.05)
+        r, b, _ = _map_detections(n)
+        dets = [Detections(r[j:j + 1], b[j:j + 1], np.array([j]), heading_rad=0.0) for j in range(min(n, 8))]
+        cycle = [0]
+
+        def one_update():
+            cycle[0] = (cycle[0] + 1) % len(dets)
+            est.update(dets[cycle[0]])
+        upd[n] = _best_time(one_update, 0.03 if quick else 0.1)
+        del est
+    logn = np.log(np.array(sizes, dtype=float))
+    fit = lambda d: float(np.polyfit(logn, np.log([d[n] for n in sizes]), 1)[0])  # noqa: E731
+    return pred, upd, fit(pred), fit(upd)
+
+
+def dense_kf_update_time(n_landmarks=139):
+    """filterpy KalmanFilter.update of LMKF's linear model (dense H) at ``n_landmarks``."""
+    import numpy as np
+    from filterpy.kalman import KalmanFilter
+    est = _estimator_with_map("lmkf", n_landmarks)
+    n = est.state_size
+    kf = KalmanFilter(dim_x=n, dim_z=2)
+    kf.x = est.mean
+    kf.P = est.covariance
+    H = np.zeros((2, n))
+    H[:, 0:2] = -np.eye(2)
+    H[:, 2:4] = np.eye(2)
+    kf.H = H
+    r, b, _ = _map_detections(n_landmarks)
+    z, Rz = est._convert(r[:1], b[:1], 0.0)
+    kf.R = Rz[0]
+    zz = z[0]
+    return _best_time(lambda: kf.update(zz), 0.2)
+
+
+def closed_loop_log(source="auto", quick=False):
+    """(log, description): the closed-loop scenario's log at 1 m/s (cached)."""
+    from experiments.logs import LogKey, get_log
+    log_dir = ROOT / "out" / "logs"
+    errors = []
+    for src in (("mujoco", "kinematic") if source == "auto" else (source,)):
+        try:
+            path, log, _ = get_log(LogKey(src, "closed_loop", 1.0), log_dir, pin=True)
+        except (ImportError, OSError, RuntimeError) as exc:   # e.g. no MuJoCo / GL here
+            errors.append(f"{src}: {exc}")
+            continue
+        if quick:
+            log = log.truncated(min(2000, log.n_steps))
+        return log, dict(source=src, path=str(path), steps=log.n_steps, duration_s=log.duration_s,
+                         landmarks=int(log.landmarks.shape[0]), epochs=int(log.obs_steps.size))
+    raise RuntimeError("no closed-loop log: " + "; ".join(errors))
+
+
+def replays(names, log, rounds):
+    """Median wall and CPU time (s) of ``lmkf.replay`` per estimator, alternating rounds."""
+    import lmkf
+    noisy = log.with_noise(lmkf.NoiseConfig(), seed=0)
+    wall = {n: [] for n in names}
+    cpu = {n: [] for n in names}
+    rmse = {}
+    for _ in range(max(1, rounds)):
+        for name in names:
+            c0, t0 = time.process_time(), time.perf_counter()
+            res = lmkf.replay(noisy, name)
+            wall[name].append(time.perf_counter() - t0)
+            cpu[name].append(time.process_time() - c0)
+            rmse[name] = res.metrics["rmse_position_m"]
+    med = lambda d: {n: statistics.median(t) for n, t in d.items()}  # noqa: E731
+    return med(wall), med(cpu), rmse
+
+
+# -- report ---------------------------------------------------------------------------------
+def _run(args) -> int:
+    import lmkf
+    names = [s.strip() for s in args.estimators.split(",") if s.strip()]
+    for name in names:
+        lmkf.estimator_class(name)            # unknown name -> ValueError listing the names
+    if args.rounds < 1:
+        raise ValueError(f"--rounds must be >= 1, got {args.rounds}")
+    sizes = QUICK_SIZES if args.quick else SIZES
+    out = {"scaling": {}, "replay": {}}
+    say = (lambda *a: None) if args.json else print
+    say(f"predict / update (one re-observed landmark) time vs mapped landmarks, one core")
+    say(f"{'estimator':12s} " + " ".join(f"{n:>9d}" for n in sizes) + "  exponent")
+    for name in names:
+        pred, upd, ep, eu = scaling(name, sizes, args.quick)
+        out["scaling"][name] = dict(predict_exponent=ep, update_exponent=eu,
+                                    predict_us={str(n): 1e6 * t for n, t in pred.items()},
+                                    update_us={str(n): 1e6 * t for n, t in upd.items()})
+        say(f"{name + ' pred':12s} " + " ".join(f"{1e6 * pred[n]:7.1f}us" for n in sizes) + f"  {ep:5.2f}")
+        say(f"{name + ' upd':12s} " + " ".join(f"{1e6 * upd[n]:7.1f}us" for n in sizes) + f"  {eu:5.2f}")
+    dense = dense_kf_update_time(139)
+    lmkf_upd = out["scaling"].get("lmkf", {}).get("update_us", {}).get("139")
+    speedup = dense * 1e6 / lmkf_upd if lmkf_upd else float("nan")
+    out["dense_kf_update_us_139"] = 1e6 * dense
+    out["lmkf_update_speedup_vs_dense_kf"] = speedup
+    say(f"\ndense filterpy KalmanFilter update at 139 landmarks: {1e6 * dense:.0f} us "
+        f"(LMKF {speedup:.0f}x faster)")
+
+    log, info = closed_loop_log(args.log, args.quick)
+    out["log"] = info
+    secs, cpu, rmse = replays(names, log, 1 if args.quick else args.rounds)
+    say(f"\nwhole replay of {info['source']} closed_loop ({info['steps']} steps, {info['duration_s']:.0f} s, "
+        f"{info['landmarks']} landmarks, median of {1 if args.quick else args.rounds})")
+    say(f"  {'estimator':12s} {'wall s':>8s} {'real time':>10s} {'CPU s':>8s} {'real time':>10s}")
+    for name in names:
+        rt, rc = info["duration_s"] / secs[name], info["duration_s"] / cpu[name]
+        out["replay"][name] = dict(seconds=secs[name], realtime_factor=rt, cpu_seconds=cpu[name],
+                                   realtime_factor_cpu=rc, rmse_position_m=rmse[name])
+        say(f"  {name:12s} {secs[name]:8.3f} {rt:9.0f}x {cpu[name]:8.3f} {rc:9.0f}x   (RMSE {rmse[name]:.3f} m)")
+    ekf = out["replay"].get("ekf", {}).get("seconds")
+    lm = out["replay"].get("lmkf", {}).get("seconds")
+    out["lmkf_replay_speedup_vs_ekf"] = ekf / lm if ekf and lm else float("nan")
+
+    t = {}
+    sc = out["scaling"].get("lmkf")
+    if sc:
+        p = sc["predict_us"]
+        t["lmkf_predict_flat_within_2x"] = p[str(sizes[-1])] / p[str(sizes[0])] <= 2.0
+    t["lmkf_update_20x_dense_kf"] = speedup >= 20
+    t["lmkf_replay_2x_ekf"] = out["lmkf_replay_speedup_vs_ekf"] >= 2
+    for other in ("unfs", "ickf"):
+        if other in out["replay"] and ekf:
+            t[f"{other}_within_3x_ekf"] = out["replay"][other]["seconds"] <= 3 * ekf
+    if lm:
+        t["lmkf_replay_5000x_realtime"] = out["replay"]["lmkf"]["realtime_factor"] >= 5000
+    out["targets"] = t
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(f"\nLMKF replay {out['lmkf_replay_speedup_vs_ekf']:.2f}x faster than EKF")
+        print("targets: " + ", ".join(f"{k} {'PASS' if v else 'FAIL'}" for k, v in t.items()))
+    return 0
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(prog="lmkf-gym bench filters", description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    ns = parser.parse_args()
+    try:
+        sys.exit(_run(ns))
+    except ValueError as exc:
+        parser.exit(2, f"{parser.prog}: error: {exc}\n")
