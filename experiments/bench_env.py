@@ -2,7 +2,8 @@
 
 Both are timed in the same process, interleaved, on ``closed_loop`` from the start pose, with
 Bailey's waypoint follower driving (on the true pose for the raw env, on the estimate for
-CarSlamNav), so both see the same physics, sensing and landmark density. Each env is timed
+CarSlamNav, with a 5 m lookahead), so both see the same physics, sensing and landmark density.
+An episode that ends inside the timed steps (a crash) is reset and the timing goes on. Each env is timed
 ``--repeats`` times for ``--steps`` control steps after ``--warmup`` steps; the best rate of
 the repeats is reported (the least disturbed by other processes on a shared machine).
 Target: with LMKF the wrapper keeps >= 50 % of the raw env's rate.
@@ -40,7 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def _rate(make_env, act, steps: int, warmup: int) -> float:
+def _rate(make_env, act, steps: int, warmup: int, reset_driver=lambda: None) -> float:
     env = make_env()
     try:
         obs, info = env.reset(seed=0)
@@ -49,8 +50,9 @@ def _rate(make_env, act, steps: int, warmup: int) -> float:
         t0 = time.perf_counter()
         for _ in range(steps):
             obs, _, term, trunc, info = env.step(act(obs, info))
-            if term or trunc:
-                raise RuntimeError("episode ended inside the benchmark; use fewer --steps")
+            if term or trunc:  # e.g. a crash: start again (the reset is timed too)
+                reset_driver()
+                obs, info = env.reset()
         return steps / (time.perf_counter() - t0)
     finally:
         env.close()
@@ -69,17 +71,18 @@ def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=
 
     def raw():
         f = WaypointFollower(waypoints, speed)
-        return (lambda: CarSensorsEnv(scenario, noise)), (lambda obs, info: f.act(info["true_pose"], 0.1))
+        return (lambda: CarSensorsEnv(scenario, noise)), (lambda obs, info: f.act(info["true_pose"], 0.1)), f
 
     def slam(name):
-        f = EstimateFollower(waypoints, speed)
-        return (lambda: CarSlamNavEnv(name, scenario, noise)), (lambda obs, info: f.act(obs, 0.1))
+        f = EstimateFollower(waypoints, speed, at_waypoint_m=5.0, at_goal_m=1.0)
+        return (lambda: CarSlamNavEnv(name, scenario, noise, at_waypoint_m=5.0, at_goal_m=1.0)), \
+            (lambda obs, info: f.act(obs, 0.1)), f
 
     best = {"raw": 0.0, **{n: 0.0 for n in estimators}}
     for _ in range(repeats):
         for key in best:
-            make, act = raw() if key == "raw" else slam(key)
-            best[key] = max(best[key], _rate(make, act, steps, warmup))
+            make, act, driver = raw() if key == "raw" else slam(key)
+            best[key] = max(best[key], _rate(make, act, steps, warmup, driver.reset))
     raw_rate = best.pop("raw")
     out = {"raw_steps_per_s": raw_rate, "slam_steps_per_s": best}
     out["lmkf_ratio_to_raw"] = best["lmkf"] / raw_rate if "lmkf" in best else None
