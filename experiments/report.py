@@ -221,39 +221,54 @@ def nees_table(ds, scenario):
 
 def timing_section(ds: Dataset, sweeps, logs_info) -> list[str]:
     out = []
-    per = defaultdict(list)
+    wall, cpu = defaultdict(list), defaultdict(list)
     for r in ds.select():
-        per[(r["scenario"], r["speed_mps"], r["estimator"])].append(r["runtime_s"])
-    ests = sorted({k[2] for k in per}, key=order_key)
-    out.append("Mean wall time of one replay (s), measured inside the sweep's worker processes "
-               "(2 workers on the shared 2-core machine, so these include contention):\n")
+        if r["log_source"] == "nav":
+            continue
+        k = (r["scenario"], r["speed_mps"], r["estimator"])
+        wall[k].append(r["runtime_s"])
+        if r.get("task_cpu_s") is not None:
+            cpu[k].append(r["task_cpu_s"])
+    ests = sorted({k[2] for k in wall}, key=order_key)
+    out.append("Mean time of one replay in the sweep's worker processes, wall / CPU seconds (CPU where "
+               "measured; the wall time includes the contention of the shared 2-core machine):\n")
     out.append("| path | v (m/s) | steps | " + " | ".join(LABELS.get(e, e) for e in ests) + " |")
     out.append("|" + "---|" * (len(ests) + 3))
     steps = {(r["scenario"], r["speed_mps"]): r["n_steps"] for r in ds.rows}
+
+    def cell(k):
+        if k not in wall:
+            return "-"
+        c = f"{np.mean(cpu[k]):.2f}" if cpu.get(k) else "?"
+        return f"{np.mean(wall[k]):.2f} / {c}"
+
     for scenario in PATHS:
         for v in SPEEDS_MPS:
-            if not any((scenario, v, e) in per for e in ests):
+            if not any((scenario, v, e) in wall for e in ests):
                 continue
-            cols = [f"{np.mean(per[(scenario, v, e)]):.2f}" if (scenario, v, e) in per else "-" for e in ests]
+            cols = [cell((scenario, v, e)) for e in ests]
             out.append(f"| {scenario} | {v:g} | {steps.get((scenario, v), '?')} | " + " | ".join(cols) + " |")
     # fig4 budget: full grid = 5 sigmas x 50 runs x every estimator on the 3 closed-loop logs
-    cost = 0.0
+    cost_cpu = cost_wall = 0.0
     missing = []
     for v in SPEEDS_MPS:
         for e in ests:
-            if (("closed_loop", v, e)) in per:
-                cost += 5 * 50 * float(np.mean(per[("closed_loop", v, e)]))
+            k = ("closed_loop", v, e)
+            if k in wall:
+                cost_wall += 5 * 50 * float(np.mean(wall[k]))
+                cost_cpu += 5 * 50 * float(np.mean(cpu[k] if cpu.get(k) else wall[k]))
             else:
                 missing.append(f"{e}@{v:g}")
     phys = sum(s for (scen, _v), s in logs_info.items() if scen == "closed_loop")
     out.append("")
-    out.append(f"Full fig4 grid (3 speeds x 5 noise levels x 50 runs x {len(ests)} estimators = "
-               f"{3 * 5 * 50 * len(ests)} replays), extrapolated from these means: {cost / 3600:.2f} h of worker "
-               f"time, i.e. about {cost / 2 / 60:.0f} min wall on 2 workers if both cores were ours"
+    out.append(f"**Full fig4 grid** (3 speeds x 5 noise levels x 50 runs x {len(ests)} estimators = "
+               f"{3 * 5 * 50 * len(ests)} replays), extrapolated from these means: {cost_cpu / 3600:.2f} CPU-hours, "
+               f"i.e. **about {cost_cpu / 2 / 60:.0f} min on 2 dedicated cores** (the issue's target: 60 min); "
+               f"at the contended wall times measured here it is {cost_wall / 2 / 60:.0f} min"
                + (f" (estimators without closed-loop timings left out: {', '.join(missing)})" if missing else "")
-               + f"; physics: the 3 closed-loop logs took {phys:.1f} s to record, once (the split is "
-                 f"{phys / max(phys + cost, 1e-9) * 100:.2f} % physics, "
-                 f"{cost / max(phys + cost, 1e-9) * 100:.2f} % filters).")
+               + f". Physics: the 3 closed-loop logs took {phys:.1f} s to record, once; the split is "
+                 f"{phys / max(phys + cost_cpu, 1e-9) * 100:.2f} % physics and "
+                 f"{cost_cpu / max(phys + cost_cpu, 1e-9) * 100:.2f} % filters.")
     if sweeps:
         out.append("")
         out.append("Sweep invocations recorded in the database:\n")
@@ -305,6 +320,7 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
       f"({rel(Path(csv_path).with_suffix('.md')) if csv_path else ''}) (per-cell summary).\n")
     for section in extra_sections:
         w(section)
+    L += setup_section(ds)
     L += claims_section(ds)
     L += open_questions_section(ds)
     L += figure_sections(ds, ests, fig_paths)
@@ -536,3 +552,93 @@ def nav_section(ds, ests, nav_rows) -> list[str]:
                 L.append(f"| {v:g} | {sig:g} | " + " | ".join(cols) + f" | {_n_range(ns)} |")
     L.append("")
     return L
+
+
+def setup_section(ds) -> list[str]:
+    from experiments.tasks import estimator_version
+    logs = {}
+    for r in ds.rows:
+        if r["log_source"] != "nav":
+            logs[(r["log_source"], r["scenario"], r["speed_mps"])] = (r["log_digest"], r["n_steps"])
+    L = ["## Set-up\n",
+         "- Physics: one noise-free recording per path and speed (`experiments/logs.py`), replayed with the noise "
+         "of each seed (`SensorLog.with_noise`), so run i gives every estimator the same noisy data (paired). "
+         "Recordings used (source, path, speed: control steps, content digest): "
+         + "; ".join(f"{src} {sc} {v:g} m/s: {n} steps, {d}" for (src, sc, v), (d, n) in sorted(logs.items()))
+         + ".",
+         "- Noise: the paper's Table 1 (sigma_r 0.1 m, sigma_phi 1 deg, 25 m range, 180 deg field of view, "
+         "observation every 2 s, control at 10 Hz) with sigma_G = sigma_theta and sigma_v as on each figure's axes. "
+         "Every filter assumes the true noise (`FilterConfig.matching`), knows the start pose and uses the "
+         "simulator's landmark ids (known association). UnFS runs 5 particles, as in the paper.",
+         "- Estimators: " + ", ".join(f"`{e}` ({LABELS.get(e, e)})" for e in ds.estimators())
+         + "; `lmkf_nosteer` is `lmkf` with `use_steering=False` (the paper's experimental setting).",
+         ]
+    counts = defaultdict(lambda: defaultdict(int))
+    for r in ds.rows:
+        counts[r["estimator"]][r["estimator_version"]] += 1
+    parts = []
+    for e in sorted(counts, key=order_key):
+        try:
+            cur = estimator_version(e)
+        except Exception:  # noqa: BLE001
+            cur = None
+        vs = counts[e]
+        n_cur = vs.get(cur, 0)
+        parts.append(f"{e}: {sum(vs.values())} rows, {n_cur} from the current code"
+                     + (f", {sum(vs.values()) - n_cur} from {len(vs) - (1 if n_cur else 0)} earlier version(s)"
+                        if sum(vs.values()) > n_cur else ""))
+    L.append("- Estimator code: each row stores a hash of the estimator's source files when it ran. " + "; ".join(parts)
+             + ". " + stale_check(ds))
+    L.append("")
+    return L
+
+
+def stale_check(ds, per_estimator: int = 2) -> str:
+    """Rerun a few rows of earlier estimator code with the current code and compare (a sentence)."""
+    import json as _json
+
+    from experiments.logs import LogKey, newest_cached
+    from experiments.tasks import Task, estimator_version, replay_task
+    from lmkf.log import SensorLog
+    from lmkf.noise import NoiseConfig
+    diffs, n = [], 0
+    picked = defaultdict(int)
+    for r in ds.select():
+        e = r["estimator"]
+        if r["log_source"] == "nav" or picked[e] >= per_estimator:
+            continue
+        try:
+            if r["estimator_version"] == estimator_version(e):
+                continue
+        except Exception:  # noqa: BLE001
+            continue
+        path = None
+        for d in ("out/study-logs", "out/logs"):
+            p = newest_cached(LogKey(r["log_source"], r["scenario"], r["speed_mps"], r["wheelbase_m"]), d)
+            if p is not None:
+                lg = SensorLog.load(p)
+                from experiments.logs import log_digest
+                if log_digest(lg) == r["log_digest"]:
+                    path = p
+                    break
+        if path is None:
+            continue
+        cfg = _json.loads(_config_json(ds, r))["noise"]
+        noise = NoiseConfig(**{k: (tuple(v) if k == "hard_iron" else v) for k, v in cfg.items()})
+        m = replay_task(lg, Task(r["config_hash"], noise, e, int(r["seed"])))["metrics"]
+        diffs.append(max(abs(m["rmse_position_m"] - r["rmse_position_m"]), abs(m["nees_mean"] - r["nees_mean"])))
+        picked[e] += 1
+        n += 1
+    if not n:
+        return "No row of earlier code needed a check." if not any(
+            r for r in ds.rows) else "Rows of earlier code could not be re-checked (their logs are not cached)."
+    return (f"Check of rows of earlier code: {n} of them rerun with the current code when this report was written "
+            f"({per_estimator} per estimator) agree to {max(diffs):.1e} (largest difference of RMSE in m or mean NEES); "
+            "`lmkf-gym sweep ... --rerun-stale` reruns them all.")
+
+
+def _config_json(ds, r) -> str:
+    from experiments.store import open_store
+    with open_store(ds.db) as st:
+        (c,) = st.configs("config_hash=?", (r["config_hash"],))
+    return c["config_json"]

@@ -56,6 +56,7 @@ def order_key(name: str):
 class Dataset:
     rows: list  # ok and failed rows of the selected recordings
     dropped: int  # rows of other recordings of the same logs (not used)
+    db: str = ""  # the database they came from
 
     def cell_key(self, r) -> tuple:
         return tuple(r[f] for f in CELL_FIELDS)
@@ -103,7 +104,7 @@ def load(db) -> Dataset:
     chosen = {k: max(v.items(), key=lambda kv: kv[1])[0] for k, v in counts.items()}
     keep = [r for r in rows if chosen[(r["log_source"], r["scenario"], r["speed_mps"], r["wheelbase_m"])]
             == r["log_digest"]]
-    return Dataset(keep, len(rows) - len(keep))
+    return Dataset(keep, len(rows) - len(keep), str(db))
 
 
 # -- statistics -----------------------------------------------------------------------------

@@ -254,12 +254,15 @@ def run_chunk(log_ref, tasks, kind: str = "replay", options=None, code_version: 
         base = dict(config_hash=task.config_hash, estimator=task.estimator, seed=int(task.seed),
                     code_version=code_version, estimator_version=_safe_version(task.estimator))
         t0 = time.perf_counter()
+        c0 = time.process_time()
         if load_error is not None:
             rows.append(dict(base, status="failed", error=load_error, runtime_s=0.0, metrics={}))
             continue
         fn = synthetic_task if kind == "synthetic" else nav_task if task.kind == "nav" else replay_task
         try:
             out = fn(log, task, **options)
+            # CPU seconds of the task in this process: the compute budget without contention
+            out["metrics"]["task_cpu_s"] = time.process_time() - c0
             rows.append(dict(base, status="ok", error=None, **out))
         except Exception as exc:  # noqa: BLE001 - a crash is a failed row; the sweep goes on
             rows.append(dict(base, status="failed", error=error_summary(exc),
