@@ -65,9 +65,10 @@ class CarNavEnv(gym.Env):
 
     Action Space
     ------------
-    The CarSensors action, ``Box([0, -G_max], [v_max, G_max])`` of ``[speed m/s, steering
-    rad]`` (commanded speed of the car and bicycle steering angle G; the steering rate is limited
-    by the car, out-of-range actions are clipped). For learning, wrap it in
+    The CarSensors action, ``Box([-v_max, -G_max], [v_max, G_max])`` of ``[speed m/s, steering
+    rad]`` (commanded speed of the front-axle point and bicycle steering angle G; v_max = 5 m/s
+    and G_max = 30 deg by default; the steering rate is limited by the car, out-of-range actions
+    are clipped, NaN raises ValueError). For learning, wrap it in
     ``gymnasium.wrappers.RescaleAction(env, -1, 1)``.
 
     Observation Space

@@ -195,14 +195,15 @@ def test_record_video_shows_the_estimate(tmp_path):
     pytest.importorskip("moviepy")
     env = gym.make("LMKF/CarSlamNav-v0", estimator="lmkf", render_mode="rgb_array", max_episode_steps=12,
                    **SHORT)
-    env = gym.wrappers.RecordVideo(env, str(tmp_path), episode_trigger=lambda e: True, disable_logger=True)
+    env = gym.wrappers.RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda e: True,
+                                   disable_logger=True)
     env.reset(seed=0)
     for _ in range(25):
         *_, term, trunc, _ = env.step(np.array([2.0, 0.0]))
         if term or trunc:
             break
     env.close()
-    videos = list(tmp_path.glob("*.mp4"))
+    videos = list((tmp_path / "videos").glob("*.mp4"))
     assert videos and videos[0].stat().st_size > 1000
 
     # the frame shows the estimate: the map markers (red) are drawn only by the wrapper

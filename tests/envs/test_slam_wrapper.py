@@ -214,3 +214,26 @@ def test_failing_estimator_truncates_with_estimator_failed(mode, reason):
     # the next episode starts from a fresh copy of the estimator as given
     obs, info = env.reset(seed=1)
     assert not info["estimator_failed"] and env.estimator.n == 1
+
+
+def test_wraps_the_raw_carsensors_env_from_gym_make():
+    import gymnasium as gym
+
+    import envs  # noqa: F401
+
+    env = SlamObservation(gym.make("LMKF/CarSensors-v0", scenario="open_loop"), "lmkf")
+    obs, info = env.reset(seed=0)
+    for _ in range(25):
+        obs, r, term, trunc, info = env.step(np.array([2.0, 0.0]))
+    assert r == 0.0 and not (term or trunc)  # the raw env has no task
+    assert env.estimator.n_landmarks > 0 and info["position_error_m"] < 1.0
+    np.testing.assert_array_equal(env.route.waypoints, env.unwrapped.scenario.waypoints)
+
+
+def test_unknown_association_matches_the_map_to_the_truth_by_position():
+    env = SlamObservation(_nav(), "ekf_compass", known_association=False)
+    steps = _drive(env, 60)
+    info = steps[-1][1]
+    assert env.estimator.config.known_association is False
+    assert 0 < info["landmark_rmse_m"] < 1.0
+    assert info["landmarks_mapped"] > 0
