@@ -237,3 +237,29 @@ def test_unknown_association_matches_the_map_to_the_truth_by_position():
     assert env.estimator.config.known_association is False
     assert 0 < info["landmark_rmse_m"] < 1.0
     assert info["landmarks_mapped"] > 0
+
+
+@pytest.mark.parametrize("name", ["lmkf", "ekf"])
+def test_live_wrapper_equals_lmkf_replay_of_the_same_run(name):
+    """Noise off, the same driver on ground truth: the wrapper's estimates step by step equal
+    lmkf.replay over the log envs.record_log made of that run (one call order, one semantics)."""
+    from agents import WaypointFollower
+    from envs import record_log
+    from envs.car_sensors import CarSensorsEnv
+    from envs.car_nav import shortened_scenario
+
+    sc = shortened_scenario("open_loop", route_length_m=40.0)
+    clean = NoiseConfig.noiseless()
+    log = record_log(sc, WaypointFollower(sc.waypoints, 2.0), noise=clean, max_steps=120)
+    env = SlamObservation(CarSensorsEnv(sc, clean, max_detections=256), name)
+    obs, info = env.reset(seed=0)
+    follower = WaypointFollower(sc.waypoints, 2.0)
+    poses = [obs["pose"]]
+    for _ in range(log.n_steps - 1):
+        obs, _, _, _, info = env.step(follower.act(info["true_pose"], env.unwrapped.dt))
+        poses.append(obs["pose"])
+    res = lmkf.replay(log, lmkf.make_estimator(name, env.estimator.config))
+    # the live readings pass through the noise model with sigma 0 (x + 0 n, angles wrapped),
+    # which may change a last bit: equal to 1e-9, not bit for bit
+    np.testing.assert_allclose(np.array(poses)[:, :2], res.pose[:, :2], rtol=0, atol=1e-9)
+    assert res.map_means.shape == env.estimator.landmark_means.shape
