@@ -261,3 +261,16 @@ def test_capacity_growth_gives_the_same_numbers():
     b = lmkf.replay(log, "lmkf", lmkf.NoiseConfig(), seed=5, estimator_config=dict(initial_capacity=500))
     np.testing.assert_allclose(a.pose, b.pose, atol=1e-12, rtol=0)
     np.testing.assert_allclose(a.map_covs, b.map_covs, atol=1e-12, rtol=0)
+
+
+def test_unknown_ids_go_through_the_shared_nearest_neighbour_in_known_mode():
+    est = LMKF()
+    est.update(Detections(np.array([10.0, 15.0]), np.array([0.3, -0.6]), np.array([4, 9]), 0.0))
+    # a re-observation of landmark 4 without its id, a far-away clutter point, and one in between
+    r = np.array([10.02, 22.0, 10.0])
+    b = np.array([0.301, 1.2, 0.3 + math.radians(4.0)])
+    est.update(Detections(r, b, np.array([-1, -1, -1]), 0.0))
+    assert est.stats.detections_used == 1                 # matched to landmark 4
+    assert est.stats.landmarks_added == 3                 # 4, 9 and the far point (id -1)
+    assert est.stats.associations_rejected == 1           # between the gates: dropped
+    assert est.landmark_ids.tolist() == [4, 9, -1]
