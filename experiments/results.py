@@ -62,9 +62,14 @@ class Dataset:
         return tuple(r[f] for f in CELL_FIELDS)
 
     def select(self, status="ok", **conds) -> list:
+        """Rows with ``status`` matching every condition; navigation rows (log_source 'nav') only
+        when asked for with ``log_source='nav'`` (replay and nav cells share path and noise)."""
         out = []
+        nav = conds.get("log_source") == "nav"
         for r in self.rows:
             if status and r["status"] != status:
+                continue
+            if (r["log_source"] == "nav") != nav:
                 continue
             if all(_match(r[k], v) for k, v in conds.items()):
                 out.append(r)

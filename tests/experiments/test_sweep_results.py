@@ -81,3 +81,14 @@ def test_the_report_states_verdicts_run_counts_and_writes_its_figures(tiny_db, t
     assert "## The paper's claims" in text and "not measured" in text  # tiny logs: no fig4/5 cells
     assert "## Fig. 3" in text and (tmp_path / "figs" / "fig3_rmse_over_time.png").stat().st_size > 1000
     assert (tmp_path / "rows.csv").read_text().count("\n") == 1 + 12
+
+
+def test_navigation_rows_do_not_mix_with_replay_rows_of_the_same_path_and_noise():
+    from experiments.results import Dataset
+    base = dict(scenario="closed_loop", speed_mps=1.0, wheelbase_m=1.0, sigma_v_mps=0.1, sigma_G_deg=1.0,
+                sigma_theta_deg=1.0, sigma_r_m=0.1, sigma_phi_deg=1.0, compass_bias_deg=0.0, hard_iron_x=0.0,
+                hard_iron_y=0.0, p_miss=0.0, clutter_per_epoch=0.0, estimator="lmkf", seed=0, status="ok")
+    ds = Dataset([dict(base, log_source="mujoco", rmse_position_m=1.0),
+                  dict(base, log_source="nav", rmse_position_m=5.0)], 0)
+    assert ds.values("rmse_position_m", "lmkf", scenario="closed_loop") == {0: 1.0}
+    assert ds.values("rmse_position_m", "lmkf", log_source="nav") == {0: 5.0}
