@@ -61,7 +61,8 @@ def _sigma_conds(sig):
 
 def _grid_vs_sigma(ds, estimators, rows, cols, row_conds, col_conds, metric, reduce, ylabel, title,
                    col_titles, row_titles, logy=True):
-    fig, axes = plt.subplots(len(rows), len(cols), figsize=(5.2 * len(cols), 3.3 * len(rows)), squeeze=False,
+    height = 3.3 * len(rows) + 0.4
+    fig, axes = plt.subplots(len(rows), len(cols), figsize=(5.2 * len(cols), height), squeeze=False,
                              sharex=True)
     for i, rv in enumerate(rows):
         for j, cv in enumerate(cols):
@@ -99,11 +100,12 @@ def _grid_vs_sigma(ds, estimators, rows, cols, row_conds, col_conds, metric, red
         if len(h) > len(handles):
             handles, labels = h, lab
     if labels:
-        fig.legend(handles, labels, loc="upper center", ncol=min(len(labels), 8), fontsize=8, frameon=False)
+        fig.legend(handles, labels, loc="upper center", bbox_to_anchor=(0.5, 1 - 0.28 / height),
+                   ncol=min(len(labels), 8), fontsize=8, frameon=False)
     else:
         fig.text(0.5, 0.5, "no data yet", ha="center", va="center", fontsize=14, color="0.5")
-    fig.suptitle(title, y=0.995, fontsize=10)
-    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    fig.suptitle(title, y=1 - 0.05 / height, fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / height))
     return fig
 
 

@@ -369,25 +369,21 @@ def claims_section(ds) -> list[str]:
         L.append(f"| open loop: {name} RMSE is {lo}-{hi}x LMKF's (fig. 5) | median {c['median']:.2f}x "
                  f"(range {c['min']:.2f}-{c['max']:.2f} over {c['n_cells']} cells; per speed {sp}); LMKF "
                  f"significantly better in {c['n_sig']}/{c['n_cells']} | {c['runs']} | {VERDICT_MARK[c['verdict']]} |")
-    # closed loop: smaller ratios than open loop
-    parts, ok_all, any_data, runs = [], True, False, []
+    # closed loop: smaller ratios than open loop, LMKF still better
+    parts, runs, holds = [], [], []
     for est, _lo, _hi in OPEN_LOOP_CLAIMS:
         co = ratio_claim(ds, "closed_loop", est, 1, float("inf"))
         op = ratio_claim(ds, "open_loop", est, 1, float("inf"))
         if co is None or op is None:
-            ok_all = False
             continue
-        any_data = True
         runs.append(co["runs"])
         parts.append(f"{LABELS[est]} {co['median']:.2f}x closed vs {op['median']:.2f}x open "
-                     f"(LMKF better in {co['n_sig']}/{co['n_cells']} closed-loop cells)")
-        ok_all &= co["median"] < op["median"] and co["median"] > 1
-    verdict = None if not any_data else "confirmed" if ok_all else "partly" if any(
-        "x closed" in p for p in parts) else "not confirmed"
-    if any_data and not ok_all:
-        verdict = "partly"
-    L.append(f"| closed loop: the advantage is smaller than in open loop, still several times (fig. 4) | "
-             f"{'; '.join(parts) or 'no data'} | {', '.join(runs) or '0'} | {VERDICT_MARK[verdict]} |")
+                     f"(LMKF significantly better in {co['n_sig']}/{co['n_cells']} closed-loop cells)")
+        holds.append(co["median"] < op["median"] and co["n_sig"] >= 0.8 * co["n_cells"])
+    verdict = (None if not holds else "confirmed" if all(holds) and len(holds) == len(OPEN_LOOP_CLAIMS)
+               else "partly" if any(holds) else "not confirmed")
+    L.append(f"| closed loop: the advantage is smaller than in open loop, LMKF still better (fig. 4) | "
+             f"{'; '.join(parts) or 'no data'} | {', '.join(sorted(set(runs))) or '0'} | {VERDICT_MARK[verdict]} |")
     # nearly flat in speed
     for label, curves_fn in (("nearly flat in speed v = 1-3 m/s (figs. 4, 5)", speed_curves),
                              ("nearly flat in compass noise sigma_theta = 1-5 deg (figs. 4, 5)", sigma_curves)):
