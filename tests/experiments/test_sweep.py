@@ -32,7 +32,7 @@ def result_rows(db_path):
     out = []
     for r in rows:
         m = json.loads(r["metrics_json"])
-        m = {k: v for k, v in m.items() if k not in ("ms_per_step", "runtime_s")}
+        m = {k: v for k, v in m.items() if k not in ("ms_per_step", "runtime_s", "task_cpu_s")}  # timings
         out.append((r["scenario"], r["speed_mps"], r["sigma_theta_deg"], r["sigma_v_mps"], r["estimator"],
                     r["seed"], r["status"], json.dumps(m, sort_keys=True)))
     return sorted(out)
