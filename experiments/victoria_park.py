@@ -75,8 +75,13 @@ def make_estimator(name: str, log, *, sigma_v_mps, sigma_G_rad, sigma_r_m, sigma
     return lmkf.make_estimator(name, **common)
 
 
-def run_estimator(log, estimator, *, max_range_m=30.0, name=None, progress=None) -> RunOutput:
-    """Run ``estimator`` over ``log`` (update at scans, record, predict), timing the filter."""
+def run_estimator(log, estimator, *, max_range_m=30.0, name=None, progress=None,
+                  heading_at_scans_only=False) -> RunOutput:
+    """Run ``estimator`` over ``log`` (update at scans, record, predict), timing the filter.
+
+    ``heading_at_scans_only``: pass the heading in ``Control`` only at the scan steps (NaN
+    in between), for a filter that *fuses* it as a measurement (``ekf_compass``).
+    """
     from lmkf.estimator import Control, Detections
 
     K = log.n_steps
@@ -84,6 +89,8 @@ def run_estimator(log, estimator, *, max_range_m=30.0, name=None, progress=None)
     speed, steering, heading, dt = log.speed, log.steering, log.heading, log.dt
     is_epoch = np.zeros(K, dtype=np.int64) - 1
     is_epoch[log.obs_steps] = np.arange(log.obs_steps.shape[0])
+    if heading_at_scans_only:
+        heading = np.where(is_epoch >= 0, heading, np.nan)
     err = None
     elapsed = 0.0
     k = 0
@@ -273,7 +280,8 @@ def run(args) -> tuple[object, list[RunOutput], list[dict]]:
         est = make_estimator(name, log, **kw)
         if not args.json:
             print(f"running {name} ...", file=sys.stderr, flush=True)
-        out = run_estimator(log, est, max_range_m=args.max_range, name=name)
+        out = run_estimator(log, est, max_range_m=args.max_range, name=name,
+                            heading_at_scans_only=(name == "ekf_compass"))
         outputs.append(out)
         rows.append(summarise(log, out))
     return log, outputs, rows

@@ -407,7 +407,7 @@ def _rts_offset(grid_t, drive, meas_t, meas_d, meas_s, q_offset, q_bias, q_scale
 def derive_heading(grid: StepGrid, gps: np.ndarray, gps_flagged: np.ndarray, *,
                    gps_point: str = "laser", window_s: float = 10.0, min_spread_m: float = 1.0,
                    q_offset: float = 1e-4, q_bias: float = 1e-8, q_scale: float = 1e-6,
-                   threshold_m: float = 3.0) -> HeadingSensor:
+                   threshold_m: float = 3.0, iterations: int = 2) -> HeadingSensor:
     """Heading from odometry and GPS ("compass" for LMKF and EKF+compass), as the paper did.
 
     Method (a GPS-aided odometry heading: a complementary filter done as a smoother):
@@ -434,31 +434,45 @@ def derive_heading(grid: StepGrid, gps: np.ndarray, gps_flagged: np.ndarray, *,
     """
     if gps_point not in GPS_POINTS:
         raise ValueError(f"gps_point must be one of {sorted(GPS_POINTS)}, got {gps_point!r}")
-    phi_o = dead_reckoning(grid.speed, grid.steering, grid.dt)
-    path = point_at(phi_o, GPS_POINTS[gps_point])[grid.gps_step]
-    theta_o = np.unwrap(phi_o[:, 2])
+    offset = GPS_POINTS[gps_point]
+    gps_t, gps_xy = gps[:, 0], gps[:, 1:]
     ok = ~np.asarray(gps_flagged, dtype=bool)
-    wt, wd, ws, _sigma_gps = _window_offsets(gps[:, 0], gps[:, 1:], path, ok, window_s, min_spread_m,
-                                             threshold_m)
+    theta_o = np.unwrap(dead_reckoning(grid.speed, grid.steering, grid.dt)[:, 2])
     grid_t = np.arange(grid.t[0], grid.t[-1] + 1.0, 1.0)
-    # per-interval integrals of v_c / L and of the odometry yaw rate omega_o
+    t_edges = np.concatenate([grid.t, [grid.t[-1] + grid.dt[-1]]])
     vc = grid.speed * np.cos(grid.steering)
     cum_v = np.concatenate([[0.0], np.cumsum(vc / WHEELBASE_M * grid.dt)])
     cum_w = np.concatenate([[0.0], np.cumsum(grid.speed * np.sin(grid.steering) / WHEELBASE_M * grid.dt)])
-    t_edges = np.concatenate([grid.t, [grid.t[-1] + grid.dt[-1]]])
+    # per-interval integrals of v_c / L and of the odometry yaw rate omega_o
     drive = np.diff(np.stack([np.interp(grid_t, t_edges, cum_v), np.interp(grid_t, t_edges, cum_w)],
                              axis=1), axis=0)
-    mean, sig = _rts_offset(grid_t, drive, wt, wd, ws, q_offset, q_bias, q_scale)
-    held = np.arange(wt.shape[0]) % 2 == 1
-    m_tr, _ = _rts_offset(grid_t, drive, wt[~held], wd[~held], ws[~held], q_offset, q_bias, q_scale)
-    val = float(np.sqrt(np.mean((wd[held] - np.interp(wt[held], grid_t, m_tr)) ** 2)))
-    # delta on the steps: the smoothed grid value carried by the odometry yaw rate in between
-    k = np.clip(np.searchsorted(grid_t, grid.t, side="right") - 1, 0, grid_t.shape[0] - 1)
-    delta = mean[k] + (np.interp(grid.t, grid_t, mean) - mean[k])
-    heading = np.asarray(wrap_angle(theta_o + delta), dtype=float)
-    return HeadingSensor(heading=heading, sigma_rad=val, posterior_sigma=np.interp(grid.t, grid_t, sig),
-                         window_t=wt, window_offset=wd, window_sigma=ws, validation_rms_rad=val,
-                         gps_point=gps_point)
+    params = (q_offset, q_bias, q_scale)
+
+    def path_of(theta):  # GPS-point path at the GPS times, front axle integrated along theta + alpha
+        a = theta + grid.steering
+        x = np.concatenate([[0.0], np.cumsum(grid.speed * grid.dt * np.cos(a))[:-1]])
+        y = np.concatenate([[0.0], np.cumsum(grid.speed * grid.dt * np.sin(a))[:-1]])
+        return point_at(np.stack([x, y, theta], axis=1), offset)[grid.gps_step]
+
+    def smooth(use):
+        theta, sig = theta_o.copy(), None
+        for _ in range(iterations):
+            wt, wd, ws, _ = _window_offsets(gps_t, gps_xy, path_of(theta), use, window_s, min_spread_m,
+                                            threshold_m)
+            mean, sig = _rts_offset(grid_t, drive, wt, wd, ws, *params)
+            theta = theta + np.interp(grid.t, grid_t, mean)
+        return theta, np.interp(grid.t, grid_t, sig), (wt, wd, ws)
+
+    heading, post, (wt, wd, ws) = smooth(ok)
+    # held-out validation: windows of even index train, odd index are held out
+    odd = (np.floor((gps_t - gps_t[0]) / window_s).astype(np.int64) % 2) == 1
+    theta_tr, _, _ = smooth(ok & ~odd)
+    _, held_d, _, _ = _window_offsets(gps_t, gps_xy, path_of(theta_tr), ok & odd, window_s,
+                                      min_spread_m, threshold_m)
+    val = float(np.sqrt(np.mean(np.asarray(wrap_angle(held_d)) ** 2)))
+    return HeadingSensor(heading=np.asarray(wrap_angle(heading), dtype=float), sigma_rad=val,
+                         posterior_sigma=post, window_t=wt, window_offset=wd, window_sigma=ws,
+                         validation_rms_rad=val, gps_point=gps_point)
 
 
 def gps_point_fit(grid: StepGrid, gps: np.ndarray, *, window_s: float = 10.0, min_spread_m: float = 3.0,

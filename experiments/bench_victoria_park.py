@@ -1,0 +1,64 @@
+"""Victoria Park benchmark: full-dataset run time and real-time factor of every estimator.
+
+Runs each estimator once, one after another in this process, over the whole log (7,230 scans,
+1548.6 s of odometry, 73,165 steps) exactly as ``lmkf-gym victoria-park`` does, and reports
+the time spent in the filter calls (``update``, ``pose``, ``predict``) and the real-time
+factor 1548.6 s / time. Target (issue 6): LMKF >= 100x real time (<= 15.5 s) on one core.
+
+    python -m experiments.bench_victoria_park [--estimators lmkf,ekf] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+TARGET_LMKF_REALTIME = 100.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from experiments.victoria_park import DEFAULT_ESTIMATORS
+    parser.add_argument("--estimators", default=",".join(DEFAULT_ESTIMATORS))
+    parser.add_argument("--max-scans", type=int, default=None)
+    parser.add_argument("--data", default=None)
+    parser.add_argument("--json", action="store_true")
+
+
+def main(args) -> int:
+    from experiments import victoria_park as vpc
+
+    cli = argparse.ArgumentParser()
+    sub = cli.add_subparsers()
+    vpc.add_parser(sub)
+    argv = ["victoria-park", "--estimators", args.estimators, "--no-plot", "--json"]
+    if args.max_scans:
+        argv += ["--max-scans", str(args.max_scans)]
+    if args.data:
+        argv += ["--data", args.data]
+    run_args = cli.parse_args(argv)
+    log, _outputs, rows = vpc.run(run_args)
+    span = log.meta["odometry_span_s"]
+    result = {"span_s": span, "steps": log.n_steps, "scans": int(log.obs_steps.shape[0]),
+              "replay": {r["estimator"]: {"seconds": r["runtime_s"], "realtime_factor": r["realtime_factor"],
+                                          "rmse_position_m": r["rmse_position_m"], "landmarks": r["landmarks"]}
+                         for r in rows}}
+    if "lmkf" in result["replay"]:
+        result["lmkf_target_met"] = bool(result["replay"]["lmkf"]["realtime_factor"] >= TARGET_LMKF_REALTIME)
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(f"Victoria Park, {result['scans']} scans, {span:.1f} s of odometry, {result['steps']} steps")
+    print(f"{'estimator':<15}{'seconds':>10}{'x real time':>13}{'landmarks':>11}")
+    for name, r in result["replay"].items():
+        print(f"{name:<15}{r['seconds']:>10.2f}{r['realtime_factor']:>13.1f}{r['landmarks']:>11d}")
+    if "lmkf_target_met" in result:
+        print(f"LMKF target >= {TARGET_LMKF_REALTIME:.0f}x real time: "
+              f"{'met' if result['lmkf_target_met'] else 'NOT met'}")
+    return 0
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(p)
+    sys.exit(main(p.parse_args()))
