@@ -320,6 +320,7 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
       f"({rel(Path(csv_path).with_suffix('.md')) if csv_path else ''}) (per-cell summary).\n")
     for section in extra_sections:
         w(section)
+    L += status_section(ds, sweeps, db)
     L += setup_section(ds)
     L += claims_section(ds)
     L += open_questions_section(ds)
@@ -638,3 +639,47 @@ def _config_json(ds, r) -> str:
     with open_store(ds.db) as st:
         (c,) = st.configs("config_hash=?", (r["config_hash"],))
     return c["config_json"]
+
+
+def cell_conditions(cell) -> dict:
+    n = cell.noise
+    cond = dict(scenario=cell.scenario, speed_mps=cell.speed_mps, sigma_v_mps=n.sigma_v_mps,
+                sigma_theta_deg=round(math.degrees(n.sigma_theta_rad), 9),
+                sigma_G_deg=round(math.degrees(n.sigma_G_rad), 9),
+                compass_bias_deg=round(math.degrees(n.compass_bias_rad), 9), hard_iron_x=n.hard_iron[0],
+                hard_iron_y=n.hard_iron[1])
+    if cell.kind == "nav":
+        cond["log_source"] = "nav"
+    return cond
+
+
+def status_section(ds, sweeps, db) -> list[str]:
+    from experiments.presets import PRESETS, preset_cells
+    ests = ds.estimators()
+    L = ["## Status: what finished\n",
+         "Runs per cell (min-max over the cells of the preset and the estimators listed in the set-up); "
+         "the target is 50 paired runs a cell.\n",
+         "| preset | cells | runs per cell | complete |", "|---|---|---|---|"]
+    for name in PRESETS:
+        if name == "all":
+            continue
+        cells = preset_cells(name)
+        ns = []
+        for c in cells:
+            cond = cell_conditions(c)
+            for e in ests:
+                ns.append(len(ds.select(estimator=e, **cond)))
+        lo, hi = (min(ns), max(ns)) if ns else (0, 0)
+        done = "yes" if lo >= 50 else "no (partial)" if hi else "not run"
+        L.append(f"| {name} | {len(cells)} | {lo}-{hi} | {done} |")
+    cmds = sorted({s["argv"] for s in sweeps if s["argv"]})
+    L.append("")
+    L.append("Commands that made these rows (as recorded in the database):\n")
+    L.append("```")
+    L += [f"lmkf-gym {c}" for c in cmds] or ["(none recorded)"]
+    L.append("```")
+    L.append("To complete or extend a preset, rerun its command with `--runs 50` (finished rows are skipped), "
+             "then `lmkf-gym results report`. The physics logs live in `out/study-logs/` (not committed; "
+             "`--pin-logs` reuses them): on a fresh checkout the logs are recorded again, and if the simulator "
+             "changed since, their digests differ and the runs start afresh under new configuration hashes.\n")
+    return L
