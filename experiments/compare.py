@@ -32,6 +32,10 @@ import time
 
 import numpy as np
 
+#: keys of each entry of ``results`` in the ``--json`` output
+JSON_KEYS = ("estimator", "success_rate", "rmse_position_m", "mae_position_m", "rmse_landmarks_m",
+             "nees_mean", "ms_per_step")
+
 #: the scenarios compare accepts
 SCENARIOS = ("closed_loop", "open_loop")
 
@@ -337,7 +341,11 @@ def main(args) -> int:
               "max_time_s": args.max_time, "noise": _noise_dict(noise), "figures": figures,
               "wall_time_s": round(wall, 2)}
     if args.json:
-        print(json.dumps(_jsonable({"results": rows, "config": config})))
+        # results: exactly the keys; the other columns of the table go to config["details"]
+        results_json = [{k: r[k] for k in JSON_KEYS} for r in rows]
+        config["details"] = [{k: v for k, v in r.items() if k not in JSON_KEYS or k == "estimator"}
+                             for r in rows]
+        print(json.dumps(_jsonable({"results": results_json, "config": config})))
     else:
         print(f"closed-loop navigation on the estimate: {args.scenario} "
               f"({config['route_length_m']:.0f} m), v = {args.speed} m/s, {args.runs} run(s) each, "

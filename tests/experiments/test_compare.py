@@ -21,12 +21,13 @@ def test_compare_runs_1_json_on_a_short_route(tmp_path, capsys):
                          "--no-progress", "--out", str(tmp_path)])
     assert set(res) == {"results", "config"}
     assert [r["estimator"] for r in res["results"]] == ["lmkf", "ekf_compass"]
-    for r in res["results"]:
-        assert KEYS <= set(r)
+    for r, d in zip(res["results"], res["config"]["details"]):
+        assert set(r) == KEYS  # exactly the keys
         assert r["success_rate"] == 1.0  # 35 m with the paper's noise: both reach the goal
         assert 0 < r["rmse_position_m"] <= r["mae_position_m"] < 1.5
         assert r["rmse_landmarks_m"] > 0 and r["nees_mean"] > 0 and r["ms_per_step"] > 0
-        lo, hi = r["nees_bounds_95"]
+        assert d["estimator"] == r["estimator"] and d["collisions"] == 0
+        lo, hi = d["nees_bounds_95"]
         assert 0 < lo < 2 < hi
     cfg = res["config"]
     assert cfg["runs"] == 1 and cfg["seed"] == 0 and cfg["route_length_m"] == pytest.approx(35.0)
