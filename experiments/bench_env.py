@@ -95,8 +95,8 @@ def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=
 def main(args) -> int:
     estimators = args.estimators if isinstance(args.estimators, list) else args.estimators.split(",")
     res = measure(estimators, args.scenario, args.steps, args.warmup, args.repeats, args.speed)
-    if args.json:
-        print(json.dumps(res))
+    if args.json:  # exactly the keys
+        print(json.dumps({k: res[k] for k in ("raw_steps_per_s", "slam_steps_per_s", "lmkf_ratio_to_raw")}))
         return 0
     dt = res["config"]["control_period_s"]
     print(f"bench env: {args.scenario}, {args.steps} steps x {args.repeats} repeats (best), v = {args.speed} m/s")

@@ -9,7 +9,7 @@ def test_bench_env_json_has_the_documented_keys(capsys):
     assert main(["bench", "env", "--estimators", "lmkf,ekf", "--steps", "30", "--warmup", "5",
                  "--repeats", "1", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
-    assert {"raw_steps_per_s", "slam_steps_per_s", "lmkf_ratio_to_raw"} <= set(res)
+    assert set(res) == {"raw_steps_per_s", "slam_steps_per_s", "lmkf_ratio_to_raw"}
     assert set(res["slam_steps_per_s"]) == {"lmkf", "ekf"}
     assert res["raw_steps_per_s"] > 0 and all(v > 0 for v in res["slam_steps_per_s"].values())
     assert res["lmkf_ratio_to_raw"] == res["slam_steps_per_s"]["lmkf"] / res["raw_steps_per_s"]
