@@ -29,6 +29,9 @@ PATH_TITLES = {"closed_loop": "closed-loop path (1350 m, 139 landmarks)",
                "open_loop": "open-loop path (577 m, 63 landmarks)"}
 
 
+WHITE_COMPASS = dict(compass_bias_deg=0.0, hard_iron_x=0.0, hard_iron_y=0.0)  # the paper's compass
+
+
 def _style(est):
     return dict(color=COLORS.get(est, "k"), marker=MARKERS.get(est, "."), label=LABELS.get(est, est))
 
@@ -38,21 +41,6 @@ def _runs_label(ns) -> str:
     if not ns:
         return "no runs"
     return f"{min(ns)} runs" if min(ns) == max(ns) else f"{min(ns)}-{max(ns)} runs"
-
-
-def _series(ds, est, metric, xname, xs, reduce="mean", **conds):
-    """(x, y, yerr, n) of ``metric`` for one estimator along ``xname`` (other conditions fixed)."""
-    X, Y, E, N = [], [], [], []
-    for x in xs:
-        vals = ds.values(metric, est, **{xname: x}, **conds).values()
-        s = stat(vals)
-        if s.n == 0:
-            continue
-        X.append(x)
-        Y.append(s.mean if reduce == "mean" else s.std)
-        E.append(s.std if reduce == "mean" else float("nan"))
-        N.append(s.n)
-    return np.array(X), np.array(Y), np.array(E), N
 
 
 def _sigma_conds(sig):
@@ -72,7 +60,8 @@ def _grid_vs_sigma(ds, estimators, rows, cols, row_conds, col_conds, metric, red
             for est in sorted(estimators, key=order_key):
                 xs, ys, es, n = [], [], [], []
                 for sig in SIGMAS_DEG:
-                    vals = list(ds.values(m, est, **_sigma_conds(sig), **row_conds(rv), **col_conds(cv)).values())
+                    vals = list(ds.values(m, est, **_sigma_conds(sig), **row_conds(rv), **col_conds(cv),
+                                          **WHITE_COMPASS).values())
                     s = stat(vals)
                     if s.n:
                         xs.append(sig)
@@ -186,7 +175,7 @@ def fig_compass_bias(ds, estimators):
             xs, ys, es = [], [], []
             for b in COMPASS_BIAS_DEG:
                 st = stat(ds.values("rmse_position_m", est, scenario=s, compass_bias_deg=b, hard_iron_x=0.0,
-                                    **base).values())
+                                    hard_iron_y=0.0, **base).values())
                 if st.n:
                     xs.append(b)
                     ys.append(st.mean)

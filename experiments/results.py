@@ -81,7 +81,7 @@ class Dataset:
         cells = {self.cell_key(r) for r in rows}
         if len(cells) > 1:
             raise ValueError(f"conditions {conds} match {len(cells)} cells; add conditions")
-        return {int(r["seed"]): r[metric] for r in rows if r[metric] is not None}
+        return {int(r["seed"]): r[metric] for r in rows if r.get(metric) is not None}
 
     def n_failed(self, estimator, **conds) -> int:
         return len(self.select(status="failed", estimator=estimator, **conds))

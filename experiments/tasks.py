@@ -194,6 +194,9 @@ def synthetic_task(log, task: Task, *, sleep_s: float = 0.0, fail: str = "") -> 
         raise RuntimeError(f"synthetic failure of {fail}")
     h = int(hashlib.sha256(f"{task.config_hash}/{task.estimator}".encode()).hexdigest()[:8], 16)
     rng = np.random.default_rng([h, int(task.seed)])
+    if log is None:  # a navigation task has no log
+        from lmkf.kinematic import simulate_log
+        log = simulate_log(np.zeros((0, 2)), lambda pose, dt: (1.0, 0.0), 50)
     noisy = log.with_noise(task.noise, int(task.seed))
     err = np.abs(noisy.speed - log.speed).mean() + rng.random()
     if sleep_s:

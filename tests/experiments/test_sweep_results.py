@@ -92,3 +92,13 @@ def test_navigation_rows_do_not_mix_with_replay_rows_of_the_same_path_and_noise(
                   dict(base, log_source="nav", rmse_position_m=5.0)], 0)
     assert ds.values("rmse_position_m", "lmkf", scenario="closed_loop") == {0: 1.0}
     assert ds.values("rmse_position_m", "lmkf", log_source="nav") == {0: 5.0}
+
+
+def test_the_all_preset_writes_every_figure_with_bias_and_nav_cells_kept_apart(tmp_path):
+    argv = ["sweep", "--preset", "all", "--runs", "2", "--estimators", "lmkf,ekf", "--task", "synthetic",
+            "--log-source", "tiny", "--workers", "2", "--no-progress", "--db", str(tmp_path / "r.db"),
+            "--log-dir", str(tmp_path / "logs"), "--out", str(tmp_path / "out")]
+    assert cli.main(argv) == 0
+    names = {p.stem for p in (tmp_path / "out").glob("*.png")}
+    assert names == {"fig3_rmse_over_time", "fig4_closed_loop_rmse", "fig5_open_loop_rmse", "fig6_rmse_spread",
+                     "fig7_speed_noise", "compass_bias", "nav_closed_loop"}
