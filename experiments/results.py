@@ -61,12 +61,24 @@ class Dataset:
     def cell_key(self, r) -> tuple:
         return tuple(r[f] for f in CELL_FIELDS)
 
+    def _index(self):
+        idx = self.__dict__.get("_idx")
+        if idx is None:
+            idx = defaultdict(list)
+            for r in self.rows:
+                idx[(r["estimator"], r["scenario"], round(float(r["speed_mps"]), 6))].append(r)
+            self.__dict__["_idx"] = idx
+        return idx
+
     def select(self, status="ok", **conds) -> list:
         """Rows with ``status`` matching every condition; navigation rows (log_source 'nav') only
         when asked for with ``log_source='nav'`` (replay and nav cells share path and noise)."""
         out = []
         nav = conds.get("log_source") == "nav"
-        for r in self.rows:
+        rows = self.rows
+        if "estimator" in conds and "scenario" in conds and "speed_mps" in conds:
+            rows = self._index().get((conds["estimator"], conds["scenario"], round(float(conds["speed_mps"]), 6)), [])
+        for r in rows:
             if status and r["status"] != status:
                 continue
             if (r["log_source"] == "nav") != nav:

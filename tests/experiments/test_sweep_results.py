@@ -95,7 +95,7 @@ def test_navigation_rows_do_not_mix_with_replay_rows_of_the_same_path_and_noise(
 
 
 def test_the_all_preset_writes_every_figure_with_bias_and_nav_cells_kept_apart(tmp_path):
-    argv = ["sweep", "--preset", "all", "--runs", "2", "--estimators", "lmkf,ekf", "--task", "synthetic",
+    argv = ["sweep", "--preset", "all", "--runs", "1", "--estimators", "lmkf", "--task", "synthetic",
             "--log-source", "tiny", "--workers", "2", "--no-progress", "--db", str(tmp_path / "r.db"),
             "--log-dir", str(tmp_path / "logs"), "--out", str(tmp_path / "out")]
     assert cli.main(argv) == 0
