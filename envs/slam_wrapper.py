@@ -40,6 +40,13 @@ OVERLAY_ELLIPSE_RGBA = (0.1, 0.3, 1.0, 0.35)
 OVERLAY_MAP_RGBA = (0.9, 0.1, 0.1, 1.0)
 OVERLAY_MAP_ELLIPSE_RGBA = (0.9, 0.1, 0.1, 0.3)
 
+#: estimators (by registered name) whose ``predict`` leaves the map, means and covariances,
+#: untouched: the wrapper reads their map back only after updates (about 25 us a step saved at
+#: 139 landmarks). Not ``ekf_compass``: its heading update every step moves the landmarks through
+#: their cross-covariances. Pinned by tests/envs/test_slam_wrapper.py for every estimator; an
+#: Estimator object given directly is always read every step.
+MAP_FIXED_IN_PREDICT = frozenset({"lmkf", "lmkf_corr", "ekf", "unfs", "ckf", "ickf"})
+
 #: keys of the raw CarSensors observation the wrapper reads
 RAW_KEYS = ("speed", "steering", "heading", "det_range", "det_bearing", "det_id", "det_mask", "epoch")
 
@@ -160,10 +167,12 @@ class SlamObservation(gym.Wrapper):
             self._template = copy.deepcopy(estimator)
             self._estimator_class = type(estimator)
             self.estimator_name = getattr(estimator, "name", type(estimator).__name__)
+            self._map_fixed_in_predict = False
         elif isinstance(estimator, str):
             self._template = None
             self._estimator_class = lmkf.estimator_class(estimator)  # unknown -> ValueError with names
             self.estimator_name = estimator
+            self._map_fixed_in_predict = estimator in MAP_FIXED_IN_PREDICT
             self._config(base.scenario.start_pose)  # validate the config keywords now
         else:
             raise ValueError(f"estimator must be one of {', '.join(lmkf.ESTIMATORS)} or an "
@@ -283,8 +292,8 @@ class SlamObservation(gym.Wrapper):
     def _fuse(self, raw, *, predict: bool) -> None:
         """predict(previous readings) then update(this epoch), guarded against failures.
 
-        Reads back the pose, its covariance and, after an update, the map (which only an
-        update changes: prediction moves the vehicle, not the landmarks).
+        Reads back the pose, its covariance and the map: every step, or only after updates for
+        the estimators of :data:`MAP_FIXED_IN_PREDICT`.
         """
         est = self.estimator
         epoch = bool(raw["epoch"][0])
@@ -302,14 +311,14 @@ class SlamObservation(gym.Wrapper):
             pose = est.pose
             cov = est.position_cov
             full = est.pose_cov if self._heading_state is None or self._heading_state else None
-            if epoch or self._map_means is None:
+            if epoch or self._map_means is None or not self._map_fixed_in_predict:
                 self._map_ids = est.landmark_ids
                 self._map_means = est.landmark_means
                 self._map_covs = est.landmark_covs
         except Exception as exc:  # an estimator bug must end the episode, not the program
             raise EstimatorFailure(f"{self.estimator_name} raised {type(exc).__name__}: {exc}") from exc
         # one sum catches any NaN or inf (inf - inf is NaN too)
-        if not math.isfinite(float(pose.sum()) + float(cov.sum())):
+        if not math.isfinite(sum(pose.tolist()) + sum(cov.ravel().tolist())):
             raise EstimatorFailure(f"{self.estimator_name} diverged: non-finite pose or covariance")
         trace = float(cov[0, 0] + cov[1, 1])
         if trace > self.max_position_var_m2:
@@ -325,14 +334,24 @@ class SlamObservation(gym.Wrapper):
             self._lm_rmse = self._landmark_rmse(est)
 
     def _landmark_rmse(self, est) -> float:
-        """RMSE of the map (:func:`lmkf.metrics.landmark_errors`: by id with known association,
-        else each true landmark matched to its nearest estimate within 5 m)."""
+        """RMSE of the map: :func:`lmkf.metrics.landmark_errors` (by id with known association,
+        else each true landmark matched to its nearest estimate within 5 m). By id it is
+        sqrt(mean_j |l_hat_j - l_{id_j}|^2), computed here without that function's bookkeeping
+        (tested equal to it)."""
         ids, means = self._map_ids, self._map_means
         if len(ids) == 0:
             return float("nan")
         by_id = bool(getattr(getattr(est, "config", None), "known_association", True))
-        seen = None if by_id else np.flatnonzero(self._seen)
-        return landmark_errors(ids, means, self._true_landmarks, by_id=by_id, true_ids=seen).rmse_m
+        if by_id:
+            ok = (ids >= 0) & (ids < len(self._true_landmarks))
+            if not ok.all():
+                ids, means = ids[ok], means[ok]
+            if len(ids) == 0:
+                return float("nan")
+            d = means - self._true_landmarks[ids]
+            return math.sqrt(float(np.einsum("ij,ij->", d, d)) / len(ids))
+        seen = np.flatnonzero(self._seen)
+        return landmark_errors(ids, means, self._true_landmarks, by_id=False, true_ids=seen).rmse_m
 
     def _observe(self, raw, info, ms):
         info = dict(info)
@@ -374,20 +393,18 @@ class SlamObservation(gym.Wrapper):
         waypoint = np.array([math.hypot(dx, dy), bearing])
 
         k = self.k_landmarks
-        lm = np.zeros((k, 2))
-        lm_cov = np.zeros((k, 2, 2))
+        lm = np.zeros(2 * k)
+        lm_cov = np.zeros(4 * k)
         mask = np.zeros(k)
         means = self._map_means
         n = means.shape[0]
         if n:
+            d = means - pose[:2]
+            near = np.argsort(np.einsum("ij,ij->i", d, d), kind="stable")[:k]  # distance: no rotation
+            m = near.shape[0]
             R = np.array([[c, -s], [s, c]])
-            rel = (means - pose[:2]) @ R          # rows: R^T (m - p)
-            d2 = rel[:, 0] * rel[:, 0] + rel[:, 1] * rel[:, 1]
-            m = min(k, n)
-            near = np.argpartition(d2, m - 1)[:m] if n > m else np.arange(n)
-            near = near[np.argsort(d2[near], kind="stable")]
-            lm[:m] = rel[near]
-            lm_cov[:m] = R.T @ self._map_covs[near] @ R
+            lm[:2 * m] = (d[near] @ R).ravel()                                 # rows R^T (l - p)
+            lm_cov[:4 * m] = (R.T @ self._map_covs[near] @ R).ravel()          # R^T C R
             mask[:m] = 1.0
 
         obs = {
@@ -396,8 +413,8 @@ class SlamObservation(gym.Wrapper):
             "heading_var": np.array([self._heading_var]),
             "waypoint": waypoint,
             "route_done": np.array([1.0 if self._route_done else 0.0]),
-            "landmarks": lm.reshape(2 * k),
-            "landmarks_cov": lm_cov.reshape(4 * k),
+            "landmarks": lm,
+            "landmarks_cov": lm_cov,
             "landmarks_mask": mask,
             "speed": np.array([float(raw["speed"][0])]),
             "steering": np.array([float(raw["steering"][0])]),

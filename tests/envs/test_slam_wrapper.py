@@ -54,8 +54,10 @@ def _nav(**kw):
     return CarNavEnv("open_loop", kw.pop("noise", NoiseConfig()), **kw)
 
 
-@pytest.mark.parametrize("name", ["lmkf", "ekf"])
+@pytest.mark.parametrize("name", lmkf.ESTIMATORS)
 def test_observation_equals_estimator_state(name):
+    """Every step, for every estimator: also pins MAP_FIXED_IN_PREDICT (the map of those
+    estimators is read back only after updates)."""
     env = SlamObservation(_nav(), name, k_landmarks=3)
 
     def check(obs, info):
@@ -131,9 +133,14 @@ def test_observation_arrays_are_fresh_every_step():
 
 
 def test_info_reports_truth_errors_and_timing():
+    from lmkf.metrics import landmark_errors
+
     env = SlamObservation(_nav(), "lmkf")
     steps = _drive(env, 45)
     obs, info = steps[-1]
+    est = env.estimator
+    assert info["landmark_rmse_m"] == pytest.approx(
+        landmark_errors(est.landmark_ids, est.landmark_means, env.unwrapped.scenario.landmarks).rmse_m, rel=1e-12)
     assert info["position_error_m"] == pytest.approx(np.hypot(*(obs["pose"][:2] - info["true_pose"][:2])))
     assert info["landmark_rmse_m"] > 0 and info["landmarks_mapped"] == env.estimator.n_landmarks
     assert info["nees"] >= 0 and math.isfinite(info["nees"])
