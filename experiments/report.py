@@ -282,7 +282,7 @@ def timing_section(ds: Dataset, sweeps, logs_info) -> list[str]:
 
 
 def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures", csv_path=None,
-                 store=None, extra_sections=()):
+                 store=None, extra_sections=(), notes=None):
     from experiments import figures
     from experiments.store import open_store
     figures_dir = Path(figures_dir)
@@ -320,6 +320,8 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
       f"({rel(Path(csv_path).with_suffix('.md')) if csv_path else ''}) (per-cell summary).\n")
     for section in extra_sections:
         w(section)
+    if notes and Path(notes).exists():
+        w(Path(notes).read_text().rstrip() + "\n")
     L += status_section(ds, sweeps, db)
     L += setup_section(ds)
     L += claims_section(ds)
@@ -440,8 +442,13 @@ def open_questions_section(ds) -> list[str]:
     L.append(_ratio_summary(ds, "lmkf_nosteer", cells) + "\n")
     # Q3
     L.append("**3. Does `lmkf_corr` keep LMKF consistent at high compass noise?** Mean over runs of the "
-             "time-averaged NEES of the (x, y) estimate (median in brackets), against the two-sided 95 % band of "
-             "an N-run average of chi-square(2) values; a consistent filter sits inside the band.\n")
+             "time-averaged NEES of the (x, y) estimate (median over runs in brackets), against the two-sided "
+             "95 % band of an N-run average of chi-square(2) values; a consistent filter sits inside the band. "
+             "Read the medians: the means are dominated by a few runs whose first steps have a NEES of 1e4-1e6. "
+             "There the covariance is nearly rank one (the car starts from rest: after one step it is spread along "
+             "the measured heading only) while the true car has already moved about 1.4 cm, because the MuJoCo "
+             "speed reading is sampled at the start of each 0.1 s step during the acceleration from rest and eq. (1) "
+             "applies it over the whole step; every filter shares this start-up mismatch.\n")
     for scenario in PATHS:
         L.append(f"{scenario}:\n")
         L.append(nees_table(ds, scenario) + "\n")

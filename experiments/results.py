@@ -245,6 +245,8 @@ def add_parser(sub) -> None:
     r.add_argument("--out", default="RESULTS.md")
     r.add_argument("--figures", default="docs/figures", help="directory of the PNG figures")
     r.add_argument("--csv", default="docs/results/sweep_rows.csv", help="CSV export of the rows used")
+    r.add_argument("--notes", default="docs/results/notes.md",
+                   help="hand-written summary included after the header, if the file exists")
     r.set_defaults(func=_report)
 
 
@@ -271,6 +273,7 @@ def _export(args) -> int:
 def _report(args) -> int:
     from experiments import report
     ds = _open(args.db)
-    report.write_report(ds, db=args.db, out=args.out, figures_dir=args.figures, csv_path=args.csv)
+    report.write_report(ds, db=args.db, out=args.out, figures_dir=args.figures, csv_path=args.csv, notes=args.notes)
+    print(f"wrote {args.out}, figures in {args.figures}, rows in {args.csv}")
     return 0
 
