@@ -446,7 +446,7 @@ def open_questions_section(ds) -> list[str]:
              "95 % band of an N-run average of chi-square(2) values; a consistent filter sits inside the band. "
              "Read the medians: the means are dominated by a few runs whose first steps have a NEES of 1e4-1e6. "
              "There the covariance is nearly rank one (the car starts from rest: after one step it is spread along "
-             "the measured heading only) while the true car has already moved about 1.4 cm, because the MuJoCo "
+             "the measured heading only) while the true car has already moved 0.9-1.4 cm, because the MuJoCo "
              "speed reading is sampled at the start of each 0.1 s step during the acceleration from rest and eq. (1) "
              "applies it over the whole step; every filter shares this start-up mismatch.\n")
     for scenario in PATHS:
