@@ -77,9 +77,12 @@ class CarSensorsEnv(gym.Env):
     ============  =========  =====  ==============================================================
     key           shape      dtype  meaning
     ============  =========  =====  ==============================================================
-    speed         (1,)       f64    measured speed of the reference point, v_rear / cos G (m/s)
-    steering      (1,)       f64    measured steering angle G from the steering joints (rad)
-    heading       (1,)       f64    compass heading from the magnetometer (rad, wrapped)
+    speed         (1,)       f64    odometry: mean speed of the reference point over the control
+                                    interval that just ended, v_rear / cos G, v_rear from the
+                                    rear encoder angle increments (m/s); 0 at reset
+    steering      (1,)       f64    mean steering angle G over that interval, from the steering
+                                    joints (rad); the current angle at reset
+    heading       (1,)       f64    compass heading from the magnetometer now (rad, wrapped)
     det_range     (M,)       f64    ranges to the detected landmark centres (m), 0 padding
     det_bearing   (M,)       f64    bearings, 0 = forward, positive left (rad), 0 padding
     det_id        (M,)       i64    true landmark id of each detection, -1 clutter/padding
@@ -216,6 +219,7 @@ class CarSensorsEnv(gym.Env):
         self._hi = self.action_space.high.tolist()
         self._rate_step = self.params.steer_rate_rad_s * self.dt
         self._clean = None
+        self._odometry_start = None
         self._zeros_f = np.zeros(M)
         self._minus_one = np.full(M, -1, dtype=np.int64)
         self._zeros_i8 = np.zeros(M, dtype=np.int8)
@@ -235,6 +239,7 @@ class CarSensorsEnv(gym.Env):
             if pose.shape != (3,) or not np.all(np.isfinite(pose)):
                 raise ValueError(f"options['start_pose'] must be 3 finite numbers, got {options['start_pose']!r}")
         self.physics.reset(pose)
+        self._odometry_start = None
         self._k = 0
         self._G_cmd = 0.0
         self.physics.set_controls(0.0, 0.0)
@@ -267,7 +272,16 @@ class CarSensorsEnv(gym.Env):
 
     # -- sensing --------------------------------------------------------------------------
     def _observe(self, unstable: bool):
-        speed, G, heading, v_rear, pose, collision = self.physics.readings()
+        _, G_now, heading, v_rear, pose, collision, s_rear = self.physics.readings()
+        # odometry of the control interval that just ended (see envs.physics): mean speed from
+        # the encoder angle increments, mean steering angle; nothing has moved yet at reset.
+        if self._odometry_start is None:
+            G, speed = G_now, 0.0
+        else:
+            s0, G0 = self._odometry_start
+            G = 0.5 * (G0 + G_now)
+            speed = (s_rear - s0) / (self.dt * math.cos(G))
+        self._odometry_start = (s_rear, G_now)
         if not (math.isfinite(speed) and math.isfinite(heading) and math.isfinite(pose[0])
                 and math.isfinite(G)):
             unstable = True

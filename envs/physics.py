@@ -13,6 +13,12 @@ Noise-free sensor values (the "readings" of one control step)
 * **speed** of the reference point (front-axle centre), as eq. (1) uses it: with the rear axle
   turning on radius R = D / tan G, the front-axle centre turns on radius D / sin G at the same
   yaw rate, so v = v_r / cos G.
+* **odometry of a control interval** (what the env reports as speed and steering): the rear
+  encoders' angle increments over the interval give the mean rear speed
+  v_r = r (d phi_rl + d phi_rr) / (2 dt), the steering is the mean of the joint angle at the two
+  ends of the interval, and v = v_r / cos G as above. Real odometry counts encoder ticks over
+  the period; an instantaneous reading at t_k would lag the motion eq. (1) integrates over
+  [t_k, t_k + dt] (when the car accelerates from rest, by tens of centimetres).
 * **heading** from the ``magnetometer``: the world field is along +x, so in the compass frame
   b = [cos psi, -sin psi, .] and psi = atan2(-b_y, b_x) (:func:`lmkf.noise.heading_from_field`).
 * **pose** [x, y, theta] of the reference point from ``framepos``/``framequat`` (ground truth).
@@ -68,6 +74,8 @@ class CarPhysics:
         self._i_steer_r = adr("steer_right")
         self._i_wheel_l = adr("wheel_rl")
         self._i_wheel_r = adr("wheel_rr")
+        self._i_enc_l = adr("encoder_rl")
+        self._i_enc_r = adr("encoder_rr")
         self._i_pos = adr("reference_pos")
         self._i_quat = adr("reference_quat")
         self._i_rear = adr("rear_axle_pos")
@@ -148,6 +156,11 @@ class CarPhysics:
         """Raw encoder speed r (omega_rl + omega_rr) / 2 of the rear axle (m/s)."""
         return 0.5 * self.params.wheel_radius_m * (self._sd[self._i_wheel_l] + self._sd[self._i_wheel_r])
 
+    def rear_wheel_distance(self) -> float:
+        """Distance rolled by the rear axle centre, r (phi_rl + phi_rr) / 2, from the wheel
+        encoder angles (m); its increment over a control period is what odometry measures."""
+        return 0.5 * self._radius * (self._sd[self._i_enc_l] + self._sd[self._i_enc_r])
+
     def reference_speed(self) -> float:
         """Speed of the front-axle centre v = v_rear / cos G (eq. 1's v)."""
         return self.rear_wheel_speed() / math.cos(self.steering_angle())
@@ -179,7 +192,8 @@ class CarPhysics:
         return self._sd[self._i_bumper] > 0.0
 
     def readings(self):
-        """(speed, steering, heading, rear_speed, pose) noise-free, in one pass over sensordata."""
+        """Instantaneous noise-free (speed, steering, heading, rear_speed, pose, collision,
+        rear_distance), in one pass over sensordata."""
         sd = self._sd.tolist()
         D, h = self._D, self._half_track
         tl, tr = math.tan(sd[self._i_steer_l]), math.tan(sd[self._i_steer_r])
@@ -189,7 +203,8 @@ class CarPhysics:
         heading = math.atan2(-sd[c + 1], sd[c])
         i, j = self._i_pos, self._i_quat
         pose = (sd[i], sd[i + 1], yaw_from_quat(sd[j], sd[j + 1], sd[j + 2], sd[j + 3]))
-        return v_rear / math.cos(G), G, heading, v_rear, pose, sd[self._i_bumper] > 0.0
+        s_rear = 0.5 * self._radius * (sd[self._i_enc_l] + sd[self._i_enc_r])
+        return v_rear / math.cos(G), G, heading, v_rear, pose, sd[self._i_bumper] > 0.0, s_rear
 
 
 __all__ = ["CarPhysics", "ackermann_angles", "yaw_from_quat"]

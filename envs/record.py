@@ -1,7 +1,8 @@
 """Record a sensor log: drive the simulator once and keep the noise-free readings and the truth.
 
 The log (:class:`lmkf.log.SensorLog`) holds, per control step k, the true reference-point pose
-and the noise-free speed, steering and compass heading at ``t[k]`` (see
+and compass heading at ``t[k]``, the noise-free odometry (mean speed and steering) of the
+interval [t_k, t_k + dt] that takes step k to step k + 1 (see
 :class:`envs.car_sensors.CarSensorsEnv` and :mod:`envs.physics` for their definitions), and at
 every observation epoch the noise-free detections (range, bearing, true id). Noise is drawn
 later, per seed, by :meth:`lmkf.log.SensorLog.with_noise`, so one physics run serves many
@@ -92,7 +93,9 @@ def _record(env, driver, speed_mps, seed, max_steps, stop_on_collision) -> Senso
         t.append(k * dt)
         dts.append(dt)
         poses.append(rd.pose)
-        speed.append(rd.speed)
+        # speed[k], steering[k]: the odometry of [t_k, t_k + dt], reported after the next step
+        # (a last step that is not driven keeps speed 0 and the current steering angle)
+        speed.append(0.0)
         steering.append(rd.steering)
         heading.append(rd.heading)
         if rd.epoch:
@@ -110,6 +113,9 @@ def _record(env, driver, speed_mps, seed, max_steps, stop_on_collision) -> Senso
             done = True
             break
         _, _, _, truncated, info = env.step(np.asarray(a, dtype=float))
+        interval = env.clean_readings
+        speed[k] = interval.speed
+        steering[k] = interval.steering
         k += 1
         collisions += int(info["collision"])
         if info["sim_unstable"]:

@@ -6,14 +6,15 @@ returns the *estimate* as the observation, so an agent acting on it drives on wh
 believes, as a real robot would.
 
 Call order (the same as :func:`lmkf.replay` over a sensor log, Algorithm 1 of the paper: data
-update, then prediction). The raw observation o_k carries the readings at t_k: measured speed
-v_k, steering G_k, compass theta_k and, on an observation epoch, the detections z_k. A log
-applies (v_k, G_k) over dt to go from step k to k + 1, so the wrapper does::
+update, then prediction). The raw observation o_k carries the compass theta_k at t_k, on an
+observation epoch the detections z_k, and the odometry (mean speed v, mean steering G) of the
+interval [t_{k-1}, t_k] that just ended. A log applies the odometry of [t_k, t_{k+1}] with
+theta_k to go from step k to k + 1, so the wrapper does::
 
     reset:  build the estimator (initial pose = the true start pose), then
             if o_0 is an epoch: update(Detections(z_0, heading_rad=theta_0))
     step k: action -> env -> o_{k+1}
-            predict(Control(v_k, G_k, theta_k), dt)            # readings kept from o_k
+            predict(Control(v, G from o_{k+1}, theta_k from o_k), dt)
             if o_{k+1} is an epoch: update(Detections(z_{k+1}, heading_rad=theta_{k+1}))
 
 and the observation returned with o_{k+1} is the posterior at t_{k+1}.
@@ -299,8 +300,8 @@ class SlamObservation(gym.Wrapper):
         epoch = bool(raw["epoch"][0])
         try:
             if predict:
-                v, G, theta = self._pending
-                est.predict(Control(v, G, theta), self._dt)
+                theta = self._pending[2]  # compass at the start of the interval
+                est.predict(Control(float(raw["speed"][0]), float(raw["steering"][0]), theta), self._dt)
             if epoch:
                 mask = raw["det_mask"] > 0
                 ids = raw["det_id"][mask].astype(np.int64)

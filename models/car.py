@@ -197,6 +197,8 @@ def car_actuators_xml(p: CarParams) -> str:
     <jointpos name="steer_right" joint="fr_steer"/>
     <jointvel name="wheel_rl" joint="rl_spin"/>
     <jointvel name="wheel_rr" joint="rr_spin"/>
+    <jointpos name="encoder_rl" joint="rl_spin"/>
+    <jointpos name="encoder_rr" joint="rr_spin"/>
     <framepos name="reference_pos" objtype="site" objname="reference"/>
     <framequat name="reference_quat" objtype="site" objname="reference"/>
     <framepos name="rear_axle_pos" objtype="site" objname="rear_axle"/>
