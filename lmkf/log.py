@@ -9,8 +9,9 @@ Step semantics (step k, time ``t[k]``):
 
 * ``true_pose[k]`` is the pose [x, y, theta] of the reference point at ``t[k]``;
 * detections of step k (if k is an observation epoch) are taken at ``t[k]``;
-* ``speed[k]``, ``steering[k]`` and ``heading[k]`` are the readings at ``t[k]``; the estimator
-  applies (speed, steering) over ``dt[k]`` to go from step k to step k + 1.
+* ``heading[k]`` is the compass reading at ``t[k]``; ``speed[k]`` and ``steering[k]`` are the
+  odometry of the interval [t[k], t[k] + dt[k]] (mean speed and steering, as wheel encoders
+  measure them), which the estimator applies with ``heading[k]`` to go from step k to k + 1.
 
 File format (``.npz``, written by :meth:`save`, read by :meth:`load`):
 
@@ -21,8 +22,8 @@ format_version     ()           int, currently 1
 t                  (K,)         time of each step (s)
 dt                 (K,)         control period of each step (s)
 true_pose          (K, 3)       reference-point pose (m, m, rad); NaN rows where unknown (real data)
-speed              (K,)         noise-free measured speed of the reference point (m/s)
-steering           (K,)         noise-free measured steering angle G (rad)
+speed              (K,)         noise-free odometry speed of the reference point over step k (m/s)
+steering           (K,)         noise-free mean steering angle G over step k (rad)
 heading            (K,)         noise-free compass heading (rad); NaN where there is none
 obs_steps          (E,)         indices of the observation epochs, increasing
 det_step           (M,)         step of each detection (one of obs_steps)
