@@ -99,6 +99,7 @@ import numpy as np
 from scipy.linalg import blas
 
 from lmkf.association import NEW
+from lmkf.blas_threads import single_threaded
 from lmkf.estimator import Control, Detections
 from lmkf.lmkf_filter import LMKF, LMKFConfig, _need_heading, _wrap
 from lmkf.validation import check_control, clean_detections
@@ -258,6 +259,10 @@ class LMKFCorrelated(LMKF):
     # -- the two verbs --------------------------------------------------------------------
     def update(self, detections: Detections) -> None:
         """One epoch: nuisance compass error, sequential updates (A2), new landmarks."""
+        with single_threaded():   # rank-2 BLAS updates: a thread pool only slows them down
+            self._update_epoch(detections)
+
+    def _update_epoch(self, detections: Detections) -> None:
         self._flush()
         r, b, ids, n_bad = clean_detections(detections)
         self.stats.detections_dropped += n_bad

@@ -74,6 +74,7 @@ import numpy as np
 from scipy.linalg import blas
 
 from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
+from lmkf.blas_threads import single_threaded
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
 from lmkf.validation import check_control, clean_detections
@@ -304,6 +305,10 @@ class LMKF(Estimator):
 
     def update(self, detections: Detections) -> None:
         """Data update step of Algorithm 1: sequential updates, then new landmarks."""
+        with single_threaded():   # rank-2 BLAS updates: a thread pool only slows them down
+            self._update_epoch(detections)
+
+    def _update_epoch(self, detections: Detections) -> None:
         self._flush()
         r, b, ids, n_bad = clean_detections(detections)
         self.stats.detections_dropped += n_bad
