@@ -10,7 +10,8 @@ Prediction (eqs. 4-13), with a = theta_bar_k + G_bar_k::
     Q_k = diag(sigma_v^2, sigma_G^2 + sigma_theta^2)                    # eq. (10)
     x_{k+1|k} = x_{k|k} + [u_k; 0],  Sigma_{k+1|k} = Sigma_{k|k} + blkdiag(G_k Q_k G_k^T, 0)
 
-Only the 2x2 robot block of the covariance changes: O(1), the map is not touched.
+Only the 2x2 robot block of the covariance changes: O(1), the map is not touched (the
+increments are summed in Python floats and added to the state before anything reads it).
 
 Observation (eqs. 14-22): each range-bearing detection (r_bar, phi_bar) is converted with the
 compass into the Cartesian vector from the robot to the landmark::
@@ -39,7 +40,9 @@ S_inn = L L^T) on one triangle only: the covariance is stored as an n x n C-orde
 *lower* triangle (row >= column) is the valid one, which halves the memory traffic of the
 update (the cost at large n). Rows are read from that triangle (a row slice and a column
 slice); every view (``covariance``, ``pose_cov``, ``landmark_covs``) is symmetric. No dense H is
-ever built.
+ever built. Updates run with scipy's OpenBLAS limited to one thread
+(:func:`lmkf.blas_threads.single_threaded`): a thread pool cannot speed up a rank-2 update and
+slows it down badly on a loaded machine.
 
 New landmarks (not in the paper, which does not say how the state grows): l = p + zeta is
 linear in the state, so it is appended exactly (linear augmentation)::
