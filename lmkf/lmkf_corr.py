@@ -273,7 +273,10 @@ class LMKFCorrelated(LMKF):
         theta = _wrap(_need_heading(detections.heading_rad, "Detections.heading_rad"))
         self._theta = theta
         zeta = self._zeta(r, b, theta)
-        _, _, cov_m = self._noise_model(r, theta + b, theta)   # measured geometry: association
+        if self.config.known_association and bool(np.all(ids >= 0)):
+            cov_m = None                                      # no nearest neighbour needed
+        else:
+            _, _, cov_m = self._noise_model(r, theta + b, theta)   # measured geometry
         decisions = self._associate(zeta, cov_m, ids)
         self._c = np.zeros(self._n)
         self._see = self._var_theta if self._nuis else 0.0
@@ -344,39 +347,54 @@ class LMKFCorrelated(LMKF):
         self.stats.predictions += 1
 
     # -- internals ----------------------------------------------------------------------------
+    def _innovation_cov_corr(self, li, j0, j1, d0, d1, we0, we1, R):
+        """S = H P H^T + d J^T + J w_e^T + R^v (d = c_l - c_p), as (s00, s01, s11)."""
+        s00, s01, s11 = self._innovation_cov(li, R)
+        return (s00 + d0 * j0 + j0 * we0,
+                s01 + 0.5 * (d0 * j1 + j0 * we1 + d1 * j0 + j1 * we0),
+                s11 + d1 * j1 + j1 * we1)
+
     def _update_corr(self, j, zeta, J, Rv) -> None:
-        """Sequential update (A2) on [x; e], in place: O(n^2) for P, O(n) for c."""
-        P, x, c = self._P, self._x, self._c
+        """Sequential update (A2) on [x; e], in place: O(n^2) for P, O(n) for c.
+
+        ``zeta`` (2,), ``J`` (2,) and ``Rv`` (2, 2): arrays or sequences.
+        """
         li = 2 + 2 * j
-        Wt = self._gain_rows(li)
-        Wt += J[:, None] * c[None, :]                       # (P H^T + c J^T)^T
-        we = c[li:li + 2] - c[0:2] + self._see * J          # c^T H^T + s_ee J^T
-        S = (Wt[:, li:li + 2] - Wt[:, 0:2]).T + J[:, None] * we[None, :] + Rv
-        s00, s11 = S[0, 0], S[1, 1]
-        s01 = 0.5 * (S[0, 1] + S[1, 0])
+        j0, j1 = float(J[0]), float(J[1])
+        R = np.asarray(Rv, dtype=float).reshape(-1).tolist()
+        c, see = self._c, self._see
+        d0, d1 = c.item(li) - c.item(0), c.item(li + 1) - c.item(1)     # c^T H^T
+        we0, we1 = d0 + see * j0, d1 + see * j1                         # + s_ee J^T
+        s00, s01, s11 = self._innovation_cov_corr(li, j0, j1, d0, d1, we0, we1, R)
         det = s00 * s11 - s01 * s01
         if not (s00 > 0 and det > 0 and math.isfinite(det)):
-            self.stats.detections_dropped += 1
-            self.stats.covariance_repairs += 1
-            return
+            self._repair()
+            s00, s01, s11 = self._innovation_cov_corr(li, j0, j1, d0, d1, we0, we1, R)
+            det = s00 * s11 - s01 * s01
+            if not (s00 > 0 and det > 0 and math.isfinite(det)):
+                self.stats.detections_dropped += 1
+                return
+        P, x = self._P, self._x
+        Wt = self._gain_rows(li)
+        Wt[0] += j0 * c                                 # (P H^T + c J^T)^T
+        Wt[1] += j1 * c
         l00 = math.sqrt(s00)
         l10 = s01 / l00
         l11 = math.sqrt(det / s00)
-        nu0 = zeta[0] - (x[li] - x[0]) - J[0] * self._ehat
-        nu1 = zeta[1] - (x[li + 1] - x[1]) - J[1] * self._ehat
+        xi = x.item
+        nu0 = zeta[0] - (xi(li) - xi(0)) - j0 * self._ehat
+        nu1 = zeta[1] - (xi(li + 1) - xi(1)) - j1 * self._ehat
         g0 = nu0 / l00
         g1 = (nu1 - l10 * g0) / l11
         Wt[0] *= 1.0 / l00
         Wt[1] -= l10 * Wt[0]
         Wt[1] *= 1.0 / l11
-        ve0 = we[0] / l00
-        ve1 = (we[1] - l10 * ve0) / l11
-        x += g0 * Wt[0]
-        x += g1 * Wt[1]
+        ve0 = we0 / l00
+        ve1 = (we1 - l10 * ve0) / l11
+        x += g0 * Wt[0] + g1 * Wt[1]
         self._ehat += ve0 * g0 + ve1 * g1
-        c -= ve0 * Wt[0]
-        c -= ve1 * Wt[1]
-        self._see -= ve0 * ve0 + ve1 * ve1
+        c -= ve0 * Wt[0] + ve1 * Wt[1]
+        self._see = see - (ve0 * ve0 + ve1 * ve1)
         _dsyrk(-1.0, Wt.T, beta=1.0, c=P.T, lower=0, overwrite_c=1)
         self.stats.detections_used += 1
 
