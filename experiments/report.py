@@ -297,10 +297,18 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
         fig.savefig(path, dpi=110)
         figures.close(fig)
         fig_paths[name] = rel(path)
+    summary_path = None
     if csv_path:
         Path(csv_path).parent.mkdir(parents=True, exist_ok=True)
-        Path(csv_path).write_text(export_rows(ds, "csv"))
-        Path(csv_path).with_suffix(".md").write_text(markdown_summary(ds))
+        text = export_rows(ds, "csv")
+        if str(csv_path).endswith(".gz"):
+            import gzip
+            with gzip.open(csv_path, "wt", compresslevel=9) as f:
+                f.write(text)
+        else:
+            Path(csv_path).write_text(text)
+        summary_path = Path(csv_path).parent / "sweep_summary.md"
+        summary_path.write_text(markdown_summary(ds))
     logs_info = {}
     for r in ds.rows:
         logs_info[(r["scenario"], r["speed_mps"])] = 0.0
@@ -314,10 +322,10 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
       f"{_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')} from {n_ok} finished runs "
       f"({n_failed} failed runs stored){'; ' + str(ds.dropped) + ' rows of older log recordings not used' if ds.dropped else ''}. "
       "Every number below is computed from the stored rows by `experiments/report.py`; each table gives its "
-      "run counts. The rows used are exported in "
-      f"[`{csv_path}`]({rel(csv_path) if csv_path else ''}) (one line per run) and "
-      f"[`{Path(csv_path).with_suffix('.md') if csv_path else ''}`]"
-      f"({rel(Path(csv_path).with_suffix('.md')) if csv_path else ''}) (per-cell summary).\n")
+      "run counts."
+      + (f" The rows used are exported in [`{csv_path}`]({rel(csv_path)}) (one line per run, gzipped CSV; "
+         f"`lmkf-gym results export` writes it from the database) and [`{summary_path}`]({rel(summary_path)}) "
+         "(per-cell summary)." if csv_path else "") + "\n")
     for section in extra_sections:
         w(section)
     if notes and Path(notes).exists():

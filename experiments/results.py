@@ -38,8 +38,9 @@ CELL_FIELDS = ("log_source", "scenario", "speed_mps", "wheelbase_m", "sigma_v_mp
                "sigma_theta_deg", "sigma_r_m", "sigma_phi_deg", "compass_bias_deg", "hard_iron_x",
                "hard_iron_y", "p_miss", "clutter_per_epoch")
 EXPORT_FIELDS = ("scenario", "speed_mps", "sigma_v_mps", "sigma_G_deg", "sigma_theta_deg", "compass_bias_deg",
-                 "hard_iron_x", "hard_iron_y", "estimator", "seed", "status", *METRICS, "runtime_s",
-                 "log_source", "log_digest", "config_hash", "estimator_version", "code_version", "error")
+                 "hard_iron_x", "hard_iron_y", "estimator", "seed", "status", *METRICS, "runtime_s", "task_cpu_s",
+                 "success", "cross_track_m", "time_to_goal_s", "log_source", "log_digest", "config_hash",
+                 "estimator_version", "error")
 
 #: order and labels of the estimators in tables and figures
 ORDER = ("lmkf", "lmkf_corr", "lmkf_nosteer", "ekf", "ekf_compass", "unfs", "ckf", "ickf")
@@ -244,7 +245,8 @@ def add_parser(sub) -> None:
     r.add_argument("--db", default="out/sweeps.db")
     r.add_argument("--out", default="RESULTS.md")
     r.add_argument("--figures", default="docs/figures", help="directory of the PNG figures")
-    r.add_argument("--csv", default="docs/results/sweep_rows.csv", help="CSV export of the rows used")
+    r.add_argument("--csv", default="docs/results/sweep_rows.csv.gz",
+                   help="CSV export of the rows used (gzipped if the name ends in .gz)")
     r.add_argument("--notes", default="docs/results/notes.md",
                    help="hand-written summary included after the header, if the file exists")
     r.set_defaults(func=_report)

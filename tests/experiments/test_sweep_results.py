@@ -81,6 +81,7 @@ def test_the_report_states_verdicts_run_counts_and_writes_its_figures(tiny_db, t
     assert "## The paper's claims" in text and "not measured" in text  # tiny logs: no fig4/5 cells
     assert "## Fig. 3" in text and (tmp_path / "figs" / "fig3_rmse_over_time.png").stat().st_size > 1000
     assert (tmp_path / "rows.csv").read_text().count("\n") == 1 + 12
+    assert "| closed_loop |" in (tmp_path / "sweep_summary.md").read_text()
 
 
 def test_navigation_rows_do_not_mix_with_replay_rows_of_the_same_path_and_noise():
