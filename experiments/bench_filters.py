@@ -15,7 +15,8 @@ threads pinned to 1 in a child process, as the sweep workers run):
 
 Timings are the minimum over repeats (predict/update) and the median over alternating rounds
 (replays), since the machine is shared; replays report wall time (``seconds``, the figure the
-targets use) and process CPU time (``cpu_seconds``, less sensitive to other load). ``--json`` prints one JSON object::
+targets use) and process CPU time (``cpu_seconds``, less sensitive to other load).
+``--json`` prints one JSON object::
 
     {"scaling": {name: {"predict_exponent", "update_exponent", "predict_us", "update_us"}},
      "replay": {name: {"seconds", "realtime_factor"}},
@@ -191,7 +192,7 @@ def _run(args) -> int:
     sizes = QUICK_SIZES if args.quick else SIZES
     out = {"scaling": {}, "replay": {}}
     say = (lambda *a: None) if args.json else print
-    say(f"predict / update (one re-observed landmark) time vs mapped landmarks, one core")
+    say("predict / update (one re-observed landmark) time vs mapped landmarks, one core")
     say(f"{'estimator':12s} " + " ".join(f"{n:>9d}" for n in sizes) + "  exponent")
     for name in names:
         pred, upd, ep, eu = scaling(name, sizes, args.quick)
@@ -218,7 +219,8 @@ def _run(args) -> int:
         rt, rc = info["duration_s"] / secs[name], info["duration_s"] / cpu[name]
         out["replay"][name] = dict(seconds=secs[name], realtime_factor=rt, cpu_seconds=cpu[name],
                                    realtime_factor_cpu=rc, rmse_position_m=rmse[name])
-        say(f"  {name:12s} {secs[name]:8.3f} {rt:9.0f}x {cpu[name]:8.3f} {rc:9.0f}x   (RMSE {rmse[name]:.3f} m)")
+        say(f"  {name:12s} {secs[name]:8.3f} {rt:9.0f}x {cpu[name]:8.3f} {rc:9.0f}x   "
+            f"(RMSE {rmse[name]:.3f} m)")
     ekf = out["replay"].get("ekf", {}).get("seconds")
     lm = out["replay"].get("lmkf", {}).get("seconds")
     out["lmkf_replay_speedup_vs_ekf"] = ekf / lm if ekf and lm else float("nan")
@@ -240,7 +242,8 @@ def _run(args) -> int:
         print(json.dumps(out))
     else:
         print(f"\nLMKF replay {out['lmkf_replay_speedup_vs_ekf']:.2f}x faster than EKF")
-        print("targets: " + ", ".join(f"{k} {'PASS' if v else 'FAIL'}" for k, v in t.items()))
+        print("targets: " + ", ".join(f"{k} {'PASS' if v else 'FAIL'}" for k, v in t.items())
+              + ("  (--quick: smoke test, not the benchmark's figures)" if args.quick else ""))
     return 0
 
 

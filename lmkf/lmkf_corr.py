@@ -201,7 +201,8 @@ class LMKFCorrelated(LMKF):
                 rho = math.hypot(ox, oy)
                 gA = np.full_like(alpha, theta + math.atan2(oy, ox))
                 AA = rho * rho / self._lam_t ** 2 * polar_moment(gA, gA, 0.0, 4.0 * vt)
-                AB = (rho * r / (self._lam_t * self._lam))[:, None, None] * polar_moment(gA, gB, vp, 4.0 * vt + vp)
+                AB = ((rho * r / (self._lam_t * self._lam))[:, None, None]
+                      * polar_moment(gA, gB, vp, 4.0 * vt + vp))
                 second = second + AA + AB + np.swapaxes(AB, 1, 2)
                 m = m + np.array([lx, ly])
             cov = second - m[:, :, None] * m[:, None, :]

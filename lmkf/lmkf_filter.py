@@ -76,7 +76,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import blas
 
-from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
+from lmkf.association import NEW, associate_known, associate_nearest, nis_and_logdet
 from lmkf.blas_threads import single_threaded
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator

@@ -15,7 +15,6 @@ seed, estimator) gives the same result bit for bit.
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import dataclass, field
 
