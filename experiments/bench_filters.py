@@ -152,7 +152,7 @@ def closed_loop_log(source="auto", quick=False):
     errors = []
     for src in (("mujoco", "kinematic") if source == "auto" else (source,)):
         try:
-            path, log, _ = get_log(LogKey(src, "closed_loop", 1.0), log_dir, pin=True)
+            path, log, _ = get_log(LogKey(src, "closed_loop", 1.0), log_dir)
         except (ImportError, OSError, RuntimeError) as exc:   # e.g. no MuJoCo / GL here
             errors.append(f"{src}: {exc}")
             continue
