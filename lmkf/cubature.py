@@ -106,31 +106,17 @@ import numpy as np
 from scipy.linalg.lapack import dpotrf, dtrtri
 
 from lmkf.angles import wrap_angle
-from lmkf.config import FilterConfig
 from lmkf.estimator import Control
-from lmkf.gaussian_map import GaussianSLAMBase, chol2_inv
+from lmkf.gaussian_map import GaussianMapConfig, GaussianSLAMBase, chol2_inv
 from lmkf.landmarks import landmark_position
 from lmkf.validation import check_control
 from lmkf.vehicle import motion, observe
 
 
 @dataclass(frozen=True)
-class CKFConfig(FilterConfig):
-    """CKF-SLAM configuration (the noise it assumes: the :class:`FilterConfig` fields).
-
-    Attributes
-    ----------
-    capacity_landmarks : landmarks preallocated in the state buffers (grown by doubling).
-    """
-
-    capacity_landmarks: int = 64
-
-    def __post_init__(self):
-        super().__post_init__()
-        if isinstance(self.capacity_landmarks, bool) or not isinstance(self.capacity_landmarks, int) \
-                or self.capacity_landmarks < 1:
-            raise ValueError(f"{type(self).__name__}.capacity_landmarks must be an integer >= 1, "
-                             f"got {self.capacity_landmarks!r}")
+class CKFConfig(GaussianMapConfig):
+    """CKF-SLAM configuration: the noise it assumes (the :class:`FilterConfig` fields) and
+    ``capacity_landmarks`` (:class:`GaussianMapConfig`)."""
 
 
 @dataclass(frozen=True)

@@ -25,11 +25,13 @@ again afterwards. Read-only copies for the :class:`~lmkf.estimator.Estimator` vi
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg.blas import dgemm
 
 from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
+from lmkf.config import FilterConfig
 from lmkf.estimator import Detections, Estimator
 from lmkf.validation import clean_detections
 
@@ -49,6 +51,25 @@ def chol2_inv(S):
         return None
     l22 = math.sqrt(d)
     return np.array([[1.0 / l11, 0.0], [-l21 / (l11 * l22), 1.0 / l22]])
+
+
+@dataclass(frozen=True)
+class GaussianMapConfig(FilterConfig):
+    """Configuration of the filters on a dense Gaussian state (EKF, CKF, ICKF).
+
+    Attributes
+    ----------
+    capacity_landmarks : landmarks preallocated in the state buffers (grown by doubling).
+    """
+
+    capacity_landmarks: int = 64
+
+    def __post_init__(self):
+        super().__post_init__()
+        if isinstance(self.capacity_landmarks, bool) or not isinstance(self.capacity_landmarks, int) \
+                or self.capacity_landmarks < 1:
+            raise ValueError(f"{type(self).__name__}.capacity_landmarks must be an integer >= 1, "
+                             f"got {self.capacity_landmarks!r}")
 
 
 class GaussianMap:
