@@ -126,11 +126,12 @@ def fig3_rmse_over_time(curves: dict, estimators=None):
         ax.set_xlabel("time (s)")
         ax.set_ylabel("position RMSE (m)")
         ax.set_title(f"{PATH_TITLES.get(s, s)} ({_runs_label(ns)})", fontsize=9)
-    if axes[0][0].get_legend_handles_labels()[1]:
-        axes[0][0].legend(fontsize=8, ncol=2)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    if labels:
+        fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8, frameon=False)
     fig.suptitle(r"Fig. 3: robot position RMSE over time, $v$ = 2 m/s, $\sigma_v$ = 0.2 m/s, "
                  r"$\sigma_G = \sigma_\theta$ = 2 deg", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
     return fig
 
 
