@@ -12,7 +12,8 @@ Detections: only ranges up to ``--max-range`` (default 30 m) are passed to the f
 trunk diameter is not used. Errors are the distance between GPS and the estimate of the GPS
 point (``--gps-point``, default the laser position, which fits GPS best) at the GPS steps,
 excluding the fixes flagged as jumps by :func:`lmkf.victoria_park.flag_gps_outliers`.
-RMSE = sqrt(mean e^2); MAE = max |e| (the paper's "maximum absolute error").
+RMSE = sqrt(mean e^2); MAE = max |e| (the paper's "maximum absolute error"); the aligned
+RMSE is taken after the best rigid fit of the whole track to GPS (:func:`aligned_errors`).
 """
 
 from __future__ import annotations
@@ -43,7 +44,11 @@ USES_HEADING = ("lmkf", "lmkf_corr", "ekf_compass")
 #: steering sensor's bias (~0.3 deg, measured by the heading smoother) and the unmodelled
 #: understeer/slip on turns; sigma_r and sigma_phi the tree detector (trunks are not
 #: cylinders seen by a 0.5 deg laser: the centre is uncertain by a fraction of a diameter).
-DEFAULT_NOISE = dict(sigma_v_mps=1.0, sigma_G_deg=5.0, sigma_r_m=0.5, sigma_phi_deg=2.0)
+#: sigma_theta (LMKF, LMKF-corr, EKF+compass): the derived heading's error is 3.1 deg RMS at
+#: held-out GPS windows but reaches ~5 deg in the longest GPS gaps and is correlated over tens
+#: of seconds, while the filters take it as white noise; they are given that 5 deg bound.
+DEFAULT_NOISE = dict(sigma_v_mps=1.0, sigma_G_deg=5.0, sigma_r_m=0.5, sigma_phi_deg=2.0,
+                     sigma_theta_deg=5.0)
 
 
 @dataclass
@@ -131,14 +136,39 @@ def gps_errors(log, poses) -> tuple[np.ndarray, np.ndarray]:
     return e[used], used
 
 
+def aligned_errors(log, poses) -> np.ndarray:
+    """Errors at the unflagged GPS fixes after the best rigid 2-D alignment of the whole track.
+
+    The estimated GPS-point track is rotated and translated onto the GPS fixes by least
+    squares (Umeyama/Kabsch without scale: the absolute trajectory error of Sturm et al.
+    2012). This removes the error of the map frame itself, which the initial pose fixes:
+    an initial heading error of 0.01 rad alone rotates the whole run by 2 m at 200 m, and
+    GPS gives the initial heading only to about +-0.02 rad (fits over the first 10-90 s
+    give 0.043-0.095 rad). Filters that fuse the absolute derived heading (LMKF, EKF+compass)
+    do not depend on it.
+    """
+    from lmkf.victoria_park import _rigid_fit, point_at
+
+    used = np.ones(log.ref_step.shape[0], dtype=bool)
+    used[np.asarray(log.meta.get("ref_flagged", []), dtype=np.int64)] = False
+    est = point_at(poses[log.ref_step], tuple(log.meta["gps_offset_m"]))[used]
+    gps = log.ref_xy[used]
+    if not np.all(np.isfinite(est)) or est.shape[0] < 3:
+        return np.full(est.shape[0], np.nan)
+    _ang, c, R = _rigid_fit(est, gps)
+    return np.hypot(*(gps - (est @ R.T + c)).T)
+
+
 def summarise(log, out: RunOutput) -> dict:
     e, _ = gps_errors(log, out.poses)
     finite = np.isfinite(e)
     ok = out.error is None and finite.all() and e.size > 0
+    ea = aligned_errors(log, out.poses) if ok else np.array([np.nan])
     return {
         "estimator": out.name,
         "rmse_position_m": float(np.sqrt(np.mean(e ** 2))) if ok else float("nan"),
         "mae_position_m": float(np.max(e)) if ok else float("nan"),
+        "rmse_aligned_m": float(np.sqrt(np.mean(ea ** 2))) if ok else float("nan"),
         "runtime_s": out.runtime_s,
         "realtime_factor": (log.meta.get("odometry_span_s", log.duration_s) / out.runtime_s
                             if out.runtime_s > 0 else float("inf")),
@@ -156,16 +186,18 @@ def format_table(rows, log) -> str:
                  f"{rows[0]['gps_fixes_used'] if rows else 0} GPS fixes used "
                  f"({len(log.meta.get('ref_flagged', []))} flagged jumps excluded), "
                  f"GPS point: {log.meta['gps_point']}")
-    head = (f"{'estimator':<15}{'RMSE m':>9}{'MAE m':>9}{'time s':>9}{'x real':>9}{'landm.':>8}"
-            f"   {'paper RMSE':>10}{'MAE':>6}{'time':>7}")
+    head = (f"{'estimator':<15}{'RMSE m':>9}{'MAE m':>9}{'aligned':>9}{'time s':>9}{'x real':>9}"
+            f"{'landm.':>8}   {'paper RMSE':>10}{'MAE':>6}{'time':>7}")
     lines += [head, "-" * len(head)]
     for r in rows:
         p = PAPER_TABLE2.get(r["estimator"])
         paper = f"   {p[0]:>10.2f}{p[1]:>6.2f}{p[2]:>7.2f}" if p else f"   {'-':>10}{'-':>6}{'-':>7}"
         lines.append(f"{r['estimator']:<15}{r['rmse_position_m']:>9.2f}{r['mae_position_m']:>9.2f}"
-                     f"{r['runtime_s']:>9.2f}{r['realtime_factor']:>9.0f}{r['landmarks']:>8d}{paper}")
+                     f"{r['rmse_aligned_m']:>9.2f}{r['runtime_s']:>9.2f}{r['realtime_factor']:>9.0f}{r['landmarks']:>8d}{paper}")
         if r.get("error"):
             lines.append(f"    ! {r['error']}")
+    lines.append("RMSE/MAE: against GPS in the map frame set by the initial pose; aligned: RMSE after the "
+                 "best rigid fit of the whole track to GPS.")
     lines.append("paper: 620 scans (~133 s) of the run, MATLAB; ours: Python, times of the filter calls.")
     return "\n".join(lines)
 
@@ -212,6 +244,12 @@ def _positive(kind):
     return parse
 
 
+def _sigma_theta(text):
+    if text == "measured":
+        return None
+    return _positive(float)(text)
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("victoria-park", help="every estimator on the real Victoria Park data vs GPS "
                        "(the paper's Table 2)", description=__doc__.split("\n\n")[0])
@@ -240,8 +278,9 @@ def add_parser(sub) -> None:
                    help="assumed range noise, m (default: %(default)s)")
     p.add_argument("--sigma-phi-deg", type=_positive(float), default=DEFAULT_NOISE["sigma_phi_deg"],
                    help="assumed bearing noise, deg (default: %(default)s)")
-    p.add_argument("--sigma-theta-deg", type=_positive(float), default=None,
-                   help="assumed heading noise, deg (default: the derived heading's measured error)")
+    p.add_argument("--sigma-theta-deg", type=_sigma_theta, default=DEFAULT_NOISE["sigma_theta_deg"],
+                   help="assumed noise of the derived heading, deg (default: %(default)s, the error "
+                   "bound in GPS gaps; 'measured' uses its held-out RMS)")
     p.set_defaults(func=main)
 
 

@@ -358,14 +358,15 @@ def _window_offsets(gps_t, gps_xy, path_xy, ok, window_s, min_spread_m, threshol
 def _rts_offset(grid_t, drive, meas_t, meas_d, meas_s, q_offset, q_bias, q_scale):
     """RTS smoother of the heading correction delta(t) on ``grid_t``.
 
-    State [delta, b, kappa]: delta = heading - odometry heading; b a steering bias (rad) and
-    kappa a relative yaw-rate scale error, which make the odometry heading drift as
-    d delta/dt = (v_c / L) b + kappa omega_o (the yaw-rate error of a biased, mis-scaled
-    steering reading; omega_o = v_c tan(alpha) / L is the odometry yaw rate). Over a grid
-    interval, delta' = delta + V b + W kappa + w_d with V = int v_c/L dt and W = int omega_o dt
-    (``drive`` (G, 2)); b and kappa are random walks. Var w_d = q_offset h, Var of the b and
-    kappa steps = q_bias h and q_scale h. Measurements delta_i with sigma_i at the grid point
-    nearest their time. Returns (mean (G,), sigma (G,)) of delta.
+    State [delta, b, kappa_1, ...]: delta = heading - current heading; b a steering bias
+    (rad) and kappa_j relative yaw-rate scale errors, which make the heading drift as
+    d delta/dt = (v_c / L) b + sum_j kappa_j omega_j (omega_1 = omega_o = v_c tan(alpha) / L,
+    the odometry yaw rate; omega_2 = |omega_o| when the scale differs between left and right
+    turns). Over a grid interval, delta' = delta + V b + sum_j W_j kappa_j + w_d with
+    V = int v_c/L dt and W_j = int omega_j dt (the columns of ``drive`` (G-1, 1 + J)); b and
+    kappa_j are random walks. Var w_d = q_offset h; the b and kappa steps have variances
+    q_bias h and q_scale h. Measurements delta_i with sigma_i at the grid point nearest their
+    time. Returns (mean (G,), sigma (G,)) of delta.
     """
     G = grid_t.shape[0]
     idx = np.clip(np.searchsorted(grid_t, meas_t), 0, G - 1)
@@ -373,20 +374,25 @@ def _rts_offset(grid_t, drive, meas_t, meas_d, meas_s, q_offset, q_bias, q_scale
     r = np.full(G, np.nan)
     for i, d, s in zip(idx, meas_d, meas_s):  # (at most one per grid point by construction)
         z[i], r[i] = d, s * s
-    xf = np.zeros((G, 3))
-    Pf = np.zeros((G, 3, 3))
-    xp = np.zeros((G, 3))
-    Pp = np.zeros((G, 3, 3))
-    Fs = np.zeros((G, 3, 3))
-    x = np.array([meas_d[0], 0.0, 0.0])
-    P = np.diag([1.0, 0.01 ** 2, 0.1 ** 2])  # priors: 1 rad, 0.6 deg bias, 10 % scale
+    n = 1 + drive.shape[1]
+    xf = np.zeros((G, n))
+    Pf = np.zeros((G, n, n))
+    xp = np.zeros((G, n))
+    Pp = np.zeros((G, n, n))
+    Fs = np.zeros((G, n, n))
+    x = np.zeros(n)
+    x[0] = meas_d[0]
+    # priors: 1 rad, 0.6 deg steering bias, 10 % yaw-rate scale errors
+    P = np.diag([1.0, 0.01 ** 2] + [0.1 ** 2] * (n - 2))
+    qd = np.array([q_offset, q_bias] + [q_scale] * (n - 2))
     for k in range(G):
         if k:
             h = grid_t[k] - grid_t[k - 1]
-            F = np.array([[1.0, drive[k - 1, 0], drive[k - 1, 1]], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+            F = np.eye(n)
+            F[0, 1:] = drive[k - 1]
             Fs[k] = F
             x = F @ x
-            P = F @ P @ F.T + np.diag([q_offset * h, q_bias * h, q_scale * h])
+            P = F @ P @ F.T + np.diag(qd * h)
         xp[k], Pp[k] = x, P
         if np.isfinite(z[k]):
             S = P[0, 0] + r[k]
@@ -407,7 +413,8 @@ def _rts_offset(grid_t, drive, meas_t, meas_d, meas_s, q_offset, q_bias, q_scale
 def derive_heading(grid: StepGrid, gps: np.ndarray, gps_flagged: np.ndarray, *,
                    gps_point: str = "laser", window_s: float = 10.0, min_spread_m: float = 1.0,
                    q_offset: float = 1e-4, q_bias: float = 1e-8, q_scale: float = 1e-6,
-                   threshold_m: float = 3.0, iterations: int = 2) -> HeadingSensor:
+                   threshold_m: float = 3.0, iterations: int = 2,
+                   asymmetric_scale: bool = True) -> HeadingSensor:
     """Heading from odometry and GPS ("compass" for LMKF and EKF+compass), as the paper did.
 
     Method (a GPS-aided odometry heading: a complementary filter done as a smoother):
@@ -416,20 +423,27 @@ def derive_heading(grid: StepGrid, gps: np.ndarray, gps_flagged: np.ndarray, *,
        from 0): short-term exact, but a steering bias and scale error make it drift (by
        about 300 deg over the run).
     2. In non-overlapping windows of ``window_s`` of unflagged GPS fixes with enough motion
-       (RMS distance of the path from its centroid >= ``min_spread_m``), the odometry path of
-       the GPS point is rotated onto the fixes (least-squares 2-D rigid fit, robust refit):
-       the rotation angle delta_i is the heading correction phi - phi_o in that window, with
-       sigma_i = sigma_gps / sqrt(sum |p - p_bar|^2), sigma_gps from the fit residuals.
+       (RMS distance of the path from its centroid >= ``min_spread_m``), the path of the GPS
+       point integrated along the current heading is rotated onto the fixes (least-squares
+       2-D rigid fit, robust refit): the rotation angle delta_i is the heading correction in
+       that window, with sigma_i = sigma_gps / RMS spread (one independent sample a window,
+       since GPS errors are correlated over seconds; sigma_gps from the fit residuals).
     3. delta(t) is smoothed by an RTS smoother on a 1 s grid whose state also holds the
-       steering bias and the yaw-rate scale error (:func:`_rts_offset`), so that between GPS
-       windows and through GPS gaps delta follows the calibrated odometry yaw rate; it is
-       interpolated to every step: heading = wrap(phi_o + delta).
-    4. Error: every other window is held out, the smoother is rerun on the rest and the RMS
-       of (held-out delta_i - smoothed delta) is ``validation_rms_rad``. It includes the
-       held-out window's own measurement noise, so it overstates the error at the GPS
-       windows and understates it deep in long GPS gaps (``posterior_sigma`` grows there).
-       It is given to the filters as ``sigma_rad``.
+       steering bias b and yaw-rate scale errors (kappa on omega_o and, with
+       ``asymmetric_scale``, kappa' on |omega_o|, i.e. different scales for left and right
+       turns), :func:`_rts_offset`; so through GPS gaps the heading follows the *calibrated*
+       odometry yaw rate. The correction is interpolated to every step and added; steps 2-3
+       are repeated ``iterations`` times on the corrected path (the window fits then see the
+       path shape with the turns corrected).
+    4. Error: windows of odd index (in time) are held out, steps 1-3 are rerun on the even
+       ones, and the held-out windows' rotation against that heading gives
+       ``validation_rms_rad``. It includes the held-out windows' own noise (so it overstates
+       the error where GPS is available) but not the middle of long GPS gaps, where the
+       error is larger (up to ~5 deg in the 51 s gap at t = 536-587 s, judged against the
+       EKF-SLAM heading). It is given to the filters as ``sigma_rad``.
 
+    The window length, process noises and the asymmetric term were chosen by the held-out
+    validation error (3.1 deg; 3.5 without the asymmetric term, 3.6 with one iteration).
     The heading is derived from GPS, the same data the estimates are compared with.
     """
     if gps_point not in GPS_POINTS:
@@ -444,8 +458,12 @@ def derive_heading(grid: StepGrid, gps: np.ndarray, gps_flagged: np.ndarray, *,
     cum_v = np.concatenate([[0.0], np.cumsum(vc / WHEELBASE_M * grid.dt)])
     cum_w = np.concatenate([[0.0], np.cumsum(grid.speed * np.sin(grid.steering) / WHEELBASE_M * grid.dt)])
     # per-interval integrals of v_c / L and of the odometry yaw rate omega_o
-    drive = np.diff(np.stack([np.interp(grid_t, t_edges, cum_v), np.interp(grid_t, t_edges, cum_w)],
-                             axis=1), axis=0)
+    cols = [np.interp(grid_t, t_edges, cum_v), np.interp(grid_t, t_edges, cum_w)]
+    if asymmetric_scale:  # left and right turns scaled differently: a term in |omega_o|
+        cum_a = np.concatenate([[0.0], np.cumsum(np.abs(grid.speed * np.sin(grid.steering)) / WHEELBASE_M
+                                                 * grid.dt)])
+        cols.append(np.interp(grid_t, t_edges, cum_a))
+    drive = np.diff(np.stack(cols, axis=1), axis=0)
     params = (q_offset, q_bias, q_scale)
 
     def path_of(theta):  # GPS-point path at the GPS times, front axle integrated along theta + alpha

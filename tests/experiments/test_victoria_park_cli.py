@@ -1,10 +1,18 @@
 """`lmkf-gym victoria-park` on the real data: estimators vs GPS, JSON, figure, bad input.
 
-LMKF and EKF run on the first 2,500 scans (534 s of the 1,549 s run) to keep the file within
-about a minute; there (measured: LMKF 1.7 m, EKF 2.1 m RMSE against GPS, DR 122 m) both must
-stay below 3.5 m: about the paper's EKF figure (2.58 m) plus the GPS's own error (local
-rigid fits leave 0.5 m RMS residual, jumps of 2-5 m remain after flagging), while dead
-reckoning drifts by more than 20 m. The full run is measured in the README, not here.
+LMKF and EKF run on the first 2,500 scans (534 s of the 1,549 s run, with the CLI's default
+noise settings) to keep the file within about a minute. Measured there: RMSE against GPS
+LMKF 1.7 m, EKF 3.6 m, dead reckoning 120 m; after the best rigid alignment of the whole
+track to GPS, LMKF 1.2 m, EKF 1.6 m, dead reckoning 38 m. Bounds:
+
+* aligned RMSE < 2.5 m for both: the GPS's own error (local rigid fits of the odometry path
+  leave 0.5 m RMS, 2-5 m jumps remain after flagging) plus the paper's ~2 m level;
+* RMSE in the map frame < 5 m: EKF's frame comes from the initial heading, which GPS gives
+  only to about +-0.02 rad, and each 0.01 rad costs EKF ~0.7 m RMSE on this part (measured
+  1.8-5.2 m for initial headings 0.05-0.10 rad); LMKF uses the absolute derived heading;
+* dead reckoning: > 20 m in both measures.
+
+The full run (where LMKF does worse: see the README) is not tested here.
 """
 
 from __future__ import annotations
@@ -18,7 +26,8 @@ from experiments.cli import main
 from experiments import victoria_park as cli_vp
 
 N_SCANS = 2500
-BOUND_M = 3.5
+BOUND_M = 5.0
+BOUND_ALIGNED_M = 2.5
 
 
 def _json_run(capsys, *argv):
@@ -41,8 +50,11 @@ def results(tmp_path_factory):
 def test_lmkf_and_ekf_track_gps_while_dead_reckoning_drifts(results):
     rows = {r["estimator"]: r for r in results[0]["results"]}
     assert rows["dead_reckoning"]["rmse_position_m"] > 20.0
+    assert rows["dead_reckoning"]["rmse_aligned_m"] > 20.0
     for name in ("lmkf", "ekf"):
+        assert rows[name]["rmse_aligned_m"] < BOUND_ALIGNED_M, rows[name]
         assert rows[name]["rmse_position_m"] < BOUND_M, rows[name]
+        assert rows[name]["rmse_aligned_m"] <= rows[name]["rmse_position_m"]
         assert rows[name]["mae_position_m"] >= rows[name]["rmse_position_m"]
         assert rows[name]["landmarks"] > 50
 
@@ -52,7 +64,7 @@ def test_json_has_the_documented_fields_and_no_nan(results):
     for r in data["results"]:
         for key in ("estimator", "rmse_position_m", "mae_position_m", "runtime_s", "landmarks"):
             assert key in r
-        for key in ("rmse_position_m", "mae_position_m", "runtime_s"):
+        for key in ("rmse_position_m", "mae_position_m", "rmse_aligned_m", "runtime_s"):
             assert np.isfinite(r[key])
         assert r["error"] is None
     assert (out / "victoria_park_paths.png").stat().st_size > 10_000
@@ -109,3 +121,11 @@ def test_run_estimator_reports_a_failing_filter_instead_of_crashing():
     assert out.error and "boom" in out.error
     row = cli_vp.summarise(log, out)
     assert np.isnan(row["rmse_position_m"]) and row["error"]
+
+
+def test_sigma_theta_measured_uses_the_heading_validation_error(capsys):
+    from lmkf import victoria_park as vp
+    data = _json_run(capsys, "--estimators", "dead_reckoning", "--max-scans", "50", "--no-plot",
+                     "--sigma-theta-deg", "measured")
+    import math
+    assert data["config"]["sigma_theta_deg"] == math.degrees(vp.load(max_scans=50).meta["heading_sigma_rad"])
