@@ -58,6 +58,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lmkf.angles import wrap_angle
+from lmkf.blas_threads import single_threaded
 from lmkf.estimator import Control
 from lmkf.gaussian_map import GaussianMapConfig, GaussianSLAMBase, chol2_inv
 from lmkf.landmarks import initialise_landmark
@@ -197,4 +198,5 @@ class EKFCompass(EKF):
         col = P[:, 2].copy()
         x += col * (nu / S)
         x[2] = wrap_angle(x[2])
-        m.downdate((col / math.sqrt(S))[:, None])
+        with single_threaded():   # rank-1 BLAS downdate (see lmkf.blas_threads)
+            m.downdate((col / math.sqrt(S))[:, None])

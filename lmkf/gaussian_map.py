@@ -31,6 +31,7 @@ import numpy as np
 from scipy.linalg.blas import dgemm
 
 from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
+from lmkf.blas_threads import single_threaded
 from lmkf.config import FilterConfig
 from lmkf.estimator import Detections, Estimator
 from lmkf.validation import clean_detections
@@ -292,10 +293,12 @@ class GaussianSLAMBase(Estimator):
         dec, new_ids = self._associate(r, b, ids)
         matched = dec >= 0
         new = dec == NEW
-        if matched.any():
-            self._fuse(r[matched], b[matched], dec[matched])
+        with single_threaded():   # low-rank BLAS downdates: a thread pool only slows them down
+            if matched.any():
+                self._fuse(r[matched], b[matched], dec[matched])
+            if new.any():
+                self._augment(r[new], b[new], new_ids[new])
         if new.any():
-            self._augment(r[new], b[new], new_ids[new])
             self.stats.landmarks_added += int(new.sum())
         self.stats.detections_used += int(matched.sum() + new.sum())
         self.stats.associations_rejected += int((dec == DROP).sum())
