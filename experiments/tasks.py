@@ -142,6 +142,8 @@ def replay_task(log, task: Task) -> dict:
     """Replay ``log`` through ``task.estimator`` with the task's noise and seed (a row)."""
     from lmkf.replay import replay
     base, overrides = estimator_spec(task.estimator)
+    if base == "unfs":  # the particle filter's own random draws vary with the run, as the noise
+        overrides = {**overrides, "seed": int(task.seed)}
     t0 = time.perf_counter()
     # replay builds the filter with FilterConfig.matching(noise), the log's wheelbase and
     # sensor offset and the true initial pose (lmkf.replay.build_estimator)
@@ -162,6 +164,8 @@ def nav_task(log, task: Task) -> dict:
     outcome (success, collision, time to goal) and the errors measured in true coordinates."""
     from experiments.compare import run_episode
     base, overrides = estimator_spec(task.estimator)
+    if base == "unfs":
+        overrides = {**overrides, "seed": int(task.seed)}
     t0 = time.perf_counter()
     ep = run_episode(base, task.scenario, task.noise, int(task.seed), task.speed_mps,
                      route_length_m=task.route_length_m or None, estimator_config=overrides or None)

@@ -6,7 +6,7 @@ Each estimator runs over the log of :mod:`lmkf.victoria_park` with unknown data 
 NIS with the gates ``--gate-reject`` / ``--gate-augment``), the car's wheelbase (2.83 m) and
 the laser lever arm (0.95 m ahead of the front axle, 0.50 m left) in the observation model,
 and the same initial pose (from GPS). Call order per step (lmkf.estimator): update with the
-scan of the step, record the estimate at t[k], predict over dt[k].
+scan of the step, record the estimate at t[k], predict over dt[k] (:func:`lmkf.replay`).
 
 Detections: only ranges up to ``--max-range`` (default 30 m) are passed to the filters; the
 trunk diameter is not used. Errors are the distance between GPS and the estimate of the GPS
@@ -80,49 +80,47 @@ def make_estimator(name: str, log, *, sigma_v_mps, sigma_G_rad, sigma_r_m, sigma
     return lmkf.make_estimator(name, **common)
 
 
-def run_estimator(log, estimator, *, max_range_m=30.0, name=None, progress=None,
-                  heading_at_scans_only=False) -> RunOutput:
-    """Run ``estimator`` over ``log`` (update at scans, record, predict), timing the filter.
+def replay_log(log, *, max_range_m=30.0, heading_at_scans_only=False):
+    """The log as an estimator sees it: detections beyond ``max_range_m`` removed, and with
+    ``heading_at_scans_only`` the heading NaN except at the scan steps (for a filter that
+    *fuses* it as a measurement, ``ekf_compass``)."""
+    import dataclasses
 
-    ``heading_at_scans_only``: pass the heading in ``Control`` only at the scan steps (NaN
-    in between), for a filter that *fuses* it as a measurement (``ekf_compass``).
-    """
-    from lmkf.estimator import Control, Detections
-
-    K = log.n_steps
-    poses = np.empty((K, 3))
-    speed, steering, heading, dt = log.speed, log.steering, log.heading, log.dt
-    is_epoch = np.zeros(K, dtype=np.int64) - 1
-    is_epoch[log.obs_steps] = np.arange(log.obs_steps.shape[0])
+    keep = log.det_range <= max_range_m
+    heading = log.heading
     if heading_at_scans_only:
-        heading = np.where(is_epoch >= 0, heading, np.nan)
-    err = None
-    elapsed = 0.0
-    k = 0
+        heading = np.full_like(log.heading, np.nan)
+        heading[log.obs_steps] = log.heading[log.obs_steps]
+    return dataclasses.replace(log, det_step=log.det_step[keep], det_range=log.det_range[keep],
+                               det_bearing=log.det_bearing[keep], det_id=log.det_id[keep],
+                               heading=heading)
+
+
+def run_estimator(log, estimator, *, max_range_m=30.0, name=None,
+                  heading_at_scans_only=False) -> RunOutput:
+    """Run ``estimator`` over ``log`` with :func:`lmkf.replay` (update at the scan of a step,
+    record the estimate at t[k], predict over dt[k]) and time the filter loop.
+
+    A filter that raises on real data is reported in ``RunOutput.error`` (poses NaN), not
+    hidden and not fatal for the other estimators.
+    """
+    import lmkf
+
+    name = name or getattr(estimator, "name", "?")
+    rlog = replay_log(log, max_range_m=max_range_m, heading_at_scans_only=heading_at_scans_only)
     try:
-        for k in range(K):
-            t0 = time.perf_counter()
-            j = is_epoch[k]
-            if j >= 0:
-                _, r, b, ids = log.epoch(j)
-                keep = r <= max_range_m
-                if keep.any():
-                    estimator.update(Detections(r[keep], b[keep], ids[keep], heading_rad=float(heading[k])))
-            poses[k] = estimator.pose
-            estimator.predict(Control(float(speed[k]), float(steering[k]), float(heading[k])), float(dt[k]))
-            elapsed += time.perf_counter() - t0
-            if progress is not None and k % 2000 == 0:
-                progress(k, K)
+        result = lmkf.replay(rlog, estimator)
     except Exception as exc:  # a filter that fails on real data is reported, not hidden
-        err = f"{type(exc).__name__} at step {k}: {exc}"
-        poses[k:] = np.nan
-    if not np.all(np.isfinite(poses)) and err is None:
-        bad = int(np.argmax(~np.all(np.isfinite(poses), axis=1)))
-        err = f"non-finite pose from step {bad}"
-    stats = estimator.stats.as_dict() if hasattr(estimator, "stats") else {}
-    lm = np.asarray(estimator.landmark_means, dtype=float).reshape(-1, 2)
-    return RunOutput(name=name or getattr(estimator, "name", "?"), poses=poses, runtime_s=elapsed,
-                     landmarks=lm, stats=stats, error=err)
+        stats = estimator.stats.as_dict() if hasattr(estimator, "stats") else {}
+        return RunOutput(name=name, poses=np.full((log.n_steps, 3), np.nan), runtime_s=float("nan"),
+                         landmarks=np.zeros((0, 2)), stats=stats, error=f"{type(exc).__name__}: {exc}")
+    poses = np.asarray(result.pose, dtype=float)
+    err = None
+    if not np.all(np.isfinite(poses)):
+        err = f"non-finite pose from step {int(np.argmax(~np.all(np.isfinite(poses), axis=1)))}"
+    lm = np.asarray(result.map_means, dtype=float).reshape(-1, 2)
+    return RunOutput(name=name, poses=poses, runtime_s=float(result.runtime_s), landmarks=lm,
+                     stats=dict(result.stats), error=err)
 
 
 def gps_errors(log, poses) -> tuple[np.ndarray, np.ndarray]:
@@ -171,7 +169,7 @@ def summarise(log, out: RunOutput) -> dict:
         "rmse_aligned_m": float(np.sqrt(np.mean(ea ** 2))) if ok else float("nan"),
         "runtime_s": out.runtime_s,
         "realtime_factor": (log.meta.get("odometry_span_s", log.duration_s) / out.runtime_s
-                            if out.runtime_s > 0 else float("inf")),
+                            if out.runtime_s > 0 else float("nan")),
         "landmarks": int(out.landmarks.shape[0]),
         "gps_fixes_used": int(e.size),
         "error": out.error,
