@@ -452,11 +452,7 @@ def open_questions_section(ds) -> list[str]:
     L.append("**3. Does `lmkf_corr` keep LMKF consistent at high compass noise?** Mean over runs of the "
              "time-averaged NEES of the (x, y) estimate (median over runs in brackets), against the two-sided "
              "95 % band of an N-run average of chi-square(2) values; a consistent filter sits inside the band. "
-             "Read the medians: the means are dominated by a few runs whose first steps have a NEES of 1e4-1e6. "
-             "There the covariance is nearly rank one (the car starts from rest: after one step it is spread along "
-             "the measured heading only) while the true car has already moved 0.9-1.4 cm, because the MuJoCo "
-             "speed reading is sampled at the start of each 0.1 s step during the acceleration from rest and eq. (1) "
-             "applies it over the whole step; every filter shares this start-up mismatch.\n")
+             "The median is given beside the mean because a few runs with a large NEES can dominate a mean.\n")
     for scenario in PATHS:
         L.append(f"{scenario}:\n")
         L.append(nees_table(ds, scenario) + "\n")
