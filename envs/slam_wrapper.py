@@ -160,6 +160,7 @@ class SlamObservation(gym.Wrapper):
         self.timing_info = bool(timing_info)
         self.estimator_seconds = 0.0  # wall time in the estimator this episode
         self._estimator_config = dict(estimator_config)
+        self._seed_rng = None  # the estimator's own seeds (reset(seed=...)), see _new_estimator
 
         if isinstance(estimator, Estimator):
             if estimator_config:
@@ -212,9 +213,19 @@ class SlamObservation(gym.Wrapper):
         fields.update(extra)
         return self._estimator_class.config_class.matching(base.noise, **fields)
 
-    def _new_estimator(self, start_pose) -> Estimator:
+    def _new_estimator(self, start_pose, seed=None) -> Estimator:
+        """A fresh estimator for an episode. An estimator with random draws of its own (a
+        config field ``seed``: ``unfs``) gets one derived from ``reset(seed=...)`` unless
+        ``estimator_config`` fixes it, so the same reset seed gives the same episode and
+        different seeds different particle draws; later resets without a seed draw the next
+        seed from that sequence (as Gymnasium's ``np_random``)."""
         if self._template is not None:
             return copy.deepcopy(self._template)
+        cls = self._estimator_class.config_class
+        if "seed" in getattr(cls, "__dataclass_fields__", {}) and "seed" not in self._estimator_config:
+            if seed is not None or self._seed_rng is None:
+                self._seed_rng = np.random.default_rng(seed)
+            return self._estimator_class(self._config(start_pose, seed=int(self._seed_rng.integers(2 ** 31))))
         return self._estimator_class(self._config(start_pose))
 
     @property
@@ -226,7 +237,7 @@ class SlamObservation(gym.Wrapper):
     def reset(self, *, seed=None, options=None):
         raw, info = self.env.reset(seed=seed, options=options)
         true_pose = np.asarray(info["true_pose"], dtype=float)
-        self.estimator = self._new_estimator(true_pose)
+        self.estimator = self._new_estimator(true_pose, seed)
         self._waypoint = 0
         self._route_done = False
         self._lm_rmse = float("nan")

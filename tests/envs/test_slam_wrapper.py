@@ -270,3 +270,20 @@ def test_live_wrapper_equals_lmkf_replay_of_the_same_run(name):
     # which may change a last bit: equal to 1e-9, not bit for bit
     np.testing.assert_allclose(np.array(poses)[:, :2], res.pose[:, :2], rtol=0, atol=1e-9)
     assert res.map_means.shape == env.estimator.landmark_means.shape
+
+
+def test_reset_seed_seeds_the_particle_filter_draws():
+    """UnFS's own random draws follow reset(seed=...): same seed, same episode; another seed,
+    other draws (the sensor noise of the same seed is the same for every estimator)."""
+    env = SlamObservation(_nav(), "unfs")
+    env.reset(seed=5)
+    s5 = env.estimator.config.seed
+    a = [o["pose"].copy() for o, _ in _drive(env, 40, seed=5)]
+    b = [o["pose"].copy() for o, _ in _drive(env, 40, seed=5)]
+    assert env.estimator.config.seed == s5
+    np.testing.assert_array_equal(np.array(a), np.array(b))
+    env.reset(seed=6)
+    assert env.estimator.config.seed != s5
+    fixed = SlamObservation(_nav(), "unfs", seed=11)  # an explicit estimator seed wins
+    fixed.reset(seed=5)
+    assert fixed.estimator.config.seed == 11
