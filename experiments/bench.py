@@ -1,9 +1,9 @@
-"""``lmkf-gym bench {sim,filters,env,all} [--json]``: the benchmarks (not timed tests).
+"""``lmkf-gym bench {sim,filters,env,victoria-park,all} [--json]``: the benchmarks (not timed tests).
 
 Each benchmark lives in ``experiments/bench_<name>.py`` with ``add_arguments(parser)`` and
 ``main(args)``; it is imported only when its parser is built or it runs. ``all`` runs every
 available benchmark in turn (with ``--json``: one JSON line each, prefixed by nothing, in the
-order sim, filters, env).
+order sim, filters, env, victoria-park). A module ``bench_a_b`` is the subcommand ``a-b``.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
-BENCHMARKS = ("sim", "filters", "env")
+BENCHMARKS = ("sim", "filters", "env", "victoria_park")
 
 
 def _module(name):
@@ -24,7 +24,7 @@ def _module(name):
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser("bench", help="benchmarks: sim, filters, env, all",
+    parser = subparsers.add_parser("bench", help="benchmarks: sim, filters, env, victoria-park, all",
                                    description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="bench", metavar="BENCH")
     sub.required = True
@@ -33,7 +33,7 @@ def add_parser(subparsers) -> None:
         if mod is None:
             continue
         doc = (mod.__doc__ or name).strip().splitlines()[0]
-        p = sub.add_parser(name, help=doc, description=doc)
+        p = sub.add_parser(name.replace("_", "-"), help=doc, description=doc)
         if hasattr(mod, "add_arguments"):
             mod.add_arguments(p)
         p.set_defaults(func=lambda args, _m=mod: _m.main(args))
@@ -53,6 +53,6 @@ def _run_all(args) -> int:
             mod.add_arguments(p)
         sub_args = p.parse_args(["--json"] if args.json else [])
         if not args.json:
-            print(f"== bench {name}")
+            print(f"== bench {name.replace('_', '-')}")
         status |= int(mod.main(sub_args) or 0)
     return status

@@ -5,7 +5,7 @@ Runs each estimator once, one after another in this process, over the whole log 
 the time spent in the filter calls (``update``, ``pose``, ``predict``) and the real-time
 factor 1548.6 s / time. Target (issue 6): LMKF >= 100x real time (<= 15.5 s) on one core.
 
-    python -m experiments.bench_victoria_park [--estimators lmkf,ekf] [--json]
+    lmkf-gym bench victoria-park [--estimators lmkf,ekf] [--max-scans N] [--data DIR] [--json]
 """
 
 from __future__ import annotations

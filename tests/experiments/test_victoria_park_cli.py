@@ -129,3 +129,13 @@ def test_sigma_theta_measured_uses_the_heading_validation_error(capsys):
                      "--sigma-theta-deg", "measured")
     import math
     assert data["config"]["sigma_theta_deg"] == math.degrees(vp.load(max_scans=50).meta["heading_sigma_rad"])
+
+
+def test_bench_victoria_park_json_smoke(capsys):
+    """`lmkf-gym bench victoria-park` on a few scans: one JSON object, a row per estimator."""
+    assert main(["bench", "victoria-park", "--estimators", "lmkf,ekf", "--max-scans", "100", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["scans"] == 100 and set(out["replay"]) == {"lmkf", "ekf"}
+    for r in out["replay"].values():
+        assert r["seconds"] > 0 and r["realtime_factor"] > 0 and np.isfinite(r["rmse_position_m"])
+    assert isinstance(out["lmkf_target_met"], bool)
