@@ -8,6 +8,7 @@ import json
 import math
 import sqlite3
 
+import numpy as np
 import pytest
 
 from experiments import cli
@@ -189,3 +190,30 @@ def test_the_nav_preset_drives_episodes_on_the_estimate_and_stores_their_outcome
         if m["success"]:
             assert m["time_to_goal_s"] == pytest.approx(15.0 / r["speed_mps"], rel=0.5)
     assert sum(json.loads(r["metrics_json"])["success"] for r in rows) >= 6
+
+
+def test_replay_task_seeds_unfs_with_the_run_seed(monkeypatch):
+    """UnFS's own draws (sampling, resampling) change with the run as the noise does; the
+    other estimators get no seed override."""
+    import sys
+
+    from experiments.tasks import Task, replay_task
+    from lmkf.noise import NoiseConfig
+
+    seen = []
+
+    class _Result:
+        position_error = np.zeros(1)
+
+        def summary(self):
+            return {"mae_position_m": 0.0}
+
+    def fake_replay(log, name, noise=None, seed=None, estimator_config=None):
+        seen.append((name, seed, estimator_config))
+        return _Result()
+
+    monkeypatch.setattr(sys.modules["lmkf.replay"], "replay", fake_replay)  # the module, not lmkf.replay()
+    for est, seed in [("unfs", 3), ("unfs", 4), ("lmkf", 3), ("lmkf_nosteer", 3)]:
+        replay_task(None, Task("h", NoiseConfig(), est, seed))
+    assert seen == [("unfs", 3, {"seed": 3}), ("unfs", 4, {"seed": 4}), ("lmkf", 3, None),
+                    ("lmkf", 3, {"use_steering": False})]
