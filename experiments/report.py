@@ -11,9 +11,10 @@ the report too):
   confirmed* otherwise;
 * "nearly flat" means: the largest mean RMSE along the varied parameter is at most
   :data:`FLAT` times the smallest, at every value of the other parameters; *confirmed* when
-  LMKF is nearly flat everywhere and flatter than every paper baseline (EKF, UnFS, ICKF);
-  *partly* when flatter than every baseline in at least 80 % of the curves but not nearly
-  flat everywhere; *not confirmed* otherwise;
+  LMKF is nearly flat everywhere and flatter than every paper baseline (EKF, UnFS, ICKF) in
+  every curve (the paper claims both: LMKF's changes are insignificant, the others' grow);
+  *partly* when only one half holds (nearly flat everywhere, or flatter than every baseline
+  in at least 80 % of the curves); *not confirmed* otherwise;
 * "lowest spread": LMKF's standard deviation of the RMSE over the runs is the lowest of the
   paper's four methods in every cell (*confirmed*), in at least half of the cells (*partly*).
 """
@@ -120,7 +121,7 @@ def flat_claim(ds, curves):
     frac = float(np.mean(flatter))
     if nearly and all(flatter):
         verdict = "confirmed"
-    elif frac >= 0.8:
+    elif nearly or frac >= 0.8:  # one half of the claim: flat itself, or flatter than the others
         verdict = "partly"
     else:
         verdict = "not confirmed"
