@@ -5,7 +5,10 @@ Bailey's waypoint follower driving (on the true pose for the raw env, on the est
 CarSlamNav, with a 5 m lookahead), so both see the same physics, sensing and landmark density.
 An episode that ends inside the timed steps (a crash) is reset and the timing goes on. Each env is timed
 ``--repeats`` times for ``--steps`` control steps after ``--warmup`` steps; the best rate of
-the repeats is reported (the least disturbed by other processes on a shared machine).
+the repeats is reported (the least disturbed by other processes on a shared machine). Each
+estimator's round follows a raw-env round of its own, and the ratio to raw is the median of
+these paired ratios, so a change of the machine's speed during the run (a shared host) does
+not enter it the way the best raw rate of the whole run would.
 Target: with LMKF the wrapper keeps >= 50 % of the raw env's rate.
 """
 
@@ -31,12 +34,15 @@ def _positive_int(text):
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from experiments.compare import _estimator_list
 
-    parser.add_argument("--estimators", type=_estimator_list, default="lmkf,ekf_compass",
-                        help="comma-separated names of lmkf.ESTIMATORS (default: lmkf,ekf_compass)")
+    import lmkf
+
+    parser.add_argument("--estimators", type=_estimator_list, default=",".join(lmkf.ESTIMATORS),
+                        help="comma-separated names of lmkf.ESTIMATORS (default: all of them)")
     parser.add_argument("--scenario", choices=("closed_loop", "open_loop"), default="closed_loop")
     parser.add_argument("--steps", type=_positive_int, default=2000, help="timed control steps per repeat")
     parser.add_argument("--warmup", type=_positive_int, default=200, help="untimed steps first")
-    parser.add_argument("--repeats", type=_positive_int, default=3, help="timed repeats (best is kept)")
+    parser.add_argument("--repeats", type=_positive_int, default=5,
+                        help="timed repeats (best rate kept, median paired ratio)")
     parser.add_argument("--speed", type=float, default=3.0, help="commanded speed (m/s)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
@@ -78,15 +84,21 @@ def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=
         return (lambda: CarSlamNavEnv(name, scenario, noise, at_waypoint_m=5.0, at_goal_m=1.0)), \
             (lambda obs, info: f.act(obs, 0.1)), f
 
-    best = {"raw": 0.0, **{n: 0.0 for n in estimators}}
+    raw_best = 0.0
+    best = {n: 0.0 for n in estimators}
+    pairs = {n: [] for n in estimators}
     for _ in range(repeats):
-        for key in best:
-            make, act, driver = raw() if key == "raw" else slam(key)
-            best[key] = max(best[key], _rate(make, act, steps, warmup, driver.reset))
-    raw_rate = best.pop("raw")
-    out = {"raw_steps_per_s": raw_rate, "slam_steps_per_s": best}
-    out["lmkf_ratio_to_raw"] = best["lmkf"] / raw_rate if "lmkf" in best else None
-    out["ratio_to_raw"] = {n: r / raw_rate for n, r in best.items()}
+        for name in estimators:  # a raw round right before each estimator's round: a pair
+            make, act, driver = raw()
+            r_raw = _rate(make, act, steps, warmup, driver.reset)
+            make, act, driver = slam(name)
+            r_slam = _rate(make, act, steps, warmup, driver.reset)
+            raw_best, best[name] = max(raw_best, r_raw), max(best[name], r_slam)
+            pairs[name].append(r_slam / r_raw)
+    out = {"raw_steps_per_s": raw_best, "slam_steps_per_s": best}
+    out["ratio_to_raw"] = {n: float(np.median(v)) for n, v in pairs.items()}
+    out["ratio_range"] = {n: (float(min(v)), float(max(v))) for n, v in pairs.items()}
+    out["lmkf_ratio_to_raw"] = out["ratio_to_raw"].get("lmkf")
     out["config"] = {"scenario": scenario, "steps": steps, "warmup": warmup, "repeats": repeats,
                      "speed_mps": speed, "control_period_s": noise.control_period_s}
     return out
@@ -100,10 +112,12 @@ def main(args) -> int:
         return 0
     dt = res["config"]["control_period_s"]
     print(f"bench env: {args.scenario}, {args.steps} steps x {args.repeats} repeats (best), v = {args.speed} m/s")
-    print(f"  {'env':<24}{'steps/s':>10}{'x real time':>13}{'vs raw':>9}")
+    print(f"  {'env':<24}{'steps/s':>10}{'x real time':>13}{'vs raw':>9}  (paired ratios: median, range)")
     print(f"  {'CarSensors (raw)':<24}{res['raw_steps_per_s']:>10.0f}{res['raw_steps_per_s'] * dt:>13.0f}{1.0:>9.2f}")
     for name, rate in res["slam_steps_per_s"].items():
-        print(f"  {'CarSlamNav ' + name:<24}{rate:>10.0f}{rate * dt:>13.0f}{res['ratio_to_raw'][name]:>9.2f}")
+        lo, hi = res["ratio_range"][name]
+        print(f"  {'CarSlamNav ' + name:<24}{rate:>10.0f}{rate * dt:>13.0f}{res['ratio_to_raw'][name]:>9.2f}"
+              f"  {lo:.2f}-{hi:.2f}")
     if res["lmkf_ratio_to_raw"] is not None:
         ok = "meets" if res["lmkf_ratio_to_raw"] >= 0.5 else "MISSES"
         print(f"  LMKF wrapper keeps {100 * res['lmkf_ratio_to_raw']:.0f} % of the raw rate ({ok} the 50 % target)")
