@@ -137,13 +137,22 @@ def estimator_spec(name: str) -> tuple[str, dict]:
     return ESTIMATOR_VARIANTS.get(name, (name, {}))
 
 
+def run_spec(task: "Task") -> tuple[str, dict]:
+    """(registered estimator, config overrides) of one run: :func:`estimator_spec`, plus the
+    run's seed for an estimator with random draws of its own (a config field ``seed``: UnFS),
+    so those draws vary with the run as the noise does."""
+    from lmkf.registry import estimator_class
+    base, overrides = estimator_spec(task.estimator)
+    if "seed" in getattr(estimator_class(base).config_class, "__dataclass_fields__", {}):
+        overrides = {**overrides, "seed": int(task.seed)}
+    return base, overrides
+
+
 # -- task functions ------------------------------------------------------------------------
 def replay_task(log, task: Task) -> dict:
     """Replay ``log`` through ``task.estimator`` with the task's noise and seed (a row)."""
     from lmkf.replay import replay
-    base, overrides = estimator_spec(task.estimator)
-    if base == "unfs":  # the particle filter's own random draws vary with the run, as the noise
-        overrides = {**overrides, "seed": int(task.seed)}
+    base, overrides = run_spec(task)
     t0 = time.perf_counter()
     # replay builds the filter with FilterConfig.matching(noise), the log's wheelbase and
     # sensor offset and the true initial pose (lmkf.replay.build_estimator)
@@ -163,9 +172,7 @@ def nav_task(log, task: Task) -> dict:
     estimate of ``task.estimator`` (``experiments.compare.run_episode``); the metrics are the
     outcome (success, collision, time to goal) and the errors measured in true coordinates."""
     from experiments.compare import run_episode
-    base, overrides = estimator_spec(task.estimator)
-    if base == "unfs":
-        overrides = {**overrides, "seed": int(task.seed)}
+    base, overrides = run_spec(task)
     t0 = time.perf_counter()
     ep = run_episode(base, task.scenario, task.noise, int(task.seed), task.speed_mps,
                      route_length_m=task.route_length_m or None, estimator_config=overrides or None)
