@@ -22,8 +22,7 @@ import argparse
 import json
 import math
 import sys
-import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -84,14 +83,12 @@ def replay_log(log, *, max_range_m=30.0, heading_at_scans_only=False):
     """The log as an estimator sees it: detections beyond ``max_range_m`` removed, and with
     ``heading_at_scans_only`` the heading NaN except at the scan steps (for a filter that
     *fuses* it as a measurement, ``ekf_compass``)."""
-    import dataclasses
-
     keep = log.det_range <= max_range_m
     heading = log.heading
     if heading_at_scans_only:
         heading = np.full_like(log.heading, np.nan)
         heading[log.obs_steps] = log.heading[log.obs_steps]
-    return dataclasses.replace(log, det_step=log.det_step[keep], det_range=log.det_range[keep],
+    return replace(log, det_step=log.det_step[keep], det_range=log.det_range[keep],
                                det_bearing=log.det_bearing[keep], det_id=log.det_id[keep],
                                heading=heading)
 
