@@ -12,6 +12,22 @@ def test_bench_env_json_has_the_documented_keys(capsys):
     assert set(res) == {"raw_steps_per_s", "slam_steps_per_s", "lmkf_ratio_to_raw"}
     assert set(res["slam_steps_per_s"]) == {"lmkf", "ekf"}
     assert res["raw_steps_per_s"] > 0 and all(v > 0 for v in res["slam_steps_per_s"].values())
-    # the ratio is the median of paired rounds (each with a raw round of its own), so it is a
-    # ratio of two measured rates but not necessarily of the two best rates printed beside it
-    assert 0 < res["lmkf_ratio_to_raw"] < 10
+    # one repeat: the ratio is LMKF's rate over the raw round paired with it, a round whose rate
+    # is at most the best raw rate printed beside it
+    assert 0 < res["slam_steps_per_s"]["lmkf"] / res["lmkf_ratio_to_raw"] <= res["raw_steps_per_s"] * (1 + 1e-12)
+
+
+def test_ratio_to_raw_is_the_median_of_paired_rounds(monkeypatch):
+    """Each estimator's round is divided by the raw round timed right before it; the best
+    rates are reported beside the median of those paired ratios."""
+    from experiments import bench_env
+
+    rates = iter([100.0, 50.0,   # repeat 1: raw, lmkf
+                  200.0, 60.0,   # repeat 2 (the machine got faster for raw)
+                  100.0, 40.0])  # repeat 3
+    monkeypatch.setattr(bench_env, "_rate", lambda *a, **k: next(rates))
+    res = bench_env.measure(["lmkf"], steps=1, warmup=1, repeats=3)
+    assert res["raw_steps_per_s"] == 200.0 and res["slam_steps_per_s"] == {"lmkf": 60.0}
+    assert res["ratio_to_raw"] == {"lmkf": 0.4}            # median of 0.5, 0.3, 0.4
+    assert res["ratio_range"] == {"lmkf": (0.3, 0.5)}
+    assert res["lmkf_ratio_to_raw"] == 0.4
