@@ -89,8 +89,10 @@ class CarSensorsEnv(gym.Env):
     det_mask      (M,)       i8     1 for a valid detection
     epoch         (1,)       i8     1 on observation epochs (every ``steps_per_observation``
                                     steps, the first at reset); detections only then
-    scan          (B,)       f64    lidar ranges (only with ``lidar=True``; ``max_range_m`` where
-                                    no return; refreshed on epochs, ``max_range_m`` otherwise)
+    scan          (B,)       f64    lidar ranges (only with ``lidar=True``): the noise model of
+                                    ``noise.lidar_*`` (LMS-class range noise, quantisation,
+                                    dropouts); ``noise.lidar_max_range_m`` where no return;
+                                    refreshed on epochs, ``lidar_max_range_m`` otherwise
     ============  =========  =====  ==============================================================
 
     Detections are sorted by true range (clutter last); beyond ``M`` the rest are dropped
@@ -192,7 +194,7 @@ class CarSensorsEnv(gym.Env):
                                   render_width=max(640, self.render_width),
                                   render_height=max(480, self.render_height))
         self.landmark_sensor = LandmarkSensor(self.physics, noise.max_range_m, noise.fov_rad)
-        self.lidar = Lidar(self.physics, lidar_beams, lidar_fov_rad, noise.max_range_m) if lidar else None
+        self.lidar = Lidar(self.physics, lidar_beams, lidar_fov_rad, noise.lidar_max_range_m) if lidar else None
 
         M, L = self.max_detections, self.scenario.n_landmarks
         ms = self.params.max_steer_rad
@@ -210,7 +212,7 @@ class CarSensorsEnv(gym.Env):
             "epoch": spaces.Box(0, 1, (1,), np.int8),
         }
         if self.lidar is not None:
-            obs["scan"] = spaces.Box(0.0, noise.max_range_m, (self.lidar.n_beams,), np.float64)
+            obs["scan"] = spaces.Box(0.0, noise.lidar_max_range_m, (self.lidar.n_beams,), np.float64)
         self.observation_space = spaces.Dict(obs)
 
         self._k = 0
@@ -313,9 +315,7 @@ class CarSensorsEnv(gym.Env):
             true_ids = nid.copy()
             if self.lidar is not None:
                 clean_scan = self.lidar.scan(pose[2])
-                hit = clean_scan < self.lidar.max_range_m
-                scan = clean_scan + noise.sigma_r_m * rng.standard_normal(clean_scan.shape) * hit
-                np.clip(scan, 0.0, self.lidar.max_range_m, out=scan)
+                scan = self.lidar.noisy(clean_scan, noise, rng)
         else:
             true_ids = _EMPTY_I.copy()
         if self.lidar is not None and scan is None:

@@ -15,10 +15,14 @@ Landmark detection (noise-free)
 
     with theta the vehicle heading (true yaw). Detections are sorted by range.
 
-Lidar (noise-free)
+Lidar
     ``n_beams`` rays evenly spread over ``fov_rad`` centred on the heading (default 361 beams
     over 180 deg, 0.5 deg apart, as the Victoria Park laser); beam i points at bearing
     -fov/2 + i fov/(n-1). A beam without a return within ``max_range_m`` reads ``max_range_m``.
+    :meth:`Lidar.scan` is noise-free; :meth:`Lidar.noisy` adds the laser's noise model of
+    :class:`lmkf.noise.NoiseConfig` (per-beam range noise of a SICK LMS-class laser, range
+    quantisation, beam dropouts; :func:`lmkf.noise.noisy_scan`) from the caller's generator.
+    The rays see every geom of the tree group: trunks and any clutter of the world.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ import math
 
 import mujoco
 import numpy as np
+
+from lmkf.noise import NoiseConfig, noisy_scan
 
 
 class LandmarkSensor:
@@ -105,3 +111,10 @@ class Lidar:
         out = self._dist.copy()
         out[(out < 0) | (out > self.max_range_m)] = self.max_range_m
         return out
+
+    def noisy(self, clean: np.ndarray, noise: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
+        """The scan the laser reports: :func:`lmkf.noise.noisy_scan` of a clean scan, with this
+        lidar's ``max_range_m`` as the no-return value."""
+        if noise.lidar_max_range_m != self.max_range_m:
+            noise = noise.replace(lidar_max_range_m=self.max_range_m)
+        return noisy_scan(clean, noise, rng)

@@ -76,8 +76,12 @@ def config_record(log_key, digest: str, n_steps: int, noise: NoiseConfig) -> dic
 
 def config_hash(record: dict) -> str:
     """Hash (16 hex digits) of a configuration: the log (by content digest) and the noise."""
+    # the lidar fields enter the hash only when they differ from their defaults, so the hashes
+    # of configurations stored before NoiseConfig had them stay the same
+    defaults = {f.name: f.default for f in dataclasses.fields(NoiseConfig) if f.name.startswith("lidar_")}
+    noise = {k: v for k, v in record["noise"].items() if not (k in defaults and v == defaults[k])}
     ident = dict(log=[record["log_source"], record["scenario"], record["speed_mps"], record["wheelbase_m"],
-                      record["log_digest"]], noise=record["noise"])
+                      record["log_digest"]], noise=noise)
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
 
 

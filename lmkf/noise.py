@@ -49,6 +49,20 @@ class NoiseConfig:
     p_miss : probability that a visible landmark is not reported in an epoch.
     clutter_per_epoch : mean number (Poisson) of spurious detections per epoch, uniform in
         range (0, max_range_m) and bearing over the field of view, with id -1.
+    lidar_sigma_r_m : standard deviation of the range of one lidar beam (m). Default 0.01 m: the
+        statistical error (1 sigma) of a SICK LMS291 in mm mode at 1-20 m, 10 mm (SICK, *LMS
+        200 / LMS 211 / LMS 220 / LMS 221 / LMS 291 Laser Measurement Systems, Technical
+        Description*, 2006, technical data); the LMS200 is quoted at 5 mm up to 8 m. The
+        datasheet's systematic error (typ. +-35 mm for the LMS291) is a slowly varying offset,
+        not white noise, and is not modelled. See :func:`noisy_scan` and docs/perception.md.
+    lidar_range_resolution_m : the scan's ranges are rounded to multiples of this (m); 0 = no
+        quantisation. Default 0.01 m: the 10 mm resolution of the LMS2xx range output.
+    lidar_p_dropout : probability that a beam returns nothing (reads ``lidar_max_range_m``),
+        independently per beam and scan. Default 0.01: an assumption (the datasheet gives no
+        figure; dark or wet bark and grazing incidence lose returns outdoors).
+    lidar_max_range_m : a beam without a return within this range reads this value (m). Default
+        30 m: the LMS291's range at 10 % reflectivity (80 m at high reflectivity). Landmarks
+        extracted from the scan are still reported only up to ``max_range_m``.
     """
 
     sigma_v_mps: float = 0.1
@@ -64,6 +78,10 @@ class NoiseConfig:
     hard_iron: tuple[float, float] = (0.0, 0.0)
     p_miss: float = 0.0
     clutter_per_epoch: float = 0.0
+    lidar_sigma_r_m: float = 0.01
+    lidar_range_resolution_m: float = 0.01
+    lidar_p_dropout: float = 0.01
+    lidar_max_range_m: float = 30.0
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
@@ -71,16 +89,18 @@ class NoiseConfig:
                 continue
             _check_finite(f.name, float(getattr(self, f.name)))
         for name in ("sigma_v_mps", "sigma_G_rad", "sigma_theta_rad", "sigma_r_m", "sigma_phi_rad",
-                     "clutter_per_epoch"):
+                     "clutter_per_epoch", "lidar_sigma_r_m", "lidar_range_resolution_m"):
             if getattr(self, name) < 0:
                 raise ValueError(f"NoiseConfig.{name} must be >= 0, got {getattr(self, name)!r}")
-        for name in ("max_range_m", "observation_period_s", "control_period_s"):
+        for name in ("max_range_m", "observation_period_s", "control_period_s", "lidar_max_range_m"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"NoiseConfig.{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 < self.fov_rad <= 2 * math.pi:
             raise ValueError(f"NoiseConfig.fov_rad must be in (0, 2 pi], got {self.fov_rad!r}")
         if not 0 <= self.p_miss < 1:
             raise ValueError(f"NoiseConfig.p_miss must be in [0, 1), got {self.p_miss!r}")
+        if not 0 <= self.lidar_p_dropout < 1:
+            raise ValueError(f"NoiseConfig.lidar_p_dropout must be in [0, 1), got {self.lidar_p_dropout!r}")
         ratio = self.observation_period_s / self.control_period_s
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
             raise ValueError(
@@ -101,9 +121,11 @@ class NoiseConfig:
 
     @classmethod
     def noiseless(cls, **overrides) -> "NoiseConfig":
-        """Every standard deviation zero (geometry and timing as the defaults unless overridden)."""
+        """Every standard deviation zero, and a lidar without quantisation or dropouts (geometry
+        and timing as the defaults unless overridden)."""
         base = dict(sigma_v_mps=0.0, sigma_G_rad=0.0, sigma_theta_rad=0.0, sigma_r_m=0.0,
-                    sigma_phi_rad=0.0)
+                    sigma_phi_rad=0.0, lidar_sigma_r_m=0.0, lidar_range_resolution_m=0.0,
+                    lidar_p_dropout=0.0)
         base.update(overrides)
         return cls(**base)
 
@@ -196,3 +218,30 @@ def noisy_detections(ranges, bearings, ids, noise: NoiseConfig, rng: np.random.G
             b = np.concatenate([b, cb])
             i = np.concatenate([i, -np.ones(m, dtype=np.int64)])
     return r, b, i
+
+
+def noisy_scan(clean_ranges, noise: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
+    """One lidar scan as the laser reports it, from the noise-free ray-cast ranges.
+
+    For each beam i with a return (clean range rho_i < ``lidar_max_range_m``)::
+
+        rho_i' = Q(rho_i + sigma * n_i),  n_i ~ N(0, 1),  Q(x) = res * round(x / res)
+
+    (sigma = ``lidar_sigma_r_m``, res = ``lidar_range_resolution_m``, no rounding when 0),
+    clipped to [0, max]; with probability ``lidar_p_dropout`` the beam is lost and reads
+    max = ``lidar_max_range_m``, as does a beam without a return. Draw order is fixed (one normal
+    per beam, then one uniform per beam, whether the beam hit or not), so a seed gives the same
+    scan. Works on one scan (B,) or a stack (S, B). Returns a new array.
+    """
+    clean = np.asarray(clean_ranges, dtype=float)
+    rmax = noise.lidar_max_range_m
+    n = rng.standard_normal(clean.shape)
+    u = rng.random(clean.shape)
+    hit = clean < rmax
+    out = clean + noise.lidar_sigma_r_m * n
+    res = noise.lidar_range_resolution_m
+    if res > 0:
+        out = np.round(out / res) * res
+    np.clip(out, 0.0, rmax, out=out)
+    out[~hit | (u < noise.lidar_p_dropout)] = rmax
+    return out

@@ -120,22 +120,53 @@ def test_lidar_scan_sees_a_tree_straight_ahead():
     env = CarSensorsEnv(sc, NOISELESS, lidar=True)
     obs, _ = env.reset(seed=0)
     scan = obs["scan"]
+    rmax = NOISELESS.lidar_max_range_m
     assert scan.shape == (361,)
     assert scan[180] == pytest.approx(9.5, abs=1e-6)             # beam 180 points forward
     assert scan[360] == pytest.approx(14.6, abs=1e-6)            # the last beam points left (+90 deg)
-    assert np.sum(scan < 25.0) < 20 and scan[0] == 25.0           # nothing behind or right
+    assert np.sum(scan < rmax) < 20 and scan[0] == rmax           # nothing behind or right
 
 
-def test_lidar_noise_is_added_to_returns_only():
+def test_lidar_noise_is_added_to_returns_only_and_quantised():
     sc = _scenario([[10, 0]], [0.5])
-    env = CarSensorsEnv(sc, NoiseConfig(sigma_r_m=0.2), lidar=True)
+    noise = NoiseConfig(lidar_sigma_r_m=0.2, lidar_range_resolution_m=0.01, lidar_p_dropout=0.0)
+    env = CarSensorsEnv(sc, noise, lidar=True)
     obs, _ = env.reset(seed=1)
     clean = env.clean_readings.scan
-    hits = clean < 25.0
+    hits = clean < noise.lidar_max_range_m
     assert hits.sum() == 11                          # 2 asin(0.5 / 10) / 0.5 deg = 11.5 beams
     diff = obs["scan"] - clean
     assert np.all(diff[~hits] == 0) and np.all(diff[hits] != 0)
     assert np.all(np.abs(diff[hits]) < 5 * 0.2)
+    np.testing.assert_allclose(obs["scan"][hits] / 0.01, np.round(obs["scan"][hits] / 0.01), atol=1e-9)
+
+
+def test_noisy_scan_statistics_match_the_configuration():
+    from lmkf.noise import noisy_scan
+    noise = NoiseConfig(lidar_sigma_r_m=0.01, lidar_range_resolution_m=0.0, lidar_p_dropout=0.05)
+    clean = np.full((400, 361), 12.0)
+    clean[:, :10] = noise.lidar_max_range_m                       # no return: stays max range
+    scan = noisy_scan(clean, noise, np.random.default_rng(3))
+    lost = scan[:, 10:] == noise.lidar_max_range_m
+    assert abs(lost.mean() - 0.05) < 0.003                         # 140k beams: 3 sigma ~ 0.0017
+    err = (scan[:, 10:] - 12.0)[~lost]
+    assert abs(err.std() - 0.01) < 0.0002 and abs(err.mean()) < 0.0002
+    assert np.all(scan[:, :10] == noise.lidar_max_range_m)
+    again = noisy_scan(clean, noise, np.random.default_rng(3))
+    np.testing.assert_array_equal(scan, again)
+
+
+def test_lidar_default_noise_is_the_lms_class_figure():
+    d = NoiseConfig()
+    assert (d.lidar_sigma_r_m, d.lidar_range_resolution_m) == (0.01, 0.01)
+    assert d.lidar_max_range_m >= d.max_range_m
+
+
+@pytest.mark.parametrize("field,value", [("lidar_sigma_r_m", -0.1), ("lidar_p_dropout", 1.0),
+                                         ("lidar_max_range_m", 0.0), ("lidar_range_resolution_m", float("nan"))])
+def test_bad_lidar_noise_is_rejected_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=field):
+        NoiseConfig(**{field: value})
 
 
 @pytest.mark.parametrize("hard_iron,bias", [((0.0, 0.0), 0.0), ((0.1, -0.05), 0.03)])
