@@ -77,10 +77,19 @@ class FilterConfig:
         return cls(**kwargs)
 
     @classmethod
-    def matching(cls, noise, **overrides):
-        """Assume the noise of a :class:`lmkf.noise.NoiseConfig` (each sigma floored at 1e-6)."""
+    def matching(cls, noise, model_error=None, **overrides):
+        """Assume the noise of a :class:`lmkf.noise.NoiseConfig` (each sigma floored at 1e-6).
+
+        ``model_error``: None (off, the default), or a :class:`lmkf.model_error.ModelError`
+        measured on the log (:func:`lmkf.model_error.measure_model_error`): its variances are
+        added as process noise, sigma_v^2 + sigma_v,model^2 and sigma_G^2 + sigma_G,model^2,
+        so that the filter also allows for the departure of the true motion from eq. (1).
+        """
         floor = 1e-6
-        values = dict(sigma_v_mps=max(noise.sigma_v_mps, floor), sigma_G_rad=max(noise.sigma_G_rad, floor),
+        sv, sg = noise.sigma_v_mps, noise.sigma_G_rad
+        if model_error is not None:
+            sv, sg = math.hypot(sv, model_error.sigma_v_mps), math.hypot(sg, model_error.sigma_G_rad)
+        values = dict(sigma_v_mps=max(sv, floor), sigma_G_rad=max(sg, floor),
                       sigma_theta_rad=max(noise.sigma_theta_rad, floor),
                       sigma_r_m=max(noise.sigma_r_m, floor), sigma_phi_rad=max(noise.sigma_phi_rad, floor))
         values.update(overrides)

@@ -88,12 +88,14 @@ def _noise_of(log: SensorLog, noise: NoiseConfig | None) -> NoiseConfig:
 
 
 def build_estimator(name: str, log: SensorLog, noise: NoiseConfig | None = None,
-                    estimator_config: dict | None = None) -> Estimator:
+                    estimator_config: dict | None = None, model_error=None) -> Estimator:
     """The estimator ``name`` configured for ``log``.
 
     Its FilterConfig assumes the noise of ``noise`` (else the noise recorded in ``log.meta``,
     else :class:`NoiseConfig` defaults), the log's wheelbase and sensor offset, and the true
-    initial pose where it is known; ``estimator_config`` overrides any field.
+    initial pose where it is known; ``estimator_config`` overrides any field; ``model_error``
+    (a :class:`lmkf.model_error.ModelError`, None: off) adds the measured departure from eq. (1)
+    as process noise (:meth:`lmkf.config.FilterConfig.matching`).
     """
     cls = estimator_class(name)
     fields = dict(wheelbase_m=log.wheelbase_m, sensor_offset_m=tuple(log.sensor_offset_m))
@@ -103,7 +105,7 @@ def build_estimator(name: str, log: SensorLog, noise: NoiseConfig | None = None,
     elif "initial_pose" in log.meta:
         fields["initial_pose"] = tuple(float(v) for v in log.meta["initial_pose"])
     fields.update(estimator_config or {})
-    return cls(cls.config_class.matching(_noise_of(log, noise), **fields))
+    return cls(cls.config_class.matching(_noise_of(log, noise), model_error=model_error, **fields))
 
 
 def _reraise_with_step(exc: Exception, k: int, t: float, name: str):
@@ -118,7 +120,7 @@ def _reraise_with_step(exc: Exception, k: int, t: float, name: str):
 
 def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: int | None = None, *,
            estimator_config: dict | None = None, progress: bool = False,
-           landmark_gate_m: float = 5.0) -> RunResult:
+           landmark_gate_m: float = 5.0, model_error=None) -> RunResult:
     """Run ``estimator`` over ``log`` and compute the metrics of :mod:`lmkf.metrics`.
 
     Parameters
@@ -129,6 +131,8 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
     noise, seed : when ``noise`` is given, ``log.with_noise(noise, seed)`` is replayed; the
         seed is then required.
     estimator_config : field overrides when ``estimator`` is a name.
+    model_error : None (default), or a :class:`lmkf.model_error.ModelError` added as process
+        noise when ``estimator`` is a name (:func:`build_estimator`).
     progress : show a tqdm progress bar over the steps.
     landmark_gate_m : gate of the nearest-estimate landmark matching (unknown ids).
 
@@ -140,10 +144,11 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
         log = log.with_noise(noise, seed)
     if isinstance(estimator, str):
         name = estimator
-        est = build_estimator(estimator, log, noise, estimator_config)
+        est = build_estimator(estimator, log, noise, estimator_config, model_error)
     elif isinstance(estimator, Estimator):
-        if estimator_config:
-            raise ValueError("replay: estimator_config applies only when the estimator is given by name")
+        if estimator_config or model_error is not None:
+            raise ValueError("replay: estimator_config and model_error apply only when the estimator is "
+                             "given by name")
         est = estimator
         name = getattr(est, "name", type(est).__name__)
     else:
