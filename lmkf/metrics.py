@@ -13,7 +13,12 @@ Definitions (e_k = |p_hat_k - p_k| the robot position error at step k, run i of 
   filter has E[eps] = d = 2; the N-run average (1/N) sum_i eps_i is chi-square(N d)/N, with the
   two-sided 95 % bounds chi2.ppf([0.025, 0.975], N d) / N (Bar-Shalom, Li, Kirubarajan,
   "Estimation with Applications to Tracking and Navigation", 2001, Sec. 5.4.2);
-* runtime per step: estimator wall time / number of control steps.
+* runtime per step: estimator wall time / number of control steps;
+* absolute trajectory error ATE = sqrt(mean_k |T p_hat_k - p_k|^2) after an alignment T named
+  by :data:`ALIGNMENTS` (:func:`ate`), and the relative pose error RPE over pose pairs (i, j)
+  a fixed travelled distance or a fixed number of frames apart (:func:`rpe`), both in the
+  definitions of Sturm et al., "A benchmark for the evaluation of RGB-D SLAM systems",
+  IROS 2012, and of ``evo`` (Grupp 2017), which the tests check them against.
 
 NaN errors (steps without truth) are ignored by every average.
 """
@@ -182,6 +187,225 @@ def landmark_errors(ids, means, true_landmarks, *, by_id: bool = True, gate_m: f
             sq.append(d2[a, b])
     r = float(np.sqrt(np.mean(sq))) if sq else float("nan")
     return LandmarkMatch(r, len(sq), int((~t_used).sum()), int((~e_used).sum()))
+
+
+# -- trajectory alignment, ATE and RPE --------------------------------------------------------
+#: alignments of :func:`ate`: ``none`` (the map frame fixed by the known initial pose; with a
+#: compass the absolute heading is observable, so this is the headline number), ``origin``
+#: (the first estimated pose moved onto the first true pose, evo's ``align_origin``), ``se2``
+#: (the rotation and translation minimising the squared position errors: planar Umeyama /
+#: Kabsch) and ``sim2`` (the same with a scale, Umeyama 1991).
+ALIGNMENTS = ("none", "origin", "se2", "sim2")
+
+
+@dataclass(frozen=True)
+class Similarity2:
+    """A planar similarity p -> s R(angle) p + t (``scale`` 1 for a rigid transform)."""
+
+    angle_rad: float
+    translation: np.ndarray
+    scale: float = 1.0
+
+    @property
+    def rotation(self) -> np.ndarray:
+        c, s = np.cos(self.angle_rad), np.sin(self.angle_rad)
+        return np.array([[c, -s], [s, c]])
+
+    def apply_xy(self, xy) -> np.ndarray:
+        """Transform positions (..., 2)."""
+        return self.scale * np.asarray(xy, dtype=float)[..., :2] @ self.rotation.T + self.translation
+
+    def apply_pose(self, pose) -> np.ndarray:
+        """Transform poses (..., 3): positions as :meth:`apply_xy`, headings + angle."""
+        pose = np.asarray(pose, dtype=float)
+        out = np.empty(pose.shape)
+        out[..., :2] = self.apply_xy(pose)
+        out[..., 2] = pose[..., 2] + self.angle_rad
+        return out
+
+
+IDENTITY = Similarity2(0.0, np.zeros(2), 1.0)
+
+
+def fit_similarity_2d(source_xy, target_xy, *, with_scale: bool = False) -> Similarity2:
+    """Least-squares planar fit of ``source`` onto ``target``: min sum |target - (s R source + t)|^2.
+
+    Umeyama (1991), eqs. (34)-(43), in two dimensions: with the centred point sets P, G and the
+    cross term H = sum_i P_i G_i^T, the rotation angle is atan2(sum (P_x G_y - P_y G_x),
+    sum P . G) (a proper rotation, never a reflection), s = (sum of the rotated cross terms) /
+    sum |P_i|^2 and t = mean(G) - s R mean(P). Needs at least 2 distinct points.
+    """
+    p = np.asarray(source_xy, dtype=float).reshape(-1, 2)
+    g = np.asarray(target_xy, dtype=float).reshape(-1, 2)
+    if p.shape != g.shape:
+        raise ValueError(f"source and target must have the same shape, got {p.shape} and {g.shape}")
+    if p.shape[0] < 2 or not (np.all(np.isfinite(p)) and np.all(np.isfinite(g))):
+        raise ValueError(f"an alignment needs at least 2 finite point pairs, got {p.shape[0]}")
+    pm, gm = p.mean(axis=0), g.mean(axis=0)
+    P, G = p - pm, g - gm
+    cross = float(np.sum(P[:, 0] * G[:, 1] - P[:, 1] * G[:, 0]))
+    dot = float(np.sum(P * G))
+    ang = float(np.arctan2(cross, dot))
+    scale = 1.0
+    if with_scale:
+        var = float(np.sum(P * P))
+        if not var > 0:
+            raise ValueError("a scaled alignment needs points that are not all equal")
+        scale = float(np.hypot(cross, dot)) / var
+    c, s = np.cos(ang), np.sin(ang)
+    R = np.array([[c, -s], [s, c]])
+    return Similarity2(ang, gm - scale * R @ pm, scale)
+
+
+def _finite_rows(estimated, reference):
+    est = np.asarray(estimated, dtype=float)
+    ref = np.asarray(reference, dtype=float)
+    if est.shape != ref.shape or est.ndim != 2 or est.shape[1] not in (2, 3):
+        raise ValueError(f"estimated and reference must both be (K, 3) poses or (K, 2) positions, "
+                         f"got {est.shape} and {ref.shape}")
+    ok = np.all(np.isfinite(est), axis=1) & np.all(np.isfinite(ref), axis=1)
+    return est, ref, ok
+
+
+def alignment(estimated, reference, method: str = "se2") -> Similarity2:
+    """The transform of ``method`` (:data:`ALIGNMENTS`) that aligns ``estimated`` onto
+    ``reference``, fitted on the rows where both are finite.
+
+    ``origin`` needs poses (K, 3): T = Q_0 P_0^-1 (the first finite pair), so T P_0 = Q_0.
+    """
+    if method not in ALIGNMENTS:
+        raise ValueError(f"unknown alignment {method!r}; valid choices: {', '.join(ALIGNMENTS)}")
+    est, ref, ok = _finite_rows(estimated, reference)
+    if method == "none":
+        return IDENTITY
+    if not ok.any():
+        raise ValueError("no step where both the estimate and the reference are finite")
+    if method == "origin":
+        if est.shape[1] != 3:
+            raise ValueError("origin alignment needs poses (K, 3) with headings")
+        i = int(np.argmax(ok))
+        ang = float(ref[i, 2] - est[i, 2])
+        c, s = np.cos(ang), np.sin(ang)
+        t = ref[i, :2] - np.array([[c, -s], [s, c]]) @ est[i, :2]
+        return Similarity2(ang, t, 1.0)
+    return fit_similarity_2d(est[ok, :2], ref[ok, :2], with_scale=(method == "sim2"))
+
+
+@dataclass(frozen=True)
+class TrajectoryError:
+    """ATE or RPE of one trajectory: RMSE of the errors, and the errors themselves."""
+
+    rmse: float
+    errors: np.ndarray          # one per compared step (ATE) or pose pair (RPE)
+    transform: Similarity2 = IDENTITY  # ATE: the alignment applied to the estimate
+    pairs: np.ndarray | None = None    # RPE: (n, 2) indices into the input rows
+
+
+def ate(estimated, reference, alignment_method: str = "none") -> TrajectoryError:
+    """Absolute trajectory error: position errors after the alignment of ``alignment_method``.
+
+    ``estimated`` and ``reference`` are (K, 3) poses or (K, 2) positions at the same steps;
+    rows where either is not finite are left out (and out of the fit). Equals evo's APE
+    (translation part) with the matching alignment; ``none`` equals :func:`rmse` of
+    :func:`position_errors`.
+    """
+    T = alignment(estimated, reference, alignment_method)
+    est, ref, ok = _finite_rows(estimated, reference)
+    e = position_errors(T.apply_xy(est[ok]), ref[ok])
+    return TrajectoryError(rmse(e), e, T)
+
+
+#: units of the RPE interval
+RPE_UNITS = ("m", "frames")
+
+
+def rpe_pairs(reference, delta: float, unit: str = "m") -> np.ndarray:
+    """Consecutive pose pairs (i, j) of the relative pose error (evo's consecutive pairs).
+
+    ``unit='frames'``: (0, d), (d, 2d), ...; ``unit='m'``: starting from i = 0, j is the first
+    step at which the path travelled along ``reference`` since i reaches ``delta`` metres, and
+    the next pair starts at j (evo's ``filter_pairs_by_path`` with ``pairs_from_reference``).
+    The path is measured on the reference (the truth), so every estimator is compared over the
+    same pairs.
+    """
+    if unit not in RPE_UNITS:
+        raise ValueError(f"unknown RPE unit {unit!r}; valid choices: {', '.join(RPE_UNITS)}")
+    ref = np.asarray(reference, dtype=float)
+    K = ref.shape[0]
+    if unit == "frames":
+        if int(delta) != delta or delta < 1:
+            raise ValueError(f"an RPE interval in frames must be a whole number >= 1, got {delta!r}")
+        ids = np.arange(0, K, int(delta))
+        return np.stack([ids[:-1], ids[1:]], axis=1).astype(np.int64)
+    if not (np.isfinite(delta) and delta > 0):
+        raise ValueError(f"an RPE interval in metres must be > 0, got {delta!r}")
+    step = np.hypot(*np.diff(ref[:, :2], axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(step)])
+    ids = [0]
+    while True:
+        j = int(np.searchsorted(cum, cum[ids[-1]] + delta, side="left"))
+        if j >= K:
+            break
+        ids.append(max(j, ids[-1] + 1))
+    ids = np.asarray(ids, dtype=np.int64)
+    return np.stack([ids[:-1], ids[1:]], axis=1)
+
+
+def _relative(pose, pairs):
+    """Relative motions P_i^-1 P_j of poses (K, 3) over pairs: (n, 2) translations, (n,) angles."""
+    a, b = pose[pairs[:, 0]], pose[pairs[:, 1]]
+    d = b[:, :2] - a[:, :2]
+    c, s = np.cos(a[:, 2]), np.sin(a[:, 2])
+    t = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+    return t, b[:, 2] - a[:, 2]
+
+
+def rpe(estimated, reference, delta: float = 10.0, unit: str = "m") -> tuple[TrajectoryError, TrajectoryError]:
+    """Relative pose error over the pairs of :func:`rpe_pairs`: (translation, heading).
+
+    For a pair (i, j), with relative motions Q = Q_i^-1 Q_j of the reference and
+    P = P_i^-1 P_j of the estimate, E = Q^-1 P (Sturm et al. 2012, eq. (1)); the translation
+    error is |t(E)| = |t(P) - t(Q)| (m) and the heading error |wrap(angle(P) - angle(Q))| (rad),
+    evo's RPE with ``translation_part`` and ``rotation_angle_rad``. Needs poses (K, 3); rows
+    where either is not finite are dropped before the pairs are formed. With no pair (a path
+    shorter than ``delta``) both RMSEs are NaN.
+    """
+    from lmkf.angles import wrap_angle
+
+    est, ref, ok = _finite_rows(estimated, reference)
+    if est.shape[1] != 3:
+        raise ValueError("RPE needs poses (K, 3) with headings")
+    est, ref = est[ok], ref[ok]
+    pairs = rpe_pairs(ref, delta, unit) if ref.shape[0] else np.zeros((0, 2), dtype=np.int64)
+    rows = np.flatnonzero(ok)[pairs] if pairs.size else pairs
+    tq, aq = _relative(ref, pairs)
+    tp, ap = _relative(est, pairs)
+    et = np.hypot(*(tp - tq).T) if pairs.shape[0] else np.zeros(0)
+    eh = np.abs(wrap_angle(ap - aq)) if pairs.shape[0] else np.zeros(0)
+    return (TrajectoryError(rmse(et), et, IDENTITY, rows), TrajectoryError(rmse(eh), eh, IDENTITY, rows))
+
+
+def trajectory_metrics(estimated, reference, *, rpe_distance_m: float = 10.0) -> dict:
+    """The trajectory columns of a result row, each named after its alignment or interval:
+
+    ``ate_none_m``, ``ate_se2_m`` (:func:`ate`), ``rpe_{D}m_m`` / ``rpe_{D}m_heading_rad`` (RPE
+    over pairs ``rpe_distance_m`` apart along the reference) and ``rpe_frame_m`` /
+    ``rpe_frame_heading_rad`` (consecutive frames). Poses (K, 3); NaN where undefined.
+    """
+    est = np.asarray(estimated, dtype=float)
+    ref = np.asarray(reference, dtype=float)
+    out = {}
+    for method in ("none", "se2"):
+        try:
+            out[f"ate_{method}_m"] = ate(est, ref, method).rmse
+        except ValueError:      # fewer than 2 finite pairs
+            out[f"ate_{method}_m"] = float("nan")
+    d = f"{rpe_distance_m:g}".replace(".", "p")
+    for key, (delta, unit) in ((f"rpe_{d}m", (rpe_distance_m, "m")), ("rpe_frame", (1, "frames"))):
+        tr, hd = rpe(est, ref, delta, unit)
+        out[f"{key}_m"] = tr.rmse
+        out[f"{key}_heading_rad"] = hd.rmse
+    return out
 
 
 class _quiet:

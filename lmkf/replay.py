@@ -42,10 +42,15 @@ class RunResult:
     map_ids, map_means, map_covs : the final map.
     metrics : rmse_position_m, mae_position_m (maximum absolute error), rmse_landmarks_m,
         nees_mean, ms_per_step, landmarks (mapped), landmarks_matched, landmarks_unmatched,
-        landmarks_spurious; with an external reference (GPS): rmse_ref_m, mae_ref_m.
+        landmarks_spurious; the trajectory errors of :func:`lmkf.metrics.trajectory_metrics`
+        (ate_none_m, ate_se2_m, rpe_10m_m, rpe_10m_heading_rad, rpe_frame_m,
+        rpe_frame_heading_rad) where the truth is known; with an external reference (GPS):
+        rmse_ref_m, mae_ref_m.
     stats : the estimator's :class:`~lmkf.estimator.EstimatorStats` as a dict.
     runtime_s : wall time of the estimator loop (s).
     seed : the noise seed (None when the log was used as is).
+    t : (K,) time of each step (s).
+    has_heading_state : whether pose[:, 2] is an estimate (False: LMKF's compass reading).
     """
 
     estimator: str
@@ -62,6 +67,8 @@ class RunResult:
     runtime_s: float
     seed: int | None = None
     config: dict = field(default_factory=dict)
+    t: np.ndarray | None = None
+    has_heading_state: bool | None = None
 
     @property
     def n_steps(self) -> int:
@@ -75,6 +82,21 @@ class RunResult:
         for k, v in self.stats.items():
             out[f"stats_{k}"] = float(v)
         return out
+
+    def write_trajectories(self, directory, stem: str | None = None) -> dict:
+        """Write the estimate and the truth as TUM files and the final map as CSV
+        (:func:`lmkf.trajectory_io.write_run`) in ``directory`` (checked by
+        :func:`lmkf.trajectory_io.prepare_directory`); ``stem`` defaults to
+        ``{estimator}_seed{seed}``. Returns {"estimate" | "truth" | "map": path}."""
+        from lmkf import trajectory_io
+
+        d = trajectory_io.prepare_directory(directory, "directory")
+        stem = stem or f"{self.estimator}_seed{self.seed if self.seed is not None else 'none'}"
+        t = self.t if self.t is not None else np.arange(self.n_steps, dtype=float)
+        return trajectory_io.write_run(d, stem, t=t, pose=self.pose, true_pose=self.true_pose,
+                                       map_ids=self.map_ids, map_means=self.map_means,
+                                       map_covs=self.map_covs, estimator=self.estimator,
+                                       has_heading_state=self.has_heading_state)
 
 
 def _noise_of(log: SensorLog, noise: NoiseConfig | None) -> NoiseConfig:
@@ -216,6 +238,8 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
         ms_per_step=1e3 * runtime / K, landmarks=int(ids.shape[0]),
         landmarks_matched=lm.matched, landmarks_unmatched=lm.unmatched_true,
         landmarks_spurious=lm.spurious)
+    if np.any(np.all(np.isfinite(true_pose), axis=1)):
+        metrics.update(M.trajectory_metrics(pose, true_pose))
     if log.ref_step.shape[0]:
         ref_err = M.position_errors(pose[log.ref_step], log.ref_xy)
         metrics["rmse_ref_m"] = M.rmse(ref_err)
@@ -227,4 +251,13 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
     return RunResult(estimator=name, pose=pose, position_cov=cov, true_pose=true_pose.copy(),
                      position_error=err, nees=eps, map_ids=ids, map_means=means, map_covs=covs,
                      metrics=metrics, stats=est.stats.as_dict(), runtime_s=runtime,
-                     seed=None if seed is None or noise is None else int(seed), config=config)
+                     seed=None if seed is None or noise is None else int(seed), config=config,
+                     t=log.t.copy(), has_heading_state=_has_heading_state(est))
+
+
+def _has_heading_state(est) -> bool:
+    """The estimator's declared capability, else whether its pose covariance covers theta."""
+    flag = getattr(type(est), "has_heading_state", None)
+    if isinstance(flag, bool):
+        return flag
+    return np.shape(est.pose_cov) == (3, 3)
