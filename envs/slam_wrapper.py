@@ -46,7 +46,7 @@ OVERLAY_MAP_ELLIPSE_RGBA = (0.9, 0.1, 0.1, 0.3)
 #: 139 landmarks). Not ``ekf_compass``: its heading update every step moves the landmarks through
 #: their cross-covariances. Pinned by tests/envs/test_slam_wrapper.py for every estimator; an
 #: Estimator object given directly is always read every step.
-MAP_FIXED_IN_PREDICT = frozenset({"lmkf", "lmkf_corr", "ekf", "unfs", "ckf", "ickf"})
+MAP_FIXED_IN_PREDICT = frozenset({"lmkf", "lmkf_corr", "lmkf_nosteer", "ekf", "unfs", "ckf", "ickf"})
 
 #: keys of the raw CarSensors observation the wrapper reads
 RAW_KEYS = ("speed", "steering", "heading", "det_range", "det_bearing", "det_id", "det_mask", "epoch")

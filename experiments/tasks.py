@@ -6,9 +6,9 @@ configuration and seed give every estimator the same noisy data (paired runs). T
 assumes the true noise (``FilterConfig.matching(noise)``), the log's wheelbase and sensor
 offset, and the true initial pose (the map frame, as in Bailey's simulator).
 
-Estimator names are those of ``lmkf.ESTIMATORS`` plus the variants of
-:data:`ESTIMATOR_VARIANTS` (``lmkf_nosteer``: LMKF with ``use_steering=False``, the paper's
-experimental setting, to measure what ignoring G costs).
+Estimator names are those of ``lmkf.ESTIMATORS`` (``lmkf_nosteer``, the paper's LMKF with G
+ignored, is a registered estimator) plus the variants of :data:`ESTIMATOR_VARIANTS` (none
+today).
 
 Workers run :func:`run_chunk` (several tasks on one log); exceptions become ``failed`` rows
 with the error's summary, so one crash never stops a sweep.
@@ -30,7 +30,7 @@ import numpy as np
 from lmkf.noise import NoiseConfig
 
 #: estimator name -> (registered estimator, config overrides)
-ESTIMATOR_VARIANTS = {"lmkf_nosteer": ("lmkf", {"use_steering": False})}
+ESTIMATOR_VARIANTS: dict[str, tuple[str, dict]] = {}
 
 TASK_KINDS = ("replay", "synthetic")
 

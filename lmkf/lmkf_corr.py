@@ -35,7 +35,8 @@ of G_k (eq. 9), so::
 
 (O(n)); then e is marginalised out (its row and column dropped: the next compass reading has
 an independent error). Steps without an observation epoch use LMKF's prediction unchanged,
-Q = diag(sigma_v^2, sigma_G^2 + sigma_theta^2). This equals the batch update of the epoch with
+Q = diag(sigma_v^2, sigma_G^2 + sigma_theta^2) (sigma_G^2 only with G in the model, as in
+LMKF). This equals the batch update of the epoch with
 the correlated R (R_ij = sigma_theta^2 J_i J_j^T off the diagonal) and its cross-covariance with
 the motion noise, computed sequentially.
 
@@ -117,7 +118,8 @@ class LMKFCorrConfig(LMKFConfig):
     compass_nuisance : carry the epoch's compass error as a nuisance state (fix a).
     debias_measurements : unbiased converted measurements, covariance at the predicted
         geometry (fix b).
-    debias_motion : divide u_k by exp(-(sigma_theta^2 + sigma_G^2) / 2).
+    debias_motion : divide u_k by exp(-(sigma_theta^2 + sigma_G^2) / 2) (sigma_G^2 only
+        with G in the model).
     """
 
     compass_nuisance: bool = True
@@ -164,7 +166,7 @@ class LMKFCorrelated(LMKF):
         self._debias = c.debias_measurements
         self._lam_t = math.exp(-0.5 * self._var_theta) if self._debias else 1.0
         self._lam = math.exp(-0.5 * (self._var_theta + self._var_phi)) if self._debias else 1.0
-        self._lam_m = (math.exp(-0.5 * (self._var_theta + c.sigma_G_rad ** 2))
+        self._lam_m = (math.exp(-0.5 * (self._var_theta + self._var_G))
                        if c.debias_motion else 1.0)
         self._e_on = False
         self._c = np.zeros(2)

@@ -55,12 +55,23 @@ innovation zeta - (l_hat - p_hat) (Bailey's rule, computed for the whole epoch a
 map before the epoch's updates, as in Bailey's ``data_associate``; new landmarks are appended
 after the epoch's updates, which the linear model makes order-independent).
 
-``use_steering=False`` is the paper's experimental setting: G is ignored, u_k and G_k are
-evaluated with G = 0 (the robot is assumed to move along the compass heading). The heading
-noise variance is then still sigma_G^2 + sigma_theta^2 (eq. 10 as the paper states it): the
-sigma_G^2 term stands in for the direction error that ignoring G causes. That error is the
-true steering angle itself, systematic rather than white, so this setting is not consistent
-on turns; it is kept as the paper ran it so that the sweeps can measure what ignoring G costs.
+Steering (``use_steering``; the paper's setting is registered as ``lmkf_nosteer``)
+----------------------------------------------------------------------------------
+The paper's experiments run LMKF with G ignored (Section 3): "Our investigation shows that the
+steering angle sensor G does not have much effect on the performance of LMKF SLAM; hence we
+ignore G in the LMKF equations. [...] sigma_G affects only on the EKF and UnFS and
+sigma_theta affects on LMKF." G then leaves the motion model *and* its noise: with
+``use_steering=False`` (:class:`LMKFNoSteer`, registered as ``lmkf_nosteer``)::
+
+    a = theta_bar_k,   Q_k = diag(sigma_v^2, sigma_theta^2)
+
+(the robot is assumed to move along the compass heading). The error this makes is the true
+steering angle itself, systematic rather than white, so the setting is not consistent on turns;
+it is the paper's, and the sweeps measure what it costs against ``lmkf`` (G in the model, eq. 1,
+Q_k of eq. 10). ``steering_noise_without_G=True`` keeps the variant this project ran before
+(G out of u_k and G_k but sigma_G^2 still in Q_k, eq. 10 read literally): it is kept only to
+reproduce rows stored by it, and as an ablation of whether a white sigma_G^2 inflation covers
+some of the ignored-steering error. It is no one's published setting.
 
 References
 ----------
@@ -91,8 +102,10 @@ class LMKFConfig(FilterConfig):
 
     Attributes
     ----------
-    use_steering : move along theta + G (eq. 1, default); False ignores G (the paper's
-        experimental setting, see the module docstring).
+    use_steering : move along theta + G (eq. 1, default); False ignores G in the motion model
+        and in its noise (the paper's experimental setting, ``lmkf_nosteer``; module docstring).
+    steering_noise_without_G : with ``use_steering=False``, still add sigma_G^2 to the heading
+        noise of Q_k (the project's earlier variant, not the paper's; module docstring).
     initial_position_std_m : standard deviation of the initial (x, y) (0: the known origin of
         the map frame, as in Bailey's simulator).
     initial_capacity : number of landmarks the covariance is preallocated for; it doubles
@@ -100,6 +113,7 @@ class LMKFConfig(FilterConfig):
     """
 
     use_steering: bool = True
+    steering_noise_without_G: bool = False
     initial_position_std_m: float = 0.0
     initial_capacity: int = 64
 
@@ -108,6 +122,12 @@ class LMKFConfig(FilterConfig):
         cls = type(self).__name__
         if not isinstance(self.use_steering, bool):
             raise ValueError(f"{cls}.use_steering must be True or False, got {self.use_steering!r}")
+        if not isinstance(self.steering_noise_without_G, bool):
+            raise ValueError(f"{cls}.steering_noise_without_G must be True or False, "
+                             f"got {self.steering_noise_without_G!r}")
+        if self.steering_noise_without_G and self.use_steering:
+            raise ValueError(f"{cls}.steering_noise_without_G=True needs use_steering=False "
+                             f"(with G in the model sigma_G^2 is in Q_k anyway, eq. 10)")
         v = self.initial_position_std_m
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
             raise ValueError(f"{cls}.initial_position_std_m must be a finite number >= 0, got {v!r}")
@@ -153,7 +173,9 @@ class LMKF(Estimator):
         self.config = config
         c = config
         self._var_v = c.sigma_v_mps ** 2
-        self._var_psi = c.sigma_G_rad ** 2 + c.sigma_theta_rad ** 2       # eq. (10)
+        # sigma_G^2 of the motion noise: 0 when G is ignored (the paper's setting)
+        self._var_G = c.sigma_G_rad ** 2 if (c.use_steering or c.steering_noise_without_G) else 0.0
+        self._var_psi = self._var_G + c.sigma_theta_rad ** 2              # eq. (10)
         self._var_r = c.sigma_r_m ** 2
         self._var_phi = c.sigma_phi_rad ** 2
         self._var_theta = c.sigma_theta_rad ** 2
@@ -270,8 +292,9 @@ class LMKF(Estimator):
     def predict(self, control: Control, dt: float) -> None:
         """Prediction step of Algorithm 1 (eq. 13): O(1), only the robot block changes.
 
-        u_k (eq. 5), G_k (eq. 9) and Q_k (eq. 10) with a = theta_bar + G_bar (or theta_bar
-        without steering); G Q G^T is written out for the 2x2 block.
+        u_k (eq. 5), G_k (eq. 9) and Q_k (eq. 10) with a = theta_bar + G_bar; without
+        steering a = theta_bar and Q_k = diag(sigma_v^2, sigma_theta^2) (module docstring).
+        G Q G^T is written out for the 2x2 block.
         """
         v, G = control.speed_mps, control.steering_rad
         if not (math.isfinite(v) and math.isfinite(G) and math.isfinite(dt) and dt > 0):
@@ -552,3 +575,27 @@ class LMKF(Estimator):
         self._flush()
         low = np.tril(self._P)
         return low + np.tril(self._P, -1).T
+
+
+@dataclass(frozen=True)
+class LMKFNoSteerConfig(LMKFConfig):
+    """:class:`LMKFConfig` with ``use_steering=False``: the paper's experimental setting."""
+
+    use_steering: bool = False
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.use_steering:
+            raise ValueError(f"{type(self).__name__}.use_steering must be False (lmkf_nosteer ignores "
+                             f"G by definition; the estimator with G is 'lmkf')")
+
+
+class LMKFNoSteer(LMKF):
+    """LMKF as the paper ran it: G out of the motion model and out of its noise.
+
+    a = theta_bar_k, Q_k = diag(sigma_v^2, sigma_theta^2): "we ignore G in the LMKF equations
+    [...] sigma_G affects only on the EKF and UnFS" (Section 3; module docstring).
+    """
+
+    name = "lmkf_nosteer"
+    config_class = LMKFNoSteerConfig

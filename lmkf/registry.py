@@ -8,6 +8,7 @@ import importlib
 _REGISTRY: dict[str, tuple[str, str]] = {
     "lmkf": ("lmkf.lmkf_filter", "LMKF"),
     "lmkf_corr": ("lmkf.lmkf_corr", "LMKFCorrelated"),
+    "lmkf_nosteer": ("lmkf.lmkf_filter", "LMKFNoSteer"),   # the paper's setting: G ignored
     "ekf": ("lmkf.ekf", "EKF"),
     "ekf_compass": ("lmkf.ekf", "EKFCompass"),
     "unfs": ("lmkf.unfs", "UnscentedFastSLAM"),

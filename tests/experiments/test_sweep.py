@@ -216,4 +216,4 @@ def test_replay_task_seeds_unfs_with_the_run_seed(monkeypatch):
     for est, seed in [("unfs", 3), ("unfs", 4), ("lmkf", 3), ("lmkf_nosteer", 3)]:
         replay_task(None, Task("h", NoiseConfig(), est, seed))
     assert seen == [("unfs", 3, {"seed": 3}), ("unfs", 4, {"seed": 4}), ("lmkf", 3, None),
-                    ("lmkf", 3, {"use_steering": False})]
+                    ("lmkf_nosteer", 3, None)]

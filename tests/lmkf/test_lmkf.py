@@ -27,10 +27,11 @@ def paper_conversion(r, phi, theta, var_r, var_phi, var_theta):
 
 
 def paper_motion(v, G, theta, dt, var_v, var_G, var_theta, use_G=True):
+    """Eqs. (5), (9), (10); with G ignored (the paper's experiments) G leaves u, G_k and Q."""
     a = theta + (G if use_G else 0.0)
     u = np.array([math.cos(a), math.sin(a)]) * v * dt                                   # eq. (5)
     Gk = np.array([[math.cos(a), -v * math.sin(a)], [math.sin(a), v * math.cos(a)]]) * dt  # eq. (9)
-    Q = np.diag([var_v, var_G + var_theta])                                             # eq. (10)
+    Q = np.diag([var_v, (var_G if use_G else 0.0) + var_theta])                         # eq. (10)
     return u, Gk @ Q @ Gk.T
 
 
@@ -143,9 +144,45 @@ def test_without_steering_the_robot_moves_along_the_compass_heading():
     est = LMKF(LMKFConfig(use_steering=False))
     est.predict(Control(3.0, 0.5, 1.0), 0.1)
     np.testing.assert_allclose(est.pose[:2], 0.3 * np.array([math.cos(1.0), math.sin(1.0)]), atol=1e-15)
+
+
+@pytest.mark.parametrize("name", ["lmkf_nosteer", "lmkf"])
+def test_the_papers_setting_has_no_sigma_G_in_its_noise(name):
+    """Section 3: "sigma_G affects only on the EKF and UnFS": with G ignored Q = diag(var_v, var_theta)."""
+    over = {} if name == "lmkf_nosteer" else {"use_steering": False}
+    cfg = dict(sigma_v_mps=0.2, sigma_G_rad=0.3, sigma_theta_rad=0.01)
+    est = lmkf.make_estimator(name, **cfg, **over)
+    assert est.config.use_steering is False
+    est.predict(Control(3.0, 0.5, 1.0), 0.1)
+    v, t = 0.2 ** 2, 0.01 ** 2
+    c, s = math.cos(1.0), math.sin(1.0)
+    Gk = 0.1 * np.array([[c, -3.0 * s], [s, 3.0 * c]])
+    np.testing.assert_allclose(est.pose_cov, Gk @ np.diag([v, t]) @ Gk.T, rtol=1e-13, atol=0)
+    # a sigma_G a thousand times larger changes nothing
+    big = lmkf.make_estimator(name, **{**cfg, "sigma_G_rad": 300.0}, **over)
+    big.predict(Control(3.0, 0.5, 1.0), 0.1)
+    np.testing.assert_array_equal(big.pose_cov, est.pose_cov)
+
+
+def test_the_earlier_variant_keeps_sigma_G_under_its_own_name():
+    est = LMKF(LMKFConfig(use_steering=False, steering_noise_without_G=True, sigma_G_rad=0.3))
+    est.predict(Control(3.0, 0.5, 1.0), 0.1)
     c = est.config
-    _, GQG = paper_motion(3.0, 0.0, 1.0, 0.1, c.sigma_v_mps ** 2, c.sigma_G_rad ** 2, c.sigma_theta_rad ** 2)
-    np.testing.assert_allclose(est.pose_cov, GQG, atol=1e-15)
+    _, GQG = paper_motion(3.0, 0.0, 1.0, 0.1, c.sigma_v_mps ** 2, 0.0, c.sigma_G_rad ** 2 + c.sigma_theta_rad ** 2)
+    np.testing.assert_allclose(est.pose_cov, GQG, rtol=1e-13)
+    with pytest.raises(ValueError, match="steering_noise_without_G.*use_steering=False"):
+        LMKFConfig(steering_noise_without_G=True)
+    with pytest.raises(ValueError, match="use_steering must be False"):
+        lmkf.make_estimator("lmkf_nosteer", use_steering=True)
+    assert "lmkf_nosteer" in lmkf.ESTIMATORS
+
+
+def test_lmkf_corr_without_steering_debiases_the_motion_by_the_compass_only():
+    cfg = dict(sigma_theta_rad=0.1, sigma_G_rad=0.4, use_steering=False)
+    est = lmkf.make_estimator("lmkf_corr", **cfg)
+    est.predict(Control(2.0, 0.3, 0.5), 1.0)
+    step = 2.0 / math.exp(-0.5 * 0.1 ** 2)
+    np.testing.assert_allclose(est.pose[:2], step * np.array([math.cos(0.5), math.sin(0.5)]), rtol=1e-14)
 
 
 def test_lever_arm_noise_covariance_matches_numerical_jacobian():
