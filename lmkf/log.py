@@ -3,7 +3,7 @@
 A :class:`SensorLog` holds the ground truth and the *noise-free* sensor values of one run,
 step by step. :meth:`SensorLog.with_noise` draws a noise sequence from a seed, so many noise
 seeds and every estimator reuse one physics run (``envs.record_log`` writes logs from the
-MuJoCo simulator; ``lmkf.victoria_park`` builds one from the real dataset).
+MuJoCo simulator; ``lmkf.datasets.victoria_park`` builds one from the real dataset).
 
 Step semantics (step k, time ``t[k]``):
 

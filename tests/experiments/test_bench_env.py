@@ -20,7 +20,7 @@ def test_bench_env_json_has_the_documented_keys(capsys):
 def test_ratio_to_raw_is_the_median_of_paired_rounds(monkeypatch):
     """Each estimator's round is divided by the raw round timed right before it; the best
     rates are reported beside the median of those paired ratios."""
-    from experiments import bench_env
+    from experiments.bench import env as bench_env
 
     rates = iter([100.0, 50.0,   # repeat 1: raw, lmkf
                   200.0, 60.0,   # repeat 2 (the machine got faster for raw)

@@ -1,4 +1,4 @@
-"""experiments/bench_filters.py: the measuring functions run and report sane numbers (a smoke
+"""experiments/bench/filters.py: the measuring functions run and report sane numbers (a smoke
 test with tiny sizes; the benchmark itself is not a timed test)."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments import bench_filters as B
+from experiments.bench import filters as B
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "lmkf"))
 from lmkf_scenes import square_log  # noqa: E402

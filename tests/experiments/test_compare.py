@@ -48,7 +48,7 @@ def test_same_seed_same_numbers_and_runs_are_paired(capsys):
 
 
 def test_run_i_uses_the_same_noise_seed_for_every_estimator(monkeypatch, capsys):
-    import experiments.compare as compare
+    import experiments.navigation.compare as compare
     from envs.car_nav import CarSlamNavEnv
 
     calls = []

@@ -1,8 +1,8 @@
-"""The verdict rules of the report (experiments/report.py) on hand-made flatness figures."""
+"""The verdict rules of the report (experiments/analysis/report.py) on hand-made flatness figures."""
 
 import pytest
 
-from experiments import report
+from experiments.analysis import report
 
 
 def _claim(monkeypatch, lmkf, baselines):

@@ -5,7 +5,7 @@ import sqlite3
 import numpy as np
 import pytest
 
-from experiments.store import StoreError, open_store
+from experiments.sweeps.store import StoreError, open_store
 
 CONFIG = dict(scenario="tiny", speed_mps=2.0, wheelbase_m=1.0, log_source="tiny", log_digest="d",
               n_steps=10, sigma_v_mps=0.1, sigma_G_deg=1.0, sigma_theta_deg=1.0, sigma_r_m=0.1,

@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from experiments import cli
-from experiments.presets import preset_cells
-from experiments.store import open_store
-from experiments.sweep import check_scheduler_address
+from experiments.sweeps.presets import preset_cells
+from experiments.sweeps.store import open_store
+from experiments.sweeps.engine import check_scheduler_address
 
 
 def run_cli(tmp_path, *args, db="r.db"):
@@ -197,7 +197,7 @@ def test_replay_task_seeds_unfs_with_the_run_seed(monkeypatch):
     other estimators get no seed override."""
     import sys
 
-    from experiments.tasks import Task, replay_task
+    from experiments.sweeps.tasks import Task, replay_task
     from lmkf.noise import NoiseConfig
 
     seen = []

@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from experiments import cli, figures
-from experiments.results import load, paired_ratio
+from experiments import cli
+from experiments.analysis import figures
+from experiments.analysis.dataset import load, paired_ratio
 from test_sweep import run_cli
 
 
@@ -63,7 +64,7 @@ def test_export_of_a_missing_database_is_a_clear_error(tmp_path, capsys):
 
 
 def test_fig3_plots_one_line_per_estimator_per_path(tiny_db):
-    from experiments.store import open_store
+    from experiments.sweeps.store import open_store
     with open_store(tiny_db) as s:
         ds = load(tiny_db)
         curves = figures.fig3_curves(s, ds)
@@ -85,7 +86,7 @@ def test_the_report_states_verdicts_run_counts_and_writes_its_figures(tiny_db, t
 
 
 def test_navigation_rows_do_not_mix_with_replay_rows_of_the_same_path_and_noise():
-    from experiments.results import Dataset
+    from experiments.analysis.dataset import Dataset
     base = dict(scenario="closed_loop", speed_mps=1.0, wheelbase_m=1.0, sigma_v_mps=0.1, sigma_G_deg=1.0,
                 sigma_theta_deg=1.0, sigma_r_m=0.1, sigma_phi_deg=1.0, compass_bias_deg=0.0, hard_iron_x=0.0,
                 hard_iron_y=0.0, p_miss=0.0, clutter_per_epoch=0.0, estimator="lmkf", seed=0, status="ok")

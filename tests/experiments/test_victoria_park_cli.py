@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from experiments.cli import main
-from experiments import victoria_park as cli_vp
+from experiments.realdata import victoria_park as cli_vp
 
 N_SCANS = 2500
 BOUND_M = 5.0
@@ -110,7 +110,7 @@ def test_missing_data_is_a_clear_error(tmp_path, capsys):
 
 
 def test_run_estimator_reports_a_failing_filter_instead_of_crashing():
-    from lmkf import victoria_park as vp
+    from lmkf.datasets import victoria_park as vp
 
     class Broken(vp.DeadReckoning):
         def update(self, detections):
@@ -124,7 +124,7 @@ def test_run_estimator_reports_a_failing_filter_instead_of_crashing():
 
 
 def test_sigma_theta_measured_uses_the_heading_validation_error(capsys):
-    from lmkf import victoria_park as vp
+    from lmkf.datasets import victoria_park as vp
     data = _json_run(capsys, "--estimators", "dead_reckoning", "--max-scans", "50", "--no-plot",
                      "--sigma-theta-deg", "measured")
     import math

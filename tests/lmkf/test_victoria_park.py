@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from lmkf import victoria_park as vp
+from lmkf.datasets import victoria_park as vp
 
 
 @pytest.fixture(scope="module")
@@ -152,7 +152,7 @@ def test_missing_data_error_names_env_var_and_default_path(tmp_path, monkeypatch
 
 def test_default_dir_is_beside_the_checkout():
     from pathlib import Path
-    repo = Path(vp.__file__).resolve().parents[1]
+    repo = Path(__file__).resolve().parents[2]  # tests/lmkf/<this file>
     assert vp.DEFAULT_DIR == repo.parent / "shared" / "data" / "victoria_park"
 
 

@@ -32,6 +32,8 @@ import time
 
 import numpy as np
 
+from experiments.navigation.episode import episode_metrics, run_episode  # noqa: F401  (run_episode: public here too)
+
 #: keys of each entry of ``results`` in the ``--json`` output
 JSON_KEYS = ("estimator", "success_rate", "rmse_position_m", "mae_position_m", "rmse_landmarks_m",
              "nees_mean", "ms_per_step")
@@ -116,81 +118,14 @@ def noise_from_args(args):
                                     sigma_phi_deg=args.sigma_phi_deg)
 
 
-def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
-                route_length_m=None, max_time_s=None, estimator_config=None,
-                at_waypoint_m: float = 1.0, at_goal_m: float | None = None) -> dict:
-    """Drive one episode of CarSlamNav with the waypoint follower on ``estimator``'s estimate.
-
-    Returns per-step arrays (``t``, ``true_xy``, ``est_xy``, ``pos_cov``, ``error``, ``nees``,
-    ``cross_track``, ``estimator_ms``) and the outcome (``success``, ``time_to_goal_s``,
-    ``collision``, ``estimator_failed``, ``failure``, ``stopped_short``), the final map
-    (``map_ids``, ``map_means``, ``map_covs``) and ``landmark_rmse_m``.
-    """
-    from agents.estimate_follower import EstimateFollower
-    from envs.car_nav import CarSlamNavEnv
-
-    nav_kw = {}
-    if route_length_m is not None:
-        nav_kw["route_length_m"] = route_length_m
-    env = CarSlamNavEnv(estimator, scenario, noise, estimator_config=estimator_config,
-                        at_waypoint_m=at_waypoint_m, at_goal_m=at_goal_m, **nav_kw)
-    length = env.route.length
-    env.nav.time_limit_s = float(max_time_s) if max_time_s else 1.5 * length / speed_mps + 60.0
-    env.nav.max_steps = int(math.ceil(env.nav.time_limit_s / env.dt - 1e-9))
-    try:
-        vmax = float(env.action_space.high[0])
-        if speed_mps > vmax + 1e-12:
-            raise ValueError(f"--speed {speed_mps} exceeds the car's speed limit {vmax} m/s")
-        follower = EstimateFollower(env.route.waypoints, speed_mps, at_waypoint_m=at_waypoint_m,
-                                    at_goal_m=at_goal_m)
-        obs, info = env.reset(seed=int(seed))
-        rows = []
-        ms = [info["estimator_ms"]]
-        rows.append((0.0, *info["true_pose"][:2], *obs["pose"][:2], *obs["position_cov"].ravel(),
-                     info["position_error_m"], info["nees"], info["cross_track_m"]))
-        terminated = truncated = False
-        stopped_short = False
-        while not (terminated or truncated):
-            action = follower.act(obs, env.dt)
-            if follower.done:  # the estimate says "arrived" but the episode goes on: it missed
-                stopped_short = True
-                break
-            obs, _, terminated, truncated, info = env.step(action)
-            ms.append(info["estimator_ms"])
-            if info["estimator_failed"]:
-                break
-            rows.append((info["time_s"], *info["true_pose"][:2], *obs["pose"][:2],
-                         *obs["position_cov"].ravel(), info["position_error_m"], info["nees"],
-                         info["cross_track_m"]))
-        a = np.asarray(rows, dtype=float)
-        est = env.estimator
-        success = bool(info.get("goal_reached", False))
-        out = dict(
-            estimator=estimator, seed=int(seed), t=a[:, 0], true_xy=a[:, 1:3], est_xy=a[:, 3:5],
-            pos_cov=a[:, 5:9].reshape(-1, 2, 2), error=a[:, 9], nees=a[:, 10], cross_track=a[:, 11],
-            estimator_ms=np.asarray(ms), success=success,
-            time_to_goal_s=float(info["time_s"]) if success else float("nan"),
-            collision=bool(info.get("collision", False)), estimator_failed=bool(info["estimator_failed"]),
-            failure=info["estimator_failure"], stopped_short=stopped_short,
-            landmark_rmse_m=float(info.get("landmark_rmse_m", float("nan"))),
-            map_ids=est.landmark_ids, map_means=est.landmark_means, map_covs=est.landmark_covs,
-            route=env.route.waypoints.copy(), landmarks=np.asarray(env.scenario.landmarks).copy(),
-            route_length_m=length)
-        if out["estimator_failed"]:
-            out["landmark_rmse_m"] = float("nan")
-        return out
-    finally:
-        env.close()
-
-
 # -- summary ---------------------------------------------------------------------------------
 def summarise(runs: list[dict]) -> dict:
     """The table row of one estimator from its runs (see the module docstring)."""
     from lmkf.metrics import nees_bounds
 
     n = len(runs)
+    per_run = [episode_metrics(r) for r in runs]
     ok = [r for r in runs if r["success"]]
-    rmse = [float(np.sqrt(np.mean(r["error"] ** 2))) for r in runs]
     k = max(len(r["nees"]) for r in runs)
     nees = np.full((n, k), np.nan)
     for i, r in enumerate(runs):
@@ -199,6 +134,7 @@ def summarise(runs: list[dict]) -> dict:
         per_step = np.nanmean(nees[:, 1:], axis=0) if k > 1 else np.array([np.nan])
     lo, hi = nees_bounds(n, 2)
     steps = sum(len(r["estimator_ms"]) for r in runs)
+    lm = [m["rmse_landmarks_m"] for m in per_run]
     return {
         "estimator": runs[0]["estimator"],
         "runs": n,
@@ -207,11 +143,10 @@ def summarise(runs: list[dict]) -> dict:
         "collisions": sum(r["collision"] for r in runs),
         "estimator_failures": sum(r["estimator_failed"] for r in runs),
         "missed": sum(not (r["success"] or r["collision"] or r["estimator_failed"]) for r in runs),
-        "cross_track_m": float(np.mean(np.concatenate([r["cross_track"] for r in runs]))),
-        "rmse_position_m": float(np.mean(rmse)),
-        "mae_position_m": float(max(np.max(r["error"]) for r in runs)),
-        "rmse_landmarks_m": float(np.nanmean([r["landmark_rmse_m"] for r in runs]))
-        if any(np.isfinite(r["landmark_rmse_m"]) for r in runs) else float("nan"),
+        "cross_track_m": float(np.mean(np.concatenate([np.abs(r["cross_track"]) for r in runs]))),
+        "rmse_position_m": float(np.mean([m["rmse_position_m"] for m in per_run])),
+        "mae_position_m": float(max(m["mae_position_m"] for m in per_run)),
+        "rmse_landmarks_m": float(np.nanmean(lm)) if np.any(np.isfinite(lm)) else float("nan"),
         "nees_mean": float(np.nanmean(per_step)),
         "nees_bounds_95": [float(lo), float(hi)],
         "ms_per_step": float(sum(np.sum(r["estimator_ms"]) for r in runs) / max(steps, 1)),

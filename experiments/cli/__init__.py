@@ -1,6 +1,6 @@
-"""The ``lmkf-gym`` command line: one subcommand per module of this package.
+"""The ``lmkf-gym`` command line: one subcommand per command module of the sub-packages.
 
-Each subcommand module defines ``add_parser(subparsers)`` (which registers its parser and sets
+Each command module defines ``add_parser(subparsers)`` (which registers its parser and sets
 ``func``) and is listed in :data:`SUBCOMMANDS`. Errors in arguments are argparse errors
 (exit status 2, no traceback); a ``ValueError`` raised by the work is printed the same way.
 """
@@ -11,8 +11,17 @@ import argparse
 import importlib
 import sys
 
-# subcommand module names (experiments.<name>); each adds its own parser
-SUBCOMMANDS = ("demo", "compare", "sweep", "results", "victoria_park", "bench")
+# the command modules, in the order of ``lmkf-gym --help``; each adds its own parser
+SUBCOMMANDS = (
+    "experiments.navigation.demo",
+    "experiments.navigation.compare",
+    "experiments.navigation.train",
+    "experiments.navigation.evaluate",
+    "experiments.sweeps.engine",
+    "experiments.analysis.command",
+    "experiments.realdata.victoria_park",
+    "experiments.bench",
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,11 +30,13 @@ def build_parser() -> argparse.ArgumentParser:
     sub.required = True
     for name in SUBCOMMANDS:
         try:
-            module = importlib.import_module(f"experiments.{name}")
+            module = importlib.import_module(name)
         except ModuleNotFoundError as exc:
-            if exc.name == f"experiments.{name}":
+            if exc.name == name:
                 continue  # not written yet
             raise
+        if not hasattr(module, "add_parser"):
+            continue
         module.add_parser(sub)
     return parser
 

@@ -1,4 +1,4 @@
-"""agents.train_ppo: a very short PPO training on CarSlamNav runs to the end and evaluates."""
+"""experiments.navigation.train: a very short PPO training on CarSlamNav runs to the end and evaluates."""
 
 import json
 
@@ -9,7 +9,7 @@ pytest.importorskip("torch")
 
 
 def test_short_ppo_training_runs_to_the_end_and_compares_with_the_follower(tmp_path, capsys):
-    from agents.train_ppo import main
+    from experiments.navigation.train import main
 
     assert main(["--timesteps", "128", "--n-steps", "64", "--batch-size", "32", "--route-length", "12",
                  "--eval-episodes", "1", "--out", str(tmp_path)]) == 0
@@ -25,7 +25,7 @@ def test_short_ppo_training_runs_to_the_end_and_compares_with_the_follower(tmp_p
 
 
 def test_bad_arguments_exit_2(capsys):
-    from agents.train_ppo import main
+    from experiments.navigation.train import main
 
     with pytest.raises(SystemExit) as exc:
         main(["--timesteps", "0"])

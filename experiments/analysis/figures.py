@@ -1,8 +1,8 @@
 """Figures of the sweeps, laid out like the paper's figs. 3-7: one function per figure, taking
-results (a :class:`experiments.results.Dataset`, or curves for fig. 3) and returning a
+results (a :class:`experiments.analysis.dataset.Dataset`, or curves for fig. 3) and returning a
 matplotlib Figure; the CLI saves them.
 
-Conventions: a line per estimator (fixed colours, :data:`experiments.results.ORDER`), a panel
+Conventions: a line per estimator (fixed colours, :data:`experiments.analysis.dataset.ORDER`), a panel
 per speed or path; error bars are +- one standard deviation over the runs (the spread
 sigma_RMSE of the paper's figs. 6 and 7) unless the caption says otherwise; the panel title
 gives the number of runs (min-max over the points when they differ).
@@ -18,8 +18,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from experiments.presets import COMPASS_BIAS_DEG, HARD_IRON, SIGMA_V_MPS, SIGMAS_DEG, SPEEDS_MPS  # noqa: E402
-from experiments.results import LABELS, order_key, stat  # noqa: E402
+from experiments.sweeps.presets import COMPASS_BIAS_DEG, HARD_IRON, SIGMA_V_MPS, SIGMAS_DEG, SPEEDS_MPS  # noqa: E402
+from experiments.analysis.dataset import LABELS, order_key, stat  # noqa: E402
 
 COLORS = {"lmkf": "tab:blue", "lmkf_corr": "tab:cyan", "lmkf_nosteer": "tab:purple", "ekf": "tab:red",
           "ekf_compass": "tab:orange", "unfs": "tab:green", "ckf": "tab:olive", "ickf": "tab:brown"}
@@ -213,7 +213,7 @@ def fig_nav(ds, estimators):
     """Beyond the paper: closed-loop navigation on the estimate (the waypoint follower acts on
     each estimator's pose): success rate and mean true cross-track error against
     sigma_G = sigma_theta, a column per speed."""
-    from experiments.presets import NAV_SIGMAS_DEG, NAV_SPEEDS_MPS
+    from experiments.sweeps.presets import NAV_SIGMAS_DEG, NAV_SPEEDS_MPS
     fig, axes = plt.subplots(2, len(NAV_SPEEDS_MPS), figsize=(4.6 * len(NAV_SPEEDS_MPS), 6.4), squeeze=False,
                              sharex=True)
     for j, v in enumerate(NAV_SPEEDS_MPS):
@@ -266,7 +266,7 @@ def fig3_curves(store, ds, estimators=None) -> dict:
 
 def figures_for_preset(preset: str, store, estimators=None):
     """[(name, Figure)] of a preset from the store (the sweep CLI saves them)."""
-    from experiments.results import Dataset, load
+    from experiments.analysis.dataset import Dataset, load
     ds = load(store.path) if not isinstance(store, Dataset) else store
     est = estimators or ds.estimators()
     out = []

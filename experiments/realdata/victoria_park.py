@@ -1,7 +1,7 @@
 """``lmkf-gym victoria-park``: every estimator on the real Victoria Park data against GPS
 (the paper's Table 2).
 
-Each estimator runs over the log of :mod:`lmkf.victoria_park` with unknown data association
+Each estimator runs over the log of :mod:`lmkf.datasets.victoria_park` with unknown data association
 (``known_association=False``; detections carry id -1; Bailey's gated nearest neighbour on the
 NIS with the gates ``--gate-reject`` / ``--gate-augment``), the car's wheelbase (2.83 m) and
 the laser lever arm (0.95 m ahead of the front axle, 0.50 m left) in the observation model,
@@ -11,7 +11,7 @@ scan of the step, record the estimate at t[k], predict over dt[k] (:func:`lmkf.r
 Detections: only ranges up to ``--max-range`` (default 30 m) are passed to the filters; the
 trunk diameter is not used. Errors are the distance between GPS and the estimate of the GPS
 point (``--gps-point``, default the laser position, which fits GPS best) at the GPS steps,
-excluding the fixes flagged as jumps by :func:`lmkf.victoria_park.flag_gps_outliers`.
+excluding the fixes flagged as jumps by :func:`lmkf.datasets.victoria_park.flag_gps_outliers`.
 RMSE = sqrt(mean e^2); MAE = max |e| (the paper's "maximum absolute error"); the aligned
 RMSE is taken after the best rigid fit of the whole track to GPS (:func:`aligned_errors`).
 """
@@ -67,7 +67,7 @@ def make_estimator(name: str, log, *, sigma_v_mps, sigma_G_rad, sigma_r_m, sigma
     """Build estimator ``name`` for the Victoria Park log (unknown association, car geometry)."""
     import lmkf
     from lmkf.config import FilterConfig
-    from lmkf.victoria_park import DeadReckoning
+    from lmkf.datasets.victoria_park import DeadReckoning
 
     common = dict(sigma_v_mps=sigma_v_mps, sigma_G_rad=sigma_G_rad, sigma_r_m=sigma_r_m,
                   sigma_phi_rad=sigma_phi_rad, sigma_theta_rad=sigma_theta_rad,
@@ -122,7 +122,7 @@ def run_estimator(log, estimator, *, max_range_m=30.0, name=None,
 
 def gps_errors(log, poses) -> tuple[np.ndarray, np.ndarray]:
     """(errors at the unflagged GPS fixes (m), mask of the fixes used) for poses (K, 3)."""
-    from lmkf.victoria_park import point_at
+    from lmkf.datasets.victoria_park import point_at
 
     used = np.ones(log.ref_step.shape[0], dtype=bool)
     used[np.asarray(log.meta.get("ref_flagged", []), dtype=np.int64)] = False
@@ -142,7 +142,7 @@ def aligned_errors(log, poses) -> np.ndarray:
     give 0.043-0.095 rad). Filters that fuse the absolute derived heading (LMKF, EKF+compass)
     do not depend on it.
     """
-    from lmkf.victoria_park import _rigid_fit, point_at
+    from lmkf.datasets.victoria_park import _rigid_fit, point_at
 
     used = np.ones(log.ref_step.shape[0], dtype=bool)
     used[np.asarray(log.meta.get("ref_flagged", []), dtype=np.int64)] = False
@@ -202,7 +202,7 @@ def plot_paths(log, outputs, title="Victoria Park: GPS and estimated paths"):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from lmkf.victoria_park import point_at
+    from lmkf.datasets.victoria_park import point_at
 
     fig, ax = plt.subplots(figsize=(9, 9))
     flagged = np.zeros(log.ref_step.shape[0], dtype=bool)
@@ -294,7 +294,7 @@ def _parse_estimators(text: str) -> list[str]:
 
 def run(args) -> tuple[object, list[RunOutput], list[dict]]:
     """Load the data and run every estimator of ``args``; returns (log, outputs, rows)."""
-    from lmkf import victoria_park as vp
+    from lmkf.datasets import victoria_park as vp
 
     names = _parse_estimators(args.estimators)
     try:

@@ -32,7 +32,7 @@ def _positive_int(text):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from experiments.compare import _estimator_list
+    from experiments.navigation.compare import _estimator_list
 
     import lmkf
 

@@ -66,7 +66,7 @@ from lmkf.log import SensorLog
 from lmkf.vehicle import motion
 
 ENV_VAR = "LMKF_VICTORIA_PARK"
-DEFAULT_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "victoria_park"
+DEFAULT_DIR = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "victoria_park"
 
 N_ODOMETRY = 61_945
 N_DETECTIONS = 52_974

@@ -8,7 +8,7 @@ observations normalised on line (``VecNormalize``, observations only).
 
 Needs the ``rl`` extra (stable-baselines3 and a CPU torch)::
 
-    python -m agents.train_ppo --timesteps 30000 --route-length 60 --out out/ppo
+    python -m experiments.navigation.train --timesteps 30000 --route-length 60 --out out/ppo
 
 writes ``ppo_carslamnav.zip`` (the policy), ``vecnormalize.pkl`` (the observation statistics),
 ``learning_curve.csv`` and ``learning_curve.png`` (mean episode return of the last 10 training
@@ -173,7 +173,7 @@ def _plot_curve(curve, evaluation, path):
 def main(argv=None) -> int:
     from lmkf.registry import ESTIMATORS
 
-    p = argparse.ArgumentParser(prog="python -m agents.train_ppo", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m experiments.navigation.train", description=__doc__.splitlines()[0])
     p.add_argument("--timesteps", type=int, default=30_000)
     p.add_argument("--estimator", choices=ESTIMATORS, default="lmkf")
     p.add_argument("--scenario", choices=("open_loop", "closed_loop"), default="open_loop")

@@ -173,28 +173,15 @@ def replay_task(log, task: Task) -> dict:
 
 def nav_task(log, task: Task) -> dict:
     """One closed-loop episode of ``LMKF/CarSlamNav-v0``: the waypoint follower acts on the
-    estimate of ``task.estimator`` (``experiments.compare.run_episode``); the metrics are the
+    estimate of ``task.estimator`` (:func:`experiments.navigation.episode.run_episode`); the metrics are the
     outcome (success, collision, time to goal) and the errors measured in true coordinates."""
-    from experiments.compare import run_episode
+    from experiments.navigation.episode import episode_metrics, run_episode
     base, overrides = run_spec(task)
     t0 = time.perf_counter()
     ep = run_episode(base, task.scenario, task.noise, int(task.seed), task.speed_mps,
                      route_length_m=task.route_length_m or None, estimator_config=overrides or None)
     runtime = time.perf_counter() - t0
-    err = np.asarray(ep["error"], dtype=float)
-    ct = np.abs(np.asarray(ep["cross_track"], dtype=float))
-    nees = np.asarray(ep["nees"], dtype=float)[1:]
-    nees = nees[np.isfinite(nees)]
-    metrics = dict(
-        success=float(ep["success"]), collision=float(ep["collision"]),
-        estimator_failed=float(ep["estimator_failed"]), stopped_short=float(ep["stopped_short"]),
-        time_to_goal_s=ep["time_to_goal_s"], cross_track_m=float(ct.mean()) if ct.size else float("nan"),
-        max_cross_track_m=float(ct.max()) if ct.size else float("nan"),
-        rmse_position_m=float(np.sqrt(np.mean(err ** 2))) if err.size else float("nan"),
-        mae_position_m=float(err.max()) if err.size else float("nan"),
-        rmse_landmarks_m=ep["landmark_rmse_m"], nees_mean=float(nees.mean()) if nees.size else float("nan"),
-        ms_per_step=float(np.mean(ep["estimator_ms"])), n_steps=float(err.size),
-        route_length_m=float(ep["route_length_m"]))
+    metrics = episode_metrics(ep)
     metrics["max_error_m"] = metrics["mae_position_m"]
     return dict(metrics=metrics, runtime_s=runtime)
 
@@ -257,9 +244,9 @@ def _safe_version(name: str) -> str:
 def run_chunk(log_ref, tasks, kind: str = "replay", options=None, code_version: str = "unknown"):
     """Worker entry: run ``tasks`` on one log (a path, loaded once per process, or a SensorLog).
 
-    Returns one row per task (dicts for :meth:`experiments.store.ResultsStore.add_rows`).
+    Returns one row per task (dicts for :meth:`experiments.sweeps.store.ResultsStore.add_rows`).
     """
-    from experiments.logs import load_cached
+    from experiments.sweeps.logs import load_cached
     from lmkf.log import SensorLog
     options = options or {}
     rows = []

@@ -62,7 +62,7 @@ def main(args) -> int:
     if os.environ.get(_CHILD) != "1":
         env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1",
                    **{_CHILD: "1"})
-        argv = [sys.executable, "-m", "experiments.bench_filters", "--log", args.log,
+        argv = [sys.executable, "-m", "experiments.bench.filters", "--log", args.log,
                 "--rounds", str(args.rounds), "--estimators", args.estimators]
         argv += ["--json"] * bool(args.json) + ["--quick"] * bool(args.quick)
         return subprocess.call(argv, env=env, cwd=ROOT)
@@ -147,7 +147,7 @@ def dense_kf_update_time(n_landmarks=139):
 
 def closed_loop_log(source="auto", quick=False):
     """(log, description): the closed-loop scenario's log at 1 m/s (cached)."""
-    from experiments.logs import LogKey, get_log
+    from experiments.sweeps.logs import LogKey, get_log
     log_dir = ROOT / "out" / "logs"
     errors = []
     for src in (("mujoco", "kinematic") if source == "auto" else (source,)):

@@ -1,7 +1,4 @@
-"""``lmkf-gym results``: export the sweep results and write the report (RESULTS.md).
-
-    lmkf-gym results export --db out/sweeps.db --format csv|markdown [--out FILE]
-    lmkf-gym results report --db out/sweeps.db [--out RESULTS.md] [--figures docs/figures]
+"""Sweep results as a dataset: cells, per-seed values, statistics and paired ratios.
 
 Statistics (all over the stored ``ok`` rows of one cell, one row per noise seed):
 
@@ -15,24 +12,23 @@ Statistics (all over the stored ``ok`` rows of one cell, one row per noise seed)
 
 A cell is (log source, path, speed, wheelbase, noise). When the database holds results of more
 than one recording of a log (the simulator changed), only the recording with the most rows is
-used (the others are counted and reported).
+used (the others are counted and reported). The ``lmkf-gym results`` command is
+:mod:`experiments.analysis.command`.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
 import io
 import json
 import math
-import sys
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from experiments.store import METRICS, StoreError, open_store
+from experiments.sweeps.store import METRICS, StoreError, open_store
 
 CELL_FIELDS = ("log_source", "scenario", "speed_mps", "wheelbase_m", "sigma_v_mps", "sigma_G_deg",
                "sigma_theta_deg", "sigma_r_m", "sigma_phi_deg", "compass_bias_deg", "hard_iron_x",
@@ -228,54 +224,3 @@ def markdown_summary(ds: Dataset) -> str:
 
 def _hi(c) -> str:
     return "-" if c["hard_iron_x"] == 0 and c["hard_iron_y"] == 0 else f"({c['hard_iron_x']:g}, {c['hard_iron_y']:g})"
-
-
-# -- CLI ------------------------------------------------------------------------------------
-def add_parser(sub) -> None:
-    p = sub.add_parser("results", help="export sweep results and write RESULTS.md", description=__doc__,
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
-    rs = p.add_subparsers(dest="action", metavar="ACTION")
-    rs.required = True
-    e = rs.add_parser("export", help="rows as CSV or a markdown summary table")
-    e.add_argument("--db", default="out/sweeps.db")
-    e.add_argument("--format", choices=("csv", "markdown"), default="csv")
-    e.add_argument("--out", default="-", help="output file (default: stdout)")
-    e.set_defaults(func=_export)
-    r = rs.add_parser("report", help="write RESULTS.md and its figures from the database")
-    r.add_argument("--db", default="out/sweeps.db")
-    r.add_argument("--out", default="RESULTS.md")
-    r.add_argument("--figures", default="docs/figures", help="directory of the PNG figures")
-    r.add_argument("--csv", default="docs/results/sweep_rows.csv.gz",
-                   help="CSV export of the rows used (gzipped if the name ends in .gz)")
-    r.add_argument("--notes", default="docs/results/notes.md",
-                   help="hand-written summary included after the header, if the file exists")
-    r.set_defaults(func=_report)
-
-
-def _open(db) -> Dataset:
-    if not Path(db).exists():
-        raise ValueError(f"results database {db} does not exist (run lmkf-gym sweep first)")
-    try:
-        return load(db)
-    except StoreError as exc:
-        raise ValueError(str(exc)) from None
-
-
-def _export(args) -> int:
-    text = export_rows(_open(args.db), args.format)
-    if args.out == "-":
-        sys.stdout.write(text)
-    else:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(text)
-        print(f"wrote {args.out}")
-    return 0
-
-
-def _report(args) -> int:
-    from experiments import report
-    ds = _open(args.db)
-    report.write_report(ds, db=args.db, out=args.out, figures_dir=args.figures, csv_path=args.csv, notes=args.notes)
-    print(f"wrote {args.out}, figures in {args.figures}, rows in {args.csv}")
-    return 0
-

@@ -1,9 +1,9 @@
 """``lmkf-gym bench {sim,filters,env,victoria-park,all} [--json]``: the benchmarks (not timed tests).
 
-Each benchmark lives in ``experiments/bench_<name>.py`` with ``add_arguments(parser)`` and
+Each benchmark lives in ``experiments/bench/<name>.py`` with ``add_arguments(parser)`` and
 ``main(args)``; it is imported only when its parser is built or it runs. ``all`` runs every
 available benchmark in turn (with ``--json``: one JSON line each, prefixed by nothing, in the
-order sim, filters, env, victoria-park). A module ``bench_a_b`` is the subcommand ``a-b``.
+order sim, filters, env, victoria-park). A module ``a_b`` is the subcommand ``a-b``.
 """
 
 from __future__ import annotations
@@ -16,9 +16,9 @@ BENCHMARKS = ("sim", "filters", "env", "victoria_park")
 
 def _module(name):
     try:
-        return importlib.import_module(f"experiments.bench_{name}")
+        return importlib.import_module(f"experiments.bench.{name}")
     except ModuleNotFoundError as exc:
-        if exc.name == f"experiments.bench_{name}":
+        if exc.name == f"experiments.bench.{name}":
             return None
         raise
 

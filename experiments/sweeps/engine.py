@@ -3,12 +3,12 @@
     lmkf-gym sweep --preset fig4 --runs 50 [--estimators lmkf,ekf,...] [--workers N]
                    [--scheduler tcp://HOST:PORT] [--db out/sweeps.db] [--out out/sweeps]
 
-Each preset (:mod:`experiments.presets`) is a grid of cells (path, speed, noise); every
+Each preset (:mod:`experiments.sweeps.presets`) is a grid of cells (path, speed, noise); every
 estimator runs on every cell with the seeds 0..runs-1 (paired: the same seed is the same noise
 sequence for every estimator). A physics log is recorded once per path and speed
-(:mod:`experiments.logs`) and replayed with the noise of each seed (:mod:`experiments.tasks`).
+(:mod:`experiments.sweeps.logs`) and replayed with the noise of each seed (:mod:`experiments.sweeps.tasks`).
 
-Rows go to an SQLite store (:mod:`experiments.store`) in one transaction per finished chunk,
+Rows go to an SQLite store (:mod:`experiments.sweeps.store`) in one transaction per finished chunk,
 so a rerun of the same command skips the finished rows, Ctrl-C (or SIGTERM, or SIGKILL) keeps
 every finished row, and the next run resumes. Work runs in local worker processes (spawned,
 BLAS pinned to one thread each) or, with ``--scheduler``, on a dask.distributed cluster.
@@ -30,10 +30,10 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from experiments import logs as logs_mod
-from experiments.presets import PRESETS, preset_cells
-from experiments.store import StoreError, open_store
-from experiments.tasks import (Task, all_estimators, check_estimators, config_hash, config_record,
+from experiments.sweeps import logs as logs_mod
+from experiments.sweeps.presets import PRESETS, preset_cells
+from experiments.sweeps.store import StoreError, open_store
+from experiments.sweeps.tasks import (Task, all_estimators, check_estimators, config_hash, config_record,
                                parse_task_kind, run_chunk)
 
 BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS",
@@ -123,7 +123,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
         prev = per_config.get(h)
         per_config[h] = (key, c.noise, c.curve or (prev is not None and prev[2]), None)
     if nav_cells:
-        from experiments.presets import NAV_ROUTE_M
+        from experiments.sweeps.presets import NAV_ROUTE_M
         route_m = float(nav_route_m or NAV_ROUTE_M)
         sim_version = logs_mod.code_version("mujoco")
         for c in nav_cells:
@@ -137,7 +137,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
     store.add_configs(configs)
     if retry_failed:
         store.delete_failed(list(configs))
-    from experiments.tasks import estimator_version
+    from experiments.sweeps.tasks import estimator_version
     stale = store.stale_keys(configs, {e: estimator_version(e) for e in estimators})
     if stale and rerun_stale:
         store.delete_keys(stale)
@@ -445,7 +445,7 @@ def main(args) -> int:
 def _check_nav_available() -> None:
     try:
         from envs.car_nav import CarSlamNavEnv  # noqa: F401
-        from experiments.compare import run_episode  # noqa: F401
+        from experiments.navigation.episode import run_episode  # noqa: F401
     except ImportError as exc:
         raise ValueError(f"the nav preset needs the closed-loop navigation task (envs.SlamObservation); "
                          f"not available: {exc}") from None
@@ -463,7 +463,7 @@ def _check_writable_dir(d) -> None:
 
 def _write_figures(preset, store, out, estimators) -> None:
     try:
-        from experiments import figures
+        from experiments.analysis import figures
     except ImportError:
         return
     for name, fig in figures.figures_for_preset(preset, store, estimators=estimators):

@@ -18,7 +18,7 @@ TARGET_LMKF_REALTIME = 100.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from experiments.victoria_park import DEFAULT_ESTIMATORS
+    from experiments.realdata.victoria_park import DEFAULT_ESTIMATORS
     parser.add_argument("--estimators", default=",".join(DEFAULT_ESTIMATORS))
     parser.add_argument("--max-scans", type=int, default=None)
     parser.add_argument("--data", default=None)
@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args) -> int:
-    from experiments import victoria_park as vpc
+    from experiments.realdata import victoria_park as vpc
 
     cli = argparse.ArgumentParser()
     sub = cli.add_subparsers()

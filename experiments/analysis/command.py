@@ -1,0 +1,67 @@
+"""``lmkf-gym results``: export the sweep results and write the report (RESULTS.md).
+
+    lmkf-gym results export --db out/sweeps.db --format csv|markdown [--out FILE]
+    lmkf-gym results report --db out/sweeps.db [--out RESULTS.md] [--figures docs/figures]
+
+The statistics are those of :mod:`experiments.analysis.dataset`; the report is
+:mod:`experiments.analysis.report`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from experiments.analysis.dataset import Dataset, export_rows, load
+from experiments.sweeps.store import StoreError
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("results", help="export sweep results and write RESULTS.md", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    rs = p.add_subparsers(dest="action", metavar="ACTION")
+    rs.required = True
+    e = rs.add_parser("export", help="rows as CSV or a markdown summary table")
+    e.add_argument("--db", default="out/sweeps.db")
+    e.add_argument("--format", choices=("csv", "markdown"), default="csv")
+    e.add_argument("--out", default="-", help="output file (default: stdout)")
+    e.set_defaults(func=_export)
+    r = rs.add_parser("report", help="write RESULTS.md and its figures from the database")
+    r.add_argument("--db", default="out/sweeps.db")
+    r.add_argument("--out", default="RESULTS.md")
+    r.add_argument("--figures", default="docs/figures", help="directory of the PNG figures")
+    r.add_argument("--csv", default="docs/results/sweep_rows.csv.gz",
+                   help="CSV export of the rows used (gzipped if the name ends in .gz)")
+    r.add_argument("--notes", default="docs/results/notes.md",
+                   help="hand-written summary included after the header, if the file exists")
+    r.set_defaults(func=_report)
+
+
+def _open(db) -> Dataset:
+    if not Path(db).exists():
+        raise ValueError(f"results database {db} does not exist (run lmkf-gym sweep first)")
+    try:
+        return load(db)
+    except StoreError as exc:
+        raise ValueError(str(exc)) from None
+
+
+def _export(args) -> int:
+    text = export_rows(_open(args.db), args.format)
+    if args.out == "-":
+        sys.stdout.write(text)
+    else:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(text)
+        print(f"wrote {args.out}")
+    return 0
+
+
+def _report(args) -> int:
+    from experiments.analysis import report
+    ds = _open(args.db)
+    report.write_report(ds, db=args.db, out=args.out, figures_dir=args.figures, csv_path=args.csv, notes=args.notes)
+    print(f"wrote {args.out}, figures in {args.figures}, rows in {args.csv}")
+    return 0
+

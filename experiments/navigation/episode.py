@@ -1,0 +1,103 @@
+"""One closed-loop navigation episode on a SLAM estimate, and its metrics.
+
+:func:`run_episode` drives ``LMKF/CarSlamNav-v0`` with Bailey's waypoint follower
+(:class:`agents.EstimateFollower`) acting on the estimate; :func:`episode_metrics` reduces its
+per-step arrays to the numbers every command reports (``compare``'s table, the ``nav`` sweep
+rows). Not a command: the sweep tasks and ``compare`` both import it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
+                route_length_m=None, max_time_s=None, estimator_config=None,
+                at_waypoint_m: float = 1.0, at_goal_m: float | None = None) -> dict:
+    """Drive one episode of CarSlamNav with the waypoint follower on ``estimator``'s estimate.
+
+    Returns per-step arrays (``t``, ``true_xy``, ``est_xy``, ``pos_cov``, ``error``, ``nees``,
+    ``cross_track``, ``estimator_ms``) and the outcome (``success``, ``time_to_goal_s``,
+    ``collision``, ``estimator_failed``, ``failure``, ``stopped_short``), the final map
+    (``map_ids``, ``map_means``, ``map_covs``) and ``landmark_rmse_m``.
+    """
+    from agents.estimate_follower import EstimateFollower
+    from envs.car_nav import CarSlamNavEnv
+
+    nav_kw = {}
+    if route_length_m is not None:
+        nav_kw["route_length_m"] = route_length_m
+    env = CarSlamNavEnv(estimator, scenario, noise, estimator_config=estimator_config,
+                        at_waypoint_m=at_waypoint_m, at_goal_m=at_goal_m, **nav_kw)
+    length = env.route.length
+    env.nav.time_limit_s = float(max_time_s) if max_time_s else 1.5 * length / speed_mps + 60.0
+    env.nav.max_steps = int(math.ceil(env.nav.time_limit_s / env.dt - 1e-9))
+    try:
+        vmax = float(env.action_space.high[0])
+        if speed_mps > vmax + 1e-12:
+            raise ValueError(f"--speed {speed_mps} exceeds the car's speed limit {vmax} m/s")
+        follower = EstimateFollower(env.route.waypoints, speed_mps, at_waypoint_m=at_waypoint_m,
+                                    at_goal_m=at_goal_m)
+        obs, info = env.reset(seed=int(seed))
+        rows = []
+        ms = [info["estimator_ms"]]
+        rows.append((0.0, *info["true_pose"][:2], *obs["pose"][:2], *obs["position_cov"].ravel(),
+                     info["position_error_m"], info["nees"], info["cross_track_m"]))
+        terminated = truncated = False
+        stopped_short = False
+        while not (terminated or truncated):
+            action = follower.act(obs, env.dt)
+            if follower.done:  # the estimate says "arrived" but the episode goes on: it missed
+                stopped_short = True
+                break
+            obs, _, terminated, truncated, info = env.step(action)
+            ms.append(info["estimator_ms"])
+            if info["estimator_failed"]:
+                break
+            rows.append((info["time_s"], *info["true_pose"][:2], *obs["pose"][:2],
+                         *obs["position_cov"].ravel(), info["position_error_m"], info["nees"],
+                         info["cross_track_m"]))
+        a = np.asarray(rows, dtype=float)
+        est = env.estimator
+        success = bool(info.get("goal_reached", False))
+        out = dict(
+            estimator=estimator, seed=int(seed), t=a[:, 0], true_xy=a[:, 1:3], est_xy=a[:, 3:5],
+            pos_cov=a[:, 5:9].reshape(-1, 2, 2), error=a[:, 9], nees=a[:, 10], cross_track=a[:, 11],
+            estimator_ms=np.asarray(ms), success=success,
+            time_to_goal_s=float(info["time_s"]) if success else float("nan"),
+            collision=bool(info.get("collision", False)), estimator_failed=bool(info["estimator_failed"]),
+            failure=info["estimator_failure"], stopped_short=stopped_short,
+            landmark_rmse_m=float(info.get("landmark_rmse_m", float("nan"))),
+            map_ids=est.landmark_ids, map_means=est.landmark_means, map_covs=est.landmark_covs,
+            route=env.route.waypoints.copy(), landmarks=np.asarray(env.scenario.landmarks).copy(),
+            route_length_m=length)
+        if out["estimator_failed"]:
+            out["landmark_rmse_m"] = float("nan")
+        return out
+    finally:
+        env.close()
+
+
+def episode_metrics(ep: dict) -> dict:
+    """Scalar metrics of one episode of :func:`run_episode`.
+
+    ``rmse_position_m`` = sqrt(mean_k |p_hat_k - p_k|^2); ``mae_position_m`` is the *maximum*
+    |p_hat_k - p_k| over the steps; cross-track errors are of the true reference point; the mean
+    NEES skips step 0 (the initial covariance) and non-finite steps.
+    """
+    err = np.asarray(ep["error"], dtype=float)
+    ct = np.abs(np.asarray(ep["cross_track"], dtype=float))
+    nees = np.asarray(ep["nees"], dtype=float)[1:]
+    nees = nees[np.isfinite(nees)]
+    return dict(
+        success=float(ep["success"]), collision=float(ep["collision"]),
+        estimator_failed=float(ep["estimator_failed"]), stopped_short=float(ep["stopped_short"]),
+        time_to_goal_s=ep["time_to_goal_s"], cross_track_m=float(ct.mean()) if ct.size else float("nan"),
+        max_cross_track_m=float(ct.max()) if ct.size else float("nan"),
+        rmse_position_m=float(np.sqrt(np.mean(err ** 2))) if err.size else float("nan"),
+        mae_position_m=float(err.max()) if err.size else float("nan"),
+        rmse_landmarks_m=ep["landmark_rmse_m"], nees_mean=float(nees.mean()) if nees.size else float("nan"),
+        ms_per_step=float(np.mean(ep["estimator_ms"])), n_steps=float(err.size),
+        route_length_m=float(ep["route_length_m"]))

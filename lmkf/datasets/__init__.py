@@ -1,0 +1,1 @@
+"""Real datasets read into sensor logs (numpy only): Victoria Park."""
