@@ -1,0 +1,10 @@
+"""Perception: landmarks from raw sensor data (pure numpy, no MuJoCo).
+
+:mod:`lmkf.perception.trees` turns one planar laser scan into tree-trunk detections (range,
+bearing and diameter with a covariance, unknown ids), on a live scan of ``LMKF/CarSensors-v0``
+or on a recorded one alike.
+"""
+
+from lmkf.perception.trees import TreeDetections, TreeExtractor, TreeExtractorConfig, extract_trees
+
+__all__ = ["TreeDetections", "TreeExtractor", "TreeExtractorConfig", "extract_trees"]
