@@ -1,6 +1,6 @@
 """The lidar fields of NoiseConfig leave the hashes of stored (oracle) configurations unchanged."""
 
-from experiments.tasks import config_hash, config_record
+from experiments.sweeps.tasks import config_hash, config_record
 from lmkf.noise import NoiseConfig
 
 
