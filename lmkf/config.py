@@ -11,6 +11,10 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
+from lmkf.validation import real_number, real_vector
+
 
 @dataclass(frozen=True)
 class FilterConfig:
@@ -47,21 +51,18 @@ class FilterConfig:
         cls = type(self).__name__
         for name in ("sigma_v_mps", "sigma_G_rad", "sigma_theta_rad", "sigma_r_m", "sigma_phi_rad",
                      "wheelbase_m", "gate_reject", "gate_augment"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"{cls}.{name} must be a finite number, got {value!r}")
+            value = real_number(cls, name, getattr(self, name))   # numpy scalars ok, bools not
             if value <= 0:
                 raise ValueError(f"{cls}.{name} must be > 0, got {value!r}")
+            object.__setattr__(self, name, value)
         if self.gate_augment < self.gate_reject:
             raise ValueError(f"{cls}.gate_augment ({self.gate_augment}) must be >= gate_reject "
                              f"({self.gate_reject})")
         for name, size in (("sensor_offset_m", 2), ("initial_pose", 3)):
-            value = tuple(float(v) for v in getattr(self, name))
-            if len(value) != size or not all(math.isfinite(v) for v in value):
-                raise ValueError(f"{cls}.{name} must be {size} finite numbers, got {getattr(self, name)!r}")
-            object.__setattr__(self, name, value)
-        if not isinstance(self.known_association, bool):
+            object.__setattr__(self, name, real_vector(cls, name, getattr(self, name), size))
+        if not isinstance(self.known_association, (bool, np.bool_)):
             raise ValueError(f"{cls}.known_association must be True or False, got {self.known_association!r}")
+        object.__setattr__(self, "known_association", bool(self.known_association))
 
     @classmethod
     def field_names(cls) -> list[str]:

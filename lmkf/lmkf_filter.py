@@ -91,7 +91,7 @@ from lmkf.association import NEW, associate_known, associate_nearest, nis_and_lo
 from lmkf.blas_threads import single_threaded
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
-from lmkf.validation import check_control, clean_detections
+from lmkf.validation import check_control, clean_detections, real_number
 
 _dsyrk = blas.dsyrk
 
@@ -128,8 +128,9 @@ class LMKFConfig(FilterConfig):
         if self.steering_noise_without_G and self.use_steering:
             raise ValueError(f"{cls}.steering_noise_without_G=True needs use_steering=False "
                              f"(with G in the model sigma_G^2 is in Q_k anyway, eq. 10)")
-        v = self.initial_position_std_m
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+        v = real_number(cls, "initial_position_std_m", self.initial_position_std_m)
+        object.__setattr__(self, "initial_position_std_m", v)
+        if v < 0:
             raise ValueError(f"{cls}.initial_position_std_m must be a finite number >= 0, got {v!r}")
         c = self.initial_capacity
         if isinstance(c, bool) or not isinstance(c, int) or c < 1:

@@ -18,22 +18,22 @@ File format (``.npz``, written by :meth:`save`, read by :meth:`load`):
 =================  ===========  ==============================================================
 key                shape        meaning
 =================  ===========  ==============================================================
-format_version     ()           int, currently 1
+format_version     ()           integer, currently 1 (floats, strings, bools refused)
 t                  (K,)         time of each step (s)
 dt                 (K,)         control period of each step (s)
 true_pose          (K, 3)       reference-point pose (m, m, rad); NaN rows where unknown (real data)
 speed              (K,)         noise-free odometry speed of the reference point over step k (m/s)
 steering           (K,)         noise-free mean steering angle G over step k (rad)
-heading            (K,)         noise-free compass heading (rad); NaN where there is none
+heading            (K,)         noise-free compass heading (rad); NaN where there is none (no inf)
 obs_steps          (E,)         indices of the observation epochs, increasing
 det_step           (M,)         step of each detection (one of obs_steps)
 det_range          (M,)         noise-free range to the landmark centre (m)
 det_bearing        (M,)         noise-free bearing (rad, 0 = forward, positive left)
-det_id             (M,)         true landmark id, -1 where unknown
+det_id             (M,)         true landmark id, -1 where unknown (whole numbers >= -1)
 landmarks          (L, 2)       true landmark positions, row = id (may be empty)
 ref_step           (N,)         steps with an external position reference (e.g. GPS), may be empty
 ref_xy             (N, 2)       that reference position (m)
-meta               ()           JSON string: scenario, wheelbase_m, sensor_offset_m, noise
+meta               ()           JSON object (a string): scenario, wheelbase_m, sensor_offset_m, noise
                                 already in the data ("recorded_noise"), sensing limits, ...
 =================  ===========  ==============================================================
 """
@@ -49,6 +49,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
+from lmkf.validation import check_seed
 
 FORMAT_VERSION = 1
 
@@ -58,6 +59,10 @@ _ARRAYS = ("t", "dt", "true_pose", "speed", "steering", "heading", "obs_steps", 
 
 class LogFormatError(ValueError):
     """A sensor log file is malformed; the message names the file and what is wrong."""
+
+
+class LogNotFoundError(LogFormatError, FileNotFoundError):
+    """A sensor log file does not exist (a FileNotFoundError and a ValueError)."""
 
 
 @dataclass(frozen=True)
@@ -81,10 +86,16 @@ class SensorLog:
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self):
-        casts = dict(obs_steps=np.int64, det_step=np.int64, det_id=np.int64, ref_step=np.int64)
+        ints = ("obs_steps", "det_step", "det_id", "ref_step")
         for name in _ARRAYS:
-            value = np.asarray(getattr(self, name), dtype=casts.get(name, float))
-            object.__setattr__(self, name, value)
+            value = np.asarray(getattr(self, name))
+            problem = _integer_problem(name, value) if name in ints else _real_problem(name, value)
+            if problem:
+                raise LogFormatError(f"invalid SensorLog: {problem}")
+            object.__setattr__(self, name, value.astype(np.int64 if name in ints else float, copy=False))
+        if not isinstance(self.meta, dict):
+            raise LogFormatError(f"invalid SensorLog: meta must be a dict (a JSON object), got "
+                                 f"{type(self.meta).__name__}")
         object.__setattr__(self, "meta", dict(self.meta))
         problem = self._problem()
         if problem:
@@ -96,6 +107,8 @@ class SensorLog:
 
     # -- validation -------------------------------------------------------------------
     def _problem(self) -> str | None:
+        if self.t.ndim != 1:
+            return f"t has shape {self.t.shape}, expected (K,)"
         K = self.t.shape[0]
         for name in ("dt", "speed", "steering", "heading"):
             if getattr(self, name).shape != (K,):
@@ -107,18 +120,23 @@ class SensorLog:
         for name in ("t", "dt", "speed", "steering"):
             if not np.all(np.isfinite(getattr(self, name))):
                 return f"{name} contains NaN or inf"
+        for name in ("heading", "true_pose"):       # NaN = unknown is allowed, inf is not
+            if np.any(np.isinf(getattr(self, name))):
+                return f"{name} contains inf (NaN marks an unknown value; inf is invalid)"
         if np.any(self.dt <= 0):
             return "dt must be > 0 at every step"
         if np.any(np.diff(self.t) <= 0):
             return "t must increase strictly"
         M = self.det_step.shape[0]
-        for name in ("det_range", "det_bearing", "det_id"):
+        for name in ("det_step", "det_range", "det_bearing", "det_id"):
             if getattr(self, name).shape != (M,):
                 return f"{name} has shape {getattr(self, name).shape}, expected ({M},)"
         if M and (not np.all(np.isfinite(self.det_range)) or not np.all(np.isfinite(self.det_bearing))):
             return "det_range or det_bearing contains NaN or inf"
         if M and np.any(self.det_range < 0):
             return "det_range must be >= 0"
+        if M and np.any(self.det_id < -1):
+            return f"det_id must be -1 (unknown) or a landmark id >= 0, got {int(self.det_id.min())}"
         if self.obs_steps.ndim != 1 or np.any(np.diff(self.obs_steps) <= 0):
             return "obs_steps must be a strictly increasing 1-D array"
         if self.obs_steps.size and (self.obs_steps[0] < 0 or self.obs_steps[-1] >= K):
@@ -129,10 +147,16 @@ class SensorLog:
             return "every det_step must be one of obs_steps"
         if self.landmarks.ndim != 2 or self.landmarks.shape[1] != 2:
             return f"landmarks has shape {self.landmarks.shape}, expected (L, 2)"
+        if not np.all(np.isfinite(self.landmarks)):
+            return "landmarks contains NaN or inf"
         if M and self.det_id.max(initial=-1) >= self.landmarks.shape[0] and self.landmarks.shape[0]:
             return "det_id refers to a landmark that is not in landmarks"
-        if self.ref_xy.shape != (self.ref_step.shape[0], 2):
+        if self.ref_step.ndim != 1 or self.ref_xy.shape != (self.ref_step.shape[0], 2):
             return f"ref_xy has shape {self.ref_xy.shape}, expected ({self.ref_step.shape[0]}, 2)"
+        if self.ref_step.size and (self.ref_step.min() < 0 or self.ref_step.max() >= K):
+            return f"ref_step must lie in [0, {K})"
+        if not np.all(np.isfinite(self.ref_xy)):
+            return "ref_xy contains NaN or inf"
         return None
 
     # -- views ------------------------------------------------------------------------
@@ -183,6 +207,7 @@ class SensorLog:
         """
         if not isinstance(noise, NoiseConfig):
             raise TypeError(f"noise must be a NoiseConfig, got {type(noise).__name__}")
+        seed = check_seed("SensorLog.with_noise", seed)
         rng = np.random.default_rng(seed)
         speed, steering, heading = noisy_controls(self.speed, self.steering, self.heading, noise, rng)
         obs = self._subsampled_epochs(noise.observation_period_s)
@@ -232,24 +257,52 @@ class SensorLog:
         try:
             with np.load(path, allow_pickle=False) as f:
                 data = {k: f[k] for k in f.files}
-        except FileNotFoundError:
-            raise
+        except FileNotFoundError as exc:
+            raise LogNotFoundError(f"{path}: no such sensor log file (record one with "
+                                   "envs.record_log, or check the path)") from exc
         except Exception as exc:  # zip/npy errors
             raise LogFormatError(f"{path}: not a readable .npz sensor log ({exc})") from exc
         missing = [k for k in ("format_version", "meta", *_ARRAYS) if k not in data]
         if missing:
             raise LogFormatError(f"{path}: missing keys {missing}")
-        if int(data["format_version"]) != FORMAT_VERSION:
-            raise LogFormatError(f"{path}: format_version {int(data['format_version'])} is not "
-                                 f"supported (expected {FORMAT_VERSION})")
+        version = data["format_version"]
+        if version.shape != () or version.dtype.kind not in "iu" or int(version) != FORMAT_VERSION:
+            shown = version.tolist() if version.size < 5 else f"an array of shape {version.shape}"
+            raise LogFormatError(f"{path}: format_version must be the integer {FORMAT_VERSION}, got "
+                                 f"{shown!r} ({version.dtype})")
+        raw_meta = data["meta"]
+        if raw_meta.shape != () or raw_meta.dtype.kind != "U":
+            raise LogFormatError(f"{path}: meta must be a JSON string, got an array of dtype "
+                                 f"{raw_meta.dtype} and shape {raw_meta.shape}")
         try:
-            meta = json.loads(str(data["meta"]))
+            meta = json.loads(str(raw_meta))
         except json.JSONDecodeError as exc:
             raise LogFormatError(f"{path}: meta is not valid JSON ({exc})") from exc
+        if not isinstance(meta, dict):
+            raise LogFormatError(f"{path}: meta must be a JSON object, got {type(meta).__name__} "
+                                 f"({str(raw_meta)[:40]!r})")
         try:
             return cls(**{k: data[k] for k in _ARRAYS}, meta=meta)
         except LogFormatError as exc:
             raise LogFormatError(f"{path}: {exc}") from exc
+
+
+def _real_problem(name: str, a: np.ndarray) -> str | None:
+    if a.dtype.kind not in "iuf" and not (a.size == 0 and a.dtype.kind not in "c"):
+        return f"{name} must hold real numbers, got dtype {a.dtype}"
+    return None
+
+
+def _integer_problem(name: str, a: np.ndarray) -> str | None:
+    """Integer fields: integer dtype, or floats that are all whole numbers (no NaN)."""
+    if a.dtype.kind in "iu" or a.size == 0:
+        return None
+    if a.dtype.kind != "f":
+        return f"{name} must hold integers, got dtype {a.dtype}"
+    whole = np.isfinite(a) & (a == np.round(a))
+    if not np.all(whole):
+        return f"{name} must hold whole numbers, got {a[~whole].reshape(-1)[0]!r}"
+    return None
 
 
 def _noise_to_json(noise: NoiseConfig) -> dict:

@@ -21,11 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lmkf.angles import wrap_angle
-
-
-def _check_finite(name: str, value: float) -> None:
-    if not math.isfinite(value):
-        raise ValueError(f"NoiseConfig.{name} must be finite, got {value!r}")
+from lmkf.validation import real_number, real_vector
 
 
 @dataclass(frozen=True)
@@ -85,9 +81,8 @@ class NoiseConfig:
 
     def __post_init__(self):
         for f in dataclasses.fields(self):
-            if f.name == "hard_iron":
-                continue
-            _check_finite(f.name, float(getattr(self, f.name)))
+            if f.name != "hard_iron":   # real numbers (numpy scalars ok; bools, strings refused)
+                object.__setattr__(self, f.name, real_number("NoiseConfig", f.name, getattr(self, f.name)))
         for name in ("sigma_v_mps", "sigma_G_rad", "sigma_theta_rad", "sigma_r_m", "sigma_phi_rad",
                      "clutter_per_epoch", "lidar_sigma_r_m", "lidar_range_resolution_m"):
             if getattr(self, name) < 0:
@@ -106,9 +101,7 @@ class NoiseConfig:
             raise ValueError(
                 "NoiseConfig.observation_period_s must be a whole multiple of control_period_s, "
                 f"got {self.observation_period_s!r} and {self.control_period_s!r}")
-        hi = tuple(float(v) for v in self.hard_iron)
-        if len(hi) != 2 or not all(math.isfinite(v) for v in hi):
-            raise ValueError(f"NoiseConfig.hard_iron must be two finite numbers, got {self.hard_iron!r}")
+        hi = real_vector("NoiseConfig", "hard_iron", self.hard_iron, 2)
         if math.hypot(*hi) >= 1:
             raise ValueError("NoiseConfig.hard_iron must be smaller than the earth field (norm < 1), "
                              f"got {self.hard_iron!r}")

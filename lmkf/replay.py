@@ -25,6 +25,7 @@ from lmkf.estimator import Control, Detections, Estimator
 from lmkf.log import SensorLog
 from lmkf.noise import NoiseConfig
 from lmkf.registry import estimator_class
+from lmkf.validation import check_seed
 
 
 @dataclass
@@ -163,6 +164,7 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
     if noise is not None:
         if seed is None:
             raise ValueError("replay: a seed is required when noise is given (reproducibility)")
+        seed = check_seed("replay", seed)
         log = log.with_noise(noise, seed)
     if isinstance(estimator, str):
         name = estimator

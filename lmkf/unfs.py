@@ -105,7 +105,7 @@ from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator, EstimatorStats
 from lmkf.landmarks import landmark_position
-from lmkf.validation import check_control, clean_detections
+from lmkf.validation import check_control, clean_detections, real_number
 from lmkf.vehicle import motion, observe, observe_jacobians
 
 EPS = np.finfo(float).eps
@@ -148,9 +148,7 @@ class UnFSConfig(FilterConfig):
                 or self.n_particles < 1:
             raise ValueError(f"{cls}.n_particles must be an integer >= 1, got {self.n_particles!r}")
         for name in ("alpha", "beta", "kappa", "resample_threshold"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise ValueError(f"{cls}.{name} must be a finite number, got {value!r}")
+            object.__setattr__(self, name, real_number(cls, name, getattr(self, name)))
         if not 0 < self.alpha <= 1:
             raise ValueError(f"{cls}.alpha must be in (0, 1], got {self.alpha!r}")
         if not 0 <= self.resample_threshold <= 1:

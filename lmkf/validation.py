@@ -1,41 +1,130 @@
-"""Input checks for detections and controls: bad input is dropped and counted, or rejected
-with an error that names the field."""
+"""Input checks shared by configs, estimators, logs and replay.
+
+Bad input is either dropped and counted (a detection that cannot be used: NaN/inf or
+non-positive range, NaN/inf bearing or one outside [-pi, pi]) or rejected with a ValueError
+that names the field and what is valid (a config value that is not a real number, an id other
+than -1 or a landmark index, a complex control, a seed that is not a non-negative integer).
+
+A zero range is dropped like a negative one: a range-bearing sensor cannot see a landmark
+at its own position, and such a detection carries no bearing information (the landmark
+initialisation r [cos, sin](theta + phi) puts it on the vehicle whatever phi is).
+"""
 
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 
 from lmkf.estimator import Control, Detections
 
 
+def real_number(owner: str, name: str, value) -> float:
+    """``value`` as a finite Python float, or ValueError naming ``owner.name``.
+
+    Accepts Python and numpy real numbers (``np.float32(0.1)``, ``np.int64(2)``) and 0-d real
+    arrays; refuses bools, strings, complex numbers, None and NaN/inf.
+    """
+    if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
+        value = value.item()
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{owner}.{name} must be a real number (an int or float, not a bool "
+                         f"or string), got {value!r} of type {type(value).__name__}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{owner}.{name} must be finite, got {value!r}")
+    return value
+
+
+def real_vector(owner: str, name: str, value, size: int) -> tuple[float, ...]:
+    """``value`` as a tuple of ``size`` finite floats, or ValueError naming ``owner.name``."""
+    if isinstance(value, (str, bytes)) or not np.iterable(value):
+        raise ValueError(f"{owner}.{name} must be a sequence of {size} real numbers, got {value!r}")
+    items = list(value)
+    if len(items) != size:
+        raise ValueError(f"{owner}.{name} must have {size} numbers, got {len(items)}: {value!r}")
+    return tuple(real_number(owner, f"{name}[{i}]", v) for i, v in enumerate(items))
+
+
+def check_seed(owner: str, seed) -> int:
+    """``seed`` as a Python int >= 0 (what ``numpy.random.default_rng`` takes), else ValueError."""
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, numbers.Integral) or seed < 0:
+        raise ValueError(f"{owner}: seed must be an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
+def _check_control_value(name: str, value) -> None:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"Control.{name} must be a real number, got {value!r} of type "
+                         f"{type(value).__name__}")
+    if not math.isfinite(value):
+        raise ValueError(f"Control.{name} must be finite, got {value!r}")
+
+
 def check_control(control: Control, dt: float) -> None:
-    """Raise ValueError naming the field when a control or dt is not finite (or dt <= 0)."""
-    for name in ("speed_mps", "steering_rad"):
-        value = getattr(control, name)
-        if not math.isfinite(value):
-            raise ValueError(f"Control.{name} must be finite, got {value!r}")
-    if not (math.isfinite(dt) and dt > 0):
+    """Raise ValueError naming the field when a control or dt is not a finite real number
+    (complex and bool refused, not cast) or dt <= 0."""
+    v, g = control.speed_mps, control.steering_rad
+    if type(v) is float and type(g) is float and type(dt) is float:   # the common case, fast
+        if math.isfinite(v) and math.isfinite(g) and math.isfinite(dt) and dt > 0:
+            return
+    _check_control_value("speed_mps", v)
+    _check_control_value("steering_rad", g)
+    if isinstance(dt, (bool, np.bool_)) or not isinstance(dt, numbers.Real) \
+            or not (math.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
 
 
-def clean_detections(detections: Detections):
-    """Return (ranges, bearings, ids, n_dropped) with invalid detections removed.
+def _real_array(name: str, value) -> np.ndarray:
+    a = np.asarray(value)
+    if a.dtype.kind not in "iuf":
+        if a.size == 0:
+            return np.zeros(0)
+        raise ValueError(f"Detections.{name} must be real numbers, got dtype {a.dtype}")
+    return a.astype(float, copy=False).reshape(-1)
 
-    A detection is invalid when its range is NaN/inf or negative, or its bearing is NaN/inf
-    or outside [-pi, pi]. Ids default to -1 (unknown) when absent. Shapes must agree, else
-    ValueError.
+
+def check_ids(name: str, ids) -> np.ndarray:
+    """Landmark ids as int64: each -1 (unknown) or a landmark index >= 0, else ValueError.
+
+    Integer-valued floats (1.0) are accepted; fractional, NaN/inf, bool or other ids are refused
+    (they used to be truncated silently, and an id of -7 became a NaN landmark error).
     """
-    r = np.asarray(detections.ranges, dtype=float).reshape(-1)
-    b = np.asarray(detections.bearings, dtype=float).reshape(-1)
+    a = np.asarray(ids).reshape(-1)
+    if a.dtype.kind in "iu":
+        out = a.astype(np.int64, copy=False)
+    elif a.dtype.kind == "f" or a.size == 0:
+        a = a.astype(float, copy=False)
+        if not np.all(np.isfinite(a) & (a == np.round(a))):
+            bad = a[~(np.isfinite(a) & (a == np.round(a)))][0]
+            raise ValueError(f"{name} must be whole numbers (-1 = unknown, >= 0 = landmark id), got {float(bad)!r}")
+        out = a.astype(np.int64)
+    else:
+        raise ValueError(f"{name} must be integers (-1 = unknown, >= 0 = landmark id), got dtype {a.dtype}")
+    if out.size and out.min() < -1:
+        raise ValueError(f"{name} must be -1 (unknown) or a landmark id >= 0, got {int(out.min())}")
+    return out
+
+
+def clean_detections(detections: Detections):
+    """Return (ranges, bearings, ids, n_dropped) with unusable detections removed.
+
+    A detection is dropped (and counted in ``n_dropped``) when its range is NaN/inf or <= 0
+    (zero included: see the module docstring), or its bearing is NaN/inf or outside [-pi, pi].
+    Ids default to -1 (unknown) when absent. Unequal lengths, non-real values or an invalid id
+    (see :func:`check_ids`) raise ValueError.
+    """
+    r = _real_array("ranges", detections.ranges)
+    b = _real_array("bearings", detections.bearings)
     if detections.ids is None:
         ids = np.full(r.shape[0], -1, dtype=np.int64)
     else:
-        ids = np.asarray(detections.ids).reshape(-1).astype(np.int64)
+        ids = check_ids("Detections.ids", detections.ids)
     if not (r.shape == b.shape == ids.shape):
         raise ValueError(f"Detections fields must have equal lengths, got ranges {r.shape[0]}, "
                          f"bearings {b.shape[0]}, ids {ids.shape[0]}")
-    ok = np.isfinite(r) & (r >= 0) & np.isfinite(b) & (np.abs(b) <= np.pi)
-    n_bad = int((~ok).sum())
-    return r[ok], b[ok], ids[ok], n_bad
+    with np.errstate(invalid="ignore"):
+        ok = (r > 0) & (r < np.inf) & (np.abs(b) <= np.pi)
+    n_bad = int(r.shape[0] - np.count_nonzero(ok))
+    return r[ok], b[ok], ids[ok], n_bad          # copies: callers may modify them

@@ -19,9 +19,9 @@ closer than 4 m + radius to any part of the route and 5 m to another landmark.
 
 JSON file format::
 
-    {"name": str, "description": str, "seed": int,
+    {"name": str, "description": str, "seed": int,  # >= 0, or -1 (unknown)
      "start_pose": [x, y, theta],            # of the reference point (front-axle centre)
-     "waypoints": [[x, y], ...],             # waypoints[0] is the start position
+     "waypoints": [[x, y], ...],             # waypoints[0] is the start position; >= 1 m long
      "landmarks": [[x, y], ...],             # row index = landmark id
      "landmark_radii": [r, ...]}             # trunk radius of each landmark (m)
 """
@@ -41,6 +41,8 @@ SCENARIO_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scenari
 SCENARIO_NAMES = ("closed_loop", "open_loop")
 
 CORNER_RADIUS_M = 10.0
+#: shortest route a scenario may have (the waypoint-switch radius, Bailey's AT_WAYPOINT)
+MIN_ROUTE_LENGTH_M = 1.0
 
 
 class ScenarioFormatError(ValueError):
@@ -79,6 +81,11 @@ class Scenario:
         problem = _problem(wp, lm, rad, start)
         if problem:
             raise ValueError(f"invalid Scenario {self.name!r}: {problem}")
+        if isinstance(self.seed, (bool, np.bool_)) or not isinstance(self.seed, (int, np.integer)) \
+                or self.seed < -1:
+            raise ValueError(f"invalid Scenario {self.name!r}: seed must be an integer >= 0 "
+                             f"(or -1: unknown), got {self.seed!r}")
+        object.__setattr__(self, "seed", int(self.seed))
         for name, value in (("waypoints", wp), ("landmarks", lm), ("landmark_radii", rad),
                             ("start_pose", start)):
             value.setflags(write=False)
@@ -126,7 +133,18 @@ def _problem(wp, lm, rad, start) -> str | None:
             return f"{name} contains NaN or inf"
     if np.any(rad <= 0):
         return "landmark_radii must all be > 0"
+    length = float(np.sum(np.hypot(*np.diff(wp, axis=0).T)))
+    if length < MIN_ROUTE_LENGTH_M:
+        return (f"the route (waypoints) is {length:.3g} m long; it must be at least "
+                f"{MIN_ROUTE_LENGTH_M} m (a degenerate route: the car would start at its goal)")
     return None
+
+
+def _seed_of(path: str, data: dict) -> int:
+    seed = data.get("seed", -1)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < -1:
+        raise ScenarioFormatError(f"{path}: seed must be an integer >= 0 (or -1: unknown), got {seed!r}")
+    return seed
 
 
 # -- loading -------------------------------------------------------------------------------
@@ -185,9 +203,12 @@ def load_scenario_file(path) -> Scenario:
                        arrays["start_pose"].reshape(-1))
     if problem:
         raise ScenarioFormatError(f"{path}: {problem}")
-    name = str(data.get("name", os.path.splitext(os.path.basename(path))[0]))
-    return Scenario(name=name, description=str(data.get("description", "")),
-                    seed=int(data.get("seed", -1)), **arrays)
+    name = data.get("name", os.path.splitext(os.path.basename(path))[0])
+    for key, value in (("name", name), ("description", data.get("description", ""))):
+        if not isinstance(value, str):
+            raise ScenarioFormatError(f"{path}: {key} must be a string, got {value!r}")
+    return Scenario(name=name, description=data.get("description", ""), seed=_seed_of(path, data),
+                    **arrays)
 
 
 # -- construction --------------------------------------------------------------------------

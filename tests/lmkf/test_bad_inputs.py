@@ -1,0 +1,140 @@
+"""Bad inputs a new user tries: each is refused with a ValueError naming the field (issue 9
+sec. 7, issue 12 sec. 1), or, for unusable detections, dropped and counted."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import lmkf
+from lmkf.config import FilterConfig
+from lmkf.estimator import Control, Detections
+from lmkf.log import LogNotFoundError, SensorLog
+from lmkf.noise import NoiseConfig
+from lmkf.validation import check_control, clean_detections
+from lmkf_scenes import square_log
+
+
+@pytest.mark.parametrize("value", ["abc", "0.2", True, False, None, 1 + 0j, [0.1], math.nan, math.inf])
+@pytest.mark.parametrize("field", ["sigma_v_mps", "sigma_r_m", "max_range_m", "p_miss"])
+def test_noise_config_refuses_non_real_values_naming_the_field(field, value):
+    with pytest.raises(ValueError, match=rf"NoiseConfig\.{field} must be"):
+        NoiseConfig(**{field: value})
+
+
+@pytest.mark.parametrize("value", ["abc", "1", True, None, 2 + 0j, math.nan])
+@pytest.mark.parametrize("field", ["sigma_v_mps", "wheelbase_m", "gate_reject"])
+def test_filter_config_refuses_bools_strings_and_complex(field, value):
+    with pytest.raises(ValueError, match=rf"FilterConfig\.{field} must be"):
+        FilterConfig(**{field: value})
+
+
+@pytest.mark.parametrize("value", [np.float32(0.1), np.float64(0.1), np.int64(2), np.array(0.5)])
+def test_configs_accept_numpy_scalars_and_store_python_floats(value):
+    cfg = FilterConfig(sigma_v_mps=value, wheelbase_m=value)
+    noise = NoiseConfig(sigma_v_mps=value, sigma_r_m=value)
+    for v in (cfg.sigma_v_mps, cfg.wheelbase_m, noise.sigma_v_mps, noise.sigma_r_m):
+        assert type(v) is float and v == pytest.approx(float(value))
+
+
+@pytest.mark.parametrize("field, value", [("initial_pose", (True, 0, 0)), ("initial_pose", ("a", 0, 0)),
+                                          ("initial_pose", (0, 0, 0, 0)), ("sensor_offset_m", "ab"),
+                                          ("sensor_offset_m", 3.0)])
+def test_vector_fields_name_the_field(field, value):
+    with pytest.raises(ValueError, match=rf"FilterConfig\.{field}"):
+        FilterConfig(**{field: value})
+    with pytest.raises(ValueError, match=r"NoiseConfig\.hard_iron"):
+        NoiseConfig(hard_iron=value)
+
+
+def test_estimator_configs_refuse_a_bool_wheelbase():
+    for name in lmkf.ESTIMATORS:
+        cls = lmkf.estimator_class(name)
+        with pytest.raises(ValueError, match="wheelbase_m must be a real number"):
+            cls.config_class(wheelbase_m=True)
+
+
+@pytest.mark.parametrize("ids, match", [([-7], "got -7"), ([1.5], "whole numbers"),
+                                        ([np.nan], "whole numbers"), (["a"], "integers"),
+                                        ([True], "integers")])
+def test_invalid_detection_ids_are_refused(ids, match):
+    with pytest.raises(ValueError, match=rf"Detections\.ids .*{match}"):
+        clean_detections(Detections([5.0], [0.1], ids))
+
+
+def test_integer_valued_float_ids_are_accepted_as_ints():
+    r, b, ids, bad = clean_detections(Detections([5.0, 6.0], [0.1, 0.2], [3.0, -1.0]))
+    assert ids.dtype == np.int64 and ids.tolist() == [3, -1] and bad == 0
+
+
+def test_zero_and_negative_ranges_are_dropped_and_counted():
+    r, b, ids, bad = clean_detections(Detections([0.0, -1.0, 5.0, np.inf, 2.0],
+                                                 [0.1, 0.1, 0.2, 0.0, np.nan], [0, 1, 2, 3, 4]))
+    assert r.tolist() == [5.0] and ids.tolist() == [2] and bad == 4
+
+
+@pytest.mark.parametrize("name", sorted(lmkf.ESTIMATORS))
+def test_every_estimator_counts_a_zero_range_as_dropped(name):
+    est = lmkf.make_estimator(name)
+    before = est.landmark_ids.shape[0]
+    est.update(Detections([0.0, 0.0], [0.5, -0.5], [0, 1], heading_rad=0.0))
+    assert est.stats.detections_dropped == 2
+    assert est.landmark_ids.shape[0] == before
+    assert np.all(np.isfinite(est.pose))
+
+
+def test_complex_ranges_are_refused():
+    with pytest.raises(ValueError, match=r"Detections\.ranges must be real"):
+        clean_detections(Detections([5 + 1j], [0.1], [0]))
+
+
+@pytest.mark.parametrize("speed", [1 + 1j, np.complex128(1.0), "1", True, None])
+def test_complex_string_and_bool_controls_are_refused_not_cast(speed, recwarn):
+    with pytest.raises(ValueError, match=r"Control\.speed_mps must be a real number"):
+        check_control(Control(speed, 0.0), 0.1)
+    assert not [w for w in recwarn if issubclass(w.category, np.exceptions.ComplexWarning)]
+
+
+@pytest.mark.parametrize("dt", [True, 0.0, -1.0, math.nan, "0.1"])
+def test_bad_dt_is_refused(dt):
+    with pytest.raises(ValueError, match="dt must be a finite number > 0"):
+        check_control(Control(1.0, 0.0), dt)
+
+
+def test_numpy_controls_are_accepted():
+    check_control(Control(np.float32(1.0), np.float64(0.1)), np.float64(0.1))
+
+
+@pytest.mark.parametrize("seed", [1.5, -1, True, "3", None])
+def test_replay_refuses_a_seed_that_is_not_a_non_negative_integer(seed):
+    log = square_log(60)
+    with pytest.raises(ValueError, match=r"replay: seed must be an integer >= 0|a seed is required"):
+        lmkf.replay(log, "lmkf", NoiseConfig(), seed=seed)
+    if seed is not None:
+        with pytest.raises(ValueError, match=r"SensorLog\.with_noise: seed must be an integer >= 0"):
+            log.with_noise(NoiseConfig(), seed)
+
+
+def test_numpy_integer_seed_is_accepted():
+    log = square_log(60)
+    assert lmkf.replay(log, "lmkf", NoiseConfig(), seed=np.int64(3)).seed == 3
+
+
+def test_a_missing_log_is_a_value_error_naming_the_file(tmp_path):
+    missing = tmp_path / "nope.npz"
+    with pytest.raises(LogNotFoundError, match=r"nope\.npz: no such sensor log file"):
+        SensorLog.load(missing)
+    with pytest.raises(FileNotFoundError):     # still a FileNotFoundError for callers that catch it
+        SensorLog.load(missing)
+    with pytest.raises(ValueError):            # and a ValueError, which the CLI reports cleanly
+        SensorLog.load(missing)
+
+
+def test_estimator_specific_float_fields_accept_numpy_scalars():
+    lm = lmkf.estimator_class("lmkf").config_class(initial_position_std_m=np.float32(2.0))
+    uf = lmkf.estimator_class("unfs").config_class(alpha=np.float32(0.5))
+    assert type(lm.initial_position_std_m) is float and type(uf.alpha) is float
+    with pytest.raises(ValueError, match="alpha must be a real number"):
+        lmkf.estimator_class("unfs").config_class(alpha="0.5")
