@@ -124,7 +124,6 @@ def clean_detections(detections: Detections):
     if not (r.shape == b.shape == ids.shape):
         raise ValueError(f"Detections fields must have equal lengths, got ranges {r.shape[0]}, "
                          f"bearings {b.shape[0]}, ids {ids.shape[0]}")
-    with np.errstate(invalid="ignore"):
-        ok = (r > 0) & (r < np.inf) & (np.abs(b) <= np.pi)
+    ok = (r > 0) & (r < np.inf) & (np.abs(b) <= np.pi)   # False for NaN, no warning
     n_bad = int(r.shape[0] - np.count_nonzero(ok))
     return r[ok], b[ok], ids[ok], n_bad          # copies: callers may modify them
