@@ -11,7 +11,7 @@ from gymnasium import spaces
 
 from envs.physics import CarPhysics
 from envs.render import Overlay
-from envs.sensors import LandmarkSensor, Lidar
+from envs.sensors import LandmarkSensor, Lidar, LidarTreeDetector
 from lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
 from models.car import CarParams
 from models.scenarios import load_scenario
@@ -37,6 +37,9 @@ class SensorReadings:
         return f"SensorReadings(speed={self.speed:.3f}, steering={self.steering:.4f}, heading={self.heading:.4f}, " \
                f"epoch={self.epoch}, n_det={0 if self.det_id is None else len(self.det_id)})"
 
+
+#: where landmark detections come from (``landmark_source``)
+LANDMARK_SOURCES = ("oracle", "lidar")
 
 _EMPTY_F = np.zeros(0)
 _EMPTY_I = np.zeros(0, dtype=np.int64)
@@ -85,7 +88,8 @@ class CarSensorsEnv(gym.Env):
     heading       (1,)       f64    compass heading from the magnetometer now (rad, wrapped)
     det_range     (M,)       f64    ranges to the detected landmark centres (m), 0 padding
     det_bearing   (M,)       f64    bearings, 0 = forward, positive left (rad), 0 padding
-    det_id        (M,)       i64    true landmark id of each detection, -1 clutter/padding
+    det_id        (M,)       i64    true landmark id of each detection, -1 clutter/padding;
+                                    always -1 with ``landmark_source="lidar"`` (unknown ids)
     det_mask      (M,)       i8     1 for a valid detection
     epoch         (1,)       i8     1 on observation epochs (every ``steps_per_observation``
                                     steps, the first at reset); detections only then
@@ -97,6 +101,13 @@ class CarSensorsEnv(gym.Env):
 
     Detections are sorted by true range (clutter last); beyond ``M`` the rest are dropped
     (``info["detections_dropped"]``).
+
+    With ``landmark_source="lidar"`` the detections are not the oracle's: the noisy scan of
+    the epoch goes through the tree extractor (:class:`envs.sensors.LidarTreeDetector`,
+    :mod:`lmkf.perception.trees`): trunks are found by circle fits, some are missed (too few
+    beams far away, occlusion, dropouts), clutter of the world may give false detections,
+    ranges and bearings are those of the fitted centre, sorted by range, ids unknown. The
+    ``scan`` is then always observed.
 
     ## Rewards
 
@@ -114,7 +125,8 @@ class CarSensorsEnv(gym.Env):
     ## Info
 
     ``true_pose`` (x, y, theta of the reference point), ``true_ids`` (true ids of the reported
-    detections, -1 for clutter), ``collision`` (chassis touching a tree), ``sim_unstable``,
+    detections, -1 for clutter; in lidar mode the true trunk within 0.5 m of each detection,
+    for evaluation only), ``collision`` (chassis touching a tree), ``sim_unstable``,
     ``epoch``, ``step``, ``time_s``, ``rear_wheel_speed`` (noise-free raw encoder speed),
     ``detections_dropped``. The noise-free readings of the step are
     ``env.unwrapped.clean_readings`` (a :class:`SensorReadings`).
@@ -132,6 +144,8 @@ class CarSensorsEnv(gym.Env):
     max_speed_mps     float           5.0             speed limit of the action space
     max_detections    int             64              size M of the detection arrays
     lidar             bool            False           add the ``scan`` observation
+    landmark_source   str             "oracle"        "oracle" (ray at each centre, true ids) or
+                                                      "lidar" (extracted from the scan, ids -1)
     lidar_beams       int             361             beams of the scan
     lidar_fov_rad     float           pi              field of view of the scan
     render_mode       str|None        None            "rgb_array" (top-down view)
@@ -144,7 +158,7 @@ class CarSensorsEnv(gym.Env):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version (``landmark_source`` added later, default unchanged).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -155,8 +169,13 @@ class CarSensorsEnv(gym.Env):
                  max_detections: int = 64, lidar: bool = False, lidar_beams: int = 361,
                  lidar_fov_rad: float = math.pi, render_mode: str | None = None,
                  render_width: int = 480, render_height: int = 480, render_camera: str = "follow",
-                 render_distance_m: float = 60.0, timestep_s: float = 0.01):
+                 render_distance_m: float = 60.0, timestep_s: float = 0.01,
+                 landmark_source: str = "oracle"):
         noise = NoiseConfig() if noise is None else noise
+        if landmark_source not in LANDMARK_SOURCES:
+            raise ValueError(f"landmark_source must be one of {list(LANDMARK_SOURCES)}, got {landmark_source!r}")
+        self.landmark_source = landmark_source
+        lidar = bool(lidar) or landmark_source == "lidar"
         if not isinstance(noise, NoiseConfig):
             raise ValueError(f"noise must be a NoiseConfig, got {type(noise).__name__}")
         if not (isinstance(wheelbase_m, (int, float)) and math.isfinite(wheelbase_m) and wheelbase_m > 0):
@@ -195,6 +214,7 @@ class CarSensorsEnv(gym.Env):
                                   render_height=max(480, self.render_height))
         self.landmark_sensor = LandmarkSensor(self.physics, noise.max_range_m, noise.fov_rad)
         self.lidar = Lidar(self.physics, lidar_beams, lidar_fov_rad, noise.lidar_max_range_m) if lidar else None
+        self.tree_detector = LidarTreeDetector(self.lidar, noise) if landmark_source == "lidar" else None
 
         M, L = self.max_detections, self.scenario.n_landmarks
         ms = self.params.max_steer_rad
@@ -302,18 +322,25 @@ class CarSensorsEnv(gym.Env):
         if epoch and not unstable:
             M = self.max_detections
             r, b, ids = self.landmark_sensor.detect(pose[2])
-            nr, nb, nid = noisy_detections(r, b, ids, noise, rng)
+            if self.tree_detector is None:
+                nr, nb, nid = noisy_detections(r, b, ids, noise, rng)
+                tid = nid
+            else:  # landmarks from the noisy scan: ids unknown, truth matched for info only
+                clean_scan = self.lidar.scan(pose[2])
+                scan = self.lidar.noisy(clean_scan, noise, rng)
+                nr, nb, tid = self.tree_detector.detect(scan, pose, self.landmark_sensor.landmarks)
+                nid = np.full(tid.shape[0], -1, dtype=np.int64)
             n = nr.shape[0]
             if n > M:
                 dropped = n - M
-                nr, nb, nid = nr[:M], nb[:M], nid[:M]
+                nr, nb, nid, tid = nr[:M], nb[:M], nid[:M], tid[:M]
                 n = M
             det_range[:n] = nr
             det_bearing[:n] = nb
             det_id[:n] = nid
             det_mask[:n] = 1
-            true_ids = nid.copy()
-            if self.lidar is not None:
+            true_ids = tid.copy()
+            if self.lidar is not None and clean_scan is None:
                 clean_scan = self.lidar.scan(pose[2])
                 scan = self.lidar.noisy(clean_scan, noise, rng)
         else:

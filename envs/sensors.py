@@ -23,6 +23,12 @@ Lidar
     :class:`lmkf.noise.NoiseConfig` (per-beam range noise of a SICK LMS-class laser, range
     quantisation, beam dropouts; :func:`lmkf.noise.noisy_scan`) from the caller's generator.
     The rays see every geom of the tree group: trunks and any clutter of the world.
+
+Landmarks from the lidar (``landmark_source="lidar"``)
+    :class:`LidarTreeDetector`: the noisy scan goes through the tree extractor of
+    :mod:`lmkf.perception.trees` (the same code that runs on a recorded scan); detections have
+    unknown ids. For evaluation, each is matched to the nearest true trunk centre within 0.5 m
+    (:func:`lmkf.perception.match_to_truth`; -1: a false detection).
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ import mujoco
 import numpy as np
 
 from lmkf.noise import NoiseConfig, noisy_scan
+from lmkf.perception import TreeExtractor, TreeExtractorConfig, match_to_truth
 
 
 class LandmarkSensor:
@@ -118,3 +125,27 @@ class Lidar:
         if noise.lidar_max_range_m != self.max_range_m:
             noise = noise.replace(lidar_max_range_m=self.max_range_m)
         return noisy_scan(clean, noise, rng)
+
+
+class LidarTreeDetector:
+    """Tree detections from a lidar scan (see the module docstring).
+
+    ``detect(scan, pose, landmarks) -> (ranges, bearings, true_ids)``: the extractor's centre
+    ranges and bearings sorted by range, and the matched true ids (evaluation only). The
+    extractor is ``TreeExtractorConfig.from_noise(noise)`` for the lidar's beams, field of view
+    and maximum range, overridden by ``extractor_config`` fields.
+    """
+
+    def __init__(self, lidar: Lidar, noise: NoiseConfig, truth_gate_m: float = 0.5, **extractor_config):
+        fov = float(lidar.angles[-1] - lidar.angles[0])
+        cfg = TreeExtractorConfig.from_noise(noise, n_beams=lidar.n_beams, fov_rad=fov,
+                                             no_return_m=lidar.max_range_m, **extractor_config)
+        self.extractor = TreeExtractor(cfg)
+        self.truth_gate_m = float(truth_gate_m)
+        self.last = None  # the TreeDetections of the last scan
+
+    def detect(self, scan, pose, landmarks):
+        det = self.extractor(scan)
+        self.last = det
+        ids = match_to_truth(det.ranges, det.bearings, pose, landmarks, self.truth_gate_m)
+        return det.ranges.copy(), det.bearings.copy(), ids

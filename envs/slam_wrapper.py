@@ -33,6 +33,7 @@ import lmkf
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
 from lmkf.metrics import landmark_errors
+from lmkf.perception import lidar_detection_sigmas
 
 from envs.route import Route
 
@@ -100,6 +101,9 @@ class SlamObservation(gym.Wrapper):
         time is only summed in :attr:`estimator_seconds`.
     **estimator_config : fields of the estimator's config class (e.g. ``use_steering=False``,
         ``n_particles=5``, ``known_association=False``); they override the matched noise.
+        With an env whose ``landmark_source`` is ``"lidar"`` the defaults are
+        ``known_association=False`` and the detection noise measured for the tree extractor
+        (:func:`lmkf.perception.lidar_detection_sigmas`), not the oracle's sigma_r/sigma_phi.
 
     Observation space (a flat ``Dict`` of 1-D ``Box`` es, float64, fresh arrays every step;
     matrices are stored row-major: ``obs["position_cov"].reshape(2, 2)``,
@@ -209,6 +213,8 @@ class SlamObservation(gym.Wrapper):
         base = self.env.unwrapped
         fields = dict(wheelbase_m=float(base.wheelbase_m),
                       initial_pose=tuple(float(v) for v in np.asarray(start_pose)[:3]))
+        if getattr(base, "landmark_source", "oracle") == "lidar":
+            fields.update(known_association=False, **lidar_detection_sigmas(base.noise))
         fields.update(self._estimator_config)
         fields.update(extra)
         return self._estimator_class.config_class.matching(base.noise, **fields)
@@ -236,6 +242,8 @@ class SlamObservation(gym.Wrapper):
     # -- gym API -----------------------------------------------------------------------------
     def reset(self, *, seed=None, options=None):
         raw, info = self.env.reset(seed=seed, options=options)
+        self._seen = np.zeros(len(self._true_landmarks), dtype=bool)
+        self._mark_seen(info)
         true_pose = np.asarray(info["true_pose"], dtype=float)
         self.estimator = self._new_estimator(true_pose, seed)
         self._waypoint = 0
@@ -246,7 +254,6 @@ class SlamObservation(gym.Wrapper):
         self._map_means = None
         self._heading_state = None
         self.estimator_seconds = 0.0
-        self._seen = np.zeros(len(self._true_landmarks), dtype=bool)
         t0 = time.perf_counter()
         try:
             self._fuse(raw, predict=False)
@@ -258,6 +265,7 @@ class SlamObservation(gym.Wrapper):
 
     def step(self, action):
         raw, reward, terminated, truncated, info = self.env.step(action)
+        self._mark_seen(info)
         ms = 0.0
         if not self._failure:
             t0 = time.perf_counter()
@@ -297,6 +305,14 @@ class SlamObservation(gym.Wrapper):
             draw.add_sphere(scene, m, 0.3, OVERLAY_MAP_RGBA, z=z + 0.1)
 
     # -- internals ---------------------------------------------------------------------------
+    def _mark_seen(self, info) -> None:
+        """True landmarks detected so far (the env's ``true_ids``: with unknown ids, as from the
+        lidar, the raw ids are -1), for the landmark RMSE by nearest estimate."""
+        tid = info.get("true_ids")
+        if tid is not None and len(tid):
+            tid = np.asarray(tid)
+            self._seen[tid[(tid >= 0) & (tid < len(self._seen))]] = True
+
     @staticmethod
     def _readings(raw):
         return (float(raw["speed"][0]), float(raw["steering"][0]), float(raw["heading"][0]))

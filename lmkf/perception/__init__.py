@@ -6,5 +6,8 @@ or on a recorded one alike.
 """
 
 from lmkf.perception.trees import TreeDetections, TreeExtractor, TreeExtractorConfig, extract_trees
+from lmkf.perception.model import lidar_detection_sigmas
+from lmkf.perception.truth import match_to_truth
 
-__all__ = ["TreeDetections", "TreeExtractor", "TreeExtractorConfig", "extract_trees"]
+__all__ = ["TreeDetections", "TreeExtractor", "TreeExtractorConfig", "extract_trees", "lidar_detection_sigmas",
+           "match_to_truth"]
