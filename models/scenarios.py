@@ -23,7 +23,8 @@ JSON file format::
      "start_pose": [x, y, theta],            # of the reference point (front-axle centre)
      "waypoints": [[x, y], ...],             # waypoints[0] is the start position; >= 1 m long
      "landmarks": [[x, y], ...],             # row index = landmark id
-     "landmark_radii": [r, ...]}             # trunk radius of each landmark (m)
+     "landmark_radii": [r, ...],             # trunk radius of each landmark (m)
+     "clutter": [[kind, x, y, yaw, a, b], ...]}  # optional: boxes, walls, bushes (models.clutter)
 """
 
 from __future__ import annotations
@@ -34,6 +35,8 @@ import os
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from models.clutter import clutter_problem, place_clutter
 
 SCENARIO_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scenarios")
 
@@ -62,6 +65,8 @@ class Scenario:
     start_pose : (3,) start pose [x, y, theta] of the reference point (front-axle centre).
     description : free text.
     seed : seed the generator used (or -1).
+    clutter : (K, 6) non-tree objects ``[kind, x, y, yaw, a, b]`` (:mod:`models.clutter`);
+        empty by default.
     """
 
     name: str
@@ -71,6 +76,7 @@ class Scenario:
     start_pose: np.ndarray
     description: str = ""
     seed: int = -1
+    clutter: np.ndarray | None = None
     _length: float = field(init=False, repr=False)
 
     def __post_init__(self):
@@ -86,8 +92,13 @@ class Scenario:
             raise ValueError(f"invalid Scenario {self.name!r}: seed must be an integer >= 0 "
                              f"(or -1: unknown), got {self.seed!r}")
         object.__setattr__(self, "seed", int(self.seed))
+        clutter = np.zeros((0, 6)) if self.clutter is None or np.size(self.clutter) == 0 \
+            else np.array(self.clutter, dtype=float)
+        problem = clutter_problem(clutter)
+        if problem:
+            raise ValueError(f"invalid Scenario {self.name!r}: {problem}")
         for name, value in (("waypoints", wp), ("landmarks", lm), ("landmark_radii", rad),
-                            ("start_pose", start)):
+                            ("start_pose", start), ("clutter", clutter)):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "_length", float(np.sum(np.hypot(*np.diff(wp, axis=0).T))))
@@ -109,9 +120,12 @@ class Scenario:
 
     def to_json(self) -> dict:
         r6 = lambda a: np.round(np.asarray(a, dtype=float), 6).tolist()  # noqa: E731
-        return {"name": self.name, "description": self.description, "seed": int(self.seed),
-                "start_pose": r6(self.start_pose), "waypoints": r6(self.waypoints),
-                "landmarks": r6(self.landmarks), "landmark_radii": r6(self.landmark_radii)}
+        out = {"name": self.name, "description": self.description, "seed": int(self.seed),
+               "start_pose": r6(self.start_pose), "waypoints": r6(self.waypoints),
+               "landmarks": r6(self.landmarks), "landmark_radii": r6(self.landmark_radii)}
+        if self.clutter.shape[0]:
+            out["clutter"] = r6(self.clutter)
+        return out
 
     def save(self, path) -> None:
         with open(path, "w") as f:
@@ -207,8 +221,17 @@ def load_scenario_file(path) -> Scenario:
     for key, value in (("name", name), ("description", data.get("description", ""))):
         if not isinstance(value, str):
             raise ScenarioFormatError(f"{path}: {key} must be a string, got {value!r}")
+    clutter = None
+    if data.get("clutter") is not None:
+        try:
+            clutter = np.array(data["clutter"], dtype=float).reshape(-1, 6) if len(data["clutter"]) else None
+        except (TypeError, ValueError) as exc:
+            raise ScenarioFormatError(f"{path}: clutter must be a list of [kind, x, y, yaw, a, b] rows ({exc})") from exc
+        problem = clutter_problem(clutter) if clutter is not None else None
+        if problem:
+            raise ScenarioFormatError(f"{path}: {problem}")
     return Scenario(name=name, description=data.get("description", ""), seed=_seed_of(path, data),
-                    **arrays)
+                    clutter=clutter, **arrays)
 
 
 # -- construction --------------------------------------------------------------------------
@@ -380,7 +403,8 @@ def paper_scenario(name: str, seed: int) -> Scenario:
 
 def random_scenario(seed: int, *, kind: str = "loop", n_corners: int = 6, size_m: float = 150.0,
                     n_landmarks: int | None = None, landmarks_per_100m: float = 10.0,
-                    name: str | None = None) -> Scenario:
+                    name: str | None = None, radius_range_m=(0.15, 0.4),
+                    clutter_per_100m: float = 0.0) -> Scenario:
     """A new random scenario with the same construction as the stored ones.
 
     Parameters
@@ -391,6 +415,10 @@ def random_scenario(seed: int, *, kind: str = "loop", n_corners: int = 6, size_m
     n_corners : number of corners of the polygon / meander.
     size_m : typical extent of the route (m).
     n_landmarks : number of landmarks (default ``landmarks_per_100m`` per 100 m of route).
+    radius_range_m : (min, max) of the trunk radii, drawn uniformly (m).
+    clutter_per_100m : non-tree objects per 100 m of route (boxes, walls, bushes:
+        :func:`models.clutter.place_clutter`), drawn after everything else, so the route and
+        trees of a seed are the same with or without clutter.
     """
     if kind not in ("loop", "open"):
         raise ValueError(f"kind must be one of ['loop', 'open'], got {kind!r}")
@@ -398,6 +426,11 @@ def random_scenario(seed: int, *, kind: str = "loop", n_corners: int = 6, size_m
         raise ValueError(f"n_corners must be >= 3, got {n_corners!r}")
     if not (math.isfinite(size_m) and size_m >= 40):
         raise ValueError(f"size_m must be >= 40, got {size_m!r}")
+    lo_r, hi_r = (float(v) for v in radius_range_m)
+    if not (math.isfinite(lo_r) and math.isfinite(hi_r) and 0 < lo_r <= hi_r <= 1.5):
+        raise ValueError(f"radius_range_m must be (min, max) with 0 < min <= max <= 1.5 m, got {radius_range_m!r}")
+    if not (math.isfinite(clutter_per_100m) and clutter_per_100m >= 0):
+        raise ValueError(f"clutter_per_100m must be a finite number >= 0, got {clutter_per_100m!r}")
     rng = np.random.default_rng(seed)
     for _attempt in range(200):
         try:
@@ -430,10 +463,13 @@ def random_scenario(seed: int, *, kind: str = "loop", n_corners: int = 6, size_m
             start = np.array([wp[0, 0], wp[0, 1], math.atan2(start_dir[1], start_dir[0])])
             length = float(np.sum(np.hypot(*np.diff(wp, axis=0).T)))
             n = int(n_landmarks) if n_landmarks is not None else max(2, int(round(length * landmarks_per_100m / 100)))
-            lm, radii = place_landmarks(wp, n, rng)
+            lm, radii = place_landmarks(wp, n, rng, radius_range_m=tuple(radius_range_m))
+            n_clutter = int(round(length * clutter_per_100m / 100))
+            clutter = place_clutter(wp, lm, radii, n_clutter, rng) if n_clutter else None
         except (ValueError, RuntimeError):
             continue
+        desc = f"random {kind} scenario, seed {seed}" + (f", {n_clutter} clutter objects" if n_clutter else "")
         return Scenario(name=name or f"random_{kind}_{seed}", waypoints=wp, landmarks=lm,
                         landmark_radii=radii, start_pose=start, seed=int(seed),
-                        description=f"random {kind} scenario, seed {seed}")
+                        description=desc, clutter=clutter)
     raise RuntimeError(f"random_scenario(seed={seed}) found no valid route in 200 attempts")

@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from models.car import TIMESTEP_S, TREE_GROUP, CarParams, car_actuators_xml, car_body_xml
+from models.clutter import clutter_xml
 
 TREE_HEIGHT_M = 4.0
 #: radius of the decorative canopy (group 2, no contacts, above the ray height)
@@ -65,6 +66,7 @@ def world_xml(scenario, params: CarParams | None = None, *, render_width: int = 
     <geom name="ground" type="plane" pos="{cx:.3f} {cy:.3f} 0" size="{hx:.3f} {hy:.3f} 0.1"
           contype="1" conaffinity="1" friction="1.2 0.005 0.0001" material="grid"/>
 {trees}
+{clutter_xml(getattr(scenario, "clutter", np.zeros((0, 6))), TREE_GROUP)}
 {car}
   </worldbody>
 {car_actuators_xml(p)}
