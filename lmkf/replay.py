@@ -52,6 +52,11 @@ class RunResult:
     seed : the noise seed (None when the log was used as is).
     t : (K,) time of each step (s).
     has_heading_state : whether pose[:, 2] is an estimate (False: LMKF's compass reading).
+    smoothed_pose, smoothed_map_means : for a smoother (an estimator with ``batch_solve``,
+        e.g. ``isam2``), the batch optimum of the whole run after the last step (K, 3) and its
+        map; the metrics then also hold ``batch_rmse_position_m``, ``batch_max_position_error_m``,
+        ``batch_rmse_landmarks_m``, ``batch_ate_se2_m`` and ``batch_runtime_s`` (no NEES: the
+        batch solve computes no covariance). ``pose`` stays the causal estimate.
     """
 
     estimator: str
@@ -70,6 +75,8 @@ class RunResult:
     config: dict = field(default_factory=dict)
     t: np.ndarray | None = None
     has_heading_state: bool | None = None
+    smoothed_pose: np.ndarray | None = None
+    smoothed_map_means: np.ndarray | None = None
 
     @property
     def n_steps(self) -> int:
@@ -94,10 +101,14 @@ class RunResult:
         d = trajectory_io.prepare_directory(directory, "directory")
         stem = stem or f"{self.estimator}_seed{self.seed if self.seed is not None else 'none'}"
         t = self.t if self.t is not None else np.arange(self.n_steps, dtype=float)
-        return trajectory_io.write_run(d, stem, t=t, pose=self.pose, true_pose=self.true_pose,
-                                       map_ids=self.map_ids, map_means=self.map_means,
-                                       map_covs=self.map_covs, estimator=self.estimator,
-                                       has_heading_state=self.has_heading_state)
+        out = trajectory_io.write_run(d, stem, t=t, pose=self.pose, true_pose=self.true_pose,
+                                      map_ids=self.map_ids, map_means=self.map_means,
+                                      map_covs=self.map_covs, estimator=self.estimator,
+                                      has_heading_state=self.has_heading_state)
+        if self.smoothed_pose is not None:
+            out["smoothed"] = trajectory_io.write_tum(d / f"{stem}_smoothed.tum", t, self.smoothed_pose, comments=(
+                f"{self.estimator}: batch optimum of the whole run (Levenberg-Marquardt after the last step)",))
+        return out
 
 
 def _noise_of(log: SensorLog, noise: NoiseConfig | None) -> NoiseConfig:
@@ -246,6 +257,23 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
         ref_err = M.position_errors(pose[log.ref_step], log.ref_xy)
         metrics["rmse_ref_m"] = M.rmse(ref_err)
         metrics["mae_ref_m"] = M.max_abs_error(ref_err)
+    smoothed = smoothed_map = None
+    batch = getattr(est, "batch_solve", None)
+    if callable(batch):
+        t1 = time.perf_counter()
+        smoothed, s_ids, smoothed_map = batch()
+        smoothed = smoothed[:K]
+        metrics["batch_runtime_s"] = time.perf_counter() - t1
+        s_err = M.position_errors(smoothed, true_pose)
+        s_lm = (M.landmark_errors(s_ids, smoothed_map, log.landmarks, by_id=by_id, gate_m=landmark_gate_m,
+                                  true_ids=np.unique(seen)).rmse_m if log.landmarks.shape[0] else float("nan"))
+        metrics.update(batch_rmse_position_m=M.rmse(s_err), batch_max_position_error_m=M.max_abs_error(s_err),
+                       batch_rmse_landmarks_m=s_lm)
+        if np.any(np.all(np.isfinite(true_pose), axis=1)):
+            metrics["batch_ate_se2_m"] = M.trajectory_metrics(smoothed, true_pose)["ate_se2_m"]
+        if log.ref_step.shape[0]:
+            ref_err = M.position_errors(smoothed[log.ref_step], log.ref_xy)
+            metrics["batch_rmse_ref_m"] = M.rmse(ref_err)
     config = {}
     if cfg is not None and hasattr(cfg, "__dataclass_fields__"):
         config = json.loads(json.dumps({f: getattr(cfg, f) for f in cfg.__dataclass_fields__},
@@ -254,7 +282,8 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
                      position_error=err, nees=eps, map_ids=ids, map_means=means, map_covs=covs,
                      metrics=metrics, stats=est.stats.as_dict(), runtime_s=runtime,
                      seed=None if seed is None or noise is None else int(seed), config=config,
-                     t=log.t.copy(), has_heading_state=_has_heading_state(est))
+                     t=log.t.copy(), has_heading_state=_has_heading_state(est),
+                     smoothed_pose=smoothed, smoothed_map_means=smoothed_map)
 
 
 def _has_heading_state(est) -> bool:

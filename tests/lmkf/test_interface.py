@@ -18,7 +18,8 @@ from lmkf.replay import build_estimator
 from lmkf_scenes import square_log
 
 
-ESTIMATOR_PARAMS = list(lmkf.ESTIMATORS)
+# isam2 (the smoothing reference) takes ~20 s on the 10,000-step replay
+ESTIMATOR_PARAMS = [pytest.param(n, marks=pytest.mark.slow) if n == "isam2" else n for n in lmkf.ESTIMATORS]
 
 
 def _is_psd(P, tol=1e-9):

@@ -1,0 +1,369 @@
+"""A smoothing reference: planar SLAM as a factor graph solved by iSAM2 (GTSAM), on the same
+inputs as the filters. Registered as ``"isam2"`` when the optional ``gtsam`` extra is installed.
+
+Variables: the pose x_k = (x, y, theta) at every control step k (a ``gtsam.Pose2``) and every
+mapped landmark l_j (a 2-D point). Factors, each with the noise the filters assume
+(:class:`lmkf.config.FilterConfig`):
+
+* a prior on x_0 at the known initial pose (standard deviation ``prior_sigma``: the filters
+  start with P = 0, the map frame);
+* an odometry between-factor x_k -> x_{k+1} from eq. (1) of the paper (:mod:`lmkf.vehicle`).
+  In the frame of x_k the motion over dt is independent of theta::
+
+      u = (v dt cos G, v dt sin G, v dt sin(G) / D)
+
+  with covariance J Q J^T, Q = diag(sigma_v^2, sigma_G^2) and J = du/d(v, G) expressed in
+  the tangent space of u (translation rotated by -u_theta); J Q J^T has rank 2 (the motion
+  has 2 inputs for 3 coordinates), so ``motion_floor_sigma^2`` is added on the diagonal;
+* the compass reading theta_c of step k as a heading prior on x_k (``PoseRotationPrior2D``,
+  sigma_theta): exactly the information LMKF and ``ekf_compass`` use (a NaN reading adds
+  none);
+* a bearing-range factor per detection (sigma_phi, sigma_r), from the pose of the sensor:
+  with a lever arm o (Victoria Park) an auxiliary sensor pose s_k = x_k * (o, 0) is tied to
+  x_k by a between-factor of standard deviation ``prior_sigma``.
+
+iSAM2 (Kaess et al., "iSAM2: Incremental smoothing and mapping using the Bayes tree", IJRR
+2012) is updated once at every observation epoch with the factors gathered since the last one.
+Between epochs the current pose and its covariance are predicted as a filter would (eq. (1)
+on the mean, P <- Gv P Gv^T + Gu Q Gu^T, and the scalar compass update on the 3x3 pose
+marginal), starting from iSAM2's estimate and marginal of the epoch's pose. So ``pose`` and
+``pose_cov`` are *causal* (the pose at step k given the data up to k), comparable with the
+filters' estimates like for like. :meth:`ISAM2SLAM.batch_solve` optimises the whole graph
+with Levenberg-Marquardt at the end (from the iSAM2 estimate): the smoothed optimum.
+
+Association: known ids when the detections carry them (``known_association``); otherwise
+Bailey's gated nearest neighbour (:mod:`lmkf.association`) with S = Hv P_x Hv^T +
+Hf P_l Hf^T + R built from the *marginals* of the current pose (the prediction above) and of
+each landmark (iSAM2's marginal covariance, in the world frame), without the pose-landmark
+cross-covariance that a smoother does not keep at hand; only landmarks within
+``candidate_range_m`` of the sensor are candidates. A new id seen twice in one epoch:
+the first detection initialises the landmark, the others are dropped (the filters' rule).
+
+Covariances: GTSAM's Pose2 marginals are in the body frame (x * Exp(xi)); they are rotated to
+the world frame (blkdiag(R(theta), 1)) before they are returned or used.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from lmkf.angles import wrap_angle
+from lmkf.association import DROP, NEW, associate_nearest, nis_and_logdet
+from lmkf.config import FilterConfig
+from lmkf.estimator import Control, Detections, Estimator
+from lmkf.landmarks import initialise_landmark
+from lmkf.validation import check_control, clean_detections
+from lmkf.vehicle import motion, motion_jacobians, observe_jacobians
+
+try:
+    import gtsam
+except ImportError as exc:  # pragma: no cover - the registry checks before importing
+    raise ImportError("lmkf.isam2 needs the optional extra 'gtsam': pip install 'lmkf-gym[gtsam]'") from exc
+
+
+@dataclass(frozen=True)
+class ISAM2Config(FilterConfig):
+    """Configuration of :class:`ISAM2SLAM`: the noise it assumes (the :class:`FilterConfig`
+    fields) and the solver's settings.
+
+    Attributes
+    ----------
+    relinearize_threshold : iSAM2's relinearisation threshold (tangent-space step size);
+        GTSAM's default. On the closed-loop log 0.01 with relinearisation at every update gave
+        the same RMSE to 0.3 mm and took three times as long.
+    relinearize_skip : relinearise every this many updates (GTSAM's default).
+    iterations_per_epoch : iSAM2 updates per observation epoch; each does one Gauss-Newton
+        step, so values > 1 (extra updates without new factors) iterate closer to the optimum
+        of the graph so far.
+    motion_floor_sigma : standard deviation (m, m, rad) added to the rank-2 odometry
+        covariance so that it can be inverted.
+    prior_sigma : standard deviation of the initial-pose prior and of the sensor lever arm.
+    candidate_range_m : landmarks farther than this from the sensor are not association
+        candidates (unknown ids only).
+    """
+
+    relinearize_threshold: float = 0.1
+    relinearize_skip: int = 10
+    iterations_per_epoch: int = 1
+    motion_floor_sigma: float = 1e-4
+    prior_sigma: float = 1e-6
+    candidate_range_m: float = 60.0
+
+    def __post_init__(self):
+        super().__post_init__()
+        cls = type(self).__name__
+        for name in ("relinearize_threshold", "motion_floor_sigma", "prior_sigma", "candidate_range_m"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{cls}.{name} must be a finite number > 0, got {v!r}")
+        for name in ("relinearize_skip", "iterations_per_epoch"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{cls}.{name} must be an integer >= 1, got {v!r}")
+
+
+def _X(k: int) -> int:
+    return gtsam.symbol("x", k)
+
+
+def _L(j: int) -> int:
+    return gtsam.symbol("l", j)
+
+
+def _S(k: int) -> int:
+    return gtsam.symbol("s", k)
+
+
+def _to_world(cov_body: np.ndarray, theta: float) -> np.ndarray:
+    """A Pose2 covariance from GTSAM's body-frame tangent to world (x, y, theta)."""
+    c, s = math.cos(theta), math.sin(theta)
+    A = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return A @ cov_body @ A.T
+
+
+class ISAM2SLAM(Estimator):
+    """Smoothing-based planar SLAM with iSAM2 (module docstring). Registered as ``"isam2"``."""
+
+    name = "isam2"
+    config_class = ISAM2Config
+    has_heading_state = True
+    uses_compass = True
+    map_fixed_in_predict = True
+    uses_rng = False
+
+    def __init__(self, config: ISAM2Config | None = None):
+        super().__init__()
+        cfg = config or self.config_class()
+        self.config = cfg
+        self.offset = tuple(cfg.sensor_offset_m)
+        self._has_offset = any(abs(o) > 0 for o in self.offset)
+        self.Q = np.diag([cfg.sigma_v_mps ** 2, cfg.sigma_G_rad ** 2])
+        self.R = np.diag([cfg.sigma_r_m ** 2, cfg.sigma_phi_rad ** 2])
+        params = gtsam.ISAM2Params()
+        params.setRelinearizeThreshold(cfg.relinearize_threshold)
+        params.relinearizeSkip = cfg.relinearize_skip
+        self._isam = gtsam.ISAM2(params)
+        self._graph = gtsam.NonlinearFactorGraph()        # every factor (for the batch solve)
+        self._initial = gtsam.Values()                    # every initial value
+        self._new_factors = gtsam.NonlinearFactorGraph()
+        self._new_values = gtsam.Values()
+        self._compass_noise = gtsam.noiseModel.Isotropic.Sigma(1, cfg.sigma_theta_rad)
+        self._br_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([cfg.sigma_phi_rad, cfg.sigma_r_m]))
+        self._tight = gtsam.noiseModel.Isotropic.Sigma(3, cfg.prior_sigma)
+        self._k = 0
+        self._x = np.array(cfg.initial_pose, dtype=float)
+        self._P = np.zeros((3, 3))
+        self._ids: list[int] = []                         # landmark id of map index j
+        self._index_of: dict[int, int] = {}
+        self._lm = np.zeros((0, 2))                       # landmark means (latest estimate)
+        self._lm_cov: np.ndarray | None = None            # cached world-frame marginals
+        self._add(gtsam.PriorFactorPose2(_X(0), gtsam.Pose2(*self._x), self._tight))
+        self._insert(_X(0), gtsam.Pose2(*self._x))
+        self._solved = False
+        self.solve_time_s = 0.0                           # time spent inside iSAM2 updates
+
+    # -- graph bookkeeping ----------------------------------------------------------------
+    def _add(self, factor) -> None:
+        self._new_factors.add(factor)
+        self._graph.add(factor)
+
+    def _insert(self, key, value) -> None:
+        self._new_values.insert(key, value)
+        self._initial.insert(key, value)
+
+    # -- prediction ---------------------------------------------------------------------------
+    def predict(self, control: Control, dt: float) -> None:
+        check_control(control, dt)
+        cfg = self.config
+        v, G, dt = float(control.speed_mps), float(control.steering_rad), float(dt)
+        heading = float(control.heading_rad)
+        k = self._k
+        if math.isfinite(heading):
+            self._add(gtsam.PoseRotationPrior2D(_X(k), gtsam.Rot2(heading), self._compass_noise))
+            self._fuse_heading(heading)
+        D = cfg.wheelbase_m
+        dth = v * dt * math.sin(G) / D
+        u = gtsam.Pose2(v * dt * math.cos(G), v * dt * math.sin(G), dth)
+        # J = du/d(v, G) in the tangent space of u: translation rows rotated by -u_theta
+        Jw = np.array([[dt * math.cos(G), -v * dt * math.sin(G)],
+                       [dt * math.sin(G), v * dt * math.cos(G)],
+                       [dt * math.sin(G) / D, v * dt * math.cos(G) / D]])
+        c, s = math.cos(dth), math.sin(dth)
+        J = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) @ Jw
+        cov = J @ self.Q @ J.T + cfg.motion_floor_sigma ** 2 * np.eye(3)
+        self._add(gtsam.BetweenFactorPose2(_X(k), _X(k + 1), u, gtsam.noiseModel.Gaussian.Covariance(cov)))
+        # the causal prediction of the pose and its marginal (as a filter's predict)
+        Gv, Gu = motion_jacobians(self._x[2], v, G, dt, D)
+        self._P = Gv @ self._P @ Gv.T + Gu @ self.Q @ Gu.T
+        self._x = motion(self._x, v, G, dt, D)
+        self._k = k + 1
+        self._insert(_X(k + 1), gtsam.Pose2(*self._x))
+        self.stats.predictions += 1
+
+    def _fuse_heading(self, heading: float) -> None:
+        """Scalar compass update of the 3x3 pose marginal (as EKF+compass does on its pose)."""
+        S = self._P[2, 2] + self.config.sigma_theta_rad ** 2
+        K = self._P[:, 2] / S
+        self._x = self._x + K * wrap_angle(heading - self._x[2])
+        self._x[2] = wrap_angle(self._x[2])
+        self._P = self._P - np.outer(K, self._P[2, :])
+        self._P = 0.5 * (self._P + self._P.T)
+
+    # -- update ---------------------------------------------------------------------------------
+    def update(self, detections: Detections) -> None:
+        r, b, ids, n_bad = clean_detections(detections)
+        self.stats.detections_dropped += n_bad
+        self.stats.updates += 1
+        k = self._k
+        if r.shape[0]:
+            dec, new_ids = self._associate(r, b, ids)
+            key = _X(k)
+            if self._has_offset:
+                key = _S(k)
+                o = gtsam.Pose2(self.offset[0], self.offset[1], 0.0)
+                self._add(gtsam.BetweenFactorPose2(_X(k), key, o, self._tight))
+                self._insert(key, gtsam.Pose2(*self._x).compose(o))
+            for rr, bb, d, nid in zip(r.tolist(), b.tolist(), dec.tolist(), new_ids.tolist()):
+                if d == DROP:
+                    continue
+                if d == NEW:
+                    d = len(self._ids)
+                    self._ids.append(int(nid))
+                    if nid >= 0 and self.config.known_association:
+                        self._index_of[int(nid)] = d
+                    l, _, _ = initialise_landmark(self._x, rr, bb, self.offset)
+                    self._insert(_L(d), gtsam.Point2(*l))
+                    self._lm = np.vstack([self._lm, l])
+                    self.stats.landmarks_added += 1
+                self._add(gtsam.BearingRangeFactor2D(key, _L(d), gtsam.Rot2(bb), rr, self._br_noise))
+                self.stats.detections_used += 1
+            self.stats.associations_rejected += int((dec == DROP).sum())
+        self._solve()
+
+    def _associate(self, r, b, ids):
+        """Decisions (map index, NEW or DROP) and the id each NEW landmark gets."""
+        cfg = self.config
+        m = r.shape[0]
+        dec = np.full(m, NEW, dtype=np.int64)
+        known = (ids >= 0) if cfg.known_association else np.zeros(m, dtype=bool)
+        for i in np.flatnonzero(known):
+            dec[i] = self._index_of.get(int(ids[i]), NEW)
+        unknown = ~known
+        if unknown.any() and self._lm.shape[0]:
+            cand = self._candidates()
+            if cand.size:
+                dec_u = self._nearest(r[unknown], b[unknown], cand)
+                dec[unknown] = dec_u
+        new_ids = np.full(m, -1, dtype=np.int64)
+        if cfg.known_association:
+            new_ids[known] = ids[known]
+            seen = set()
+            for i in np.flatnonzero(known & (dec == NEW)):
+                if int(ids[i]) in seen:
+                    dec[i] = DROP
+                seen.add(int(ids[i]))
+        else:
+            q = np.flatnonzero(dec == NEW)
+            new_ids[q] = len(self._ids) + np.arange(q.shape[0])
+        return dec, new_ids
+
+    def _candidates(self) -> np.ndarray:
+        c, s = math.cos(self._x[2]), math.sin(self._x[2])
+        sx = self._x[0] + c * self.offset[0] - s * self.offset[1]
+        sy = self._x[1] + s * self.offset[0] + c * self.offset[1]
+        d = np.hypot(self._lm[:, 0] - sx, self._lm[:, 1] - sy)
+        return np.flatnonzero(d <= self.config.candidate_range_m)
+
+    def _nearest(self, r, b, cand):
+        lm = self._lm[cand]
+        zhat, Hv, Hf = observe_jacobians(self._x, lm, self.offset)
+        Pl = np.stack([self._landmark_cov(int(j)) for j in cand])
+        S = Hv @ self._P @ np.swapaxes(Hv, 1, 2) + Hf @ Pl @ np.swapaxes(Hf, 1, 2) + self.R
+        nu = np.empty((r.shape[0], cand.shape[0], 2))
+        nu[..., 0] = r[:, None] - zhat[None, :, 0]
+        nu[..., 1] = wrap_angle(b[:, None] - zhat[None, :, 1])
+        nis, logdet = nis_and_logdet(nu, np.broadcast_to(S[None], nu.shape + (2,)))
+        local = associate_nearest(nis, logdet, self.config.gate_reject, self.config.gate_augment)
+        return np.where(local >= 0, cand[np.maximum(local, 0)], local)
+
+    def _landmark_cov(self, j: int) -> np.ndarray:
+        if self._lm_cov is None:
+            self._lm_cov = np.full((self._lm.shape[0], 2, 2), np.nan)
+        if self._lm_cov.shape[0] < self._lm.shape[0]:
+            pad = np.full((self._lm.shape[0] - self._lm_cov.shape[0], 2, 2), np.nan)
+            self._lm_cov = np.concatenate([self._lm_cov, pad])
+        if not np.isfinite(self._lm_cov[j, 0, 0]):
+            if self._isam.valueExists(_L(j)):
+                self._lm_cov[j] = self._isam.marginalCovariance(_L(j))
+            else:       # created in this epoch: its initialisation covariance is not needed
+                self._lm_cov[j] = np.eye(2) * 1e6
+        return self._lm_cov[j]
+
+    def _solve(self) -> None:
+        t0 = time.perf_counter()
+        self._isam.update(self._new_factors, self._new_values)
+        self._new_factors = gtsam.NonlinearFactorGraph()
+        self._new_values = gtsam.Values()
+        isam = self._isam
+        for _ in range(self.config.iterations_per_epoch - 1):
+            isam.update()
+        p = isam.calculateEstimatePose2(_X(self._k))
+        self._x = np.array([p.x(), p.y(), p.theta()])
+        self._P = _to_world(isam.marginalCovariance(_X(self._k)), self._x[2])
+        n = len(self._ids)
+        if n:
+            point = isam.calculateEstimatePoint2
+            self._lm = np.array([point(_L(j)) for j in range(n)], dtype=float).reshape(n, 2)
+        self._lm_cov = None
+        self._solved = True
+        self.solve_time_s += time.perf_counter() - t0
+
+    # -- the smoothed optimum --------------------------------------------------------------------
+    def batch_solve(self, max_iterations: int = 100):
+        """Levenberg-Marquardt on the whole graph (every factor so far), from iSAM2's estimate
+        (pending factors included). Returns (poses (k+1, 3) of x_0..x_k, landmark ids (n,),
+        landmark means (n, 2))."""
+        values = gtsam.Values(self._isam.calculateEstimate()) if self._solved else gtsam.Values()
+        for key in self._initial.keys():
+            if not values.exists(key):
+                values.insert(key, self._initial.atPose2(key) if gtsam.Symbol(key).chr() != ord("l")
+                              else self._initial.atPoint2(key))
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(int(max_iterations))
+        params.setRelativeErrorTol(1e-10)
+        params.setAbsoluteErrorTol(1e-10)
+        res = gtsam.LevenbergMarquardtOptimizer(self._graph, values, params).optimize()
+        poses = np.array([[q.x(), q.y(), q.theta()] for q in (res.atPose2(_X(i)) for i in range(self._k + 1))])
+        n = len(self._ids)
+        lm = np.array([res.atPoint2(_L(j)) for j in range(n)], dtype=float).reshape(n, 2)
+        return poses, np.asarray(self._ids, dtype=np.int64), lm
+
+    # -- views ------------------------------------------------------------------------------------
+    @property
+    def pose(self) -> np.ndarray:
+        return self._x.copy()
+
+    @property
+    def pose_cov(self) -> np.ndarray:
+        return self._P.copy()
+
+    @property
+    def landmark_ids(self) -> np.ndarray:
+        return np.asarray(self._ids, dtype=np.int64)
+
+    @property
+    def landmark_means(self) -> np.ndarray:
+        return self._lm.copy()
+
+    @property
+    def landmark_covs(self) -> np.ndarray:
+        n = self._lm.shape[0]
+        return (np.stack([self._landmark_cov(j) for j in range(n)]) if n else np.zeros((0, 2, 2))).copy()
+
+    @property
+    def state_size(self) -> int:
+        return 3 * (self._k + 1) + 2 * len(self._ids)
