@@ -11,7 +11,7 @@ export PYOPENGL_PLATFORM ?= egl
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test,dist,video,rl]'
+	$(BIN)/pip install --quiet -e '.[test,dist,video,rl,gtsam]'
 	touch $(STAMP)
 
 venv: $(STAMP)
