@@ -1,9 +1,9 @@
-"""``lmkf-gym bench {sim,filters,env,victoria-park,all} [--json]``: the benchmarks (not timed tests).
+"""``lmkf-gym bench {sim,filters,env,victoria-park,perception,all} [--json]``: the benchmarks (not timed tests).
 
 Each benchmark lives in ``experiments/bench/<name>.py`` with ``add_arguments(parser)`` and
 ``main(args)``; it is imported only when its parser is built or it runs. ``all`` runs every
 available benchmark in turn (with ``--json``: one JSON line each, prefixed by nothing, in the
-order sim, filters, env, victoria-park). A module ``a_b`` is the subcommand ``a-b``.
+order sim, filters, env, victoria-park, perception). A module ``a_b`` is the subcommand ``a-b``.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 
-BENCHMARKS = ("sim", "filters", "env", "victoria_park")
+BENCHMARKS = ("sim", "filters", "env", "victoria_park", "perception")
 
 
 def _module(name):
@@ -24,7 +24,7 @@ def _module(name):
 
 
 def add_parser(subparsers) -> None:
-    parser = subparsers.add_parser("bench", help="benchmarks: sim, filters, env, victoria-park, all",
+    parser = subparsers.add_parser("bench", help="benchmarks: sim, filters, env, victoria-park, perception, all",
                                    description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="bench", metavar="BENCH")
     sub.required = True
