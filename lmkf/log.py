@@ -245,7 +245,7 @@ class SensorLog:
     def save(self, path) -> None:
         """Write the log as ``.npz`` (see the module docstring for the keys)."""
         arrays = {name: getattr(self, name) for name in _ARRAYS}
-        tmp = os.fspath(path) + ".tmp.npz"
+        tmp = f"{os.fspath(path)}.{os.getpid()}.tmp.npz"   # per process: concurrent writers of one log
         np.savez_compressed(tmp, format_version=np.int64(FORMAT_VERSION),
                             meta=np.array(json.dumps(self.meta)), **arrays)
         os.replace(tmp, path)

@@ -2,6 +2,9 @@
 
     lmkf-gym results export --db out/sweeps.db --format csv|markdown [--out FILE]
     lmkf-gym results report --db out/sweeps.db [--out RESULTS.md] [--figures docs/figures]
+    lmkf-gym results check  --db out/sweeps.db [--salvage NEW.db]
+
+Every action opens the database read-only (``check --salvage`` writes only NEW.db).
 
 The statistics are those of :mod:`experiments.analysis.dataset`; the report is
 :mod:`experiments.analysis.report`.
@@ -14,7 +17,7 @@ import sys
 from pathlib import Path
 
 from experiments.analysis.dataset import Dataset, export_rows, load
-from experiments.sweeps.store import StoreError
+from experiments.sweeps.store import StoreError, check_store, salvage_store
 
 
 def add_parser(sub) -> None:
@@ -36,6 +39,11 @@ def add_parser(sub) -> None:
     r.add_argument("--notes", default="docs/results/notes.md",
                    help="hand-written summary included after the header, if the file exists")
     r.set_defaults(func=_report)
+    c = rs.add_parser("check", help="check a database's integrity and list what is readable")
+    c.add_argument("--db", default="out/sweeps.db")
+    c.add_argument("--salvage", default=None, metavar="NEW.db",
+                   help="copy every readable row into this new database")
+    c.set_defaults(func=_check)
 
 
 def _open(db) -> Dataset:
@@ -65,3 +73,44 @@ def _report(args) -> int:
     print(f"wrote {args.out}, figures in {args.figures}, rows in {args.csv}")
     return 0
 
+
+
+def _check(args) -> int:
+    """Print the integrity check and the readable rows; exit status 1 if the file is damaged."""
+    try:
+        rep = check_store(args.db)
+    except StoreError as exc:
+        raise ValueError(str(exc)) from None
+    problems = rep["problems"]
+    print(f"{args.db}: " + ("PRAGMA quick_check ok" if not problems else
+                            f"DAMAGED, PRAGMA quick_check reports {len(problems)} problem(s):"))
+    for p in problems:
+        print(f"  {p}")
+    for table, (n, bad) in rep["tables"].items():
+        lost = f", {len(bad)} unreadable (rowids {_ranges(bad)})" if bad else ""
+        print(f"  {table}: {n} readable row(s){lost}")
+    for (est, status), n in sorted(rep["runs"].items()):
+        print(f"    runs {est} {status}: {n}")
+    if args.salvage:
+        try:
+            copied = salvage_store(args.db, args.salvage)
+        except StoreError as exc:
+            raise ValueError(str(exc)) from None
+        print(f"salvaged into {args.salvage}: " + ", ".join(f"{t} {n}" for t, n in copied.items())
+              + "; rerun the sweep with --db " + args.salvage + " to redo the lost rows")
+    return 1 if problems else 0
+
+
+def _ranges(ids) -> str:
+    out, start, prev = [], None, None
+    for i in ids:
+        if start is None:
+            start = prev = i
+        elif i == prev + 1:
+            prev = i
+        else:
+            out.append(f"{start}-{prev}" if prev != start else str(start))
+            start = prev = i
+    if start is not None:
+        out.append(f"{start}-{prev}" if prev != start else str(start))
+    return ", ".join(out[:10]) + (" ..." if len(out) > 10 else "")

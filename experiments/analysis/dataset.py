@@ -107,7 +107,7 @@ def _match(value, want) -> bool:
 
 def load(db) -> Dataset:
     """All rows of ``db`` joined with their configuration, one recording per log."""
-    with open_store(db) as store:
+    with open_store(db, readonly=True) as store:
         rows = store.rows()
     for r in rows:  # metrics without a column of their own (nav outcomes, counters)
         for k, v in json.loads(r["metrics_json"]).items():

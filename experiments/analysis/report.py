@@ -288,7 +288,7 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
     from experiments.sweeps.store import open_store
     figures_dir = Path(figures_dir)
     figures_dir.mkdir(parents=True, exist_ok=True)
-    with open_store(db) as st:
+    with open_store(db, readonly=True) as st:
         sweeps = st.sweeps()
         fig_list = figures.figures_for_preset("all", st, estimators=ds.estimators())
     rel = lambda p: Path(p).resolve().relative_to(Path(out).resolve().parent).as_posix()  # noqa: E731
@@ -649,7 +649,7 @@ def stale_check(ds, per_estimator: int = 2) -> str:
 
 def _config_json(ds, r) -> str:
     from experiments.sweeps.store import open_store
-    with open_store(ds.db) as st:
+    with open_store(ds.db, readonly=True) as st:
         (c,) = st.configs("config_hash=?", (r["config_hash"],))
     return c["config_json"]
 

@@ -24,8 +24,10 @@ import re
 import signal
 import subprocess
 import sys
+import socket
 import threading
 import time
+import uuid
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -229,20 +231,73 @@ class _StopFlag:
         return self.event.is_set()
 
 
-def run_local(chunks, workers: int, on_rows, *, kind="replay", options=None, code_version="unknown",
-              stop=None):
-    """Run chunks in ``workers`` spawned processes; ``on_rows(rows)`` for each finished chunk."""
+#: a claim lasts this long unless renewed; a live sweep renews every third of it
+CLAIM_TTL_S = 120.0
+
+
+class ClaimedChunks:
+    """The plan's chunks handed out one at a time, each cut down to the tasks this sweep
+    claimed in the store (:meth:`~experiments.sweeps.store.ResultsStore.claim`), so that two
+    sweeps on one database share the work instead of both doing it. Only a window of chunks
+    is claimed ahead of the workers; a killed sweep's claims expire after ``ttl_s``.
+    """
+
+    def __init__(self, chunks, store, *, ttl_s: float = CLAIM_TTL_S, owner: str | None = None):
+        self.pending = list(chunks)
+        self.store = store
+        self.ttl_s = float(ttl_s)
+        self.owner = owner or f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+        self.passed: list[tuple[str, str, int]] = []   # tasks another sweep had claimed or done
+        self._renewed = time.monotonic()
+
+    def next(self):
+        """(log path, claimed tasks) of the next chunk with a task left to this sweep, or None."""
+        while self.pending:
+            path, tasks = self.pending.pop(0)
+            keys = [(t.config_hash, t.estimator, int(t.seed)) for t in tasks]
+            got = set(self.store.claim(keys, self.owner, self.ttl_s))
+            mine = [t for t, k in zip(tasks, keys) if k in got]
+            self.passed += [k for k in keys if k not in got]
+            if mine:
+                return path, mine
+        return None
+
+    def heartbeat(self) -> None:
+        """Renew this sweep's claims once a third of their lifetime has passed."""
+        if time.monotonic() - self._renewed > self.ttl_s / 3:
+            self.store.renew_claims(self.owner, self.ttl_s)
+            self._renewed = time.monotonic()
+
+    def release(self) -> None:
+        self.store.release_claims(self.owner)
+
+
+def run_local(feeder: ClaimedChunks, workers: int, on_rows, *, kind="replay", options=None,
+              code_version="unknown", stop=None):
+    """Run the feeder's chunks in ``workers`` spawned processes, at most two chunks per worker in
+    flight; ``on_rows(rows)`` for each finished chunk."""
     stop = stop or _StopFlag()
     restore = _pinned_env()
     ex = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                              initializer=_init_worker, initargs=(os.getpid(),))
+    pending = set()
+
+    def fill():
+        while len(pending) < 2 * workers and not stop.is_set():
+            nxt = feeder.next()
+            if nxt is None:
+                return
+            path, tasks = nxt
+            pending.add(ex.submit(run_chunk, None if path is None else os.fspath(path), tasks, kind, options,
+                                  code_version))
     try:
-        pending = {ex.submit(run_chunk, None if path is None else os.fspath(path), tasks, kind, options,
-                             code_version) for path, tasks in chunks}
+        fill()
         while pending and not stop.is_set():
             done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
             for fut in done:
                 on_rows(fut.result())
+            feeder.heartbeat()
+            fill()
         if stop.is_set():
             for p in list((getattr(ex, "_processes", None) or {}).values()):
                 p.terminate()
@@ -253,27 +308,43 @@ def run_local(chunks, workers: int, on_rows, *, kind="replay", options=None, cod
     ex.shutdown(wait=True)
 
 
-def run_dask(chunks, client, on_rows, *, kind="replay", options=None, code_version="unknown", stop=None):
-    """Run chunks on a dask.distributed cluster; each log is scattered once to every worker."""
+def run_dask(feeder: ClaimedChunks, client, on_rows, *, kind="replay", options=None, code_version="unknown",
+             stop=None):
+    """Run the feeder's chunks on a dask.distributed cluster (two chunks per worker thread in
+    flight); each log is scattered once to every worker."""
     from distributed import as_completed as dask_completed
 
     from lmkf.log import SensorLog
     stop = stop or _StopFlag()
     scattered = {}
+    window = max(4, 2 * sum(client.nthreads().values()))
     futures = []
-    for path, tasks in chunks:
+
+    def submit():
+        nxt = feeder.next()
+        if nxt is None:
+            return None
+        path, tasks = nxt
         p = None if path is None else os.fspath(path)
         if p is not None and p not in scattered:
             scattered[p] = client.scatter(SensorLog.load(p), broadcast=True)
         ref = None if p is None else scattered[p]
-        futures.append(client.submit(run_chunk, ref, tasks, kind, options, code_version, pure=False))
-    ac = dask_completed(futures)
+        fut = client.submit(run_chunk, ref, tasks, kind, options, code_version, pure=False)
+        futures.append(fut)
+        return fut
+
+    first = [f for f in (submit() for _ in range(window)) if f is not None]
+    ac = dask_completed(first)
     while not ac.is_empty() and not stop.is_set():
         batch = ac.next_batch(block=False)
         if not batch:
             time.sleep(0.2)
         for fut in batch:
             on_rows(fut.result())
+            nxt = submit()
+            if nxt is not None:
+                ac.add(nxt)
+        feeder.heartbeat()
     if stop.is_set():
         client.cancel(futures)
         raise SweepInterrupted()
@@ -290,16 +361,21 @@ class Summary:
     log_s: float = 0.0
     interrupted: bool = False
     errors: dict = field(default_factory=dict)  # first error per estimator
+    n_by_others: int = 0      # finished meanwhile by another sweep on the same database
+    n_claimed: int = 0        # still claimed by another running sweep
 
     @property
     def n_pending(self) -> int:
-        return self.n_total - self.n_skipped - self.n_ok - self.n_failed
+        return self.n_total - self.n_skipped - self.n_ok - self.n_failed - self.n_by_others - self.n_claimed
 
     def lines(self) -> list[str]:
         out = [f"tasks: {self.n_total} planned, {self.n_skipped} already in the database, "
                f"{self.n_ok} ran ok, {self.n_failed} failed"
                + (f", {self.n_pending} left (interrupted; rerun the same command to resume)"
                   if self.interrupted else ""),
+               *([f"shared: {self.n_by_others} done by another sweep on this database, {self.n_claimed} "
+                  "still claimed by one (rerun the same command after it ends to check)"]
+                 if self.n_by_others or self.n_claimed else []),
                f"time: {self.wall_s:.1f} s wall; replays {self.replay_s:.1f} s of worker time; "
                f"physics (log recording) {self.log_s:.1f} s"]
         for est, err in self.errors.items():
@@ -308,8 +384,9 @@ class Summary:
 
 
 def execute(plan: Plan, store, *, workers=1, client=None, kind="replay", options=None, progress=True,
-            code_version=None) -> Summary:
-    """Run the pending tasks of ``plan`` and store their rows as they finish."""
+            code_version=None, claim_ttl_s: float = CLAIM_TTL_S) -> Summary:
+    """Run the pending tasks of ``plan`` that no other sweep has claimed, and store their rows
+    as they finish (claims are released at the end, or expire if this process is killed)."""
     from tqdm import tqdm
     code_version = code_version or git_version()
     summary = Summary(plan.n_total, plan.n_skipped, log_s=plan.log_seconds)
@@ -331,18 +408,24 @@ def execute(plan: Plan, store, *, workers=1, client=None, kind="replay", options
         if summary.n_failed:
             bar.set_postfix(failed=summary.n_failed, refresh=False)
 
+    feeder = ClaimedChunks(plan.chunks, store, ttl_s=claim_ttl_s)
     try:
         with _StopFlag() as stop:
             if n_pending and client is not None:
-                run_dask(plan.chunks, client, on_rows, kind=kind, options=options, code_version=code_version,
+                run_dask(feeder, client, on_rows, kind=kind, options=options, code_version=code_version,
                          stop=stop)
             elif n_pending:
-                run_local(plan.chunks, workers, on_rows, kind=kind, options=options, code_version=code_version,
+                run_local(feeder, workers, on_rows, kind=kind, options=options, code_version=code_version,
                           stop=stop)
     except (SweepInterrupted, KeyboardInterrupt):
         summary.interrupted = True
     finally:
         bar.close()
+        feeder.release()
+        if feeder.passed:
+            done = store.finished_keys()
+            summary.n_by_others = sum(k in done for k in feeder.passed)
+            summary.n_claimed = len(feeder.passed) - summary.n_by_others
         summary.wall_s = time.perf_counter() - t0
     return summary
 
@@ -375,11 +458,13 @@ def add_parser(sub) -> None:
                    help="rerun rows made by another version of their estimator's code")
     p.add_argument("--no-figures", action="store_true", help="do not write the preset's figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--task", default="replay", help=argparse.SUPPRESS)  # 'synthetic:...' for tests
     p.set_defaults(func=main)
 
 
-def main(args) -> int:
+def main(args, *, task: str = "replay", claim_ttl_s: float = CLAIM_TTL_S) -> int:
+    """The ``sweep`` command. ``task`` is not a CLI option: the synthetic stand-in task
+    (``"synthetic[:sleep=S,fail=NAME]"``) is for the test suite only, and writes only into a
+    database of its own (``meta.content``)."""
     # 1. everything is checked before any work starts
     if args.preset not in PRESETS:
         raise ValueError(f"unknown preset {args.preset!r}; valid choices: {', '.join(PRESETS)}")
@@ -388,7 +473,7 @@ def main(args) -> int:
     if args.first_seed < 0:
         raise ValueError(f"--first-seed must be >= 0, got {args.first_seed}")
     estimators = check_estimators(args.estimators.split(",") if args.estimators else all_estimators())
-    kind, options = parse_task_kind(args.task)
+    kind, options = parse_task_kind(task)
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")
@@ -405,6 +490,11 @@ def main(args) -> int:
         _check_writable_dir(d)
     try:
         store = open_store(args.db)
+        try:
+            store.require_content("synthetic" if kind == "synthetic" else "real")
+        except StoreError:
+            store.close()
+            raise
     except StoreError as exc:
         raise ValueError(str(exc)) from None
     if any(c.kind == "nav" for c in cells):
@@ -423,7 +513,7 @@ def main(args) -> int:
                   f"running {plan.n_total - plan.n_skipped} on {where}; db {args.db}", flush=True)
             started = time.time()
             summary = execute(plan, store, workers=workers, client=client, kind=kind, options=options,
-                              progress=not args.no_progress)
+                              progress=not args.no_progress, claim_ttl_s=claim_ttl_s)
             store.add_sweep(started_at=started, finished_at=time.time(), preset=args.preset,
                             argv=" ".join(sys.argv[1:]) if sys.argv else "", workers=where,
                             n_planned=plan.n_total, n_skipped=plan.n_skipped, n_ok=summary.n_ok,

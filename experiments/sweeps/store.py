@@ -17,6 +17,16 @@ Tables
     per-step position error ``|p_hat_k - p_k|`` (m) of one run as a float32 BLOB (only for
     presets that plot error over time, fig3); same key as ``runs``.
 
+``claims``
+    tasks a running sweep has taken (``owner``, ``expires_at``): two sweeps on one database
+    share the work; a live sweep renews its claims, a killed one's expire after ``ttl_s``.
+
+Integrity: opening runs ``PRAGMA quick_check``; a damaged file raises
+:class:`DamagedStoreError` (nothing is written), and :func:`check_store` /
+:func:`salvage_store` (``lmkf-gym results check --db PATH [--salvage NEW.db]``) list and copy
+what is still readable. Readers open the file read-only (``mode=ro``). A database holds either
+real rows or the test suite's synthetic ones (``meta.content``), never both.
+
 Durability: WAL journal, one transaction per batch of rows (conflicts on the unique key
 ignored), so a rerun skips finished rows, and a process killed at any instant (SIGKILL
 included) leaves every committed row intact and no partial or duplicate row (SQLite's
@@ -30,6 +40,7 @@ import os
 import socket
 import sqlite3
 import time
+import urllib.parse
 from pathlib import Path
 
 import numpy as np
@@ -86,47 +97,116 @@ CREATE TABLE IF NOT EXISTS sweeps (
     n_failed INTEGER NOT NULL, interrupted INTEGER NOT NULL, wall_s REAL NOT NULL, replay_s REAL NOT NULL,
     log_s REAL NOT NULL, code_version TEXT NOT NULL
 );
+CREATE TABLE IF NOT EXISTS claims (
+    config_hash TEXT NOT NULL, estimator TEXT NOT NULL, seed INTEGER NOT NULL,
+    owner TEXT NOT NULL, expires_at REAL NOT NULL,
+    PRIMARY KEY (config_hash, estimator, seed)
+);
 CREATE INDEX IF NOT EXISTS runs_by_config ON runs (config_hash, estimator);
 """
 
+#: tables a salvage copies, in an order that keeps foreign keys satisfied
+TABLES = ("meta", "configs", "runs", "curves", "sweeps")
+#: what a database holds (``meta.content``): real results or the test suite's synthetic rows
+CONTENTS = ("real", "synthetic")
+
 
 class StoreError(ValueError):
-    """The results database cannot be opened or written (the message names the file)."""
+    """The results database cannot be opened, read or written (the message names the file)."""
 
 
-def open_store(path) -> "ResultsStore":
-    """Open (creating if needed) the results database at ``path``; raise StoreError if unusable."""
-    return ResultsStore(path)
+class DamagedStoreError(StoreError):
+    """The results database fails ``PRAGMA quick_check``; the message says how to recover."""
+
+
+def open_store(path, *, readonly: bool = False) -> "ResultsStore":
+    """Open the results database at ``path`` (created if needed unless ``readonly``).
+
+    Raises StoreError if it is unusable and DamagedStoreError if it fails the integrity check.
+    """
+    return ResultsStore(path, readonly=readonly)
+
+
+def _connect(path: Path, readonly: bool, timeout: float = 30.0):
+    if readonly:
+        uri = "file:" + urllib.parse.quote(os.fspath(path.resolve())) + "?mode=ro"
+        return sqlite3.connect(uri, uri=True, timeout=timeout, isolation_level=None)
+    return sqlite3.connect(os.fspath(path), timeout=timeout, isolation_level=None)
+
+
+def _quick_check(conn, limit: int = 5) -> list[str]:
+    """Problems ``PRAGMA quick_check`` reports (empty when the file is sound)."""
+    try:
+        out = [r[0] for r in conn.execute(f"PRAGMA quick_check({int(limit)})")]
+    except sqlite3.DatabaseError as exc:
+        return [str(exc)]
+    if out == ["ok"]:
+        return []
+    lines = [ln.strip() for r in out for ln in r.splitlines()]
+    return [ln for ln in lines if ln and not ln.startswith("*** in database")]
+
+
+def _recovery_hint(path) -> str:
+    return (f"`lmkf-gym results check --db {path}` lists what is still readable, and "
+            f"`lmkf-gym results check --db {path} --salvage NEW.db` copies the readable rows to a new "
+            "database (rerun the sweep on NEW.db to redo the lost ones)")
 
 
 class ResultsStore:
     """SQLite results store (see the module docstring). Use as a context manager or close()."""
 
-    def __init__(self, path):
+    def __init__(self, path, *, readonly: bool = False, check: bool = True):
         self.path = Path(path)
+        self.readonly = bool(readonly)
+        verb = "read" if readonly else "write"
         if self.path.is_dir():
             raise StoreError(f"results database {self.path} is a directory, not a file")
+        if readonly and not self.path.exists():
+            raise StoreError(f"results database {self.path} does not exist (run lmkf-gym sweep first)")
+        if not readonly:
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise StoreError(f"cannot create the directory of the results database {self.path}: "
+                                 f"{exc.strerror or exc}") from exc
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise StoreError(f"cannot create the directory of the results database {self.path}: "
-                             f"{exc.strerror or exc}") from exc
-        try:
-            self.conn = sqlite3.connect(os.fspath(self.path), timeout=30.0, isolation_level=None)
-            self.conn.execute("PRAGMA journal_mode=WAL")
-            self.conn.execute("PRAGMA synchronous=NORMAL")
-            self.conn.execute("PRAGMA foreign_keys=ON")
-            self.conn.executescript(_SCHEMA)
-            with self.transaction():
-                self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
-                                  (str(SCHEMA_VERSION),))
+            self.conn = _connect(self.path, readonly)
+            if check:
+                problems = _quick_check(self.conn)
+                if problems == ["file is not a database"]:
+                    raise StoreError(f"{self.path} is not an SQLite results database (or its first page "
+                                     f"is damaged: {_recovery_hint(self.path)})")
+                if problems:
+                    raise DamagedStoreError(
+                        f"results database {self.path} is damaged (PRAGMA quick_check: "
+                        f"{'; '.join(problems[:3])}); it was left unchanged. {_recovery_hint(self.path)}")
+            if not readonly:
+                self.conn.execute("PRAGMA journal_mode=WAL")
+                self.conn.execute("PRAGMA synchronous=NORMAL")
+                self.conn.execute("PRAGMA foreign_keys=ON")
+                self.conn.executescript(_SCHEMA)
+                with self.transaction():
+                    self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
+                                      (str(SCHEMA_VERSION),))
+            version = self.conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+        except StoreError:
+            self._close_quietly()
+            raise
         except sqlite3.Error as exc:
-            raise StoreError(f"cannot write the results database {self.path}: {exc}") from exc
-        version = self.conn.execute("SELECT value FROM meta WHERE key='schema_version'").fetchone()
+            self._close_quietly()
+            if readonly and "no such table" in str(exc):
+                raise StoreError(f"{self.path} is an SQLite file but not a results database ({exc})") from exc
+            raise StoreError(f"cannot {verb} the results database {self.path}: {exc}") from exc
         if version is None or int(version[0]) != SCHEMA_VERSION:
+            self._close_quietly()
             raise StoreError(f"results database {self.path} has schema version "
                              f"{version and version[0]}, expected {SCHEMA_VERSION}")
         self.conn.row_factory = sqlite3.Row
+
+    def _close_quietly(self) -> None:
+        conn = getattr(self, "conn", None)
+        if conn is not None:
+            conn.close()
 
     # -- plumbing -----------------------------------------------------------------------
     def transaction(self):
@@ -174,6 +254,8 @@ class ResultsStore:
                      json.dumps(_jsonable(metrics), sort_keys=True), r.get("code_version", "unknown"),
                      r.get("estimator_version", "unknown"), r.get("host", host), now))
                 inserted += cur.rowcount
+                self.conn.execute("DELETE FROM claims WHERE config_hash=? AND estimator=? AND seed=?",
+                                  (r["config_hash"], r["estimator"], int(r["seed"])))
                 curve = r.get("curve")
                 if curve is not None and r["status"] == "ok":
                     arr = np.ascontiguousarray(curve, dtype="<f4")
@@ -183,6 +265,78 @@ class ResultsStore:
                         (r["config_hash"], r["estimator"], int(r["seed"]), float(r["curve_dt_s"]),
                          int(arr.size), arr.tobytes()))
         return inserted
+
+    # -- what the database holds ----------------------------------------------------------
+    def content(self) -> str | None:
+        """'real' or 'synthetic' (``meta.content``); None for an empty database without the mark
+        (a database with rows but no mark predates it and holds real rows)."""
+        row = self.conn.execute("SELECT value FROM meta WHERE key='content'").fetchone()
+        if row is not None:
+            return row[0]
+        return "real" if self.conn.execute("SELECT 1 FROM runs LIMIT 1").fetchone() else None
+
+    def require_content(self, content: str) -> None:
+        """Mark the database as holding ``content`` rows, or StoreError if it holds the other kind.
+
+        The test suite's synthetic task writes invented metrics under the same keys as real
+        rows; it may only write into a database of its own.
+        """
+        if content not in CONTENTS:
+            raise ValueError(f"content must be one of {list(CONTENTS)}, got {content!r}")
+        with self.transaction():
+            have = self.content()
+            if have is None:
+                self.conn.execute("INSERT OR REPLACE INTO meta VALUES ('content', ?)", (content,))
+            elif have != content:
+                raise StoreError(f"results database {self.path} holds {have} rows; {content} rows "
+                                 "may not be written into it (use a database of their own)")
+            elif self.conn.execute("SELECT 1 FROM meta WHERE key='content'").fetchone() is None:
+                self.conn.execute("INSERT INTO meta VALUES ('content', ?)", (content,))
+
+    # -- claims (concurrent sweeps share the work) ------------------------------------------
+    def claim(self, keys, owner: str, ttl_s: float) -> list[tuple[str, str, int]]:
+        """Claim the keys that are neither stored nor claimed by another live owner.
+
+        In one ``BEGIN IMMEDIATE`` transaction (so two sweeps never claim the same key):
+        expired claims are dropped, then each free key is claimed by ``owner`` until
+        now + ``ttl_s``. Returns the keys claimed (in the order given).
+        """
+        now = time.time()
+        got = []
+        with self.transaction():
+            self.conn.execute("DELETE FROM claims WHERE expires_at < ?", (now,))
+            for (other,) in self.conn.execute("SELECT DISTINCT owner FROM claims").fetchall():
+                if _owner_is_dead(other):       # killed on this host: no need to wait for expiry
+                    self.conn.execute("DELETE FROM claims WHERE owner=?", (other,))
+            for h, e, seed in keys:
+                k = (h, e, int(seed))
+                if self.conn.execute("SELECT 1 FROM runs WHERE config_hash=? AND estimator=? AND seed=?",
+                                     k).fetchone():
+                    continue
+                cur = self.conn.execute(
+                    "INSERT INTO claims VALUES (?, ?, ?, ?, ?) ON CONFLICT (config_hash, estimator, seed) "
+                    "DO UPDATE SET expires_at=excluded.expires_at WHERE owner=excluded.owner",
+                    (*k, owner, now + ttl_s))
+                if cur.rowcount:
+                    got.append(k)
+        return got
+
+    def renew_claims(self, owner: str, ttl_s: float) -> int:
+        """Extend every claim of ``owner`` to now + ``ttl_s`` (a live sweep's heartbeat)."""
+        with self.transaction():
+            return self.conn.execute("UPDATE claims SET expires_at=? WHERE owner=?",
+                                     (time.time() + ttl_s, owner)).rowcount
+
+    def release_claims(self, owner: str) -> int:
+        """Drop every claim of ``owner`` (its sweep stops; the tasks are free again)."""
+        with self.transaction():
+            return self.conn.execute("DELETE FROM claims WHERE owner=?", (owner,)).rowcount
+
+    def claimed_by_others(self, owner: str) -> set[tuple[str, str, int]]:
+        """Keys under a live claim of another owner."""
+        return {(h, e, int(s)) for h, e, s in self.conn.execute(
+            "SELECT config_hash, estimator, seed FROM claims WHERE owner<>? AND expires_at>=?",
+            (owner, time.time()))}
 
     def add_sweep(self, **rec) -> None:
         """Log one sweep invocation (what ran, how long) for the report's compute budget."""
@@ -267,6 +421,126 @@ class ResultsStore:
 
     def count(self) -> dict[str, int]:
         return {s: n for s, n in self.conn.execute("SELECT status, COUNT(*) FROM runs GROUP BY status")}
+
+
+def _owner_is_dead(owner: str) -> bool:
+    """True when ``owner`` ('host:pid:nonce') is a process of this host that no longer runs."""
+    parts = owner.split(":")
+    if len(parts) < 3 or ":".join(parts[:-2]) != socket.gethostname() or not parts[-2].isdigit():
+        return False
+    pid = int(parts[-2])
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rpartition(")")[2].split()[0] == "Z"   # a zombie: killed, not yet reaped
+    except OSError:
+        return False
+
+
+# -- damaged files ---------------------------------------------------------------------------
+def _readable_rows(conn, table: str):
+    """(rows readable, rowids unreadable) of ``table``, read row by row by rowid so that one
+    damaged page loses only its own rows."""
+    try:
+        top = conn.execute(f"SELECT max(rowid) FROM {table}").fetchone()[0] or 0
+    except sqlite3.DatabaseError:
+        top = None
+    rows, bad = [], []
+    rowid, misses, errors = 0, 0, 0
+    while True:
+        rowid += 1
+        if top is not None and rowid > top:
+            break
+        # without max(rowid) (its path is damaged): probe until 1,000 rowids in a row are absent
+        if top is None and (misses >= 1000 or errors >= 10_000):
+            break
+        try:
+            row = conn.execute(f"SELECT rowid, * FROM {table} WHERE rowid=?", (rowid,)).fetchone()
+        except sqlite3.DatabaseError:
+            bad.append(rowid)
+            misses, errors = 0, errors + 1
+            continue
+        errors = 0
+        if row is None:
+            misses += 1
+        else:
+            misses = 0
+            rows.append(row)
+    return rows, bad
+
+
+def check_store(path) -> dict:
+    """What of the database at ``path`` is readable (read-only; works on a damaged file).
+
+    Returns ``{"problems": [quick_check messages], "tables": {table: (readable, unreadable
+    rowids)}, "runs": {(estimator, status): readable rows}}``.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise StoreError(f"results database {path} does not exist or is not a file")
+    try:
+        conn = _connect(path, readonly=True)
+    except sqlite3.Error as exc:
+        raise StoreError(f"cannot read the results database {path}: {exc}") from exc
+    try:
+        problems = _quick_check(conn, limit=20)
+        if problems == ["file is not a database"]:
+            raise StoreError(f"{path} is not an SQLite database, or its first page is damaged: nothing "
+                             "in it can be read")
+        tables, runs = {}, {}
+        try:
+            present = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{path}: the table list is unreadable ({exc}); nothing can be salvaged") from exc
+        for table in TABLES:
+            if table not in present:
+                continue
+            rows, bad = _readable_rows(conn, table)
+            tables[table] = (len(rows), bad)
+            if table == "runs":
+                names = [d[0] for d in conn.execute("SELECT * FROM runs LIMIT 0").description]
+                ie, ist = names.index("estimator") + 1, names.index("status") + 1
+                for row in rows:
+                    runs[(row[ie], row[ist])] = runs.get((row[ie], row[ist]), 0) + 1
+        return {"problems": problems, "tables": tables, "runs": runs}
+    finally:
+        conn.close()
+
+
+def salvage_store(path, new_path) -> dict[str, int]:
+    """Copy every readable row of the database at ``path`` into a new database ``new_path``.
+
+    Returns rows copied per table. ``new_path`` must not exist. The damaged file is only read.
+    """
+    path, new_path = Path(path), Path(new_path)
+    if new_path.exists():
+        raise StoreError(f"{new_path} exists; salvage writes into a new file")
+    report = check_store(path)
+    src = _connect(path, readonly=True)
+    copied = {}
+    try:
+        with ResultsStore(new_path) as dst:
+            dst.conn.execute("PRAGMA foreign_keys=OFF")
+            with dst.transaction():
+                for table in TABLES:
+                    if table not in report["tables"]:
+                        continue
+                    rows, _ = _readable_rows(src, table)
+                    cols = [d[0] for d in src.execute(f"SELECT * FROM {table} LIMIT 0").description]
+                    q = (f"INSERT OR IGNORE INTO {table} ({', '.join(cols)}) "
+                         f"VALUES ({', '.join('?' * len(cols))})")
+                    n = 0
+                    for row in rows:
+                        n += dst.conn.execute(q, tuple(row[1:])).rowcount
+                    copied[table] = n
+    finally:
+        src.close()
+    return copied
 
 
 class _Transaction:

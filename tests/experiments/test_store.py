@@ -79,8 +79,10 @@ def test_a_database_under_a_regular_file_is_a_clear_error(tmp_path):
 def test_a_file_that_is_not_sqlite_is_a_clear_error(tmp_path):
     p = tmp_path / "junk.db"
     p.write_bytes(b"this is not a database" * 100)
-    with pytest.raises(StoreError, match="cannot write the results database"):
+    with pytest.raises(StoreError, match="junk.db is not an SQLite results database"):
         open_store(p)
+    with pytest.raises(StoreError, match="junk.db is not an SQLite results database"):
+        open_store(p, readonly=True)
 
 
 def test_the_store_uses_a_write_ahead_log(store):

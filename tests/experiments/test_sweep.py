@@ -1,7 +1,7 @@
 """`lmkf-gym sweep`: presets, input checks, resume, failed tasks, pinned BLAS, real replays.
 
 Fast: tiny kinematic logs (``--log-source tiny``, ~500 steps), 2-3 seeds, 1-2 estimators;
-the scheduler tests use the synthetic stand-in task (``--task synthetic``).
+the scheduler tests use the synthetic stand-in task (through ``sweep_helpers``: not a CLI option).
 """
 
 import json
@@ -15,11 +15,16 @@ from experiments import cli
 from experiments.sweeps.presets import preset_cells
 from experiments.sweeps.store import open_store
 from experiments.sweeps.engine import check_scheduler_address
+from sweep_helpers import run_sweep, split_task
 
 
 def run_cli(tmp_path, *args, db="r.db"):
+    """The sweep command; ``--task SPEC`` (not a CLI option) goes through the test helper."""
+    args, task = split_task(args)
     argv = ["sweep", "--db", str(tmp_path / db), "--log-dir", str(tmp_path / "logs"),
             "--out", str(tmp_path / "out"), "--log-source", "tiny", "--no-progress", "--no-figures", *args]
+    if task != "replay":
+        return run_sweep(argv[1:], task=task)
     try:
         return cli.main(argv)
     except SystemExit as exc:

@@ -5,11 +5,11 @@ import os
 import signal
 import sqlite3
 import subprocess
-import sys
 import time
 
 import pytest
 
+from sweep_helpers import helper_cmd
 from test_sweep import result_rows
 
 ARGS = ["--preset", "fig4", "--estimators", "lmkf,ekf", "--runs", "4", "--workers", "2",
@@ -18,8 +18,8 @@ N_TASKS = 15 * 2 * 4
 
 
 def sweep_cmd(tmp_path, db, sleep):
-    return [sys.executable, "-m", "experiments.cli", "sweep", *ARGS, "--task", f"synthetic:sleep={sleep}",
-            "--db", str(tmp_path / db), "--log-dir", str(tmp_path / "logs"), "--out", str(tmp_path / "out")]
+    return helper_cmd(*ARGS, "--task", f"synthetic:sleep={sleep}", "--db", str(tmp_path / db),
+                      "--log-dir", str(tmp_path / "logs"), "--out", str(tmp_path / "out"))
 
 
 def n_rows(db):

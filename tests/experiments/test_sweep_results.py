@@ -10,6 +10,7 @@ import pytest
 from experiments import cli
 from experiments.analysis import figures
 from experiments.analysis.dataset import load, paired_ratio
+from sweep_helpers import run_sweep
 from test_sweep import run_cli
 
 
@@ -97,10 +98,10 @@ def test_navigation_rows_do_not_mix_with_replay_rows_of_the_same_path_and_noise(
 
 
 def test_the_all_preset_writes_every_figure_with_bias_and_nav_cells_kept_apart(tmp_path):
-    argv = ["sweep", "--preset", "all", "--runs", "1", "--estimators", "lmkf", "--task", "synthetic",
+    argv = ["--preset", "all", "--runs", "1", "--estimators", "lmkf",
             "--log-source", "tiny", "--workers", "2", "--no-progress", "--db", str(tmp_path / "r.db"),
             "--log-dir", str(tmp_path / "logs"), "--out", str(tmp_path / "out")]
-    assert cli.main(argv) == 0
+    assert run_sweep(argv, task="synthetic") == 0
     names = {p.stem for p in (tmp_path / "out").glob("*.png")}
     assert names == {"fig3_rmse_over_time", "fig4_closed_loop_rmse", "fig5_open_loop_rmse", "fig6_rmse_spread",
                      "fig7_speed_noise", "compass_bias", "nav_closed_loop"}
