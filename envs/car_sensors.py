@@ -279,7 +279,10 @@ class CarSensorsEnv(gym.Env):
         return obs, 0.0, False, info["sim_unstable"], info
 
     def _check_action(self, action):
-        a = np.asarray(action, dtype=float)
+        a = np.asarray(action)
+        if a.dtype.kind not in "iuf":   # complex, bool, str, object: refused, not cast with a warning
+            raise ValueError(f"action must be 2 real numbers [speed, steering], got dtype {a.dtype}: {action!r}")
+        a = a.astype(float, copy=False)
         if a.shape != (2,):
             a = a.reshape(-1)
             if a.shape != (2,):

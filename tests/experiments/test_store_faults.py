@@ -92,6 +92,27 @@ def test_sweep_export_and_report_stop_on_a_damaged_database(filled, tmp_path, ca
     assert _digest(filled) == before
 
 
+def test_garbage_at_random_offsets_is_caught_by_the_check_in_most_cases(filled, tmp_path):
+    """SQLite keeps no page checksums: garbage that lands only in row payloads (not in a page
+    header, cell pointer or record header) is not detectable. Measured: how often it is."""
+    data = filled.read_bytes()
+    rng = np.random.default_rng(7)
+    caught, trials = 0, 50
+    for i in range(trials):
+        p = tmp_path / f"d{i}.db"
+        buf = bytearray(data)
+        for _ in range(3):
+            off = int(rng.integers(PAGE, len(buf) - 1024))
+            buf[off:off + 1024] = rng.bytes(1024)
+        p.write_bytes(bytes(buf))
+        try:
+            open_store(p, readonly=True).close()
+        except DamagedStoreError:
+            caught += 1
+    print(f"quick_check caught {caught} of {trials} databases with three 1 KiB blocks of garbage")
+    assert caught >= 45
+
+
 def test_results_check_lists_what_is_readable_and_salvage_keeps_it(filled, tmp_path, capsys):
     assert _cli("results", "check", "--db", str(filled)) == 0
     assert "quick_check ok" in capsys.readouterr().out
@@ -183,6 +204,7 @@ def test_two_sweeps_on_one_database_share_the_work(tmp_path):
     assert all(p.returncode == 0 for p in procs), outs
     ran = [int(o.split(" ran ok")[0].rsplit(", ", 1)[1]) for o in outs]
     assert sum(ran) == n_tasks and min(ran) > 0, outs       # every task once, both did some
+    print(f"two concurrent sweeps of {n_tasks} tasks ran {ran[0]} and {ran[1]}")
     conn = sqlite3.connect(tmp_path / "s.db")
     total, distinct = conn.execute("SELECT COUNT(*), COUNT(DISTINCT config_hash||estimator||seed) "
                                    "FROM runs").fetchone()
