@@ -1,19 +1,29 @@
-"""Train stable-baselines3 PPO on ``LMKF/CarSlamNav-v0`` and evaluate it against the waypoint follower.
+"""``lmkf-gym train``: train a PPO navigation policy on a SLAM estimate, resumably.
 
-The policy sees only the SLAM estimate (:class:`envs.SlamObservation`'s Dict: estimated pose and
-covariance, the current waypoint in the estimated vehicle frame, the nearest mapped landmarks,
-measured speed and steering) and is rewarded by the *true* progress along the route
-(:class:`envs.car_nav.CarNavEnv`). Actions are rescaled to [-1, 1] (``RescaleAction``) and the
-observations normalised on line (``VecNormalize``, observations only).
+stable-baselines3 PPO (``MultiInputPolicy``, 128x128 tanh MLP for the policy and the value
+function) over ``--envs`` :class:`~stable_baselines3.common.vec_env.SubprocVecEnv` workers of
+:class:`experiments.navigation.worlds.PolicyNavEnv` (a new random world of the chosen difficulty
+at every reset, train split), observations normalised on line (``VecNormalize``, observations
+only, clipped at 10 sigma), actions in [-1, 1]. Progress is printed at every rollout.
 
-Needs the ``rl`` extra (stable-baselines3 and a CPU torch)::
+Output directory (``--out``, default ``runs/ppo/<estimator>_d<L>_seed<S>``)::
 
-    python -m experiments.navigation.train --timesteps 30000 --route-length 60 --out out/ppo
+    config.json          the command's arguments and the PPO hyperparameters
+    curve.csv            one row a rollout: timesteps, wall seconds, episodes so far, mean return,
+                         success and collision rates of the episodes finished in that rollout
+    checkpoints/         ckpt_<timesteps>.zip + ckpt_<timesteps>_vecnormalize.pkl every
+                         --checkpoint-every steps (the last one is where a resumed run continues)
+    policy.zip           the final policy, and vecnormalize.pkl its observation statistics
+    done.json            the finished-run marker (timesteps, training seconds); a run with it is
+                         not retrained
 
-writes ``ppo_carslamnav.zip`` (the policy), ``vecnormalize.pkl`` (the observation statistics),
-``learning_curve.csv`` and ``learning_curve.png`` (mean episode return of the last 10 training
-episodes against timesteps), and prints PPO next to the waypoint follower on the same evaluation
-seeds (success rate, mean return, mean route progress).
+Reproducibility: ``--seed S`` seeds Python, numpy and torch (``stable_baselines3.common.utils.
+set_random_seed``), the action space and worker i's first reset with S + i (later worlds are drawn
+from each worker's own generator); every process uses one torch thread
+(``torch.set_num_threads(1)``) and the workers' results are gathered in worker order, so the same
+command on the same machine gives the same curve (tested). A *resumed* run continues from the last
+checkpoint's weights and statistics with fresh worlds, so it is not bit-identical to an
+uninterrupted one.
 """
 
 from __future__ import annotations
@@ -28,181 +38,245 @@ import time
 
 import numpy as np
 
-
-def make_env(estimator="lmkf", scenario="open_loop", route_length_m=60.0, time_limit_s=None,
-             speed_limit_mps=3.0, noise=None):
-    """CarSlamNav on a short route with actions rescaled to [-1, 1].
-
-    ``time_limit_s`` defaults to the time to drive the route at 1 m/s plus 20 s. The action box
-    is [-speed_limit, speed_limit] x [-G_max, G_max] before rescaling.
-    """
-    import gymnasium as gym
-
-    from envs.car_nav import CarSlamNavEnv
-
-    if time_limit_s is None:
-        time_limit_s = float(route_length_m) / 1.0 + 20.0
-    env = CarSlamNavEnv(estimator, scenario, noise, route_length_m=route_length_m, time_limit_s=time_limit_s,
-                        max_speed_mps=speed_limit_mps)
-    return gym.wrappers.RescaleAction(env, -1.0, 1.0)
+PPO_DEFAULTS = dict(n_steps=1024, batch_size=256, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
+                    clip_range=0.2, ent_coef=0.0, net_arch=(128, 128))
+CURVE_FIELDS = ("timesteps", "wall_s", "cpu_s", "episodes", "mean_return", "success_rate", "collision_rate", "rollout_episodes")
 
 
-def _episode(env, act, seed):
-    obs, info = env.reset(seed=seed)
-    total, steps = 0.0, 0
-    while True:
-        obs, reward, term, trunc, info = env.step(act(obs))
-        total += reward
-        steps += 1
-        if term or trunc:
-            return dict(ret=total, steps=steps, success=bool(info["goal_reached"]),
-                        collision=bool(info["collision"]), progress_m=float(info["progress_m"]))
+def default_out(estimator: str, difficulty: int, seed: int) -> str:
+    return os.path.join("runs", "ppo", f"{estimator}_d{difficulty}_seed{seed}")
 
 
-def evaluate(model, vecnorm, env_kwargs, seeds, speed_mps=2.0) -> dict:
-    """PPO (deterministic) and the waypoint follower on the estimate, on the same noise seeds."""
-    from agents.estimate_follower import EstimateFollower
+def _worker_factory(estimator, difficulty, rank, seed, env_kwargs=None):
+    def make():
+        import torch
+        from stable_baselines3.common.monitor import Monitor
 
-    rows = {}
-    env = make_env(**env_kwargs)
-    base = env.unwrapped
-    low, high = env.unwrapped.action_space.low, env.unwrapped.action_space.high
+        from experiments.navigation.worlds import PolicyNavEnv
 
-    def ppo_act(obs):
-        o = vecnorm.normalize_obs({k: v[None] for k, v in obs.items()}) if vecnorm is not None else obs
-        a, _ = model.predict(o, deterministic=True)
-        return np.asarray(a).reshape(-1)
-
-    follower = None
-
-    def follower_act(obs):
-        a = follower.act(obs, base.dt)
-        return 2.0 * (a - low) / (high - low) - 1.0  # into the rescaled [-1, 1] box
-
-    for name, act in (("ppo", ppo_act), ("waypoint_follower", follower_act)):
-        eps = []
-        for s in seeds:
-            follower = EstimateFollower(base.route.waypoints, speed_mps)
-            eps.append(_episode(env, act, s))
-        rows[name] = dict(success_rate=float(np.mean([e["success"] for e in eps])),
-                          mean_return=float(np.mean([e["ret"] for e in eps])),
-                          mean_progress_m=float(np.mean([e["progress_m"] for e in eps])),
-                          collisions=int(sum(e["collision"] for e in eps)),
-                          mean_steps=float(np.mean([e["steps"] for e in eps])))
-    env.close()
-    return rows
+        torch.set_num_threads(1)
+        env = Monitor(PolicyNavEnv(estimator, difficulty, "train", **(env_kwargs or {})),
+                      info_keywords=("goal_reached", "collision"))
+        env.action_space.seed(seed + rank)
+        return env
+    return make
 
 
-def train(total_timesteps=30_000, *, estimator="lmkf", scenario="open_loop", route_length_m=60.0,
-          seed=0, n_steps=512, batch_size=64, learning_rate=3e-4, eval_episodes=5, out=None,
-          progress_bar=False, verbose=0) -> dict:
-    """Train PPO, evaluate it against the follower; returns the learning curve and the evaluation."""
+def make_vec_env(estimator: str, difficulty: int, n_envs: int, seed: int, subprocess: bool = True, env_kwargs=None):
+    """``n_envs`` train-split workers (SubprocVecEnv, or DummyVecEnv for ``subprocess=False``)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    fns = [_worker_factory(estimator, difficulty, i, seed, env_kwargs) for i in range(n_envs)]
+    if subprocess and n_envs > 1:
+        return SubprocVecEnv(fns, start_method="forkserver")
+    return DummyVecEnv(fns)
+
+
+def _cpu_seconds(venv) -> float:
+    """User + system CPU seconds of this process and of the vector env's worker processes
+    (``/proc/<pid>/stat``); the training's cost independent of how loaded the machine is."""
+    t = os.times()
+    total = t.user + t.system
+    tick = os.sysconf("SC_CLK_TCK")
+    while hasattr(venv, "venv"):
+        venv = venv.venv
+    for proc in getattr(venv, "processes", []):
+        try:
+            with open(f"/proc/{proc.pid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            total += (int(fields[11]) + int(fields[12])) / tick
+        except (OSError, IndexError, ValueError):
+            pass
+    return total
+
+
+def _atomic_write(path, text):
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _latest_checkpoint(ckdir):
+    if not os.path.isdir(ckdir):
+        return None
+    best = None
+    for name in os.listdir(ckdir):
+        if name.startswith("ckpt_") and name.endswith(".zip"):
+            steps = int(name[5:-4])
+            if os.path.exists(os.path.join(ckdir, f"ckpt_{steps}_vecnormalize.pkl")) and (best is None or steps > best):
+                best = steps
+    return best
+
+
+def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, difficulty=0,
+          checkpoint_every=100_000, init_policy=None, subprocess=True, verbose=True, env_kwargs=None,
+          **ppo_overrides) -> dict:
+    """Train (or resume, or skip if finished) one PPO run; returns ``done.json``'s content."""
+    import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.monitor import Monitor
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import VecNormalize
 
-    env_kwargs = dict(estimator=estimator, scenario=scenario, route_length_m=route_length_m)
+    from experiments.navigation.worlds import LEVELS, PolicyNavEnv
 
-    def factory():
-        env = Monitor(make_env(**env_kwargs))
-        env.reset(seed=seed)
-        return env
+    PolicyNavEnv(estimator, difficulty, **(env_kwargs or {}))  # validates the names before any process starts
+    if int(timesteps) < 1 or int(n_envs) < 1 or int(checkpoint_every) < 1:
+        raise ValueError(f"timesteps, envs and checkpoint_every must be >= 1, got {timesteps}, {n_envs}, "
+                         f"{checkpoint_every}")
+    hp = dict(PPO_DEFAULTS, **ppo_overrides)
+    unknown = set(hp) - set(PPO_DEFAULTS)
+    if unknown:
+        raise ValueError(f"unknown PPO settings {sorted(unknown)}; valid: {sorted(PPO_DEFAULTS)}")
+    out = out or default_out(estimator, difficulty, seed)
+    os.makedirs(os.path.join(out, "checkpoints"), exist_ok=True)
+    done_path = os.path.join(out, "done.json")
+    tag = f"[train {estimator} d{difficulty} seed{seed}]"
+    if os.path.exists(done_path):
+        with open(done_path) as f:
+            done = json.load(f)
+        if verbose:
+            print(f"{tag} already finished ({done['timesteps']} steps): {out}", flush=True)
+        return done
+    config = dict(estimator=estimator, difficulty=difficulty, timesteps=int(timesteps), envs=int(n_envs), seed=int(seed),
+                  init_policy=init_policy, env_kwargs=env_kwargs, ppo={k: (list(v) if isinstance(v, tuple) else v) for k, v in hp.items()},
+                  level=LEVELS[difficulty], torch_threads=1, torch_version=torch.__version__)
+    _atomic_write(os.path.join(out, "config.json"), json.dumps(config, indent=1, default=str))
 
-    venv = VecNormalize(DummyVecEnv([factory]), norm_obs=True, norm_reward=False)
-    venv.seed(seed)
-    curve = []
+    torch.set_num_threads(1)
+    set_random_seed(seed)
+    venv = make_vec_env(estimator, difficulty, n_envs, seed, subprocess=subprocess, env_kwargs=env_kwargs)
+    ckdir = os.path.join(out, "checkpoints")
+    resume = _latest_checkpoint(ckdir)
+    curve_path = os.path.join(out, "curve.csv")
+    rows = []
+    wall0 = cpu0 = 0.0
+    if resume is not None:
+        venv = VecNormalize.load(os.path.join(ckdir, f"ckpt_{resume}_vecnormalize.pkl"), venv)
+        venv.training = True
+        model = PPO.load(os.path.join(ckdir, f"ckpt_{resume}.zip"), env=venv, device="cpu")
+        with open(curve_path) as f:
+            rows = [r for r in csv.DictReader(f) if int(r["timesteps"]) <= resume]
+        wall0 = float(rows[-1]["wall_s"]) if rows else 0.0
+        cpu0 = float(rows[-1]["cpu_s"]) if rows else 0.0
+        if verbose:
+            print(f"{tag} resuming from the checkpoint at {resume} steps", flush=True)
+    else:
+        if init_policy:
+            venv = VecNormalize.load(os.path.join(init_policy, "vecnormalize.pkl"), venv)
+            venv.training = True
+        else:
+            venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0)
+        policy_kwargs = dict(net_arch=dict(pi=list(hp["net_arch"]), vf=list(hp["net_arch"])))
+        model = PPO("MultiInputPolicy", venv, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs,
+                    **{k: v for k, v in hp.items() if k != "net_arch"})
+        if init_policy:
+            model.set_parameters(os.path.join(init_policy, "policy.zip"), device="cpu")
+    venv.seed(seed if resume is None else seed + 7919 * (resume // max(1, checkpoint_every)))
 
-    class Curve(BaseCallback):
+    t_start = time.perf_counter()
+    state = dict(last_ckpt=resume or 0, n_eps=int(rows[-1]["episodes"]) if rows else 0)
+
+    class Progress(BaseCallback):
+        def _on_rollout_start(self) -> None:
+            self._eps = []
+
         def _on_step(self) -> bool:
+            for info in self.locals["infos"]:
+                ep = info.get("episode")
+                if ep is not None:
+                    self._eps.append((float(ep["r"]), bool(info.get("goal_reached")), bool(info.get("collision"))))
             return True
 
         def _on_rollout_end(self) -> None:
-            buf = self.model.ep_info_buffer
-            if buf:
-                recent = list(buf)[-10:]
-                curve.append((int(self.num_timesteps), float(np.mean([e["r"] for e in recent])),
-                              float(np.mean([e["l"] for e in recent])), len(buf)))
+            eps = self._eps
+            state["n_eps"] += len(eps)
+            wall = wall0 + time.perf_counter() - t_start
+            row = dict(timesteps=int(self.num_timesteps), wall_s=round(wall, 2),
+                       cpu_s=round(cpu0 + _cpu_seconds(self.training_env), 1), episodes=state["n_eps"],
+                       mean_return=float(np.mean([e[0] for e in eps])) if eps else float("nan"),
+                       success_rate=float(np.mean([e[1] for e in eps])) if eps else float("nan"),
+                       collision_rate=float(np.mean([e[2] for e in eps])) if eps else float("nan"),
+                       rollout_episodes=len(eps))
+            rows.append(row)
+            _write_curve(curve_path, rows)
+            if verbose:
+                steps_done = self.num_timesteps - (resume or 0)
+                rate = steps_done / max(1e-9, time.perf_counter() - t_start)
+                print(f"{tag} {self.num_timesteps:>9,d}/{int(timesteps):,d} steps  {rate:5.0f} steps/s  "
+                      f"return {row['mean_return']:7.1f}  success {100 * row['success_rate']:5.1f}%  "
+                      f"collisions {100 * row['collision_rate']:5.1f}%  ({len(eps)} episodes)  "
+                      f"{_hms(wall)} wall, {_hms(row['cpu_s'])} CPU", flush=True)
+            if self.num_timesteps - state["last_ckpt"] >= checkpoint_every:
+                base = os.path.join(ckdir, f"ckpt_{self.num_timesteps}")
+                self.model.save(base + ".zip")
+                self.model.get_vec_normalize_env().save(base + "_vecnormalize.pkl")
+                state["last_ckpt"] = self.num_timesteps
 
-    model = PPO("MultiInputPolicy", venv, n_steps=n_steps, batch_size=batch_size, learning_rate=learning_rate,
-                seed=seed, verbose=verbose, device="cpu")
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=int(total_timesteps), callback=Curve(), progress_bar=progress_bar)
-    train_s = time.perf_counter() - t0
-    venv.training = False
-    seeds = [10_000 + i for i in range(int(eval_episodes))]
-    evaluation = evaluate(model, venv, env_kwargs, seeds)
-    result = dict(timesteps=int(model.num_timesteps), train_seconds=train_s, curve=curve, evaluation=evaluation,
-                  config=dict(env_kwargs, seed=seed, n_steps=n_steps, batch_size=batch_size,
-                              learning_rate=learning_rate, eval_seeds=seeds))
-    if out:
-        os.makedirs(out, exist_ok=True)
-        model.save(os.path.join(out, "ppo_carslamnav.zip"))
-        venv.save(os.path.join(out, "vecnormalize.pkl"))
-        with open(os.path.join(out, "learning_curve.csv"), "w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(["timesteps", "mean_return_last10", "mean_length_last10", "episodes"])
-            w.writerows(curve)
-        _plot_curve(curve, evaluation, os.path.join(out, "learning_curve.png"))
-        with open(os.path.join(out, "result.json"), "w") as f:
-            json.dump(result, f, indent=1)
+    remaining = int(timesteps) - int(model.num_timesteps)
+    if remaining > 0:
+        model.learn(total_timesteps=remaining, callback=Progress(), reset_num_timesteps=False)
+    train_s = wall0 + time.perf_counter() - t_start
+    model.save(os.path.join(out, "policy.zip"))
+    venv.save(os.path.join(out, "vecnormalize.pkl"))
+    cpu_s = cpu0 + _cpu_seconds(venv)
     venv.close()
-    return result
+    done = dict(timesteps=int(model.num_timesteps), train_seconds=round(train_s, 1), cpu_seconds=round(cpu_s, 1),
+                resumed_from=resume,
+                cpu_count=os.cpu_count(), load_avg_at_end=os.getloadavg()[0])
+    _atomic_write(done_path, json.dumps(done, indent=1))
+    if verbose:
+        print(f"{tag} finished: {done['timesteps']} steps in {_hms(train_s)}; written {out}", flush=True)
+    return done
 
 
-def _plot_curve(curve, evaluation, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    if curve:
-        c = np.asarray(curve)
-        ax.plot(c[:, 0], c[:, 1], label="PPO (mean return, last 10 episodes)")
-    ax.axhline(evaluation["waypoint_follower"]["mean_return"], color="k", ls="--",
-               label="waypoint follower on the estimate")
-    ax.set_xlabel("timesteps")
-    ax.set_ylabel("episode return")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+def _write_curve(path, rows):
+    tmp = path + ".tmp"
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=CURVE_FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(tmp, path)
 
 
-def main(argv=None) -> int:
-    from lmkf.registry import ESTIMATORS
+def read_curve(path) -> dict:
+    """``curve.csv`` as arrays by column."""
+    with open(path) as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) if r[k] not in ("", "nan") else math.nan for r in rows]) for k in CURVE_FIELDS}
 
-    p = argparse.ArgumentParser(prog="python -m experiments.navigation.train", description=__doc__.splitlines()[0])
-    p.add_argument("--timesteps", type=int, default=30_000)
-    p.add_argument("--estimator", choices=ESTIMATORS, default="lmkf")
-    p.add_argument("--scenario", choices=("open_loop", "closed_loop"), default="open_loop")
-    p.add_argument("--route-length", type=float, default=60.0, help="metres of the route to drive")
+
+def _hms(seconds) -> str:
+    m, s = divmod(int(seconds), 60)
+    h, m = divmod(m, 60)
+    return f"{h}h{m:02d}m{s:02d}s" if h else f"{m}m{s:02d}s"
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("train", help="train a PPO navigation policy on a SLAM estimate (needs the rl extra)",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("--algo", choices=("ppo",), default="ppo")
+    p.add_argument("--estimator", default="lmkf", help="a name of lmkf.ESTIMATORS, or 'truth' (the upper bound)")
+    p.add_argument("--difficulty", type=int, default=0, help="world level 0, 1 or 2")
+    p.add_argument("--timesteps", type=int, default=1_500_000)
+    p.add_argument("--envs", type=int, default=2, help="SubprocVecEnv workers")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--n-steps", type=int, default=512, help="PPO rollout length")
-    p.add_argument("--batch-size", type=int, default=64)
-    p.add_argument("--eval-episodes", type=int, default=5)
-    p.add_argument("--out", default=os.path.join("out", "ppo"))
-    p.add_argument("--progress", action="store_true", help="SB3 progress bar")
-    args = p.parse_args(argv)
-    if args.timesteps < 1 or args.route_length <= 0 or args.n_steps < 2 or args.batch_size < 2:
-        p.error("--timesteps >= 1, --route-length > 0, --n-steps >= 2 and --batch-size >= 2 are required")
+    p.add_argument("--out", default=None, help="run directory (default runs/ppo/<estimator>_d<L>_seed<S>)")
+    p.add_argument("--checkpoint-every", type=int, default=100_000, help="timesteps between checkpoints")
+    p.add_argument("--init-policy", default=None, help="start from this run's policy (curriculum)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
     try:
         import stable_baselines3  # noqa: F401
+        import torch  # noqa: F401
     except ImportError:
-        p.exit(2, "train_ppo needs the rl extra: pip install -e '.[rl]'\n")
-    res = train(args.timesteps, estimator=args.estimator, scenario=args.scenario, route_length_m=args.route_length,
-                seed=args.seed, n_steps=args.n_steps, batch_size=args.batch_size,
-                eval_episodes=args.eval_episodes, out=args.out, progress_bar=args.progress)
-    print(f"PPO on CarSlamNav ({args.estimator}, {args.scenario} first {args.route_length:g} m): "
-          f"{res['timesteps']} steps in {res['train_seconds']:.0f} s")
-    print(f"{'agent':<20}{'success':>9}{'return':>9}{'progress m':>12}{'crashes':>9}")
-    for name, r in res["evaluation"].items():
-        print(f"{name:<20}{r['success_rate'] * 100:>8.0f}%{r['mean_return']:>9.1f}{r['mean_progress_m']:>12.1f}"
-              f"{r['collisions']:>9d}")
-    print(f"written: {args.out}/ (ppo_carslamnav.zip, vecnormalize.pkl, learning_curve.csv/.png, result.json)")
+        print("lmkf-gym train needs the rl extra: pip install -e '.[rl]'", file=sys.stderr)
+        return 2
+    train(args.estimator, timesteps=args.timesteps, n_envs=args.envs, seed=args.seed, out=args.out,
+          difficulty=args.difficulty, checkpoint_every=args.checkpoint_every, init_policy=args.init_policy,
+          verbose=not args.quiet)
     return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,32 +1,117 @@
-"""experiments.navigation.train: a very short PPO training on CarSlamNav runs to the end and evaluates."""
+"""experiments.navigation.train / evaluate: PPO runs are written, resumed, reproducible, and learn."""
 
 import json
 
+import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("torch")
 
+from experiments.navigation.train import read_curve, train  # noqa: E402
 
-def test_short_ppo_training_runs_to_the_end_and_compares_with_the_follower(tmp_path, capsys):
-    from experiments.navigation.train import main
-
-    assert main(["--timesteps", "128", "--n-steps", "64", "--batch-size", "32", "--route-length", "12",
-                 "--eval-episodes", "1", "--out", str(tmp_path)]) == 0
-    out = capsys.readouterr().out
-    assert "ppo" in out and "waypoint_follower" in out
-    for name in ("ppo_carslamnav.zip", "vecnormalize.pkl", "learning_curve.csv", "learning_curve.png",
-                 "result.json"):
-        assert (tmp_path / name).stat().st_size > 0, name
-    res = json.loads((tmp_path / "result.json").read_text())
-    assert res["timesteps"] >= 128
-    assert set(res["evaluation"]) == {"ppo", "waypoint_follower"}
-    assert res["evaluation"]["waypoint_follower"]["success_rate"] == 1.0
+TINY = dict(n_steps=64, batch_size=32, n_epochs=2, checkpoint_every=64, verbose=False)
 
 
-def test_bad_arguments_exit_2(capsys):
-    from experiments.navigation.train import main
+def test_train_writes_the_run_and_skips_a_finished_one(tmp_path, capsys):
+    from experiments.cli import main
 
-    with pytest.raises(SystemExit) as exc:
-        main(["--timesteps", "0"])
-    assert exc.value.code == 2
+    out = tmp_path / "run"
+    assert main(["train", "--algo", "ppo", "--estimator", "lmkf", "--timesteps", "128", "--envs", "1",
+                 "--checkpoint-every", "64", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "steps/s" in printed and "finished" in printed  # progress by default
+    for name in ("policy.zip", "vecnormalize.pkl", "curve.csv", "config.json", "done.json",
+                 "checkpoints/ckpt_1024.zip", "checkpoints/ckpt_1024_vecnormalize.pkl"):
+        assert (out / name).stat().st_size > 0, name
+    done = json.loads((out / "done.json").read_text())
+    assert done["timesteps"] == 1024  # whole rollouts: one of the default n_steps (1024) x 1 env
+    assert main(["train", "--estimator", "lmkf", "--timesteps", "128", "--envs", "1", "--out", str(out)]) == 0
+    assert "already finished" in capsys.readouterr().out
+
+
+def test_an_interrupted_run_resumes_from_its_last_checkpoint(tmp_path):
+    out = tmp_path / "run"
+    train("lmkf", timesteps=128, n_envs=1, out=str(out), subprocess=False, **TINY)
+    (out / "done.json").unlink()  # as if killed after the checkpoint at 128 steps
+    (out / "policy.zip").unlink()
+    done = train("lmkf", timesteps=256, n_envs=1, out=str(out), subprocess=False, **TINY)
+    assert done["resumed_from"] == 128 and done["timesteps"] == 256
+    curve = read_curve(out / "curve.csv")
+    assert list(curve["timesteps"]) == [64, 128, 192, 256]
+    assert np.all(np.diff(curve["wall_s"]) > 0)
+
+
+def _params(run):
+    from stable_baselines3 import PPO
+
+    return [p.detach().numpy().copy() for p in PPO.load(run / "policy.zip", device="cpu").policy.parameters()]
+
+
+@pytest.mark.slow
+def test_same_seed_gives_the_same_curve_and_weights_in_and_out_of_subprocesses(tmp_path):
+    """Two SubprocVecEnv runs and one DummyVecEnv run of seed 3 agree exactly (the workers'
+    results are gathered in worker order, one torch thread); seed 4 differs."""
+    kw = dict(timesteps=256, n_envs=2, env_kwargs=dict(route_length_m=6.0), **TINY)
+    runs = {}
+    for name, seed, sub in (("a", 3, True), ("b", 3, True), ("dummy", 3, False), ("other", 4, False)):
+        train("lmkf", seed=seed, out=str(tmp_path / name), subprocess=sub, **kw)
+        runs[name] = (read_curve(tmp_path / name / "curve.csv"), _params(tmp_path / name))
+    assert np.nansum(runs["a"][0]["rollout_episodes"]) > 0  # episodes did finish: the curve says something
+    for name in ("b", "dummy"):
+        for key in ("mean_return", "episodes", "success_rate"):
+            np.testing.assert_array_equal(runs["a"][0][key], runs[name][0][key])
+        for p, q in zip(runs["a"][1], runs[name][1]):
+            np.testing.assert_array_equal(p, q)
+    assert any(not np.array_equal(p, q) for p, q in zip(runs["a"][1], runs["other"][1]))
+
+
+def test_bad_arguments_are_clear_errors(tmp_path):
+    with pytest.raises(ValueError, match="estimator must be one of"):
+        train("kalman", timesteps=64, out=str(tmp_path / "a"), verbose=False)
+    with pytest.raises(ValueError, match="difficulty must be one of"):
+        train("lmkf", timesteps=64, difficulty=7, out=str(tmp_path / "b"), verbose=False)
+    with pytest.raises(ValueError, match="timesteps"):
+        train("lmkf", timesteps=0, out=str(tmp_path / "c"), verbose=False)
+    with pytest.raises(ValueError, match="unknown PPO settings"):
+        train("lmkf", timesteps=64, out=str(tmp_path / "d"), verbose=False, n_step=3)
+
+
+def test_evaluate_json_has_the_documented_keys_and_pairs_worlds(tmp_path, capsys):
+    from experiments.cli import main
+
+    run = tmp_path / "run"
+    train("lmkf", timesteps=64, n_envs=1, out=str(run), subprocess=False, **TINY)
+    assert main(["evaluate", "--policy", str(run), "--estimator", "lmkf", "--world-split", "test",
+                 "--difficulty", "0", "--episodes", "2", "--json",
+                 "--episodes-csv", str(tmp_path / "eps.csv")]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert {"success_rate", "collision_rate", "mean_time_to_goal_s", "mean_cross_track_m", "episodes"} <= set(s)
+    assert s["episodes"] == 2
+    from experiments.navigation.evaluate import evaluate
+    from experiments.navigation.worlds import TEST_WORLD_SEED0
+
+    rows = evaluate("follower", "lmkf", episodes=2)
+    assert [r["world_seed"] for r in rows] == [TEST_WORLD_SEED0, TEST_WORLD_SEED0 + 1]
+    assert all(r["success"] for r in rows)  # the follower drives these open level-0 worlds
+    assert (tmp_path / "eps.csv").read_text().count("\n") == 3
+
+
+def test_evaluate_rejects_a_directory_without_a_policy(tmp_path):
+    from experiments.navigation.evaluate import evaluate
+
+    with pytest.raises(ValueError, match="policy.zip"):
+        evaluate(str(tmp_path), "lmkf", episodes=1)
+
+
+@pytest.mark.slow
+def test_a_short_training_on_an_easy_world_raises_the_return(tmp_path):
+    """4096 steps on 15 m level-0 routes (about 20 CPU s): the first rollouts almost never reach
+    the goal (+100), the last ones mostly do."""
+    out = tmp_path / "learn"
+    train("lmkf", timesteps=4096, n_envs=1, seed=0, out=str(out), subprocess=False, checkpoint_every=10 ** 9,
+          verbose=False, env_kwargs=dict(route_length_m=15.0), n_steps=128, batch_size=64)
+    c = read_curve(out / "curve.csv")
+    first, last = c["mean_return"][:8], c["mean_return"][-8:]
+    assert np.nanmean(last) > np.nanmean(first) + 30.0, (first, last)
+    assert np.nanmean(c["success_rate"][-8:]) > np.nanmean(c["success_rate"][:8]) + 0.3

@@ -1,0 +1,191 @@
+"""``lmkf-gym evaluate``: a navigation policy (or the waypoint follower) on held-out worlds.
+
+Episode i (i = 0 .. episodes-1) is ``reset(seed=seed0 + i)`` of
+:class:`experiments.navigation.worlds.PolicyNavEnv` with the chosen split and difficulty: world
+``split base + seed0 + i`` and sensor noise seeded with ``seed0 + i``. The same arguments therefore
+give every policy and every estimator the same worlds and the same noise (paired comparisons).
+
+``--policy DIR`` is a run directory of ``lmkf-gym train`` or ``agents/policies/<estimator>_seed<S>``;
+``--policy follower`` is Bailey's waypoint follower (:class:`agents.EstimateFollower`) driving on
+the same estimate at ``--follower-speed``. The policy may be evaluated under an estimator other
+than the one it was trained on (``--estimator``).
+
+Printed (``--json``): success_rate, collision_rate, mean_time_to_goal_s (over the episodes that
+reached the goal), mean_cross_track_m (true distance to the route, averaged over the steps of an
+episode, then over episodes), episodes, and ``ci95`` (95 % bootstrap intervals over episodes).
+``--episodes-csv FILE`` writes one row per episode.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import sys
+
+import numpy as np
+
+EPISODE_FIELDS = ("episode", "world_seed", "success", "collision", "timeout", "estimator_failed", "time_s",
+                  "mean_cross_track_m", "max_cross_track_m", "return", "steps", "route_length_m",
+                  "mean_position_error_m")
+
+
+def follower_agent(env, speed_mps: float = 3.0):
+    """Bailey's follower on the env's estimate, its action mapped into the policy box [-1, 1]^2."""
+    from agents.estimate_follower import EstimateFollower
+
+    state = {}
+
+    def act(_obs):
+        base = env
+        if state.get("route") is not base.route:
+            state["route"] = base.route
+            state["f"] = EstimateFollower(base.route.waypoints, min(speed_mps, base.v_max))
+        inner = base.inner_obs
+        if "pose" not in inner:  # the truth env: drive on the true pose
+            inner = {"pose": base.last_true_pose}
+        a = state["f"].act(inner, base.dt)
+        g_max = float(base.env.action_space.high[1])
+        return np.array([2.0 * a[0] / base.v_max - 1.0, a[1] / g_max])
+
+    return act
+
+
+def run_episode(env, act, seed: int, episode: int = 0) -> dict:
+    obs, info = env.reset(seed=seed)
+    env.last_true_pose = np.asarray(info["true_pose"])
+    total, steps, xt, pe = 0.0, 0, [], []
+    while True:
+        obs, reward, term, trunc, info = env.step(act(obs))
+        env.last_true_pose = np.asarray(info["true_pose"])
+        total += reward
+        steps += 1
+        xt.append(float(info["cross_track_m"]))
+        if "position_error_m" in info:
+            pe.append(float(info["position_error_m"]))
+        if term or trunc:
+            break
+    success = bool(info["goal_reached"])
+    collision = bool(info["collision"])
+    return dict(episode=episode, world_seed=int(info["world_seed"]), success=success, collision=collision,
+                timeout=not (success or collision), estimator_failed=bool(info.get("estimator_failed", False)),
+                time_s=float(info["time_s"]), mean_cross_track_m=float(np.mean(xt)), max_cross_track_m=float(np.max(xt)),
+                **{"return": float(total)}, steps=steps, route_length_m=float(info["route_length_m"]),
+                mean_position_error_m=float(np.mean(pe)) if pe else 0.0)
+
+
+def _episodes_chunk(args):
+    policy, estimator, difficulty, split, seeds, follower_speed, video = args
+    import torch
+
+    from experiments.navigation.worlds import PolicyNavEnv
+
+    torch.set_num_threads(1)
+    env = PolicyNavEnv(estimator, difficulty, split, render_mode="rgb_array" if video else None)
+    if policy == "follower":
+        act = follower_agent(env, follower_speed)
+    else:
+        from agents.ppo_policy import PPOPolicy
+
+        act = PPOPolicy.load(policy).act
+    rows = []
+    rec = None
+    if video:
+        from gymnasium.wrappers import RecordVideo
+
+        rec = RecordVideo(env, video, episode_trigger=lambda _i: True, name_prefix=f"{estimator}_d{difficulty}",
+                          disable_logger=True)
+    for seed, ep in seeds:
+        rows.append(run_episode(rec if rec is not None else env, act, seed, ep))
+    if rec is not None:
+        rec.close()
+    env.close()
+    return rows
+
+
+def evaluate(policy: str, estimator: str, *, difficulty: int = 0, world_split: str = "test", episodes: int = 100,
+             seed0: int = 0, workers: int = 1, follower_speed: float = 3.0, video: str | None = None,
+             video_episodes: int = 3) -> list[dict]:
+    """Run the episodes (in ``workers`` processes) and return their rows, in episode order."""
+    from experiments.navigation.worlds import PolicyNavEnv
+
+    PolicyNavEnv(estimator, difficulty, world_split)  # validate the names
+    if policy != "follower" and not os.path.exists(os.path.join(policy, "policy.zip")):
+        raise ValueError(f"--policy must be a directory with policy.zip or 'follower', got {policy!r}")
+    if int(episodes) < 1 or int(workers) < 1:
+        raise ValueError(f"episodes and workers must be >= 1, got {episodes}, {workers}")
+    jobs = [(seed0 + i, i) for i in range(int(episodes))]
+    rows = []
+    if video:
+        os.makedirs(video, exist_ok=True)
+        rows += _episodes_chunk((policy, estimator, difficulty, world_split, jobs[:video_episodes], follower_speed,
+                                 video))
+        jobs = jobs[video_episodes:]
+    if not jobs:
+        return rows
+    if workers == 1:
+        rows += _episodes_chunk((policy, estimator, difficulty, world_split, jobs, follower_speed, None))
+    else:
+        import multiprocessing as mp
+
+        chunks = [jobs[i::workers] for i in range(workers)]
+        with mp.get_context("forkserver").Pool(workers) as pool:
+            for part in pool.map(_episodes_chunk, [(policy, estimator, difficulty, world_split, c, follower_speed, None)
+                                                   for c in chunks if c]):
+                rows += part
+    return sorted(rows, key=lambda r: r["episode"])
+
+
+def write_episodes(path, rows) -> None:
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=EPISODE_FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("evaluate", help="evaluate a navigation policy or the follower on held-out worlds",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("--policy", required=True, help="a run / policy directory, or 'follower'")
+    p.add_argument("--estimator", default="lmkf", help="a name of lmkf.ESTIMATORS, or 'truth'")
+    p.add_argument("--world-split", choices=("train", "test"), default="test")
+    p.add_argument("--difficulty", type=int, default=0)
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--seed0", type=int, default=0, help="episode i uses reset(seed=seed0 + i)")
+    p.add_argument("--workers", type=int, default=1, help="processes")
+    p.add_argument("--follower-speed", type=float, default=3.0, help="m/s, for --policy follower")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.add_argument("--episodes-csv", default=None, help="write one row per episode here")
+    p.add_argument("--video", default=None, help="record the first 3 episodes into this directory")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if args.policy != "follower":
+        try:
+            import stable_baselines3  # noqa: F401
+        except ImportError:
+            print("lmkf-gym evaluate --policy DIR needs the rl extra: pip install -e '.[rl]'", file=sys.stderr)
+            return 2
+    from experiments.navigation.stats import summarise
+
+    rows = evaluate(args.policy, args.estimator, difficulty=args.difficulty, world_split=args.world_split,
+                    episodes=args.episodes, seed0=args.seed0, workers=args.workers,
+                    follower_speed=args.follower_speed, video=args.video)
+    if args.episodes_csv:
+        write_episodes(args.episodes_csv, rows)
+    s = summarise(rows)
+    if args.json:
+        print(json.dumps(s))
+        return 0
+    ci = s["ci95"]
+    print(f"{args.policy} on {args.estimator}, level {args.difficulty}, {args.world_split} worlds, "
+          f"{s['episodes']} episodes")
+    for key, unit, scale in (("success_rate", "%", 100), ("collision_rate", "%", 100),
+                             ("mean_time_to_goal_s", "s", 1), ("mean_cross_track_m", "m", 1)):
+        v = s[key]
+        txt = "n/a" if not math.isfinite(v) else f"{v * scale:.2f} {unit}  [{ci[key][0] * scale:.2f}, {ci[key][1] * scale:.2f}]"
+        print(f"  {key:<22}{txt}")
+    return 0
