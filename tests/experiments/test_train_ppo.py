@@ -13,6 +13,7 @@ from experiments.navigation.train import read_curve, train  # noqa: E402
 TINY = dict(n_steps=64, batch_size=32, n_epochs=2, checkpoint_every=64, verbose=False)
 
 
+@pytest.mark.slow
 def test_train_writes_the_run_and_skips_a_finished_one(tmp_path, capsys):
     from experiments.cli import main
 
