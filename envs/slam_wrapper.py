@@ -42,13 +42,6 @@ OVERLAY_ELLIPSE_RGBA = (0.1, 0.3, 1.0, 0.35)
 OVERLAY_MAP_RGBA = (0.9, 0.1, 0.1, 1.0)
 OVERLAY_MAP_ELLIPSE_RGBA = (0.9, 0.1, 0.1, 0.3)
 
-#: estimators (by registered name) whose ``predict`` leaves the map, means and covariances,
-#: untouched: the wrapper reads their map back only after updates (about 25 us a step saved at
-#: 139 landmarks). Not ``ekf_compass``: its heading update every step moves the landmarks through
-#: their cross-covariances. Pinned by tests/envs/test_slam_wrapper.py for every estimator; an
-#: Estimator object given directly is always read every step.
-MAP_FIXED_IN_PREDICT = frozenset({"lmkf", "lmkf_corr", "lmkf_nosteer", "ekf", "unfs", "ckf", "ickf"})
-
 #: keys of the raw CarSensors observation the wrapper reads
 RAW_KEYS = ("speed", "steering", "heading", "det_range", "det_bearing", "det_id", "det_mask", "epoch")
 
@@ -173,12 +166,10 @@ class SlamObservation(gym.Wrapper):
             self._template = copy.deepcopy(estimator)
             self._estimator_class = type(estimator)
             self.estimator_name = getattr(estimator, "name", type(estimator).__name__)
-            self._map_fixed_in_predict = False
         elif isinstance(estimator, str):
             self._template = None
             self._estimator_class = lmkf.estimator_class(estimator)  # unknown -> ValueError with names
             self.estimator_name = estimator
-            self._map_fixed_in_predict = estimator in MAP_FIXED_IN_PREDICT
             self._config(base.scenario.start_pose)  # validate the config keywords now
         else:
             raise ValueError(f"estimator must be one of {', '.join(lmkf.ESTIMATORS)} or an "
@@ -227,8 +218,7 @@ class SlamObservation(gym.Wrapper):
         seed from that sequence (as Gymnasium's ``np_random``)."""
         if self._template is not None:
             return copy.deepcopy(self._template)
-        cls = self._estimator_class.config_class
-        if "seed" in getattr(cls, "__dataclass_fields__", {}) and "seed" not in self._estimator_config:
+        if self._estimator_class.uses_rng and "seed" not in self._estimator_config:
             if seed is not None or self._seed_rng is None:
                 self._seed_rng = np.random.default_rng(seed)
             return self._estimator_class(self._config(start_pose, seed=int(self._seed_rng.integers(2 ** 31))))
@@ -252,7 +242,7 @@ class SlamObservation(gym.Wrapper):
         self._failure = ""
         self._last_obs = None
         self._map_means = None
-        self._heading_state = None
+
         self.estimator_seconds = 0.0
         t0 = time.perf_counter()
         try:
@@ -321,7 +311,7 @@ class SlamObservation(gym.Wrapper):
         """predict(previous readings) then update(this epoch), guarded against failures.
 
         Reads back the pose, its covariance and the map: every step, or only after updates for
-        the estimators of :data:`MAP_FIXED_IN_PREDICT`.
+        an estimator whose ``map_fixed_in_predict`` capability says predict leaves the map as is.
         """
         est = self.estimator
         epoch = bool(raw["epoch"][0])
@@ -338,8 +328,8 @@ class SlamObservation(gym.Wrapper):
                                       heading_rad=float(raw["heading"][0])))
             pose = est.pose
             cov = est.position_cov
-            full = est.pose_cov if self._heading_state is None or self._heading_state else None
-            if epoch or self._map_means is None or not self._map_fixed_in_predict:
+            full = est.pose_cov if est.has_heading_state else None
+            if epoch or self._map_means is None or not est.map_fixed_in_predict:
                 self._map_ids = est.landmark_ids
                 self._map_means = est.landmark_means
                 self._map_covs = est.landmark_covs
@@ -352,10 +342,8 @@ class SlamObservation(gym.Wrapper):
         if trace > self.max_position_var_m2:
             raise EstimatorFailure(f"{self.estimator_name} diverged: position variance "
                                    f"{trace:.3g} m^2 > {self.max_position_var_m2:.3g}")
-        if self._heading_state is None:
-            self._heading_state = full.shape == (3, 3)
         self._pose, self._cov = pose, cov
-        self._heading_var = float(full[2, 2]) if self._heading_state else self.heading_var_assumed
+        self._heading_var = float(full[2, 2]) if full is not None else self.heading_var_assumed
         if epoch:
             if not math.isfinite(float(self._map_means.sum())):
                 raise EstimatorFailure(f"{self.estimator_name} diverged: non-finite landmark estimate")
@@ -398,7 +386,7 @@ class SlamObservation(gym.Wrapper):
 
         pose = np.array(self._pose, dtype=np.float64)
         pcov = self._cov
-        if not self._heading_state:  # no heading state (LMKF): the compass is the heading estimate
+        if not self.estimator.has_heading_state:  # no heading state (LMKF): the compass is the heading estimate
             pose[2] = float(raw["heading"][0])
         x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
         c, s = math.cos(th), math.sin(th)

@@ -8,14 +8,15 @@ from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator, EstimatorStats
 from lmkf.log import LogFormatError, SensorLog
 from lmkf.noise import NoiseConfig
-from lmkf.registry import ESTIMATORS, estimator_class, make_estimator
+from lmkf.registry import ESTIMATORS, build, check_names, estimator_class, make_estimator, slam_estimators
 # Imported eagerly: a lazy module __getattr__ would be shadowed by the submodule lmkf.replay
 # as soon as it is imported, turning lmkf.replay into the module instead of the function.
 from lmkf.replay import RunResult, replay  # noqa: E402  (cheap: numpy only at import)
 
 __all__ = [
     "Control", "Detections", "ESTIMATORS", "Estimator", "EstimatorStats", "FilterConfig",
-    "LogFormatError", "NoiseConfig", "RunResult", "SensorLog", "estimator_class", "make_estimator",
+    "LogFormatError", "NoiseConfig", "RunResult", "SensorLog", "build", "check_names", "estimator_class",
+    "make_estimator", "slam_estimators",
     "replay", "wrap_angle",
 ]
 

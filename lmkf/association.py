@@ -7,6 +7,11 @@ normalised distance NIS + log det S; if none qualifies and the smallest NIS exce
 
 Filters compute the innovations and their covariances (each in its own way); this module
 decides. The result codes are a map index >= 0, :data:`NEW` or :data:`DROP`.
+
+One rule for repeated ids (:func:`repeated_ids`): a known id seen twice in one epoch is one
+landmark detected twice, which a range-bearing sensor does not do in one scan; every estimator
+keeps the first detection and drops the others (counted in ``stats.detections_dropped``), so
+the compared filters get the same data. Unknown ids (-1) are never repeats.
 """
 
 from __future__ import annotations
@@ -15,6 +20,18 @@ import numpy as np
 
 NEW = -1
 DROP = -2
+
+
+def repeated_ids(ids) -> np.ndarray:
+    """Mask of the detections whose known id (>= 0) already occurred earlier in the epoch."""
+    ids = np.asarray(ids).reshape(-1)
+    out = np.zeros(ids.shape[0], dtype=bool)
+    known = np.flatnonzero(ids >= 0)
+    if known.size > 1:
+        _, first = np.unique(ids[known], return_index=True)
+        out[known] = True
+        out[known[first]] = False
+    return out
 
 
 def nis_and_logdet(innovations, covariances):

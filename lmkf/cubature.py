@@ -165,7 +165,9 @@ class CKF(GaussianSLAMBase):
     """Cubature Kalman filter SLAM (module docstring). Registered as ``"ckf"``."""
 
     name = "ckf"
+    label = "CKF"
     config_class = CKFConfig
+    map_fixed_in_predict = True
 
     def __init__(self, config: CKFConfig | None = None):
         super().__init__(config or self.config_class())
@@ -339,6 +341,7 @@ class ICKF(CKF):
     docstring). Registered as ``"ickf"``."""
 
     name = "ickf"
+    label = "ICKF"
     config_class = ICKFConfig
 
     def _fuse(self, r, b, index):

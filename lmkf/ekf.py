@@ -81,7 +81,9 @@ class EKF(GaussianSLAMBase):
     """EKF-SLAM (Bailey's equations; module docstring). Registered as ``"ekf"``."""
 
     name = "ekf"
+    label = "EKF"
     config_class = EKFConfig
+    map_fixed_in_predict = True  # predict touches Pvv and Pvm only
 
     def __init__(self, config: EKFConfig | None = None):
         super().__init__(config or self.config_class())
@@ -176,7 +178,11 @@ class EKFCompass(EKF):
     ``"ekf_compass"``: the baseline with the same sensors as LMKF (module docstring)."""
 
     name = "ekf_compass"
+    label = "EKF+compass"
     config_class = EKFCompassConfig
+    uses_compass = True
+    compass_is_measurement = True
+    map_fixed_in_predict = False  # the heading update moves the map through its cross-covariances
 
     def predict(self, control: Control, dt: float) -> None:
         check_control(control, dt)

@@ -46,6 +46,11 @@ class Detections:
         return int(np.shape(self.ranges)[0])
 
 
+#: the capability attributes of :class:`Estimator`
+CAPABILITIES = ("has_heading_state", "uses_compass", "compass_is_measurement", "map_fixed_in_predict",
+                "uses_rng", "builds_map", "opt_in")
+
+
 @dataclass
 class EstimatorStats:
     """Counters every estimator keeps; reported in replay results."""
@@ -64,13 +69,81 @@ class EstimatorStats:
 
 
 class Estimator(abc.ABC):
-    """Base class of the SLAM estimators in :data:`lmkf.ESTIMATORS`.
+    """Base class of the SLAM estimators in :data:`lmkf.ESTIMATORS`; implement it to plug in your own.
 
-    Subclasses implement :meth:`predict`, :meth:`update` and the read-only views below.
+    The interface, as filterpy exposes ``x``, ``P``, ``y``, ``S``:
+
+    ==========================  ==============================================================
+    :meth:`predict`             propagate over one control period with the measured inputs
+    :meth:`update`              fuse one epoch of range-bearing detections
+    :attr:`pose`                pose mean [x, y, theta]
+    :attr:`pose_cov`            its covariance, 3x3 (or 2x2 over x, y when
+                                ``has_heading_state`` is False)
+    :attr:`landmark_ids`,       the map: ids (n,), means (n, 2), covariances (n, 2, 2)
+    :attr:`landmark_means`,
+    :attr:`landmark_covs`
+    :attr:`innovation`,         after an update: the stacked innovations of the detections
+    :attr:`innovation_cov`      matched to mapped landmarks (2 per detection) and their joint
+                                covariance S; empty when the last epoch matched none
+    ``stats``                   :class:`EstimatorStats` counters
+    ==========================  ==============================================================
+
     All returned arrays are fresh copies the caller may keep.
+
+    Capabilities are class attributes (the SLAM wrapper, :func:`lmkf.replay`, the sweeps,
+    ``compare`` and ``victoria-park`` read them; no caller decides by the estimator's name):
+
+    * ``has_heading_state``: theta is part of the state, so ``pose_cov`` is 3x3; False: the
+      heading is an input (LMKF: the compass) and ``pose_cov`` is 2x2 over (x, y).
+    * ``uses_compass``: reads ``Control.heading_rad`` / ``Detections.heading_rad``.
+    * ``compass_is_measurement``: fuses the compass as a noisy measurement of a heading state
+      (``ekf_compass``) rather than as a known input; such a filter is given the heading only
+      where it was measured (``victoria-park``: at the scans).
+    * ``map_fixed_in_predict``: :meth:`predict` leaves the map (means and covariances)
+      unchanged, so a caller may read the map only after updates. False (the safe default for
+      a new estimator) makes the SLAM wrapper read it every step.
+    * ``uses_rng``: draws random numbers of its own; its config then has an integer ``seed``
+      field, which :func:`lmkf.registry.build` and the SLAM wrapper set from the run's seed.
+    * ``builds_map``: estimates landmarks (False for dead reckoning).
+    * ``opt_in``: run only when asked for by name, not in the default "all estimators" set
+      (:func:`lmkf.registry.slam_estimators`): the costly smoothing reference ``isam2``.
     """
 
     name: str = "estimator"
+    #: the name in tables and figures
+    label: str = "estimator"
+    #: the FilterConfig subclass this estimator is built from (see :func:`lmkf.registry.build`)
+    config_class: type = None  # type: ignore[assignment]
+
+    has_heading_state: bool = True
+    uses_compass: bool = False
+    compass_is_measurement: bool = False
+    map_fixed_in_predict: bool = False
+    uses_rng: bool = False
+    builds_map: bool = True
+    opt_in: bool = False
+
+    @classmethod
+    def capabilities(cls) -> dict:
+        """The capability attributes of this class, by name."""
+        return {k: bool(getattr(cls, k)) for k in CAPABILITIES}
+
+    @property
+    def pose_dim(self) -> int:
+        """Size of :attr:`pose_cov`: 3 with a heading state, else 2."""
+        return 3 if self.has_heading_state else 2
+
+    @property
+    def innovation(self) -> np.ndarray:
+        """Stacked innovations of the last update's matched detections (2 per detection)."""
+        y = getattr(self, "_last_innovation", None)
+        return np.zeros(0) if y is None else np.array(y, dtype=float)
+
+    @property
+    def innovation_cov(self) -> np.ndarray:
+        """Covariance S of :attr:`innovation` (block diagonal for sequential updates)."""
+        S = getattr(self, "_last_innovation_cov", None)
+        return np.zeros((0, 0)) if S is None else np.array(S, dtype=float)
 
     def __init__(self):
         self.stats = EstimatorStats()

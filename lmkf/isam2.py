@@ -129,9 +129,12 @@ class ISAM2SLAM(Estimator):
     """Smoothing-based planar SLAM with iSAM2 (module docstring). Registered as ``"isam2"``."""
 
     name = "isam2"
+    label = "iSAM2 (smoother)"
     config_class = ISAM2Config
     has_heading_state = True
     uses_compass = True
+    compass_is_measurement = True   # heading prior factors: a noisy measurement of the pose
+    opt_in = True                   # a costly reference: run when named
     map_fixed_in_predict = True
     uses_rng = False
 

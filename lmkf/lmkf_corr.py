@@ -157,6 +157,7 @@ class LMKFCorrelated(LMKF):
     """
 
     name = "lmkf_corr"
+    label = "LMKF-corr"
     config_class = LMKFCorrConfig
 
     def __init__(self, config: LMKFCorrConfig | None = None):

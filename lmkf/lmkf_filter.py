@@ -162,7 +162,11 @@ class LMKF(Estimator):
     """
 
     name = "lmkf"
+    label = "LMKF"
     config_class = LMKFConfig
+    has_heading_state = False  # theta is the compass input (eq. 5), not a state
+    uses_compass = True
+    map_fixed_in_predict = True  # eq. (5) moves only (x, y)
 
     def __init__(self, config: LMKFConfig | None = None):
         super().__init__()
@@ -599,4 +603,5 @@ class LMKFNoSteer(LMKF):
     """
 
     name = "lmkf_nosteer"
+    label = "LMKF (paper, no G)"
     config_class = LMKFNoSteerConfig

@@ -24,7 +24,7 @@ from lmkf import metrics as M
 from lmkf.estimator import Control, Detections, Estimator
 from lmkf.log import SensorLog
 from lmkf.noise import NoiseConfig
-from lmkf.registry import estimator_class
+from lmkf.registry import build, estimator_class
 from lmkf.validation import check_seed
 
 
@@ -122,24 +122,29 @@ def _noise_of(log: SensorLog, noise: NoiseConfig | None) -> NoiseConfig:
 
 
 def build_estimator(name: str, log: SensorLog, noise: NoiseConfig | None = None,
-                    estimator_config: dict | None = None, model_error=None) -> Estimator:
+                    estimator_config: dict | None = None, model_error=None, seed: int | None = None) -> Estimator:
     """The estimator ``name`` configured for ``log``.
 
     Its FilterConfig assumes the noise of ``noise`` (else the noise recorded in ``log.meta``,
     else :class:`NoiseConfig` defaults), the log's wheelbase and sensor offset, and the true
     initial pose where it is known; ``estimator_config`` overrides any field; ``model_error``
     (a :class:`lmkf.model_error.ModelError`, None: off) adds the measured departure from eq. (1)
-    as process noise (:meth:`lmkf.config.FilterConfig.matching`).
+    as process noise (:meth:`lmkf.config.FilterConfig.matching`); ``seed`` (the run's noise
+    seed) also seeds the estimator's own draws when it has any (``uses_rng``: UnFS).
     """
-    cls = estimator_class(name)
-    fields = dict(wheelbase_m=log.wheelbase_m, sensor_offset_m=tuple(log.sensor_offset_m))
     p0 = log.true_pose[0]
     if np.all(np.isfinite(p0)):
-        fields["initial_pose"] = tuple(float(v) for v in p0)
+        initial_pose = tuple(float(v) for v in p0)
     elif "initial_pose" in log.meta:
-        fields["initial_pose"] = tuple(float(v) for v in log.meta["initial_pose"])
-    fields.update(estimator_config or {})
-    return cls(cls.config_class.matching(_noise_of(log, noise), model_error=model_error, **fields))
+        initial_pose = tuple(float(v) for v in log.meta["initial_pose"])
+    else:
+        initial_pose = None
+    overrides = dict(estimator_config or {})
+    if "seed" in overrides and estimator_class(name).uses_rng:
+        seed = overrides.pop("seed")   # an explicit seed of the estimator's own draws wins
+    return build(name, _noise_of(log, noise), wheelbase_m=log.wheelbase_m,
+                 sensor_offset_m=tuple(log.sensor_offset_m), initial_pose=initial_pose,
+                 model_error=model_error, seed=seed, **overrides)
 
 
 def _reraise_with_step(exc: Exception, k: int, t: float, name: str):
@@ -179,7 +184,7 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
         log = log.with_noise(noise, seed)
     if isinstance(estimator, str):
         name = estimator
-        est = build_estimator(estimator, log, noise, estimator_config, model_error)
+        est = build_estimator(estimator, log, noise, estimator_config, model_error, seed=seed)
     elif isinstance(estimator, Estimator):
         if estimator_config or model_error is not None:
             raise ValueError("replay: estimator_config and model_error apply only when the estimator is "
@@ -282,13 +287,5 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
                      position_error=err, nees=eps, map_ids=ids, map_means=means, map_covs=covs,
                      metrics=metrics, stats=est.stats.as_dict(), runtime_s=runtime,
                      seed=None if seed is None or noise is None else int(seed), config=config,
-                     t=log.t.copy(), has_heading_state=_has_heading_state(est),
+                     t=log.t.copy(), has_heading_state=bool(est.has_heading_state),
                      smoothed_pose=smoothed, smoothed_map_means=smoothed_map)
-
-
-def _has_heading_state(est) -> bool:
-    """The estimator's declared capability, else whether its pose covariance covers theta."""
-    flag = getattr(type(est), "has_heading_state", None)
-    if isinstance(flag, bool):
-        return flag
-    return np.shape(est.pose_cov) == (3, 3)

@@ -242,7 +242,10 @@ class UnscentedFastSLAM(Estimator):
     """
 
     name = "unfs"
+    label = "UnFS"
     config_class = UnFSConfig
+    uses_rng = True  # particle draws: UnFSConfig.seed
+    map_fixed_in_predict = True  # resampling happens in update
 
     def __init__(self, config: UnFSConfig | None = None):
         super().__init__()

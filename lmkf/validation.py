@@ -17,6 +17,7 @@ import numbers
 
 import numpy as np
 
+from lmkf.association import repeated_ids
 from lmkf.estimator import Control, Detections
 
 
@@ -112,8 +113,9 @@ def clean_detections(detections: Detections):
 
     A detection is dropped (and counted in ``n_dropped``) when its range is NaN/inf or <= 0
     (zero included: see the module docstring), or its bearing is NaN/inf or outside [-pi, pi].
-    Ids default to -1 (unknown) when absent. Unequal lengths, non-real values or an invalid id
-    (see :func:`check_ids`) raise ValueError.
+    A repeat of a known id within the epoch is dropped too (the first detection is kept:
+    :func:`lmkf.association.repeated_ids`). Ids default to -1 (unknown) when absent. Unequal
+    lengths, non-real values or an invalid id (see :func:`check_ids`) raise ValueError.
     """
     r = _real_array("ranges", detections.ranges)
     b = _real_array("bearings", detections.bearings)
@@ -125,5 +127,6 @@ def clean_detections(detections: Detections):
         raise ValueError(f"Detections fields must have equal lengths, got ranges {r.shape[0]}, "
                          f"bearings {b.shape[0]}, ids {ids.shape[0]}")
     ok = (r > 0) & (r < np.inf) & (np.abs(b) <= np.pi)   # False for NaN, no warning
+    ok[ok] = ~repeated_ids(ids[ok])   # one rule for a repeated id (lmkf.association)
     n_bad = int(r.shape[0] - np.count_nonzero(ok))
     return r[ok], b[ok], ids[ok], n_bad          # copies: callers may modify them

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments.sweeps.store import METRICS, StoreError, open_store
+from lmkf.registry import ESTIMATORS, estimator_class
 
 CELL_FIELDS = ("log_source", "scenario", "speed_mps", "wheelbase_m", "sigma_v_mps", "sigma_G_deg",
                "sigma_theta_deg", "sigma_r_m", "sigma_phi_deg", "compass_bias_deg", "hard_iron_x",
@@ -38,10 +39,10 @@ EXPORT_FIELDS = ("scenario", "speed_mps", "sigma_v_mps", "sigma_G_deg", "sigma_t
                  "success", "cross_track_m", "time_to_goal_s", "log_source", "log_digest", "config_hash",
                  "estimator_version", "error")
 
-#: order and labels of the estimators in tables and figures
-ORDER = ("lmkf", "lmkf_corr", "lmkf_nosteer", "ekf", "ekf_compass", "unfs", "ckf", "ickf")
-LABELS = {"lmkf": "LMKF", "lmkf_corr": "LMKF-corr", "lmkf_nosteer": "LMKF (no G)", "ekf": "EKF",
-          "ekf_compass": "EKF+compass", "unfs": "UnFS", "ckf": "CKF", "ickf": "ICKF"}
+#: order of the estimators in tables and figures: the registry's
+ORDER = ESTIMATORS
+#: their labels, from each estimator class's ``label``
+LABELS = {name: estimator_class(name).label for name in ESTIMATORS}
 
 
 def order_key(name: str):

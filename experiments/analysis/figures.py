@@ -19,12 +19,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from experiments.sweeps.presets import COMPASS_BIAS_DEG, HARD_IRON, SIGMA_V_MPS, SIGMAS_DEG, SPEEDS_MPS  # noqa: E402
-from experiments.analysis.dataset import LABELS, order_key, stat  # noqa: E402
+from experiments.analysis.dataset import LABELS, ORDER, order_key, stat  # noqa: E402
 
-COLORS = {"lmkf": "tab:blue", "lmkf_corr": "tab:cyan", "lmkf_nosteer": "tab:purple", "ekf": "tab:red",
-          "ekf_compass": "tab:orange", "unfs": "tab:green", "ckf": "tab:olive", "ickf": "tab:brown"}
-MARKERS = {"lmkf": "o", "lmkf_corr": "s", "lmkf_nosteer": "v", "ekf": "^", "ekf_compass": "D", "unfs": "P",
-           "ckf": "x", "ickf": "*"}
+#: a fixed colour and marker per estimator, by its place in the registry (lmkf.ESTIMATORS)
+_PALETTE = ("tab:blue", "tab:cyan", "tab:purple", "tab:red", "tab:orange", "tab:green", "tab:olive",
+            "tab:brown", "tab:gray", "tab:pink")
+_SYMBOLS = ("o", "s", "v", "^", "D", "P", "x", "*", "h", "<")
+COLORS = {name: _PALETTE[i % len(_PALETTE)] for i, name in enumerate(ORDER)}
+MARKERS = {name: _SYMBOLS[i % len(_SYMBOLS)] for i, name in enumerate(ORDER)}
 PATH_TITLES = {"closed_loop": "closed-loop path (1350 m, 139 landmarks)",
                "open_loop": "open-loop path (577 m, 63 landmarks)"}
 

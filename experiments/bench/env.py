@@ -32,12 +32,12 @@ def _positive_int(text):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from experiments.navigation.compare import _estimator_list
+    from experiments.cli.args import estimator_list
 
     import lmkf
 
-    parser.add_argument("--estimators", type=_estimator_list, default=",".join(lmkf.ESTIMATORS),
-                        help="comma-separated names of lmkf.ESTIMATORS (default: all of them)")
+    parser.add_argument("--estimators", type=estimator_list, default=",".join(lmkf.slam_estimators()),
+                        help="comma-separated names of lmkf.ESTIMATORS (default: every one that builds a map)")
     parser.add_argument("--scenario", choices=("closed_loop", "open_loop"), default="closed_loop")
     parser.add_argument("--steps", type=_positive_int, default=2000, help="timed control steps per repeat")
     parser.add_argument("--warmup", type=_positive_int, default=200, help="untimed steps first")

@@ -184,9 +184,7 @@ def replays(names, log, rounds):
 # -- report ---------------------------------------------------------------------------------
 def _run(args) -> int:
     import lmkf
-    names = [s.strip() for s in args.estimators.split(",") if s.strip()]
-    for name in names:
-        lmkf.estimator_class(name)            # unknown name -> ValueError listing the names
+    names = lmkf.check_names(args.estimators, field="--estimators")
     if args.rounds < 1:
         raise ValueError(f"--rounds must be >= 1, got {args.rounds}")
     sizes = QUICK_SIZES if args.quick else SIZES

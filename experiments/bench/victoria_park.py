@@ -18,8 +18,8 @@ TARGET_LMKF_REALTIME = 100.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from experiments.realdata.victoria_park import DEFAULT_ESTIMATORS
-    parser.add_argument("--estimators", default=",".join(DEFAULT_ESTIMATORS))
+    import lmkf
+    parser.add_argument("--estimators", default=",".join(lmkf.ESTIMATORS))
     parser.add_argument("--max-scans", type=int, default=None)
     parser.add_argument("--data", default=None)
     parser.add_argument("--json", action="store_true")

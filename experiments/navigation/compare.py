@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 
+from experiments.cli.args import default_estimators, estimator_list
 from experiments.navigation.episode import episode_metrics, run_episode  # noqa: F401  (run_episode: public here too)
 
 #: keys of each entry of ``results`` in the ``--json`` output
@@ -43,21 +44,6 @@ SCENARIOS = ("closed_loop", "open_loop")
 
 
 # -- argument types (argparse errors: exit status 2, no traceback) ----------------------------
-def _estimator_list(text: str) -> list[str]:
-    from lmkf.registry import ESTIMATORS
-
-    names = [t.strip() for t in text.split(",") if t.strip()]
-    if not names:
-        raise argparse.ArgumentTypeError("no estimator given")
-    bad = [n for n in names if n not in ESTIMATORS]
-    if bad:
-        raise argparse.ArgumentTypeError(f"unknown estimator(s) {', '.join(bad)}; "
-                                         f"valid choices: {', '.join(ESTIMATORS)}")
-    if len(set(names)) != len(names):
-        raise argparse.ArgumentTypeError(f"estimator listed twice in {text!r}")
-    return names
-
-
 def _number(kind, low=None, low_open=False):
     def parse(text):
         try:
@@ -75,7 +61,7 @@ def _number(kind, low=None, low_open=False):
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", choices=SCENARIOS, default="closed_loop", help="route and map")
-    p.add_argument("--estimators", type=_estimator_list, default="lmkf,lmkf_corr,ekf,ekf_compass,unfs,ckf,ickf",
+    p.add_argument("--estimators", type=estimator_list, default=None,
                    help="comma-separated names of lmkf.ESTIMATORS (default: all)")
     p.add_argument("--runs", type=_number(int, 1), default=5, help="runs per estimator (paired noise seeds)")
     p.add_argument("--seed", type=_number(int, 0), default=0, help="noise seed of run 0 (run i: seed + i)")
@@ -246,7 +232,8 @@ def main(args) -> int:
     from tqdm import tqdm
 
     noise = noise_from_args(args)
-    estimators = args.estimators if isinstance(args.estimators, list) else _estimator_list(args.estimators)
+    estimators = (default_estimators() if args.estimators is None else
+                  args.estimators if isinstance(args.estimators, list) else estimator_list(args.estimators))
     results = {name: [] for name in estimators}
     t0 = time.perf_counter()
     tasks = [(i, name) for i in range(args.runs) for name in estimators]

@@ -34,9 +34,6 @@ PAPER_TABLE2 = {
     "ickf": (2.33, 4.20, 70.66),
     "lmkf": (1.20, 3.46, 45.43),
 }
-DEAD_RECKONING = "dead_reckoning"
-DEFAULT_ESTIMATORS = (DEAD_RECKONING, "lmkf", "lmkf_corr", "ekf", "ekf_compass", "unfs", "ckf", "ickf")
-USES_HEADING = ("lmkf", "lmkf_corr", "ekf_compass")
 
 #: Noise the filters assume on this car (the same for every filter). Physical reasons:
 #: sigma_v covers the encoder's slip and scale error (a few %) at ~2.6 m/s; sigma_G the
@@ -66,17 +63,12 @@ def make_estimator(name: str, log, *, sigma_v_mps, sigma_G_rad, sigma_r_m, sigma
                    sigma_theta_rad, gate_reject, gate_augment):
     """Build estimator ``name`` for the Victoria Park log (unknown association, car geometry)."""
     import lmkf
-    from lmkf.config import FilterConfig
-    from lmkf.datasets.victoria_park import DeadReckoning
 
-    common = dict(sigma_v_mps=sigma_v_mps, sigma_G_rad=sigma_G_rad, sigma_r_m=sigma_r_m,
-                  sigma_phi_rad=sigma_phi_rad, sigma_theta_rad=sigma_theta_rad,
-                  wheelbase_m=log.wheelbase_m, sensor_offset_m=tuple(log.sensor_offset_m),
-                  initial_pose=tuple(log.meta["initial_pose"]), known_association=False,
-                  gate_reject=gate_reject, gate_augment=gate_augment)
-    if name == DEAD_RECKONING:
-        return DeadReckoning(FilterConfig(**common))
-    return lmkf.make_estimator(name, **common)
+    return lmkf.build(name, wheelbase_m=log.wheelbase_m, sensor_offset_m=tuple(log.sensor_offset_m),
+                      initial_pose=tuple(log.meta["initial_pose"]), known_association=False,
+                      sigma_v_mps=sigma_v_mps, sigma_G_rad=sigma_G_rad, sigma_r_m=sigma_r_m,
+                      sigma_phi_rad=sigma_phi_rad, sigma_theta_rad=sigma_theta_rad,
+                      gate_reject=gate_reject, gate_augment=gate_augment)
 
 
 def replay_log(log, *, max_range_m=30.0, heading_at_scans_only=False):
@@ -246,10 +238,12 @@ def _sigma_theta(text):
 
 
 def add_parser(sub) -> None:
+    import lmkf
+
     p = sub.add_parser("victoria-park", help="every estimator on the real Victoria Park data vs GPS "
                        "(the paper's Table 2)", description=__doc__.split("\n\n")[0])
-    p.add_argument("--estimators", default=",".join(DEFAULT_ESTIMATORS),
-                   help="comma-separated names (lmkf.ESTIMATORS and dead_reckoning); default: all")
+    p.add_argument("--estimators", default=",".join(lmkf.ESTIMATORS),
+                   help="comma-separated names of lmkf.ESTIMATORS (dead_reckoning included); default: all")
     p.add_argument("--max-scans", type=_positive(int), default=None,
                    help="use the run up to the N-th scan (the paper used 620); default: all 7230")
     p.add_argument("--data", default=None, help="dataset folder (else $LMKF_VICTORIA_PARK, else "
@@ -281,15 +275,7 @@ def add_parser(sub) -> None:
 
 def _parse_estimators(text: str) -> list[str]:
     import lmkf
-    names = [n.strip() for n in text.split(",") if n.strip()]
-    if not names:
-        raise ValueError("--estimators is empty; valid choices: "
-                         f"{', '.join((DEAD_RECKONING,) + tuple(lmkf.ESTIMATORS))}")
-    valid = (DEAD_RECKONING,) + tuple(lmkf.ESTIMATORS)
-    bad = [n for n in names if n not in valid]
-    if bad:
-        raise ValueError(f"unknown estimator(s) {', '.join(bad)}; valid choices: {', '.join(valid)}")
-    return list(dict.fromkeys(names))
+    return list(lmkf.check_names(text, field="--estimators"))
 
 
 def run(args) -> tuple[object, list[RunOutput], list[dict]]:
@@ -315,7 +301,7 @@ def run(args) -> tuple[object, list[RunOutput], list[dict]]:
         if not args.json:
             print(f"running {name} ...", file=sys.stderr, flush=True)
         out = run_estimator(log, est, max_range_m=args.max_range, name=name,
-                            heading_at_scans_only=(name == "ekf_compass"))
+                            heading_at_scans_only=est.compass_is_measurement)
         outputs.append(out)
         rows.append(summarise(log, out))
     return log, outputs, rows

@@ -438,7 +438,7 @@ def add_parser(sub) -> None:
     p.add_argument("--runs", type=int, default=50, help="noise seeds per cell (default 50)")
     p.add_argument("--first-seed", type=int, default=0, help="first seed (default 0)")
     p.add_argument("--estimators", default=None,
-                   help="comma-separated estimators (default: all of lmkf.ESTIMATORS and lmkf_nosteer)")
+                   help="comma-separated estimators (default: every one of lmkf.ESTIMATORS that builds a map)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--workers", type=int, default=None, help="local worker processes (default: cores)")
     g.add_argument("--scheduler", default=None, help="dask.distributed scheduler address tcp://HOST:PORT")

@@ -7,8 +7,10 @@ assumes the true noise (``FilterConfig.matching(noise)``), the log's wheelbase a
 offset, and the true initial pose (the map frame, as in Bailey's simulator).
 
 Estimator names are those of ``lmkf.ESTIMATORS`` (``lmkf_nosteer``, the paper's LMKF with G
-ignored, is a registered estimator) plus the variants of :data:`ESTIMATOR_VARIANTS` (none
-today).
+ignored, is a registered estimator); by default a sweep runs every estimator that builds a map
+(:func:`lmkf.registry.slam_estimators`). An estimator with random draws of its own
+(``uses_rng``: UnFS) is seeded with the run's seed, so its draws vary with the run as the noise
+does.
 
 Workers run :func:`run_chunk` (several tasks on one log); exceptions become ``failed`` rows
 with the error's summary, so one crash never stops a sweep.
@@ -29,29 +31,19 @@ import numpy as np
 
 from lmkf.noise import NoiseConfig
 
-#: estimator name -> (registered estimator, config overrides)
-ESTIMATOR_VARIANTS: dict[str, tuple[str, dict]] = {}
-
 TASK_KINDS = ("replay", "synthetic")
 
 
 def all_estimators() -> tuple[str, ...]:
-    from lmkf.registry import ESTIMATORS
-    return tuple(ESTIMATORS) + tuple(ESTIMATOR_VARIANTS)
+    """The default estimators of a sweep: those that build a map."""
+    from lmkf.registry import slam_estimators
+    return slam_estimators()
 
 
 def check_estimators(names) -> tuple[str, ...]:
-    """Validate a list of estimator names; ValueError listing the valid ones."""
-    valid = all_estimators()
-    names = tuple(names)
-    if not names:
-        raise ValueError(f"no estimator given; valid choices: {', '.join(valid)}")
-    bad = [n for n in names if n not in valid]
-    if bad:
-        raise ValueError(f"unknown estimator(s) {', '.join(map(repr, bad))}; valid choices: {', '.join(valid)}")
-    if len(set(names)) != len(names):
-        raise ValueError(f"estimator listed twice in {', '.join(names)}")
-    return names
+    """Validate a list of estimator names (:func:`lmkf.registry.check_names`)."""
+    from lmkf.registry import check_names
+    return check_names(names, field="--estimators")
 
 
 # -- configurations ------------------------------------------------------------------------
@@ -118,7 +110,7 @@ def estimator_version(name: str) -> str:
     from pathlib import Path
 
     from lmkf import registry
-    base, _ = estimator_spec(name)
+    base = name
     pkg = Path(registry.__file__).resolve().parent
     todo = [registry._REGISTRY[base][0].split(".")[-1], "replay", "metrics"]
     seen: set[str] = set()
@@ -136,31 +128,23 @@ def estimator_version(name: str) -> str:
     return _VERSIONS[name]
 
 
-def estimator_spec(name: str) -> tuple[str, dict]:
-    """(registered estimator, config overrides) of a sweep estimator name."""
-    return ESTIMATOR_VARIANTS.get(name, (name, {}))
-
-
 def run_spec(task: "Task") -> tuple[str, dict]:
-    """(registered estimator, config overrides) of one run: :func:`estimator_spec`, plus the
-    run's seed for an estimator with random draws of its own (a config field ``seed``: UnFS),
-    so those draws vary with the run as the noise does."""
+    """(registered estimator, config overrides) of one closed-loop run: the run's seed for an
+    estimator with random draws of its own (``uses_rng``), so those draws vary with the run."""
     from lmkf.registry import estimator_class
-    base, overrides = estimator_spec(task.estimator)
-    if "seed" in getattr(estimator_class(base).config_class, "__dataclass_fields__", {}):
-        overrides = {**overrides, "seed": int(task.seed)}
-    return base, overrides
+    if estimator_class(task.estimator).uses_rng:
+        return task.estimator, {"seed": int(task.seed)}
+    return task.estimator, {}
 
 
 # -- task functions ------------------------------------------------------------------------
 def replay_task(log, task: Task) -> dict:
     """Replay ``log`` through ``task.estimator`` with the task's noise and seed (a row)."""
     from lmkf.replay import replay
-    base, overrides = run_spec(task)
     t0 = time.perf_counter()
     # replay builds the filter with FilterConfig.matching(noise), the log's wheelbase and
-    # sensor offset and the true initial pose (lmkf.replay.build_estimator)
-    result = replay(log, base, noise=task.noise, seed=int(task.seed), estimator_config=overrides or None)
+    # sensor offset, the true initial pose and (uses_rng) the run's seed (lmkf.registry.build)
+    result = replay(log, task.estimator, noise=task.noise, seed=int(task.seed))
     runtime = time.perf_counter() - t0
     metrics = dict(result.summary())
     metrics["max_error_m"] = metrics.get("mae_position_m")  # maximum absolute position error

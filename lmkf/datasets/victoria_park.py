@@ -61,7 +61,7 @@ from pathlib import Path
 import numpy as np
 
 from lmkf.angles import wrap_angle
-from lmkf.estimator import Control, Detections, Estimator
+from lmkf.estimator import Detections
 from lmkf.log import SensorLog
 from lmkf.vehicle import motion
 
@@ -609,60 +609,3 @@ def load_dataset(data_dir=None, max_scans=None, *, gps_point: str = "laser") -> 
 def load(data_dir=None, max_scans=None) -> SensorLog:
     """The Victoria Park :class:`SensorLog` (see :func:`load_dataset` and the module docstring)."""
     return load_dataset(data_dir, max_scans).log
-
-
-# --------------------------------------------------------------------------------------------
-# a reference estimator: dead reckoning (no SLAM)
-# --------------------------------------------------------------------------------------------
-class DeadReckoning(Estimator):
-    """Odometry only: eq. (1) with the measured speed and steering, no map, no compass.
-
-    The pose covariance is propagated as in EKF-SLAM's prediction (Bailey):
-    P <- Gv P Gv^T + Gu Q Gu^T, Q = diag(sigma_v^2, sigma_G^2). Detections are ignored.
-    """
-
-    name = "dead_reckoning"
-
-    def __init__(self, config=None):
-        from lmkf.config import FilterConfig
-        super().__init__()
-        self.config = config if config is not None else FilterConfig()
-        self._pose = np.array(self.config.initial_pose, dtype=float)
-        self._P = np.zeros((3, 3))
-
-    def predict(self, control: Control, dt: float) -> None:
-        from lmkf.vehicle import motion_jacobians
-        cfg = self.config
-        v, G = control.speed_mps, control.steering_rad
-        Gv, Gu = motion_jacobians(self._pose[2], v, G, dt, cfg.wheelbase_m)
-        Q = np.diag([cfg.sigma_v_mps ** 2, cfg.sigma_G_rad ** 2])
-        self._P = Gv @ self._P @ Gv.T + Gu @ Q @ Gu.T
-        self._pose = motion(self._pose, v, G, dt, cfg.wheelbase_m)
-        self.stats.predictions += 1
-
-    def update(self, detections: Detections) -> None:
-        self.stats.updates += 1
-
-    @property
-    def pose(self) -> np.ndarray:
-        return self._pose.copy()
-
-    @property
-    def pose_cov(self) -> np.ndarray:
-        return self._P.copy()
-
-    @property
-    def landmark_ids(self) -> np.ndarray:
-        return np.zeros(0, dtype=np.int64)
-
-    @property
-    def landmark_means(self) -> np.ndarray:
-        return np.zeros((0, 2))
-
-    @property
-    def landmark_covs(self) -> np.ndarray:
-        return np.zeros((0, 2, 2))
-
-    @property
-    def state_size(self) -> int:
-        return 3

@@ -54,7 +54,7 @@ def _nav(**kw):
     return CarNavEnv("open_loop", kw.pop("noise", NoiseConfig()), **kw)
 
 
-@pytest.mark.parametrize("name", lmkf.ESTIMATORS)
+@pytest.mark.parametrize("name", lmkf.slam_estimators())
 def test_observation_equals_estimator_state(name):
     """Every step, for every estimator: also pins MAP_FIXED_IN_PREDICT (the map of those
     estimators is read back only after updates)."""

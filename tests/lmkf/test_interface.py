@@ -18,8 +18,9 @@ from lmkf.replay import build_estimator
 from lmkf_scenes import square_log
 
 
-# isam2 (the smoothing reference) takes ~20 s on the 10,000-step replay
-ESTIMATOR_PARAMS = [pytest.param(n, marks=pytest.mark.slow) if n == "isam2" else n for n in lmkf.ESTIMATORS]
+# dead reckoning drifts: no SLAM accuracy bound applies; isam2 (the smoothing reference, opt-in)
+# takes ~20 s on the 10,000-step replay
+ESTIMATOR_PARAMS = list(lmkf.slam_estimators()) + [pytest.param(n, marks=pytest.mark.slow) for n in lmkf.ESTIMATORS if n == "isam2"]
 
 
 def _is_psd(P, tol=1e-9):

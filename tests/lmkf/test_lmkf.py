@@ -107,6 +107,9 @@ def test_lmkf_equals_dense_filterpy_kalman_filter_with_augmentation():
         b = rng.uniform(-1.5, 1.5, ids.size)
         theta = rng.uniform(-math.pi, math.pi)
         est.update(Detections(r, b, ids, heading_rad=theta))
+        # the one rule for repeated ids (lmkf.association): the first detection of an id counts
+        first = np.array([ids.tolist().index(i) == j for j, i in enumerate(ids)])
+        ids, r, b = ids[first], r[first], b[first]
         # the reference processes matched detections first, then new ones inline; LMKF appends
         # new landmarks after the epoch's updates: equal for the linear model
         order = np.argsort([0 if i in ref.index else 1 for i in ids], kind="stable")
@@ -123,7 +126,9 @@ def test_lmkf_equals_dense_filterpy_kalman_filter_with_augmentation():
     np.testing.assert_allclose(est.mean, ref.x[perm], atol=1e-9, rtol=0)
     np.testing.assert_allclose(est.covariance, ref.P[np.ix_(perm, perm)], atol=1e-9, rtol=0)
     assert est.stats.landmarks_added == 6
-    assert est.stats.detections_used == sum(len(e) for e in epochs) - 6
+    # 20 detections: 6 create landmarks, 1 repeats id 5 in its epoch (dropped), 13 update
+    assert est.stats.detections_used == sum(len(e) for e in epochs) - 6 - 1
+    assert est.stats.detections_dropped == 1
 
 
 def test_prediction_changes_only_the_robot_block_and_position():
