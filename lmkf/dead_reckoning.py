@@ -11,7 +11,7 @@ import numpy as np
 
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
-from lmkf.validation import check_control
+from lmkf.validation import check_control, clean_detections
 from lmkf.vehicle import motion, motion_jacobians
 
 
@@ -42,6 +42,9 @@ class DeadReckoning(Estimator):
         self.stats.predictions += 1
 
     def update(self, detections: Detections) -> None:
+        """Checks the detections as every estimator does (bad ones counted as dropped), uses none."""
+        *_, n_bad = clean_detections(detections)
+        self.stats.detections_dropped += n_bad
         self.stats.updates += 1
 
     @property

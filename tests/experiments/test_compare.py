@@ -69,7 +69,7 @@ def test_run_i_uses_the_same_noise_seed_for_every_estimator(monkeypatch, capsys)
 
 
 @pytest.mark.parametrize("argv,message", [
-    (["--estimators", "lmkf,kalman9000"], "unknown estimator(s) kalman9000; valid choices: lmkf, lmkf_corr"),
+    (["--estimators", "lmkf,kalman9000"], "unknown estimator(s) 'kalman9000'; valid choices: lmkf, lmkf_corr"),
     (["--runs", "0"], "must be >= 1"),
     (["--runs", "two"], "expected an integer"),
     (["--speed", "-1"], "must be > 0.0"),

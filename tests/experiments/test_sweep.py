@@ -198,27 +198,26 @@ def test_the_nav_preset_drives_episodes_on_the_estimate_and_stores_their_outcome
 
 
 def test_replay_task_seeds_unfs_with_the_run_seed(monkeypatch):
-    """UnFS's own draws (sampling, resampling) change with the run as the noise does; the
-    other estimators get no seed override."""
+    """UnFS's own draws (sampling, resampling) change with the run as the noise does (its
+    ``uses_rng`` capability); the other estimators have no seed field."""
     import sys
 
     from experiments.sweeps.tasks import Task, replay_task
+    from lmkf.kinematic import simulate_log
     from lmkf.noise import NoiseConfig
 
-    seen = []
+    replay_mod = sys.modules["lmkf.replay"]
+    built = []
+    real_build = replay_mod.build
 
-    class _Result:
-        position_error = np.zeros(1)
+    def spy(name, *a, **k):
+        est = real_build(name, *a, **k)
+        built.append((name, getattr(est.config, "seed", None)))
+        return est
 
-        def summary(self):
-            return {"mae_position_m": 0.0}
-
-    def fake_replay(log, name, noise=None, seed=None, estimator_config=None):
-        seen.append((name, seed, estimator_config))
-        return _Result()
-
-    monkeypatch.setattr(sys.modules["lmkf.replay"], "replay", fake_replay)  # the module, not lmkf.replay()
+    monkeypatch.setattr(replay_mod, "build", spy)
+    log = simulate_log(np.array([[5.0, 2.0], [8.0, -3.0]]), lambda pose, dt: (1.0, 0.0), 40)
     for est, seed in [("unfs", 3), ("unfs", 4), ("lmkf", 3), ("lmkf_nosteer", 3)]:
-        replay_task(None, Task("h", NoiseConfig(), est, seed))
-    assert seen == [("unfs", 3, {"seed": 3}), ("unfs", 4, {"seed": 4}), ("lmkf", 3, None),
-                    ("lmkf_nosteer", 3, None)]
+        row = replay_task(log, Task("h", NoiseConfig(), est, seed))
+        assert np.isfinite(row["metrics"]["rmse_position_m"])
+    assert built == [("unfs", 3), ("unfs", 4), ("lmkf", None), ("lmkf_nosteer", None)]

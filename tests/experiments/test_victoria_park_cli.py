@@ -111,8 +111,9 @@ def test_missing_data_is_a_clear_error(tmp_path, capsys):
 
 def test_run_estimator_reports_a_failing_filter_instead_of_crashing():
     from lmkf.datasets import victoria_park as vp
+    from lmkf.dead_reckoning import DeadReckoning
 
-    class Broken(vp.DeadReckoning):
+    class Broken(DeadReckoning):
         def update(self, detections):
             raise RuntimeError("boom")
 
