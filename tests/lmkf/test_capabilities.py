@@ -170,3 +170,22 @@ def test_the_plug_in_example_of_the_docs_runs():
     assert result.estimator == "compass_odometry"
     # dead reckoning with a 1-degree compass over 200 m: metres of drift, not kilometres, not 0
     assert 0.01 < result.summary()["rmse_position_m"] < 20.0
+
+
+def test_the_capability_table_of_the_docs_matches_the_classes():
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[2] / "docs" / "estimators.md").read_text()
+    lines = [ln for ln in text.splitlines() if ln.startswith("| name | label |")]
+    assert lines, "capability table missing from docs/estimators.md"
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    rows = {}
+    for ln in text.splitlines():
+        cells = [c.strip() for c in ln.strip("|").split("|")]
+        if ln.startswith("| `") and len(cells) == len(header):
+            rows[cells[0].strip("`")] = dict(zip(header, cells))
+    for name in lmkf.ESTIMATORS:
+        cls = lmkf.estimator_class(name)
+        row = rows[name]
+        assert row["label"] == cls.label
+        for cap in CAPABILITIES:
+            assert row[cap].startswith("yes") == getattr(cls, cap), (name, cap)
