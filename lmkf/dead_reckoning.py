@@ -23,6 +23,7 @@ class DeadReckoning(Estimator):
     config_class = FilterConfig
     map_fixed_in_predict = True
     builds_map = False
+    opt_in = True  # a reference, run when named
 
     def __init__(self, config: FilterConfig | None = None):
         super().__init__()
