@@ -133,8 +133,9 @@ class LMKFConfig(FilterConfig):
         if v < 0:
             raise ValueError(f"{cls}.initial_position_std_m must be a finite number >= 0, got {v!r}")
         c = self.initial_capacity
-        if isinstance(c, bool) or not isinstance(c, int) or c < 1:
+        if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 1:
             raise ValueError(f"{cls}.initial_capacity must be an integer >= 1, got {c!r}")
+        object.__setattr__(self, "initial_capacity", int(c))
 
 
 def _wrap(a: float) -> float:

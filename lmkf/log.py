@@ -183,6 +183,8 @@ class SensorLog:
 
     def truncated(self, n_steps: int) -> "SensorLog":
         """The first ``n_steps`` steps of the log (for short tests and previews)."""
+        if isinstance(n_steps, (bool, np.bool_)) or not isinstance(n_steps, (int, np.integer)):
+            raise ValueError(f"n_steps must be an integer in [1, {self.n_steps}], got {n_steps!r}")
         n = int(n_steps)
         if not 0 < n <= self.n_steps:
             raise ValueError(f"n_steps must be in [1, {self.n_steps}], got {n_steps!r}")

@@ -158,8 +158,8 @@ class UnFSConfig(FilterConfig):
         for name in ("lambda_shift_code", "association_pose_cov"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{cls}.{name} must be True or False, got {getattr(self, name)!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
-            raise ValueError(f"{cls}.seed must be an integer, got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
+            raise ValueError(f"{cls}.seed must be an integer >= 0, got {self.seed!r}")
         # The smallest SUT (n = 2) must have n + lambda = alpha^2 (2 + kappa) > 0.
         if self.alpha ** 2 * (2 + self.kappa) <= 0:
             raise ValueError(f"{cls}.kappa must be > -2, got {self.kappa!r}")

@@ -186,6 +186,9 @@ def load_scenario(name) -> Scenario:
         path = scenario_path(name)
     elif name.endswith(".json") and os.path.exists(name):
         path = name
+    elif name.endswith(".json"):
+        raise ScenarioFormatError(f"scenario file {name} does not exist (stored scenarios: "
+                                  f"{list(SCENARIO_NAMES)})")
     else:
         raise ValueError(f"unknown scenario {name!r}; valid names: {list(SCENARIO_NAMES)} "
                          "(or a path to a scenario .json file)")

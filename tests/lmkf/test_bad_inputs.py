@@ -138,3 +138,21 @@ def test_estimator_specific_float_fields_accept_numpy_scalars():
     assert type(lm.initial_position_std_m) is float and type(uf.alpha) is float
     with pytest.raises(ValueError, match="alpha must be a real number"):
         lmkf.estimator_class("unfs").config_class(alpha="0.5")
+
+
+def test_unfs_seed_must_be_a_non_negative_integer():
+    for seed in (-1, 1.5, True):
+        with pytest.raises(ValueError, match=r"UnFSConfig\.seed must be an integer >= 0"):
+            lmkf.make_estimator("unfs", seed=seed)
+    assert lmkf.make_estimator("unfs", seed=np.int64(3)).config.seed == 3
+
+
+def test_integer_fields_accept_numpy_integers():
+    cfg = lmkf.estimator_class("lmkf").config_class(initial_capacity=np.int64(8))
+    assert type(cfg.initial_capacity) is int and cfg.initial_capacity == 8
+
+
+@pytest.mark.parametrize("n", [1.5, True, "3"])
+def test_truncated_needs_an_integer(n):
+    with pytest.raises(ValueError, match=r"n_steps must be an integer"):
+        square_log(60).truncated(n)

@@ -53,3 +53,9 @@ def test_scenario_seed_is_checked_in_the_constructor():
     with pytest.raises(ValueError, match="seed must be an integer"):
         Scenario(name="x", waypoints=[[0, 0], [9, 0]], landmarks=[], landmark_radii=[],
                  start_pose=[0, 0, 0], seed=1.5)
+
+
+def test_a_missing_scenario_file_is_named(tmp_path):
+    missing = str(tmp_path / "nowhere.json")
+    with pytest.raises(ScenarioFormatError, match=rf"scenario file {missing} does not exist"):
+        load_scenario(missing)
