@@ -14,8 +14,16 @@ from envs.render import Overlay
 from envs.sensors import LandmarkSensor, Lidar, LidarTreeDetector
 from lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
 from models.car import CarParams
+from lmkf.validation import real_number
 from models.scenarios import load_scenario
 
+
+
+def _positive(name: str, value) -> float:
+    value = real_number("CarSensorsEnv", name, value)
+    if value <= 0:
+        raise ValueError(f"CarSensorsEnv.{name} must be a finite number > 0, got {value!r}")
+    return value
 
 class SensorReadings:
     """Noise-free sensor values of one control step (what a sensor log records).
@@ -178,18 +186,16 @@ class CarSensorsEnv(gym.Env):
         lidar = bool(lidar) or landmark_source == "lidar"
         if not isinstance(noise, NoiseConfig):
             raise ValueError(f"noise must be a NoiseConfig, got {type(noise).__name__}")
-        if not (isinstance(wheelbase_m, (int, float)) and math.isfinite(wheelbase_m) and wheelbase_m > 0):
-            raise ValueError(f"wheelbase_m must be a finite number > 0, got {wheelbase_m!r}")
-        if not (math.isfinite(max_speed_mps) and max_speed_mps > 0):
-            raise ValueError(f"max_speed_mps must be a finite number > 0, got {max_speed_mps!r}")
+        # real numbers > 0 (numpy scalars ok; bools, strings refused), named in the error
+        wheelbase_m, max_speed_mps, timestep_s = (
+            _positive(name, value) for name, value in
+            (("wheelbase_m", wheelbase_m), ("max_speed_mps", max_speed_mps), ("timestep_s", timestep_s)))
         if int(max_detections) < 1:
             raise ValueError(f"max_detections must be >= 1, got {max_detections!r}")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be one of [None, 'rgb_array'], got {render_mode!r}")
         if render_camera not in ("follow", "map"):
             raise ValueError(f"render_camera must be one of ['follow', 'map'], got {render_camera!r}")
-        if not (math.isfinite(timestep_s) and timestep_s > 0):
-            raise ValueError(f"timestep_s must be a finite number > 0, got {timestep_s!r}")
         substeps = noise.control_period_s / timestep_s
         if abs(substeps - round(substeps)) > 1e-6 or round(substeps) < 1:
             raise ValueError(f"noise.control_period_s ({noise.control_period_s}) must be a whole multiple "
