@@ -16,9 +16,7 @@ import math
 
 import numpy as np
 
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+from lmkf.angles import wrap_scalar as _wrap
 
 
 class WaypointFollower:

@@ -31,7 +31,8 @@ import math
 import mujoco
 import numpy as np
 
-from models.car import TREE_GROUP, CarParams, ackermann_angles
+from lmkf.noise import heading_from_field
+from models.car import TREE_GROUP, CarParams, ackermann_angles, bicycle_angle
 from models.world import build_model, rear_axle_from_reference, tree_geom_ids
 
 
@@ -115,12 +116,10 @@ class CarPhysics:
 
     def set_controls(self, rear_speed_mps: float, steering_rad: float) -> None:
         """Rear-axle speed command (m/s) and bicycle steering angle G (Ackermann per wheel)."""
-        t = math.tan(steering_rad)
-        D, h = self._D, self._half_track
         ctrl = self._ctrl
         ctrl[self._a_drive] = rear_speed_mps
-        ctrl[self._a_steer_l] = math.atan2(D * t, D - h * t)
-        ctrl[self._a_steer_r] = math.atan2(D * t, D + h * t)
+        ctrl[self._a_steer_l], ctrl[self._a_steer_r] = ackermann_angles(float(steering_rad), self._D,
+                                                                        2.0 * self._half_track)
 
     def step(self, n_substeps: int) -> bool:
         """Advance ``n_substeps`` MuJoCo steps; False if MuJoCo reset the state (instability)."""
@@ -139,7 +138,7 @@ class CarPhysics:
     def compass_heading(self) -> float:
         """Heading psi = atan2(-b_y, b_x) from the magnetometer (rad)."""
         i = self._i_compass
-        return math.atan2(-self._sd[i + 1], self._sd[i])
+        return heading_from_field(float(self._sd[i]), float(self._sd[i + 1]))
 
     def steering_joint_angles(self) -> tuple[float, float]:
         """Measured left and right front-wheel angles (rad)."""
@@ -147,10 +146,8 @@ class CarPhysics:
 
     def steering_angle(self) -> float:
         """Bicycle angle G from the two steering joints (inverse Ackermann, mean of both)."""
-        D, h = self.params.wheelbase_m, 0.5 * self.params.track_m
-        tl = math.tan(self._sd[self._i_steer_l])
-        tr = math.tan(self._sd[self._i_steer_r])
-        return 0.5 * (math.atan2(D * tl, D + h * tl) + math.atan2(D * tr, D - h * tr))
+        return bicycle_angle(float(self._sd[self._i_steer_l]), float(self._sd[self._i_steer_r]),
+                             self.params.wheelbase_m, self.params.track_m)
 
     def rear_wheel_speed(self) -> float:
         """Raw encoder speed r (omega_rl + omega_rr) / 2 of the rear axle (m/s)."""
@@ -195,12 +192,10 @@ class CarPhysics:
         """Instantaneous noise-free (speed, steering, heading, rear_speed, pose, collision,
         rear_distance), in one pass over sensordata."""
         sd = self._sd.tolist()
-        D, h = self._D, self._half_track
-        tl, tr = math.tan(sd[self._i_steer_l]), math.tan(sd[self._i_steer_r])
-        G = 0.5 * (math.atan2(D * tl, D + h * tl) + math.atan2(D * tr, D - h * tr))
+        G = bicycle_angle(sd[self._i_steer_l], sd[self._i_steer_r], self._D, 2.0 * self._half_track)
         v_rear = 0.5 * self._radius * (sd[self._i_wheel_l] + sd[self._i_wheel_r])
         c = self._i_compass
-        heading = math.atan2(-sd[c + 1], sd[c])
+        heading = heading_from_field(sd[c], sd[c + 1])
         i, j = self._i_pos, self._i_quat
         pose = (sd[i], sd[i + 1], yaw_from_quat(sd[j], sd[j + 1], sd[j + 2], sd[j + 3]))
         s_rear = 0.5 * self._radius * (sd[self._i_enc_l] + sd[self._i_enc_r])

@@ -21,10 +21,7 @@ from lmkf.noise import NoiseConfig
 
 
 def _noise_json(noise: NoiseConfig) -> dict:
-    import dataclasses
-    d = dataclasses.asdict(noise)
-    d["hard_iron"] = list(d["hard_iron"])
-    return d
+    return noise.to_dict()
 
 
 def record_log(scenario, driver, *, speed_mps: float | None = None, noise: NoiseConfig | None = None,

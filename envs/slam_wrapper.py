@@ -30,6 +30,7 @@ import gymnasium as gym
 import numpy as np
 
 import lmkf
+from lmkf.angles import wrap_scalar
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
 from lmkf.metrics import landmark_errors
@@ -405,7 +406,7 @@ class SlamObservation(gym.Wrapper):
                 dx, dy = wx - x, wy - y
             else:
                 self._route_done = True
-        bearing = (math.atan2(dy, dx) - th + math.pi) % (2.0 * math.pi) - math.pi
+        bearing = wrap_scalar(math.atan2(dy, dx) - th)
         waypoint = np.array([math.hypot(dx, dy), bearing])
 
         k = self.k_landmarks

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -14,3 +16,8 @@ def wrap_angle(angle):
     if np.ndim(wrapped) == 0:
         return float(wrapped)
     return wrapped
+
+
+def wrap_scalar(a: float) -> float:
+    """:func:`wrap_angle` of one Python float, without numpy's per-call cost (hot loops)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi

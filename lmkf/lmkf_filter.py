@@ -87,6 +87,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import blas
 
+from lmkf.angles import wrap_scalar as _wrap
 from lmkf.association import NEW, associate_known, associate_nearest, nis_and_logdet
 from lmkf.blas_threads import single_threaded
 from lmkf.config import FilterConfig
@@ -136,11 +137,6 @@ class LMKFConfig(FilterConfig):
         if isinstance(c, bool) or not isinstance(c, (int, np.integer)) or c < 1:
             raise ValueError(f"{cls}.initial_capacity must be an integer >= 1, got {c!r}")
         object.__setattr__(self, "initial_capacity", int(c))
-
-
-def _wrap(a: float) -> float:
-    """Scalar :func:`lmkf.angles.wrap_angle` (same formula, Python floats)."""
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _need_heading(value: float, where: str) -> float:

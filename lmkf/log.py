@@ -308,6 +308,4 @@ def _integer_problem(name: str, a: np.ndarray) -> str | None:
 
 
 def _noise_to_json(noise: NoiseConfig) -> dict:
-    d = dataclasses.asdict(noise)
-    d["hard_iron"] = list(d["hard_iron"])
-    return d
+    return noise.to_dict()

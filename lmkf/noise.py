@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lmkf.angles import wrap_angle
+from lmkf.angles import wrap_angle, wrap_scalar
 from lmkf.validation import real_number, real_vector
 
 
@@ -112,6 +112,12 @@ class NoiseConfig:
         """Control steps between observation epochs."""
         return int(round(self.observation_period_s / self.control_period_s))
 
+    def to_dict(self) -> dict:
+        """Every field by name, JSON-ready (``hard_iron`` as a list); ``NoiseConfig(**d)`` reads it back."""
+        d = dataclasses.asdict(self)
+        d["hard_iron"] = list(d["hard_iron"])
+        return d
+
     @classmethod
     def noiseless(cls, **overrides) -> "NoiseConfig":
         """Every standard deviation zero, and a lidar without quantisation or dropouts (geometry
@@ -138,8 +144,13 @@ def heading_from_field(bx, by):
     """Heading from the horizontal magnetometer components in the body frame.
 
     With the earth field along world +x, the body-frame field is [cos psi, -sin psi], so
-    psi = atan2(-b_y, b_x).
+    psi = atan2(-b_y, b_x). The one implementation: the simulated magnetometer
+    (:class:`envs.physics.CarPhysics`) and the hard-iron model below both use it (it lives
+    here, not in ``models.car``, because lmkf must not import the MuJoCo side). Python floats
+    take a math fast path.
     """
+    if type(bx) is float and type(by) is float:
+        return math.atan2(-by, bx)
     return np.arctan2(-np.asarray(by, dtype=float), np.asarray(bx, dtype=float))
 
 
@@ -168,10 +179,10 @@ def noisy_controls(speed, steering, heading, noise: NoiseConfig, rng: np.random.
         n_v, n_g, n_t = rng.standard_normal(3).tolist()
         hx, hy = noise.hard_iron
         psi = heading if (hx == 0.0 and hy == 0.0) else \
-            math.atan2(-(-math.sin(heading) + hy), math.cos(heading) + hx)
+            heading_from_field(math.cos(heading) + hx, -math.sin(heading) + hy)
         h = psi + noise.compass_bias_rad + noise.sigma_theta_rad * n_t
         return (np.array(speed + noise.sigma_v_mps * n_v), np.array(steering + noise.sigma_G_rad * n_g),
-                np.array((h + math.pi) % (2.0 * math.pi) - math.pi))
+                np.array(wrap_scalar(h)))
     speed = np.asarray(speed, dtype=float)
     steering = np.asarray(steering, dtype=float)
     heading = np.asarray(heading, dtype=float)

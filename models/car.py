@@ -97,10 +97,14 @@ def ackermann_angles(G, wheelbase_m: float, track_m: float):
         tan(delta_left)  = D tan G / (D - (W/2) tan G)
         tan(delta_right) = D tan G / (D + (W/2) tan G)
 
-    Works for scalars and arrays; G = 0 gives (0, 0).
+    Works for scalars and arrays (a Python float takes a math fast path, for the control
+    loop); G = 0 gives (0, 0).
     """
-    t = np.tan(G)
     D, h = wheelbase_m, track_m / 2.0
+    if type(G) is float:
+        t = math.tan(G)
+        return math.atan2(D * t, D - h * t), math.atan2(D * t, D + h * t)
+    t = np.tan(G)
     return np.arctan2(D * t, D - h * t), np.arctan2(D * t, D + h * t)
 
 
@@ -111,6 +115,9 @@ def bicycle_angle(delta_left, delta_right, wheelbase_m: float, track_m: float):
     tan G = D tan(delta_r) / (D - (W/2) tan(delta_r)); the two estimates are averaged.
     """
     D, h = wheelbase_m, track_m / 2.0
+    if type(delta_left) is float and type(delta_right) is float:
+        tl, tr = math.tan(delta_left), math.tan(delta_right)
+        return 0.5 * (math.atan2(D * tl, D + h * tl) + math.atan2(D * tr, D - h * tr))
     tl, tr = np.tan(delta_left), np.tan(delta_right)
     g_l = np.arctan2(D * tl, D + h * tl)
     g_r = np.arctan2(D * tr, D - h * tr)

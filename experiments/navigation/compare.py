@@ -282,8 +282,7 @@ def main(args) -> int:
 
 
 def _noise_dict(noise) -> dict:
-    import dataclasses
-    return {f.name: getattr(noise, f.name) for f in dataclasses.fields(noise)}
+    return noise.to_dict()
 
 
 def _jsonable(x):

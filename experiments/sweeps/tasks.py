@@ -48,9 +48,7 @@ def check_estimators(names) -> tuple[str, ...]:
 
 # -- configurations ------------------------------------------------------------------------
 def noise_record(noise: NoiseConfig) -> dict:
-    d = dataclasses.asdict(noise)
-    d["hard_iron"] = list(d["hard_iron"])
-    return d
+    return noise.to_dict()
 
 
 def config_record(log_key, digest: str, n_steps: int, noise: NoiseConfig) -> dict:
