@@ -326,13 +326,7 @@ class GaussianSLAMBase(Estimator):
             dec[unknown] = associate_nearest(nis, logdet, cfg.gate_reject, cfg.gate_augment)
         new_ids = np.full(m, -1, dtype=np.int64)
         if cfg.known_association:
-            new_ids[known] = ids[known]
-            # the same new id twice in one epoch: keep the first, drop the others
-            seen = set()
-            for i in np.flatnonzero(known & (dec == NEW)):
-                if int(ids[i]) in seen:
-                    dec[i] = DROP
-                seen.add(int(ids[i]))
+            new_ids[known] = ids[known]   # a repeated id never gets here (clean_detections)
         else:
             k = np.flatnonzero(dec == NEW)
             new_ids[k] = self.map.n_landmarks + np.arange(k.shape[0])

@@ -36,8 +36,8 @@ Bailey's gated nearest neighbour (:mod:`lmkf.association`) with S = Hv P_x Hv^T 
 Hf P_l Hf^T + R built from the *marginals* of the current pose (the prediction above) and of
 each landmark (iSAM2's marginal covariance, in the world frame), without the pose-landmark
 cross-covariance that a smoother does not keep at hand; only landmarks within
-``candidate_range_m`` of the sensor are candidates. A new id seen twice in one epoch:
-the first detection initialises the landmark, the others are dropped (the filters' rule).
+``candidate_range_m`` of the sensor are candidates. A known id seen twice in one epoch:
+the first detection counts, the others are dropped (the one rule of :mod:`lmkf.association`).
 
 Covariances: GTSAM's Pose2 marginals are in the body frame (x * Exp(xi)); they are rotated to
 the world frame (blkdiag(R(theta), 1)) before they are returned or used.
@@ -263,12 +263,7 @@ class ISAM2SLAM(Estimator):
                 dec[unknown] = dec_u
         new_ids = np.full(m, -1, dtype=np.int64)
         if cfg.known_association:
-            new_ids[known] = ids[known]
-            seen = set()
-            for i in np.flatnonzero(known & (dec == NEW)):
-                if int(ids[i]) in seen:
-                    dec[i] = DROP
-                seen.add(int(ids[i]))
+            new_ids[known] = ids[known]   # a repeated id never gets here (clean_detections)
         else:
             q = np.flatnonzero(dec == NEW)
             new_ids[q] = len(self._ids) + np.arange(q.shape[0])
