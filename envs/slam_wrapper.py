@@ -33,7 +33,7 @@ import lmkf
 from lmkf.angles import wrap_scalar
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
-from lmkf.metrics import landmark_errors
+from lmkf.metrics import landmark_errors, landmark_rmse_by_id, nees_2d
 from lmkf.perception import lidar_detection_sigmas
 
 from envs.route import Route
@@ -52,16 +52,6 @@ def overlay_height_m() -> float:
     from models import world
 
     return float(world.TREE_HEIGHT_M + getattr(world, "CANOPY_RADIUS_M", 0.0) + 0.3)
-
-
-def _nees_2d(ex: float, ey: float, P) -> float:
-    """e^T P^-1 e of a 2x2 covariance in closed form: the scalar case of :func:`lmkf.metrics.nees`
-    (same formula; inf for a singular P), without numpy's per-call overhead."""
-    a, b, c, d = float(P[0, 0]), float(P[0, 1]), float(P[1, 0]), float(P[1, 1])
-    det = a * d - b * c
-    if not det > 0:
-        return math.inf
-    return (d * ex * ex - (b + c) * ex * ey + a * ey * ey) / det
 
 
 class EstimatorFailure(RuntimeError):
@@ -353,20 +343,13 @@ class SlamObservation(gym.Wrapper):
     def _landmark_rmse(self, est) -> float:
         """RMSE of the map: :func:`lmkf.metrics.landmark_errors` (by id with known association,
         else each true landmark matched to its nearest estimate within 5 m). By id it is
-        sqrt(mean_j |l_hat_j - l_{id_j}|^2), computed here without that function's bookkeeping
-        (tested equal to it)."""
+        :func:`lmkf.metrics.landmark_rmse_by_id` (the same without the bookkeeping)."""
         ids, means = self._map_ids, self._map_means
         if len(ids) == 0:
             return float("nan")
         by_id = bool(getattr(getattr(est, "config", None), "known_association", True))
         if by_id:
-            ok = (ids >= 0) & (ids < len(self._true_landmarks))
-            if not ok.all():
-                ids, means = ids[ok], means[ok]
-            if len(ids) == 0:
-                return float("nan")
-            d = means - self._true_landmarks[ids]
-            return math.sqrt(float(np.einsum("ij,ij->", d, d)) / len(ids))
+            return landmark_rmse_by_id(ids, means, self._true_landmarks)
         seen = np.flatnonzero(self._seen)
         return landmark_errors(ids, means, self._true_landmarks, by_id=False, true_ids=seen).rmse_m
 
@@ -439,7 +422,7 @@ class SlamObservation(gym.Wrapper):
         self._last_obs = obs  # drawn by render(), copied if the estimator fails next
         ex, ey = x - float(true_pose[0]), y - float(true_pose[1])
         info.update(position_error_m=math.hypot(ex, ey), landmark_rmse_m=self._lm_rmse,
-                    landmarks_mapped=int(n), nees=_nees_2d(ex, ey, pcov), waypoint_index=self._waypoint)
+                    landmarks_mapped=int(n), nees=nees_2d(ex, ey, pcov), waypoint_index=self._waypoint)
         return obs, info
 
     def _zero_obs(self, raw, true_pose):

@@ -20,7 +20,7 @@ mapped landmark l_j (a 2-D point). Factors, each with the noise the filters assu
   none);
 * a bearing-range factor per detection (sigma_phi, sigma_r), from the pose of the sensor:
   with a lever arm o (Victoria Park) an auxiliary sensor pose s_k = x_k * (o, 0) is tied to
-  x_k by a between-factor of standard deviation ``prior_sigma``.
+  x_k by a between-factor of standard deviation ``lever_arm_sigma``.
 
 iSAM2 (Kaess et al., "iSAM2: Incremental smoothing and mapping using the Bayes tree", IJRR
 2012) is updated once at every observation epoch with the factors gathered since the last one.
@@ -81,7 +81,9 @@ class ISAM2Config(FilterConfig):
         of the graph so far.
     motion_floor_sigma : standard deviation (m, m, rad) added to the rank-2 odometry
         covariance so that it can be inverted.
-    prior_sigma : standard deviation of the initial-pose prior and of the sensor lever arm.
+    prior_sigma : standard deviation of the initial-pose prior.
+    lever_arm_sigma : standard deviation of the tie between a pose and its sensor pose (a
+        tighter one makes iSAM2's linear systems too ill-conditioned to factor on Victoria Park).
     candidate_range_m : landmarks farther than this from the sensor are not association
         candidates (unknown ids only).
     """
@@ -91,12 +93,14 @@ class ISAM2Config(FilterConfig):
     iterations_per_epoch: int = 1
     motion_floor_sigma: float = 1e-4
     prior_sigma: float = 1e-6
+    lever_arm_sigma: float = 1e-3
     candidate_range_m: float = 60.0
 
     def __post_init__(self):
         super().__post_init__()
         cls = type(self).__name__
-        for name in ("relinearize_threshold", "motion_floor_sigma", "prior_sigma", "candidate_range_m"):
+        for name in ("relinearize_threshold", "motion_floor_sigma", "prior_sigma", "lever_arm_sigma",
+                     "candidate_range_m"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{cls}.{name} must be a finite number > 0, got {v!r}")
@@ -157,6 +161,7 @@ class ISAM2SLAM(Estimator):
         self._compass_noise = gtsam.noiseModel.Isotropic.Sigma(1, cfg.sigma_theta_rad)
         self._br_noise = gtsam.noiseModel.Diagonal.Sigmas(np.array([cfg.sigma_phi_rad, cfg.sigma_r_m]))
         self._tight = gtsam.noiseModel.Isotropic.Sigma(3, cfg.prior_sigma)
+        self._arm = gtsam.noiseModel.Isotropic.Sigma(3, cfg.lever_arm_sigma)
         self._k = 0
         self._x = np.array(cfg.initial_pose, dtype=float)
         self._P = np.zeros((3, 3))
@@ -228,7 +233,7 @@ class ISAM2SLAM(Estimator):
             if self._has_offset:
                 key = _S(k)
                 o = gtsam.Pose2(self.offset[0], self.offset[1], 0.0)
-                self._add(gtsam.BetweenFactorPose2(_X(k), key, o, self._tight))
+                self._add(gtsam.BetweenFactorPose2(_X(k), key, o, self._arm))
                 self._insert(key, gtsam.Pose2(*self._x).compose(o))
             for rr, bb, d, nid in zip(r.tolist(), b.tolist(), dec.tolist(), new_ids.tolist()):
                 if d == DROP:

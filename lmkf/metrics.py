@@ -4,7 +4,9 @@ Definitions (e_k = |p_hat_k - p_k| the robot position error at step k, run i of 
 
 * position RMSE per step over runs: RMSE_k = sqrt(mean_i e_{i,k}^2) (the paper's Fig. 3);
   time-averaged: mean_k RMSE_k (the paper's Figs. 4-7); for one run, sqrt(mean_k e_k^2);
-* maximum absolute error: max_k e_k (the paper's Table 2 "MAE");
+* maximum absolute error: max_k e_k (the paper's Table 2 "MAE", a *maximum*, so the rows call
+  it ``max_position_error_m``; databases written before the rename hold it as
+  ``mae_position_m``, see :data:`LEGACY_KEYS`);
 * landmark RMSE: sqrt(mean_j |l_hat_j - l_j|^2) over mapped landmarks, matched by id; with
   unknown ids each true landmark is matched to its nearest estimate inside a gate, and the
   unmatched true landmarks and the estimates matched by none are counted;
@@ -25,6 +27,7 @@ NaN errors (steps without truth) are ignored by every average.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,6 +83,16 @@ def nees(errors_xy, covariances) -> np.ndarray:
     # singular covariance: NaN (undefined) for a zero error (e.g. the known start), else inf
     zero = (e[..., 0] == 0) & (e[..., 1] == 0)
     return np.where(singular, np.where(zero, np.nan, np.inf), q)
+
+
+def nees_2d(ex: float, ey: float, P) -> float:
+    """:func:`nees` of one error (ex, ey) and one 2x2 covariance, in plain floats (no numpy
+    overhead: the SLAM wrapper calls it every step). inf for a singular P."""
+    a, b, c, d = float(P[0][0]), float(P[0][1]), float(P[1][0]), float(P[1][1])
+    det = a * d - b * c
+    if not det > 0:
+        return math.inf
+    return (d * ex * ex - (b + c) * ex * ey + a * ey * ey) / det
 
 
 def nees_bounds(n_runs: int, dim: int = 2, confidence: float = 0.95) -> tuple[float, float]:
@@ -142,6 +155,22 @@ class LandmarkMatch:
     spurious: int          # estimates matched to no true landmark
 
 
+def landmark_rmse_by_id(ids, means, true_landmarks) -> float:
+    """sqrt(mean_j |l_hat_j - l_{id_j}|^2) over the estimates whose id indexes ``true_landmarks``
+    (the by-id RMSE of :func:`landmark_errors` without its bookkeeping: the SLAM wrapper
+    computes it at every epoch); NaN when none does."""
+    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    means = np.asarray(means, dtype=float).reshape(-1, 2)
+    truth = np.asarray(true_landmarks, dtype=float).reshape(-1, 2)
+    ok = (ids >= 0) & (ids < truth.shape[0])
+    if not ok.all():
+        ids, means = ids[ok], means[ok]
+    if ids.shape[0] == 0:
+        return float("nan")
+    d = means - truth[ids]
+    return math.sqrt(float(np.einsum("ij,ij->", d, d)) / ids.shape[0])
+
+
 def landmark_errors(ids, means, true_landmarks, *, by_id: bool = True, gate_m: float = 5.0,
                     true_ids=None) -> LandmarkMatch:
     """Landmark RMSE of an estimated map against the true landmark positions.
@@ -189,6 +218,21 @@ def landmark_errors(ids, means, true_landmarks, *, by_id: bool = True, gate_m: f
     return LandmarkMatch(r, len(sq), int((~t_used).sum()), int((~e_used).sum()))
 
 
+#: metric keys renamed in result rows: old name -> new name (readers map the old one)
+LEGACY_KEYS = {"mae_position_m": "max_position_error_m", "mae_ref_m": "max_ref_error_m"}
+
+
+def upgrade_keys(row: dict) -> dict:
+    """``row`` with the keys of :data:`LEGACY_KEYS` renamed (the new key wins if both exist)."""
+    out = dict(row)
+    for old, new in LEGACY_KEYS.items():
+        if old in out:
+            value = out.pop(old)
+            if out.get(new) is None:
+                out[new] = value
+    return out
+
+
 # -- trajectory alignment, ATE and RPE --------------------------------------------------------
 #: alignments of :func:`ate`: ``none`` (the map frame fixed by the known initial pose; with a
 #: compass the absolute heading is observable, so this is the headline number), ``origin``
@@ -233,14 +277,15 @@ def fit_similarity_2d(source_xy, target_xy, *, with_scale: bool = False) -> Simi
     Umeyama (1991), eqs. (34)-(43), in two dimensions: with the centred point sets P, G and the
     cross term H = sum_i P_i G_i^T, the rotation angle is atan2(sum (P_x G_y - P_y G_x),
     sum P . G) (a proper rotation, never a reflection), s = (sum of the rotated cross terms) /
-    sum |P_i|^2 and t = mean(G) - s R mean(P). Needs at least 2 distinct points.
+    sum |P_i|^2 and t = mean(G) - s R mean(P). With a single point (or all points equal) the
+    rotation is undetermined and angle 0 is returned (a pure translation).
     """
     p = np.asarray(source_xy, dtype=float).reshape(-1, 2)
     g = np.asarray(target_xy, dtype=float).reshape(-1, 2)
     if p.shape != g.shape:
         raise ValueError(f"source and target must have the same shape, got {p.shape} and {g.shape}")
-    if p.shape[0] < 2 or not (np.all(np.isfinite(p)) and np.all(np.isfinite(g))):
-        raise ValueError(f"an alignment needs at least 2 finite point pairs, got {p.shape[0]}")
+    if p.shape[0] < 1 or not (np.all(np.isfinite(p)) and np.all(np.isfinite(g))):
+        raise ValueError(f"an alignment needs finite point pairs, got {p.shape[0]} (or non-finite ones)")
     pm, gm = p.mean(axis=0), g.mean(axis=0)
     P, G = p - pm, g - gm
     cross = float(np.sum(P[:, 0] * G[:, 1] - P[:, 1] * G[:, 0]))
@@ -383,6 +428,22 @@ def rpe(estimated, reference, delta: float = 10.0, unit: str = "m") -> tuple[Tra
     et = np.hypot(*(tp - tq).T) if pairs.shape[0] else np.zeros(0)
     eh = np.abs(wrap_angle(ap - aq)) if pairs.shape[0] else np.zeros(0)
     return (TrajectoryError(rmse(et), et, IDENTITY, rows), TrajectoryError(rmse(eh), eh, IDENTITY, rows))
+
+
+def rpe_point_distance(estimated, reference, delta: float = 10.0) -> TrajectoryError:
+    """RPE on positions only (no heading needed, e.g. against GPS): for the pairs of
+    :func:`rpe_pairs` (``delta`` metres along ``reference``), the error
+    | |q_j - q_i| - |p_j - p_i| | (m), evo's RPE with ``point_distance``. Rows where either
+    is not finite are dropped first."""
+    est, ref, ok = _finite_rows(np.asarray(estimated, dtype=float)[:, :2], np.asarray(reference, dtype=float)[:, :2])
+    est, ref = est[ok], ref[ok]
+    pairs = rpe_pairs(ref, delta, "m") if ref.shape[0] else np.zeros((0, 2), dtype=np.int64)
+    if pairs.shape[0] == 0:
+        return TrajectoryError(float("nan"), np.zeros(0), IDENTITY, pairs)
+    dq = np.hypot(*(ref[pairs[:, 1]] - ref[pairs[:, 0]]).T)
+    dp = np.hypot(*(est[pairs[:, 1]] - est[pairs[:, 0]]).T)
+    e = np.abs(dq - dp)
+    return TrajectoryError(rmse(e), e, IDENTITY, np.flatnonzero(ok)[pairs])
 
 
 def trajectory_metrics(estimated, reference, *, rpe_distance_m: float = 10.0) -> dict:

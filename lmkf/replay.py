@@ -41,12 +41,12 @@ class RunResult:
     position_error : (K,) Euclidean position error (NaN where the truth is unknown).
     nees : (K,) NEES of the (x, y) marginal per step.
     map_ids, map_means, map_covs : the final map.
-    metrics : rmse_position_m, mae_position_m (maximum absolute error), rmse_landmarks_m,
+    metrics : rmse_position_m, max_position_error_m (the paper's "MAE"), rmse_landmarks_m,
         nees_mean, ms_per_step, landmarks (mapped), landmarks_matched, landmarks_unmatched,
         landmarks_spurious; the trajectory errors of :func:`lmkf.metrics.trajectory_metrics`
         (ate_none_m, ate_se2_m, rpe_10m_m, rpe_10m_heading_rad, rpe_frame_m,
         rpe_frame_heading_rad) where the truth is known; with an external reference (GPS):
-        rmse_ref_m, mae_ref_m.
+        rmse_ref_m, max_ref_error_m.
     stats : the estimator's :class:`~lmkf.estimator.EstimatorStats` as a dict.
     runtime_s : wall time of the estimator loop (s).
     seed : the noise seed (None when the log was used as is).
@@ -250,7 +250,7 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
           if log.landmarks.shape[0] else M.LandmarkMatch(float("nan"), 0, 0, int(ids.shape[0])))
     finite_eps = eps[~np.isnan(eps)]   # inf (singular covariance, nonzero error) is kept
     metrics = dict(
-        rmse_position_m=M.rmse(err), mae_position_m=M.max_abs_error(err),
+        rmse_position_m=M.rmse(err), max_position_error_m=M.max_abs_error(err),
         rmse_landmarks_m=lm.rmse_m,
         nees_mean=float(finite_eps.mean()) if finite_eps.size else float("nan"),
         ms_per_step=1e3 * runtime / K, landmarks=int(ids.shape[0]),
@@ -261,7 +261,7 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
     if log.ref_step.shape[0]:
         ref_err = M.position_errors(pose[log.ref_step], log.ref_xy)
         metrics["rmse_ref_m"] = M.rmse(ref_err)
-        metrics["mae_ref_m"] = M.max_abs_error(ref_err)
+        metrics["max_ref_error_m"] = M.max_abs_error(ref_err)
     smoothed = smoothed_map = None
     batch = getattr(est, "batch_solve", None)
     if callable(batch):

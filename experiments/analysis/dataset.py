@@ -28,14 +28,20 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.sweeps.store import METRICS, StoreError, open_store
+from experiments.sweeps.store import StoreError, open_store
+from lmkf.metrics import upgrade_keys
 from lmkf.registry import ESTIMATORS, estimator_class
 
 CELL_FIELDS = ("log_source", "scenario", "speed_mps", "wheelbase_m", "sigma_v_mps", "sigma_G_deg",
                "sigma_theta_deg", "sigma_r_m", "sigma_phi_deg", "compass_bias_deg", "hard_iron_x",
                "hard_iron_y", "p_miss", "clutter_per_epoch")
+#: metrics of the row export: the stored columns under their row names, then the trajectory
+#: errors named after their alignment (lmkf.metrics.trajectory_metrics) and the smoother's batch
+EXPORT_METRICS = ("rmse_position_m", "max_position_error_m", "rmse_landmarks_m", "nees_mean", "ms_per_step",
+                  "ate_none_m", "ate_se2_m", "rpe_10m_m", "rpe_10m_heading_rad", "rpe_frame_m",
+                  "rpe_frame_heading_rad", "batch_rmse_position_m", "batch_rmse_landmarks_m")
 EXPORT_FIELDS = ("scenario", "speed_mps", "sigma_v_mps", "sigma_G_deg", "sigma_theta_deg", "compass_bias_deg",
-                 "hard_iron_x", "hard_iron_y", "estimator", "seed", "status", *METRICS, "runtime_s", "task_cpu_s",
+                 "hard_iron_x", "hard_iron_y", "estimator", "seed", "status", *EXPORT_METRICS, "runtime_s", "task_cpu_s",
                  "success", "cross_track_m", "time_to_goal_s", "log_source", "log_digest", "config_hash",
                  "estimator_version", "error")
 
@@ -110,9 +116,10 @@ def load(db) -> Dataset:
     """All rows of ``db`` joined with their configuration, one recording per log."""
     with open_store(db, readonly=True) as store:
         rows = store.rows()
-    for r in rows:  # metrics without a column of their own (nav outcomes, counters)
+    for i, r in enumerate(rows):  # metrics without a column of their own (nav outcomes, counters)
         for k, v in json.loads(r["metrics_json"]).items():
             r.setdefault(k, v)
+        rows[i] = upgrade_keys(r)     # old databases: mae_position_m -> max_position_error_m
     counts: dict[tuple, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     for r in rows:
         counts[(r["log_source"], r["scenario"], r["speed_mps"], r["wheelbase_m"])][r["log_digest"]] += 1

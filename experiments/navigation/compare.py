@@ -14,7 +14,10 @@ Metrics per estimator (over the runs; see the README's navigation section):
 * true cross-track error: mean distance of the true reference point to the route
   (:class:`envs.route.RouteTracker`), over every step of every run;
 * position RMSE: per run sqrt(mean_k |p_hat_k - p_k|^2), averaged over the runs; maximum error:
-  the largest |p_hat_k - p_k| of any step of any run (``mae_position_m``);
+  the largest |p_hat_k - p_k| of any step of any run (``max_position_error_m``);
+* ATE after the best rigid (SE(2)) alignment and RPE over 10 m of true path (``ate_se2_m``,
+  ``rpe_10m_m``, averaged over the runs; :mod:`lmkf.metrics`): the position RMSE above is the
+  ATE without alignment (``ate_none_m``), the headline with a compass;
 * landmark RMSE: of the final map against the true landmarks (by id), averaged over the runs;
 * mean NEES of the (x, y) marginal: the NEES averaged over the runs at each step, then over the
   steps, with the two-sided 95 % chi-square bounds for N runs (chi2(2N) / N);
@@ -36,7 +39,7 @@ from experiments.cli.args import default_estimators, estimator_list
 from experiments.navigation.episode import episode_metrics, run_episode  # noqa: F401  (run_episode: public here too)
 
 #: keys of each entry of ``results`` in the ``--json`` output
-JSON_KEYS = ("estimator", "success_rate", "rmse_position_m", "mae_position_m", "rmse_landmarks_m",
+JSON_KEYS = ("estimator", "success_rate", "rmse_position_m", "max_position_error_m", "rmse_landmarks_m",
              "nees_mean", "ms_per_step")
 
 #: the scenarios compare accepts
@@ -85,6 +88,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-figures", action="store_true", help="do not write the PNGs")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--trajectories", default=None, metavar="DIR",
+                   help="write each run's estimated and true trajectory (TUM) and final map (CSV) into "
+                        "DIR as {estimator}_run{i}_seed{seed}_* (lmkf.trajectory_io; checked before any work)")
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -131,7 +137,10 @@ def summarise(runs: list[dict]) -> dict:
         "missed": sum(not (r["success"] or r["collision"] or r["estimator_failed"]) for r in runs),
         "cross_track_m": float(np.mean(np.concatenate([np.abs(r["cross_track"]) for r in runs]))),
         "rmse_position_m": float(np.mean([m["rmse_position_m"] for m in per_run])),
-        "mae_position_m": float(max(m["mae_position_m"] for m in per_run)),
+        "max_position_error_m": float(max(m["max_position_error_m"] for m in per_run)),
+        **{k: float(np.nanmean([m.get(k, np.nan) for m in per_run]))
+           for k in ("ate_none_m", "ate_se2_m", "rpe_10m_m", "rpe_10m_heading_rad", "batch_rmse_position_m")
+           if any(np.isfinite(m.get(k, np.nan)) for m in per_run)},
         "rmse_landmarks_m": float(np.nanmean(lm)) if np.any(np.isfinite(lm)) else float("nan"),
         "nees_mean": float(np.nanmean(per_step)),
         "nees_bounds_95": [float(lo), float(hi)],
@@ -140,15 +149,16 @@ def summarise(runs: list[dict]) -> dict:
 
 
 def format_table(rows: list[dict]) -> str:
-    head = ("estimator", "success", "crash/miss/fail", "t_goal s", "xtrack m", "RMSE m", "max m", "lm RMSE m",
-            "NEES (95% band)", "ms/step")
+    head = ("estimator", "success", "crash/miss/fail", "t_goal s", "xtrack m", "RMSE m", "max m", "ATE se2 m",
+            "RPE10 m", "lm RMSE m", "NEES (95% band)", "ms/step")
     lines = []
     for r in rows:
         lo, hi = r["nees_bounds_95"]
         lines.append((r["estimator"], f"{r['success_rate'] * 100:.0f}% ({round(r['success_rate'] * r['runs'])}/{r['runs']})",
                       f"{r['collisions']}/{r['missed']}/{r['estimator_failures']}",
                       f"{r['time_to_goal_s']:.1f}", f"{r['cross_track_m']:.2f}", f"{r['rmse_position_m']:.3f}",
-                      f"{r['mae_position_m']:.3f}", f"{r['rmse_landmarks_m']:.3f}",
+                      f"{r['max_position_error_m']:.3f}", f"{r.get('ate_se2_m', math.nan):.3f}",
+                      f"{r.get('rpe_10m_m', math.nan):.3f}", f"{r['rmse_landmarks_m']:.3f}",
                       f"{r['nees_mean']:.2f} [{lo:.2f}, {hi:.2f}]", f"{r['ms_per_step']:.3f}"))
     widths = [max(len(h), *(len(l[i]) for l in lines)) for i, h in enumerate(head)]
     fmt = lambda cells: "  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths)))  # noqa: E731
@@ -234,6 +244,10 @@ def main(args) -> int:
     noise = noise_from_args(args)
     estimators = (default_estimators() if args.estimators is None else
                   args.estimators if isinstance(args.estimators, list) else estimator_list(args.estimators))
+    traj_dir = None
+    if getattr(args, "trajectories", None):
+        from lmkf.trajectory_io import prepare_directory
+        traj_dir = prepare_directory(args.trajectories)       # before any work
     results = {name: [] for name in estimators}
     t0 = time.perf_counter()
     tasks = [(i, name) for i in range(args.runs) for name in estimators]
@@ -245,6 +259,8 @@ def main(args) -> int:
                                          at_waypoint_m=args.at_waypoint, at_goal_m=args.at_goal))
     bar.close()
     wall = time.perf_counter() - t0
+    if traj_dir is not None:
+        write_trajectories(traj_dir, results)
     rows = [summarise(results[name]) for name in estimators]
 
     figures = []
@@ -279,6 +295,29 @@ def main(args) -> int:
         if figures:
             print("figures: " + ", ".join(figures))
     return 0
+
+
+def write_trajectories(directory, results: dict) -> list:
+    """Every run's files (:func:`lmkf.trajectory_io.write_run`): ``{estimator}_run{i}_seed{seed}``
+    with ``_est.tum``, ``_gt.tum`` and ``_map.csv`` (and ``_smoothed.tum`` for a smoother)."""
+    from pathlib import Path
+
+    import lmkf
+    from lmkf import trajectory_io as T
+
+    paths = []
+    for name, runs in results.items():
+        heading_state = lmkf.estimator_class(name).has_heading_state
+        for i, r in enumerate(runs):
+            stem = f"{name}_run{i}_seed{r['seed']}"
+            out = T.write_run(directory, stem, t=r["t"], pose=r["est_pose"], true_pose=r["true_pose"],
+                              map_ids=r["map_ids"], map_means=r["map_means"], map_covs=r["map_covs"],
+                              estimator=name, has_heading_state=heading_state)
+            if "smoothed_pose" in r:
+                out["smoothed"] = T.write_tum(Path(directory) / f"{stem}_smoothed.tum", r["t"], r["smoothed_pose"],
+                                              comments=(f"{name}: batch optimum after the last step",))
+            paths += list(out.values())
+    return paths
 
 
 def _noise_dict(noise) -> dict:

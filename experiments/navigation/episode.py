@@ -18,8 +18,9 @@ def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
                 at_waypoint_m: float = 1.0, at_goal_m: float | None = None) -> dict:
     """Drive one episode of CarSlamNav with the waypoint follower on ``estimator``'s estimate.
 
-    Returns per-step arrays (``t``, ``true_xy``, ``est_xy``, ``pos_cov``, ``error``, ``nees``,
-    ``cross_track``, ``estimator_ms``) and the outcome (``success``, ``time_to_goal_s``,
+    Returns per-step arrays (``t``, ``true_xy``, ``est_xy``, ``true_pose``, ``est_pose``,
+    ``pos_cov``, ``error``, ``nees``, ``cross_track``, ``estimator_ms``; for a smoother also
+    ``smoothed_pose``, its batch optimum after the last step) and the outcome (``success``, ``time_to_goal_s``,
     ``collision``, ``estimator_failed``, ``failure``, ``stopped_short``), the final map
     (``map_ids``, ``map_means``, ``map_covs``) and ``landmark_rmse_m``.
     """
@@ -44,7 +45,8 @@ def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
         rows = []
         ms = [info["estimator_ms"]]
         rows.append((0.0, *info["true_pose"][:2], *obs["pose"][:2], *obs["position_cov"].ravel(),
-                     info["position_error_m"], info["nees"], info["cross_track_m"]))
+                     info["position_error_m"], info["nees"], info["cross_track_m"],
+                     info["true_pose"][2], obs["pose"][2]))
         terminated = truncated = False
         stopped_short = False
         while not (terminated or truncated):
@@ -58,12 +60,13 @@ def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
                 break
             rows.append((info["time_s"], *info["true_pose"][:2], *obs["pose"][:2],
                          *obs["position_cov"].ravel(), info["position_error_m"], info["nees"],
-                         info["cross_track_m"]))
+                         info["cross_track_m"], info["true_pose"][2], obs["pose"][2]))
         a = np.asarray(rows, dtype=float)
         est = env.estimator
         success = bool(info.get("goal_reached", False))
         out = dict(
             estimator=estimator, seed=int(seed), t=a[:, 0], true_xy=a[:, 1:3], est_xy=a[:, 3:5],
+            true_pose=a[:, [1, 2, 12]], est_pose=a[:, [3, 4, 13]],
             pos_cov=a[:, 5:9].reshape(-1, 2, 2), error=a[:, 9], nees=a[:, 10], cross_track=a[:, 11],
             estimator_ms=np.asarray(ms), success=success,
             time_to_goal_s=float(info["time_s"]) if success else float("nan"),
@@ -75,6 +78,10 @@ def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
             route_length_m=length)
         if out["estimator_failed"]:
             out["landmark_rmse_m"] = float("nan")
+        elif callable(getattr(est, "batch_solve", None)):   # a smoother (isam2): its batch optimum
+            smoothed = est.batch_solve()[0]
+            if smoothed.shape[0] >= a.shape[0]:
+                out["smoothed_pose"] = smoothed[:a.shape[0]]
         return out
     finally:
         env.close()
@@ -83,10 +90,14 @@ def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
 def episode_metrics(ep: dict) -> dict:
     """Scalar metrics of one episode of :func:`run_episode`.
 
-    ``rmse_position_m`` = sqrt(mean_k |p_hat_k - p_k|^2); ``mae_position_m`` is the *maximum*
-    |p_hat_k - p_k| over the steps; cross-track errors are of the true reference point; the mean
-    NEES skips step 0 (the initial covariance) and non-finite steps.
+    ``rmse_position_m`` = sqrt(mean_k |p_hat_k - p_k|^2); ``max_position_error_m`` is the
+    maximum |p_hat_k - p_k| over the steps; cross-track errors are of the true reference point;
+    the mean NEES skips step 0 (the initial covariance) and non-finite steps; the trajectory
+    errors of :func:`lmkf.metrics.trajectory_metrics` (ATE without and with SE(2) alignment,
+    RPE over 10 m and per frame). All from :mod:`lmkf.metrics`.
     """
+    from lmkf import metrics as M
+
     err = np.asarray(ep["error"], dtype=float)
     ct = np.abs(np.asarray(ep["cross_track"], dtype=float))
     nees = np.asarray(ep["nees"], dtype=float)[1:]
@@ -96,8 +107,10 @@ def episode_metrics(ep: dict) -> dict:
         estimator_failed=float(ep["estimator_failed"]), stopped_short=float(ep["stopped_short"]),
         time_to_goal_s=ep["time_to_goal_s"], cross_track_m=float(ct.mean()) if ct.size else float("nan"),
         max_cross_track_m=float(ct.max()) if ct.size else float("nan"),
-        rmse_position_m=float(np.sqrt(np.mean(err ** 2))) if err.size else float("nan"),
-        mae_position_m=float(err.max()) if err.size else float("nan"),
+        rmse_position_m=M.rmse(err), max_position_error_m=M.max_abs_error(err),
         rmse_landmarks_m=ep["landmark_rmse_m"], nees_mean=float(nees.mean()) if nees.size else float("nan"),
         ms_per_step=float(np.mean(ep["estimator_ms"])), n_steps=float(err.size),
-        route_length_m=float(ep["route_length_m"]))
+        route_length_m=float(ep["route_length_m"]),
+        **(M.trajectory_metrics(ep["est_pose"], ep["true_pose"]) if "est_pose" in ep else {}),
+        **({"batch_rmse_position_m": M.rmse(M.position_errors(ep["smoothed_pose"], ep["true_pose"]))}
+           if "smoothed_pose" in ep else {}))

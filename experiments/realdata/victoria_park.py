@@ -12,8 +12,12 @@ Detections: only ranges up to ``--max-range`` (default 30 m) are passed to the f
 trunk diameter is not used. Errors are the distance between GPS and the estimate of the GPS
 point (``--gps-point``, default the laser position, which fits GPS best) at the GPS steps,
 excluding the fixes flagged as jumps by :func:`lmkf.datasets.victoria_park.flag_gps_outliers`.
-RMSE = sqrt(mean e^2); MAE = max |e| (the paper's "maximum absolute error"); the aligned
-RMSE is taken after the best rigid fit of the whole track to GPS (:func:`aligned_errors`).
+RMSE = sqrt(mean e^2) (= ATE with no alignment, ``ate_none_m``); MAE = max |e| (the paper's
+"maximum absolute error", ``max_position_error_m``); ``ate_se2_m`` is the ATE after the best
+rigid fit of the whole track to GPS (:func:`aligned_errors`); ``rpe_10m_dist_m`` the relative
+error of the distance travelled over 10 m stretches of GPS (:func:`lmkf.metrics.rpe_point_distance`:
+GPS has no heading). All from :mod:`lmkf.metrics`. ``isam2`` rows also carry ``batch_*``:
+the smoother's batch optimum of the whole run.
 """
 
 from __future__ import annotations
@@ -57,6 +61,9 @@ class RunOutput:
     landmarks: np.ndarray      # (n, 2)
     stats: dict
     error: str | None = None
+    map_ids: np.ndarray | None = None
+    map_covs: np.ndarray | None = None
+    smoothed_poses: np.ndarray | None = None   # a smoother's batch optimum (isam2)
 
 
 def make_estimator(name: str, log, *, sigma_v_mps, sigma_G_rad, sigma_r_m, sigma_phi_rad,
@@ -108,19 +115,28 @@ def run_estimator(log, estimator, *, max_range_m=30.0, name=None,
     if not np.all(np.isfinite(poses)):
         err = f"non-finite pose from step {int(np.argmax(~np.all(np.isfinite(poses), axis=1)))}"
     lm = np.asarray(result.map_means, dtype=float).reshape(-1, 2)
+    extra = dict(map_ids=np.asarray(result.map_ids), map_covs=np.asarray(result.map_covs),
+                 smoothed_poses=result.smoothed_pose)
     return RunOutput(name=name, poses=poses, runtime_s=float(result.runtime_s), landmarks=lm,
-                     stats=dict(result.stats), error=err)
+                     stats=dict(result.stats), error=err, **extra)
 
 
-def gps_errors(log, poses) -> tuple[np.ndarray, np.ndarray]:
-    """(errors at the unflagged GPS fixes (m), mask of the fixes used) for poses (K, 3)."""
+def _gps_track(log, poses):
+    """(estimated GPS point, GPS fix) at the unflagged fixes, (n, 2) each."""
     from lmkf.datasets.victoria_park import point_at
 
     used = np.ones(log.ref_step.shape[0], dtype=bool)
     used[np.asarray(log.meta.get("ref_flagged", []), dtype=np.int64)] = False
     est = point_at(poses[log.ref_step], tuple(log.meta["gps_offset_m"]))
-    e = np.hypot(*(est - log.ref_xy).T)
-    return e[used], used
+    return est[used], log.ref_xy[used], used
+
+
+def gps_errors(log, poses) -> tuple[np.ndarray, np.ndarray]:
+    """(errors at the unflagged GPS fixes (m), mask of the fixes used) for poses (K, 3)."""
+    from lmkf.metrics import position_errors
+
+    est, gps, used = _gps_track(log, poses)
+    return position_errors(est, gps), used
 
 
 def aligned_errors(log, poses) -> np.ndarray:
@@ -134,28 +150,28 @@ def aligned_errors(log, poses) -> np.ndarray:
     give 0.043-0.095 rad). Filters that fuse the absolute derived heading (LMKF, EKF+compass)
     do not depend on it.
     """
-    from lmkf.datasets.victoria_park import _rigid_fit, point_at
+    from lmkf.metrics import ate
 
-    used = np.ones(log.ref_step.shape[0], dtype=bool)
-    used[np.asarray(log.meta.get("ref_flagged", []), dtype=np.int64)] = False
-    est = point_at(poses[log.ref_step], tuple(log.meta["gps_offset_m"]))[used]
-    gps = log.ref_xy[used]
+    est, gps, _ = _gps_track(log, poses)
     if not np.all(np.isfinite(est)) or est.shape[0] < 3:
         return np.full(est.shape[0], np.nan)
-    _ang, c, R = _rigid_fit(est, gps)
-    return np.hypot(*(gps - (est @ R.T + c)).T)
+    return ate(est, gps, "se2").errors
 
 
 def summarise(log, out: RunOutput) -> dict:
+    from lmkf import metrics as M
+
     e, _ = gps_errors(log, out.poses)
     finite = np.isfinite(e)
     ok = out.error is None and finite.all() and e.size > 0
     ea = aligned_errors(log, out.poses) if ok else np.array([np.nan])
-    return {
+    nan = float("nan")
+    row = {
         "estimator": out.name,
-        "rmse_position_m": float(np.sqrt(np.mean(e ** 2))) if ok else float("nan"),
-        "mae_position_m": float(np.max(e)) if ok else float("nan"),
-        "rmse_aligned_m": float(np.sqrt(np.mean(ea ** 2))) if ok else float("nan"),
+        "rmse_position_m": M.rmse(e) if ok else nan,
+        "max_position_error_m": M.max_abs_error(e) if ok else nan,
+        "ate_se2_m": M.rmse(ea) if ok else nan,
+        "rpe_10m_dist_m": M.rpe_point_distance(*_gps_track(log, out.poses)[:2], 10.0).rmse if ok else nan,
         "runtime_s": out.runtime_s,
         "realtime_factor": (log.meta.get("odometry_span_s", log.duration_s) / out.runtime_s
                             if out.runtime_s > 0 else float("nan")),
@@ -163,6 +179,11 @@ def summarise(log, out: RunOutput) -> dict:
         "gps_fixes_used": int(e.size),
         "error": out.error,
     }
+    if out.smoothed_poses is not None and ok:
+        es, _ = gps_errors(log, out.smoothed_poses)
+        row.update(batch_rmse_position_m=M.rmse(es), batch_max_position_error_m=M.max_abs_error(es),
+                   batch_ate_se2_m=M.rmse(aligned_errors(log, out.smoothed_poses)))
+    return row
 
 
 def format_table(rows, log) -> str:
@@ -173,18 +194,22 @@ def format_table(rows, log) -> str:
                  f"{rows[0]['gps_fixes_used'] if rows else 0} GPS fixes used "
                  f"({len(log.meta.get('ref_flagged', []))} flagged jumps excluded), "
                  f"GPS point: {log.meta['gps_point']}")
-    head = (f"{'estimator':<15}{'RMSE m':>9}{'MAE m':>9}{'aligned':>9}{'time s':>9}{'x real':>9}"
+    head = (f"{'estimator':<15}{'RMSE m':>9}{'MAE m':>9}{'ATE se2':>9}{'RPE 10m':>9}{'time s':>9}{'x real':>9}"
             f"{'landm.':>8}   {'paper RMSE':>10}{'MAE':>6}{'time':>7}")
     lines += [head, "-" * len(head)]
     for r in rows:
         p = PAPER_TABLE2.get(r["estimator"])
         paper = f"   {p[0]:>10.2f}{p[1]:>6.2f}{p[2]:>7.2f}" if p else f"   {'-':>10}{'-':>6}{'-':>7}"
-        lines.append(f"{r['estimator']:<15}{r['rmse_position_m']:>9.2f}{r['mae_position_m']:>9.2f}"
-                     f"{r['rmse_aligned_m']:>9.2f}{r['runtime_s']:>9.2f}{r['realtime_factor']:>9.0f}{r['landmarks']:>8d}{paper}")
+        lines.append(f"{r['estimator']:<15}{r['rmse_position_m']:>9.2f}{r['max_position_error_m']:>9.2f}"
+                     f"{r['ate_se2_m']:>9.2f}{r['rpe_10m_dist_m']:>9.2f}{r['runtime_s']:>9.2f}{r['realtime_factor']:>9.0f}{r['landmarks']:>8d}{paper}")
         if r.get("error"):
             lines.append(f"    ! {r['error']}")
-    lines.append("RMSE/MAE: against GPS in the map frame set by the initial pose; aligned: RMSE after the "
-                 "best rigid fit of the whole track to GPS.")
+        if "batch_rmse_position_m" in r:
+            lines.append(f"{'  batch optimum':<15}{r['batch_rmse_position_m']:>9.2f}{r['batch_max_position_error_m']:>9.2f}"
+                         f"{r['batch_ate_se2_m']:>9.2f}   (the smoother's whole-run solve, after the last scan)")
+    lines.append("RMSE/MAE: against GPS in the map frame set by the initial pose (ATE, no alignment); ATE se2: "
+                 "RMSE after the best rigid fit of the whole track to GPS; RPE 10m: error of the distance "
+                 "travelled over 10 m of GPS track (m, RMS).")
     lines.append("paper: 620 scans (~133 s) of the run, MATLAB; ours: Python, times of the filter calls.")
     return "\n".join(lines)
 
@@ -251,6 +276,9 @@ def add_parser(sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.add_argument("--out", default="out/victoria_park", help="folder for the PNG (default: %(default)s)")
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG")
+    p.add_argument("--trajectories", default=None, metavar="DIR",
+                   help="write each estimator's GPS-point track and the GPS fixes as TUM files and its "
+                        "final map as CSV into DIR (lmkf.trajectory_io; checked before any work)")
     p.add_argument("--gps-point", default="laser", choices=("rear_axle", "front_axle", "laser"),
                    help="vehicle point compared with GPS (default: %(default)s)")
     p.add_argument("--max-range", type=_positive(float), default=30.0,
@@ -307,8 +335,43 @@ def run(args) -> tuple[object, list[RunOutput], list[dict]]:
     return log, outputs, rows
 
 
+def write_trajectories(directory, log, outputs) -> list:
+    """TUM files for evo: ``victoria_park_gps.tum`` (the unflagged GPS fixes; orientation: the
+    log's GPS-derived heading, which GPS alone does not give) and per estimator
+    ``victoria_park_{name}_est.tum`` (its GPS point at every step, with its heading) and
+    ``victoria_park_{name}_map.csv``. evo's APE between the two at matching stamps is the
+    ``rmse_position_m`` column. Returns the paths written."""
+    import lmkf
+    from lmkf import trajectory_io as T
+    from lmkf.datasets.victoria_park import point_at
+
+    d = Path(directory)
+    used = np.ones(log.ref_step.shape[0], dtype=bool)
+    used[np.asarray(log.meta.get("ref_flagged", []), dtype=np.int64)] = False
+    steps = log.ref_step[used]
+    gps_pose = np.column_stack([log.ref_xy[used], log.heading[steps]])
+    paths = [T.write_tum(d / "victoria_park_gps.tum", log.t[steps], gps_pose, comments=(
+        "Victoria Park GPS fixes (flagged jumps left out); orientation: the GPS-derived heading of the log",))]
+    for out in outputs:
+        track = np.column_stack([point_at(out.poses, tuple(log.meta["gps_offset_m"])), out.poses[:, 2]])
+        paths.append(T.write_tum(d / f"victoria_park_{out.name}_est.tum", log.t, track, comments=(
+            f"{out.name}: estimated position of the GPS point ({log.meta['gps_point']}) at each step",
+            T.heading_comment(lmkf.estimator_class(out.name).has_heading_state, out.name))))
+        n = out.landmarks.shape[0]
+        ids = out.map_ids if out.map_ids is not None else np.arange(n)
+        covs = out.map_covs if out.map_covs is not None else np.full((n, 2, 2), np.nan)
+        paths.append(T.write_map_csv(d / f"victoria_park_{out.name}_map.csv", ids, out.landmarks, covs))
+    return paths
+
+
 def main(args) -> int:
+    traj_dir = None
+    if getattr(args, "trajectories", None):
+        from lmkf.trajectory_io import prepare_directory
+        traj_dir = prepare_directory(args.trajectories)       # before any work
     log, outputs, rows = run(args)
+    if traj_dir is not None:
+        write_trajectories(traj_dir, log, outputs)
     png = None
     if not args.no_plot:
         out_dir = Path(args.out)

@@ -47,9 +47,13 @@ import numpy as np
 
 SCHEMA_VERSION = 1
 
-# metric columns of ``runs`` (floats; NULL when the estimator does not report one)
+# metric columns of ``runs`` (floats; NULL when the estimator does not report one). The maximum
+# position error, ``max_position_error_m`` in rows, lives in the columns ``mae_position_m`` and
+# ``max_error_m`` of the schema (its names before the rename): databases written before it stay
+# readable, and :meth:`ResultsStore.rows` returns it under its new name.
 METRICS = ("rmse_position_m", "mae_position_m", "max_error_m", "rmse_landmarks_m", "nees_mean",
            "ms_per_step")
+_MAX_ERROR_COLUMNS = ("mae_position_m", "max_error_m")
 
 CONFIG_COLUMNS = ("scenario", "speed_mps", "wheelbase_m", "log_source", "log_digest", "n_steps",
                   "sigma_v_mps", "sigma_G_deg", "sigma_theta_deg", "sigma_r_m", "sigma_phi_deg",
@@ -250,7 +254,7 @@ class ResultsStore:
                     f"finished_at) VALUES (?, ?, ?, ?, ?, {', '.join('?' * len(METRICS))}, ?, ?, ?, ?, ?, ?) "
                     f"ON CONFLICT (config_hash, estimator, seed) DO NOTHING",
                     (r["config_hash"], r["estimator"], int(r["seed"]), r["status"], r.get("error"),
-                     *[_float_or_none(metrics.get(m)) for m in METRICS], float(r["runtime_s"]),
+                     *[_float_or_none(_column_value(metrics, m)) for m in METRICS], float(r["runtime_s"]),
                      json.dumps(_jsonable(metrics), sort_keys=True), r.get("code_version", "unknown"),
                      r.get("estimator_version", "unknown"), r.get("host", host), now))
                 inserted += cur.rowcount
@@ -399,7 +403,9 @@ class ResultsStore:
         if where:
             q += f" WHERE {where}"
         q += " ORDER BY c.scenario, c.speed_mps, c.sigma_v_mps, c.sigma_theta_deg, r.estimator, r.seed"
-        return [dict(row) for row in self.conn.execute(q, params)]
+        from lmkf.metrics import upgrade_keys
+
+        return [upgrade_keys(dict(row)) for row in self.conn.execute(q, params)]
 
     def curves(self, config_hash: str) -> dict[str, dict[int, np.ndarray]]:
         """{estimator: {seed: per-step error array}} of one configuration; also returns dt."""
@@ -417,7 +423,9 @@ class ResultsStore:
 
     def configs(self, where: str = "", params=()) -> list[dict]:
         q = "SELECT * FROM configs" + (f" WHERE {where}" if where else "")
-        return [dict(row) for row in self.conn.execute(q, params)]
+        from lmkf.metrics import upgrade_keys
+
+        return [upgrade_keys(dict(row)) for row in self.conn.execute(q, params)]
 
     def count(self) -> dict[str, int]:
         return {s: n for s, n in self.conn.execute("SELECT status, COUNT(*) FROM runs GROUP BY status")}
@@ -559,6 +567,15 @@ class _Transaction:
         else:
             self.conn.execute("ROLLBACK")
         return False
+
+
+def _column_value(metrics: dict, column: str):
+    """The value of a metric column: the maximum error columns take ``max_position_error_m``
+    (or, from rows written before the rename, the old key)."""
+    if column in _MAX_ERROR_COLUMNS:
+        value = metrics.get("max_position_error_m")
+        return value if value is not None else metrics.get(column, metrics.get("mae_position_m"))
+    return metrics.get(column)
 
 
 def _float_or_none(v):

@@ -145,7 +145,6 @@ def replay_task(log, task: Task) -> dict:
     result = replay(log, task.estimator, noise=task.noise, seed=int(task.seed))
     runtime = time.perf_counter() - t0
     metrics = dict(result.summary())
-    metrics["max_error_m"] = metrics.get("mae_position_m")  # maximum absolute position error
     row = dict(metrics=metrics, runtime_s=runtime)
     if task.curve:
         row["curve"] = np.asarray(result.position_error, dtype=np.float32)
@@ -163,9 +162,7 @@ def nav_task(log, task: Task) -> dict:
     ep = run_episode(base, task.scenario, task.noise, int(task.seed), task.speed_mps,
                      route_length_m=task.route_length_m or None, estimator_config=overrides or None)
     runtime = time.perf_counter() - t0
-    metrics = episode_metrics(ep)
-    metrics["max_error_m"] = metrics["mae_position_m"]
-    return dict(metrics=metrics, runtime_s=runtime)
+    return dict(metrics=episode_metrics(ep), runtime_s=runtime)
 
 
 def synthetic_task(log, task: Task, *, sleep_s: float = 0.0, fail: str = "") -> dict:
@@ -185,7 +182,7 @@ def synthetic_task(log, task: Task, *, sleep_s: float = 0.0, fail: str = "") -> 
     err = np.abs(noisy.speed - log.speed).mean() + rng.random()
     if sleep_s:
         time.sleep(sleep_s)
-    row = dict(metrics=dict(rmse_position_m=float(err), mae_position_m=float(err) / 2,
+    row = dict(metrics=dict(rmse_position_m=float(err), max_position_error_m=float(err) / 2,
                             nees_mean=float(rng.random() * 3), ms_per_step=0.0,
                             omp_num_threads=os.environ.get("OMP_NUM_THREADS")),
                runtime_s=0.0)

@@ -245,13 +245,12 @@ def point_at(poses, offset):
 # local rigid fits of the odometry path to GPS (outliers, heading, antenna point)
 # --------------------------------------------------------------------------------------------
 def _rigid_fit(p, g):
-    """Rotation angle and translation (2-D Kabsch) minimising sum |g - (R p + c)|^2."""
-    pm, gm = p.mean(axis=0), g.mean(axis=0)
-    P, G = p - pm, g - gm
-    ang = math.atan2(float(np.sum(P[:, 0] * G[:, 1] - P[:, 1] * G[:, 0])), float(np.sum(P * G)))
-    c, s = math.cos(ang), math.sin(ang)
-    R = np.array([[c, -s], [s, c]])
-    return ang, gm - R @ pm, R
+    """(angle, translation c, rotation R) minimising sum |g - (R p + c)|^2:
+    :func:`lmkf.metrics.fit_similarity_2d` without scale."""
+    from lmkf.metrics import fit_similarity_2d
+
+    T = fit_similarity_2d(p, g)
+    return T.angle_rad, T.translation, T.rotation
 
 
 def _robust_fit(p, g, threshold, iterations=3):

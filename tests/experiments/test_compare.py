@@ -7,7 +7,7 @@ import pytest
 from experiments.cli import main
 
 SHORT = ["--scenario", "open_loop", "--route-length", "35", "--speed", "3"]
-KEYS = {"estimator", "success_rate", "rmse_position_m", "mae_position_m", "rmse_landmarks_m", "nees_mean",
+KEYS = {"estimator", "success_rate", "rmse_position_m", "max_position_error_m", "rmse_landmarks_m", "nees_mean",
         "ms_per_step"}
 
 
@@ -24,7 +24,7 @@ def test_compare_runs_1_json_on_a_short_route(tmp_path, capsys):
     for r, d in zip(res["results"], res["config"]["details"]):
         assert set(r) == KEYS  # exactly the keys
         assert r["success_rate"] == 1.0  # 35 m with the paper's noise: both reach the goal
-        assert 0 < r["rmse_position_m"] <= r["mae_position_m"] < 1.5
+        assert 0 < r["rmse_position_m"] <= r["max_position_error_m"] < 1.5
         assert r["rmse_landmarks_m"] > 0 and r["nees_mean"] > 0 and r["ms_per_step"] > 0
         assert d["estimator"] == r["estimator"] and d["collisions"] == 0
         lo, hi = d["nees_bounds_95"]
@@ -90,3 +90,38 @@ def test_speed_above_the_car_limit_is_an_argparse_style_error(capsys):
               "--no-figures"])
     assert exc.value.code == 2
     assert "speed limit" in capsys.readouterr().err
+
+
+def test_trajectories_are_written_per_estimator_and_run_and_load_in_evo(tmp_path, capsys):
+    fi = pytest.importorskip("evo.tools.file_interface")
+    from evo.core import metrics as em
+
+    d = tmp_path / "traj"
+    res = _json(capsys, ["compare", *SHORT, "--route-length", "20", "--estimators", "lmkf,isam2", "--runs", "2",
+                         "--json", "--no-progress", "--no-figures", "--trajectories", str(d)])
+    details = {r["estimator"]: r for r in res["config"]["details"]}
+    for name in ("lmkf", "isam2"):
+        rmse = []
+        for i in range(2):
+            stem = d / f"{name}_run{i}_seed{i}"
+            ref = fi.read_tum_trajectory_file(str(stem) + "_gt.tum")
+            est = fi.read_tum_trajectory_file(str(stem) + "_est.tum")
+            ape = em.APE(em.PoseRelation.translation_part)
+            ape.process_data((ref, est))
+            rmse.append(ape.get_statistic(em.StatisticsType.rmse))
+            assert (tmp_path / "traj" / f"{name}_run{i}_seed{i}_map.csv").exists()
+        # the table's position RMSE is the mean over runs of evo's APE without alignment
+        assert sum(rmse) / 2 == pytest.approx(details[name]["ate_none_m"], abs=1e-6)
+        assert details[name]["ate_se2_m"] <= details[name]["ate_none_m"] + 1e-12
+    assert "no heading state" in (d / "lmkf_run0_seed0_est.tum").read_text().splitlines()[1]
+    assert (d / "isam2_run0_seed0_smoothed.tum").exists() and details["isam2"]["batch_rmse_position_m"] > 0
+
+
+def test_unwritable_trajectories_dir_is_a_clear_error_before_any_run(tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    with pytest.raises(SystemExit) as exc:
+        main(["compare", *SHORT, "--estimators", "lmkf", "--runs", "1", "--no-progress", "--no-figures",
+              "--trajectories", str(tmp_path / "file")])
+    assert exc.value.code == 2
+    captured = capsys.readouterr()
+    assert "--trajectories" in captured.err and "not a directory" in captured.err and captured.out == ""

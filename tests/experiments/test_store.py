@@ -87,3 +87,18 @@ def test_a_file_that_is_not_sqlite_is_a_clear_error(tmp_path):
 
 def test_the_store_uses_a_write_ahead_log(store):
     assert store.conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+
+
+def test_max_position_error_is_read_under_its_new_name_from_old_and_new_rows(store, tmp_path):
+    """Rows written before the rename carry ``mae_position_m``; both come back as
+    ``max_position_error_m`` (the schema keeps its columns, so old databases stay readable)."""
+    old = dict(_row(0), metrics=dict(rmse_position_m=1.0, mae_position_m=2.5, max_error_m=2.5))
+    new = dict(_row(1), metrics=dict(rmse_position_m=1.0, max_position_error_m=3.5))
+    store.add_rows([old, new])
+    rows = {r["seed"]: r for r in store.rows()}
+    assert rows[0]["max_position_error_m"] == 2.5 and rows[1]["max_position_error_m"] == 3.5
+    assert "mae_position_m" not in rows[0] and "mae_position_m" not in rows[1]
+    from experiments.analysis.dataset import load
+    ds = load(store.path)
+    assert sorted(r["max_position_error_m"] for r in ds.rows) == [2.5, 3.5]
+    assert all("mae_position_m" not in r for r in ds.rows)

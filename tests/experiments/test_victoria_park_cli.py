@@ -50,21 +50,21 @@ def results(tmp_path_factory):
 def test_lmkf_and_ekf_track_gps_while_dead_reckoning_drifts(results):
     rows = {r["estimator"]: r for r in results[0]["results"]}
     assert rows["dead_reckoning"]["rmse_position_m"] > 20.0
-    assert rows["dead_reckoning"]["rmse_aligned_m"] > 20.0
+    assert rows["dead_reckoning"]["ate_se2_m"] > 20.0
     for name in ("lmkf", "ekf"):
-        assert rows[name]["rmse_aligned_m"] < BOUND_ALIGNED_M, rows[name]
+        assert rows[name]["ate_se2_m"] < BOUND_ALIGNED_M, rows[name]
         assert rows[name]["rmse_position_m"] < BOUND_M, rows[name]
-        assert rows[name]["rmse_aligned_m"] <= rows[name]["rmse_position_m"]
-        assert rows[name]["mae_position_m"] >= rows[name]["rmse_position_m"]
+        assert rows[name]["ate_se2_m"] <= rows[name]["rmse_position_m"]
+        assert rows[name]["max_position_error_m"] >= rows[name]["rmse_position_m"]
         assert rows[name]["landmarks"] > 50
 
 
 def test_json_has_the_documented_fields_and_no_nan(results):
     data, out = results
     for r in data["results"]:
-        for key in ("estimator", "rmse_position_m", "mae_position_m", "runtime_s", "landmarks"):
+        for key in ("estimator", "rmse_position_m", "max_position_error_m", "runtime_s", "landmarks"):
             assert key in r
-        for key in ("rmse_position_m", "mae_position_m", "rmse_aligned_m", "runtime_s"):
+        for key in ("rmse_position_m", "max_position_error_m", "ate_se2_m", "runtime_s"):
             assert np.isfinite(r[key])
         assert r["error"] is None
     assert (out / "victoria_park_paths.png").stat().st_size > 10_000
@@ -140,3 +140,30 @@ def test_bench_victoria_park_json_smoke(capsys):
     for r in out["replay"].values():
         assert r["seconds"] > 0 and r["realtime_factor"] > 0 and np.isfinite(r["rmse_position_m"])
     assert isinstance(out["lmkf_target_met"], bool)
+
+
+def test_trajectories_load_in_evo_and_give_the_table_rmse(tmp_path, capsys):
+    fi = pytest.importorskip("evo.tools.file_interface")
+    from evo.core import metrics as em
+    from evo.core import sync
+
+    data = _json_run(capsys, "--estimators", "lmkf,isam2", "--max-scans", "150", "--no-plot",
+                     "--trajectories", str(tmp_path / "traj"))
+    rows = {r["estimator"]: r for r in data["results"]}
+    gps = fi.read_tum_trajectory_file(str(tmp_path / "traj" / "victoria_park_gps.tum"))
+    for name in ("lmkf", "isam2"):
+        est = fi.read_tum_trajectory_file(str(tmp_path / "traj" / f"victoria_park_{name}_est.tum"))
+        ref, est = sync.associate_trajectories(gps, est, max_diff=1e-6)
+        ape = em.APE(em.PoseRelation.translation_part)
+        ape.process_data((ref, est))
+        assert ape.get_statistic(em.StatisticsType.rmse) == pytest.approx(rows[name]["rmse_position_m"], abs=1e-6)
+        assert (tmp_path / "traj" / f"victoria_park_{name}_map.csv").read_text().startswith("id,x,y,")
+    assert np.isfinite(rows["isam2"]["batch_rmse_position_m"]) and np.isfinite(rows["isam2"]["rpe_10m_dist_m"])
+
+
+def test_bad_trajectories_dir_fails_before_any_work(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["victoria-park", "--estimators", "lmkf", "--no-plot", "--trajectories", str(tmp_path / "a" / "b")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--trajectories" in err and "does not exist" in err and "running" not in err

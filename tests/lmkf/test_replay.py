@@ -90,7 +90,7 @@ def test_result_shapes_metrics_and_json_summary():
     assert res.pose.shape == (K, 3) and res.position_cov.shape == (K, 2, 2)
     assert res.position_error.shape == (K,) and res.nees.shape == (K,)
     assert res.map_means.shape == (res.map_ids.size, 2) and res.map_covs.shape == (res.map_ids.size, 2, 2)
-    for key in ("rmse_position_m", "mae_position_m", "rmse_landmarks_m", "nees_mean", "ms_per_step",
+    for key in ("rmse_position_m", "max_position_error_m", "rmse_landmarks_m", "nees_mean", "ms_per_step",
                 "landmarks"):
         assert key in res.metrics
     s = res.summary()
@@ -98,7 +98,7 @@ def test_result_shapes_metrics_and_json_summary():
     json.dumps(s)
     err = np.hypot(*(res.pose[:, :2] - log.true_pose[:, :2]).T)
     assert res.metrics["rmse_position_m"] == pytest.approx(np.sqrt(np.mean(err ** 2)))
-    assert res.metrics["mae_position_m"] == pytest.approx(err.max())
+    assert res.metrics["max_position_error_m"] == pytest.approx(err.max())
 
 
 def test_estimator_errors_propagate_with_the_step_in_the_message():

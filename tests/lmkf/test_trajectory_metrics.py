@@ -107,6 +107,16 @@ def test_rpe_matches_evo_translation_and_heading(files, delta, unit):
         assert ours.rmse == pytest.approx(r.get_statistic(evo_metrics.StatisticsType.rmse), abs=1e-6)
 
 
+def test_rpe_point_distance_matches_evo(files):
+    ref, est, ours_ref, ours_est = _loaded(files)
+    ours = M.rpe_point_distance(ours_est[:, :2], ours_ref[:, :2], 10.0)
+    r = evo_metrics.RPE(PoseRelation.point_distance, delta=10.0, delta_unit=Unit.meters, all_pairs=False,
+                        pairs_from_reference=True)
+    r.process_data((ref, est))
+    assert ours.pairs[:, 1].tolist() == r.delta_ids
+    assert ours.rmse == pytest.approx(r.get_statistic(evo_metrics.StatisticsType.rmse), abs=1e-6)
+
+
 def test_rpe_is_zero_for_a_rigidly_moved_trajectory_and_ate_se2_removes_the_move():
     _, truth = _truth(300)
     a = 0.3

@@ -254,7 +254,7 @@ def test_zero_noise_follows_the_true_path():
     noise = NoiseConfig.noiseless()
     est = build_estimator("unfs", log, noise)                # assumed sigmas floored at 1e-6
     res = replay(log, est)
-    assert res.metrics["mae_position_m"] < 1e-3
+    assert res.metrics["max_position_error_m"] < 1e-3
     assert res.metrics["rmse_landmarks_m"] < 1e-3
     assert est.stats.weight_resets == 0 and est.stats.covariance_repairs == 0
     assert np.max(np.abs(_wrap(res.pose[:, 2] - log.true_pose[:, 2]))) < 1e-4
