@@ -1,9 +1,11 @@
-"""Bailey's waypoint follower acting on a SLAM estimate (the observation of ``SlamObservation``).
+"""Bailey's waypoint follower steering on a navigation env's ``obs["waypoint"]``.
 
-The steering law is :class:`agents.WaypointFollower` (``compute_steering`` of ekfslam_v1:
-next waypoint within 1 m, steering-rate and steering limits, constant speed), fed with the
-*estimated* pose ``obs["pose"]`` instead of the true one. The car therefore follows the route
-as the estimator sees it; the error of the estimate becomes the car's error.
+The steering law is :func:`agents.waypoint_follower.bailey_steering` (``compute_steering`` of
+ekfslam_v1: steering-rate and steering limits, constant speed), fed with the bearing of the
+current waypoint that the env observes: in ``LMKF/CarSlamNav-v0`` it is computed on the
+*estimated* pose (the switching rule, :class:`envs.route.WaypointSwitch`, runs in the env at
+its ``at_waypoint_m``), so the car follows the route as the estimator sees it and the error of
+the estimate becomes the car's error; in ``LMKF/CarNav-v0`` it is the true one.
 """
 
 from __future__ import annotations
@@ -12,72 +14,59 @@ import math
 
 import numpy as np
 
-from agents.waypoint_follower import WaypointFollower
+from agents.waypoint_follower import bailey_steering, check_positive
 
 
 class EstimateFollower:
-    """:class:`WaypointFollower` on the estimated pose of a :class:`envs.SlamObservation`.
+    """Bailey's steering law on ``obs["waypoint"]`` = [range, bearing]; stops on ``route_done``.
 
     Parameters
     ----------
-    waypoints : the route (N, 2) the env observes (``env.unwrapped.route.waypoints``).
     speed_mps : commanded speed (m/s).
     accel_mps2 : the commanded speed ramps up (and down) at most this fast (m/s^2). Bailey's
         kinematic vehicle jumps to V at once; the MuJoCo car's rear wheels would spin and the
         encoders report speed the car does not have, so the ramp keeps the odometry honest.
         ``None`` or ``inf``: no ramp (Bailey's behaviour).
-    at_goal_m : Bailey's switching distance for the *last* waypoint (the route is done once the
-        estimate is this close to it); default ``at_waypoint_m``. A larger ``at_waypoint_m``
-        then works as a lookahead without stopping the car short of its goal.
-    **kwargs : ``max_steer_rad``, ``rate_rad_s``, ``at_waypoint_m`` of :class:`WaypointFollower`.
+    max_steer_rad, rate_rad_s : steering limit MAXG and rate limit RATEG.
 
-    Its waypoint index follows the same switching rule as the wrapper's ``waypoint``
-    observation (Bailey's AT_WAYPOINT on the estimated position), so both point at the same
-    waypoint.
+    The waypoint switching distances are the env's (``at_waypoint_m``, ``at_goal_m`` of
+    ``LMKF/CarSlamNav-v0``): the follower has no route of its own.
     """
 
-    def __init__(self, waypoints, speed_mps: float = 2.0, *, accel_mps2: float | None = 1.0,
-                 at_goal_m: float | None = None, **kwargs):
-        self.follower = WaypointFollower(waypoints, speed_mps, **kwargs)
-        self.at_waypoint_m = self.follower.at_waypoint_m
-        if at_goal_m is not None and not (math.isfinite(at_goal_m) and at_goal_m > 0):
-            raise ValueError(f"EstimateFollower.at_goal_m must be > 0 or None, got {at_goal_m!r}")
-        self.at_goal_m = self.at_waypoint_m if at_goal_m is None else float(at_goal_m)
-        accel = math.inf if accel_mps2 is None else float(accel_mps2)
-        if not accel > 0:
+    def __init__(self, speed_mps: float = 2.0, *, accel_mps2: float | None = 1.0,
+                 max_steer_rad: float = math.radians(30.0), rate_rad_s: float = math.radians(20.0)):
+        if not isinstance(speed_mps, (int, float)) or isinstance(speed_mps, bool):
+            raise ValueError(f"EstimateFollower.speed_mps must be a finite number > 0, got {speed_mps!r} "
+                             "(the follower steers on obs['waypoint'] and takes no waypoints)")
+        check_positive("EstimateFollower", speed_mps=speed_mps, max_steer_rad=max_steer_rad,
+                       rate_rad_s=rate_rad_s)
+        accel = math.inf if accel_mps2 is None else accel_mps2
+        if isinstance(accel, bool) or not isinstance(accel, (int, float)) or not accel > 0:
             raise ValueError(f"EstimateFollower.accel_mps2 must be > 0 (or None), got {accel_mps2!r}")
-        self.accel_mps2 = accel
+        self.speed_mps = float(speed_mps)
+        self.accel_mps2 = float(accel)
+        self.max_steer_rad = float(max_steer_rad)
+        self.rate_rad_s = float(rate_rad_s)
         self.reset()
 
     def reset(self) -> None:
-        self.follower.reset()
         self.speed_cmd = 0.0
-
-    @property
-    def done(self) -> bool:
-        """True once the estimate has reached the last waypoint (the follower then stops)."""
-        return self.follower.done
-
-    @property
-    def index(self) -> int:
-        return self.follower.index
+        self.steering = 0.0
+        self.done = False
 
     def act(self, obs, dt: float = 0.1) -> np.ndarray:
-        """Action [speed, steering] from the observation's estimated pose."""
-        pose = obs["pose"]
-        if not math.isfinite(float(pose[0]) + float(pose[1]) + float(pose[2])):
-            raise ValueError(f"EstimateFollower: the observed pose is not finite: {pose}")
-        f = self.follower
-        # Bailey's rule with its radius; the last waypoint (the goal) has its own
-        f.at_waypoint_m = self.at_goal_m if f.index == len(f.waypoints) - 1 else self.at_waypoint_m
-        action = f.act(pose, dt)
-        if not f.done and f.index == len(f.waypoints) - 1 and f.at_waypoint_m != self.at_goal_m:
-            # just switched to the goal: Bailey's act used the lookahead radius for the step
-            f.at_waypoint_m = self.at_goal_m
+        """Action [speed, steering] from ``obs["waypoint"]`` and ``obs["route_done"]``."""
+        rng, bearing = (float(v) for v in obs["waypoint"])
+        if not math.isfinite(rng + bearing):
+            raise ValueError(f"EstimateFollower: the observed waypoint is not finite: {obs['waypoint']}")
+        self.done = bool(obs["route_done"][0] > 0.5)
+        target = 0.0
+        if not self.done:
+            self.steering = bailey_steering(bearing, self.steering, self.rate_rad_s * dt, self.max_steer_rad)
+            target = self.speed_mps
         step = self.accel_mps2 * dt
-        self.speed_cmd = min(max(float(action[0]), self.speed_cmd - step), self.speed_cmd + step)
-        action[0] = self.speed_cmd
-        return action
+        self.speed_cmd = min(max(target, self.speed_cmd - step), self.speed_cmd + step)
+        return np.array([self.speed_cmd, self.steering])
 
     def __call__(self, obs, dt: float = 0.1) -> np.ndarray:
         return self.act(obs, dt)

@@ -1,11 +1,11 @@
-"""The navigation task: drive the scenario's route to its goal without hitting a tree.
+"""``LMKF/CarNav-v0`` and ``LMKF/CarSlamNav-v0``: drive a route to its goal among trees.
 
-Two envs, one task:
-
-* ``LMKF/CarNav-v0`` (:class:`CarNavEnv`): observes the raw noisy sensors (the CarSensors
-  observation);
-* ``LMKF/CarSlamNav-v0`` (:class:`CarSlamNavEnv`): observes a SLAM estimate
-  (:class:`envs.SlamObservation` over CarNav), so the agent drives on what the filter believes.
+:class:`CarNavEnv` is ``LMKF/CarSensors-v0`` (its subclass: same car, world, sensors, noise,
+rendering) with a task: follow the route to its goal without touching a tree, observing the raw
+sensors and the route in the *true* vehicle frame. :class:`CarSlamNavEnv` (its subclass) runs a
+SLAM estimator on the raw sensors (:class:`envs.slam_wrapper.SlamEstimate`) and observes only
+the estimate and the route in the *estimated* vehicle frame: a learned policy or the waypoint
+follower then drives on what the filter believes.
 
 The reward is always computed from the *true* state: the estimate may lie, the score does not.
 """
@@ -14,23 +14,21 @@ from __future__ import annotations
 
 import math
 
-import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
 import models
 from lmkf.noise import NoiseConfig
 
-from envs.route import Route, RouteTracker
-from envs.slam_wrapper import SlamObservation
+from envs.car_sensors import CarSensorsEnv
+from envs.render import draw_navigation
+from envs.route import Route, RouteGuide, RouteTracker
+from envs.slam_wrapper import SlamEstimate
 
 SENSORS_ID = "LMKF/CarSensors-v0"
 
-
-def _make_sensors(**kwargs) -> gym.Env:
-    """The raw CarSensors env itself (no gym.make wrappers)."""
-    from envs.car_sensors import CarSensorsEnv
-
-    return CarSensorsEnv(**kwargs)
+#: the route keys of both navigation envs (:class:`envs.route.RouteGuide`)
+ROUTE_KEYS = ("waypoint", "waypoints", "goal", "route_done")
 
 
 def shortened_scenario(scenario, route_length_m=None, max_waypoints=None):
@@ -54,211 +52,287 @@ def shortened_scenario(scenario, route_length_m=None, max_waypoints=None):
                            start_pose=sc.start_pose, description=sc.description, seed=sc.seed)
 
 
-class CarNavEnv(gym.Env):
-    """Drive a MuJoCo car along a scenario's route, observing its raw noisy sensors.
+class CarNavEnv(CarSensorsEnv):
+    """Drive a MuJoCo car along a route to its goal, observing its raw noisy sensors.
 
-    Description
-    -----------
-    A car-like robot (front-axle reference point, Ackermann steering, rear drive; see
-    ``LMKF/CarSensors-v0``) starts at the scenario's start pose. The task is to follow the
-    route (the scenario's waypoints) to its last point, the goal, without touching a tree.
+    ## Description
 
-    Action Space
-    ------------
+    ``LMKF/CarSensors-v0`` (this class is its subclass: the car, the world, the sensors and the
+    noise are the same, and every CarSensors argument applies) with a task: starting at the
+    scenario's start pose, follow the route (the scenario's waypoints) to its last point, the
+    goal, without touching a tree. With ``scenario="random"`` every reset draws a new world (a
+    route and its forest) of the given ``difficulty`` from the seed (:mod:`envs.worlds`,
+    :func:`models.scenarios.random_world`).
+
+    ## Action Space
+
     The CarSensors action, ``Box([-v_max, -G_max], [v_max, G_max])`` of ``[speed m/s, steering
-    rad]`` (commanded speed of the front-axle point and bicycle steering angle G; v_max = 5 m/s
-    and G_max = 30 deg by default; the steering rate is limited by the car, out-of-range actions
-    are clipped, NaN raises ValueError). For learning, wrap it in
-    ``gymnasium.wrappers.RescaleAction(env, -1, 1)``.
+    rad]`` (commanded speed of the front-axle point and bicycle steering angle G; G_max = 30 deg;
+    v_max = ``max_speed_mps``: 5 m/s on the stored scenarios, the level's speed on random
+    worlds; the steering rate is limited by the car, out-of-range actions are clipped, NaN
+    raises ValueError). For learning, wrap it in ``gymnasium.wrappers.RescaleAction(env, -1, 1)``.
 
-    Observation Space
-    -----------------
-    The CarSensors observation: a flat ``Dict`` of ``Box`` es with the measured speed, steering,
-    compass heading, the fixed-size detection arrays (range, bearing, id) with their mask and the
-    observation-epoch flag. ``LMKF/CarSlamNav-v0`` observes a SLAM estimate instead.
+    ## Observation Space
 
-    Rewards
-    -------
-    ``progress_weight * (s_{k+1} - s_k)``: the progress along the route of the *true* reference
-    point (arc length of its projection, :class:`envs.route.RouteTracker`; negative when moving
-    back), plus ``goal_bonus`` on reaching the goal, minus ``collision_penalty`` on hitting a tree.
+    The CarSensors keys (``speed``, ``steering``, ``heading``, ``det_range``, ``det_bearing``,
+    ``det_id``, ``det_mask``, ``epoch``, ``scan`` with ``lidar=True``) plus the route in the
+    **true** vehicle frame (x forward, y left, m; :class:`envs.route.RouteGuide`):
 
-    Starting State
-    --------------
-    The scenario's start pose, at rest (deterministic; the seed draws the sensor noise).
+    ==========  =======  ===========================================================
+    key         shape    meaning
+    ==========  =======  ===========================================================
+    waypoint    (2,)     current waypoint [range m, bearing rad] (Bailey's switching
+                         at ``at_waypoint_m``): what the waypoint follower steers on
+    waypoints   (10, 2)  route points 2, 4, ..., 20 m of arc length ahead of the
+                         position's projection on the route (clipped to the goal)
+    goal        (2,)     the goal (last route point)
+    route_done  (1,)     1 once the position reached the last waypoint
+    ==========  =======  ===========================================================
 
-    Episode End
-    -----------
+    ``LMKF/CarSlamNav-v0`` observes a SLAM estimate instead, with these keys on the estimate.
+
+    ## Rewards
+
+    Every term is computed from the true state and reported in ``info``:
+
+    * ``reward_progress`` = ``progress_weight * (s_{k+1} - s_k)``, the progress along the route
+      of the true reference point (arc length of its projection, :class:`envs.route.RouteTracker`;
+      negative when moving back). Dense: it tells the agent at every step whether it moves the
+      right way, and sums to the route length for a complete drive, whatever the speed.
+    * ``reward_goal`` = ``goal_bonus`` on reaching the goal: the task is to arrive, not only to
+      move along (without it, stopping 1 m short loses almost nothing).
+    * ``reward_collision`` = ``-collision_penalty`` on hitting a tree (the episode ends): larger
+      than the progress of a whole level-0 route, so crashing early never pays.
+
+    No other shaping (no speed, heading or cross-track term): an agent that drives faster
+    collects the same progress sooner, and the time limit is what makes slowness cost.
+
+    ## Starting State
+
+    The scenario's start pose, at rest (deterministic for a stored scenario; the seed draws the
+    sensor noise, and for ``scenario="random"`` first the world).
+
+    ## Episode End
+
     Terminated when the goal is reached (true progress >= route length - ``goal_radius_m`` and
-    the true position within ``goal_radius_m`` of the last waypoint) or on a collision with a tree
-    (``info["collision"]``). Truncated after ``time_limit_s`` of simulated time, or when the
-    simulation becomes unstable (``info["sim_unstable"]``); ``gym.make(...,
-    max_episode_steps=N)`` adds a step limit.
+    the true position within ``goal_radius_m`` of the goal) or on a collision with a tree
+    (``info["collision"]``). Truncated after ``time_limit_s`` of simulated time
+    (``info["time_limit"]``) or when the simulation becomes unstable (``info["sim_unstable"]``).
 
-    Arguments
-    ---------
+    ## Info
+
+    The CarSensors info, plus ``progress_m``, ``cross_track_m`` (true), ``route_length_m``,
+    ``goal_reached``, ``time_s``, ``time_limit``, ``reward_progress``, ``reward_goal``,
+    ``reward_collision``, ``waypoint_index``. Every entry has a fixed shape (vector envs stack
+    them).
+
+    ## Arguments
+
     ===================  ==============  ===========  ==========================================
     name                 type            default      meaning
     ===================  ==============  ===========  ==========================================
-    scenario             str, Scenario   closed_loop  a stored scenario name, a .json path or a
-                                                      :class:`models.Scenario`
-    noise                NoiseConfig     paper's      sensor noise (``lmkf.NoiseConfig``)
-    route_length_m       float, None     None         keep only the first metres of the route
-    max_waypoints        int, None       None         keep only the first waypoints
+    scenario             str, Scenario   closed_loop  a stored scenario name, a .json path, a
+                                                      :class:`models.Scenario` or ``"random"``
+    noise                NoiseConfig     see below    sensor noise (``lmkf.NoiseConfig``); the
+                                                      paper's Table 1, or the level's on random
+    difficulty           int, None       0            random worlds: the level (0, 1, 2; the
+                                                      table of :func:`models.random_world`)
+    world_split          str, None       "train"      random worlds: "train" or "test" seeds
+                                                      (:data:`envs.worlds.WORLD_SPLITS`)
+    world_kwargs         dict, None      None         random worlds: ``route_length_m``,
+                                                      ``n_corners``, ``tree_density``,
+                                                      ``near_fraction``, ``kind``
+    route_length_m       float, None     None         stored scenarios: keep only the first metres
+    max_waypoints        int, None       None         stored scenarios: keep the first waypoints
     goal_radius_m        float           2.0          goal tolerance (m)
     goal_bonus           float           100.0        reward on reaching the goal
     collision_penalty    float           100.0        subtracted on hitting a tree
     progress_weight      float           1.0          reward per metre of route progress
     time_limit_s         float, None     None         simulated-time limit; None: 2 L / (1 m/s)
-                                                      + 60 s for a route of length L
-    render_mode          str, None       None         ``"rgb_array"`` for top-down frames
-    **sensor_kwargs                                   passed to ``LMKF/CarSensors-v0``
+                                                      + 60 s for a stored route of length L,
+                                                      1.5 L / v_max + 20 s for a random world
+    at_waypoint_m        float           1.0          Bailey's waypoint switching distance
+    at_goal_m            float, None     None         the same for the last waypoint
+    **sensor_kwargs                                   ``LMKF/CarSensors-v0``'s arguments
     ===================  ==============  ===========  ==========================================
 
-    Version History
-    ---------------
+    ## Version History
+
     * v0: initial version.
     """
-
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, scenario="closed_loop", noise: NoiseConfig | None = None, *,
                  route_length_m: float | None = None, max_waypoints: int | None = None,
                  goal_radius_m: float = 2.0, goal_bonus: float = 100.0,
                  collision_penalty: float = 100.0, progress_weight: float = 1.0,
-                 time_limit_s: float | None = None, render_mode: str | None = None, **sensor_kwargs):
+                 time_limit_s: float | None = None, at_waypoint_m: float = 1.0,
+                 at_goal_m: float | None = None, **sensor_kwargs):
         for name, value in (("goal_radius_m", goal_radius_m), ("goal_bonus", goal_bonus),
                             ("collision_penalty", collision_penalty), ("progress_weight", progress_weight)):
-            if not (math.isfinite(value) and value >= 0) or (name == "goal_radius_m" and value <= 0):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value) and value >= 0) or (name == "goal_radius_m" and value <= 0):
                 raise ValueError(f"CarNavEnv.{name} must be a finite number "
                                  f"{'> 0' if name == 'goal_radius_m' else '>= 0'}, got {value!r}")
-        sc = shortened_scenario(scenario, route_length_m, max_waypoints)
-        self.sim = _make_sensors(scenario=sc, noise=noise if noise is not None else NoiseConfig(),
-                                 render_mode=render_mode, **sensor_kwargs)
-        self.render_mode = render_mode
-        self.route = Route(sc.waypoints)
+        if time_limit_s is not None and not (isinstance(time_limit_s, (int, float)) and
+                                             math.isfinite(time_limit_s) and time_limit_s > 0):
+            raise ValueError(f"CarNavEnv.time_limit_s must be a finite number > 0 or None, got {time_limit_s!r}")
+        random_worlds = isinstance(scenario, str) and scenario == "random"
+        if random_worlds:
+            if route_length_m is not None or max_waypoints is not None:
+                raise ValueError("route_length_m and max_waypoints are for stored scenarios; with "
+                                 "scenario='random' use world_kwargs={'route_length_m': ...}")
+        else:
+            scenario = shortened_scenario(scenario, route_length_m, max_waypoints)
+        super().__init__(scenario, noise, **sensor_kwargs)
         self.goal_radius_m = float(goal_radius_m)
         self.goal_bonus = float(goal_bonus)
         self.collision_penalty = float(collision_penalty)
         self.progress_weight = float(progress_weight)
-        if time_limit_s is None:
-            time_limit_s = 2.0 * self.route.length / 1.0 + 60.0
-        if not (math.isfinite(time_limit_s) and time_limit_s > 0):
-            raise ValueError(f"CarNavEnv.time_limit_s must be a finite number > 0, got {time_limit_s!r}")
-        self.time_limit_s = float(time_limit_s)
-        self.max_steps = int(math.ceil(self.time_limit_s / self.dt - 1e-9))
-        self.action_space = self.sim.action_space
-        self.observation_space = self.sim.observation_space
+        self._time_limit_arg = None if time_limit_s is None else float(time_limit_s)
+        self.route = Route(self.scenario.waypoints)
         self.tracker = RouteTracker(self.route)
-        self._goal = tuple(float(v) for v in self.route.goal)
-        self._goal_progress = self.route.length - self.goal_radius_m
+        self.guide = RouteGuide(self.route, at_waypoint_m, at_goal_m)
+        self._share_tracker()
+        self._set_limits()
+        self.observation_space = spaces.Dict({**self.observation_space.spaces, **RouteGuide.spaces()})
         self._steps = 0
+        self.render_callbacks.append(draw_navigation)
 
-    # the attributes SlamObservation and the experiments read
-    @property
-    def scenario(self):
-        return self.sim.unwrapped.scenario
+    def _set_limits(self) -> None:
+        L = self.route.length
+        if self._time_limit_arg is not None:
+            self.time_limit_s = self._time_limit_arg
+        elif self.worlds is not None:
+            self.time_limit_s = 1.5 * L / self.max_speed_mps + 20.0
+        else:
+            self.time_limit_s = 2.0 * L / 1.0 + 60.0
+        self.max_steps = int(math.ceil(self.time_limit_s / self.dt - 1e-9))
+        self._goal = tuple(float(v) for v in self.route.goal)
+        self._goal_progress = L - self.goal_radius_m
 
-    @property
-    def noise(self) -> NoiseConfig:
-        return self.sim.unwrapped.noise
-
-    @property
-    def dt(self) -> float:
-        return float(self.sim.unwrapped.dt)
-
-    @property
-    def wheelbase_m(self) -> float:
-        return float(self.sim.unwrapped.wheelbase_m)
-
+    # -- gymnasium API ------------------------------------------------------------------
     def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        raw, info = self.sim.reset(seed=seed, options=options)
+        raw, info = super().reset(seed=seed, options=options)
+        if self.worlds is not None:  # a new world: its route
+            self.route = Route(self.scenario.waypoints)
+            self.tracker = RouteTracker(self.route)
+            self._share_tracker()
+            self._set_limits()
+        self.guide.reset()
         self.tracker.reset(np.asarray(info["true_pose"])[:2])
         self._steps = 0
-        return raw, self._info(info, goal=False)
+        obs, info = self._navigate(raw, info, seed=seed)
+        return obs, self._info(info, goal=False, terms=(0.0, 0.0, 0.0), time_limit=False)
 
     def step(self, action):
-        raw, _, terminated, truncated, info = self.sim.step(action)
+        raw, _, _, unstable, info = super().step(action)
         self._steps += 1
         before = self.tracker.progress_m
         x, y = float(info["true_pose"][0]), float(info["true_pose"][1])
         progress, _ = self.tracker.update((x, y))
-        reward = self.progress_weight * (progress - before)
+        r_progress = self.progress_weight * (progress - before)
         goal = bool(progress >= self._goal_progress
                     and math.hypot(x - self._goal[0], y - self._goal[1]) <= self.goal_radius_m)
-        collision = bool(info.get("collision", False))
-        if goal:
-            reward += self.goal_bonus
-        if collision:
-            reward -= self.collision_penalty
-        terminated = bool(terminated or goal or collision)
-        truncated = bool(truncated or info.get("sim_unstable", False) or self._steps >= self.max_steps)
-        return raw, float(reward), terminated, truncated and not terminated, self._info(info, goal)
+        collision = bool(info["collision"])
+        r_goal = self.goal_bonus if goal else 0.0
+        r_collision = -self.collision_penalty if collision else 0.0
+        obs, info = self._navigate(raw, info)
+        terminated = goal or collision
+        time_limit = self._steps >= self.max_steps
+        truncated = bool(unstable or time_limit or info.get("estimator_failed", False)) and not terminated
+        info = self._info(info, goal, (r_progress, r_goal, r_collision), time_limit)
+        return obs, float(r_progress + r_goal + r_collision), terminated, truncated, info
 
-    def _info(self, info, goal):
-        info = dict(info)
+    def _share_tracker(self) -> None:
+        """The guide reads the reward's tracker: both follow the true position here."""
+        self.guide.set_route(self.route, tracker=self.tracker)
+
+    # -- the observation (CarSlamNavEnv observes an estimate instead) --------------------
+    def _navigate(self, raw, info, seed=None):
+        """The observation from the step's raw one: the raw keys and the route on the truth."""
+        x, y, th = (float(v) for v in info["true_pose"])
+        raw.update(self.guide.observe(x, y, th))
+        return raw, info
+
+    def _info(self, info, goal, terms, time_limit):
         info.update(progress_m=float(self.tracker.progress_m), cross_track_m=float(self.tracker.cross_track_m),
-                    route_length_m=self.route.length, goal_reached=bool(goal),
-                    collision=bool(info.get("collision", False)), time_s=self._steps * self.dt)
+                    route_length_m=self.route.length, goal_reached=bool(goal), time_s=self._steps * self.dt,
+                    time_limit=bool(time_limit), reward_progress=float(terms[0]),
+                    reward_goal=float(terms[1]), reward_collision=float(terms[2]),
+                    waypoint_index=self.guide.index)
         return info
 
-    def render(self):
-        return self.sim.render()
 
-    def set_overlay(self, **markers) -> None:
-        """Markers drawn on every frame (``LMKF/CarSensors-v0``'s overlay hook)."""
-        self.sim.set_overlay(**markers)
+class CarSlamNavEnv(CarNavEnv):
+    """Drive the route on a SLAM estimate: ``LMKF/CarNav-v0`` observed through a live estimator.
 
-    def add_render_callback(self, fn) -> None:
-        """``fn(scene, env)`` before each frame (``LMKF/CarSensors-v0``'s render hook)."""
-        self.sim.add_render_callback(fn)
+    ## Description
 
-    def close(self):
-        self.sim.close()
-        super().close()
+    The navigation task of :class:`CarNavEnv` (this class is its subclass: same car, worlds,
+    route, reward and episode end, all from the true state), but the agent observes only what a
+    SLAM estimator (LMKF or a baseline, run live on the noisy sensors by
+    :class:`envs.slam_wrapper.SlamEstimate`) believes: its pose estimate and covariance, the route
+    and the nearest mapped landmarks in the estimated vehicle frame. A worse estimator makes a
+    car that drifts off its route, hits trees or misses its goal.
 
+    ## Action Space
 
-class CarSlamNavEnv(gym.Env):
-    """Drive the route on a SLAM estimate: ``LMKF/CarNav-v0`` observed through
-    :class:`envs.SlamObservation`.
-
-    Description
-    -----------
-    The navigation task of :class:`CarNavEnv` (same car, route, reward and episode end, all
-    from the true state), but the agent observes only what a SLAM estimator (LMKF or a
-    baseline, run live on the noisy sensors) believes: its pose estimate and covariance, the
-    current waypoint and the nearest mapped landmarks in the estimated vehicle frame. A worse
-    estimator makes a car that drifts off its route, hits trees or misses its goal.
-
-    Action Space
-    ------------
     As ``LMKF/CarNav-v0``: ``[speed m/s, steering rad]``.
 
-    Observation Space
-    -----------------
-    :class:`envs.SlamObservation`'s flat ``Dict`` of 1-D ``Box`` es (float64): ``pose`` (3,),
-    ``position_cov`` (4,) (the 2x2 (x, y) covariance, row-major), ``heading_var`` (1,),
-    ``waypoint`` (2,) [range, bearing] in the estimated vehicle frame, ``route_done`` (1,),
-    ``landmarks`` (2k,) (k nearest, vehicle frame, row-major (k, 2)), ``landmarks_cov`` (4k,)
-    (row-major (k, 2, 2)), ``landmarks_mask`` (k,), ``speed`` (1,), ``steering`` (1,).
+    ## Observation Space
 
-    Rewards
-    -------
-    As ``LMKF/CarNav-v0`` (true route progress + goal bonus - collision penalty).
+    A flat ``Dict`` of float64 ``Box`` es (fresh arrays every step), everything in the
+    **estimated** vehicle frame (x forward, y left, m) of the estimated pose:
 
-    Starting State
-    --------------
+    ==============  =======  ====================================================================
+    key             shape    meaning
+    ==============  =======  ====================================================================
+    pose            (3,)     estimated pose [x, y, theta] in the map frame (the start pose's
+                             world frame); for LMKF theta is the compass reading
+    position_cov    (4,)     its 2x2 (x, y) covariance, row-major
+    heading_var     (1,)     variance of theta (rad^2)
+    waypoint        (2,)     current waypoint [range m, bearing rad], Bailey's switching on the
+                             estimate at ``at_waypoint_m``: what the waypoint follower steers on
+    waypoints       (10, 2)  route points 2, 4, ..., 20 m of arc length ahead of the estimated
+                             position's projection on the route (clipped to the goal)
+    goal            (2,)     the goal
+    route_done      (1,)     1 once the estimate has reached the last waypoint
+    landmarks       (2k,)    the k nearest *mapped* landmarks (the estimator's map, nearest
+                             first), row-major (k, 2); zeros where masked
+    landmarks_cov   (4k,)    their 2x2 covariances in the vehicle frame, row-major (k, 2, 2)
+    landmarks_mask  (k,)     1 for a mapped landmark, 0 for padding
+    speed           (1,)     measured speed (m/s, raw odometry)
+    steering        (1,)     measured steering angle G (rad, raw)
+    ==============  =======  ====================================================================
+
+    Obstacles are only the mapped landmarks: a tree becomes an obstacle the policy can know of
+    once the estimator has mapped it (raw detections are not offered; trees behind the car or
+    out of range are known only from the map). The true pose is in ``info["true_pose"]`` (for
+    evaluation, not for the policy).
+
+    ## Rewards
+
+    As ``LMKF/CarNav-v0`` (true route progress + goal bonus - collision penalty; the terms in
+    ``info``).
+
+    ## Starting State
+
     The scenario's start pose at rest; the estimator starts there with zero covariance (the map
     frame is the start pose, as in the paper).
 
-    Episode End
-    -----------
+    ## Episode End
+
     As ``LMKF/CarNav-v0``, and truncated when the estimator raises or diverges
     (``info["estimator_failed"]`` with the reason in ``info["estimator_failure"]``).
 
-    Arguments
-    ---------
+    ## Info
+
+    ``LMKF/CarNav-v0``'s and :class:`envs.slam_wrapper.SlamEstimate`'s: ``position_error_m``,
+    ``landmark_rmse_m``, ``landmarks_mapped``, ``nees``, ``estimator_ms`` (0.0 unless
+    ``timing_info=True``), ``estimator_failed``, ``estimator_failure``.
+
+    ## Arguments
+
     ===================  ==============  ===========  ==========================================
     name                 type            default      meaning
     ===================  ==============  ===========  ==========================================
@@ -268,52 +342,44 @@ class CarSlamNavEnv(gym.Env):
     at_goal_m            float, None     None         the same for the last waypoint (None: as
                                                       ``at_waypoint_m``)
     estimator_config     dict, None      None         fields of the estimator's config class
-    timing_info          bool            True         ``info["estimator_ms"]`` = wall time of the
-                                                      step's estimator calls (False: 0.0, for
-                                                      infos that must repeat exactly per seed)
-    (others)                                          as ``LMKF/CarNav-v0``: scenario, noise,
-                                                      route_length_m, max_waypoints, goal and
-                                                      reward weights, time_limit_s, render_mode
+    timing_info          bool            False        ``info["estimator_ms"]`` = wall time of the
+                                                      step's estimator calls (off: 0.0, so that
+                                                      infos repeat exactly per seed)
+    (others)                                          as ``LMKF/CarNav-v0`` (scenario, noise,
+                                                      difficulty, world_split, world_kwargs,
+                                                      goal and reward weights, time_limit_s,
+                                                      ...) and ``LMKF/CarSensors-v0``
     ===================  ==============  ===========  ==========================================
 
-    Version History
-    ---------------
+    ## Version History
+
     * v0: initial version.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
-
     def __init__(self, estimator="lmkf", scenario="closed_loop", noise: NoiseConfig | None = None, *,
-                 k_landmarks: int = 8, at_waypoint_m: float = 1.0, at_goal_m: float | None = None,
-                 estimator_config: dict | None = None,
-                 timing_info: bool = True, render_mode: str | None = None, **nav_kwargs):
-        self.nav = CarNavEnv(scenario, noise, render_mode=render_mode, **nav_kwargs)
-        self.slam = SlamObservation(self.nav, estimator, k_landmarks=k_landmarks,
-                                    at_waypoint_m=at_waypoint_m, at_goal_m=at_goal_m,
-                                    timing_info=timing_info,
-                                    **(estimator_config or {}))
-        self.render_mode = render_mode
-        self.action_space = self.nav.action_space
-        self.observation_space = self.slam.observation_space
+                 k_landmarks: int = 8, estimator_config: dict | None = None,
+                 timing_info: bool = False, max_position_var_m2: float = 1e6, **nav_kwargs):
+        super().__init__(scenario, noise, **nav_kwargs)
+        self.slam = SlamEstimate(self, estimator, k_landmarks=k_landmarks, timing_info=timing_info,
+                                 max_position_var_m2=max_position_var_m2, **(estimator_config or {}))
+        self.observation_space = spaces.Dict({**self.slam.spaces, **RouteGuide.spaces()})
+        self.render_callbacks.append(self.slam.draw)
 
-    scenario = property(lambda self: self.nav.scenario)
-    noise = property(lambda self: self.nav.noise)
-    dt = property(lambda self: self.nav.dt)
-    wheelbase_m = property(lambda self: self.nav.wheelbase_m)
-    route = property(lambda self: self.nav.route)
     estimator = property(lambda self: self.slam.estimator, doc="the live estimator")
     estimator_name = property(lambda self: self.slam.estimator_name)
+    k_landmarks = property(lambda self: self.slam.k_landmarks)
 
-    def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
-        return self.slam.reset(seed=seed, options=options)
+    def _share_tracker(self) -> None:
+        self.guide.set_route(self.route)  # the guide follows the estimate: a tracker of its own
 
-    def step(self, action):
-        return self.slam.step(action)
+    def _navigate(self, raw, info, seed=None):
+        if self._steps == 0:
+            obs, info = self.slam.start(raw, info, seed)
+        else:
+            obs, info = self.slam.advance(raw, info)
+        pose = obs["pose"]
+        obs.update(self.guide.observe(float(pose[0]), float(pose[1]), float(pose[2])))
+        return obs, info
 
-    def render(self):
-        return self.slam.render()
 
-    def close(self):
-        self.slam.close()
-        super().close()
+__all__ = ["CarNavEnv", "CarSlamNavEnv", "ROUTE_KEYS", "shortened_scenario"]

@@ -10,8 +10,9 @@ import numpy as np
 from gymnasium import spaces
 
 from envs.physics import CarPhysics
-from envs.render import Overlay
+from envs.render import CAR_RGBA, Overlay, draw_car, draw_legend, marker_scale
 from envs.sensors import LandmarkSensor, Lidar, LidarTreeDetector
+from envs.worlds import WorldSampler
 from lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
 from models.car import CarParams
 from lmkf.validation import real_number
@@ -124,6 +125,8 @@ class CarSensorsEnv(gym.Env):
     ## Starting State
 
     At rest with the reference point at ``scenario.start_pose`` (or ``options["start_pose"]``).
+    With ``scenario="random"`` the reset first draws the world's seed from ``np_random`` (or
+    takes ``options["world_seed"]``) and moves the model's pool of tree geoms there.
 
     ## Episode End
 
@@ -132,11 +135,13 @@ class CarSensorsEnv(gym.Env):
 
     ## Info
 
-    ``true_pose`` (x, y, theta of the reference point), ``true_ids`` (true ids of the reported
-    detections, -1 for clutter; in lidar mode the true trunk within 0.5 m of each detection,
-    for evaluation only), ``collision`` (chassis touching a tree), ``sim_unstable``,
-    ``epoch``, ``step``, ``time_s``, ``rear_wheel_speed`` (noise-free raw encoder speed),
-    ``detections_dropped``. The noise-free readings of the step are
+    ``true_pose`` (x, y, theta of the reference point), ``true_ids`` (M,) (true ids of the
+    reported detections, -1 for clutter; in lidar mode the true trunk within 0.5 m of each
+    detection, for evaluation only; -1 padding past ``n_detections``, so the shape is fixed),
+    ``n_detections``, ``world_seed`` (the seed of the world, -1 or the stored scenario's seed),
+    ``collision`` (chassis touching a tree), ``sim_unstable``, ``epoch``, ``step``, ``time_s``,
+    ``rear_wheel_speed`` (noise-free raw encoder speed), ``detections_dropped``. Every entry
+    has a fixed shape, so vector envs can stack them. The noise-free readings of the step are
     ``env.unwrapped.clean_readings`` (a :class:`SensorReadings`).
 
     ## Arguments
@@ -144,12 +149,20 @@ class CarSensorsEnv(gym.Env):
     ================  ==============  ==============  =============================================
     name              type            default         meaning
     ================  ==============  ==============  =============================================
-    scenario          str|Scenario    "closed_loop"   scenario name, .json path or object
-    noise             NoiseConfig     NoiseConfig()   sensor noise, ranges, timing (Table 1)
+    scenario          str|Scenario    "closed_loop"   scenario name, .json path or object, or
+                                                      "random": a new world every reset
+                                                      (:mod:`envs.worlds`)
+    noise             NoiseConfig     NoiseConfig()   sensor noise, ranges, timing (Table 1); on
+                                                      random worlds the level's sigmas
+    difficulty        int|None        0               random worlds: level 0, 1 or 2
+                                                      (:func:`models.scenarios.random_world`)
+    world_split       str|None        "train"         random worlds: "train" or "test" seeds
+    world_kwargs      dict|None       None            random worlds: overrides of the level
     wheelbase_m       float           1.0             D (m), > 0
     max_steer_rad     float           30 deg          |G| limit
     steer_rate_rad_s  float           20 deg/s        |dG/dt| limit
-    max_speed_mps     float           5.0             speed limit of the action space
+    max_speed_mps     float|None      5.0             speed limit of the action space (random
+                                                      worlds: the level's)
     max_detections    int             64              size M of the detection arrays
     lidar             bool            False           add the ``scan`` observation
     landmark_source   str             "oracle"        "oracle" (ray at each centre, true ids) or
@@ -161,6 +174,7 @@ class CarSensorsEnv(gym.Env):
     render_height     int             480             frame height (pixels)
     render_camera     str             "follow"        "follow" (centred on the car) or "map"
     render_distance_m float           60.0            visible height (m) for "follow"
+    render_legend     bool            True            a small legend in the frame's corner
     timestep_s        float           0.01            MuJoCo timestep
     ================  ==============  ==============  =============================================
 
@@ -172,13 +186,30 @@ class CarSensorsEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
     def __init__(self, scenario="closed_loop", noise: NoiseConfig | None = None, *,
+                 difficulty: int | None = None, world_split: str | None = None,
+                 world_kwargs: dict | None = None,
                  wheelbase_m: float = 1.0, max_steer_rad: float = math.radians(30.0),
-                 steer_rate_rad_s: float = math.radians(20.0), max_speed_mps: float = 5.0,
+                 steer_rate_rad_s: float = math.radians(20.0), max_speed_mps: float | None = None,
                  max_detections: int = 64, lidar: bool = False, lidar_beams: int = 361,
                  lidar_fov_rad: float = math.pi, render_mode: str | None = None,
                  render_width: int = 480, render_height: int = 480, render_camera: str = "follow",
-                 render_distance_m: float = 60.0, timestep_s: float = 0.01,
+                 render_distance_m: float = 60.0, render_legend: bool = True, timestep_s: float = 0.01,
                  landmark_source: str = "oracle"):
+        self.worlds = None
+        if isinstance(scenario, str) and scenario == "random":
+            self.worlds = WorldSampler(0 if difficulty is None else difficulty,
+                                       "train" if world_split is None else world_split, world_kwargs)
+            if noise is None:
+                noise = self.worlds.noise()
+            if max_speed_mps is None:
+                max_speed_mps = self.worlds.speed_mps
+        else:
+            for name, value in (("difficulty", difficulty), ("world_split", world_split),
+                                ("world_kwargs", world_kwargs)):
+                if value is not None:
+                    raise ValueError(f"{name} is only for scenario='random', got {name}={value!r} "
+                                     f"with scenario={scenario!r}")
+        max_speed_mps = 5.0 if max_speed_mps is None else max_speed_mps
         noise = NoiseConfig() if noise is None else noise
         if landmark_source not in LANDMARK_SOURCES:
             raise ValueError(f"landmark_source must be one of {list(LANDMARK_SOURCES)}, got {landmark_source!r}")
@@ -200,7 +231,12 @@ class CarSensorsEnv(gym.Env):
         if abs(substeps - round(substeps)) > 1e-6 or round(substeps) < 1:
             raise ValueError(f"noise.control_period_s ({noise.control_period_s}) must be a whole multiple "
                              f"of timestep_s ({timestep_s})")
-        self.scenario = load_scenario(scenario)
+        if self.worlds is not None:
+            self.world_seed = self.worlds.seed_range[0]
+            self.scenario = self.worlds.world(self.world_seed)  # replaced at every reset
+        else:
+            self.scenario = load_scenario(scenario)
+            self.world_seed = int(self.scenario.seed)
         self.noise = noise
         self.params = CarParams(wheelbase_m=float(wheelbase_m), max_steer_rad=float(max_steer_rad),
                                 steer_rate_rad_s=float(steer_rate_rad_s))
@@ -215,14 +251,16 @@ class CarSensorsEnv(gym.Env):
         self.render_width, self.render_height = int(render_width), int(render_height)
         self.render_camera = render_camera
         self.render_distance_m = float(render_distance_m)
+        pool = {} if self.worlds is None else dict(tree_slots=self.worlds.tree_slots,
+                                                   extent_m=self.worlds.extent_m)
         self.physics = CarPhysics(self.scenario, self.params, timestep_s=timestep_s,
                                   render_width=max(640, self.render_width),
-                                  render_height=max(480, self.render_height))
+                                  render_height=max(480, self.render_height), **pool)
         self.landmark_sensor = LandmarkSensor(self.physics, noise.max_range_m, noise.fov_rad)
         self.lidar = Lidar(self.physics, lidar_beams, lidar_fov_rad, noise.lidar_max_range_m) if lidar else None
         self.tree_detector = LidarTreeDetector(self.lidar, noise) if landmark_source == "lidar" else None
 
-        M, L = self.max_detections, self.scenario.n_landmarks
+        M, L = self.max_detections, self.physics.tree_slots
         ms = self.params.max_steer_rad
         self.action_space = spaces.Box(np.array([-self.max_speed_mps, -ms]),
                                        np.array([self.max_speed_mps, ms]), dtype=np.float64)
@@ -257,10 +295,21 @@ class CarSensorsEnv(gym.Env):
         self._scene_option = None
         self.overlay = Overlay()
         self.render_callbacks = []
+        self.render_legend = bool(render_legend)
+        self.legend = {}
+        self.view_height_m = self.render_distance_m
 
     # -- gymnasium API ------------------------------------------------------------------
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
+        if self.worlds is not None:  # a new world, drawn first so that the seed fixes it
+            if options and options.get("world_seed") is not None:
+                self.world_seed = self.worlds.check_seed(options["world_seed"])
+            else:
+                self.world_seed = self.worlds.draw_seed(self.np_random)
+            self.scenario = self.worlds.world(self.world_seed)
+            self.physics.set_world(self.scenario)
+            self.landmark_sensor.set_world()
         pose = None
         if options and options.get("start_pose") is not None:
             pose = np.asarray(options["start_pose"], dtype=float)
@@ -348,12 +397,14 @@ class CarSensorsEnv(gym.Env):
             det_bearing[:n] = nb
             det_id[:n] = nid
             det_mask[:n] = 1
-            true_ids = tid.copy()
+            true_ids = self._minus_one.copy()  # fixed shape: -1 past n_detections
+            true_ids[:n] = tid
             if self.lidar is not None and clean_scan is None:
                 clean_scan = self.lidar.scan(pose[2])
                 scan = self.lidar.noisy(clean_scan, noise, rng)
         else:
-            true_ids = _EMPTY_I.copy()
+            true_ids = self._minus_one.copy()
+            n = 0
         if self.lidar is not None and scan is None:
             scan = np.full(self.lidar.n_beams, self.lidar.max_range_m)
         # noise-free readings, turned into a SensorReadings only when asked for
@@ -373,6 +424,8 @@ class CarSensorsEnv(gym.Env):
         info = {
             "true_pose": np.array(pose),
             "true_ids": true_ids,
+            "n_detections": n,
+            "world_seed": self.world_seed,
             "collision": collision,
             "sim_unstable": unstable,
             "epoch": epoch,
@@ -422,7 +475,7 @@ class CarSensorsEnv(gym.Env):
             self._camera.type = mujoco.mjtCamera.mjCAMERA_FREE
             self._camera.elevation = -90.0
             self._camera.azimuth = 90.0
-            self._camera.orthographic = 1  # fovy is then the visible height in metres
+            self._camera.orthographic = 1
             self._scene_option = mujoco.MjvOption()
             self._scene_option.geomgroup[:] = 0
             for g in (0, 1, 2, 3):
@@ -438,13 +491,20 @@ class CarSensorsEnv(gym.Env):
             cam.lookat[:] = [0.5 * (xmin + xmax), 0.5 * (ymin + ymax), 0.0]
             height = max(ymax - ymin, (xmax - xmin) / aspect)
         cam.distance = 50.0
-        self.physics.model.vis.global_.fovy = height
+        self.view_height_m = height
+        # mujoco 4.1's orthographic free camera shows 2 d tan(fovy / 2) (fovy in degrees) at
+        # distance d, like a perspective one at that distance (measured: frustum_top)
+        self.physics.model.vis.global_.fovy = math.degrees(2.0 * math.atan(height / (2.0 * cam.distance)))
         self._renderer.update_scene(self.physics.data, cam, self._scene_option)
         scene = self._renderer.scene
         self.overlay.draw(scene)
+        self.legend = {}
         for fn in self.render_callbacks:
             fn(scene, self)
-        return self._renderer.render()
+        draw_car(scene, self.physics.reference_pose(), marker_scale(self))
+        self.legend.setdefault("car (true)", CAR_RGBA)
+        frame = self._renderer.render()
+        return draw_legend(frame, self.legend) if self.render_legend else frame
 
     def close(self):
         if self._renderer is not None:

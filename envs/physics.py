@@ -33,7 +33,7 @@ import numpy as np
 
 from lmkf.noise import heading_from_field
 from models.car import TREE_GROUP, CarParams, ackermann_angles, bicycle_angle
-from models.world import build_model, rear_axle_from_reference, tree_geom_ids
+from models.world import build_model, canopy_geom_ids, rear_axle_from_reference, set_trees, tree_geom_ids
 
 
 def yaw_from_quat(w: float, x: float, y: float, z: float) -> float:
@@ -53,14 +53,19 @@ class CarPhysics:
     """
 
     def __init__(self, scenario, params: CarParams | None = None, *, timestep_s: float = 0.01,
-                 render_width: int = 640, render_height: int = 480):
+                 render_width: int = 640, render_height: int = 480, tree_slots: int | None = None,
+                 extent_m: float | None = None):
         self.scenario = scenario
         self.params = params or CarParams()
         self.model = build_model(scenario, self.params, render_width=render_width,
-                                 render_height=render_height, timestep_s=timestep_s)
+                                 render_height=render_height, timestep_s=timestep_s,
+                                 tree_slots=tree_slots, extent_m=extent_m)
         self.data = mujoco.MjData(self.model)
         m = self.model
-        self.tree_geoms = tree_geom_ids(m, scenario.n_landmarks)
+        self.tree_slots = scenario.n_landmarks if tree_slots is None else int(tree_slots)
+        self._pool_trunks = tree_geom_ids(m, self.tree_slots)
+        self._pool_canopies = canopy_geom_ids(m, self.tree_slots)
+        self.tree_geoms = self._pool_trunks[:scenario.n_landmarks]
         self.tree_radii = np.asarray(scenario.landmark_radii, dtype=float)
         self.chassis_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "chassis")
         self.ranging_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "ranging")
@@ -102,6 +107,17 @@ class CarPhysics:
     @property
     def time(self) -> float:
         return float(self.data.time)
+
+    def set_world(self, scenario) -> None:
+        """Another world of the same pool: its trees moved into the model's tree geoms
+        (:func:`models.world.set_trees`, no recompilation); then :meth:`reset` puts the car at
+        its start pose."""
+        set_trees(self.model, self._pool_trunks, self._pool_canopies, scenario.landmarks,
+                  scenario.landmark_radii)
+        self.scenario = scenario
+        self.tree_geoms = self._pool_trunks[:scenario.n_landmarks]
+        self.tree_radii = np.asarray(scenario.landmark_radii, dtype=float)
+        self.reset()
 
     def reset(self, pose=None) -> None:
         """Reset MjData and put the car at rest with its reference point at ``pose``."""

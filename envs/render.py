@@ -69,11 +69,11 @@ def add_segment(scene, a, b, width=0.15, rgba=(1.0, 1.0, 1.0, 1.0), z=OVERLAY_Z)
                          np.array([a[0], a[1], z], dtype=float), np.array([b[0], b[1], z], dtype=float))
 
 
-def add_pose(scene, pose, length=1.5, rgba=(0.1, 0.3, 1.0, 1.0), z=OVERLAY_Z + 0.1) -> None:
+def add_pose(scene, pose, length=1.5, rgba=(0.1, 0.3, 1.0, 1.0), z=OVERLAY_Z + 0.1, radius=0.35) -> None:
     """A pose [x, y, theta]: a sphere at the position and a segment along the heading."""
     x, y, th = (float(v) for v in pose[:3])
-    add_sphere(scene, (x, y), 0.35, rgba, z)
-    add_segment(scene, (x, y), (x + length * math.cos(th), y + length * math.sin(th)), 0.12, rgba, z)
+    add_sphere(scene, (x, y), radius, rgba, z)
+    add_segment(scene, (x, y), (x + length * math.cos(th), y + length * math.sin(th)), 0.35 * radius, rgba, z)
 
 
 class Overlay:
@@ -99,3 +99,82 @@ class Overlay:
         for pts, rgba in self.paths:
             for a, b in zip(pts[:-1], pts[1:]):
                 add_segment(scene, a, b, 0.1, rgba)
+
+
+def add_box(scene, xy, yaw, half_length, half_width, rgba, z=OVERLAY_Z, half_height=0.05) -> None:
+    """A flat box centred at ``xy``, its length along ``yaw``."""
+    g = _next_geom(scene)
+    if g is None:
+        return
+    c, s = math.cos(yaw), math.sin(yaw)
+    mat = np.array([c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0])
+    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_BOX, np.array([half_length, half_width, half_height]),
+                        np.array([xy[0], xy[1], z], dtype=float), mat, np.asarray(rgba, dtype=np.float32))
+
+
+def marker_scale(env) -> float:
+    """Metres per 100 pixels of the env's current view: markers are sized with it, so the car
+    and the waypoints stay visible in a follow view and in a whole-map view alike."""
+    height = float(getattr(env, "view_height_m", 60.0))
+    return 100.0 * height / max(int(getattr(env, "render_height", 480)), 1)
+
+
+CAR_RGBA = (1.0, 0.55, 0.0, 1.0)
+ROUTE_RGBA = (1.0, 1.0, 1.0, 0.7)
+LOOKAHEAD_RGBA = (0.0, 0.9, 0.9, 1.0)
+GOAL_RGBA = (0.1, 0.9, 0.1, 0.6)
+
+
+def draw_car(scene, pose, scale: float) -> None:
+    """The true car, drawn at least ~20 x 10 pixels: a box along its heading and a nose point.
+    The reference point ``pose`` is the front axle; the box covers the car behind it."""
+    x, y, th = (float(v) for v in pose[:3])
+    half_len = max(0.7, 0.1 * scale)
+    half_wid = 0.5 * half_len
+    c, s = math.cos(th), math.sin(th)
+    add_box(scene, (x - half_len * c, y - half_len * s), th, half_len, half_wid, CAR_RGBA, OVERLAY_Z + 0.3)
+    add_sphere(scene, (x, y), 0.6 * half_wid, (0.2, 0.1, 0.0, 1.0), OVERLAY_Z + 0.45)
+
+
+def draw_navigation(scene, env) -> None:
+    """The route (white), the lookahead points of the observation (cyan), the goal with its
+    radius (green) and the true car (orange) of a navigation env (a render callback)."""
+    scale = marker_scale(env)
+    width = max(0.08, 0.012 * scale)
+    route = getattr(env, "route", None)
+    if route is not None:
+        wp = route.waypoints
+        step = max(1, len(wp) // 400)
+        pts = wp[::step] if (len(wp) - 1) % step == 0 else np.vstack([wp[::step], wp[-1:]])
+        for a, b in zip(pts[:-1], pts[1:]):
+            add_segment(scene, a, b, width, ROUTE_RGBA, OVERLAY_Z - 0.2)
+        r_goal = float(getattr(env, "goal_radius_m", 2.0))
+        add_ellipse(scene, route.goal, np.eye(2) * (r_goal / 2.0) ** 2, rgba=GOAL_RGBA, z=OVERLAY_Z - 0.15)
+        add_sphere(scene, route.goal, max(0.4, 0.03 * scale), (0.0, 0.6, 0.0, 1.0), OVERLAY_Z)
+    guide = getattr(env, "guide", None)
+    if guide is not None and guide.last_points is not None:
+        for p in guide.last_points:
+            add_sphere(scene, p, max(0.25, 0.03 * scale), LOOKAHEAD_RGBA, OVERLAY_Z + 0.05)
+    legend = getattr(env, "legend", None)
+    if legend is not None:
+        legend.update({"car (true)": CAR_RGBA, "route": ROUTE_RGBA, "goal": GOAL_RGBA[:3] + (1.0,),
+                       "lookahead points": LOOKAHEAD_RGBA})
+
+
+def draw_legend(frame: np.ndarray, entries: dict) -> np.ndarray:
+    """A small legend (colour swatch and label per entry) in the frame's top-left corner."""
+    if not entries:
+        return frame
+    from PIL import Image, ImageDraw
+
+    img = Image.fromarray(frame)
+    d = ImageDraw.Draw(img)
+    line = 13
+    width = 8 + 7 * max(len(k) for k in entries) + 16
+    d.rectangle([2, 2, 2 + width, 6 + line * len(entries)], fill=(255, 255, 255))
+    for i, (label, rgba) in enumerate(entries.items()):
+        y = 5 + i * line
+        colour = tuple(int(255 * float(v)) for v in rgba[:3])
+        d.rectangle([6, y + 1, 15, y + 10], fill=colour, outline=(0, 0, 0))
+        d.text((20, y), label, fill=(0, 0, 0))
+    return np.asarray(img)

@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from lmkf.angles import wrap_scalar
+
 
 class Route:
     """A polyline route with its cumulative arc length.
@@ -139,3 +141,147 @@ class RouteTracker:
         else:
             _, self.progress_m, self.cross_track_m = r.project(xy)
         return self.progress_m, self.cross_track_m
+
+
+#: arc lengths ahead of the projection at which :class:`RouteGuide` reports route points (m)
+LOOKAHEAD_M = tuple(float(2 * i) for i in range(1, 11))
+
+
+class WaypointSwitch:
+    """Bailey's AT_WAYPOINT rule (``compute_steering`` of ekfslam_v1): the current waypoint
+    switches to the next once the position is within ``at_waypoint_m`` of it (at most one switch
+    per call); within ``at_goal_m`` of the last one the route is ``done``.
+
+    The one implementation of waypoint switching: the navigation envs' ``waypoint`` key
+    (:class:`RouteGuide`) and :class:`agents.WaypointFollower` both use it.
+    """
+
+    def __init__(self, waypoints, at_waypoint_m: float = 1.0, at_goal_m: float | None = None):
+        for name, value in (("at_waypoint_m", at_waypoint_m), ("at_goal_m", at_goal_m)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                      or not (math.isfinite(value) and value > 0)):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        self.at_waypoint_m = float(at_waypoint_m)
+        self.at_goal_m = self.at_waypoint_m if at_goal_m is None else float(at_goal_m)
+        self.set_waypoints(waypoints)
+
+    def set_waypoints(self, waypoints) -> None:
+        self.waypoints = [(float(x), float(y)) for x, y in np.asarray(waypoints, dtype=float)]
+        self.reset()
+
+    def reset(self) -> None:
+        self.index = 0
+        self.done = False
+
+    def update(self, x: float, y: float) -> tuple[float, float]:
+        """Apply the rule at position (x, y); returns the current waypoint."""
+        wps, last = self.waypoints, len(self.waypoints) - 1
+        wx, wy = wps[self.index]
+        r = self.at_goal_m if self.index == last else self.at_waypoint_m
+        if not self.done and (wx - x) ** 2 + (wy - y) ** 2 < r * r:
+            if self.index < last:
+                self.index += 1
+                wx, wy = wps[self.index]
+            else:
+                self.done = True
+        return wx, wy
+
+
+class RouteGuide:
+    """What a driver reads from the route at a pose: the one place where waypoints are tracked.
+
+    For a pose [x, y, theta] (the true pose in ``LMKF/CarNav-v0``, the estimated one in
+    ``LMKF/CarSlamNav-v0``) :meth:`observe` gives, in the vehicle frame of that pose (x forward,
+    y left, m; ``R(theta)^T (p - [x, y])``):
+
+    * ``waypoint`` [range m, bearing rad]: the current waypoint, switched by Bailey's rule (the
+      next one once the position is within ``at_waypoint_m``, at most one switch a step, the
+      last one within ``at_goal_m``); what :class:`agents.WaypointFollower` steers on.
+    * ``waypoints`` (10, 2): the route points :data:`LOOKAHEAD_M` (2, 4, ..., 20 m) of arc
+      length ahead of the pose's projection on the route (a :class:`RouteTracker`, so a
+      self-crossing route does not jump), clipped to the goal.
+    * ``goal`` (2,): the last route point.
+    * ``route_done`` (1,): 1 once the position has reached the last waypoint.
+    """
+
+    def __init__(self, route: Route, at_waypoint_m: float = 1.0, at_goal_m: float | None = None,
+                 lookahead_m=LOOKAHEAD_M):
+        self.switch = WaypointSwitch(route.waypoints, at_waypoint_m, at_goal_m)
+        self.at_waypoint_m, self.at_goal_m = self.switch.at_waypoint_m, self.switch.at_goal_m
+        self.lookahead_m = np.asarray(lookahead_m, dtype=float)
+        self.set_route(route)
+
+    index = property(lambda self: self.switch.index, doc="the current waypoint")
+    done = property(lambda self: self.switch.done, doc="the last waypoint was reached")
+
+    @staticmethod
+    def spaces(n_lookahead: int = len(LOOKAHEAD_M)) -> dict:
+        """The Boxes of the guide's keys (float64)."""
+        from gymnasium.spaces import Box
+
+        inf = np.inf
+        return {"waypoint": Box(np.array([0.0, -np.pi]), np.array([inf, np.pi]), dtype=np.float64),
+                "waypoints": Box(-inf, inf, (n_lookahead, 2), np.float64),
+                "goal": Box(-inf, inf, (2,), np.float64),
+                "route_done": Box(0.0, 1.0, (1,), np.float64)}
+
+    def set_route(self, route: Route, tracker: RouteTracker | None = None) -> None:
+        """Follow ``route``; ``tracker`` (optional) is a :class:`RouteTracker` of the same route
+        that the caller updates at the same position (CarNav's reward tracker on the truth):
+        then it is read, not updated a second time."""
+        self.route = route
+        self._shared = tracker is not None
+        self.tracker = tracker if tracker is not None else RouteTracker(route)
+        self.switch.set_waypoints(route.waypoints)
+        self._goal = self.switch.waypoints[-1]
+        self._pts = self.switch.waypoints
+        self._cum = [float(v) for v in route.cum]
+        self._length = route.length
+        self.reset()
+
+    def reset(self) -> None:
+        self.switch.reset()
+        self._started = False
+        self.last_points = None
+
+    def observe(self, x: float, y: float, theta: float) -> dict:
+        """The guide's keys (fresh arrays) at pose (x, y, theta); advances the switching."""
+        wx, wy = self.switch.update(x, y)
+        dx, dy = wx - x, wy - y
+        c, s = math.cos(theta), math.sin(theta)
+        bearing = wrap_scalar(math.atan2(dy, dx) - theta)
+        tr = self.tracker
+        if self._shared:
+            s_here = tr.progress_m
+        elif self._started:
+            s_here, _ = tr.update((x, y))
+        else:
+            tr.reset((x, y))
+            s_here, self._started = tr.progress_m, True
+        # the points ahead, walking the segments from the tracker's (plain floats: ~10 us)
+        pts, cum, L = self._pts, self._cum, self._length
+        last_seg = len(pts) - 2
+        j = min(tr.segment, max(last_seg, 0))
+        world, local = [], []
+        for a in self.lookahead_m.tolist():
+            sa = min(s_here + a, L)
+            while j < last_seg and cum[j + 1] <= sa:
+                j += 1
+            if last_seg < 0:
+                px, py = pts[0]
+            else:
+                (ax, ay), (bx, by) = pts[j], pts[j + 1]
+                seg = cum[j + 1] - cum[j]
+                t = (sa - cum[j]) / seg if seg > 0 else 0.0
+                px, py = ax + t * (bx - ax), ay + t * (by - ay)
+            world.append((px, py))
+            qx, qy = px - x, py - y
+            local.append((c * qx + s * qy, -s * qx + c * qy))
+        self.last_points = world  # world frame, for drawing
+        gx, gy = self._goal[0] - x, self._goal[1] - y
+        return {
+            "waypoint": np.array([math.hypot(dx, dy), bearing]),
+            "waypoints": np.array(local),
+            "goal": np.array([c * gx + s * gy, -s * gx + c * gy]),
+            "route_done": np.array([1.0 if self.done else 0.0]),
+        }

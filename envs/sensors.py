@@ -49,14 +49,19 @@ class LandmarkSensor:
         self.physics = physics
         self.max_range_m = float(max_range_m)
         self.half_fov = 0.5 * float(fov_rad)
-        self.landmarks = np.ascontiguousarray(physics.scenario.landmarks, dtype=float)
-        self.radii = physics.tree_radii
-        self.geoms = physics.tree_geoms
         self._cutoff = self.max_range_m + 1.0
-        n = self.landmarks.shape[0]
-        self._geomid = np.empty(max(n, 1), dtype=np.int32)
-        self._dist = np.empty(max(n, 1), dtype=float)
-        self._vec = np.zeros((max(n, 1), 3), dtype=float)
+        n = max(physics.tree_slots, 1)
+        self._geomid = np.empty(n, dtype=np.int32)
+        self._dist = np.empty(n, dtype=float)
+        self._vec = np.zeros((n, 3), dtype=float)
+        self.set_world()
+
+    def set_world(self) -> None:
+        """Read the physics' current world (after :meth:`envs.CarPhysics.set_world`)."""
+        ph = self.physics
+        self.landmarks = np.ascontiguousarray(ph.scenario.landmarks, dtype=float)
+        self.radii = ph.tree_radii
+        self.geoms = ph.tree_geoms
 
     def detect(self, theta: float | None = None):
         """Noise-free (ranges, bearings, ids) of the landmarks visible now (sorted by range)."""

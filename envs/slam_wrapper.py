@@ -1,9 +1,11 @@
 """The SLAM wrapper: run an estimator on a sensor env and observe its estimate instead.
 
-:class:`SlamObservation` wraps ``LMKF/CarSensors-v0`` (or the navigation env built on it). At
-every control step it feeds the raw readings to a SLAM estimator of :data:`lmkf.ESTIMATORS` and
-returns the *estimate* as the observation, so an agent acting on it drives on what the filter
-believes, as a real robot would.
+:class:`SlamEstimate` feeds the raw readings of ``LMKF/CarSensors-v0`` (or an env built on it)
+to a SLAM estimator of :data:`lmkf.ESTIMATORS` at every control step and gives the *estimate*
+as observation keys; :class:`SlamObservation` is the Gymnasium wrapper that observes it (plus
+the route keys of :class:`envs.route.RouteGuide` on the estimated pose), and
+``LMKF/CarSlamNav-v0`` (:class:`envs.car_nav.CarSlamNavEnv`) the navigation env built on it.
+An agent acting on it drives on what the filter believes, as a real robot would.
 
 Call order (the same as :func:`lmkf.replay` over a sensor log, Algorithm 1 of the paper: data
 update, then prediction). The raw observation o_k carries the compass theta_k at t_k, on an
@@ -30,13 +32,12 @@ import gymnasium as gym
 import numpy as np
 
 import lmkf
-from lmkf.angles import wrap_scalar
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
 from lmkf.metrics import landmark_errors, landmark_rmse_by_id, nees_2d
 from lmkf.perception import lidar_detection_sigmas
 
-from envs.route import Route
+from envs.route import Route, RouteGuide
 
 OVERLAY_POSE_RGBA = (0.1, 0.3, 1.0, 1.0)
 OVERLAY_ELLIPSE_RGBA = (0.1, 0.3, 1.0, 0.35)
@@ -58,41 +59,34 @@ class EstimatorFailure(RuntimeError):
     """The estimator raised or diverged; the episode is truncated with the reason."""
 
 
-class SlamObservation(gym.Wrapper):
-    """Observe a SLAM estimate of the car instead of its raw sensors.
+class SlamEstimate:
+    """An estimator run on an env's raw readings; its estimate as observation keys.
 
     Parameters
     ----------
-    env : an env with the raw CarSensors observation (``LMKF/CarSensors-v0``, ``LMKF/CarNav-v0``).
-        Its ``unwrapped`` must expose ``scenario``, ``noise``, ``dt`` and ``wheelbase_m``; a
-        ``route`` attribute (a :class:`envs.route.Route`), when present, is the route whose
-        current waypoint is observed (else the scenario's waypoints).
-    estimator : a name of :data:`lmkf.ESTIMATORS` (built at every reset from the env's noise,
+    base : the raw env (``env.unwrapped``): exposes ``scenario``, ``noise``, ``dt`` and
+        ``wheelbase_m`` (read again at every :meth:`start`, so a new world per reset works).
+    estimator : a name of :data:`lmkf.ESTIMATORS` (built at every start from the env's noise,
         wheelbase and true start pose: ``FilterConfig.matching(noise, wheelbase_m=...,
         initial_pose=..., **estimator_config)``), or an :class:`lmkf.Estimator` object (deep-copied
-        at every reset, so each episode starts from the object as given; its configuration is
+        at every start, so each episode starts from the object as given; its configuration is
         the caller's).
     k_landmarks : how many of the nearest estimated landmarks are observed (padded with a mask).
-    at_waypoint_m : the current waypoint switches to the next one once the *estimated* position
-        is within this distance (Bailey's AT_WAYPOINT, 1 m).
-    at_goal_m : the same for the last waypoint (``route_done``); default ``at_waypoint_m``. A
-        larger ``at_waypoint_m`` acts as a lookahead; keep the goal tight with this.
     max_position_var_m2 : the estimate counts as diverged when the trace of its position
         covariance exceeds this (m^2), or when any pose or covariance entry is not finite.
-    timing_info : put the estimator's wall time of the step in ``info["estimator_ms"]``. Wall time
-        is not deterministic, so an info that must repeat exactly for the same seed (gymnasium's
-        ``check_env`` compares them) needs ``False``: then ``info["estimator_ms"]`` is 0.0 and the
-        time is only summed in :attr:`estimator_seconds`.
+    timing_info : put the estimator's wall time of the step in ``info["estimator_ms"]`` (off by
+        default: wall time differs between runs of the same seed, and ``check_env`` compares
+        infos). Off, ``info["estimator_ms"]`` is 0.0; the time is always summed in
+        :attr:`estimator_seconds`.
     **estimator_config : fields of the estimator's config class (e.g. ``use_steering=False``,
         ``n_particles=5``, ``known_association=False``); they override the matched noise.
         With an env whose ``landmark_source`` is ``"lidar"`` the defaults are
         ``known_association=False`` and the detection noise measured for the tree extractor
         (:func:`lmkf.perception.lidar_detection_sigmas`), not the oracle's sigma_r/sigma_phi.
 
-    Observation space (a flat ``Dict`` of 1-D ``Box`` es, float64, fresh arrays every step;
-    matrices are stored row-major: ``obs["position_cov"].reshape(2, 2)``,
-    ``obs["landmarks"].reshape(k, 2)``, ``obs["landmarks_cov"].reshape(k, 2, 2)``; 1-D keeps
-    stable-baselines3's ``MultiInputPolicy`` and env checker happy)
+    Keys (:data:`ESTIMATE_KEYS`, 1-D float64, fresh arrays every step; matrices row-major:
+    ``obs["position_cov"].reshape(2, 2)``, ``obs["landmarks"].reshape(k, 2)``,
+    ``obs["landmarks_cov"].reshape(k, 2, 2)``)
     -------------------------------------------------------------------------------
     ============== ========= ===================================================================
     key            shape     meaning
@@ -105,8 +99,6 @@ class SlamObservation(gym.Wrapper):
     heading_var    (1,)      variance of theta (rad^2): ``pose_cov[2, 2]`` for filters with a
                              heading state; for LMKF (no heading state) the compass variance its
                              configuration assumes, sigma_theta^2
-    waypoint       (2,)      current waypoint in the estimated vehicle frame: [range m, bearing rad]
-    route_done     (1,)      1 once the estimate has reached the last waypoint, else 0
     landmarks      (2k,)     the k nearest estimated landmarks, in the estimated vehicle frame
                              (x forward, y left, m), nearest first; zeros where masked
     landmarks_cov  (4k,)     their 2x2 covariances rotated into the vehicle frame (m^2)
@@ -115,41 +107,30 @@ class SlamObservation(gym.Wrapper):
     steering       (1,)      measured steering angle G (rad), the raw reading
     ============== ========= ===================================================================
 
-    Info (added to the env's): ``true_pose``, ``position_error_m`` (|estimated - true (x, y)|),
+    Info (added to the env's): ``position_error_m`` (|estimated - true (x, y)|),
     ``landmark_rmse_m`` (RMSE of the mapped landmarks against the truth, by id; NaN before the
     first), ``landmarks_mapped``, ``nees`` (position NEES e^T P^-1 e on the (x, y) marginal),
-    ``estimator_ms`` (wall time of this step's estimator calls), ``estimator_failed`` and
-    ``estimator_failure`` (the reason, "" when fine). A failing estimator truncates the episode;
-    the observation is then the last good one.
+    ``estimator_ms``, ``estimator_failed`` and ``estimator_failure`` (the reason, "" when fine).
+    After a failure (:attr:`failed`) the keys stay at the last good estimate.
     """
 
-    def __init__(self, env: gym.Env, estimator="lmkf", *, k_landmarks: int = 8,
-                 at_waypoint_m: float = 1.0, at_goal_m: float | None = None,
-                 max_position_var_m2: float = 1e6,
-                 timing_info: bool = True, **estimator_config):
-        super().__init__(env)
-        base = env.unwrapped
+    def __init__(self, base, estimator="lmkf", *, k_landmarks: int = 8,
+                 max_position_var_m2: float = 1e6, timing_info: bool = False, **estimator_config):
         for attr in ("scenario", "noise", "dt", "wheelbase_m"):
             if not hasattr(base, attr):
                 raise ValueError(f"SlamObservation needs an env exposing unwrapped.{attr} "
                                  f"(LMKF/CarSensors-v0 or an env built on it), got {base!r}")
-        if int(k_landmarks) < 1:
+        if isinstance(k_landmarks, bool) or int(k_landmarks) < 1:
             raise ValueError(f"SlamObservation.k_landmarks must be >= 1, got {k_landmarks!r}")
-        if not (math.isfinite(at_waypoint_m) and at_waypoint_m > 0):
-            raise ValueError(f"SlamObservation.at_waypoint_m must be > 0, got {at_waypoint_m!r}")
         if not max_position_var_m2 > 0:
             raise ValueError(f"SlamObservation.max_position_var_m2 must be > 0, got {max_position_var_m2!r}")
+        self.base = base
         self.k_landmarks = int(k_landmarks)
-        self.at_waypoint_m = float(at_waypoint_m)
-        if at_goal_m is not None and not (math.isfinite(at_goal_m) and at_goal_m > 0):
-            raise ValueError(f"SlamObservation.at_goal_m must be > 0 or None, got {at_goal_m!r}")
-        self.at_goal_m = self.at_waypoint_m if at_goal_m is None else float(at_goal_m)
         self.max_position_var_m2 = float(max_position_var_m2)
         self.timing_info = bool(timing_info)
         self.estimator_seconds = 0.0  # wall time in the estimator this episode
         self._estimator_config = dict(estimator_config)
         self._seed_rng = None  # the estimator's own seeds (reset(seed=...)), see _new_estimator
-
         if isinstance(estimator, Estimator):
             if estimator_config:
                 raise ValueError("estimator_config is only for an estimator given by name; "
@@ -165,34 +146,31 @@ class SlamObservation(gym.Wrapper):
         else:
             raise ValueError(f"estimator must be one of {', '.join(lmkf.ESTIMATORS)} or an "
                              f"lmkf.Estimator object, got {estimator!r}")
-
-        route = getattr(base, "route", None)
-        self.route = route if isinstance(route, Route) else Route(base.scenario.waypoints)
-        self._waypoints = [(float(wx), float(wy)) for wx, wy in self.route.waypoints]
         self._dt = float(base.dt)
-        self._true_landmarks = np.asarray(base.scenario.landmarks, dtype=float).reshape(-1, 2)
         self.estimator: Estimator | None = None
         self._last_obs = None
-        self._overlay_registered = False
+        self._failure = ""
         k = self.k_landmarks
         inf = np.inf
         box = lambda shape, lo=-inf, hi=inf: gym.spaces.Box(lo, hi, shape=shape, dtype=np.float64)  # noqa: E731
-        self.observation_space = gym.spaces.Dict({
+        self.spaces = {
             "pose": box((3,)),
             "position_cov": box((4,)),
             "heading_var": box((1,), 0.0, inf),
-            "waypoint": box((2,)),
-            "route_done": box((1,), 0.0, 1.0),
             "landmarks": box((2 * k,)),
             "landmarks_cov": box((4 * k,)),
             "landmarks_mask": box((k,), 0.0, 1.0),
             "speed": box((1,)),
             "steering": box((1,)),
-        })
+        }
+
+    @property
+    def failed(self) -> bool:
+        return bool(self._failure)
 
     # -- estimator ---------------------------------------------------------------------------
     def _config(self, start_pose, **extra) -> FilterConfig:
-        base = self.env.unwrapped
+        base = self.base
         fields = dict(wheelbase_m=float(base.wheelbase_m),
                       initial_pose=tuple(float(v) for v in np.asarray(start_pose)[:3]))
         if getattr(base, "landmark_source", "oracle") == "lidar":
@@ -220,21 +198,21 @@ class SlamObservation(gym.Wrapper):
         cfg = getattr(self.estimator, "config", None)
         return float(getattr(cfg, "sigma_theta_rad", float("nan"))) ** 2
 
-    # -- gym API -----------------------------------------------------------------------------
-    def reset(self, *, seed=None, options=None):
-        raw, info = self.env.reset(seed=seed, options=options)
-        self._seen = np.zeros(len(self._true_landmarks), dtype=bool)
-        self._mark_seen(info)
+    # -- feeding -----------------------------------------------------------------------------
+    def start(self, raw, info, seed=None):
+        """A new episode from the reset's raw observation and info: (estimate keys, info)."""
+        base = self.base
         true_pose = np.asarray(info["true_pose"], dtype=float)
+        self._true_landmarks = np.asarray(base.scenario.landmarks, dtype=float).reshape(-1, 2)
         self.estimator = self._new_estimator(true_pose, seed)
-        self._waypoint = 0
-        self._route_done = False
         self._lm_rmse = float("nan")
         self._failure = ""
         self._last_obs = None
         self._map_means = None
 
         self.estimator_seconds = 0.0
+        self._seen = np.zeros(len(self._true_landmarks), dtype=bool)
+        self._mark_seen(info)
         t0 = time.perf_counter()
         try:
             self._fuse(raw, predict=False)
@@ -244,8 +222,8 @@ class SlamObservation(gym.Wrapper):
         self._pending = self._readings(raw)
         return self._observe(raw, info, ms)
 
-    def step(self, action):
-        raw, reward, terminated, truncated, info = self.env.step(action)
+    def advance(self, raw, info):
+        """One step: predict with the interval's odometry, update on an epoch: (keys, info)."""
         self._mark_seen(info)
         ms = 0.0
         if not self._failure:
@@ -256,43 +234,40 @@ class SlamObservation(gym.Wrapper):
                 self._failure = str(exc)
             ms = 1e3 * (time.perf_counter() - t0)
         self._pending = self._readings(raw)
-        obs, info = self._observe(raw, info, ms)
-        if self._failure:
-            truncated = True
-        return obs, reward, terminated, truncated, info
+        return self._observe(raw, info, ms)
 
-    def render(self):
-        """The env's frame with the estimate drawn in the scene (the simulator's render hook):
-        the estimated pose (blue) with its 2-sigma position ellipse, and the estimated map (red
-        points with their 2-sigma ellipses), above the tree tops so the top-down view shows them."""
-        add_callback = getattr(self.env.unwrapped, "add_render_callback", None)
-        if add_callback is not None and not self._overlay_registered:
-            add_callback(self._draw_estimate)
-            self._overlay_registered = True
-        return self.env.render()
-
-    def _draw_estimate(self, scene, _env=None) -> None:
+    def draw(self, scene, _env=None) -> None:
+        """The estimate in a scene (a render callback): the estimated pose (blue) with its
+        2-sigma position ellipse and the estimated map (red points with their 2-sigma
+        ellipses), above the tree tops so the top-down view shows them."""
         from envs import render as draw
 
         if self.estimator is None or self._last_obs is None:
             return
         z = overlay_height_m()
+        scale = draw.marker_scale(_env) if _env is not None else 10.0
         pose = self._last_obs["pose"]
+        for m, c in zip(self._map_means, self._map_covs):
+            draw.add_ellipse(scene, m, c, rgba=OVERLAY_MAP_ELLIPSE_RGBA, z=z)
+            draw.add_sphere(scene, m, max(0.3, 0.015 * scale), OVERLAY_MAP_RGBA, z=z + 0.1)
         draw.add_ellipse(scene, pose[:2], self._last_obs["position_cov"].reshape(2, 2),
                          rgba=OVERLAY_ELLIPSE_RGBA, z=z)
-        draw.add_pose(scene, pose, rgba=OVERLAY_POSE_RGBA, z=z + 0.2)
-        for m, c in zip(self.estimator.landmark_means, self.estimator.landmark_covs):
-            draw.add_ellipse(scene, m, c, rgba=OVERLAY_MAP_ELLIPSE_RGBA, z=z)
-            draw.add_sphere(scene, m, 0.3, OVERLAY_MAP_RGBA, z=z + 0.1)
+        draw.add_pose(scene, pose, length=max(1.5, 0.1 * scale), radius=max(0.35, 0.025 * scale),
+                      rgba=OVERLAY_POSE_RGBA, z=z + 0.2)
+        legend = getattr(_env, "legend", None)
+        if legend is not None:
+            legend.update({"estimate + 2-sigma": OVERLAY_POSE_RGBA, "map + 2-sigma": OVERLAY_MAP_RGBA})
 
     # -- internals ---------------------------------------------------------------------------
     def _mark_seen(self, info) -> None:
         """True landmarks detected so far (the env's ``true_ids``: with unknown ids, as from the
         lidar, the raw ids are -1), for the landmark RMSE by nearest estimate."""
+        n = info.get("n_detections")
         tid = info.get("true_ids")
-        if tid is not None and len(tid):
-            tid = np.asarray(tid)
-            self._seen[tid[(tid >= 0) & (tid < len(self._seen))]] = True
+        if tid is None or n == 0:
+            return
+        tid = np.asarray(tid)[:n] if n is not None else np.asarray(tid)
+        self._seen[tid[(tid >= 0) & (tid < len(self._seen))]] = True
 
     @staticmethod
     def _readings(raw):
@@ -375,23 +350,6 @@ class SlamObservation(gym.Wrapper):
         x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
         c, s = math.cos(th), math.sin(th)
 
-        # current waypoint: Bailey's switching rule on the estimated position (at most one
-        # switch per step, as compute_steering does)
-        wps = self._waypoints
-        last = len(wps) - 1
-        wx, wy = wps[self._waypoint]
-        dx, dy = wx - x, wy - y
-        r = self.at_goal_m if self._waypoint == last else self.at_waypoint_m
-        if dx * dx + dy * dy < r * r and not self._route_done:
-            if self._waypoint < last:
-                self._waypoint += 1
-                wx, wy = wps[self._waypoint]
-                dx, dy = wx - x, wy - y
-            else:
-                self._route_done = True
-        bearing = wrap_scalar(math.atan2(dy, dx) - th)
-        waypoint = np.array([math.hypot(dx, dy), bearing])
-
         k = self.k_landmarks
         lm = np.zeros(2 * k)
         lm_cov = np.zeros(4 * k)
@@ -400,7 +358,8 @@ class SlamObservation(gym.Wrapper):
         n = means.shape[0]
         if n:
             d = means - pose[:2]
-            near = np.argsort(np.einsum("ij,ij->i", d, d), kind="stable")[:k]  # distance: no rotation
+            dist2 = np.einsum("ij,ij->i", d, d)
+            near = np.argsort(dist2, kind="stable")[:k] if n > k else np.argsort(dist2, kind="stable")
             m = near.shape[0]
             R = np.array([[c, -s], [s, c]])
             lm[:2 * m] = (d[near] @ R).ravel()                                 # rows R^T (l - p)
@@ -411,23 +370,94 @@ class SlamObservation(gym.Wrapper):
             "pose": pose,
             "position_cov": pcov.reshape(4).copy(),
             "heading_var": np.array([self._heading_var]),
-            "waypoint": waypoint,
-            "route_done": np.array([1.0 if self._route_done else 0.0]),
             "landmarks": lm,
             "landmarks_cov": lm_cov,
             "landmarks_mask": mask,
             "speed": np.array([float(raw["speed"][0])]),
             "steering": np.array([float(raw["steering"][0])]),
         }
-        self._last_obs = obs  # drawn by render(), copied if the estimator fails next
+        self._last_obs = obs  # drawn by draw(), copied if the estimator fails next
         ex, ey = x - float(true_pose[0]), y - float(true_pose[1])
         info.update(position_error_m=math.hypot(ex, ey), landmark_rmse_m=self._lm_rmse,
-                    landmarks_mapped=int(n), nees=nees_2d(ex, ey, pcov), waypoint_index=self._waypoint)
+                    landmarks_mapped=int(n), nees=nees_2d(ex, ey, pcov))
         return obs, info
 
     def _zero_obs(self, raw, true_pose):
-        obs = {k: np.zeros(sp.shape) for k, sp in self.observation_space.spaces.items()}
+        obs = {k: np.zeros(sp.shape) for k, sp in self.spaces.items()}
         obs["pose"] = np.asarray(true_pose, dtype=np.float64)[:3].copy()
         obs["speed"] = np.array([float(raw["speed"][0])])
         obs["steering"] = np.array([float(raw["steering"][0])])
         return obs
+
+
+class SlamObservation(gym.Wrapper):
+    """Observe a SLAM estimate of the car instead of its raw sensors (a Gymnasium wrapper).
+
+    Parameters
+    ----------
+    env : an env with the raw CarSensors observation (``LMKF/CarSensors-v0``, ``LMKF/CarNav-v0``).
+        Its ``unwrapped`` must expose ``scenario``, ``noise``, ``dt`` and ``wheelbase_m``; a
+        ``route`` attribute (a :class:`envs.route.Route`), when present, is the route whose
+        waypoints are observed (else the scenario's waypoints); both are read at every reset.
+    estimator, k_landmarks, max_position_var_m2, timing_info, **estimator_config :
+        as :class:`SlamEstimate`.
+    at_waypoint_m, at_goal_m : Bailey's switching distances of the current waypoint on the
+        *estimated* position (:class:`envs.route.RouteGuide`; ``at_goal_m`` defaults to
+        ``at_waypoint_m``; a larger ``at_waypoint_m`` acts as a lookahead).
+
+    Observation: a flat ``Dict`` of the :class:`SlamEstimate` keys and the
+    :class:`envs.route.RouteGuide` keys on the estimated pose (``waypoint``, ``waypoints``,
+    ``goal``, ``route_done``). A failing estimator truncates the episode; the observation is
+    then the last good one. ``info["waypoint_index"]`` is the current waypoint.
+    """
+
+    def __init__(self, env: gym.Env, estimator="lmkf", *, k_landmarks: int = 8,
+                 at_waypoint_m: float = 1.0, at_goal_m: float | None = None,
+                 max_position_var_m2: float = 1e6, timing_info: bool = False, **estimator_config):
+        super().__init__(env)
+        self.slam = SlamEstimate(env.unwrapped, estimator, k_landmarks=k_landmarks,
+                                 max_position_var_m2=max_position_var_m2, timing_info=timing_info,
+                                 **estimator_config)
+        self.guide = RouteGuide(self._route(), at_waypoint_m, at_goal_m)
+        self.at_waypoint_m, self.at_goal_m = self.guide.at_waypoint_m, self.guide.at_goal_m
+        self.k_landmarks = self.slam.k_landmarks
+        self.estimator_name = self.slam.estimator_name
+        self.observation_space = gym.spaces.Dict({**self.slam.spaces, **RouteGuide.spaces()})
+        self._overlay_registered = False
+
+    def _route(self) -> Route:
+        base = self.env.unwrapped
+        route = getattr(base, "route", None)
+        return route if isinstance(route, Route) else Route(base.scenario.waypoints)
+
+    estimator = property(lambda self: self.slam.estimator, doc="the live estimator")
+    estimator_seconds = property(lambda self: self.slam.estimator_seconds)
+    route = property(lambda self: self.guide.route)
+
+    def reset(self, *, seed=None, options=None):
+        raw, info = self.env.reset(seed=seed, options=options)
+        if self.guide.route is not self._route():
+            self.guide.set_route(self._route())
+        self.guide.reset()
+        obs, info = self.slam.start(raw, info, seed)
+        return self._guided(obs, info)
+
+    def step(self, action):
+        raw, reward, terminated, truncated, info = self.env.step(action)
+        obs, info = self.slam.advance(raw, info)
+        obs, info = self._guided(obs, info)
+        return obs, reward, terminated, truncated or self.slam.failed, info
+
+    def _guided(self, obs, info):
+        pose = obs["pose"]
+        obs.update(self.guide.observe(float(pose[0]), float(pose[1]), float(pose[2])))
+        info["waypoint_index"] = self.guide.index
+        return obs, info
+
+    def render(self):
+        """The env's frame with the estimate drawn in (:meth:`SlamEstimate.draw`)."""
+        add_callback = getattr(self.env.unwrapped, "add_render_callback", None)
+        if add_callback is not None and not self._overlay_registered:
+            add_callback(self.slam.draw)
+            self._overlay_registered = True
+        return self.env.render()

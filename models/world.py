@@ -22,6 +22,9 @@ from models.clutter import clutter_xml
 TREE_HEIGHT_M = 4.0
 #: radius of the decorative canopy (group 2, no contacts, above the ray height)
 CANOPY_RADIUS_M = 1.2
+#: height of the trunk centre of an unused tree of a pool: far below the ground, where no ray
+#: (cast horizontally at the sensor height) and no chassis reaches and the camera cannot see
+HIDDEN_TREE_Z = -100.0
 
 
 def rear_axle_from_reference(pose, wheelbase_m: float):
@@ -31,25 +34,47 @@ def rear_axle_from_reference(pose, wheelbase_m: float):
 
 
 def world_xml(scenario, params: CarParams | None = None, *, render_width: int = 640,
-              render_height: int = 480, timestep_s: float = TIMESTEP_S) -> str:
-    """MJCF string of the scenario's world with the car at the scenario's start pose."""
+              render_height: int = 480, timestep_s: float = TIMESTEP_S, tree_slots: int | None = None,
+              extent_m: float | None = None) -> str:
+    """MJCF string of the scenario's world with the car at the scenario's start pose.
+
+    ``tree_slots`` (>= the scenario's landmarks) makes a pool of that many tree geoms, the
+    unused ones hidden (:data:`HIDDEN_TREE_Z`), so that :func:`set_trees` can put another
+    world's forest in the same model; ``extent_m`` then makes the ground a square of that half
+    side around the origin, for any world of that pool. A pool's model has MuJoCo's collision
+    mid-phase off (its bounding-volume hierarchy of the world body is static; measured: without
+    this the chassis drove through a moved tree).
+    """
     p = params or CarParams()
+    n = scenario.n_landmarks
+    slots = n if tree_slots is None else int(tree_slots)
+    if slots < n:
+        raise ValueError(f"tree_slots ({slots}) must be >= the scenario's {n} landmarks")
     xmin, ymin, xmax, ymax = scenario.bounds(margin=30.0)
+    if extent_m is not None:  # a square around the origin (random worlds start there)
+        xmin, ymin, xmax, ymax = -extent_m, -extent_m, extent_m, extent_m
+    lm = np.vstack([np.asarray(scenario.landmarks, dtype=float).reshape(-1, 2),
+                    np.zeros((slots - n, 2))])
+    rad = np.r_[np.asarray(scenario.landmark_radii, dtype=float), np.full(slots - n, 0.2)]
+    z_trunk = np.r_[np.full(n, TREE_HEIGHT_M / 2), np.full(slots - n, HIDDEN_TREE_Z)]
     cx, cy = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
     hx, hy = 0.5 * (xmax - xmin), 0.5 * (ymax - ymin)
     trees = "\n".join(
-        f'    <geom name="tree_{i}" type="cylinder" pos="{x:.6f} {y:.6f} {TREE_HEIGHT_M / 2}" '
+        f'    <geom name="tree_{i}" type="cylinder" pos="{x:.6f} {y:.6f} {z:.6f}" '
         f'size="{r:.6f} {TREE_HEIGHT_M / 2}" group="{TREE_GROUP}" contype="2" conaffinity="2" '
         f'rgba="0.35 0.25 0.12 1"/>'
-        f'<geom type="sphere" pos="{x:.6f} {y:.6f} {TREE_HEIGHT_M}" size="{CANOPY_RADIUS_M}" '
-        f'group="2" contype="0" conaffinity="0" rgba="0.2 0.5 0.15 0.9"/>'
-        for i, ((x, y), r) in enumerate(zip(scenario.landmarks, scenario.landmark_radii)))
+        f'<geom name="canopy_{i}" type="sphere" pos="{x:.6f} {y:.6f} {z + TREE_HEIGHT_M / 2:.6f}" '
+        f'size="{CANOPY_RADIUS_M}" group="2" contype="0" conaffinity="0" rgba="0.2 0.5 0.15 0.9"/>'
+        for i, ((x, y), r, z) in enumerate(zip(lm, rad, z_trunk)))
     rx, ry = rear_axle_from_reference(scenario.start_pose, p.wheelbase_m)
     car = car_body_xml(p, pos=(rx, ry, None), yaw=float(scenario.start_pose[2]))
     extent = max(hx, hy)
+    # the mid-phase BVH of the world body is built at compile time: trees moved later would
+    # be outside it and the chassis would drive through them, so a pool does without it
+    midphase = '<flag midphase="disable"/>' if tree_slots is not None else ""
     return f"""<mujoco model="lmkf_world_{scenario.name}">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{timestep_s}" integrator="implicitfast" magnetic="0.25 0 0"/>
+  <option timestep="{timestep_s}" integrator="implicitfast" magnetic="0.25 0 0">{midphase}</option>
   <statistic center="{cx:.3f} {cy:.3f} 0" extent="{extent:.3f}"/>
   <visual>
     <global offwidth="{int(render_width)}" offheight="{int(render_height)}"/>
@@ -82,3 +107,41 @@ def tree_geom_ids(model: mujoco.MjModel, n_landmarks: int) -> np.ndarray:
     """Geom ids of ``tree_0 .. tree_{n-1}`` (landmark id -> geom id)."""
     return np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"tree_{i}")
                      for i in range(n_landmarks)], dtype=np.int32)
+
+
+def canopy_geom_ids(model: mujoco.MjModel, n: int) -> np.ndarray:
+    """Geom ids of ``canopy_0 .. canopy_{n-1}``."""
+    return np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"canopy_{i}")
+                     for i in range(n)], dtype=np.int32)
+
+
+def set_trees(model: mujoco.MjModel, trunk_ids, canopy_ids, landmarks, radii) -> None:
+    """Put a forest into a model's tree pool without recompiling it.
+
+    Tree i (< len(landmarks)) gets centre ``landmarks[i]`` and trunk radius ``radii[i]``; the
+    rest of the pool is hidden at :data:`HIDDEN_TREE_Z`. Writes ``geom_pos``, the trunk's
+    ``geom_size`` (radius, half height), its bounding-sphere radius ``geom_rbound`` =
+    sqrt(r^2 + h^2) and its local box ``geom_aabb`` (the collision and ray-casting
+    broad phases read both). Call ``mj_forward`` afterwards so ``geom_xpos`` follows.
+    """
+    trunk_ids = np.asarray(trunk_ids)
+    canopy_ids = np.asarray(canopy_ids)
+    lm = np.asarray(landmarks, dtype=float).reshape(-1, 2)
+    r = np.asarray(radii, dtype=float).reshape(-1)
+    n, slots = lm.shape[0], trunk_ids.shape[0]
+    if n > slots:
+        raise ValueError(f"the world has {n} trees but the model's pool holds {slots}")
+    if r.shape != (n,):
+        raise ValueError(f"radii has {r.shape[0]} entries for {n} trees")
+    h = TREE_HEIGHT_M / 2
+    live, hidden = trunk_ids[:n], trunk_ids[n:]
+    model.geom_pos[live, 0:2] = lm
+    model.geom_pos[live, 2] = h
+    model.geom_pos[hidden] = (0.0, 0.0, HIDDEN_TREE_Z)
+    model.geom_size[live, 0] = r
+    model.geom_rbound[live] = np.sqrt(r * r + h * h)
+    model.geom_aabb[live, 3] = r
+    model.geom_aabb[live, 4] = r
+    model.geom_pos[canopy_ids[:n], 0:2] = lm
+    model.geom_pos[canopy_ids[:n], 2] = TREE_HEIGHT_M
+    model.geom_pos[canopy_ids[n:]] = (0.0, 0.0, HIDDEN_TREE_Z)

@@ -80,7 +80,7 @@ def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=
         return (lambda: CarSensorsEnv(scenario, noise)), (lambda obs, info: f.act(info["true_pose"], 0.1)), f
 
     def slam(name):
-        f = EstimateFollower(waypoints, speed, at_waypoint_m=5.0, at_goal_m=1.0)
+        f = EstimateFollower(speed)
         return (lambda: CarSlamNavEnv(name, scenario, noise, at_waypoint_m=5.0, at_goal_m=1.0)), \
             (lambda obs, info: f.act(obs, 0.1)), f
 

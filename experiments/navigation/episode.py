@@ -8,7 +8,6 @@ rows). Not a command: the sweep tasks and ``compare`` both import it.
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
@@ -25,22 +24,19 @@ def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
     (``map_ids``, ``map_means``, ``map_covs``) and ``landmark_rmse_m``.
     """
     from agents.estimate_follower import EstimateFollower
-    from envs.car_nav import CarSlamNavEnv
+    from envs.car_nav import CarSlamNavEnv, shortened_scenario
 
-    nav_kw = {}
-    if route_length_m is not None:
-        nav_kw["route_length_m"] = route_length_m
+    scenario = shortened_scenario(scenario, route_length_m)
+    length = scenario.path_length
+    time_limit_s = float(max_time_s) if max_time_s else 1.5 * length / speed_mps + 60.0
     env = CarSlamNavEnv(estimator, scenario, noise, estimator_config=estimator_config,
-                        at_waypoint_m=at_waypoint_m, at_goal_m=at_goal_m, **nav_kw)
-    length = env.route.length
-    env.nav.time_limit_s = float(max_time_s) if max_time_s else 1.5 * length / speed_mps + 60.0
-    env.nav.max_steps = int(math.ceil(env.nav.time_limit_s / env.dt - 1e-9))
+                        at_waypoint_m=at_waypoint_m, at_goal_m=at_goal_m, time_limit_s=time_limit_s,
+                        timing_info=True)
     try:
         vmax = float(env.action_space.high[0])
         if speed_mps > vmax + 1e-12:
             raise ValueError(f"--speed {speed_mps} exceeds the car's speed limit {vmax} m/s")
-        follower = EstimateFollower(env.route.waypoints, speed_mps, at_waypoint_m=at_waypoint_m,
-                                    at_goal_m=at_goal_m)
+        follower = EstimateFollower(speed_mps)
         obs, info = env.reset(seed=int(seed))
         rows = []
         ms = [info["estimator_ms"]]

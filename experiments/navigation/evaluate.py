@@ -41,11 +41,10 @@ def follower_agent(env, speed_mps: float = 3.0):
         base = env
         if state.get("route") is not base.route:
             state["route"] = base.route
-            state["f"] = EstimateFollower(base.route.waypoints, min(speed_mps, base.v_max))
-        inner = base.inner_obs
-        if "pose" not in inner:  # the truth env: drive on the true pose
-            inner = {"pose": base.last_true_pose}
-        a = state["f"].act(inner, base.dt)
+            state["f"] = EstimateFollower(min(speed_mps, base.v_max))
+        # the base env's obs["waypoint"] / ["route_done"]: on the estimate, or on the true pose
+        # in the truth env (CarNav observes the route in the true vehicle frame)
+        a = state["f"].act(base.inner_obs, base.dt)
         g_max = float(base.env.action_space.high[1])
         return np.array([2.0 * a[0] / base.v_max - 1.0, a[1] / g_max])
 

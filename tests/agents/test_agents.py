@@ -36,52 +36,67 @@ def test_random_agent_drives_carslamnav_to_an_episode_end():
     assert env.observation_space.contains(obs)
 
 
-def test_estimate_follower_is_bailey_on_the_estimated_pose_and_shares_the_wrappers_waypoint():
+def test_estimate_follower_on_obs_waypoint_is_bailey_on_the_estimated_pose():
+    """Steering on the env's obs["waypoint"] is Bailey's follower on the estimated pose: the
+    switching rule lives in one place (envs.route.WaypointSwitch), so both see the same waypoint."""
     env = CarSlamNavEnv("ekf_compass", "open_loop", route_length_m=40.0)
     obs, info = env.reset(seed=2)
-    ours = EstimateFollower(env.route.waypoints, 2.0, accel_mps2=None)
+    ours = EstimateFollower(2.0, accel_mps2=None)
     bailey = WaypointFollower(env.route.waypoints, 2.0)
+    switched = 0
     for k in range(150):
         a = ours.act(obs, env.dt)
-        np.testing.assert_array_equal(a, bailey.act(obs["pose"], env.dt))
-        assert ours.index == info.get("waypoint_index", 0) or k == 0
+        np.testing.assert_allclose(a, bailey.act(obs["pose"], env.dt), rtol=0, atol=1e-12)
+        assert bailey.index == info["waypoint_index"]
         obs, r, term, trunc, info = env.step(a)
+        switched = max(switched, info["waypoint_index"])
         if term or trunc:
             break
-        # the wrapper's waypoint observation points where the follower steers
         w = env.route.waypoints[info["waypoint_index"]]
         x, y, th = obs["pose"]
         assert obs["waypoint"][0] == pytest.approx(math.hypot(w[0] - x, w[1] - y))
+    assert switched >= 10
 
 
-def test_lookahead_follower_and_wrapper_agree_and_stop_at_the_goal_radius():
+def test_lookahead_switching_drives_on_to_the_goal_radius():
     env = CarSlamNavEnv("lmkf", "open_loop", route_length_m=30.0, at_waypoint_m=5.0, at_goal_m=1.0)
     obs, info = env.reset(seed=1)
-    f = EstimateFollower(env.route.waypoints, 3.0, at_waypoint_m=5.0, at_goal_m=1.0)
+    f = EstimateFollower(3.0)
     for k in range(400):
-        a = f.act(obs, env.dt)
-        if f.done:
-            break
-        obs, r, term, trunc, info = env.step(a)
-        assert f.index == info["waypoint_index"] or f.index == info["waypoint_index"] - 1
+        obs, r, term, trunc, info = env.step(f.act(obs, env.dt))
         if term or trunc:
             break
     goal = env.route.waypoints[-1]
     # the 5 m lookahead did not stop the car short: it drove on to the goal's 2 m radius (the
-    # episode ends there), which is inside the follower's 5 m
-    assert term and info["goal_reached"] and not f.done
-    assert np.hypot(*(info["true_pose"][:2] - goal)) <= env.nav.goal_radius_m
+    # episode ends there), inside the 5 m switching distance but outside at_goal_m = 1 m
+    assert term and info["goal_reached"] and obs["route_done"][0] == 0.0
+    assert np.hypot(*(info["true_pose"][:2] - goal)) <= env.unwrapped.goal_radius_m
 
 
-def test_estimate_follower_ramps_the_speed():
-    f = EstimateFollower([[0.0, 0.0], [50.0, 0.0]], 3.0, accel_mps2=1.0)
-    speeds = [f.act({"pose": np.array([0.0, 0.0, 0.0])}, 0.1)[0] for _ in range(40)]
+def _wp_obs(rng=10.0, bearing=0.0, done=0.0):
+    return {"waypoint": np.array([rng, bearing]), "route_done": np.array([done])}
+
+
+def test_estimate_follower_ramps_the_speed_and_stops_when_the_route_is_done():
+    f = EstimateFollower(3.0, accel_mps2=1.0)
+    speeds = [f.act(_wp_obs(), 0.1)[0] for _ in range(40)]
     assert speeds[0] == pytest.approx(0.1)
     assert np.all(np.diff(speeds) <= 0.1 + 1e-12)
     assert speeds[-1] == pytest.approx(3.0)
+    after = [f.act(_wp_obs(done=1.0), 0.1)[0] for _ in range(5)]
+    assert after == pytest.approx([2.9, 2.8, 2.7, 2.6, 2.5]) and f.done
 
 
-def test_estimate_follower_rejects_a_non_finite_pose():
-    f = EstimateFollower([[0.0, 0.0], [5.0, 0.0]])
+def test_estimate_follower_steers_at_the_rate_limit_toward_the_bearing():
+    f = EstimateFollower(1.0, rate_rad_s=math.radians(20.0))
+    G = [f.act(_wp_obs(bearing=1.0), 0.1)[1] for _ in range(20)]
+    np.testing.assert_allclose(np.diff(np.r_[0.0, G])[:10], math.radians(2.0))
+    assert G[-1] == pytest.approx(math.radians(30.0))  # the steering limit
+
+
+def test_estimate_follower_rejects_bad_input():
+    f = EstimateFollower()
     with pytest.raises(ValueError, match="not finite"):
-        f.act({"pose": np.array([np.nan, 0.0, 0.0])})
+        f.act(_wp_obs(rng=np.nan))
+    with pytest.raises(ValueError, match="takes no waypoints"):
+        EstimateFollower([[0.0, 0.0], [5.0, 0.0]])

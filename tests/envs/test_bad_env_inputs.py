@@ -38,6 +38,9 @@ def test_integer_and_float32_actions_are_accepted():
 @pytest.mark.parametrize("field", ["wheelbase_m", "max_speed_mps", "timestep_s"])
 @pytest.mark.parametrize("bad", [True, "2", None, 1 + 0j])
 def test_constructor_numbers_refuse_bools_and_strings(env_id, field, bad):
+    if field == "max_speed_mps" and bad is None:  # None is its default: 5 m/s, or the level's
+        assert gym.make(env_id, max_speed_mps=None).unwrapped.max_speed_mps == 5.0
+        return
     with pytest.raises(ValueError, match=rf"CarSensorsEnv\.{field} must be a real number"):
         gym.make(env_id, **{field: bad})
 

@@ -19,7 +19,7 @@ SHORT = dict(scenario="open_loop", route_length_m=30.0)
 def _follow(env, speed=3.0, seed=0, max_steps=100_000):
     """The waypoint follower on the estimate to the end of the episode; returns the last step."""
     obs, info = env.reset(seed=seed)
-    follower = EstimateFollower(env.unwrapped.route.waypoints, speed)
+    follower = EstimateFollower(speed)
     total = 0.0
     for k in range(max_steps):
         obs, reward, term, trunc, info = env.step(follower.act(obs, env.unwrapped.dt))
@@ -37,9 +37,9 @@ def test_noise_off_lmkf_in_the_loop_reaches_the_goal_of_open_loop():
     out = _follow(env, speed=3.0)
     assert out["terminated"] and out["info"]["goal_reached"], out["info"]
     assert not out["info"]["collision"] and not out["info"]["estimator_failed"]
-    assert out["info"]["progress_m"] > env.route.length - env.nav.goal_radius_m
+    assert out["info"]["progress_m"] > env.route.length - env.unwrapped.goal_radius_m
     # reward = true progress + goal bonus
-    assert out["total"] == pytest.approx(out["info"]["progress_m"] + env.nav.goal_bonus, abs=1e-6)
+    assert out["total"] == pytest.approx(out["info"]["progress_m"] + env.unwrapped.goal_bonus, abs=1e-6)
     # driving ~192 s at 3 m/s: the estimate stays close to the truth
     assert out["info"]["position_error_m"] < 1.0
 
@@ -116,8 +116,10 @@ def test_stable_baselines3_env_checker_passes():
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             sb3_checker.check_env(env, warn=True)
-        # flat Dict of 1-D Boxes and actions in [-1, 1]: the one remaining advice is float32 actions
-        others = [str(w.message) for w in caught if "dtype float64" not in str(w.message)]
+        # flat Dict of Boxes and actions in [-1, 1]: the remaining advice is float32 actions and
+        # the (10, 2) lookahead points (kept 2-D by design; MultiInputPolicy flattens them)
+        others = [str(w.message) for w in caught if "dtype float64" not in str(w.message)
+                  and "observation waypoints has an unconventional shape" not in str(w.message)]
         assert not others, others
 
 

@@ -25,9 +25,10 @@ def test_lidar_detections_have_unknown_ids_and_the_true_trunk_in_info():
     obs, info = env.reset(seed=0)
     m = obs["det_mask"] == 1
     assert m.sum() == 3 and np.all(obs["det_id"] == -1) and "scan" in obs
-    assert sorted(info["true_ids"].tolist()) == [0, 1, 2]
+    true_ids = info["true_ids"][:info["n_detections"]]  # fixed shape, -1 padding after
+    assert sorted(true_ids.tolist()) == [0, 1, 2] and np.all(info["true_ids"][3:] == -1)
     truth = {0: (10.0, 0.0), 1: (10.0, math.atan2(6, 8)), 2: (math.hypot(15, 5), math.atan2(-5, 15))}
-    for r, b, t in zip(obs["det_range"][m], obs["det_bearing"][m], info["true_ids"]):
+    for r, b, t in zip(obs["det_range"][m], obs["det_bearing"][m], true_ids):
         assert r == pytest.approx(truth[t][0], abs=1e-6) and b == pytest.approx(truth[t][1], abs=1e-7)
 
 
@@ -77,7 +78,7 @@ def test_assumed_lidar_noise_matches_a_measurement_of_the_extractor():
         x, y, th = info["true_pose"]
         n_vis += len(env.clean_readings.det_id)
         m = obs["det_mask"] == 1
-        for r, b, t in zip(obs["det_range"][m], obs["det_bearing"][m], info["true_ids"]):
+        for r, b, t in zip(obs["det_range"][m], obs["det_bearing"][m], info["true_ids"][:info["n_detections"]]):
             if t < 0:
                 n_false += 1
                 continue

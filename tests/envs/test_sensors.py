@@ -32,7 +32,10 @@ def test_landmark_hidden_behind_another_is_not_reported():
     obs, info = env.reset(seed=0)
     ids = obs["det_id"][obs["det_mask"] == 1]
     assert sorted(ids.tolist()) == [0, 2]
-    np.testing.assert_array_equal(info["true_ids"], ids)
+    # info["true_ids"] has the fixed shape of the detection arrays, -1 padding past n_detections
+    assert info["true_ids"].shape == obs["det_id"].shape and info["n_detections"] == 2
+    np.testing.assert_array_equal(info["true_ids"][:2], ids)
+    assert np.all(info["true_ids"][2:] == -1)
 
 
 def test_landmarks_out_of_range_or_behind_are_not_reported():

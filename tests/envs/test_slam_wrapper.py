@@ -135,7 +135,7 @@ def test_observation_arrays_are_fresh_every_step():
 def test_info_reports_truth_errors_and_timing():
     from lmkf.metrics import landmark_errors
 
-    env = SlamObservation(_nav(), "lmkf")
+    env = SlamObservation(_nav(), "lmkf", timing_info=True)
     steps = _drive(env, 45)
     obs, info = steps[-1]
     est = env.estimator

@@ -63,7 +63,7 @@ def drive(env, follower, obs, n):
 def test_a_long_episode_keeps_memory_flat():
     env = gym.make("LMKF/CarSlamNav-v0", scenario=SCENARIO)
     obs, _ = env.reset(seed=0)
-    follower = EstimateFollower(env.unwrapped.route.waypoints, 3.0)
+    follower = EstimateFollower(3.0)
     obs = warm_up(env, follower, obs)
     samples, ended = [], 0
     for _ in range(STEPS // 1000):
@@ -83,7 +83,7 @@ def test_a_long_episode_keeps_memory_flat():
 def test_many_resets_keep_memory_flat():
     env = gym.make("LMKF/CarSlamNav-v0", scenario=SCENARIO)
     obs, _ = env.reset(seed=0)
-    follower = EstimateFollower(env.unwrapped.route.waypoints, 3.0)
+    follower = EstimateFollower(3.0)
     for i in range(20):                                    # warm-up
         env.reset(seed=i)
         drive(env, follower, obs, 5)

@@ -63,7 +63,7 @@ def test_a_box_is_seen_by_the_lidar_hides_a_tree_and_is_not_a_landmark():
     obs, info = env.reset(seed=0)
     assert env.clean_readings.det_id.tolist() == [1]            # the oracle's ray to tree 0 hits the box
     assert obs["scan"][180] == pytest.approx(7.5, abs=1e-6)      # the box's face
-    assert info["true_ids"].tolist() == [1]                      # the box is not a trunk
+    assert info["true_ids"][:info["n_detections"]].tolist() == [1]                      # the box is not a trunk
     assert obs["det_range"][0] == pytest.approx(math.hypot(6, 6), abs=1e-6)
 
 
@@ -72,4 +72,4 @@ def test_a_trunk_sized_bush_is_a_false_detection():
                   start_pose=[0, 0, 0], clutter=[[BUSH, 9.0, 3.0, 0.0, 0.3, 0.3]])
     env = CarSensorsEnv(sc, NoiseConfig.noiseless(), landmark_source="lidar")
     obs, info = env.reset(seed=0)
-    assert sorted(info["true_ids"].tolist()) == [-1, 0]
+    assert sorted(info["true_ids"][:info["n_detections"]].tolist()) == [-1, 0]

@@ -1,0 +1,74 @@
+"""Rendered frames: the view's scale, the car at a visible size, the route, the estimate, the
+legend, and RecordVideo on a random-world SLAM env."""
+
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import envs  # noqa: F401  (registers the ids)
+import models
+from envs.car_nav import CarSlamNavEnv
+from envs.car_sensors import CarSensorsEnv
+
+
+def _orange(frame):  # the car (CAR_RGBA, lit: about (240, 190, 60))
+    f = frame.astype(int)
+    return (f[..., 0] > 200) & (f[..., 1] > 100) & (f[..., 1] < 215) & (f[..., 2] < 120)
+
+
+def _cyan(frame):  # the lookahead points (LOOKAHEAD_RGBA)
+    f = frame.astype(int)
+    return (f[..., 0] < 120) & (f[..., 1] > 180) & (f[..., 2] > 180)
+
+
+@pytest.mark.parametrize("view_m", [30.0, 120.0])
+def test_follow_view_shows_render_distance_m_metres(view_m):
+    """Two trees 0.25 view apart either side of the car appear a quarter frame from the centre."""
+    sc = models.Scenario(name="t", waypoints=[[0, 0], [40, 0]], landmarks=[[-view_m / 4, 0], [view_m / 4, 0]],
+                         landmark_radii=[0.5, 0.5], start_pose=[0, 0, 0])
+    env = CarSensorsEnv(sc, render_mode="rgb_array", render_distance_m=view_m, render_legend=False)
+    env.reset(seed=0)
+    frame = env.render()
+    top = env._renderer.scene.camera[0]
+    assert top.frustum_top - top.frustum_bottom == pytest.approx(view_m, rel=1e-5)
+    green = (frame[:, :, 1] > 90) & (frame[:, :, 0] < 80) & (frame[:, :, 2] < 80)  # canopies
+    cols = np.flatnonzero(green[240])
+    left, right = cols[cols < 240], cols[cols > 240]
+    assert 0.5 * (left.min() + left.max()) == pytest.approx(120, abs=2)
+    assert 0.5 * (right.min() + right.max()) == pytest.approx(360, abs=2)
+
+
+@pytest.mark.parametrize("camera", ["follow", "map"])
+def test_the_car_the_route_ahead_and_the_estimate_are_visible(camera):
+    env = CarSlamNavEnv("lmkf", "random", difficulty=1, render_mode="rgb_array", render_camera=camera)
+    obs, _ = env.reset(seed=0)
+    for _ in range(30):
+        obs, *_ = env.step(np.array([2.0, 0.0]))
+    frame = env.render()
+    assert frame.shape == (480, 480, 3)
+    car = _orange(frame[90:])  # below the legend
+    rows, cols = np.nonzero(car)
+    assert car.sum() >= 60 and max(np.ptp(rows), np.ptp(cols)) >= 12  # was ~6 px at 60 m
+    assert _cyan(frame[90:]).sum() >= 20
+    assert set(env.legend) >= {"car (true)", "route", "goal", "lookahead points", "estimate + 2-sigma",
+                               "map + 2-sigma"}
+    assert np.all(frame[4, 4] == 255)  # the legend's white box in the corner
+    plain = CarSlamNavEnv("lmkf", "random", render_mode="rgb_array", render_legend=False)
+    plain.reset(seed=0)
+    assert not np.all(plain.render()[4, 4] == 255)
+
+
+def test_record_video_of_a_random_world_slam_episode(tmp_path):
+    pytest.importorskip("moviepy")
+    env = gym.make("LMKF/CarSlamNav-v0", scenario="random", render_mode="rgb_array", max_episode_steps=15)
+    env = gym.wrappers.RecordVideo(env, str(tmp_path), episode_trigger=lambda i: True, disable_logger=True)
+    env.reset(seed=1)
+    done = False
+    while not done:
+        *_, term, trunc, _ = env.step(np.array([1.0, 0.0]))
+        done = term or trunc
+    env.close()
+    videos = [f for f in os.listdir(tmp_path) if f.endswith(".mp4")]
+    assert videos and os.path.getsize(tmp_path / videos[0]) > 1000
