@@ -492,8 +492,16 @@ def figure_sections(ds, ests, fig_paths) -> list[str]:
     for figno, scenario in ((4, "closed_loop"), (5, "open_loop")):
         L.append(f"## Fig. {figno}: {scenario.replace('_', ' ')} path, RMSE against sigma_G = sigma_theta\n")
         img(f"fig{figno}_{scenario}_rmse", f"fig{figno}")
-        L.append("Robot position RMSE (m), mean +- std over runs:\n")
+        L.append("Robot position RMSE (m), mean +- std over runs (the ATE with alignment `none`: the map "
+                 "frame fixed by the known initial pose, the headline with a compass):\n")
         L.append(cell_table(ds, grid_cells(scenario), ests) + "\n")
+        for metric, what in (("ate_se2_m", "ATE (m) after alignment `se2` (the best rigid fit of the "
+                                           "whole track: what the map frame's error hides)"),
+                             ("rpe_10m_m", "RPE (m) over 10 m of true path, no alignment needed")):
+            t = cell_table(ds, grid_cells(scenario), ests, metric=metric)
+            if t.count("\n") > 1:      # rows stored before these metrics existed have none
+                L.append(f"{what}, mean +- std over runs:\n")
+                L.append(t + "\n")
         L.append("Landmark RMSE (m), mean +- std over runs:\n")
         L.append(cell_table(ds, grid_cells(scenario), ests, metric="rmse_landmarks_m") + "\n")
         L.append("Paired ratios of the robot RMSE to LMKF's, with 95 % bootstrap intervals over seeds:\n")

@@ -458,6 +458,12 @@ def add_parser(sub) -> None:
                    help="rerun rows made by another version of their estimator's code")
     p.add_argument("--no-figures", action="store_true", help="do not write the preset's figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--trajectories", default=None, metavar="DIR",
+                   help="write the estimated and true trajectories (TUM) and final maps (CSV) of the runs "
+                        "this sweep executes into DIR, as {config_hash}_{estimator}_seed{seed}_* "
+                        "(lmkf.trajectory_io; checked before any work)")
+    p.add_argument("--trajectory-seeds", type=int, default=1, metavar="N",
+                   help="with --trajectories: only the first N seeds of each cell (default 1)")
     p.set_defaults(func=main)
 
 
@@ -474,6 +480,12 @@ def main(args, *, task: str = "replay", claim_ttl_s: float = CLAIM_TTL_S) -> int
         raise ValueError(f"--first-seed must be >= 0, got {args.first_seed}")
     estimators = check_estimators(args.estimators.split(",") if args.estimators else all_estimators())
     kind, options = parse_task_kind(task)
+    if getattr(args, "trajectories", None):
+        from lmkf.trajectory_io import prepare_directory
+        if args.trajectory_seeds < 1:
+            raise ValueError(f"--trajectory-seeds must be >= 1, got {args.trajectory_seeds}")
+        options = dict(options, trajectories=str(prepare_directory(args.trajectories).resolve()),
+                       trajectory_seed_below=args.first_seed + args.trajectory_seeds)
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise ValueError(f"--workers must be >= 1, got {workers}")

@@ -23,6 +23,9 @@ compass-bias   beyond the paper: v = 2 m/s, Table 1 noise, plus a constant compa
 nav            beyond the paper: closed-loop navigation on the estimate (the waypoint follower
                acts on each estimator's pose, ``LMKF/CarSlamNav-v0``) on the first 200 m of the
                closed loop, v in {1, 2, 3} m/s, sigma_G = sigma_theta in {1, 3, 5} deg
+smoother       the smoothing reference: fig4 and fig5 cells at v in {1, 3} m/s and
+               sigma_G = sigma_theta in {1, 3, 5} deg, to run with the opt-in ``isam2`` beside the
+               filters (``--estimators isam2,lmkf,...``; docs/evaluation.md)
 all            every cell above (each configuration once)
 =============  =============================================================================
 """
@@ -94,6 +97,15 @@ def _nav():
                  for sig in NAV_SIGMAS_DEG)
 
 
+SMOOTHER_SPEEDS_MPS = (1.0, 3.0)
+SMOOTHER_SIGMAS_DEG = (1.0, 3.0, 5.0)
+
+
+def _smoother():
+    return tuple(Cell(s, v, paper_noise(sig)) for s in SCENARIOS for v in SMOOTHER_SPEEDS_MPS
+                 for sig in SMOOTHER_SIGMAS_DEG)
+
+
 def _dedupe(cells):
     seen, out = set(), []
     for c in cells:
@@ -120,5 +132,6 @@ PRESETS = {
     "fig7": _fig7,
     "compass-bias": _compass_bias,
     "nav": _nav,
+    "smoother": _smoother,
     "all": None,
 }

@@ -136,8 +136,17 @@ def run_spec(task: "Task") -> tuple[str, dict]:
 
 
 # -- task functions ------------------------------------------------------------------------
-def replay_task(log, task: Task) -> dict:
-    """Replay ``log`` through ``task.estimator`` with the task's noise and seed (a row)."""
+def _trajectory_stem(task: Task, trajectories, trajectory_seed_below):
+    """The file stem of a run whose trajectories are asked for, else None."""
+    if not trajectories or (trajectory_seed_below is not None and int(task.seed) >= trajectory_seed_below):
+        return None
+    return f"{task.config_hash}_{task.estimator}_seed{int(task.seed)}"
+
+
+def replay_task(log, task: Task, *, trajectories=None, trajectory_seed_below=None) -> dict:
+    """Replay ``log`` through ``task.estimator`` with the task's noise and seed (a row); with
+    ``trajectories`` (a directory) also write the run's TUM files and map
+    (:meth:`lmkf.replay.RunResult.write_trajectories`) for seeds below ``trajectory_seed_below``."""
     from lmkf.replay import replay
     t0 = time.perf_counter()
     # replay builds the filter with FilterConfig.matching(noise), the log's wheelbase and
@@ -145,6 +154,9 @@ def replay_task(log, task: Task) -> dict:
     result = replay(log, task.estimator, noise=task.noise, seed=int(task.seed))
     runtime = time.perf_counter() - t0
     metrics = dict(result.summary())
+    stem = _trajectory_stem(task, trajectories, trajectory_seed_below)
+    if stem:
+        result.write_trajectories(trajectories, stem)
     row = dict(metrics=metrics, runtime_s=runtime)
     if task.curve:
         row["curve"] = np.asarray(result.position_error, dtype=np.float32)
@@ -152,7 +164,7 @@ def replay_task(log, task: Task) -> dict:
     return row
 
 
-def nav_task(log, task: Task) -> dict:
+def nav_task(log, task: Task, *, trajectories=None, trajectory_seed_below=None) -> dict:
     """One closed-loop episode of ``LMKF/CarSlamNav-v0``: the waypoint follower acts on the
     estimate of ``task.estimator`` (:func:`experiments.navigation.episode.run_episode`); the metrics are the
     outcome (success, collision, time to goal) and the errors measured in true coordinates."""
@@ -162,6 +174,13 @@ def nav_task(log, task: Task) -> dict:
     ep = run_episode(base, task.scenario, task.noise, int(task.seed), task.speed_mps,
                      route_length_m=task.route_length_m or None, estimator_config=overrides or None)
     runtime = time.perf_counter() - t0
+    stem = _trajectory_stem(task, trajectories, trajectory_seed_below)
+    if stem:
+        from lmkf import trajectory_io as T
+        from lmkf.registry import estimator_class
+        T.write_run(trajectories, stem, t=ep["t"], pose=ep["est_pose"], true_pose=ep["true_pose"],
+                    map_ids=ep["map_ids"], map_means=ep["map_means"], map_covs=ep["map_covs"],
+                    estimator=task.estimator, has_heading_state=estimator_class(base).has_heading_state)
     return dict(metrics=episode_metrics(ep), runtime_s=runtime)
 
 

@@ -221,3 +221,29 @@ def test_replay_task_seeds_unfs_with_the_run_seed(monkeypatch):
         row = replay_task(log, Task("h", NoiseConfig(), est, seed))
         assert np.isfinite(row["metrics"]["rmse_position_m"])
     assert built == [("unfs", 3), ("unfs", 4), ("lmkf", None), ("lmkf_nosteer", None)]
+
+
+def test_trajectories_of_the_first_seeds_are_written_and_match_the_rows(tmp_path):
+    from lmkf import trajectory_io as T
+    from lmkf import metrics as M
+
+    d = tmp_path / "traj"
+    assert run_cli(tmp_path, "--preset", "fig3", "--estimators", "lmkf,isam2", "--runs", "2", "--workers", "1",
+                   "--trajectories", str(d)) == 0
+    files = sorted(p.name for p in d.iterdir())
+    assert len(files) == 2 * 2 * 3 + 2 and all("_seed0_" in f for f in files)   # isam2: + _smoothed
+    with open_store(tmp_path / "r.db") as s:
+        rows = {(r["config_hash"], r["estimator"]): json.loads(r["metrics_json"]) for r in s.rows() if r["seed"] == 0}
+    for (h, est), m in rows.items():
+        _, ref = T.read_tum(d / f"{h}_{est}_seed0_gt.tum")
+        _, pose = T.read_tum(d / f"{h}_{est}_seed0_est.tum")
+        assert M.ate(pose, ref, "se2").rmse == pytest.approx(m["ate_se2_m"], abs=1e-6)
+    assert {e for _, e in rows} == {"lmkf", "isam2"}
+
+
+def test_bad_trajectories_arguments_fail_before_any_work(tmp_path, capsys):
+    assert run_cli(tmp_path, "--preset", "fig3", "--runs", "1", "--trajectories", str(tmp_path / "x" / "y")) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert run_cli(tmp_path, "--preset", "fig3", "--runs", "1", "--trajectories", str(tmp_path),
+                   "--trajectory-seeds", "0") == 2
+    assert not (tmp_path / "r.db").exists()
