@@ -38,7 +38,7 @@ from pathlib import Path
 SIZES = (50, 139, 500, 1000, 2000)
 QUICK_SIZES = (50, 139, 500)
 _CHILD = "LMKF_BENCH_FILTERS_CHILD"
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]   # the checkout (experiments/bench/filters.py)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
