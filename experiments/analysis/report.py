@@ -337,6 +337,11 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
     L += claims_section(ds)
     L += open_questions_section(ds)
     L += figure_sections(ds, ests, fig_paths)
+    if "isam2" in ests:
+        w("## The smoothing reference (iSAM2)\n")
+        w("Each filter against `isam2` on the same data (docs/evaluation.md): its causal estimate (what "
+          "replay records) and the batch optimum of the whole run. Ratios are paired (same seeds).\n")
+        L += smoother_section(ds)
     w("## Compute budget\n")
     L += timing_section(ds, sweeps, logs_info)
     w("")
@@ -478,6 +483,44 @@ def _ratio_summary(ds, est, cells) -> str:
             f"median {np.median(vals):.2f}, {'; '.join(by_path)}; LMKF significantly better in {better}, "
             f"significantly worse in {worse}, not distinguishable in {len(rs) - better - worse} cells. "
             "Per-cell values with intervals are in the fig. 4 / fig. 5 ratio tables below.")
+
+
+def smoother_section(ds) -> list[str]:
+    """How far each filter is from the smoothing reference ``isam2`` (docs/evaluation.md), on
+    every cell holding isam2 rows: the position RMSE (ATE `none`) and the paired ratios
+    mean(filter) / mean(isam2 causal) and / mean(isam2 batch optimum), landmark RMSE and NEES."""
+    from experiments.sweeps.presets import SMOOTHER_SIGMAS_DEG, SMOOTHER_SPEEDS_MPS
+
+    L = []
+    for scenario in PATHS:
+        for v in SMOOTHER_SPEEDS_MPS:
+            for s in SMOOTHER_SIGMAS_DEG:
+                cond = _base(scenario=scenario, speed_mps=v, sigma_v_mps=0.1, **_sig(s))
+                ref = ds.values("rmse_position_m", "isam2", **cond)
+                if not ref:
+                    continue
+                batch = ds.values("batch_rmse_position_m", "isam2", **cond)
+                L.append(f"{scenario.replace('_', ' ')}, v = {v:g} m/s, sigma_G = sigma_theta = {s:g} deg "
+                         f"({len(ref)} paired runs):\n")
+                L.append("| estimator | RMSE m (ATE none) | / isam2 causal | / isam2 batch | ATE se2 m | "
+                         "landmark RMSE m | NEES |")
+                L.append("|---|---|---|---|---|---|---|")
+                rows = [("isam2 batch optimum", batch, None)] + [
+                    (LABELS.get(e, e), ds.values("rmse_position_m", e, **cond), e) for e in ds.estimators()]
+                for label, vals, e in rows:
+                    if not vals:
+                        continue
+                    r1, r2 = paired_ratio(vals, ref), paired_ratio(vals, batch) if batch else None
+                    cols = [f"{stat(vals.values()).mean:.3f}", f"{r1.ratio:.2f}",
+                            f"{r2.ratio:.2f}" if r2 else "-"]
+                    for metric in ("ate_se2_m", "rmse_landmarks_m", "nees_mean"):
+                        key = {"ate_se2_m": "batch_ate_se2_m", "rmse_landmarks_m": "batch_rmse_landmarks_m"}.get(metric)
+                        src = ds.values(key, "isam2", **cond) if e is None and key else (
+                            ds.values(metric, e, **cond) if e else {})
+                        cols.append(f"{stat(src.values()).mean:.3f}" if src else "-")
+                    L.append(f"| {label} | " + " | ".join(cols) + " |")
+                L.append("")
+    return L
 
 
 def figure_sections(ds, ests, fig_paths) -> list[str]:

@@ -247,3 +247,21 @@ def test_bad_trajectories_arguments_fail_before_any_work(tmp_path, capsys):
     assert run_cli(tmp_path, "--preset", "fig3", "--runs", "1", "--trajectories", str(tmp_path),
                    "--trajectory-seeds", "0") == 2
     assert not (tmp_path / "r.db").exists()
+
+
+@pytest.mark.slow
+def test_smoother_preset_with_isam2_and_the_report_section(tmp_path):
+    from experiments.analysis import dataset, report
+
+    cells = preset_cells("smoother")
+    assert {(c.scenario, c.speed_mps, round(c.sigma_deg, 6)) for c in cells} == {
+        (s, v, sig) for s in ("closed_loop", "open_loop") for v in (1.0, 3.0) for sig in (1.0, 3.0, 5.0)}
+    assert run_cli(tmp_path, "--preset", "smoother", "--estimators", "lmkf,isam2", "--runs", "2",
+                   "--workers", "1") == 0
+    ds = dataset.load(tmp_path / "r.db")
+    text = "\n".join(report.smoother_section(ds))
+    assert text.count("(2 paired runs)") == 12
+    rows = [line for line in text.splitlines() if line.startswith("| iSAM2 (smoother) |")]
+    assert len(rows) == 12 and all(r.split("|")[3].strip() == "1.00" for r in rows)  # itself / itself
+    batch = [float(line.split("|")[3]) for line in text.splitlines() if line.startswith("| isam2 batch optimum |")]
+    assert len(batch) == 12 and np.median(batch) < 1.0    # the smoothed optimum beats the causal estimate
