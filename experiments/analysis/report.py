@@ -700,7 +700,7 @@ def stale_check(ds, per_estimator: int = 2) -> str:
 
 def _config_json(ds, r) -> str:
     from experiments.sweeps.store import open_store
-    with open_store(ds.db, readonly=True) as st:
+    with open_store(ds.db, readonly=True, check=False) as st:   # checked by load()
         (c,) = st.configs("config_hash=?", (r["config_hash"],))
     return c["config_json"]
 

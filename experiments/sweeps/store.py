@@ -123,12 +123,13 @@ class DamagedStoreError(StoreError):
     """The results database fails ``PRAGMA quick_check``; the message says how to recover."""
 
 
-def open_store(path, *, readonly: bool = False) -> "ResultsStore":
+def open_store(path, *, readonly: bool = False, check: bool = True) -> "ResultsStore":
     """Open the results database at ``path`` (created if needed unless ``readonly``).
 
-    Raises StoreError if it is unusable and DamagedStoreError if it fails the integrity check.
+    Raises StoreError if it is unusable and DamagedStoreError if it fails the integrity check
+    (``check=False`` skips it: only for a file this process has just checked).
     """
-    return ResultsStore(path, readonly=readonly)
+    return ResultsStore(path, readonly=readonly, check=check)
 
 
 def _connect(path: Path, readonly: bool, timeout: float = 30.0):
