@@ -5,7 +5,7 @@ Pure numpy/scipy/filterpy: nothing here imports MuJoCo or Gymnasium.
 
 from lmkf.angles import wrap_angle
 from lmkf.config import FilterConfig
-from lmkf.estimator import Control, Detections, Estimator, EstimatorStats
+from lmkf.estimator import Control, Detections, Estimator, EstimatorStats, StateOverflowError
 from lmkf.log import LogFormatError, SensorLog
 from lmkf.noise import NoiseConfig
 from lmkf.registry import ESTIMATORS, build, check_names, estimator_class, make_estimator, slam_estimators
@@ -15,8 +15,8 @@ from lmkf.replay import RunResult, replay  # noqa: E402  (cheap: numpy only at i
 
 __all__ = [
     "Control", "Detections", "ESTIMATORS", "Estimator", "EstimatorStats", "FilterConfig",
-    "LogFormatError", "NoiseConfig", "RunResult", "SensorLog", "build", "check_names", "estimator_class",
-    "make_estimator", "slam_estimators",
+    "LogFormatError", "NoiseConfig", "RunResult", "SensorLog", "StateOverflowError", "build",
+    "check_names", "estimator_class", "make_estimator", "slam_estimators",
     "replay", "wrap_angle",
 ]
 

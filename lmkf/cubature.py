@@ -65,22 +65,25 @@ then x+ = (Y+)^-1 y+, P+ = (Y+)^-1 and the prediction runs in covariance form as
 
 Cost, and how it stays O(n^2): by (*), Pxz_j = P[:, a_j] P_aa^-1 Paz_j = P E_j P_aa^-1 Paz_j
 (E_j selects the columns a_j), so Y Pxz_j = E_j P_aa^-1 Paz_j *exactly*: H_j is zero outside the
-columns of the pose and landmark j, H_j E_j = Paz_j^T P_aa^-1 (2 x 5, the statistical linear
-regression of h). Every I_j and i_j therefore lives on the touched block T = [pose, observed
-landmarks] (t = 3 + 2 m): Y+ = Y + E_T I_T E_T^T, y+ = y + E_T i_T. Going back to covariance form
-uses the push-through (Woodbury) identity, valid for a singular I_T::
+columns of the pose and landmark j, H_j E_j = B_j^T with B_j = P_aa^-1 Paz_j (5 x 2, the
+statistical linear regression of h). The information sums are then the information form of
+the stacked pseudo-linear model z = H x + v of the epoch (H = [H_1; ...; H_m],
+R_blk = blockdiag(R, ..., R)), whose covariance form is the *batch* Kalman update (the matrix
+inversion lemma, exact)::
 
-    (Y + E I_T E^T)^-1 = P - P_:T M P_T:,   M = (I_t + I_T P_TT)^-1 I_T   (t x t, symmetric)
-    x+ = x + P_:T (I_t - M P_TT) i'_T,      i'_T = sum_j E^T H_j^T R^-1 nu_j
+    P H^T = [P[:, a_1] B_1, ..., P[:, a_m] B_m]                  (n x 2m, O(n m))
+    S = H P H^T + R_blk,  block (j, k) = B_j^T P[a_j, a_k] B_k,  S = L L^T (Cholesky)
+    V = P H^T L^-T,  x+ = x + V L^-1 nu,  P+ = P - V V^T         (rank 2m, BLAS: O(n^2 m))
 
-(x+ uses the algebraically equal form with the H_j x terms cancelled: (Y+)^-1 (Y x + E I_T E^T x)
-= x.) This is the ICKF update exactly, without forming Y: cost O(n t) + O(n^2 t) for the rank-t
-downdate (BLAS), about the cost of the CKF's m sequential rank-2 updates. A literal
-implementation (Y = inv(P), add, inv back) costs O(n^3) per epoch; the tests check this one
-against it. Equivalently, the ICKF update is the covariance-form *batch* update of the stacked
-pseudo-linear model z = H x + v, P+ = P - P H^T (H P H^T + R_blk)^-1 H P, where H P H^T =
-Paz^T P_aa^-1 Paz replaces the CKF's cubature Pzz - R (the CIF drops the regression residual;
-the two agree for a linear h).
+with nu the stacked cubature innovations of the prior. This is the ICKF update without forming
+Y: about the cost of the CKF's m sequential rank-2 updates, where a literal implementation
+(Y = inv(P), add, inv back) costs O(n^3) per epoch; the tests check it against the literal one.
+S is symmetric positive definite (R > 0), so its Cholesky factor exists and the downdate
+V V^T is exactly symmetric; the earlier push-through form, (Y + E I_T E^T)^-1 =
+P - P_:T (I + I_T P_TT)^-1 I_T P_T:, solved a non-symmetric system whose condition number
+reaches 1e15 with a precise sensor (R^-1 = 1e12) and lost positive semi-definiteness there.
+Here H P H^T = Paz^T P_aa^-1 Paz replaces the CKF's cubature Pzz - R (the CIF drops the
+regression residual; the two agree for a linear h).
 
 Data association (unknown ids) uses, for every candidate landmark, the cubature z_bar and Pzz
 above (vectorised over the map), then the shared gated nearest neighbour
@@ -103,14 +106,14 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.lapack import dpotrf, dtrtri
+from scipy.linalg.lapack import dpotrf, dtrtri, dtrtrs
 
 from lmkf.angles import wrap_angle
 from lmkf.estimator import Control
-from lmkf.gaussian_map import GaussianMapConfig, GaussianSLAMBase, chol2_inv
+from lmkf.gaussian_map import (GaussianMapConfig, GaussianSLAMBase, all_finite as _all_finite,
+                               checked_control, chol2_inv, raise_overflow)
 from lmkf.landmarks import landmark_position
-from lmkf.validation import check_control
-from lmkf.vehicle import motion, observe
+from lmkf.vehicle import observe
 
 
 @dataclass(frozen=True)
@@ -146,6 +149,31 @@ def sqrt_and_pinv(P):
     return L, Linv
 
 
+_SQRT5 = math.sqrt(5.0)
+
+
+def _wrap(a: float) -> float:
+    """Scalar :func:`lmkf.angles.wrap_angle` (same formula, Python floats)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _chol3(p00, p01, p02, p11, p12, p22):
+    """Lower Cholesky factor (l00, l10, l11, l20, l21, l22) of a 3x3 SPD matrix, or None."""
+    if not p00 > 0.0:
+        return None
+    l00 = math.sqrt(p00)
+    l10, l20 = p01 / l00, p02 / l00
+    d = p11 - l10 * l10
+    if not d > 0.0:
+        return None
+    l11 = math.sqrt(d)
+    l21 = (p12 - l20 * l10) / l11
+    d = p22 - l20 * l20 - l21 * l21
+    if not d > 0.0:
+        return None
+    return l00, l10, l11, l20, l21, math.sqrt(d)
+
+
 def cubature_points(mean, L):
     """The 2d points mean +- sqrt(d) L e_k, shape (2d, d) (filterpy's spherical_radial_sigmas)."""
     d = mean.shape[0]
@@ -171,61 +199,97 @@ class CKF(GaussianSLAMBase):
 
     def __init__(self, config: CKFConfig | None = None):
         super().__init__(config or self.config_class())
-        self._sqrt_q = np.sqrt(np.diag(self.Q))
-        self._X = np.empty((11, 3))
-        self._vv = np.empty(11)
-        self._GG = np.empty(11)
+        self._sqrt_qv = float(self.config.sigma_v_mps)
+        self._sqrt_qG = float(self.config.sigma_G_rad)
+        self._D = float(self.config.wheelbase_m)
 
     # -- prediction ----------------------------------------------------------------------
     def predict(self, control: Control, dt: float) -> None:
-        check_control(control, dt)
-        self._propagate(float(control.speed_mps), float(control.steering_rad), float(dt))
+        v, G = checked_control(control, dt)
+        self._propagate(v, G, float(dt))
         self.stats.predictions += 1
 
     def _propagate(self, v: float, G: float, dt: float) -> None:
+        """The cubature prediction on the pending pose (Python floats; module docstring), with
+        Pvm <- A Pvm folded into the pose-row transform M (:mod:`lmkf.gaussian_map`)."""
         m = self.map
-        x, P = m.x, m.P
-        D = self.config.wheelbase_m
-        Lv, Lv_inv = sqrt_and_pinv(P[:3, :3])
-        # points over [pose, w] with the block-diagonal factor blockdiag(Lv, sqrt(Q)): rows
-        # 0-2 pose +, 3-4 noise +, 5-7 pose -, 8-9 noise -; row 10 is the centre (mean).
-        d = 5
-        s = math.sqrt(d)
-        X, vv, GG = self._X, self._vv, self._GG                    # preallocated (11, 3), (11,)
-        X[:] = x[:3]
-        sLt = s * Lv.T
-        X[:3] += sLt
-        X[5:8] -= sLt
-        vv.fill(v)
-        GG.fill(G)
-        dv, dG = s * self._sqrt_q
-        vv[3] += dv
-        vv[8] -= dv
-        GG[4] += dG
-        GG[9] -= dG
-        Y = motion(X, vv, GG, dt, D)
-        centre = Y[10, 2]
-        dth = wrap_angle(Y[:10, 2] - centre)                        # heading around the centre
-        mdev = dth.sum() / 10.0
-        mean = Y[:10].sum(axis=0) / 10.0
-        mean[2] = wrap_angle(centre + mdev)
-        dY = Y[:10] - mean
-        dY[:, 2] = dth - mdev
-        Pvv = dY.T @ dY / (2 * d)
+        m.begin_pending()
+        px, py, th = m.pv
+        p00, p01, p02, p11, p12, p22 = m.pvv
+        D = self._D
+        s = _SQRT5
+        L = _chol3(p00, p01, p02, p11, p12, p22)
+        if L is None:                 # singular Pvv (e.g. the exactly known initial pose)
+            Lv, Lv_inv = sqrt_and_pinv(np.array(m.pvv)[[0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(3, 3))
+            cols = (s * Lv.T).tolist()
+        else:
+            l00, l10, l11, l20, l21, l22 = L
+            cols = ((s * l00, s * l10, s * l20), (0.0, s * l11, s * l21), (0.0, 0.0, s * l22))
+        # points over [pose, w] with the factor blockdiag(Lv, sqrt(Q)): 0-2 pose +, 3-4 noise +,
+        # 5-7 pose -, 8-9 noise -, and the centre (the mean)
+        dv, dG = s * self._sqrt_qv, s * self._sqrt_qG
+        sinG = math.sin(G) / D
+        cos, sin = math.cos, math.sin
+        Y = []
+        for sign in (1.0, -1.0):
+            for cx, cy, ct in cols:
+                t = th + sign * ct
+                a = t + G
+                Y.append((px + sign * cx + v * dt * cos(a), py + sign * cy + v * dt * sin(a),
+                          t + v * dt * sinG))
+            vk = v + sign * dv
+            a = th + G
+            Y.append((px + vk * dt * cos(a), py + vk * dt * sin(a), th + vk * dt * sinG))
+            Gk = G + sign * dG
+            a = th + Gk
+            Y.append((px + v * dt * cos(a), py + v * dt * sin(a), th + v * dt * sin(Gk) / D))
+        centre = _wrap(th + v * dt * sinG)
+        # headings around the centre; the mean and the deviations
+        dth = [_wrap(_wrap(y[2]) - centre) for y in Y]
+        mdev = sum(dth) / 10.0
+        mx = sum(y[0] for y in Y) / 10.0
+        my = sum(y[1] for y in Y) / 10.0
+        dY = [(y[0] - mx, y[1] - my, t - mdev) for y, t in zip(Y, dth)]
+        n00 = sum(d[0] * d[0] for d in dY) / 10.0
+        n01 = sum(d[0] * d[1] for d in dY) / 10.0
+        n02 = sum(d[0] * d[2] for d in dY) / 10.0
+        n11 = sum(d[1] * d[1] for d in dY) / 10.0
+        n12 = sum(d[1] * d[2] for d in dY) / 10.0
+        n22 = sum(d[2] * d[2] for d in dY) / 10.0
+        mth = _wrap(centre + mdev)
+        if not _all_finite(n00, n01, n02, n11, n12, n22, mx, my, mth):
+            raise_overflow(self.name, v, dt)
         if m.n > 3:
-            # C = sum w (X_k - pose) dY_k^T; only the pose points deviate in the pose.
-            C = (s * Lv) @ (dY[:3] - dY[5:8]) / (2 * d)            # 3 x 3
-            A = (Lv_inv.T @ (Lv_inv @ C)).T                        # (Pvv^-1 C)^T
-            Pvm = A @ P[:3, 3:]
-            P[:3, 3:] = Pvm
-            P[3:, :3] = Pvm.T
-        P[:3, :3] = 0.5 * (Pvv + Pvv.T)
-        x[:3] = mean
+            # A = (Pvv^-1 C)^T, C = sum w (X_k - pose) dY_k^T = (s Lv) Delta / 10 with
+            # Delta = dY[0:3] - dY[5:8] (only the pose points deviate in the pose)
+            Delta = [(p[0] - q[0], p[1] - q[1], p[2] - q[2]) for p, q in zip(dY[0:3], dY[5:8])]
+            if L is None:
+                C = (s * Lv) @ np.array(Delta) / 10.0
+                A = (Lv_inv.T @ (Lv_inv @ C)).T.tolist()
+            else:
+                # A = (s / 10) Delta^T L^-1: solve b L = delta for each row delta of Delta^T
+                A = []
+                for k in range(3):
+                    d0, d1, d2 = Delta[0][k], Delta[1][k], Delta[2][k]
+                    b2 = d2 / l22
+                    b1 = (d1 - b2 * l21) / l11
+                    b0 = (d0 - b1 * l10 - b2 * l20) / l00
+                    A.append((s * b0 / 10.0, s * b1 / 10.0, s * b2 / 10.0))
+            M = m.M
+            Mn = [A[i][0] * M[j] + A[i][1] * M[3 + j] + A[i][2] * M[6 + j]
+                  for i in range(3) for j in range(3)]
+            if not _all_finite(*Mn):
+                raise_overflow(self.name, v, dt)
+            m.M = Mn
+        m.pv = [mx, my, mth]
+        m.pvv = [n00, n01, n02, n11, n12, n22]
 
     # -- observation by cubature over [pose, landmark] --------------------------------------
     def _observe_cubature(self, j: int, r: float, b: float):
         """Cubature observation of landmark j: innovation nu (2,) of the detection (r, b),
-        Pzz (2x2, with R), B = P_aa^-1 Paz (5x2) and the state index i of the landmark."""
+        Pzz (2x2, with R), B = P_aa^-1 Paz (5x2) and the state index i of the landmark; None
+        when they are not finite (a landmark estimate at the sensor: an infinite bearing
+        spread)."""
         m = self.map
         x, P = m.x, m.P
         i = m.index(j)
@@ -234,6 +298,8 @@ class CKF(GaussianSLAMBase):
         Paa[:3, 3:] = P[:3, i:i + 2]
         Paa[3:, :3] = P[i:i + 2, :3]
         Paa[3:, 3:] = P[i:i + 2, i:i + 2]
+        if not np.isfinite(Paa).all():
+            return None
         L, Linv = sqrt_and_pinv(Paa)
         a_bar = np.concatenate([x[:3], x[i:i + 2]])
         U = math.sqrt(5.0) * L.T
@@ -253,6 +319,8 @@ class CKF(GaussianSLAMBase):
         Pzz = dZ.T @ dZ / 10.0 + self.R
         Paz = (Xa[:10] - a_bar).T @ dZ / 10.0
         B = Linv.T @ (Linv @ Paz)
+        if not (np.isfinite(B).all() and np.isfinite(Pzz).all() and math.isfinite(nu.sum())):
+            return None
         return nu, 0.5 * (Pzz + Pzz.T), B, i
 
     def _candidate_innovations(self, r, b):
@@ -286,23 +354,37 @@ class CKF(GaussianSLAMBase):
         return nu, S[None]
 
     def _fuse(self, r, b, index):
-        for rr, bb, j in zip(r, b, index):
-            self._update_one(float(rr), float(bb), int(j))
+        used = 0
+        for rr, bb, j in zip(r.tolist(), b.tolist(), index.tolist()):
+            used += self._update_one(rr, bb, j)
+        return len(index) - used
 
-    def _update_one(self, r: float, b: float, j: int) -> None:
+    def _update_one(self, r: float, b: float, j: int) -> bool:
+        """Sequential CKF update with landmark j (module docstring); False if dropped."""
         m = self.map
-        nu, Pzz, B, i = self._observe_cubature(j, r, b)
+        obs = self._observe_cubature(j, r, b)
+        if obs is None:
+            return False
+        nu, Pzz, B, i = obs
         x, P = m.x, m.P
-        Pxz = P[:, :3] @ B[:3] + P[:, i:i + 2] @ B[3:]             # (*) n x 2
-        Lz_inv = chol2_inv(Pzz)
-        if Lz_inv is None:                                          # cannot happen with R > 0
-            m.check_and_repair()
-            self.stats.covariance_repairs += 1
-            return
-        W1 = Pxz @ Lz_inv.T
-        x += W1 @ (Lz_inv @ nu)
-        x[2] = wrap_angle(x[2])
-        m.downdate(W1)
+        Wt = B.T @ P[(0, 1, 2, i, i + 1), :]                       # Pxz^T by (*), 2 x n
+        s00, s01, s11 = Pzz.item(0, 0), Pzz.item(0, 1), Pzz.item(1, 1)
+        det = s00 * s11 - s01 * s01
+        if not (s00 > 0.0 and det > 0.0 and math.isfinite(det)):   # cannot happen with R > 0
+            return False
+        # Pzz = L L^T; V^T = L^-1 Pxz^T; x += V L^-1 nu; P -= V V^T
+        l00 = math.sqrt(s00)
+        l10 = s01 / l00
+        l11 = math.sqrt(det / s00)
+        g0 = nu.item(0) / l00
+        g1 = (nu.item(1) - l10 * g0) / l11
+        Wt[0] *= 1.0 / l00
+        Wt[1] -= l10 * Wt[0]
+        Wt[1] *= 1.0 / l11
+        x += g0 * Wt[0] + g1 * Wt[1]
+        x[2] = _wrap(x.item(2))
+        m.downdate(Wt.T)
+        return True
 
     # -- augmentation ------------------------------------------------------------------------
     def _augment(self, r, b, ids):
@@ -346,36 +428,36 @@ class ICKF(CKF):
 
     def _fuse(self, r, b, index):
         m = self.map
-        Rinv = np.diag(1.0 / np.diag(self.R))
-        # the touched block T: pose, then each distinct observed landmark
-        distinct = list(dict.fromkeys(int(j) for j in index))
-        pos = {j: 3 + 2 * k for k, j in enumerate(distinct)}
-        t = 3 + 2 * len(distinct)
-        T = np.empty(t, dtype=np.int64)
-        T[:3] = (0, 1, 2)
-        for j in distinct:
-            T[pos[j]] = m.index(j)
-            T[pos[j] + 1] = m.index(j) + 1
-        I_T = np.zeros((t, t))
-        i_T = np.zeros(t)                                           # sum H^T R^-1 nu
-        for rr, bb, j in zip(r, b, index):
-            nu, _, B, _ = self._observe_cubature(int(j), float(rr), float(bb))  # H_j E_j = B^T
-            loc = np.r_[0:3, pos[int(j)]:pos[int(j)] + 2]
-            HtRinv = B @ Rinv                                       # 5 x 2
-            I_T[np.ix_(loc, loc)] += HtRinv @ B.T
-            i_T[loc] += HtRinv @ nu
+        # every pseudo-measurement from the same prior (the information sums of the epoch)
+        obs = [self._observe_cubature(int(j), float(rr), float(bb)) for rr, bb, j in zip(r, b, index)]
+        obs = [o for o in obs if o is not None]
+        n_bad = len(index) - len(obs)
+        if not obs:
+            return n_bad
         x, P = m.x, m.P
-        Wt = P[:, T]                                                # n x t
-        P_TT = Wt[T]
-        M = np.linalg.solve(np.eye(t) + I_T @ P_TT, I_T)
-        M = 0.5 * (M + M.T)
-        x += Wt @ (i_T - M @ (P_TT @ i_T))
+        k = len(obs)
+        rows = [(0, 1, 2, i, i + 1) for _, _, _, i in obs]
+        Wt = np.empty((2 * k, m.n))                                 # (P H^T)^T, H_q = B_q^T E_q
+        for q, (_, _, B, _) in enumerate(obs):
+            Wt[2 * q:2 * q + 2] = B.T @ P[rows[q], :]
+        S = np.empty((2 * k, 2 * k))                                # H P H^T + R_blk
+        for p, (_, _, B, _) in enumerate(obs):
+            S[:, 2 * p:2 * p + 2] = Wt[:, rows[p]] @ B
+        S = 0.5 * (S + S.T)
+        S[np.arange(0, 2 * k, 2), np.arange(0, 2 * k, 2)] += self.R[0, 0]
+        S[np.arange(1, 2 * k, 2), np.arange(1, 2 * k, 2)] += self.R[1, 1]
+        L, info = dpotrf(S, lower=1, clean=1)
+        if info != 0 or not np.isfinite(L).all():    # P lost PSD: repair, and drop the epoch
+            m.check_and_repair(floor=0.0)
+            self.stats.covariance_repairs += 1
+            return len(index)
+        nu = np.concatenate([o[0] for o in obs])
+        Vt, _ = dtrtrs(L, Wt, lower=1)                              # L^-1 (P H^T)^T
+        g, _ = dtrtrs(L, nu, lower=1)
+        x += Vt.T @ g
         x[2] = wrap_angle(x[2])
-        # M is symmetric PSD (rank <= 2 m): M = F F^T, so the downdate W M W^T = (W F)(W F)^T
-        # is exactly symmetric in floating point.
-        w, V = np.linalg.eigh(M)
-        F = V * np.sqrt(np.maximum(w, 0.0))
-        m.downdate(Wt @ F)
+        m.downdate(np.asfortranarray(Vt.T))                         # P -= P H^T S^-1 H P
+        return n_bad
 
     def information(self):
         """The information pair (Y, y) = (P^-1, P^-1 x), formed densely (O(n^3); inspection)."""

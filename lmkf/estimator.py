@@ -51,6 +51,11 @@ CAPABILITIES = ("has_heading_state", "uses_compass", "compass_is_measurement", "
                 "uses_rng", "builds_map", "opt_in")
 
 
+class StateOverflowError(ValueError):
+    """A finite input that would overflow the filter's state (e.g. a motion v dt ~ 1e154 m):
+    refused, with the state left as it was (never a silent inf/NaN carried on)."""
+
+
 @dataclass
 class EstimatorStats:
     """Counters every estimator keeps; reported in replay results."""

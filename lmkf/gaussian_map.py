@@ -20,23 +20,82 @@ Storage: ``x`` and ``P`` live in preallocated flat buffers whose capacity grows 
 Views returned by :attr:`x` and :attr:`P` are invalidated by :meth:`add_landmarks`; fetch them
 again afterwards. Read-only copies for the :class:`~lmkf.estimator.Estimator` views are made by
 :meth:`pose`, :meth:`pose_cov`, :meth:`landmark_means`, :meth:`landmark_covs`.
+
+Lazy prediction (the O(1) predict)
+----------------------------------
+Between two observation epochs only the pose moves: a prediction (EKF, CKF) or a heading
+fusion (EKF+compass) changes x_v, Pvv and the pose rows Pvm by a left multiplication, and the
+heading fusion also downdates Pmm by the theta row::
+
+    Pvm <- A Pvm                  (EKF: A = Gv; CKF: A = (Pvv^-1 C)^T; compass: A = I - k e3^T)
+    Pmm <- Pmm - m m^T / S,       m = Pvm[2]                              (compass only)
+
+so after any number of such steps Pvm = M Pvm0 with M the product of the A's (3x3), and, since
+every A above leaves the theta row of M a multiple of e3 (Gv's last row is e3, I - k e3^T
+scales it), m = M[2, 2] Pvm0[2] and Pmm = Pmm0 - c Pvm0[2] Pvm0[2]^T with c = sum M22^2 / S;
+the heading fusion's mean step moves the map by K_m nu = m nu / S, so x_m = x_m0 + t Pvm0[2]
+with t = sum M22 nu / S.
+The map keeps x_v, Pvv (Python floats), M and c *pending* (:meth:`begin_pending`) and applies
+them once (:meth:`sync`: Pvm = M Pvm0 and x_m in O(n), and a rank-1 BLAS downdate of Pmm when c > 0)
+before anything reads the state: an update, an augmentation, or the :attr:`x` / :attr:`P`
+properties. The result equals the step-by-step form to round-off (the tests compare both).
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.blas import dgemm
+from scipy.linalg.blas import dgemm as _dgemm
 
 from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
 from lmkf.blas_threads import single_threaded
 from lmkf.config import FilterConfig
-from lmkf.estimator import Detections, Estimator
-from lmkf.validation import clean_detections
+from lmkf.estimator import Detections, Estimator, StateOverflowError
+from lmkf.validation import check_control, clean_detections
 
 POSE_DIM = 3
+_IDENTITY3 = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+
+
+STATE_LIMIT = 1e100
+"""Largest magnitude a pose mean, variance or pose-row factor may take (a standard deviation of
+1e50 m): the filters' products of two or three such numbers stay finite below it. A predict
+that would exceed it is refused (:class:`~lmkf.estimator.StateOverflowError`)."""
+
+
+def all_finite(*values) -> bool:
+    """Whether every Python float given is finite and within +-:data:`STATE_LIMIT`."""
+    lim = STATE_LIMIT
+    for v in values:
+        if not -lim <= v <= lim:          # NaN fails both comparisons
+            return False
+    return True
+
+
+def checked_control(control, dt: float):
+    """(v, G) of a :class:`~lmkf.estimator.Control` as floats, after
+    :func:`lmkf.validation.check_control` (which raises, naming the field)."""
+    check_control(control, dt)
+    return float(control.speed_mps), float(control.steering_rad)
+
+
+def heading_reading(value, where: str) -> float:
+    """A compass reading as a float (NaN or inf: no reading, skipped by the caller); a value
+    that is not a real number (complex, bool, string) -> ValueError naming ``where``."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ValueError(f"{where} must be a real number (NaN: no reading), got {value!r} of type "
+                         f"{type(value).__name__}")
+    return float(value)
+
+
+def raise_overflow(name: str, v: float, dt: float):
+    """Refuse a motion whose prediction overflows (the state is left unchanged)."""
+    raise StateOverflowError(
+        f"{name}.predict: the motion v dt = {v!r} m/s * {dt!r} s drives the pose mean or covariance "
+        f"beyond {STATE_LIMIT:g} (overflow); the input is refused and the state left unchanged")
 
 
 def chol2_inv(S):
@@ -81,6 +140,14 @@ class GaussianMap:
     pose : initial pose [x, y, theta]; its covariance starts at zero (the map frame is defined
         by the initial pose, as in Bailey's simulator).
     capacity_landmarks : landmarks preallocated before the first growth.
+
+    Attributes (the pending prediction, valid between :meth:`begin_pending` and :meth:`sync`)
+    ----------------------------------------------------------------------------------------
+    pv : [x, y, theta] of the pose (Python floats).
+    pvv : [P00, P01, P02, P11, P12, P22] of the pose covariance (Python floats).
+    M : the 3x3 pose-row transform, row-major (9 Python floats); Pvm = M Pvm0.
+    c_theta : Pmm = Pmm0 - c_theta Pvm0[2] Pvm0[2]^T (the heading fusions; module docstring).
+    t_theta : x_m = x_m0 + t_theta Pvm0[2] (the map mean moved by the heading fusions).
     """
 
     def __init__(self, pose, capacity_landmarks: int = 64):
@@ -92,14 +159,24 @@ class GaussianMap:
         self._refresh_views()
         self.ids: list[int] = []          # id of each landmark, by map index
         self.index_of: dict[int, int] = {}  # known id -> map index
+        self.pending = False
+        self.pv = [0.0, 0.0, 0.0]
+        self.pvv = [0.0] * 6
+        self.M = list(_IDENTITY3)
+        self.c_theta = 0.0
+        self.t_theta = 0.0
 
-    # -- raw views (invalidated by add_landmarks) --------------------------------------
+    # -- raw views (synchronised; invalidated by add_landmarks) ---------------------------
     @property
     def x(self) -> np.ndarray:
+        if self.pending:
+            self.sync()
         return self._x
 
     @property
     def P(self) -> np.ndarray:
+        if self.pending:
+            self.sync()
         return self._P
 
     def _refresh_views(self) -> None:
@@ -116,6 +193,46 @@ class GaussianMap:
         """State index of the x coordinate of landmark j."""
         return POSE_DIM + 2 * int(j)
 
+    # -- the lazy prediction (module docstring) ----------------------------------------------
+    def begin_pending(self) -> None:
+        """Load the pose, Pvv into :attr:`pv`, :attr:`pvv` (M = I, c = 0) if not already
+        pending; the caller then changes them in place."""
+        if self.pending:
+            return
+        x, P = self._x, self._P
+        self.pv = [x.item(0), x.item(1), x.item(2)]
+        self.pvv = [P.item(0, 0), P.item(0, 1), P.item(0, 2), P.item(1, 1), P.item(1, 2), P.item(2, 2)]
+        self.M = list(_IDENTITY3)
+        self.c_theta = 0.0
+        self.t_theta = 0.0
+        self.pending = True
+
+    def sync(self) -> None:
+        """Apply the pending prediction to x and P: x_v, Pvv; Pvm = M Pvm0 (O(n)); Pmm -= c m m^T
+        (rank 1, BLAS, O(n^2), only after heading fusions)."""
+        if not self.pending:
+            return
+        self.pending = False
+        x, P = self._x, self._P
+        x[0], x[1], x[2] = self.pv
+        p00, p01, p02, p11, p12, p22 = self.pvv
+        P[:3, :3] = ((p00, p01, p02), (p01, p11, p12), (p02, p12, p22))
+        if self.n == POSE_DIM:
+            return
+        c = self.c_theta
+        if self.t_theta != 0.0:
+            x[3:] += self.t_theta * P[2, 3:]
+        if c > 0.0:
+            w = np.zeros((self.n, 1))
+            w[3:, 0] = P[2, 3:]
+            w *= math.sqrt(c)
+        if self.M != _IDENTITY3:
+            R = np.array(self.M).reshape(3, 3) @ P[:3, 3:]
+            P[:3, 3:] = R
+            P[3:, :3] = R.T
+        if c > 0.0:
+            self.downdate(w)
+
     # -- growth --------------------------------------------------------------------------
     def add_landmarks(self, ids) -> int:
         """Append ``len(ids)`` landmarks with zero mean and zero covariance rows/columns.
@@ -123,6 +240,7 @@ class GaussianMap:
         Returns the map index of the first new landmark. ``ids`` >= 0 are entered in
         :attr:`index_of`; the caller fills the means and covariances.
         """
+        self.sync()
         ids = [int(i) for i in ids]
         k = len(ids)
         first = self.n_landmarks
@@ -134,7 +252,7 @@ class GaussianMap:
             xbuf = np.zeros(cap)
             xbuf[:n] = self._xbuf[:n]
             Pbuf = np.zeros(cap * cap)
-            Pbuf[:m * m].reshape(m, m)[:n, :n] = self.P
+            Pbuf[:m * m].reshape(m, m)[:n, :n] = self._P
             self._cap, self._xbuf, self._Pbuf = cap, xbuf, Pbuf
         else:
             old = self._Pbuf[:n * n].reshape(n, n)
@@ -157,13 +275,15 @@ class GaussianMap:
 
         ``P.T`` is Fortran-contiguous, so ``dgemm(..., c=P.T, overwrite_c=True)`` writes into
         the buffer; callers pass symmetric updates (W1 W2^T symmetric), so computing on P^T is
-        the same as on P.
+        the same as on P. A C-contiguous (k, n) ``W1.T`` passed as ``W1`` (Fortran (n, k))
+        is used without a copy.
         """
-        a = np.asfortranarray(W1)
-        b = a if W2 is None else np.asfortranarray(W2)
-        out = dgemm(-1.0, a, b, 1.0, self.P.T, trans_b=True, overwrite_c=True)
+        P = self.P
+        a = W1 if W1.flags.f_contiguous else np.asfortranarray(W1)
+        b = a if W2 is None else (W2 if W2.flags.f_contiguous else np.asfortranarray(W2))
+        out = _dgemm(-1.0, a, b, 1.0, P.T, trans_b=True, overwrite_c=True)
         if not np.shares_memory(out, self._Pbuf):  # pragma: no cover - BLAS copied
-            self.P[...] = out.T
+            P[...] = out.T
 
     def symmetrise(self) -> None:
         """P <- (P + P^T) / 2 in place (rounding drift of the rank-k updates)."""
@@ -228,19 +348,44 @@ class GaussianMap:
 
     # -- estimator views (fresh copies) ------------------------------------------------
     def pose(self) -> np.ndarray:
-        return self.x[:POSE_DIM].copy()
+        if self.pending:
+            return np.array(self.pv)
+        return self._x[:POSE_DIM].copy()
 
     def pose_cov(self) -> np.ndarray:
-        return self.P[:POSE_DIM, :POSE_DIM].copy()
+        if self.pending:
+            p00, p01, p02, p11, p12, p22 = self.pvv
+            return np.array([[p00, p01, p02], [p01, p11, p12], [p02, p12, p22]])
+        return self._P[:POSE_DIM, :POSE_DIM].copy()
+
+    def estimate_row(self) -> tuple:
+        """(x, y, theta, P_xx, P_xy, P_yy) as Python floats (the replay's fast path)."""
+        if self.pending:
+            pv, pvv = self.pv, self.pvv
+            return (pv[0], pv[1], pv[2], pvv[0], pvv[1], pvv[3])
+        x, P = self._x, self._P
+        return (x.item(0), x.item(1), x.item(2), P.item(0, 0), P.item(0, 1), P.item(1, 1))
 
     def landmark_ids(self) -> np.ndarray:
         return np.array(self.ids, dtype=np.int64)
 
     def landmark_means(self) -> np.ndarray:
-        return self.landmark_means_view().copy()
+        """Landmark means (L, 2), a copy; O(n) while a prediction is pending (no sync)."""
+        if self.pending and self.t_theta != 0.0:
+            return (self._x[3:] + self.t_theta * self._P[2, 3:]).reshape(-1, 2)
+        return self._x[POSE_DIM:].reshape(-1, 2).copy()
 
     def landmark_covs(self) -> np.ndarray:
-        return self.landmark_blocks()
+        """Landmark covariances (L, 2, 2), a copy; O(n) while a prediction is pending."""
+        L = self.n_landmarks
+        if L == 0:
+            return np.zeros((0, 2, 2))
+        ar = np.arange(L)
+        out = self._P[POSE_DIM:, POSE_DIM:].reshape(L, 2, L, 2)[ar, :, ar, :]
+        if self.pending and self.c_theta > 0.0:
+            m0 = self._P[2, 3:].reshape(L, 2)
+            out -= self.c_theta * (m0[:, :, None] * m0[:, None, :])
+        return out
 
 
 class GaussianSLAMBase(Estimator):
@@ -278,6 +423,8 @@ class GaussianSLAMBase(Estimator):
         raise NotImplementedError
 
     def _fuse(self, r, b, index):  # pragma: no cover - abstract
+        """Fuse detections (r, b) of the map indices ``index``; return how many were dropped
+        (not fused: a degenerate geometry or a covariance beyond repair)."""
         raise NotImplementedError
 
     def _augment(self, r, b, ids):  # pragma: no cover - abstract
@@ -293,14 +440,16 @@ class GaussianSLAMBase(Estimator):
         dec, new_ids = self._associate(r, b, ids)
         matched = dec >= 0
         new = dec == NEW
+        dropped = 0
         with single_threaded():   # low-rank BLAS downdates: a thread pool only slows them down
             if matched.any():
-                self._fuse(r[matched], b[matched], dec[matched])
+                dropped = self._fuse(r[matched], b[matched], dec[matched])
             if new.any():
                 self._augment(r[new], b[new], new_ids[new])
         if new.any():
             self.stats.landmarks_added += int(new.sum())
-        self.stats.detections_used += int(matched.sum() + new.sum())
+        self.stats.detections_used += int(matched.sum() + new.sum()) - dropped
+        self.stats.detections_dropped += dropped
         self.stats.associations_rejected += int((dec == DROP).sum())
         # The downdates are W W^T products (exactly symmetric in floating point, since dgemm
         # gets the same array twice) and the prediction copies Pvm into Pmv, so P stays
@@ -340,6 +489,11 @@ class GaussianSLAMBase(Estimator):
     @property
     def pose_cov(self) -> np.ndarray:
         return self.map.pose_cov()
+
+    def estimate_row(self) -> tuple:
+        """(x, y, theta, P_xx, P_xy, P_yy) as Python floats: the allocation-free fast path of
+        :func:`lmkf.replay` (equal to :attr:`pose` and :attr:`position_cov`)."""
+        return self.map.estimate_row()
 
     @property
     def landmark_ids(self) -> np.ndarray:

@@ -80,3 +80,36 @@ def is_symmetric_psd(P, tol=1e-9):
     if np.max(np.abs(P - P.T)) > tol * scale:
         return False
     return float(np.linalg.eigvalsh(0.5 * (P + P.T)).min()) >= -tol * scale
+
+
+def psd_violation(A, tol=1e-9):
+    """None if ``A`` is finite, symmetric and PSD within ``tol`` relative to its own scale (the
+    largest diagonal entry; an all-zero matrix is valid), else what is wrong."""
+    A = np.asarray(A, dtype=float)
+    if A.size == 0:
+        return None
+    if not np.all(np.isfinite(A)):
+        return "not finite"
+    scale = float(np.max(np.abs(np.diag(A))))
+    if scale == 0.0:
+        return None if not np.any(A) else "zero diagonal, non-zero entries"
+    if np.max(np.abs(A - A.T)) > tol * scale:
+        return f"asymmetric by {np.max(np.abs(A - A.T)) / scale:.2e} of its scale"
+    w = float(np.linalg.eigvalsh(0.5 * (A + A.T)).min())
+    return None if w >= -tol * scale else f"eigenvalue {w / scale:.2e} of its scale"
+
+
+def state_violation(est, tol=1e-9):
+    """None if the pose is finite and the pose, full and every landmark covariance pass
+    :func:`psd_violation`, else what is wrong (issue 12's invariants)."""
+    if not np.all(np.isfinite(est.pose)):
+        return "pose not finite"
+    for what, A in (("pose_cov", est.pose_cov), ("covariance", est.covariance)):
+        bad = psd_violation(A, tol)
+        if bad:
+            return f"{what}: {bad}"
+    for j, A in enumerate(est.landmark_covs):
+        bad = psd_violation(A, tol)
+        if bad:
+            return f"landmark {j}: {bad}"
+    return None

@@ -51,7 +51,8 @@ def init_jacobians_dense(pose, z, offset):
 
 class DenseBaileyEKF:
     """Plain dense EKF-SLAM: P = F P F^T + G Q G^T; K = P H^T S^-1; P = (I - K H) P;
-    augmentation P = J P J^T + M R M^T. Sequential updates, then augmentation (ekfslam_v1)."""
+    augmentation P = J P J^T + M R M^T. Sequential updates, then augmentation (ekfslam_v1).
+    With ``compass``, each step runs in Bailey's order: heading k, landmarks k, predict."""
 
     def __init__(self, cfg, compass=False):
         self.cfg = cfg
@@ -62,16 +63,19 @@ class DenseBaileyEKF:
         self.Q = np.diag([cfg.sigma_v_mps ** 2, cfg.sigma_G_rad ** 2])
         self.R = np.diag([cfg.sigma_r_m ** 2, cfg.sigma_phi_rad ** 2])
 
-    def predict(self, v, G, heading, dt):
+    def observe_heading(self, heading):
+        """Bailey's observe_heading: h(x) = theta, a scalar KF update."""
         n = self.x.size
-        if self.compass:
-            H = np.zeros((1, n))
-            H[0, 2] = 1.0
-            S = H @ self.P @ H.T + self.cfg.sigma_theta_rad ** 2
-            K = self.P @ H.T @ np.linalg.inv(S)
-            self.x = self.x + (K * wrap(heading - self.x[2])).ravel()
-            self.x[2] = wrap(self.x[2])
-            self.P = (np.eye(n) - K @ H) @ self.P
+        H = np.zeros((1, n))
+        H[0, 2] = 1.0
+        S = H @ self.P @ H.T + self.cfg.sigma_theta_rad ** 2
+        K = self.P @ H.T @ np.linalg.inv(S)
+        self.x = self.x + (K * wrap(heading - self.x[2])).ravel()
+        self.x[2] = wrap(self.x[2])
+        self.P = (np.eye(n) - K @ H) @ self.P
+
+    def predict(self, v, G, dt):
+        n = self.x.size
         Fv, Fu = motion_jacobians_dense(self.x, v, G, dt, self.cfg.wheelbase_m)
         F = np.eye(n)
         F[:3, :3] = Fv
@@ -114,16 +118,27 @@ class DenseBaileyEKF:
             self.index[i] = n
 
 
+def check_recorded(est, ref, tol=1e-9):
+    """The estimate replay records after an epoch's update: all data of the step fused."""
+    d = est.pose - ref.x[:3]
+    d[2] = wrap(d[2])
+    assert np.abs(d).max() < tol
+    assert np.abs(est.pose_cov - ref.P[:3, :3]).max() < tol
+
+
 def _replay_against_dense(est, ref, log, n_steps, tol=1e-9):
     epochs = {int(k): j for j, k in enumerate(log.obs_steps)}
     worst = 0.0
     for k in range(n_steps):
+        if ref.compass:
+            ref.observe_heading(log.heading[k])
         if k in epochs:
             _, r, b, i = log.epoch(epochs[k])
             est.update(Detections(r, b, i, heading_rad=log.heading[k]))
             ref.update(r, b, i)
+            check_recorded(est, ref)
         est.predict(Control(log.speed[k], log.steering[k], log.heading[k]), log.dt[k])
-        ref.predict(log.speed[k], log.steering[k], log.heading[k], log.dt[k])
+        ref.predict(log.speed[k], log.steering[k], log.dt[k])
         assert est.state_size == ref.x.size
         dx = est.mean - ref.x
         dx[2] = wrap(dx[2])
