@@ -87,12 +87,14 @@ def _det(r, b, h=float("nan")):
 
 
 def test_ickf_precise_range_and_vague_bearing_stays_psd():
-    # was: eigenvalue -61 of the full covariance, unrepaired (the push-through solve)
+    # was: eigenvalue -61 of the full covariance, unrepaired (the push-through solve). The
+    # issue's ranges were 0, which clean_detections now drops; 1e-9 m gave -44 before the fix.
     est = make_estimator("ickf", sigma_v_mps=1e-6, sigma_theta_rad=1e-6, sigma_r_m=1e-6,
                          sigma_G_rad=1.0, sigma_phi_rad=10.0, wheelbase_m=2.0, known_association=False)
     est.update(_det([30.709, 57.028], [-2.2358, 2.8189], 0.0))
     est.predict(Control(3.0, 0.0, 0.0), 10.0)
-    est.update(_det([0.0] * 4, [math.pi] * 4, 0.0))
+    est.update(_det([1e-9] * 4, [math.pi] * 4, 0.0))
+    assert est.stats.detections_used == 6               # the four were fused, not dropped
     assert state_violation(est) is None
     assert est.stats.covariance_repairs == 0
 
