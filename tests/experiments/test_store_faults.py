@@ -211,3 +211,17 @@ def test_two_sweeps_on_one_database_share_the_work(tmp_path):
     assert total == distinct == n_tasks
     assert conn.execute("SELECT COUNT(*) FROM claims").fetchone()[0] == 0
     conn.close()
+
+
+def test_a_claim_of_a_dead_process_on_this_host_is_freed_at_once(tmp_path):
+    import socket
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True)
+    dead_owner = f"{socket.gethostname()}:{int(gone.stdout)}:x"
+    live_owner = f"{socket.gethostname()}:{os.getpid()}:y"      # this test process: alive
+    with open_store(tmp_path / "d.db") as s:
+        s.add_configs({"h1": CONFIG})
+        assert s.claim([("h1", "lmkf", 0)], dead_owner, ttl_s=600) == [("h1", "lmkf", 0)]
+        assert s.claim([("h1", "lmkf", 1)], live_owner, ttl_s=600) == [("h1", "lmkf", 1)]
+        got = s.claim([("h1", "lmkf", 0), ("h1", "lmkf", 1)], "otherhost:9:z", ttl_s=600)
+    assert got == [("h1", "lmkf", 0)]          # the dead owner's claim went, the live one's stays
