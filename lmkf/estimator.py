@@ -140,15 +140,31 @@ class Estimator(abc.ABC):
 
     @property
     def innovation(self) -> np.ndarray:
-        """Stacked innovations of the last update's matched detections (2 per detection)."""
-        y = getattr(self, "_last_innovation", None)
-        return np.zeros(0) if y is None else np.array(y, dtype=float)
+        """Stacked innovations nu = z - h(x^-) of the last update's detections that were fused
+        into mapped landmarks, 2 per detection in the order fused ([range, bearing] for the
+        range-bearing filters, the Cartesian offset zeta for LMKF); empty when none was."""
+        parts = getattr(self, "_innovations", None)
+        if not parts:
+            return np.zeros(0)
+        return np.concatenate([np.asarray(nu, dtype=float).reshape(-1) for nu, _ in parts])
 
     @property
     def innovation_cov(self) -> np.ndarray:
-        """Covariance S of :attr:`innovation` (block diagonal for sequential updates)."""
-        S = getattr(self, "_last_innovation_cov", None)
-        return np.zeros((0, 0)) if S is None else np.array(S, dtype=float)
+        """Covariance S of :attr:`innovation`: block diagonal, one S_j = H P^- H^T + R per
+        detection, each conditioned on the detections fused before it (sequential updates)."""
+        parts = getattr(self, "_innovations", None)
+        if not parts:
+            return np.zeros((0, 0))
+        from scipy.linalg import block_diag
+        return block_diag(*[np.asarray(S, dtype=float) for _, S in parts])
+
+    def _begin_innovations(self) -> None:
+        """Start the innovation record of an update (implementations call it first)."""
+        self._innovations = []
+
+    def _record_innovation(self, nu, S) -> None:
+        """Record one fused detection's innovation and its covariance (copies kept)."""
+        self._innovations.append((np.array(nu, dtype=float), np.array(S, dtype=float)))
 
     def __init__(self):
         self.stats = EstimatorStats()

@@ -268,6 +268,7 @@ class LMKFCorrelated(LMKF):
 
     def _update_epoch(self, detections: Detections) -> None:
         self._flush()
+        self._begin_innovations()
         r, b, ids, n_bad = clean_detections(detections)
         self.stats.detections_dropped += n_bad
         self.stats.updates += 1
@@ -388,6 +389,7 @@ class LMKFCorrelated(LMKF):
         xi = x.item
         nu0 = zeta[0] - (xi(li) - xi(0)) - j0 * self._ehat
         nu1 = zeta[1] - (xi(li + 1) - xi(1)) - j1 * self._ehat
+        self._record_innovation((nu0, nu1), ((s00, s01), (s01, s11)))
         g0 = nu0 / l00
         g1 = (nu1 - l10 * g0) / l11
         Wt[0] *= 1.0 / l00

@@ -338,6 +338,7 @@ class LMKF(Estimator):
 
     def _update_epoch(self, detections: Detections) -> None:
         self._flush()
+        self._begin_innovations()
         r, b, ids, n_bad = clean_detections(detections)
         self.stats.detections_dropped += n_bad
         self.stats.updates += 1
@@ -441,6 +442,7 @@ class LMKF(Estimator):
         xi = x.item
         nu0 = zeta[0] - (xi(li) - xi(0))
         nu1 = zeta[1] - (xi(li + 1) - xi(1))
+        self._record_innovation((nu0, nu1), ((s00, s01), (s01, s11)))
         g0 = nu0 / l00
         g1 = (nu1 - l10 * g0) / l11
         Wt[0] *= 1.0 / l00

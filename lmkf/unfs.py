@@ -389,7 +389,11 @@ class UnscentedFastSLAM(Estimator):
 
     # ------------------------------------------------------------------ update
     def update(self, detections: Detections) -> None:
-        """Associate, refine each particle's proposal, sample, update landmarks, resample, add."""
+        """Associate, refine each particle's proposal, sample, update landmarks, resample, add.
+
+        :attr:`innovation` / :attr:`innovation_cov` are those of the landmark updates of the
+        particle with the highest weight before the epoch."""
+        self._begin_innovations()
         r, b, ids, n_bad = clean_detections(detections)
         self.stats.detections_dropped += n_bad
         self.stats.updates += 1
@@ -401,6 +405,7 @@ class UnscentedFastSLAM(Estimator):
         z = np.stack([r, b], axis=1)
         dec = self._associate(z, ids)                       # (N, m): slot, NEW or DROP
         best = int(np.argmax(self.logw))
+        self._innovation_particle = best
         self.stats.detections_used += int((dec[best] >= 0).sum())
         self.stats.associations_rejected += int((dec[best] == DROP).sum())
 
@@ -542,6 +547,8 @@ class UnscentedFastSLAM(Estimator):
         K = Sig @ np.linalg.inv(St)
         nu = z - zhat
         nu[:, 1] = wrap_angle(nu[:, 1] - b0)
+        for k in np.flatnonzero(pi == getattr(self, "_innovation_particle", -1)).tolist():
+            self._record_innovation(nu[k], St[k])
         self.lm[pi, slots] = lm + (K @ nu[:, :, None])[:, :, 0]
         Pn = lP - K @ St @ np.swapaxes(K, 1, 2)
         self.lP[pi, slots] = 0.5 * (Pn + np.swapaxes(Pn, 1, 2))
