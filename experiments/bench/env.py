@@ -44,6 +44,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--repeats", type=_positive_int, default=5,
                         help="timed repeats (best rate kept, median paired ratio)")
     parser.add_argument("--speed", type=float, default=3.0, help="commanded speed (m/s)")
+    parser.add_argument("--random-worlds", action="store_true",
+                        help="instead: the random-world SLAM env (lmkf) alone, in 1 and 2 envs (sync/async "
+                             "make_vec, SB3 SubprocVecEnv), and the reset cost into a new world")
+    parser.add_argument("--difficulty", type=int, choices=(0, 1, 2), default=1,
+                        help="--random-worlds: the level of the worlds")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -104,7 +109,148 @@ def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=
     return out
 
 
+# -- random worlds ---------------------------------------------------------------------------
+def _follow_vector(venv, n, steps, autoreset_next_step=True):
+    """Env steps/s of a vector env driven by one follower per sub-env on obs["waypoint"]."""
+    from agents import EstimateFollower
+
+    followers = [EstimateFollower(2.0) for _ in range(n)]
+    obs = venv.reset() if not autoreset_next_step else venv.reset(seed=0)[0]  # SB3: seeded by .seed()
+
+    def actions(o):
+        return np.stack([f.act({"waypoint": o["waypoint"][i], "route_done": o["route_done"][i]}, 0.1)
+                         for i, f in enumerate(followers)])
+
+    t0 = time.perf_counter()
+    for _ in range(max(1, steps // n)):
+        out = venv.step(actions(obs))
+        obs, done = out[0], (out[2] | out[3]) if autoreset_next_step else out[2]
+        for i in np.flatnonzero(done):
+            followers[i].reset()
+    return n * max(1, steps // n) / (time.perf_counter() - t0)
+
+
+def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> dict:
+    """Steps/s of ``LMKF/CarSlamNav-v0`` (lmkf) on random worlds: one env next to the raw
+    CarSensors env on the same worlds (paired rounds), gymnasium's sync and async vector envs
+    (shared memory) and SB3's SubprocVecEnv with 1 and 2 envs; the reset cost into a new world
+    (the tree pool moved) next to building the env for that world from XML."""
+    import gymnasium as gym
+
+    import envs  # noqa: F401  (registers the ids)
+    from agents import EstimateFollower, WaypointFollower
+    from envs.car_nav import CarSlamNavEnv
+    from envs.car_sensors import CarSensorsEnv
+
+    kw = dict(scenario="random", difficulty=difficulty)
+    state = {}
+
+    def raw_act(obs, info):
+        env = state["raw"]
+        if state.get("raw_world") != env.world_seed:  # a new world: a follower for its route
+            state["raw_world"] = env.world_seed
+            state["raw_f"] = WaypointFollower(env.scenario.waypoints, 2.0)
+        return state["raw_f"].act(info["true_pose"], 0.1)
+
+    def make_raw():
+        state["raw"] = CarSensorsEnv(**kw)
+        state.pop("raw_world", None)
+        return state["raw"]
+
+    out = {"difficulty": difficulty, "steps": steps, "repeats": repeats}
+    pairs, raw_best, slam_best = [], 0.0, 0.0
+    for _ in range(repeats):
+        r_raw = _rate(make_raw, raw_act, steps, 50)
+        f = EstimateFollower(2.0)
+        r_slam = _rate(lambda: CarSlamNavEnv("lmkf", **kw), lambda obs, info: f.act(obs, 0.1), steps, 50, f.reset)
+        pairs.append(r_slam / r_raw)
+        raw_best, slam_best = max(raw_best, r_raw), max(slam_best, r_slam)
+    out.update(raw_steps_per_s=raw_best, slam_steps_per_s=slam_best, slam_ratio_to_raw=float(np.median(pairs)))
+
+    vec = {}
+    for mode in ("sync", "async"):
+        for n in (1, 2):
+            best = 0.0
+            for _ in range(repeats):
+                venv = gym.make_vec("LMKF/CarSlamNav-v0", num_envs=n, vectorization_mode=mode, **kw)
+                try:
+                    best = max(best, _follow_vector(venv, n, steps))
+                finally:
+                    venv.close()
+            vec[f"{mode}_{n}"] = best
+    try:
+        from stable_baselines3.common.vec_env import SubprocVecEnv
+
+        def factory():
+            return gym.make("envs:LMKF/CarSlamNav-v0", **kw)  # workers import envs
+
+        for n in (1, 2):
+            best = 0.0
+            for _ in range(repeats):
+                venv = SubprocVecEnv([factory] * n)
+                venv.seed(0)
+                try:
+                    best = max(best, _follow_vector(venv, n, steps, autoreset_next_step=False))
+                finally:
+                    venv.close()
+            vec[f"sb3_subproc_{n}"] = best
+    except ImportError:
+        pass
+    out["vector_steps_per_s"] = vec
+    out["async_2_over_single"] = vec["async_2"] / slam_best
+
+    env = CarSlamNavEnv("lmkf", **kw)
+    raw = CarSensorsEnv(**kw)
+    env.reset(seed=0)
+    raw.reset(seed=0)
+    t_slam, t_raw, t_xml, cpu_slam = [], [], [], []
+    for i in range(n_resets):
+        t0, c0 = time.perf_counter(), time.process_time()
+        env.reset(seed=1000 + i)
+        t_slam.append(time.perf_counter() - t0)
+        cpu_slam.append(time.process_time() - c0)  # CPU time: what a free core would take
+        t0 = time.perf_counter()
+        raw.reset(seed=1000 + i)
+        t_raw.append(time.perf_counter() - t0)
+        if i < 10:  # the old way: compile the world's model from XML
+            sc = env.scenario
+            t0 = time.perf_counter()
+            fresh = CarSlamNavEnv("lmkf", sc, env.noise, max_speed_mps=env.max_speed_mps)
+            fresh.reset(seed=i)
+            t_xml.append(time.perf_counter() - t0)
+    out["reset_ms"] = {"slam_median": 1e3 * float(np.median(t_slam)), "slam_max": 1e3 * float(np.max(t_slam)),
+                       "slam_cpu_median": 1e3 * float(np.median(cpu_slam)),
+                       "raw_median": 1e3 * float(np.median(t_raw)),
+                       "rebuild_from_xml_median": 1e3 * float(np.median(t_xml))}
+    return out
+
+
+def _main_random_worlds(args) -> int:
+    res = measure_random_worlds(args.difficulty, args.steps, args.repeats)
+    if args.json:
+        print(json.dumps(res))
+        return 0
+    print(f"bench env --random-worlds: difficulty {res['difficulty']}, lmkf, follower at 2 m/s, "
+          f"{res['steps']} env steps x {res['repeats']} repeats (best)")
+    print(f"  {'env':<34}{'steps/s':>10}{'vs 1 env':>10}")
+    print(f"  {'CarSensors (raw), 1 env':<34}{res['raw_steps_per_s']:>10.0f}")
+    print(f"  {'CarSlamNav, 1 env':<34}{res['slam_steps_per_s']:>10.0f}{1.0:>10.2f}"
+          f"   {100 * res['slam_ratio_to_raw']:.0f} % of raw (median of paired rounds; target >= 60 %)")
+    for key, rate in res["vector_steps_per_s"].items():
+        print(f"  {key:<34}{rate:>10.0f}{rate / res['slam_steps_per_s']:>10.2f}")
+    ok = "meets" if res["async_2_over_single"] >= 1.6 else "MISSES"
+    print(f"  async vector env, 2 envs: {res['async_2_over_single']:.2f}x one env ({ok} the 1.6x target)")
+    r = res["reset_ms"]
+    print(f"  reset into a new world: {r['slam_median']:.1f} ms median wall, {r['slam_cpu_median']:.1f} ms CPU "
+          f"(max {r['slam_max']:.1f}; raw env "
+          f"{r['raw_median']:.1f} ms; building the env from XML instead {r['rebuild_from_xml_median']:.1f} ms); "
+          f"target <= 20 ms")
+    return 0
+
+
 def main(args) -> int:
+    if getattr(args, "random_worlds", False):
+        return _main_random_worlds(args)
     estimators = args.estimators if isinstance(args.estimators, list) else args.estimators.split(",")
     res = measure(estimators, args.scenario, args.steps, args.warmup, args.repeats, args.speed)
     if args.json:  # exactly the issue's keys

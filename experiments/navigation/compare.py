@@ -211,27 +211,44 @@ def figure_paths(results: dict, run: int = 0):
     return fig
 
 
+def mean_while_all_run(errors) -> np.ndarray:
+    """The mean error over a fixed set of runs: step k is averaged over every run, so the line
+    stops where the first run ends (a mean of the runs still going would drop when the worst
+    one crashes)."""
+    k = min(len(e) for e in errors)
+    return np.mean(np.stack([np.asarray(e[:k], dtype=float) for e in errors]), axis=0)
+
+
+#: run-end markers of :func:`figure_errors`: goal reached, crash, anything else (time limit,
+#: missed goal, estimator failure)
+END_MARKERS = (("success", "o", "goal"), ("collision", "x", "crash"), (None, "s", "other end"))
+
+
 def figure_errors(results: dict):
-    """Position error |p_hat - p| over time per estimator: the mean over the runs (line) and the
-    individual runs (thin)."""
+    """Position error |p_hat - p| over time per estimator: each run thin, ending in a marker of
+    how it ended (o goal, x crash, square otherwise), and the mean over all runs (thick) while
+    all of them are still going (:func:`mean_while_all_run`)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4))
     for j, (name, runs) in enumerate(results.items()):
-        k = max(len(r["error"]) for r in runs)
-        e = np.full((len(runs), k), np.nan)
-        for i, r in enumerate(runs):
-            e[i, :len(r["error"])] = r["error"]
+        for r in runs:
             ax.plot(r["t"], r["error"], color=f"C{j}", lw=0.4, alpha=0.35)
-        longest = max(runs, key=lambda r: len(r["t"]))
-        with np.errstate(all="ignore"):
-            ax.plot(longest["t"], np.nanmean(e, axis=0), color=f"C{j}", lw=1.5, label=name)
+            key = next((k for k, _, _ in END_MARKERS if k is None or r.get(k)), None)
+            marker = next(m for k, m, _ in END_MARKERS if k == key)
+            ax.plot(r["t"][-1], r["error"][-1], marker, color=f"C{j}", ms=5, mfc="none")
+        mean = mean_while_all_run([r["error"] for r in runs])
+        t = min(runs, key=lambda r: len(r["t"]))["t"][:len(mean)]
+        ax.plot(t, mean, color=f"C{j}", lw=1.5, label=f"{name} (mean of {len(runs)})")
+    for _, m, label in END_MARKERS:
+        ax.plot([], [], m, color="0.3", mfc="none", label=f"run end: {label}")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("position error (m)")
-    ax.set_title(f"position error over time ({len(next(iter(results.values())))} runs; thick: mean)")
-    ax.legend(fontsize=8)
+    ax.set_title(f"position error over time ({len(next(iter(results.values())))} runs; thick: mean over "
+                 "all runs, to the first run's end)", fontsize=9)
+    ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return fig

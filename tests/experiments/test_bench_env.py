@@ -2,6 +2,8 @@
 
 import json
 
+import pytest
+
 from experiments.cli import main
 
 
@@ -31,3 +33,16 @@ def test_ratio_to_raw_is_the_median_of_paired_rounds(monkeypatch):
     assert res["ratio_to_raw"] == {"lmkf": 0.4}            # median of 0.5, 0.3, 0.4
     assert res["ratio_range"] == {"lmkf": (0.3, 0.5)}
     assert res["lmkf_ratio_to_raw"] == 0.4
+
+
+@pytest.mark.slow
+def test_bench_env_random_worlds_reports_every_configuration():
+    from experiments.bench import env as bench_env
+
+    res = bench_env.measure_random_worlds(difficulty=0, steps=20, repeats=1, n_resets=3)
+    assert res["raw_steps_per_s"] > 0 and res["slam_steps_per_s"] > 0 and res["slam_ratio_to_raw"] > 0
+    keys = {"sync_1", "sync_2", "async_1", "async_2"}
+    assert keys <= set(res["vector_steps_per_s"]) and all(v > 0 for v in res["vector_steps_per_s"].values())
+    assert res["async_2_over_single"] == pytest.approx(res["vector_steps_per_s"]["async_2"] / res["slam_steps_per_s"])
+    r = res["reset_ms"]
+    assert 0 < r["slam_median"] <= r["slam_max"] and r["rebuild_from_xml_median"] > 0

@@ -2,6 +2,8 @@
 
 import json
 
+import numpy as np
+
 import pytest
 
 from experiments.cli import main
@@ -125,3 +127,19 @@ def test_unwritable_trajectories_dir_is_a_clear_error_before_any_run(tmp_path, c
     assert exc.value.code == 2
     captured = capsys.readouterr()
     assert "--trajectories" in captured.err and "not a directory" in captured.err and captured.out == ""
+
+
+def test_error_figure_mean_is_over_all_runs_and_run_ends_are_marked():
+    from experiments.navigation.compare import figure_errors, mean_while_all_run
+
+    crash = np.array([1.0, 2.0, 9.0])       # the worst run ends early (a crash)
+    good = np.array([1.0, 0.0, 1.0, 0.5, 0.5])
+    np.testing.assert_allclose(mean_while_all_run([crash, good]), [1.0, 1.0, 5.0])  # never drops to the survivor
+    runs = [dict(t=0.1 * np.arange(3), error=crash, collision=True, success=False),
+            dict(t=0.1 * np.arange(5), error=good, collision=False, success=True)]
+    fig = figure_errors({"ekf": runs})
+    ax = fig.axes[0]
+    thick = [ln for ln in ax.lines if ln.get_linewidth() == 1.5 and ln.get_marker() in (None, "None", "")]
+    assert len(thick) == 1 and len(thick[0].get_xdata()) == 3
+    markers = {ln.get_marker() for ln in ax.lines if len(ln.get_xdata()) == 1}
+    assert {"x", "o"} <= markers
