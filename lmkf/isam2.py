@@ -76,6 +76,10 @@ class ISAM2Config(FilterConfig):
         GTSAM's default. On the closed-loop log 0.01 with relinearisation at every update gave
         the same RMSE to 0.3 mm and took three times as long.
     relinearize_skip : relinearise every this many updates (GTSAM's default).
+    factorization : iSAM2's elimination, "QR" or "CHOLESKY" (GTSAM's default). With the
+        rank-2 odometry and its 1e-4 floor the information spans ~8 orders of magnitude, and
+        Cholesky stopped as "indeterminate" on 4 of the first 24 sweep runs (open loop at
+        3 m/s, sigma 3-5 deg); QR eliminates the same system without squaring it.
     iterations_per_epoch : iSAM2 updates per observation epoch; each does one Gauss-Newton
         step, so values > 1 (extra updates without new factors) iterate closer to the optimum
         of the graph so far.
@@ -91,6 +95,7 @@ class ISAM2Config(FilterConfig):
     relinearize_threshold: float = 0.1
     relinearize_skip: int = 10
     iterations_per_epoch: int = 1
+    factorization: str = "QR"
     motion_floor_sigma: float = 1e-4
     prior_sigma: float = 1e-6
     lever_arm_sigma: float = 1e-3
@@ -104,6 +109,8 @@ class ISAM2Config(FilterConfig):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{cls}.{name} must be a finite number > 0, got {v!r}")
+        if self.factorization not in ("QR", "CHOLESKY"):
+            raise ValueError(f"{cls}.factorization must be 'QR' or 'CHOLESKY', got {self.factorization!r}")
         for name in ("relinearize_skip", "iterations_per_epoch"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -153,6 +160,7 @@ class ISAM2SLAM(Estimator):
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(cfg.relinearize_threshold)
         params.relinearizeSkip = cfg.relinearize_skip
+        params.setFactorization(cfg.factorization)
         self._isam = gtsam.ISAM2(params)
         self._graph = gtsam.NonlinearFactorGraph()        # every factor (for the batch solve)
         self._initial = gtsam.Values()                    # every initial value

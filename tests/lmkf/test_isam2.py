@@ -179,3 +179,12 @@ def test_bad_config_is_a_clear_error():
         lmkf.make_estimator("isam2", relinearize_skip=0)
     with pytest.raises(ValueError, match="ISAM2Config.motion_floor_sigma"):
         lmkf.make_estimator("isam2", motion_floor_sigma=-1.0)
+
+
+def test_factorization_is_checked_and_cholesky_still_available():
+    with pytest.raises(ValueError, match="ISAM2Config.factorization must be 'QR' or 'CHOLESKY'"):
+        lmkf.make_estimator("isam2", factorization="LU")
+    log = square_log(300).with_noise(lmkf.NoiseConfig(), 1)
+    qr = lmkf.replay(log, "isam2")
+    ch = lmkf.replay(log, "isam2", estimator_config=dict(factorization="CHOLESKY"))
+    np.testing.assert_allclose(qr.pose, ch.pose, atol=1e-6)   # the same solution, another elimination
