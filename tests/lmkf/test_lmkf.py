@@ -316,3 +316,19 @@ def test_unknown_ids_go_through_the_shared_nearest_neighbour_in_known_mode():
     assert est.stats.landmarks_added == 3                 # 4, 9 and the far point (id -1)
     assert est.stats.associations_rejected == 1           # between the gates: dropped
     assert est.landmark_ids.tolist() == [4, 9, -1]
+
+
+@pytest.mark.parametrize("zero", [0.0, 1e-12])
+def test_issue_12_minimal_case_keeps_the_covariance_psd(zero):
+    """Issue 12's minimal lmkf case (eigenvalue -2.7e-5 before), and the same with a range of
+    1e-12 instead of 0 (zero ranges are now dropped by lmkf.validation)."""
+    from test_fuzz_estimators import check_invariants
+    pi = math.pi
+    est = lmkf.make_estimator("lmkf", sigma_v_mps=1e-6, sigma_G_rad=1e-6, sigma_theta_rad=1e-6,
+                              sigma_r_m=10.0, sigma_phi_rad=1.0, initial_position_std_m=100.0,
+                              known_association=False)
+    est.update(Detections(np.array([zero, zero]), np.array([pi, pi]), None, pi))
+    check_invariants(est)
+    est.update(Detections(np.array([zero, zero, zero, 1e-12]), np.array([-pi, 2.0, 1.0, pi]), None, pi))
+    check_invariants(est)
+    assert est.n_landmarks >= 1
