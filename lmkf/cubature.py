@@ -376,6 +376,7 @@ class CKF(GaussianSLAMBase):
         l00 = math.sqrt(s00)
         l10 = s01 / l00
         l11 = math.sqrt(det / s00)
+        self._record_innovation(nu, ((s00, s01), (s01, s11)))
         g0 = nu.item(0) / l00
         g1 = (nu.item(1) - l10 * g0) / l11
         Wt[0] *= 1.0 / l00
@@ -452,6 +453,7 @@ class ICKF(CKF):
             self.stats.covariance_repairs += 1
             return len(index)
         nu = np.concatenate([o[0] for o in obs])
+        self._record_innovation(nu, S)                              # the epoch's joint S
         Vt, _ = dtrtrs(L, Wt, lower=1)                              # L^-1 (P H^T)^T
         g, _ = dtrtrs(L, nu, lower=1)
         x += Vt.T @ g

@@ -220,6 +220,7 @@ class EKF(GaussianSLAMBase):
         l11 = math.sqrt(det / s00)
         nu0 = r - d
         nu1 = (b - (math.atan2(dy, dx) - th) + math.pi) % _TWO_PI - math.pi
+        self._record_innovation((nu0, nu1), ((s00, s01), (s01, s11)))
         g0 = nu0 / l00
         g1 = (nu1 - l10 * g0) / l11
         Wt[0] *= 1.0 / l00

@@ -151,7 +151,9 @@ class Estimator(abc.ABC):
     @property
     def innovation_cov(self) -> np.ndarray:
         """Covariance S of :attr:`innovation`: block diagonal, one S_j = H P^- H^T + R per
-        detection, each conditioned on the detections fused before it (sequential updates)."""
+        detection, each conditioned on the detections fused before it (sequential updates);
+        the epoch's joint S for a batch update (``ickf``). Estimators without innovations of
+        their own (``dead_reckoning``; ``isam2``, a smoother) report none."""
         parts = getattr(self, "_innovations", None)
         if not parts:
             return np.zeros((0, 0))

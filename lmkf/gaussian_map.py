@@ -432,6 +432,7 @@ class GaussianSLAMBase(Estimator):
 
     # -- the update flow ----------------------------------------------------------------
     def update(self, detections: Detections) -> None:
+        self._begin_innovations()
         r, b, ids, n_bad = clean_detections(detections)
         self.stats.detections_dropped += n_bad
         self.stats.updates += 1

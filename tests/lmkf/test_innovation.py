@@ -10,8 +10,9 @@ from lmkf.noise import NoiseConfig
 from lmkf.replay import build_estimator
 from lmkf_scenes import square_log
 
-#: estimators consistent on this log: the mean NIS of 2-d innovations must be 2 (band below)
-CONSISTENT = ("lmkf", "lmkf_corr")
+#: estimators consistent on this log: the mean NIS of 2-d innovations must be 2 (band below);
+#: measured 1.92 (lmkf), 1.96 (lmkf_corr), 1.97 (ekf), 1.98 (ekf_compass), 1.97 (ckf), 1.90 (ickf)
+CONSISTENT = ("lmkf", "lmkf_corr", "ekf", "ekf_compass", "ckf", "ickf")
 #: the others report their innovations too; their NIS is what it is (lmkf_nosteer ignores G,
 #: a 5-particle UnFS is overconfident): only above 1 and finite
 REPORTING = CONSISTENT + ("lmkf_nosteer", "unfs")
