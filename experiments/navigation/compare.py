@@ -63,7 +63,17 @@ def _number(kind, low=None, low_open=False):
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", choices=SCENARIOS, default="closed_loop", help="route and map")
+    p.add_argument("--scenario", type=_scenario_arg, default="closed_loop",
+                   help=f"route and map: one of {', '.join(SCENARIOS)} or a scenario .json path")
+    p.add_argument("--landmarks", choices=("oracle", "lidar"), default="oracle",
+                   help="landmark detections: the oracle (ray at each centre, true ids) or trunks "
+                        "extracted from the noisy lidar scan (ids unknown)")
+    p.add_argument("--unknown-association", action="store_true",
+                   help="filters associate by gated nearest neighbour (always so with --landmarks lidar)")
+    p.add_argument("--clutter", type=_number(float, 0.0), default=0.0, metavar="N",
+                   help="oracle only: mean number of false detections per epoch (Poisson)")
+    p.add_argument("--p-miss", type=_number(float, 0.0), default=0.0, metavar="P",
+                   help="oracle only: probability that a visible landmark is not reported, in [0, 1)")
     p.add_argument("--estimators", type=estimator_list, default=None,
                    help="comma-separated names of lmkf.ESTIMATORS (default: all)")
     p.add_argument("--runs", type=_number(int, 1), default=5, help="runs per estimator (paired noise seeds)")
@@ -93,6 +103,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "DIR as {estimator}_run{i}_seed{seed}_* (lmkf.trajectory_io; checked before any work)")
 
 
+def _scenario_arg(text: str) -> str:
+    """A stored scenario name or a path to a scenario .json file (checked now)."""
+    if text in SCENARIOS:
+        return text
+    if text.endswith(".json"):
+        from models.scenarios import load_scenario
+        try:
+            load_scenario(text)
+        except (OSError, ValueError) as exc:
+            raise argparse.ArgumentTypeError(f"{text}: {exc}")
+        return text
+    raise argparse.ArgumentTypeError(f"unknown scenario {text!r}; valid: {', '.join(SCENARIOS)} or a .json path")
+
+
 def add_parser(sub) -> argparse.ArgumentParser:
     p = sub.add_parser("compare", help="closed-loop navigation on each estimator's estimate",
                        description=__doc__.splitlines()[0])
@@ -105,9 +129,18 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def noise_from_args(args):
     from lmkf.noise import NoiseConfig
 
+    p_miss = getattr(args, "p_miss", 0.0)
+    clutter = getattr(args, "clutter", 0.0)
+    if not 0.0 <= p_miss < 1.0:
+        raise ValueError(f"--p-miss must be in [0, 1), got {p_miss}")
+    if getattr(args, "landmarks", "oracle") == "lidar" and (p_miss or clutter):
+        raise ValueError("--clutter and --p-miss act on the oracle's detections; with --landmarks lidar "
+                         "misses and false detections come from the world (a scenario JSON with clutter, "
+                         "e.g. from models.random_scenario(seed, clutter_per_100m=10))")
     return NoiseConfig.from_degrees(sigma_v_mps=args.sigma_v, sigma_G_deg=args.sigma_g_deg,
                                     sigma_theta_deg=args.sigma_theta_deg, sigma_r_m=args.sigma_r,
-                                    sigma_phi_deg=args.sigma_phi_deg)
+                                    sigma_phi_deg=args.sigma_phi_deg, p_miss=p_miss,
+                                    clutter_per_epoch=clutter)
 
 
 # -- summary ---------------------------------------------------------------------------------
@@ -266,6 +299,7 @@ def main(args) -> int:
         from lmkf.trajectory_io import prepare_directory
         traj_dir = prepare_directory(args.trajectories)       # before any work
     results = {name: [] for name in estimators}
+    est_config = {"known_association": False} if args.unknown_association else {}
     t0 = time.perf_counter()
     tasks = [(i, name) for i in range(args.runs) for name in estimators]
     bar = tqdm(tasks, desc="compare", unit="run", file=sys.stderr, disable=args.no_progress)
@@ -273,7 +307,9 @@ def main(args) -> int:
         bar.set_postfix_str(f"{name} run {i}")
         results[name].append(run_episode(name, args.scenario, noise, args.seed + i, args.speed,
                                          route_length_m=args.route_length, max_time_s=args.max_time,
-                                         at_waypoint_m=args.at_waypoint, at_goal_m=args.at_goal))
+                                         at_waypoint_m=args.at_waypoint, at_goal_m=args.at_goal,
+                                         estimator_config=est_config or None,
+                                         sensor_kwargs={"landmark_source": args.landmarks}))
     bar.close()
     wall = time.perf_counter() - t0
     if traj_dir is not None:
@@ -294,6 +330,8 @@ def main(args) -> int:
               "speed_mps": args.speed, "at_waypoint_m": args.at_waypoint,
               "at_goal_m": args.at_goal, "route_length_m": results[estimators[0]][0]["route_length_m"],
               "max_time_s": args.max_time, "noise": _noise_dict(noise), "figures": figures,
+              "landmarks": args.landmarks,
+              "known_association": not (args.unknown_association or args.landmarks == "lidar"),
               "wall_time_s": round(wall, 2)}
     if args.json:
         # results: exactly the issue's keys; the other columns of the table go to config["details"]

@@ -14,7 +14,8 @@ import numpy as np
 
 def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
                 route_length_m=None, max_time_s=None, estimator_config=None,
-                at_waypoint_m: float = 1.0, at_goal_m: float | None = None) -> dict:
+                at_waypoint_m: float = 1.0, at_goal_m: float | None = None,
+                sensor_kwargs: dict | None = None) -> dict:
     """Drive one episode of CarSlamNav with the waypoint follower on ``estimator``'s estimate.
 
     Returns per-step arrays (``t``, ``true_xy``, ``est_xy``, ``true_pose``, ``est_pose``,
@@ -31,7 +32,7 @@ def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
     time_limit_s = float(max_time_s) if max_time_s else 1.5 * length / speed_mps + 60.0
     env = CarSlamNavEnv(estimator, scenario, noise, estimator_config=estimator_config,
                         at_waypoint_m=at_waypoint_m, at_goal_m=at_goal_m, time_limit_s=time_limit_s,
-                        timing_info=True)
+                        timing_info=True, **(sensor_kwargs or {}))  # e.g. landmark_source="lidar"
     try:
         vmax = float(env.action_space.high[0])
         if speed_mps > vmax + 1e-12:

@@ -120,10 +120,21 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
         key = logs_mod.LogKey(source, c.scenario, c.speed_mps, wheelbase_m)
         digest, n_steps = logs_info[key]
         rec = config_record(key, digest, n_steps, c.noise)
+        mode = (c.landmarks, bool(c.known_association))
+        if mode != ("oracle", True):  # perception cells: their own configurations
+            rec["log_source"] = f"{key.source}/{c.landmarks}" + ("" if c.known_association else "-unknown-ids")
+            rec.update(landmarks=c.landmarks, known_association=bool(c.known_association))
+            if c.landmarks == "lidar":
+                if key.source != "mujoco":
+                    raise ValueError(f"lidar cells need --log-source mujoco (the scans come from the "
+                                     f"MuJoCo ray casts), got {key.source!r}")
+                from experiments.sweeps.perception import get_scans
+                get_scans(log_paths[key], logs_mod.load_cached(log_paths[key]), key.scenario, key.speed_mps,
+                          key.wheelbase_m)
         h = config_hash(rec)
         configs[h] = rec
         prev = per_config.get(h)
-        per_config[h] = (key, c.noise, c.curve or (prev is not None and prev[2]), None)
+        per_config[h] = (key, c.noise, c.curve or (prev is not None and prev[2]), None, mode)
     if nav_cells:
         from experiments.sweeps.presets import NAV_ROUTE_M
         route_m = float(nav_route_m or NAV_ROUTE_M)
@@ -135,7 +146,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
             rec["log_source"] = "nav"
             h = config_hash(rec)
             configs[h] = rec
-            per_config[h] = (None, c.noise, False, (c.scenario, c.speed_mps, route_m))
+            per_config[h] = (None, c.noise, False, (c.scenario, c.speed_mps, route_m), ("oracle", True))
     store.add_configs(configs)
     if retry_failed:
         store.delete_failed(list(configs))
@@ -152,7 +163,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
     done_curves = store.finished_keys(with_curves=True) | store.failed_keys()
     chunks, n_total, n_skipped = [], 0, 0
     for seed in range(first_seed, first_seed + runs):
-        for h, (key, noise, curve, nav) in per_config.items():
+        for h, (key, noise, curve, nav, mode) in per_config.items():
             tasks = []
             for est in estimators:
                 n_total += 1
@@ -161,7 +172,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
                     n_skipped += 1
                     continue
                 if nav is None:
-                    tasks.append(Task(h, noise, est, seed, curve))
+                    tasks.append(Task(h, noise, est, seed, curve, landmarks=mode[0], known_association=mode[1]))
                 else:
                     tasks.append(Task(h, noise, est, seed, kind="nav", scenario=nav[0], speed_mps=nav[1],
                                       route_length_m=nav[2]))

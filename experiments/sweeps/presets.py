@@ -26,6 +26,10 @@ nav            beyond the paper: closed-loop navigation on the estimate (the way
 smoother       the smoothing reference: fig4 and fig5 cells at v in {1, 3} m/s and
                sigma_G = sigma_theta in {1, 3, 5} deg, to run with the opt-in ``isam2`` beside the
                filters (``--estimators isam2,lmkf,...``; docs/evaluation.md)
+perception     beyond the paper: every estimator under (oracle, known ids), (oracle, unknown
+               ids) and (lidar, unknown ids: trunks extracted from the noisy scan), v in {1, 3}
+               m/s, sigma_G = sigma_theta in {1, 5} deg, both paths
+               (:mod:`experiments.sweeps.perception`)
 all            every cell above (each configuration once)
 =============  =============================================================================
 """
@@ -52,7 +56,9 @@ NAV_ROUTE_M = 200.0  # the first 200 m of the closed-loop route
 class Cell:
     """One configuration of a sweep: path, speed, noise; ``kind`` 'replay' or 'nav'.
 
-    ``curve`` asks the task to store the per-step position error (fig3).
+    ``curve`` asks the task to store the per-step position error (fig3). ``landmarks``
+    ("oracle" or "lidar") and ``known_association`` select the perception of the run
+    (:mod:`experiments.sweeps.perception`; the defaults are the oracle with true ids).
     """
 
     scenario: str
@@ -60,6 +66,8 @@ class Cell:
     noise: NoiseConfig
     kind: str = "replay"
     curve: bool = False
+    landmarks: str = "oracle"
+    known_association: bool = True
 
     @property
     def sigma_deg(self) -> float:
@@ -106,6 +114,18 @@ def _smoother():
                  for sig in SMOOTHER_SIGMAS_DEG)
 
 
+PERCEPTION_SPEEDS_MPS = (1.0, 3.0)
+PERCEPTION_SIGMAS_DEG = (1.0, 5.0)
+#: (landmark source, known ids) of the perception preset
+PERCEPTION_MODES = (("oracle", True), ("oracle", False), ("lidar", False))
+
+
+def _perception():
+    return tuple(Cell(s, v, paper_noise(sig), landmarks=src, known_association=known)
+                 for s in SCENARIOS for v in PERCEPTION_SPEEDS_MPS for sig in PERCEPTION_SIGMAS_DEG
+                 for src, known in PERCEPTION_MODES)
+
+
 def _dedupe(cells):
     seen, out = set(), []
     for c in cells:
@@ -133,5 +153,6 @@ PRESETS = {
     "compass-bias": _compass_bias,
     "nav": _nav,
     "smoother": _smoother,
+    "perception": _perception,
     "all": None,
 }

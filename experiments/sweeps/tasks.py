@@ -88,6 +88,8 @@ class Task:
     scenario: str = ""  # nav only
     speed_mps: float = 0.0  # nav only
     route_length_m: float = 0.0  # nav only
+    landmarks: str = "oracle"  # or "lidar" (experiments.sweeps.perception)
+    known_association: bool = True
 
     @property
     def key(self) -> tuple[str, str, int]:
@@ -263,7 +265,11 @@ def run_chunk(log_ref, tasks, kind: str = "replay", options=None, code_version: 
             continue
         fn = synthetic_task if kind == "synthetic" else nav_task if task.kind == "nav" else replay_task
         try:
-            out = fn(log, task, **options)
+            if kind != "synthetic" and (task.landmarks != "oracle" or not task.known_association):
+                from experiments.sweeps.perception import perception_task
+                out = perception_task(log, task, log_ref)
+            else:
+                out = fn(log, task, **options)
             # CPU seconds of the task in this process: the compute budget without contention
             out["metrics"]["task_cpu_s"] = time.process_time() - c0
             rows.append(dict(base, status="ok", error=None, **out))

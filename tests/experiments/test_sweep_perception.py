@@ -1,0 +1,53 @@
+"""The perception cells of the sweeps (experiments.sweeps.perception) on a short MuJoCo log."""
+
+import numpy as np
+import pytest
+
+from experiments.sweeps.perception import get_scans, perception_task, scans_path
+from experiments.sweeps.presets import PERCEPTION_MODES, preset_cells
+from experiments.sweeps.tasks import Task, replay_task
+from lmkf.noise import NoiseConfig
+
+
+def test_perception_preset_grid():
+    cells = preset_cells("perception")
+    assert len(cells) == 2 * 2 * 2 * 3
+    assert {(c.landmarks, c.known_association) for c in cells} == set(PERCEPTION_MODES)
+    assert {c.speed_mps for c in cells} == {1.0, 3.0} and {round(c.sigma_deg) for c in cells} == {1, 5}
+    # the old presets are unchanged: oracle with known ids
+    assert all((c.landmarks, c.known_association) == ("oracle", True) for c in preset_cells("fig4"))
+
+
+@pytest.fixture(scope="module")
+def short_log(tmp_path_factory):
+    from agents.waypoint_follower import WaypointFollower
+    from envs import record_log
+    import models
+    sc = models.load_scenario("closed_loop")
+    log = record_log("closed_loop", WaypointFollower(sc.waypoints, 3.0), speed_mps=3.0,
+                     noise=NoiseConfig.noiseless(), max_steps=400)
+    path = tmp_path_factory.mktemp("logs") / "short.npz"
+    log.save(path)
+    return path, log
+
+
+def test_scans_are_recorded_once_beside_the_log_on_the_same_path(short_log):
+    path, log = short_log
+    steps, scans = get_scans(path, log, "closed_loop", 3.0)
+    assert scans_path(path).exists() and scans.shape == (len(log.obs_steps), 361)
+    np.testing.assert_array_equal(steps, log.obs_steps)
+    assert np.all(scans <= NoiseConfig().lidar_max_range_m) and np.any(scans < 25)
+
+
+def test_perception_task_rows_for_unknown_ids_and_lidar(short_log):
+    path, log = short_log
+    get_scans(path, log, "closed_loop", 3.0)
+    noise = NoiseConfig()
+    known = replay_task(log, Task("h", noise, "lmkf", 3))["metrics"]
+    unknown = perception_task(log, Task("h", noise, "lmkf", 3, known_association=False), path)["metrics"]
+    lidar = perception_task(log, Task("h", noise, "lmkf", 3, landmarks="lidar", known_association=False),
+                            path)["metrics"]
+    for m in (unknown, lidar):
+        assert m["misassociation_rate"] < 0.05 and 0.9 <= m["map_to_true"] <= 1.3
+        assert m["rmse_position_m"] < 3 * known["rmse_position_m"] + 0.2
+    assert lidar["false_detections"] == 0 and lidar["detections"] < unknown["detections"]
