@@ -23,6 +23,7 @@ paired with the oracle ones.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from pathlib import Path
@@ -119,3 +120,138 @@ def perception_task(log, task, log_ref) -> dict:
                    detections=float(noisy.det_id.shape[0]),
                    false_detections=float(np.sum(noisy.det_id < 0)))
     return dict(metrics=metrics, runtime_s=runtime)
+
+
+# -- summary and figure ---------------------------------------------------------------------
+MODE_LABELS = {"mujoco": "oracle, known ids", "mujoco/oracle-unknown-ids": "oracle, unknown ids",
+               "mujoco/lidar-unknown-ids": "lidar, unknown ids"}
+SUMMARY_KEYS = ("rmse_position_m", "rmse_landmarks_m", "nees_mean", "misassociation_rate", "map_to_true",
+                "false_fused", "detections")
+
+
+def load_rows(db_path, preset_cells=None) -> list[dict]:
+    """Finished runs of the perception cells in a sweep database: one dict per run with the
+    cell (scenario, speed, sigma_theta_deg, mode) and its metrics."""
+    import json
+    import sqlite3
+
+    con = sqlite3.connect(f"file:{os.fspath(db_path)}?mode=ro", uri=True)
+    q = ("SELECT r.estimator, r.seed, r.status, r.metrics_json, c.scenario, c.speed_mps, c.log_source, "
+         "c.config_json FROM runs r JOIN configs c USING (config_hash) WHERE c.log_source IN (?, ?, ?)")
+    rows = []
+    for est, seed, status, mj, sc, v, src, cj in con.execute(q, tuple(MODE_LABELS)):
+        cfg = json.loads(cj)
+        rows.append(dict(estimator=est, seed=int(seed), status=status, scenario=sc, speed_mps=float(v),
+                         sigma_deg=round(float(cfg["sigma_theta_deg"]), 6), mode=MODE_LABELS[src],
+                         metrics=json.loads(mj) if mj else {}))
+    con.close()
+    return rows
+
+
+def summary(rows) -> list[dict]:
+    """Per cell and estimator: runs (paired seeds complete in all three modes only), and the
+    median and mean of each metric of :data:`SUMMARY_KEYS`."""
+    from collections import defaultdict
+
+    ok = [r for r in rows if r["status"] == "ok"]
+    # paired: keep the seeds that finished in all three modes of the cell for this estimator
+    modes = defaultdict(set)
+    for r in ok:
+        modes[(r["scenario"], r["speed_mps"], r["sigma_deg"], r["estimator"], r["seed"])].add(r["mode"])
+    full = {k for k, m in modes.items() if len(m) == len(MODE_LABELS)}
+    groups = defaultdict(list)
+    for r in ok:
+        if (r["scenario"], r["speed_mps"], r["sigma_deg"], r["estimator"], r["seed"]) in full:
+            groups[(r["scenario"], r["speed_mps"], r["sigma_deg"], r["mode"], r["estimator"])].append(r["metrics"])
+    out = []
+    for (sc, v, sig, mode, est), ms in sorted(groups.items()):
+        row = dict(scenario=sc, speed_mps=v, sigma_deg=sig, mode=mode, estimator=est, runs=len(ms))
+        for k in SUMMARY_KEYS:
+            vals = np.array([m.get(k, np.nan) for m in ms], dtype=float)
+            row[f"{k}_median"] = float(np.nanmedian(vals)) if np.any(np.isfinite(vals)) else float("nan")
+            row[f"{k}_mean"] = float(np.nanmean(vals)) if np.any(np.isfinite(vals)) else float("nan")
+        out.append(row)
+    return out
+
+
+def figure_perception(summary_rows, metric: str = "rmse_position_m"):
+    """Median ``metric`` per estimator in each perception mode, one panel per cell (path x
+    speed x sigma); log scale. Returns a matplotlib Figure."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cells = sorted({(r["scenario"], r["speed_mps"], r["sigma_deg"]) for r in summary_rows})
+    ests = sorted({r["estimator"] for r in summary_rows})
+    modes = list(MODE_LABELS.values())
+    ncol = 4
+    nrow = max(1, math.ceil(len(cells) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.4 * nrow), squeeze=False, sharey=True)
+    colours = ("tab:blue", "tab:orange", "tab:green")
+    by = {(r["scenario"], r["speed_mps"], r["sigma_deg"], r["mode"], r["estimator"]): r for r in summary_rows}
+    for ax, cell in zip(axes.ravel(), cells):
+        x = np.arange(len(ests))
+        n_runs = set()
+        for i, (mode, col) in enumerate(zip(modes, colours)):
+            vals = [by.get((*cell, mode, e), {}).get(f"{metric}_median", np.nan) for e in ests]
+            n_runs |= {by[(*cell, mode, e)]["runs"] for e in ests if (*cell, mode, e) in by}
+            ax.bar(x + (i - 1) * 0.27, vals, 0.27, color=col, label=mode)
+        ax.set_yscale("log")
+        ax.set_xticks(x, ests, rotation=60, fontsize=7)
+        runs = f"{min(n_runs)}-{max(n_runs)}" if n_runs and min(n_runs) != max(n_runs) else (
+            str(next(iter(n_runs))) if n_runs else "0")
+        ax.set_title(f"{cell[0]}, {cell[1]:g} m/s, {cell[2]:g} deg ({runs} runs)", fontsize=8)
+        ax.grid(True, axis="y", alpha=0.3)
+    for ax in axes.ravel()[len(cells):]:
+        ax.axis("off")
+    axes[0, 0].set_ylabel(f"median {metric}")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def format_summary(summary_rows) -> str:
+    """A markdown table of the summary."""
+    head = ("| path | v m/s | sigma deg | estimator | runs | RMSE m (oracle, known / oracle, unknown / lidar, unknown) "
+            "| landmark RMSE m | NEES | mis-association | map / true |")
+    lines = [head, "|" + "---|" * 10]
+    by = {}
+    for r in summary_rows:
+        by.setdefault((r["scenario"], r["speed_mps"], r["sigma_deg"], r["estimator"]), {})[r["mode"]] = r
+    fmt = lambda v, f="{:.2f}": "-" if not np.isfinite(v) else f.format(v)  # noqa: E731
+    for (sc, v, sig, est), m in sorted(by.items()):
+        get = lambda mode, k: m.get(mode, {}).get(k, float("nan"))  # noqa: E731
+        modes = list(MODE_LABELS.values())
+        runs = min(m[x]["runs"] for x in m)
+        lines.append(
+            f"| {sc} | {v:g} | {sig:g} | {est} | {runs} | "
+            + " / ".join(fmt(get(x, "rmse_position_m_median")) for x in modes) + " | "
+            + " / ".join(fmt(get(x, "rmse_landmarks_m_median")) for x in modes) + " | "
+            + " / ".join(fmt(get(x, "nees_mean_median"), "{:.1f}") for x in modes) + " | "
+            + " / ".join(fmt(get(x, "misassociation_rate_mean"), "{:.3f}") for x in modes[1:]) + " | "
+            + " / ".join(fmt(get(x, "map_to_true_mean")) for x in modes[1:]) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """``python -m experiments.sweeps.perception --db DB --out DIR``: the summary table
+    (markdown) and the figure of the perception cells of a sweep database."""
+    import argparse
+    import json
+
+    p = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
+    p.add_argument("--db", required=True)
+    p.add_argument("--out", required=True, help="directory for perception_rmse.png, perception_summary.md/.json")
+    args = p.parse_args(argv)
+    rows = summary(load_rows(args.db))
+    os.makedirs(args.out, exist_ok=True)
+    fig = figure_perception(rows)
+    fig.savefig(Path(args.out) / "perception_rmse.png", dpi=110)
+    (Path(args.out) / "perception_summary.md").write_text(format_summary(rows) + "\n")
+    (Path(args.out) / "perception_summary.json").write_text(json.dumps(rows, indent=0))
+    print(f"{len(rows)} rows; {Path(args.out) / 'perception_rmse.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

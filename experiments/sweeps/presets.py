@@ -29,8 +29,10 @@ smoother       the smoothing reference: fig4 and fig5 cells at v in {1, 3} m/s a
 perception     beyond the paper: every estimator under (oracle, known ids), (oracle, unknown
                ids) and (lidar, unknown ids: trunks extracted from the noisy scan), v in {1, 3}
                m/s, sigma_G = sigma_theta in {1, 5} deg, both paths
-               (:mod:`experiments.sweeps.perception`)
-all            every cell above (each configuration once)
+               (:mod:`experiments.sweeps.perception`); not part of ``all``: store it in a
+               database of its own (``--db``), the paper's figures select cells by path,
+               speed and noise and would mix its unknown-id runs in
+all            every cell above but perception (each configuration once)
 =============  =============================================================================
 """
 
@@ -140,7 +142,7 @@ def preset_cells(name: str) -> tuple[Cell, ...]:
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; valid choices: {', '.join(PRESETS)}")
     if name == "all":
-        return _dedupe(c for p in PRESETS if p != "all" for c in preset_cells(p))
+        return _dedupe(c for p in PRESETS if p not in ("all", "perception") for c in preset_cells(p))
     return PRESETS[name]()
 
 

@@ -75,7 +75,7 @@ def test_run_i_uses_the_same_noise_seed_for_every_estimator(monkeypatch, capsys)
     (["--runs", "0"], "must be >= 1"),
     (["--runs", "two"], "expected an integer"),
     (["--speed", "-1"], "must be > 0.0"),
-    (["--scenario", "moon"], "invalid choice"),
+    (["--scenario", "moon"], "unknown scenario 'moon'; valid: closed_loop, open_loop or a .json path"),
     (["--sigma-theta-deg", "nan"], "finite"),
 ])
 def test_bad_arguments_exit_2_without_traceback(capsys, argv, message):

@@ -16,6 +16,7 @@ def test_perception_preset_grid():
     assert {c.speed_mps for c in cells} == {1.0, 3.0} and {round(c.sigma_deg) for c in cells} == {1, 5}
     # the old presets are unchanged: oracle with known ids
     assert all((c.landmarks, c.known_association) == ("oracle", True) for c in preset_cells("fig4"))
+    assert all((c.landmarks, c.known_association) == ("oracle", True) for c in preset_cells("all"))
 
 
 @pytest.fixture(scope="module")
