@@ -112,7 +112,6 @@ def perception_task(log, task, log_ref) -> dict:
     result = replay(noisy, est)
     runtime = time.perf_counter() - t0
     metrics = dict(result.summary())
-    metrics["max_error_m"] = metrics.get("mae_position_m")
     seen = np.unique(noisy.det_id[noisy.det_id >= 0]).shape[0]
     metrics.update(misassociation_rate=est.misassociation_rate, false_fused=float(est.audit["false_fused"]),
                    attributed=float(est.audit["attributed"]), true_seen=float(seen),
