@@ -104,6 +104,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from operator import mul as _mul
 
 import numpy as np
 from scipy.linalg.lapack import dpotrf, dtrtri, dtrtrs
@@ -226,43 +227,50 @@ class CKF(GaussianSLAMBase):
             l00, l10, l11, l20, l21, l22 = L
             cols = ((s * l00, s * l10, s * l20), (0.0, s * l11, s * l21), (0.0, 0.0, s * l22))
         # points over [pose, w] with the factor blockdiag(Lv, sqrt(Q)): 0-2 pose +, 3-4 noise +,
-        # 5-7 pose -, 8-9 noise -, and the centre (the mean)
+        # 5-7 pose -, 8-9 noise -. Their headings are kept as deviations T from the centre
+        # point's, f(pose, v, G)[2] = theta + v dt sin(G) / D, in closed form (wrapped if needed).
         dv, dG = s * self._sqrt_qv, s * self._sqrt_qG
-        sinG = math.sin(G) / D
+        sg = math.sin(G) / D
+        vdt = v * dt
+        a = th + G
+        ca, sa = math.cos(a), math.sin(a)
         cos, sin = math.cos, math.sin
-        Y = []
+        X, Y, T = [], [], []
         for sign in (1.0, -1.0):
             for cx, cy, ct in cols:
-                t = th + sign * ct
-                a = t + G
-                Y.append((px + sign * cx + v * dt * cos(a), py + sign * cy + v * dt * sin(a),
-                          t + v * dt * sinG))
-            vk = v + sign * dv
-            a = th + G
-            Y.append((px + vk * dt * cos(a), py + vk * dt * sin(a), th + vk * dt * sinG))
+                e = sign * ct
+                X.append(px + sign * cx + vdt * cos(a + e))
+                Y.append(py + sign * cy + vdt * sin(a + e))
+                T.append(e)
+            vk = (v + sign * dv) * dt
+            X.append(px + vk * ca)
+            Y.append(py + vk * sa)
+            T.append((vk - vdt) * sg)
             Gk = G + sign * dG
-            a = th + Gk
-            Y.append((px + v * dt * cos(a), py + v * dt * sin(a), th + v * dt * sin(Gk) / D))
-        centre = _wrap(th + v * dt * sinG)
-        # headings around the centre; the mean and the deviations
-        dth = [_wrap(_wrap(y[2]) - centre) for y in Y]
-        mdev = sum(dth) / 10.0
-        mx = sum(y[0] for y in Y) / 10.0
-        my = sum(y[1] for y in Y) / 10.0
-        dY = [(y[0] - mx, y[1] - my, t - mdev) for y, t in zip(Y, dth)]
-        n00 = sum(d[0] * d[0] for d in dY) / 10.0
-        n01 = sum(d[0] * d[1] for d in dY) / 10.0
-        n02 = sum(d[0] * d[2] for d in dY) / 10.0
-        n11 = sum(d[1] * d[1] for d in dY) / 10.0
-        n12 = sum(d[1] * d[2] for d in dY) / 10.0
-        n22 = sum(d[2] * d[2] for d in dY) / 10.0
+            X.append(px + vdt * cos(th + Gk))
+            Y.append(py + vdt * sin(th + Gk))
+            T.append(vdt * (sin(Gk) - sin(G)) / D)
+        T = [t if -math.pi <= t < math.pi else _wrap(t) for t in T]
+        centre = _wrap(th + vdt * sg)
+        mdev = sum(T) / 10.0
+        mx = sum(X) / 10.0
+        my = sum(Y) / 10.0
+        dX = [q - mx for q in X]
+        dY = [q - my for q in Y]
+        dT = [q - mdev for q in T]
+        n00 = sum(map(_mul, dX, dX)) / 10.0
+        n01 = sum(map(_mul, dX, dY)) / 10.0
+        n02 = sum(map(_mul, dX, dT)) / 10.0
+        n11 = sum(map(_mul, dY, dY)) / 10.0
+        n12 = sum(map(_mul, dY, dT)) / 10.0
+        n22 = sum(map(_mul, dT, dT)) / 10.0
         mth = _wrap(centre + mdev)
         if not _all_finite(n00, n01, n02, n11, n12, n22, mx, my, mth):
             raise_overflow(self.name, v, dt)
         if m.n > 3:
             # A = (Pvv^-1 C)^T, C = sum w (X_k - pose) dY_k^T = (s Lv) Delta / 10 with
             # Delta = dY[0:3] - dY[5:8] (only the pose points deviate in the pose)
-            Delta = [(p[0] - q[0], p[1] - q[1], p[2] - q[2]) for p, q in zip(dY[0:3], dY[5:8])]
+            Delta = [(X[k] - X[5 + k], Y[k] - Y[5 + k], T[k] - T[5 + k]) for k in range(3)]
             if L is None:
                 C = (s * Lv) @ np.array(Delta) / 10.0
                 A = (Lv_inv.T @ (Lv_inv @ C)).T.tolist()

@@ -15,12 +15,20 @@ threads pinned to 1 in a child process, as the sweep workers run):
 
 Timings are the minimum over repeats (predict/update) and the median over alternating rounds
 (replays), since the machine is shared; replays report wall time (``seconds``, the figure the
-targets use) and process CPU time (``cpu_seconds``, less sensitive to other load).
-``--json`` prints one JSON object::
+targets use), process CPU time (``cpu_seconds``, less sensitive to other load) and each
+estimator's replay time as a multiple of LMKF's (``x_lmkf``, from the CPU times of the same
+rounds). ``--profile`` adds, per estimator, where one replay's time goes (cProfile: the
+functions of ``lmkf`` with the largest cumulative time, as a share of the replay; the
+profiler's overhead inflates Python-heavy code). ``--json`` prints one JSON object::
 
     {"scaling": {name: {"predict_exponent", "update_exponent", "predict_us", "update_us"}},
-     "replay": {name: {"seconds", "realtime_factor"}},
+     "replay": {name: {"seconds", "realtime_factor", "cpu_seconds", "x_lmkf", ...}},
+     "profile": {name: [[function, cumulative share, own share, calls], ...]}  (--profile)
      "lmkf_update_speedup_vs_dense_kf", "lmkf_replay_speedup_vs_ekf", "targets", "log"}
+
+Targets: LMKF's predict flat in the map size, its update >= 20x the dense KF, its replay
+>= 5000x real time; the EKF replay within 3x LMKF's (issue 11: a baseline implemented as
+carefully as LMKF; the paper reports LMKF 1.16x faster than EKF); UnFS and ICKF within 3x EKF.
 """
 
 from __future__ import annotations
@@ -50,6 +58,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rounds", type=int, default=3, help="replay rounds (median), default 3")
     parser.add_argument("--estimators", default=",".join(_names()),
                         help="comma-separated estimators (default: all registered)")
+    parser.add_argument("--profile", action="store_true",
+                        help="also profile one replay per estimator (where its time goes)")
 
 
 def _names():
@@ -65,6 +75,7 @@ def main(args) -> int:
         argv = [sys.executable, "-m", "experiments.bench.filters", "--log", args.log,
                 "--rounds", str(args.rounds), "--estimators", args.estimators]
         argv += ["--json"] * bool(args.json) + ["--quick"] * bool(args.quick)
+        argv += ["--profile"] * bool(getattr(args, "profile", False))
         return subprocess.call(argv, env=env, cwd=ROOT)
     return _run(args)
 
@@ -181,6 +192,32 @@ def replays(names, log, rounds):
     return med(wall), med(cpu), rmse
 
 
+def profile(name, log, top=8):
+    """Where one replay of ``name`` over ``log`` spends its time (cProfile).
+
+    Returns rows (function, cumulative share, own share, calls) of the ``lmkf`` functions
+    (``replay`` itself excluded) with the largest cumulative time, shares of the whole replay.
+    """
+    import cProfile
+    import pstats
+
+    import lmkf
+    noisy = log.with_noise(lmkf.NoiseConfig(), seed=0)
+    prof = cProfile.Profile()
+    prof.enable()
+    lmkf.replay(noisy, name)
+    prof.disable()
+    st = pstats.Stats(prof)
+    total = max(st.total_tt, 1e-12)
+    rows = []
+    for (path, _line, fn), (_cc, calls, own, cum, _callers) in st.stats.items():
+        parts = Path(path).parts
+        if "lmkf" in parts and not (parts[-1] == "replay.py" and fn == "replay"):
+            rows.append((f"{Path(path).stem}.{fn}", cum / total, own / total, calls))
+    rows.sort(key=lambda r: -r[1])
+    return rows[:top]
+
+
 # -- report ---------------------------------------------------------------------------------
 def _run(args) -> int:
     import lmkf
@@ -212,16 +249,27 @@ def _run(args) -> int:
     secs, cpu, rmse = replays(names, log, 1 if args.quick else args.rounds)
     say(f"\nwhole replay of {info['source']} closed_loop ({info['steps']} steps, {info['duration_s']:.0f} s, "
         f"{info['landmarks']} landmarks, median of {1 if args.quick else args.rounds})")
-    say(f"  {'estimator':12s} {'wall s':>8s} {'real time':>10s} {'CPU s':>8s} {'real time':>10s}")
+    say(f"  {'estimator':12s} {'wall s':>8s} {'real time':>10s} {'CPU s':>8s} {'real time':>10s} {'x LMKF':>7s}")
+    lm_cpu = cpu.get("lmkf")
     for name in names:
         rt, rc = info["duration_s"] / secs[name], info["duration_s"] / cpu[name]
+        x_lmkf = cpu[name] / lm_cpu if lm_cpu else float("nan")
         out["replay"][name] = dict(seconds=secs[name], realtime_factor=rt, cpu_seconds=cpu[name],
-                                   realtime_factor_cpu=rc, rmse_position_m=rmse[name])
-        say(f"  {name:12s} {secs[name]:8.3f} {rt:9.0f}x {cpu[name]:8.3f} {rc:9.0f}x   "
+                                   realtime_factor_cpu=rc, x_lmkf=x_lmkf, rmse_position_m=rmse[name])
+        say(f"  {name:12s} {secs[name]:8.3f} {rt:9.0f}x {cpu[name]:8.3f} {rc:9.0f}x {x_lmkf:6.2f}x   "
             f"(RMSE {rmse[name]:.3f} m)")
     ekf = out["replay"].get("ekf", {}).get("seconds")
     lm = out["replay"].get("lmkf", {}).get("seconds")
     out["lmkf_replay_speedup_vs_ekf"] = ekf / lm if ekf and lm else float("nan")
+    if getattr(args, "profile", False):
+        out["profile"] = {}
+        say("\nwhere the replay time goes (cProfile, one replay; cumulative / own share of it)")
+        for name in names:
+            rows = profile(name, log)
+            out["profile"][name] = [list(r) for r in rows]
+            say(f"  {name}")
+            for fn, cum, own, calls in rows:
+                say(f"    {fn:40s} {100 * cum:5.1f}% {100 * own:5.1f}%  {calls:7d} calls")
 
     t = {}
     sc = out["scaling"].get("lmkf")
@@ -229,7 +277,8 @@ def _run(args) -> int:
         p = sc["predict_us"]
         t["lmkf_predict_flat_within_2x"] = p[str(sizes[-1])] / p[str(sizes[0])] <= 2.0
     t["lmkf_update_20x_dense_kf"] = speedup >= 20
-    t["lmkf_replay_2x_ekf"] = out["lmkf_replay_speedup_vs_ekf"] >= 2
+    if ekf and lm:
+        t["ekf_replay_within_3x_lmkf"] = ekf <= 3 * lm
     for other in ("unfs", "ickf"):
         if other in out["replay"] and ekf:
             t[f"{other}_within_3x_ekf"] = out["replay"][other]["seconds"] <= 3 * ekf
@@ -239,7 +288,7 @@ def _run(args) -> int:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"\nLMKF replay {out['lmkf_replay_speedup_vs_ekf']:.2f}x faster than EKF")
+        print(f"\nLMKF replay {out['lmkf_replay_speedup_vs_ekf']:.2f}x faster than EKF (paper: 1.16x)")
         print("targets: " + ", ".join(f"{k} {'PASS' if v else 'FAIL'}" for k, v in t.items())
               + ("  (--quick: smoke test, not the benchmark's figures)" if args.quick else ""))
     return 0

@@ -35,3 +35,12 @@ def test_replays_report_wall_cpu_and_accuracy():
     wall, cpu, rmse = B.replays(["lmkf", "ekf"], square_log(300), rounds=1)
     assert set(wall) == set(cpu) == set(rmse) == {"lmkf", "ekf"}
     assert all(t > 0 for t in wall.values()) and all(np.isfinite(list(rmse.values())))
+
+
+def test_profile_names_where_the_ekf_replay_spends_its_time():
+    rows = B.profile("ekf", square_log(300), top=20)
+    names = [r[0] for r in rows]
+    assert "ekf.predict" in names and "gaussian_map.update" in names
+    cum = dict((r[0], r[1]) for r in rows)
+    assert 0 < cum["ekf.predict"] < 1 and 0 < cum["gaussian_map.update"] < 1
+    assert all(0 <= own <= c <= 1 and calls > 0 for _, c, own, calls in rows)
