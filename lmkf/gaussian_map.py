@@ -165,6 +165,7 @@ class GaussianMap:
         self.M = list(_IDENTITY3)
         self.c_theta = 0.0
         self.t_theta = 0.0
+        self.stats = None                 # the owner's EstimatorStats (repairs made by sync)
 
     # -- raw views (synchronised; invalidated by add_landmarks) ---------------------------
     @property
@@ -231,7 +232,20 @@ class GaussianMap:
             P[:3, 3:] = R
             P[3:, :3] = R.T
         if c > 0.0:
+            prior = float(np.diagonal(P).max())
             self.downdate(w)
+            # the compass fusions may have collapsed the map's variance: check as after an epoch
+            if self.check_and_repair(prior_scale=prior) and self.stats is not None:
+                self.stats.covariance_repairs += 1
+
+    def variance_scale(self) -> float:
+        """The largest variance of the state (pending pose and the map before any pending
+        compass downdate, i.e. the prior's; O(n))."""
+        d = float(np.diagonal(self._P).max())
+        if self.pending:
+            pvv = self.pvv
+            d = max(d, pvv[0], pvv[3], pvv[5])
+        return d
 
     # -- growth --------------------------------------------------------------------------
     def add_landmarks(self, ids) -> int:
@@ -291,33 +305,39 @@ class GaussianMap:
         P += P.T
         P *= 0.5
 
-    def check_and_repair(self, floor: float = 0.0) -> bool:
-        """Repair a covariance that lost positive semi-definiteness; return True if repaired.
+    def check_and_repair(self, floor: float = 0.0, prior_scale: float | None = None) -> bool:
+        """Repair a covariance that lost positive semi-definiteness; return True if repaired
+        (the caller counts it in ``stats.covariance_repairs``).
 
-        Cheap test (once per epoch, O(n)): a finite mean and diagonal, a non-negative diagonal,
-        non-negative determinants of the landmark 2x2 blocks and of the leading minors of the
-        pose block. (Off-diagonal entries can only become non-finite through a non-finite gain,
-        which would reach the diagonal too.) Not a full PSD test, which is O(n^3); the tests
-        check full PSD. On failure the matrix is symmetrised and its negative eigenvalues
-        clipped to ``floor`` (O(n^3), rare; counted by the caller).
+        1. A non-finite mean or diagonal, or a negative variance: non-finite entries are zeroed
+           and the eigenvalues of the symmetrised P clipped to ``floor`` (O(n^3), rare).
+        2. ``prior_scale`` (the largest variance before the epoch) more than 1e6 times the
+           largest variance now: the epoch removed all but 1e-6 of the variance, so the
+           round-off of the covariance form (eps times the prior scale) may exceed 1e-10 of the
+           posterior's; the full spectrum is checked (O(n^3), only after such extreme updates)
+           and negative eigenvalues beyond 1e-12 of the largest are clipped.
+        3. The pose block and every landmark 2x2 block, each against its *own* scale (the
+           largest absolute eigenvalue; O(n), every epoch): a block whose smallest eigenvalue is
+           below -1e-12 of it (round-off of a block far smaller than the rest of P) gets that
+           much added to its diagonal. Adding a PSD matrix never lowers an eigenvalue of P, so
+           this repairs the block without harming the whole.
         """
         P, x = self.P, self.x
         d = np.diagonal(P)
-        ok = math.isfinite(float(d.sum()) + float(x.sum())) and float(d.min()) >= 0.0
-        if ok and self.n > 3:
-            a, c = d[3::2], d[4::2]
-            b = np.diagonal(P, 1)[3::2]                              # P[3+2j, 4+2j]
-            ok = bool(np.all(a * c - b * b >= -1e-12 * a * c))
-        if ok:
-            p = P[:3, :3].tolist()
-            m2 = p[0][0] * p[1][1] - p[0][1] * p[1][0]
-            m3 = (p[0][0] * (p[1][1] * p[2][2] - p[1][2] * p[2][1])
-                  - p[0][1] * (p[1][0] * p[2][2] - p[1][2] * p[2][0])
-                  + p[0][2] * (p[1][0] * p[2][1] - p[1][1] * p[2][0]))
-            scale = p[0][0] * p[1][1]
-            ok = m2 >= -1e-12 * scale and m3 >= -1e-12 * scale * p[2][2]
-        if ok:
-            return False
+        dmax = float(d.max())
+        repaired = False
+        if not (math.isfinite(float(d.sum()) + float(x.sum())) and float(d.min()) >= 0.0):
+            self._clip_spectrum(floor)
+            repaired = True
+        elif prior_scale is not None and prior_scale > 1e6 * dmax:
+            w = np.linalg.eigvalsh(P)
+            if w[0] < -1e-12 * max(abs(w[0]), abs(w[-1])):
+                self._clip_spectrum(floor)
+                repaired = True
+        return self._inflate_blocks() or repaired
+
+    def _clip_spectrum(self, floor: float) -> None:
+        P, x = self.P, self.x
         Pc = np.where(np.isfinite(P), P, 0.0)
         Pc = 0.5 * (Pc + Pc.T)
         w, V = np.linalg.eigh(Pc)
@@ -325,7 +345,35 @@ class GaussianMap:
         P[...] = (V * w) @ V.T
         self.symmetrise()
         x[~np.isfinite(x)] = 0.0
-        return True
+
+    def _inflate_blocks(self, tol: float = 1e-12) -> bool:
+        """Step 3 of :meth:`check_and_repair`; True if a block was inflated."""
+        P = self.P
+        repaired = False
+        w = np.linalg.eigvalsh(P[:3, :3])
+        lim = tol * max(abs(w[0]), abs(w[-1]))
+        if w[0] < -lim:
+            delta = lim - w[0]
+            P[0, 0] += delta
+            P[1, 1] += delta
+            P[2, 2] += delta
+            repaired = True
+        if self.n > 3:
+            d = np.diagonal(P)
+            a, c = d[3::2], d[4::2]
+            b = np.diagonal(P, 1)[3::2]                              # P[3+2j, 4+2j]
+            t = 0.5 * (a + c)
+            r = np.hypot(0.5 * (a - c), b)
+            lmin = t - r
+            lim = tol * np.maximum(np.abs(lmin), np.abs(t + r))
+            bad = np.flatnonzero(lmin < -lim)
+            if bad.size:
+                delta = lim[bad] - lmin[bad]
+                i = 3 + 2 * bad
+                P[i, i] += delta
+                P[i + 1, i + 1] += delta
+                repaired = True
+        return repaired
 
     # -- structured blocks ----------------------------------------------------------------
     def landmark_means_view(self) -> np.ndarray:
@@ -413,6 +461,7 @@ class GaussianSLAMBase(Estimator):
         super().__init__()
         self.config = config
         self.map = GaussianMap(config.initial_pose, getattr(config, "capacity_landmarks", 64))
+        self.map.stats = self.stats
         self.R = np.diag([config.sigma_r_m ** 2, config.sigma_phi_rad ** 2])
         self.Q = np.diag([config.sigma_v_mps ** 2, config.sigma_G_rad ** 2])
         self.offset = tuple(config.sensor_offset_m)
@@ -442,6 +491,7 @@ class GaussianSLAMBase(Estimator):
         matched = dec >= 0
         new = dec == NEW
         dropped = 0
+        prior_scale = self.map.variance_scale()
         with single_threaded():   # low-rank BLAS downdates: a thread pool only slows them down
             if matched.any():
                 dropped = self._fuse(r[matched], b[matched], dec[matched])
@@ -458,7 +508,7 @@ class GaussianSLAMBase(Estimator):
         P = self.map.P
         if not np.array_equal(P[:3], P[:, :3].T):
             self.map.symmetrise()
-        if self.map.check_and_repair():
+        if self.map.check_and_repair(prior_scale=prior_scale):
             self.stats.covariance_repairs += 1
 
     def _associate(self, r, b, ids):
