@@ -57,14 +57,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="closed-loop log to replay (auto: MuJoCo if available)")
     parser.add_argument("--rounds", type=int, default=3, help="replay rounds (median), default 3")
     parser.add_argument("--estimators", default=",".join(_names()),
-                        help="comma-separated estimators (default: all registered)")
+                        help="comma-separated estimators (default: every SLAM estimator, "
+                             "lmkf.slam_estimators(); opt-in ones when named)")
     parser.add_argument("--profile", action="store_true",
                         help="also profile one replay per estimator (where its time goes)")
 
 
 def _names():
     import lmkf
-    return list(lmkf.ESTIMATORS)
+    return list(lmkf.slam_estimators())
 
 
 def main(args) -> int:
@@ -230,6 +231,9 @@ def _run(args) -> int:
     say("predict / update (one re-observed landmark) time vs mapped landmarks, one core")
     say(f"{'estimator':12s} " + " ".join(f"{n:>9d}" for n in sizes) + "  exponent")
     for name in names:
+        if not lmkf.estimator_class(name).builds_map:
+            say(f"{name:12s} (builds no map: not scaled with the map size)")
+            continue
         pred, upd, ep, eu = scaling(name, sizes, args.quick)
         out["scaling"][name] = dict(predict_exponent=ep, update_exponent=eu,
                                     predict_us={str(n): 1e6 * t for n, t in pred.items()},
