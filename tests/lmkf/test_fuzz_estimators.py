@@ -45,7 +45,6 @@ PI = math.pi
 XFAIL: dict[str, str] = {
     "lmkf_corr": "owner lmkfunfs: a landmark covariance goes non-PSD (relative eigenvalue -2.8e-6)",
     "unfs": "owner lmkfunfs: a landmark covariance goes non-PSD (relative eigenvalue -1.8e-8)",
-    "ickf": "owner gauss: the full covariance goes non-PSD (relative eigenvalue -4.2e-7)",
     "isam2": "owner evalsm: raises RuntimeError (gtsam) on valid input",
 }
 
