@@ -52,19 +52,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def _rate(make_env, act, steps: int, warmup: int, reset_driver=lambda: None) -> float:
+def _rate(make_env, act, steps: int, warmup: int, reset_driver=lambda: None, clock=time.perf_counter) -> float:
+    """Steps/s of ``steps`` steps after ``warmup``; ``clock=time.process_time`` counts this
+    process's CPU time only (what a free core would give, on a loaded machine)."""
     env = make_env()
     try:
         obs, info = env.reset(seed=0)
         for _ in range(warmup):
             obs, _, term, trunc, info = env.step(act(obs, info))
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(steps):
             obs, _, term, trunc, info = env.step(act(obs, info))
             if term or trunc:  # e.g. a crash: start again (the reset is timed too)
                 reset_driver()
                 obs, info = env.reset()
-        return steps / (time.perf_counter() - t0)
+        return steps / (clock() - t0)
     finally:
         env.close()
 
@@ -158,21 +160,30 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
         return state["raw"]
 
     out = {"difficulty": difficulty, "steps": steps, "repeats": repeats}
-    pairs, raw_best, slam_best = [], 0.0, 0.0
+    pairs, cpu_pairs, raw_best, slam_best = [], [], 0.0, 0.0
     for _ in range(repeats):
-        r_raw = _rate(make_raw, raw_act, steps, 50)
-        f = EstimateFollower(2.0)
-        r_slam = _rate(lambda: CarSlamNavEnv("lmkf", **kw), lambda obs, info: f.act(obs, 0.1), steps, 50, f.reset)
+        rates = {}
+        for clock in (time.perf_counter, time.process_time):
+            r_raw = _rate(make_raw, raw_act, steps, 50, clock=clock)
+            f = EstimateFollower(2.0)
+            r_slam = _rate(lambda: CarSlamNavEnv("lmkf", **kw), lambda obs, info: f.act(obs, 0.1), steps, 50,
+                           f.reset, clock=clock)
+            rates[clock] = (r_raw, r_slam)
+        (r_raw, r_slam), (c_raw, c_slam) = rates[time.perf_counter], rates[time.process_time]
         pairs.append(r_slam / r_raw)
+        cpu_pairs.append(c_slam / c_raw)
         raw_best, slam_best = max(raw_best, r_raw), max(slam_best, r_slam)
-    out.update(raw_steps_per_s=raw_best, slam_steps_per_s=slam_best, slam_ratio_to_raw=float(np.median(pairs)))
+    out.update(raw_steps_per_s=raw_best, slam_steps_per_s=slam_best, slam_ratio_to_raw=float(np.median(pairs)),
+               slam_cpu_ratio_to_raw=float(np.median(cpu_pairs)))
 
     vec = {}
     for mode in ("sync", "async"):
         for n in (1, 2):
             best = 0.0
             for _ in range(repeats):
-                venv = gym.make_vec("LMKF/CarSlamNav-v0", num_envs=n, vectorization_mode=mode, **kw)
+                # copy=False: the follower reads the batch at once (a PPO buffer copies it anyway)
+                venv = gym.make_vec("LMKF/CarSlamNav-v0", num_envs=n, vectorization_mode=mode,
+                                    vector_kwargs={"copy": False}, **kw)
                 try:
                     best = max(best, _follow_vector(venv, n, steps))
                 finally:
@@ -235,7 +246,8 @@ def _main_random_worlds(args) -> int:
     print(f"  {'env':<34}{'steps/s':>10}{'vs 1 env':>10}")
     print(f"  {'CarSensors (raw), 1 env':<34}{res['raw_steps_per_s']:>10.0f}")
     print(f"  {'CarSlamNav, 1 env':<34}{res['slam_steps_per_s']:>10.0f}{1.0:>10.2f}"
-          f"   {100 * res['slam_ratio_to_raw']:.0f} % of raw (median of paired rounds; target >= 60 %)")
+          f"   {100 * res['slam_ratio_to_raw']:.0f} % of raw (median of paired rounds; target >= 60 %; "
+          f"in CPU time {100 * res['slam_cpu_ratio_to_raw']:.0f} %)")
     for key, rate in res["vector_steps_per_s"].items():
         print(f"  {key:<34}{rate:>10.0f}{rate / res['slam_steps_per_s']:>10.2f}")
     ok = "meets" if res["async_2_over_single"] >= 1.6 else "MISSES"
