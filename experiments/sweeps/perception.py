@@ -232,6 +232,67 @@ def format_summary(summary_rows) -> str:
     return "\n".join(lines)
 
 
+#: the oracle study's comparisons re-checked here: (numerator, denominator) of the paired RMSE ratio
+CLAIMS = (("ekf", "lmkf"), ("ickf", "lmkf"), ("unfs", "lmkf"), ("ckf", "lmkf"), ("ekf_compass", "lmkf"),
+          ("lmkf_nosteer", "lmkf"), ("lmkf_corr", "lmkf"))
+
+
+def _paired(rows):
+    """{(path, v, sigma, estimator, seed): {mode: metrics}} for seeds finished in all three modes."""
+    by = {}
+    for r in rows:
+        if r["status"] == "ok":
+            by.setdefault((r["scenario"], r["speed_mps"], r["sigma_deg"], r["estimator"], r["seed"]), {})[r["mode"]] = \
+                r["metrics"]
+    return {k: v for k, v in by.items() if len(v) == len(MODE_LABELS)}
+
+
+def format_claims(rows) -> str:
+    """Markdown: for each comparison of :data:`CLAIMS` and each mode, the median over the cells of
+    a path of the per-cell median paired RMSE ratio, and in how many cells it is below 1; then,
+    per estimator and mode, the median RMSE over cells, the mean mis-association rate and
+    map / true, and the median NEES at 5 deg."""
+    full = _paired(rows)
+    cells = sorted({k[:3] for k in full})
+    seeds = sorted({k[4] for k in full})
+    modes = list(MODE_LABELS.values())
+
+    def ratio(a, b, mode, cell):
+        r = [full[(*cell, a, s)][mode]["rmse_position_m"] / full[(*cell, b, s)][mode]["rmse_position_m"]
+             for s in seeds if (*cell, a, s) in full and (*cell, b, s) in full]
+        return float(np.median(r)) if r else float("nan")
+
+    out = ["| paired RMSE ratio | path | " + " | ".join(modes) + " |", "|---|---|" + "---|" * len(modes)]
+    for a, b in CLAIMS:
+        for path in ("closed_loop", "open_loop"):
+            cs = [c for c in cells if c[0] == path]
+            parts = []
+            for mode in modes:
+                rs = [ratio(a, b, mode, c) for c in cs]
+                rs = [x for x in rs if np.isfinite(x)]
+                parts.append(f"{np.median(rs):.2f} ({sum(x < 1 for x in rs)}/{len(rs)} < 1)" if rs else "-")
+            out.append(f"| {a} / {b} | {path} | " + " | ".join(parts) + " |")
+    out += ["", "| estimator | median RMSE m (3 modes) | mis-association (unknown ids: oracle / lidar) "
+            "| map / true (oracle / lidar) | median NEES at 5 deg (3 modes) |", "|---|---|---|---|---|"]
+    ests = sorted({k[3] for k in full})
+    for e in ests:
+        def agg(mode, key, fn, sel=lambda c: True):
+            vals = [full[(*c, e, s)][mode].get(key, np.nan) for c in cells if sel(c) for s in seeds
+                    if (*c, e, s) in full]
+            vals = np.array(vals, dtype=float)
+            return fn(vals[np.isfinite(vals)]) if np.any(np.isfinite(vals)) else float("nan")
+        rm = " / ".join(f"{agg(m, 'rmse_position_m', np.median):.2f}" for m in modes)
+        mis = " / ".join(f"{agg(m, 'misassociation_rate', np.mean):.3f}" for m in modes[1:])
+        mt = " / ".join(f"{agg(m, 'map_to_true', np.mean):.2f}" for m in modes[1:])
+        ne = " / ".join(f"{agg(m, 'nees_mean', np.median, lambda c: c[2] == 5):.1f}" for m in modes)
+        out.append(f"| {e} | {rm} | {mis} | {mt} | {ne} |")
+    n = {len([s for s in seeds if (*c, e, s) in full]) for c in cells for e in ests}
+    out.append("")
+    out.append(f"{len(cells)} cells x {len(ests)} estimators; paired seeds per cell and estimator: "
+               f"{min(n) if n else 0}-{max(n) if n else 0} (each in all three modes).")
+    return "\n".join(out)
+
+
 def main(argv=None) -> int:
     """``python -m experiments.sweeps.perception --db DB --out DIR``: the summary table
     (markdown) and the figure of the perception cells of a sweep database."""
@@ -241,14 +302,16 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
     p.add_argument("--db", required=True)
     p.add_argument("--out", required=True, help="directory for perception_rmse.png, perception_summary.md/.json")
+    p.add_argument("--figure-name", default="perception_rmse.png")
     args = p.parse_args(argv)
     rows = summary(load_rows(args.db))
     os.makedirs(args.out, exist_ok=True)
     fig = figure_perception(rows)
-    fig.savefig(Path(args.out) / "perception_rmse.png", dpi=110)
-    (Path(args.out) / "perception_summary.md").write_text(format_summary(rows) + "\n")
+    fig.savefig(Path(args.out) / args.figure_name, dpi=110)
+    raw = load_rows(args.db)
+    (Path(args.out) / "perception_summary.md").write_text(format_claims(raw) + "\n\n" + format_summary(rows) + "\n")
     (Path(args.out) / "perception_summary.json").write_text(json.dumps(rows, indent=0))
-    print(f"{len(rows)} rows; {Path(args.out) / 'perception_rmse.png'}")
+    print(f"{len(rows)} rows; {Path(args.out) / args.figure_name}")
     return 0
 
 

@@ -52,3 +52,30 @@ def test_perception_task_rows_for_unknown_ids_and_lidar(short_log):
         assert m["misassociation_rate"] < 0.05 and 0.9 <= m["map_to_true"] <= 1.3
         assert m["rmse_position_m"] < 3 * known["rmse_position_m"] + 0.2
     assert lidar["false_detections"] == 0 and lidar["detections"] < unknown["detections"]
+
+
+def _rows():
+    from experiments.sweeps.perception import MODE_LABELS
+    rows = []
+    for seed in range(3):
+        for mode in MODE_LABELS.values():
+            for est, rmse in (("lmkf", 0.5), ("ekf", 2.0 if mode.endswith("known ids") and "un" not in mode else 20.0)):
+                rows.append(dict(estimator=est, seed=seed, status="ok", scenario="closed_loop", speed_mps=1.0,
+                                 sigma_deg=5.0, mode=mode,
+                                 metrics=dict(rmse_position_m=rmse * (1 + 0.1 * seed), rmse_landmarks_m=0.3,
+                                              nees_mean=2.0, misassociation_rate=0.01, map_to_true=1.1)))
+    rows.append(dict(rows[0], seed=9))   # a seed not finished in all modes is left out
+    return rows
+
+
+def test_summary_claims_and_figure_from_rows():
+    from experiments.sweeps.perception import figure_perception, format_claims, format_summary, summary
+    rows = _rows()
+    s = summary(rows)
+    assert len(s) == 6 and all(r["runs"] == 3 for r in s)
+    claims = format_claims(rows)
+    assert "| ekf / lmkf | closed_loop | 4.00 (0/1 < 1) | 40.00 (0/1 < 1) | 40.00 (0/1 < 1) |" in claims
+    assert "paired seeds per cell and estimator: 3-3" in claims
+    assert "| closed_loop | 1 | 5 | ekf | 3 |" in format_summary(s)
+    fig = figure_perception(s)
+    assert len(fig.axes) == 4
