@@ -115,6 +115,7 @@ from lmkf.gaussian_map import (GaussianMapConfig, GaussianSLAMBase, all_finite a
                                checked_control, chol2_inv, raise_overflow)
 from lmkf.landmarks import landmark_position
 from lmkf.vehicle import observe
+from lmkf.whitened_update import whiten
 
 
 @dataclass(frozen=True)
@@ -381,15 +382,8 @@ class CKF(GaussianSLAMBase):
         if not (s00 > 0.0 and det > 0.0 and math.isfinite(det)):   # cannot happen with R > 0
             return False
         # Pzz = L L^T; V^T = L^-1 Pxz^T; x += V L^-1 nu; P -= V V^T
-        l00 = math.sqrt(s00)
-        l10 = s01 / l00
-        l11 = math.sqrt(det / s00)
         self._record_innovation(nu, ((s00, s01), (s01, s11)))
-        g0 = nu.item(0) / l00
-        g1 = (nu.item(1) - l10 * g0) / l11
-        Wt[0] *= 1.0 / l00
-        Wt[1] -= l10 * Wt[0]
-        Wt[1] *= 1.0 / l11
+        g0, g1, _ = whiten(s00, s01, s11, det, nu.item(0), nu.item(1), Wt)
         x += g0 * Wt[0] + g1 * Wt[1]
         x[2] = _wrap(x.item(2))
         m.downdate(Wt.T)

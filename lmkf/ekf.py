@@ -84,6 +84,7 @@ from lmkf.gaussian_map import (GaussianMapConfig, GaussianSLAMBase, all_finite, 
                                heading_reading, raise_overflow)
 from lmkf.landmarks import initialise_landmark
 from lmkf.vehicle import observe_jacobians
+from lmkf.whitened_update import whiten
 
 
 @dataclass(frozen=True)
@@ -215,17 +216,10 @@ class EKF(GaussianSLAMBase):
             if not (s00 > 0.0 and det > 0.0 and math.isfinite(det)):
                 return False
         # S = L L^T; W1^T = L^-1 PHt^T; x += W1 L^-1 nu; P -= W1 W1^T
-        l00 = math.sqrt(s00)
-        l10 = s01 / l00
-        l11 = math.sqrt(det / s00)
         nu0 = r - d
         nu1 = (b - (math.atan2(dy, dx) - th) + math.pi) % _TWO_PI - math.pi
         self._record_innovation((nu0, nu1), ((s00, s01), (s01, s11)))
-        g0 = nu0 / l00
-        g1 = (nu1 - l10 * g0) / l11
-        Wt[0] *= 1.0 / l00
-        Wt[1] -= l10 * Wt[0]
-        Wt[1] *= 1.0 / l11
+        g0, g1, _ = whiten(s00, s01, s11, det, nu0, nu1, Wt)
         x += g0 * Wt[0] + g1 * Wt[1]
         x[2] = (x.item(2) + math.pi) % _TWO_PI - math.pi
         m.downdate(Wt.T)

@@ -104,6 +104,7 @@ from lmkf.blas_threads import single_threaded
 from lmkf.estimator import Control, Detections
 from lmkf.lmkf_filter import LMKF, LMKFConfig, _need_heading, _wrap
 from lmkf.validation import check_control, clean_detections
+from lmkf.whitened_update import whiten
 
 _dsyrk = blas.dsyrk
 
@@ -383,18 +384,11 @@ class LMKFCorrelated(LMKF):
         Wt = self._gain_rows(li)
         Wt[0] += j0 * c                                 # (P H^T + c J^T)^T
         Wt[1] += j1 * c
-        l00 = math.sqrt(s00)
-        l10 = s01 / l00
-        l11 = math.sqrt(det / s00)
         xi = x.item
         nu0 = zeta[0] - (xi(li) - xi(0)) - j0 * self._ehat
         nu1 = zeta[1] - (xi(li + 1) - xi(1)) - j1 * self._ehat
         self._record_innovation((nu0, nu1), ((s00, s01), (s01, s11)))
-        g0 = nu0 / l00
-        g1 = (nu1 - l10 * g0) / l11
-        Wt[0] *= 1.0 / l00
-        Wt[1] -= l10 * Wt[0]
-        Wt[1] *= 1.0 / l11
+        g0, g1, (l00, l10, l11) = whiten(s00, s01, s11, det, nu0, nu1, Wt)
         ve0 = we0 / l00
         ve1 = (we1 - l10 * ve0) / l11
         x += g0 * Wt[0] + g1 * Wt[1]

@@ -93,6 +93,7 @@ from lmkf.blas_threads import single_threaded
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
 from lmkf.validation import check_control, clean_detections, real_number
+from lmkf.whitened_update import whiten
 
 _dsyrk = blas.dsyrk
 
@@ -436,18 +437,11 @@ class LMKF(Estimator):
         P, x = self._P, self._x
         Wt = self._gain_rows(li)
         # S_inn = L L^T (2x2 Cholesky); V^T = L^-1 W^T; P -= V V^T; x += V^T.T L^-1 nu
-        l00 = math.sqrt(s00)
-        l10 = s01 / l00
-        l11 = math.sqrt(det / s00)
         xi = x.item
         nu0 = zeta[0] - (xi(li) - xi(0))
         nu1 = zeta[1] - (xi(li + 1) - xi(1))
         self._record_innovation((nu0, nu1), ((s00, s01), (s01, s11)))
-        g0 = nu0 / l00
-        g1 = (nu1 - l10 * g0) / l11
-        Wt[0] *= 1.0 / l00
-        Wt[1] -= l10 * Wt[0]
-        Wt[1] *= 1.0 / l11
+        g0, g1, _ = whiten(s00, s01, s11, det, nu0, nu1, Wt)
         x += g0 * Wt[0] + g1 * Wt[1]
         # P -= V V^T on the lower triangle of P (= upper of the F-ordered P^T), in place
         _dsyrk(-1.0, Wt.T, beta=1.0, c=P.T, lower=0, overwrite_c=1)
