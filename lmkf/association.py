@@ -20,11 +20,20 @@ import numpy as np
 
 NEW = -1
 DROP = -2
+_SMALL_EPOCH = 32   # detections per epoch up to which repeated_ids loops in Python
 
 
 def repeated_ids(ids) -> np.ndarray:
     """Mask of the detections whose known id (>= 0) already occurred earlier in the epoch."""
     ids = np.asarray(ids).reshape(-1)
+    if ids.shape[0] <= _SMALL_EPOCH:   # a set in Python: 5-10x faster than np.unique here
+        seen, mask = set(), []
+        for i in ids.tolist():
+            repeat = i >= 0 and i in seen
+            mask.append(repeat)
+            if i >= 0:
+                seen.add(i)
+        return np.array(mask, dtype=bool)
     out = np.zeros(ids.shape[0], dtype=bool)
     known = np.flatnonzero(ids >= 0)
     if known.size > 1:

@@ -39,3 +39,14 @@ def test_empty_map_makes_every_detection_new():
 
 def test_known_ids_map_to_indices_or_new():
     assert associate_known([4, 7, 9], {4: 0, 9: 2}).tolist() == [0, NEW, 2]
+
+
+def test_repeated_ids_small_epochs_agree_with_the_numpy_path():
+    from lmkf import association as A
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        ids = rng.integers(-1, 8, rng.integers(0, 2 * A._SMALL_EPOCH + 5))
+        small = A.repeated_ids(ids)
+        first = {}
+        expect = np.array([i >= 0 and first.setdefault(i, k) != k for k, i in enumerate(ids.tolist())], dtype=bool)
+        assert small.dtype == bool and np.array_equal(small, expect), ids
