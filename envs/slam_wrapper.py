@@ -44,6 +44,11 @@ OVERLAY_ELLIPSE_RGBA = (0.1, 0.3, 1.0, 0.35)
 OVERLAY_MAP_RGBA = (0.9, 0.1, 0.1, 1.0)
 OVERLAY_MAP_ELLIPSE_RGBA = (0.9, 0.1, 0.1, 0.3)
 
+#: the observation keys of :class:`SlamEstimate` (the estimate; the route keys come from
+#: :class:`envs.route.RouteGuide`)
+ESTIMATE_KEYS = ("pose", "position_cov", "heading_var", "landmarks", "landmarks_cov", "landmarks_mask",
+                 "speed", "steering")
+
 #: keys of the raw CarSensors observation the wrapper reads
 RAW_KEYS = ("speed", "steering", "heading", "det_range", "det_bearing", "det_id", "det_mask", "epoch")
 

@@ -202,3 +202,16 @@ def test_sampler_pool_holds_every_world():
         counts = [ws.world(w).n_landmarks for w in range(20)]
         assert max(counts) <= ws.tree_slots
     assert random_world(3, 1).n_landmarks == random_world(3, 1).n_landmarks
+
+
+def test_observation_keys_are_the_documented_ones():
+    from envs.car_nav import ROUTE_KEYS
+    from envs.slam_wrapper import ESTIMATE_KEYS
+
+    slam = CarSlamNavEnv("lmkf", "random")
+    assert set(slam.observation_space.spaces) == set(ESTIMATE_KEYS) | set(ROUTE_KEYS)
+    assert set(slam.slam.spaces) == set(ESTIMATE_KEYS)
+    nav = CarNavEnv("random")
+    assert set(ROUTE_KEYS) <= set(nav.observation_space.spaces)
+    obs, _ = slam.reset(seed=0)
+    assert set(obs) == set(ESTIMATE_KEYS) | set(ROUTE_KEYS) and slam.observation_space.contains(obs)
