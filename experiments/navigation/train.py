@@ -38,7 +38,9 @@ import time
 
 import numpy as np
 
-PPO_DEFAULTS = dict(n_steps=1024, batch_size=256, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
+#: the rollout is ROLLOUT_STEPS samples in all: n_steps = ROLLOUT_STEPS // envs per worker unless given
+ROLLOUT_STEPS = 2048
+PPO_DEFAULTS = dict(n_steps=None, batch_size=256, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
                     clip_range=0.2, ent_coef=0.0, net_arch=(128, 128))
 CURVE_FIELDS = ("timesteps", "wall_s", "cpu_s", "episodes", "mean_return", "success_rate", "collision_rate", "rollout_episodes")
 
@@ -126,6 +128,8 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
         raise ValueError(f"timesteps, envs and checkpoint_every must be >= 1, got {timesteps}, {n_envs}, "
                          f"{checkpoint_every}")
     hp = dict(PPO_DEFAULTS, **ppo_overrides)
+    if hp["n_steps"] is None:
+        hp["n_steps"] = max(1, ROLLOUT_STEPS // max(1, int(n_envs)))
     unknown = set(hp) - set(PPO_DEFAULTS)
     if unknown:
         raise ValueError(f"unknown PPO settings {sorted(unknown)}; valid: {sorted(PPO_DEFAULTS)}")
@@ -261,6 +265,8 @@ def add_parser(sub) -> None:
     p.add_argument("--difficulty", type=int, default=0, help="world level 0, 1 or 2")
     p.add_argument("--timesteps", type=int, default=1_500_000)
     p.add_argument("--envs", type=int, default=2, help="SubprocVecEnv workers")
+    p.add_argument("--n-steps", type=int, default=None,
+                   help=f"PPO rollout steps per worker (default {ROLLOUT_STEPS} / envs: {ROLLOUT_STEPS} samples a rollout)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default=None, help="run directory (default runs/ppo/<estimator>_d<L>_seed<S>)")
     p.add_argument("--checkpoint-every", type=int, default=100_000, help="timesteps between checkpoints")
@@ -278,5 +284,5 @@ def run(args) -> int:
         return 2
     train(args.estimator, timesteps=args.timesteps, n_envs=args.envs, seed=args.seed, out=args.out,
           difficulty=args.difficulty, checkpoint_every=args.checkpoint_every, init_policy=args.init_policy,
-          verbose=not args.quiet)
+          verbose=not args.quiet, n_steps=args.n_steps)
     return 0

@@ -19,14 +19,14 @@ def test_train_writes_the_run_and_skips_a_finished_one(tmp_path, capsys):
 
     out = tmp_path / "run"
     assert main(["train", "--algo", "ppo", "--estimator", "lmkf", "--timesteps", "128", "--envs", "1",
-                 "--checkpoint-every", "64", "--out", str(out)]) == 0
+                 "--n-steps", "256", "--checkpoint-every", "64", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "steps/s" in printed and "finished" in printed  # progress by default
     for name in ("policy.zip", "vecnormalize.pkl", "curve.csv", "config.json", "done.json",
-                 "checkpoints/ckpt_1024.zip", "checkpoints/ckpt_1024_vecnormalize.pkl"):
+                 "checkpoints/ckpt_256.zip", "checkpoints/ckpt_256_vecnormalize.pkl"):
         assert (out / name).stat().st_size > 0, name
     done = json.loads((out / "done.json").read_text())
-    assert done["timesteps"] == 1024  # whole rollouts: one of the default n_steps (1024) x 1 env
+    assert done["timesteps"] == 256  # whole rollouts: one of 256 steps x 1 env
     assert main(["train", "--estimator", "lmkf", "--timesteps", "128", "--envs", "1", "--out", str(out)]) == 0
     assert "already finished" in capsys.readouterr().out
 
@@ -116,3 +116,39 @@ def test_a_short_training_on_an_easy_world_raises_the_return(tmp_path):
     first, last = c["mean_return"][:8], c["mean_return"][-8:]
     assert np.nanmean(last) > np.nanmean(first) + 30.0, (first, last)
     assert np.nanmean(c["success_rate"][-8:]) > np.nanmean(c["success_rate"][:8]) + 0.3
+
+
+@pytest.mark.slow
+def test_policy_study_trains_evaluates_pairs_and_resumes(tmp_path):
+    from experiments.navigation.study import run_study
+
+    out = tmp_path / "study"
+    kw = dict(estimators=("lmkf", "ekf"), seeds=(0,), timesteps=64, eval_levels=(0,), episodes=1, n_envs=1,
+              eval_estimators=("lmkf", "ekf_compass"), verbose=False, n_steps=64, batch_size=32, n_epochs=1)
+    s = run_study(str(out), **kw)
+    assert set(s["runs"]) == {"lmkf_seed0", "ekf_seed0"}
+    # the lmkf policy under every listed estimator, the others on their own
+    assert set(s["per_run"]) == {"lmkf_seed0|lmkf|0", "lmkf_seed0|ekf_compass|0", "ekf_seed0|ekf|0"}
+    assert set(s["iqm"]) == {"lmkf|success_rate", "lmkf|collision_rate", "ekf|success_rate", "ekf|collision_rate"}
+    for name in ("summary.json", "policy_results.md", "learning_curves.png"):
+        assert (out / name).stat().st_size > 0
+    csvs = sorted((out / "eval").glob("*.csv"))
+    stamps = [p.stat().st_mtime_ns for p in csvs]
+    assert run_study(str(out), **kw)["per_run"] == s["per_run"]  # nothing retrained or re-run
+    assert [p.stat().st_mtime_ns for p in csvs] == stamps
+    with pytest.raises(ValueError, match="estimators must be names"):
+        run_study(str(out), **dict(kw, estimators=("nope",)))
+
+
+def test_iqm_and_bootstrap_intervals_match_direct_computations():
+    from scipy.stats import trim_mean
+
+    from experiments.navigation.stats import bootstrap_ci, iqm, iqm_ci
+
+    scores = np.array([[0.9, 0.5], [0.7, 0.1], [1.0, 0.6]])
+    assert iqm(scores) == pytest.approx(trim_mean(scores.ravel(), 0.25))
+    est, lo, hi = iqm_ci(scores, n_boot=500)
+    assert lo <= est <= hi and 0.1 <= lo and hi <= 1.0
+    m, lo, hi = bootstrap_ci([1, 0, 1, 1, 0, 1, 1, 1, 0, 1] * 10, n_boot=2000)
+    # normal approximation of a proportion 0.7 over 100 draws: +-1.96 * sqrt(0.21 / 100) = +-0.09
+    assert m == pytest.approx(0.7) and lo == pytest.approx(0.61, abs=0.03) and hi == pytest.approx(0.79, abs=0.03)

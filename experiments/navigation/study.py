@@ -1,0 +1,272 @@
+"""``lmkf-gym policy-study``: does the estimator change what a learned policy achieves?
+
+Two parts, resumable (every finished training run and every finished evaluation is stored and
+skipped on a rerun; an interrupted training continues from its last checkpoint):
+
+(a) one PPO policy per estimator of ``--estimators`` (default lmkf, ekf_compass, ekf) and training
+    seed of ``--seeds`` (default 0 1 2), trained with :func:`experiments.navigation.train.train`
+    on ``--train-difficulty`` (``--curriculum``: first ``--curriculum-timesteps`` on level 0, then
+    the rest on the training level starting from that policy), each evaluated on its own estimator;
+(b) the policies trained on ``lmkf`` evaluated under every estimator of ``lmkf.ESTIMATORS`` (the
+    policy fixed, the estimate varied);
+
+all on the same held-out worlds and noise seeds of each level of ``--eval-levels`` (default 1 2):
+episode i of a level is ``reset(seed=i)`` of the test split, for every policy and estimator.
+
+Statistics (:mod:`experiments.navigation.stats`): per policy, success rate, collision rate, time to
+goal and true cross-track error with 95 % bootstrap intervals over episodes; per estimator, the
+interquartile mean over training seeds (runs x levels) with a stratified-bootstrap interval.
+Learning curves (success and return against timesteps, one line per estimator, shaded between
+the seeds' minimum and maximum) as PNG. The tables are written as Markdown to
+``<out>/policy_results.md`` (and ``--results-md PATH``).
+
+Layout of ``--out`` (default ``runs/policy_study``)::
+
+    train/<estimator>_seed<S>/          lmkf-gym train run directories (done.json when finished)
+    eval/<policy>__<estimator>__d<L>.csv one row per episode (written when the evaluation finished)
+    learning_curves.png, policy_results.md, summary.json
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+
+import numpy as np
+
+DEFAULT_ESTIMATORS = ("lmkf", "ekf_compass", "ekf")
+
+
+def _run_dir(out, estimator, seed):
+    return os.path.join(out, "train", f"{estimator}_seed{seed}")
+
+
+def _eval_path(out, policy_name, estimator, level):
+    return os.path.join(out, "eval", f"{policy_name}__{estimator}__d{level}.csv")
+
+
+def train_one(out, estimator, seed, *, timesteps, train_difficulty, curriculum, curriculum_timesteps, n_envs,
+              verbose=True, **ppo_overrides) -> str:
+    """Train (or resume, or skip) one run; returns its directory (with ``policy.zip``)."""
+    from experiments.navigation.train import train
+
+    run = _run_dir(out, estimator, seed)
+    if curriculum and train_difficulty > 0:
+        first = run + "_level0"
+        train(estimator, timesteps=curriculum_timesteps, n_envs=n_envs, seed=seed, out=first, difficulty=0,
+              verbose=verbose, **ppo_overrides)
+        train(estimator, timesteps=timesteps - curriculum_timesteps, n_envs=n_envs, seed=seed, out=run,
+              difficulty=train_difficulty, init_policy=first, verbose=verbose, **ppo_overrides)
+    else:
+        train(estimator, timesteps=timesteps, n_envs=n_envs, seed=seed, out=run, difficulty=train_difficulty,
+              verbose=verbose, **ppo_overrides)
+    return run
+
+
+def evaluate_one(out, run, policy_name, estimator, level, episodes, workers, verbose=True) -> list[dict]:
+    """Evaluate (or read back) one policy under one estimator on one level's test worlds."""
+    import csv
+
+    from experiments.navigation.evaluate import evaluate, write_episodes
+
+    path = _eval_path(out, policy_name, estimator, level)
+    if os.path.exists(path):
+        with open(path) as f:
+            rows = list(csv.DictReader(f))
+        if len(rows) == episodes:
+            return [_typed(r) for r in rows]
+    t0 = time.perf_counter()
+    rows = evaluate(run, estimator, difficulty=level, world_split="test", episodes=episodes, workers=workers)
+    write_episodes(path + ".tmp", rows)
+    os.replace(path + ".tmp", path)
+    if verbose:
+        print(f"[policy-study] evaluated {policy_name} on {estimator}, level {level}: "
+              f"{100 * np.mean([r['success'] for r in rows]):.0f}% success ({time.perf_counter() - t0:.0f} s)",
+              flush=True)
+    return rows
+
+
+def _typed(r):
+    out = {}
+    for k, v in r.items():
+        if v in ("True", "False"):
+            out[k] = v == "True"
+        else:
+            try:
+                out[k] = float(v)
+            except ValueError:
+                out[k] = v
+    return out
+
+
+def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(0, 1, 2), timesteps=1_500_000,
+              train_difficulty=0, curriculum=False, curriculum_timesteps=1_000_000, eval_levels=(1, 2),
+              episodes=100, n_envs=2, workers=1, eval_estimators=None, only_finished=False, verbose=True,
+              **ppo_overrides) -> dict:
+    """Train what is missing, evaluate what is missing, and summarise everything finished.
+
+    ``only_finished``: train nothing, evaluate only finished runs (for a report while runs go on).
+    """
+    import lmkf
+
+    for e in estimators:
+        if e not in lmkf.ESTIMATORS:
+            raise ValueError(f"estimators must be names of lmkf.ESTIMATORS ({', '.join(lmkf.ESTIMATORS)}), got {e!r}")
+    eval_estimators = tuple(eval_estimators or lmkf.ESTIMATORS)
+    for lv in eval_levels:
+        if lv not in (0, 1, 2):
+            raise ValueError(f"eval_levels must be among 0, 1, 2, got {lv!r}")
+    runs = {}
+    for est in estimators:
+        for seed in seeds:
+            run = _run_dir(out, est, seed)
+            if not only_finished:
+                train_one(out, est, seed, timesteps=timesteps, train_difficulty=train_difficulty, curriculum=curriculum,
+                          curriculum_timesteps=curriculum_timesteps, n_envs=n_envs, verbose=verbose, **ppo_overrides)
+            if os.path.exists(os.path.join(run, "done.json")):
+                runs[(est, seed)] = run
+    evals = {}
+    for (est, seed), run in runs.items():
+        name = f"{est}_seed{seed}"
+        targets = eval_estimators if est == "lmkf" else (est,)
+        for target in targets:
+            for lv in eval_levels:
+                evals[(name, target, lv)] = evaluate_one(out, run, name, target, lv, episodes, workers, verbose)
+    summary = summarise_study(out, runs, evals, estimators, eval_levels)
+    return summary
+
+
+def summarise_study(out, runs, evals, estimators, eval_levels) -> dict:
+    """Per-run tables, IQM over seeds, learning curves; writes summary.json and policy_results.md."""
+    from experiments.navigation.stats import iqm_ci, summarise
+
+    per_run = {f"{k[0]}|{k[1]}|{k[2]}": summarise(v) for k, v in evals.items()}
+    iqm = {}
+    for est in estimators:
+        seeds = sorted(s for (e, s) in runs if e == est)
+        if not seeds:
+            continue
+        for metric in ("success_rate", "collision_rate"):
+            m = np.array([[per_run[f"{est}_seed{s}|{est}|{lv}"][metric] for lv in eval_levels] for s in seeds])
+            iqm[f"{est}|{metric}"] = dict(zip(("iqm", "low", "high"), iqm_ci(m)), runs=len(seeds))
+    summary = dict(runs={f"{e}_seed{s}": r for (e, s), r in runs.items()}, per_run=per_run, iqm=iqm,
+                   eval_levels=list(eval_levels))
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "summary.json"), "w") as f:
+        json.dump(summary, f, indent=1)
+    if runs:
+        fig = learning_curves_figure(runs)
+        fig.savefig(os.path.join(out, "learning_curves.png"), dpi=110)
+    with open(os.path.join(out, "policy_results.md"), "w") as f:
+        f.write(markdown(summary, runs))
+    return summary
+
+
+def _smooth(x, w=10):
+    x = np.asarray(x, dtype=float)
+    out = np.full_like(x, np.nan)
+    for i in range(len(x)):
+        seg = x[max(0, i - w + 1): i + 1]
+        seg = seg[np.isfinite(seg)]
+        if seg.size:
+            out[i] = seg.mean()
+    return out
+
+
+def learning_curves_figure(runs):
+    """Success rate and mean return against timesteps, one line per estimator (mean over seeds,
+    shaded between the seeds' min and max), each smoothed over 10 rollouts."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from experiments.navigation.train import read_curve
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+    by_est = {}
+    for (est, seed), run in sorted(runs.items()):
+        by_est.setdefault(est, []).append(read_curve(os.path.join(run, "curve.csv")))
+    for est, curves in by_est.items():
+        n = min(len(c["timesteps"]) for c in curves)
+        t = curves[0]["timesteps"][:n]
+        for ax, key, scale in ((axes[0], "success_rate", 100.0), (axes[1], "mean_return", 1.0)):
+            ys = np.array([_smooth(c[key][:n]) * scale for c in curves])
+            line, = ax.plot(t, np.nanmean(ys, axis=0), label=f"{est} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
+            if len(curves) > 1:
+                ax.fill_between(t, np.nanmin(ys, axis=0), np.nanmax(ys, axis=0), color=line.get_color(), alpha=0.2)
+    axes[0].set_ylabel("training episodes reaching the goal (%)")
+    axes[1].set_ylabel("training episode return")
+    for ax in axes:
+        ax.set_xlabel("timesteps")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def _fmt(s, key, scale=1.0, digits=1):
+    v = s[key]
+    lo, hi = s["ci95"][key]
+    if not math.isfinite(v):
+        return "n/a"
+    return f"{v * scale:.{digits}f} [{lo * scale:.{digits}f}, {hi * scale:.{digits}f}]"
+
+
+def markdown(summary, runs) -> str:
+    lines = ["| policy | evaluated on | level | episodes | success % | collisions % | time to goal s | "
+             "cross-track m |", "|---|---|---|---|---|---|---|---|"]
+    for key, s in sorted(summary["per_run"].items()):
+        pol, est, lv = key.split("|")
+        lines.append(f"| {pol} | {est} | {lv} | {s['episodes']} | {_fmt(s, 'success_rate', 100, 0)} | "
+                     f"{_fmt(s, 'collision_rate', 100, 0)} | {_fmt(s, 'mean_time_to_goal_s')} | "
+                     f"{_fmt(s, 'mean_cross_track_m', 1, 2)} |")
+    lines += ["", "IQM over training seeds (runs x levels), 95 % stratified-bootstrap interval:", "",
+              "| trained and evaluated on | runs | success % | collisions % |", "|---|---|---|---|"]
+    ests = sorted({k.split("|")[0] for k in summary["iqm"]})
+    for est in ests:
+        s, c = summary["iqm"][f"{est}|success_rate"], summary["iqm"][f"{est}|collision_rate"]
+        lines.append(f"| {est} | {s['runs']} | {100 * s['iqm']:.0f} [{100 * s['low']:.0f}, {100 * s['high']:.0f}] | "
+                     f"{100 * c['iqm']:.0f} [{100 * c['low']:.0f}, {100 * c['high']:.0f}] |")
+    lines += ["", "Training runs:", ""]
+    for (est, seed), run in sorted(runs.items()):
+        with open(os.path.join(run, "done.json")) as f:
+            d = json.load(f)
+        lines.append(f"- {est} seed {seed}: {d['timesteps']:,} steps, {d['train_seconds'] / 60:.0f} min wall, "
+                     f"{d.get('cpu_seconds', float('nan')) / 60:.0f} CPU-min ({run})")
+    return "\n".join(lines) + "\n"
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser("policy-study", help="PPO policies per estimator, evaluated on paired held-out worlds "
+                                            "(resumable; needs the rl extra)",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("--out", default=os.path.join("runs", "policy_study"))
+    p.add_argument("--estimators", nargs="+", default=list(DEFAULT_ESTIMATORS))
+    p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    p.add_argument("--timesteps", type=int, default=1_500_000, help="per training run (in all, with --curriculum)")
+    p.add_argument("--train-difficulty", type=int, default=0)
+    p.add_argument("--curriculum", action="store_true", help="level 0 first, then --train-difficulty")
+    p.add_argument("--curriculum-timesteps", type=int, default=1_000_000)
+    p.add_argument("--eval-levels", nargs="+", type=int, default=[1, 2])
+    p.add_argument("--eval-estimators", nargs="+", default=None,
+                   help="estimators the lmkf policies are evaluated under (default: all of lmkf.ESTIMATORS)")
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--envs", type=int, default=2)
+    p.add_argument("--workers", type=int, default=1, help="evaluation processes")
+    p.add_argument("--only-finished", action="store_true", help="train nothing; evaluate and report finished runs")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    s = run_study(args.out, estimators=tuple(args.estimators), seeds=tuple(args.seeds), timesteps=args.timesteps,
+                  train_difficulty=args.train_difficulty, curriculum=args.curriculum,
+                  curriculum_timesteps=args.curriculum_timesteps, eval_levels=tuple(args.eval_levels),
+                  episodes=args.episodes, n_envs=args.envs, workers=args.workers,
+                  eval_estimators=args.eval_estimators, only_finished=args.only_finished)
+    with open(os.path.join(args.out, "policy_results.md")) as f:
+        print(f.read())
+    print(f"written {args.out}/ (summary.json, policy_results.md, learning_curves.png, eval/*.csv); "
+          f"{len(s['runs'])} finished runs")
+    return 0
