@@ -1,9 +1,10 @@
 """``lmkf-gym evaluate``: a navigation policy (or the waypoint follower) on held-out worlds.
 
 Episode i (i = 0 .. episodes-1) is ``reset(seed=seed0 + i)`` of
-:class:`experiments.navigation.worlds.PolicyNavEnv` with the chosen split and difficulty: world
-``split base + seed0 + i`` and sensor noise seeded with ``seed0 + i``. The same arguments therefore
-give every policy and every estimator the same worlds and the same noise (paired comparisons).
+:class:`experiments.navigation.worlds.PolicyNavEnv` with the chosen split and difficulty: the seed
+draws the world (from the split's seed range, :mod:`envs.worlds`) and then the sensor noise. The
+same arguments therefore give every policy and every estimator the same worlds and the same noise
+(paired comparisons); ``world_seed`` is in the episode rows.
 
 ``--policy DIR`` is a run directory of ``lmkf-gym train`` or ``agents/policies/<estimator>_seed<S>``;
 ``--policy follower`` is Bailey's waypoint follower (:class:`agents.EstimateFollower`) driving on
@@ -31,33 +32,28 @@ EPISODE_FIELDS = ("episode", "world_seed", "success", "collision", "timeout", "e
                   "mean_position_error_m")
 
 
-def follower_agent(env, speed_mps: float = 3.0):
-    """Bailey's follower on the env's estimate, its action mapped into the policy box [-1, 1]^2."""
+def follower_agent(env, speed_mps: float = 2.0):
+    """Bailey's follower (:class:`agents.EstimateFollower`) on the env's own ``waypoint``
+    observation (on the estimate, or the truth), its action mapped into the policy box [-1, 1]^2."""
     from agents.estimate_follower import EstimateFollower
 
-    state = {}
+    follower = EstimateFollower(min(speed_mps, env.v_max))
 
     def act(_obs):
-        base = env
-        if state.get("route") is not base.route:
-            state["route"] = base.route
-            state["f"] = EstimateFollower(min(speed_mps, base.v_max))
-        # the base env's obs["waypoint"] / ["route_done"]: on the estimate, or on the true pose
-        # in the truth env (CarNav observes the route in the true vehicle frame)
-        a = state["f"].act(base.inner_obs, base.dt)
-        g_max = float(base.env.action_space.high[1])
-        return np.array([2.0 * a[0] / base.v_max - 1.0, a[1] / g_max])
+        a = follower.act(env.inner_obs, env.dt)
+        return np.array([2.0 * a[0] / env.v_max - 1.0, a[1] / env.g_max])
 
+    act.follower = follower  # run_episode resets it at every episode
     return act
 
 
 def run_episode(env, act, seed: int, episode: int = 0) -> dict:
     obs, info = env.reset(seed=seed)
-    env.last_true_pose = np.asarray(info["true_pose"])
+    if hasattr(act, "follower"):
+        act.follower.reset()
     total, steps, xt, pe = 0.0, 0, [], []
     while True:
         obs, reward, term, trunc, info = env.step(act(obs))
-        env.last_true_pose = np.asarray(info["true_pose"])
         total += reward
         steps += 1
         xt.append(float(info["cross_track_m"]))
@@ -104,7 +100,7 @@ def _episodes_chunk(args):
 
 
 def evaluate(policy: str, estimator: str, *, difficulty: int = 0, world_split: str = "test", episodes: int = 100,
-             seed0: int = 0, workers: int = 1, follower_speed: float = 3.0, video: str | None = None,
+             seed0: int = 0, workers: int = 1, follower_speed: float = 2.0, video: str | None = None,
              video_episodes: int = 3) -> list[dict]:
     """Run the episodes (in ``workers`` processes) and return their rows, in episode order."""
     from experiments.navigation.worlds import PolicyNavEnv
@@ -154,7 +150,8 @@ def add_parser(sub) -> None:
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed0", type=int, default=0, help="episode i uses reset(seed=seed0 + i)")
     p.add_argument("--workers", type=int, default=1, help="processes")
-    p.add_argument("--follower-speed", type=float, default=3.0, help="m/s, for --policy follower")
+    p.add_argument("--follower-speed", type=float, default=2.0,
+                   help="m/s, for --policy follower (capped at the level's speed limit)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--episodes-csv", default=None, help="write one row per episode here")
     p.add_argument("--video", default=None, help="record the first 3 episodes into this directory")

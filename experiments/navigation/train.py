@@ -121,9 +121,10 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from experiments.navigation.worlds import LEVELS, PolicyNavEnv
+    from experiments.navigation.worlds import PolicyNavEnv
+    from models.scenarios import DIFFICULTY_LEVELS
 
-    PolicyNavEnv(estimator, difficulty, **(env_kwargs or {}))  # validates the names before any process starts
+    PolicyNavEnv(estimator, difficulty, **(env_kwargs or {})).close()  # validates the names before any process starts
     if int(timesteps) < 1 or int(n_envs) < 1 or int(checkpoint_every) < 1:
         raise ValueError(f"timesteps, envs and checkpoint_every must be >= 1, got {timesteps}, {n_envs}, "
                          f"{checkpoint_every}")
@@ -145,7 +146,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
         return done
     config = dict(estimator=estimator, difficulty=difficulty, timesteps=int(timesteps), envs=int(n_envs), seed=int(seed),
                   init_policy=init_policy, env_kwargs=env_kwargs, ppo={k: (list(v) if isinstance(v, tuple) else v) for k, v in hp.items()},
-                  level=LEVELS[difficulty], torch_threads=1, torch_version=torch.__version__)
+                  level=DIFFICULTY_LEVELS.get(difficulty), torch_threads=1, torch_version=torch.__version__)
     _atomic_write(os.path.join(out, "config.json"), json.dumps(config, indent=1, default=str))
 
     torch.set_num_threads(1)

@@ -11,6 +11,8 @@ pytest.importorskip("torch")
 from experiments.navigation.train import read_curve, train  # noqa: E402
 
 TINY = dict(n_steps=64, batch_size=32, n_epochs=2, checkpoint_every=64, verbose=False)
+#: an easy fixed world: the first metres of the stored open_loop route, a short time limit
+EASY = dict(scenario="open_loop", max_speed_mps=3.0)
 
 
 @pytest.mark.slow
@@ -53,7 +55,7 @@ def _params(run):
 def test_same_seed_gives_the_same_curve_and_weights_in_and_out_of_subprocesses(tmp_path):
     """Two SubprocVecEnv runs and one DummyVecEnv run of seed 3 agree exactly (the workers'
     results are gathered in worker order, one torch thread); seed 4 differs."""
-    kw = dict(timesteps=256, n_envs=2, env_kwargs=dict(route_length_m=6.0), **TINY)
+    kw = dict(timesteps=256, n_envs=2, env_kwargs=dict(EASY, route_length_m=6.0, time_limit_s=8.0), **TINY)
     runs = {}
     for name, seed, sub in (("a", 3, True), ("b", 3, True), ("dummy", 3, False), ("other", 4, False)):
         train("lmkf", seed=seed, out=str(tmp_path / name), subprocess=sub, **kw)
@@ -78,6 +80,7 @@ def test_bad_arguments_are_clear_errors(tmp_path):
         train("lmkf", timesteps=64, out=str(tmp_path / "d"), verbose=False, n_step=3)
 
 
+@pytest.mark.slow
 def test_evaluate_json_has_the_documented_keys_and_pairs_worlds(tmp_path, capsys):
     from experiments.cli import main
 
@@ -89,11 +92,14 @@ def test_evaluate_json_has_the_documented_keys_and_pairs_worlds(tmp_path, capsys
     s = json.loads(capsys.readouterr().out)
     assert {"success_rate", "collision_rate", "mean_time_to_goal_s", "mean_cross_track_m", "episodes"} <= set(s)
     assert s["episodes"] == 2
+    from envs.worlds import WORLD_SPLITS
     from experiments.navigation.evaluate import evaluate
-    from experiments.navigation.worlds import TEST_WORLD_SEED0
 
     rows = evaluate("follower", "lmkf", episodes=2)
-    assert [r["world_seed"] for r in rows] == [TEST_WORLD_SEED0, TEST_WORLD_SEED0 + 1]
+    seeds = [r["world_seed"] for r in rows]
+    lo, hi = WORLD_SPLITS["test"]
+    assert len(set(seeds)) == 2 and all(lo <= w < hi for w in seeds)  # two held-out worlds
+    assert seeds == [r["world_seed"] for r in evaluate("follower", "ekf", episodes=2)]  # paired
     assert all(r["success"] for r in rows)  # the follower drives these open level-0 worlds
     assert (tmp_path / "eps.csv").read_text().count("\n") == 3
 
@@ -107,11 +113,11 @@ def test_evaluate_rejects_a_directory_without_a_policy(tmp_path):
 
 @pytest.mark.slow
 def test_a_short_training_on_an_easy_world_raises_the_return(tmp_path):
-    """4096 steps on 15 m level-0 routes (about 20 CPU s): the first rollouts almost never reach
-    the goal (+100), the last ones mostly do."""
+    """4096 steps on the first 15 m of open_loop, 17.5 s to drive them (about 20 CPU s): the
+    first rollouts never reach the goal (+100), the last ones mostly do."""
     out = tmp_path / "learn"
     train("lmkf", timesteps=4096, n_envs=1, seed=0, out=str(out), subprocess=False, checkpoint_every=10 ** 9,
-          verbose=False, env_kwargs=dict(route_length_m=15.0), n_steps=128, batch_size=64)
+          verbose=False, env_kwargs=dict(EASY, route_length_m=15.0, time_limit_s=17.5), n_steps=128, batch_size=64)
     c = read_curve(out / "curve.csv")
     first, last = c["mean_return"][:8], c["mean_return"][-8:]
     assert np.nanmean(last) > np.nanmean(first) + 30.0, (first, last)
