@@ -3,8 +3,10 @@
     lmkf-gym results export --db out/sweeps.db --format csv|markdown [--out FILE]
     lmkf-gym results report --db out/sweeps.db [--out RESULTS.md] [--figures docs/figures]
     lmkf-gym results check  --db out/sweeps.db [--salvage NEW.db]
+    lmkf-gym results import --csv docs/results/sweep_rows.csv.gz --db out/sweeps.db
 
-Every action opens the database read-only (``check --salvage`` writes only NEW.db).
+Every action opens the database read-only (``check --salvage`` writes only NEW.db, ``import``
+only the database it builds).
 
 The statistics are those of :mod:`experiments.analysis.dataset`; the report is
 :mod:`experiments.analysis.report`.
@@ -30,6 +32,12 @@ def add_parser(sub) -> None:
     e.add_argument("--format", choices=("csv", "markdown"), default="csv")
     e.add_argument("--out", default="-", help="output file (default: stdout)")
     e.set_defaults(func=_export)
+    i = rs.add_parser("import", help="rebuild a database from a committed row export (CSV)")
+    i.add_argument("--csv", default="docs/results/sweep_rows.csv.gz")
+    i.add_argument("--db", default="out/sweeps.db")
+    i.add_argument("--log-dir", default="out/study-logs",
+                   help="physics logs of the configurations (recorded if missing, reused if present)")
+    i.set_defaults(func=_import)
     r = rs.add_parser("report", help="write RESULTS.md and its figures from the database")
     r.add_argument("--db", default="out/sweeps.db")
     r.add_argument("--out", default="RESULTS.md")
@@ -63,6 +71,19 @@ def _export(args) -> int:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(text)
         print(f"wrote {args.out}")
+    return 0
+
+
+def _import(args) -> int:
+    from experiments.analysis.dataset import import_rows
+    if not Path(args.csv).exists():
+        raise ValueError(f"row export {args.csv} does not exist")
+    try:
+        counts = import_rows(args.csv, args.db, args.log_dir)
+    except StoreError as exc:
+        raise ValueError(str(exc)) from None
+    print(f"{args.db}: {counts['imported']} rows imported, {counts['already_present']} already present, "
+          f"{counts['unmatched']} of other configurations left out")
     return 0
 
 

@@ -7,8 +7,14 @@ Statistics (all over the stored ``ok`` rows of one cell, one row per noise seed)
 * paired ratios: for estimators A and B on the same cell, R = mean(RMSE_B) / mean(RMSE_A) over
   the seeds both ran, with a 95 % percentile bootstrap interval that resamples *seeds* (pairs
   stay together; 2000 resamples, fixed generator seed, so the report is reproducible);
-* mean NEES over runs with the two-sided 95 % chi-square band of the N-run average
-  (:func:`lmkf.metrics.nees_bounds`, d = 2 for the (x, y) marginal).
+* consistency, the standard test (Bar-Shalom, Li and Kirubarajan 2001, sec. 5.4): at each
+  step k the average NEES over the N runs, eps_bar_k = (1/N) sum_i eps_i,k, against the
+  two-sided 95 % band chi2(2N)/N (:func:`lmkf.metrics.nees_bounds`, d = 2 for the (x, y)
+  marginal); the fraction of steps inside the band is the statistic (about 0.95 for a
+  consistent filter), the time average of eps_bar_k is given beside it for reading only
+  (:func:`stepwise_nees`; needs the per-step NEES the fig. 4 / fig. 5 cells store).
+
+``lmkf-gym results import`` rebuilds a database from a committed row export (:func:`import_rows`).
 
 A cell is (log source, path, speed, wheelbase, noise). When the database holds results of more
 than one recording of a log (the simulator changed), only the recording with the most rows is
@@ -99,6 +105,20 @@ class Dataset:
             raise ValueError(f"conditions {conds} match {len(cells)} cells; add conditions")
         return {int(r["seed"]): r[metric] for r in rows if r.get(metric) is not None}
 
+    def nees_curves(self, estimator, **conds) -> dict[int, np.ndarray]:
+        """{seed: per-step NEES} of one estimator on one cell (seeds of ``ok`` rows with a stored
+        NEES curve; empty when the cell stores none)."""
+        rows = self.select(estimator=estimator, **conds)
+        hashes = {r["config_hash"] for r in rows}
+        if len(hashes) > 1:
+            raise ValueError(f"conditions {conds} match {len(hashes)} cells; add conditions")
+        if not hashes or not self.db:
+            return {}
+        ok = {int(r["seed"]) for r in rows}
+        with open_store(self.db) as st:
+            curves = st.nees_curves(hashes.pop(), estimator)
+        return {s: c for s, c in curves.items() if s in ok}
+
     def n_failed(self, estimator, **conds) -> int:
         return len(self.select(status="failed", estimator=estimator, **conds))
 
@@ -188,6 +208,44 @@ def nees_band(n_runs: int) -> tuple[float, float]:
     return nees_bounds(max(int(n_runs), 1), 2)
 
 
+@dataclass(frozen=True)
+class StepwiseNees:
+    """The step-by-step NEES test of one cell and estimator (see the module docstring)."""
+
+    n_runs: int
+    n_steps: int  # steps tested (those where every run's NEES is defined)
+    lower: float
+    upper: float
+    fraction_inside: float  # of the steps, eps_bar_k inside [lower, upper]
+    time_average: float  # mean over the steps of eps_bar_k (for reading only)
+    fraction_above: float  # of the steps, eps_bar_k above the band (overconfident)
+
+
+def stepwise_nees(curves: dict[int, np.ndarray], dim: int = 2, confidence: float = 0.95) -> StepwiseNees | None:
+    """Bar-Shalom's test on per-step NEES of N runs ({seed: (K,) array}, one length).
+
+    A step where some run's NEES is NaN (undefined: a singular covariance with a zero error,
+    as at the known start) is left out; an infinite NEES (singular covariance, non-zero error)
+    is kept and lies above the band.
+    """
+    from lmkf.metrics import nees_bounds
+    if not curves:
+        return None
+    lengths = {len(c) for c in curves.values()}
+    if len(lengths) != 1:
+        raise ValueError(f"NEES curves of one cell have different lengths {sorted(lengths)}")
+    eps = np.vstack([np.asarray(c, dtype=float) for _, c in sorted(curves.items())])
+    defined = ~np.isnan(eps).any(axis=0)
+    avg = eps[:, defined].mean(axis=0)
+    lo, hi = nees_bounds(eps.shape[0], dim, confidence)
+    if avg.size == 0:
+        return StepwiseNees(eps.shape[0], 0, lo, hi, float("nan"), float("nan"), float("nan"))
+    finite = avg[np.isfinite(avg)]
+    return StepwiseNees(int(eps.shape[0]), int(avg.size), lo, hi, float(np.mean((avg >= lo) & (avg <= hi))),
+                        float(finite.mean()) if finite.size == avg.size else float("inf"),
+                        float(np.mean(avg > hi)))
+
+
 # -- export ---------------------------------------------------------------------------------
 def export_rows(ds: Dataset, fmt: str) -> str:
     rows = sorted(ds.rows, key=lambda r: (r["scenario"], r["speed_mps"], r["sigma_v_mps"], r["sigma_theta_deg"],
@@ -232,3 +290,77 @@ def markdown_summary(ds: Dataset) -> str:
 
 def _hi(c) -> str:
     return "-" if c["hard_iron_x"] == 0 and c["hard_iron_y"] == 0 else f"({c['hard_iron_x']:g}, {c['hard_iron_y']:g})"
+
+
+# -- import ---------------------------------------------------------------------------------
+def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), source="mujoco") -> dict:
+    """Rebuild a results database from a row export (:func:`export_rows`, CSV, gzipped or not).
+
+    The configurations are those of the presets, on the physics logs of ``log_dir`` (recorded
+    if missing, reused if present: ``--pin-logs``); a row is imported when its configuration
+    hash is one of them, so a row of another recording or noise model is never mixed in (it is
+    counted). Metrics outside the export (counters, per-step curves) are not restored; rows
+    keep their estimator code version, so a later ``sweep --rerun-stale`` reruns the changed
+    ones. Returns counts {imported, already_present, unmatched}.
+    """
+    import gzip
+    import re
+    import time
+
+    from experiments.sweeps import logs as logs_mod
+    from experiments.sweeps.presets import preset_cells
+    from experiments.sweeps.tasks import config_hash, config_record
+
+    opener = gzip.open if str(csv_path).endswith(".gz") else open
+    with opener(csv_path, "rt", newline="") as f:
+        rows = list(csv.DictReader(f))
+    missing = [c for c in ("config_hash", "estimator", "seed", "status", "log_digest") if rows and c not in rows[0]]
+    if missing:
+        raise ValueError(f"{csv_path} is not a row export of `lmkf-gym results export`: no column(s) {missing}")
+    nav_digests = {r["log_digest"] for r in rows if r.get("log_source") == "nav"}
+    configs = {}
+    cells = [c for p in presets for c in preset_cells(p)]
+    logs = {}
+    for c in cells:
+        key = logs_mod.LogKey("mujoco" if c.kind == "nav" else source, c.scenario, c.speed_mps, 1.0)
+        if c.kind == "nav":
+            for d in nav_digests:
+                m = re.match(r"nav([0-9.]+)m-", d)
+                route = float(m.group(1)) if m else 0.0
+                n_steps = int(round(route / c.speed_mps / c.noise.control_period_s))
+                rec = dict(config_record(key, d, n_steps, c.noise), log_source="nav")
+                configs[config_hash(rec)] = (rec, route)
+            continue
+        if key not in logs:
+            _, lg, _ = logs_mod.get_log(key, log_dir, pin=True)
+            logs[key] = (logs_mod.log_digest(lg), lg.n_steps)
+        rec = config_record(key, *logs[key], c.noise)
+        configs[config_hash(rec)] = (rec, None)
+    counts = dict(imported=0, already_present=0, unmatched=0)
+    out = []
+    for r in rows:
+        hit = configs.get(r["config_hash"])
+        if hit is None:
+            counts["unmatched"] += 1
+            continue
+        metrics = {}
+        for k in (*METRICS, "task_cpu_s", "success", "cross_track_m", "time_to_goal_s"):
+            v = r.get(k, "")
+            if v not in ("", None):
+                metrics[k] = float(v)
+        if hit[1] is not None:
+            metrics["route_length_m"] = hit[1]
+        out.append(dict(config_hash=r["config_hash"], estimator=r["estimator"], seed=int(r["seed"]),
+                        status=r["status"], error=r.get("error") or None, runtime_s=float(r["runtime_s"] or 0.0),
+                        metrics=metrics, code_version="import", estimator_version=r["estimator_version"]))
+    t0 = time.time()
+    with open_store(db) as st:
+        used = {r["config_hash"] for r in out}
+        st.add_configs({h: rec for h, (rec, _) in configs.items() if h in used})
+        n = st.add_rows(out)
+        counts["imported"], counts["already_present"] = n, len(out) - n
+        st.add_sweep(started_at=t0, finished_at=time.time(), preset="import",
+                     argv=f"results import --csv {csv_path} --db {db} --log-dir {log_dir}", workers="-",
+                     n_planned=len(rows), n_skipped=len(out) - n + counts["unmatched"], n_ok=n, n_failed=0,
+                     interrupted=0, wall_s=time.time() - t0, replay_s=0.0, log_s=0.0, code_version="import")
+    return counts

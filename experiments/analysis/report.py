@@ -1,14 +1,21 @@
 """RESULTS.md: the paper's claims next to our measurements, from the sweep database.
 
-Written by ``lmkf-gym results report``; every number in it is computed here from the stored
-rows (nothing is typed in by hand), with the run count of each cell. Verdict rules (stated in
-the report too):
+Written by ``lmkf-gym results report``. Every table and figure is computed here from the stored
+rows, with the run count of each cell; the one hand-written part is the summary spliced in
+from ``docs/results/notes.md`` (marked as such in the report), which may quote only numbers
+that a table of the report shows or that a recorded command reproduces.
+
+Each claim of the paper is graded against the paper's LMKF, :data:`PAPER_LMKF`
+(``lmkf_nosteer``: G ignored in the motion model and its noise, the paper's Section 3
+setting); the same rule applied to our LMKF with G (``lmkf``) is a separate column ("our
+improvement"), not the verdict. Verdict rules (stated in the report too), with "LMKF" the
+reference of the column:
 
 * a ratio claim "X is a to b times LMKF's RMSE" is *confirmed* when the median over the cells
   of the paired ratio lies in [a, b] and LMKF is better in every cell (bootstrap 95 % interval
   above 1); *partly* when LMKF is significantly better in at least 80 % of the cells but the
   median ratio is outside [a, b] (or inside but some cells are not significant); *not
-  confirmed* otherwise;
+  confirmed* otherwise (:func:`ratio_verdict`);
 * "nearly flat" means: the largest mean RMSE along the varied parameter is at most
   :data:`FLAT` times the smallest, at every value of the other parameters; *confirmed* when
   LMKF is nearly flat everywhere and flatter than every paper baseline (EKF, UnFS, ICKF) in
@@ -16,7 +23,10 @@ the report too):
   *partly* when only one half holds (nearly flat everywhere, or flatter than every baseline
   in at least 80 % of the curves); *not confirmed* otherwise;
 * "lowest spread": LMKF's standard deviation of the RMSE over the runs is the lowest of the
-  paper's four methods in every cell (*confirmed*), in at least half of the cells (*partly*).
+  paper's four methods in every cell (*confirmed*), in at least half of the cells (*partly*);
+* "the advantage is smaller in closed loop": for each baseline the closed-loop median ratio is
+  below the open-loop one and LMKF is significantly better in at least 80 % of the closed-loop
+  cells; *confirmed* when that holds for every baseline, *partly* for some.
 """
 
 from __future__ import annotations
@@ -29,10 +39,13 @@ from pathlib import Path
 import numpy as np
 
 from experiments.sweeps.presets import COMPASS_BIAS_DEG, HARD_IRON, SIGMA_V_MPS, SIGMAS_DEG, SPEEDS_MPS
-from experiments.analysis.dataset import LABELS, Dataset, export_rows, markdown_summary, nees_band, order_key, \
-    paired_ratio, stat
+from experiments.analysis.dataset import LABELS, Dataset, export_rows, markdown_summary, order_key, paired_ratio, \
+    stat, stepwise_nees
 
 FLAT = 1.5
+#: the paper's LMKF (the reference of every verdict) and ours with G (the "our improvement" column)
+PAPER_LMKF = "lmkf_nosteer"
+OUR_LMKF = "lmkf"
 PAPER_BASELINES = ("ekf", "unfs", "ickf")
 OPEN_LOOP_CLAIMS = (("ekf", 6, 15), ("ickf", 5, 10), ("unfs", 3, 4))
 PATHS = ("closed_loop", "open_loop")
@@ -54,7 +67,8 @@ def grid_cells(scenario, sigma_v=0.1):
             for v in SPEEDS_MPS for s in SIGMAS_DEG]
 
 
-def ratio_cells(ds, estimator, cells, metric="rmse_position_m", ref="lmkf"):
+def ratio_cells(ds, estimator, cells, metric="rmse_position_m", ref=None):
+    ref = ref or PAPER_LMKF
     out = []
     for v, s, cond in cells:
         num, den = ds.values(metric, estimator, **cond), ds.values(metric, ref, **cond)
@@ -72,20 +86,25 @@ def _n_range(ns) -> str:
 
 
 # -- claims ---------------------------------------------------------------------------------
-def ratio_claim(ds, scenario, est, lo, hi):
-    rs = ratio_cells(ds, est, grid_cells(scenario))
+def ratio_verdict(ratios, significant, lo, hi) -> str:
+    """The ratio rule (module docstring) on per-cell ratios and per-cell significance flags."""
+    vals, sig = np.asarray(ratios, dtype=float), np.asarray(significant, dtype=bool)
+    med = float(np.median(vals))
+    if lo <= med <= hi and sig.all():
+        return "confirmed"
+    if sig.mean() >= 0.8:
+        return "partly"
+    return "not confirmed"
+
+
+def ratio_claim(ds, scenario, est, lo, hi, ref=PAPER_LMKF):
+    rs = ratio_cells(ds, est, grid_cells(scenario), ref=ref)
     if not rs:
         return None
     vals = np.array([r.ratio for _, r in rs])
     sig = np.array([r.lo > 1 for _, r in rs])
     med = float(np.median(vals))
-    in_range = lo <= med <= hi
-    if in_range and sig.all():
-        verdict = "confirmed"
-    elif sig.mean() >= 0.8:
-        verdict = "partly"
-    else:
-        verdict = "not confirmed"
+    verdict = ratio_verdict(vals, sig, lo, hi)
     per_speed = {v: float(np.median([r.ratio for (vv, _), r in rs if vv == v])) for v in SPEEDS_MPS
                  if any(vv == v for (vv, _), _r in rs)}
     return dict(verdict=verdict, median=med, min=float(vals.min()), max=float(vals.max()),
@@ -108,8 +127,8 @@ def flatness(ds, est, curves):
     return out
 
 
-def flat_claim(ds, curves):
-    lm = dict((lab, f) for lab, f, _ in flatness(ds, "lmkf", curves))
+def flat_claim(ds, curves, ref=PAPER_LMKF):
+    lm = dict((lab, f) for lab, f, _ in flatness(ds, ref, curves))
     if not lm:
         return None
     base = {b: dict((lab, f) for lab, f, _ in flatness(ds, b, curves)) for b in PAPER_BASELINES}
@@ -117,18 +136,25 @@ def flat_claim(ds, curves):
     for lab, f in lm.items():
         others = [base[b][lab] for b in PAPER_BASELINES if lab in base[b]]
         flatter.append(bool(others) and all(f < o for o in others))
-    nearly = all(f <= FLAT for f in lm.values())
     frac = float(np.mean(flatter))
-    if nearly and all(flatter):
-        verdict = "confirmed"
-    elif nearly or frac >= 0.8:  # one half of the claim: flat itself, or flatter than the others
-        verdict = "partly"
-    else:
-        verdict = "not confirmed"
+    verdict = flat_verdict(list(lm.values()), flatter)
     worst_base = {b: (max(v.values()) if v else float("nan")) for b, v in base.items()}
     return dict(verdict=verdict, lmkf_max=max(lm.values()), lmkf_min=min(lm.values()), frac_flatter=frac,
                 n_curves=len(lm), base_max=worst_base,
                 base_min={b: (min(v.values()) if v else float("nan")) for b, v in base.items()})
+
+
+def flat_verdict(lmkf_ratios, flatter) -> str:
+    """The flatness rule: LMKF's max/min per curve, and per curve whether it is flatter than
+    every baseline. Both halves: confirmed; one half (flat everywhere, or flatter in >= 80 %
+    of the curves): partly."""
+    nearly = all(f <= FLAT for f in lmkf_ratios)
+    frac = float(np.mean(np.asarray(flatter, dtype=bool)))
+    if nearly and all(flatter):
+        return "confirmed"
+    if nearly or frac >= 0.8:
+        return "partly"
+    return "not confirmed"
 
 
 def speed_curves(scenario):
@@ -146,21 +172,25 @@ def sigma_v_curves(scenario):
                                          for sv in SIGMA_V_MPS]) for s in SIGMAS_DEG]
 
 
-def spread_claim(ds):
+def spread_verdict(wins: int, total: int) -> str:
+    return "confirmed" if wins == total else "partly" if wins >= total / 2 else "not confirmed"
+
+
+def spread_claim(ds, ref=PAPER_LMKF):
     wins, total, ns, detail = 0, 0, [], []
     for scenario in PATHS:
         for v, s, cond in grid_cells(scenario):
-            stds = {e: stat(ds.values("rmse_position_m", e, **cond).values()) for e in ("lmkf",) + PAPER_BASELINES}
+            stds = {e: stat(ds.values("rmse_position_m", e, **cond).values()) for e in (ref,) + PAPER_BASELINES}
             if any(st.n < 2 for st in stds.values()):
                 continue
             total += 1
             ns += [st.n for st in stds.values()]
             best = min(stds, key=lambda e: stds[e].std)
-            wins += best == "lmkf"
+            wins += best == ref
             detail.append((scenario, v, s, stds))
     if not total:
         return None
-    verdict = "confirmed" if wins == total else "partly" if wins >= total / 2 else "not confirmed"
+    verdict = spread_verdict(wins, total)
     return dict(verdict=verdict, wins=wins, total=total, runs=_n_range(ns), detail=detail)
 
 
@@ -188,7 +218,8 @@ def cell_table(ds, cells, estimators, metric="rmse_position_m", what="mean"):
     return "\n".join(lines)
 
 
-def ratio_table(ds, cells, estimators, ref="lmkf"):
+def ratio_table(ds, cells, estimators, ref=None):
+    ref = ref or PAPER_LMKF
     ests = [e for e in estimators if e != ref]
     head = "| v (m/s) | sigma (deg) | " + " | ".join(f"{LABELS.get(e, e)} / {LABELS[ref]}" for e in ests) + " | runs |"
     lines = [head, "|" + "---|" * (len(ests) + 3)]
@@ -200,23 +231,6 @@ def ratio_table(ds, cells, estimators, ref="lmkf"):
             ns.append(r.n)
         if any(ns):
             lines.append(f"| {v:g} | {s:g} | " + " | ".join(cols) + f" | {_n_range(ns)} |")
-    return "\n".join(lines)
-
-
-def nees_table(ds, scenario):
-    lines = ["| v (m/s) | sigma (deg) | runs | 95 % band | LMKF mean (median) | LMKF-corr mean (median) "
-             "| EKF+compass mean (median) |", "|---|---|---|---|---|---|---|"]
-    for v, s, cond in grid_cells(scenario):
-        cols, ns = [], []
-        for e in ("lmkf", "lmkf_corr", "ekf_compass"):
-            vals = np.array(list(ds.values("nees_mean", e, **cond).values()), dtype=float)
-            vals = vals[np.isfinite(vals)]
-            ns.append(vals.size)
-            cols.append(f"{vals.mean():.2f} ({np.median(vals):.2f})" if vals.size else "-")
-        if any(ns):
-            n = max(ns)
-            lo, hi = nees_band(n)
-            lines.append(f"| {v:g} | {s:g} | {_n_range(ns)} | [{lo:.2f}, {hi:.2f}] | " + " | ".join(cols) + " |")
     return "\n".join(lines)
 
 
@@ -323,8 +337,9 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
     w(f"Generated by `lmkf-gym results report --db {db}` on "
       f"{_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')} from {n_ok} finished replays and "
       f"{n_nav} navigation episodes ({n_failed + n_nav_failed} failed runs stored){'; ' + str(ds.dropped) + ' rows of older log recordings not used' if ds.dropped else ''}. "
-      "Every number below is computed from the stored rows by `experiments/analysis/report.py`; each table gives its "
-      "run counts."
+      "Every table and figure below is computed from the stored rows by `experiments/analysis/report.py`; each "
+      "table gives its run counts. The summary is the one hand-written part (spliced in from "
+      f"`{notes}`); it quotes only numbers that a table below shows or that a recorded command prints."
       + (f" The rows used are exported in [`{csv_path}`]({rel(csv_path)}) (one line per run, gzipped CSV; "
          f"`lmkf-gym results export` writes it from the database) and [`{summary_path}`]({rel(summary_path)}) "
          "(per-cell summary)." if csv_path else "") + "\n")
@@ -332,6 +347,7 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
         w(section)
     if notes and Path(notes).exists():
         w(Path(notes).read_text().rstrip() + "\n")
+    L += other_results_section(Path(out).parent, exclude=(notes, csv_path, summary_path))
     L += status_section(ds, sweeps, db)
     L += setup_section(ds)
     L += claims_section(ds)
@@ -347,6 +363,22 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
     w("")
     Path(out).write_text("\n".join(L) + "\n")
     return out
+
+
+def other_results_section(root, exclude=()) -> list[str]:
+    """Links to the hand-maintained result pages in docs/results/ (policies, perception, ...):
+    kept in their own files so that regenerating RESULTS.md never overwrites them."""
+    root = Path(root)
+    skip = {Path(p).resolve() for p in exclude if p}
+    pages = sorted(p for p in (root / "docs" / "results").glob("*.md") if p.resolve() not in skip)
+    if not pages:
+        return []
+    L = ["## Other results (hand-maintained pages)\n"]
+    for p in pages:
+        title = next((ln.lstrip("# ").strip() for ln in p.read_text().splitlines() if ln.startswith("#")), p.stem)
+        L.append(f"- [{title}]({p.relative_to(root).as_posix()})")
+    L.append("")
+    return L
 
 
 def _log_record_seconds(ds) -> dict:
@@ -370,74 +402,91 @@ VERDICT_MARK = {"confirmed": "**confirmed**", "partly": "**partly**", "not confi
                 None: "not measured"}
 
 
-def claims_section(ds) -> list[str]:
-    L = ["## The paper's claims\n",
-         "Paired ratios are mean(RMSE of the baseline) / mean(RMSE of LMKF) over the seeds both ran in a cell, "
-         "with a 95 % bootstrap interval over seeds. Verdict rules: see the top of `experiments/analysis/report.py` "
-         f"(ratio claims: median over cells inside the claimed range and LMKF better in every cell; "
-         f"\"nearly flat\": largest/smallest mean RMSE along the curve <= {FLAT}).\n",
-         "| claim (paper) | measured | runs per cell | verdict |", "|---|---|---|---|"]
-    for est, lo, hi in OPEN_LOOP_CLAIMS:
-        c = ratio_claim(ds, "open_loop", est, lo, hi)
-        name = LABELS[est]
-        if c is None:
-            L.append(f"| open loop: {name} RMSE is {lo}-{hi}x LMKF's (fig. 5) | no data | 0 | not measured |")
-            continue
-        sp = ", ".join(f"{v:g} m/s: {m:.2f}" for v, m in c["per_speed"].items())
-        L.append(f"| open loop: {name} RMSE is {lo}-{hi}x LMKF's (fig. 5) | median {c['median']:.2f}x "
-                 f"(range {c['min']:.2f}-{c['max']:.2f} over {c['n_cells']} cells; per speed {sp}); LMKF "
-                 f"significantly better in {c['n_sig']}/{c['n_cells']} | {c['runs']} | {VERDICT_MARK[c['verdict']]} |")
-    # closed loop: smaller ratios than open loop, LMKF still better
+def closed_loop_claim(ds, ref=PAPER_LMKF):
+    """Closed loop: the advantage over each paper baseline is smaller than in open loop."""
     parts, runs, holds = [], [], []
     for est, _lo, _hi in OPEN_LOOP_CLAIMS:
-        co = ratio_claim(ds, "closed_loop", est, 1, float("inf"))
-        op = ratio_claim(ds, "open_loop", est, 1, float("inf"))
+        co = ratio_claim(ds, "closed_loop", est, 1, float("inf"), ref=ref)
+        op = ratio_claim(ds, "open_loop", est, 1, float("inf"), ref=ref)
         if co is None or op is None:
             continue
         runs.append(co["runs"])
         parts.append(f"{LABELS[est]} {co['median']:.2f}x closed vs {op['median']:.2f}x open "
                      f"(LMKF significantly better in {co['n_sig']}/{co['n_cells']} closed-loop cells)")
         holds.append(co["median"] < op["median"] and co["n_sig"] >= 0.8 * co["n_cells"])
-    verdict = (None if not holds else "confirmed" if all(holds) and len(holds) == len(OPEN_LOOP_CLAIMS)
-               else "partly" if any(holds) else "not confirmed")
-    L.append(f"| closed loop: the advantage is smaller than in open loop, LMKF still better (fig. 4) | "
-             f"{'; '.join(parts) or 'no data'} | {', '.join(sorted(set(runs))) or '0'} | {VERDICT_MARK[verdict]} |")
-    # nearly flat in speed
-    for label, curves_fn in (("nearly flat in speed v = 1-3 m/s (figs. 4, 5)", speed_curves),
-                             ("nearly flat in compass noise sigma_theta = 1-5 deg (figs. 4, 5)", sigma_curves)):
-        curves = curves_fn("closed_loop") + curves_fn("open_loop")
-        c = flat_claim(ds, curves)
+    verdict = closed_loop_verdict(holds, len(OPEN_LOOP_CLAIMS))
+    return dict(verdict=verdict, text="; ".join(parts) or "no data", runs=", ".join(sorted(set(runs))) or "0")
+
+
+def closed_loop_verdict(holds, n_baselines) -> str | None:
+    if not holds:
+        return None
+    if all(holds) and len(holds) == n_baselines:
+        return "confirmed"
+    return "partly" if any(holds) else "not confirmed"
+
+
+def _claim_cells(ds, ref) -> list[tuple[str, str, str, str | None]]:
+    """(claim, measured, runs per cell, verdict) of every claim, graded against ``ref``."""
+    out = []
+    for est, lo, hi in OPEN_LOOP_CLAIMS:
+        claim = f"open loop: {LABELS[est]} RMSE is {lo}-{hi}x LMKF's (fig. 5)"
+        c = ratio_claim(ds, "open_loop", est, lo, hi, ref=ref)
         if c is None:
-            L.append(f"| LMKF {label} | no data | 0 | not measured |")
+            out.append((claim, "no data", "0", None))
+            continue
+        sp = ", ".join(f"{v:g} m/s: {m:.2f}" for v, m in c["per_speed"].items())
+        out.append((claim, f"median {c['median']:.2f}x (range {c['min']:.2f}-{c['max']:.2f} over {c['n_cells']} "
+                    f"cells; per speed {sp}); LMKF significantly better in {c['n_sig']}/{c['n_cells']}",
+                    c["runs"], c["verdict"]))
+    c = closed_loop_claim(ds, ref)
+    out.append(("closed loop: the advantage is smaller than in open loop, LMKF still better (fig. 4)", c["text"],
+                c["runs"], c["verdict"]))
+    for label, curves_fn in (("nearly flat in speed v = 1-3 m/s (figs. 4, 5)", speed_curves),
+                             ("nearly flat in compass noise sigma_theta = 1-5 deg (figs. 4, 5)", sigma_curves),
+                             ("robust to speed noise sigma_v = 0.1-0.4 m/s (fig. 7)", sigma_v_curves)):
+        curves = curves_fn("closed_loop") + curves_fn("open_loop")
+        c = flat_claim(ds, curves, ref=ref)
+        claim = f"LMKF {label}"
+        if c is None:
+            out.append((claim, "no data", "0", None))
             continue
         base = ", ".join(f"{LABELS[b]} {c['base_min'][b]:.2f}-{c['base_max'][b]:.2f}" for b in PAPER_BASELINES)
-        L.append(f"| LMKF {label} | LMKF max/min {c['lmkf_min']:.2f}-{c['lmkf_max']:.2f} over {c['n_curves']} "
-                 f"curves; baselines {base}; LMKF flattest in {c['frac_flatter'] * 100:.0f} % of the curves | "
-                 f"{_runs_of(ds, curves)} | {VERDICT_MARK[c['verdict']]} |")
-    curves = sigma_v_curves("closed_loop") + sigma_v_curves("open_loop")
-    c = flat_claim(ds, curves)
-    if c is None:
-        L.append("| LMKF robust to speed noise sigma_v = 0.1-0.4 m/s (fig. 7) | no data | 0 | not measured |")
-    else:
-        base = ", ".join(f"{LABELS[b]} {c['base_min'][b]:.2f}-{c['base_max'][b]:.2f}" for b in PAPER_BASELINES)
-        L.append(f"| LMKF robust to speed noise sigma_v = 0.1-0.4 m/s (fig. 7) | LMKF max/min "
-                 f"{c['lmkf_min']:.2f}-{c['lmkf_max']:.2f} over {c['n_curves']} curves; baselines {base}; LMKF "
-                 f"flattest in {c['frac_flatter'] * 100:.0f} % | {_runs_of(ds, curves)} | {VERDICT_MARK[c['verdict']]} |")
-    sc = spread_claim(ds)
-    if sc is None:
-        L.append("| LMKF has the lowest spread of the RMSE over the runs (fig. 6) | no data | 0 | not measured |")
-    else:
-        L.append(f"| LMKF has the lowest spread (std over runs) of the RMSE of the four methods (fig. 6) | lowest in "
-                 f"{sc['wins']}/{sc['total']} cells | {sc['runs']} | {VERDICT_MARK[sc['verdict']]} |")
+        out.append((claim, f"LMKF max/min {c['lmkf_min']:.2f}-{c['lmkf_max']:.2f} over {c['n_curves']} curves; "
+                    f"baselines {base}; LMKF flattest in {c['frac_flatter'] * 100:.0f} % of the curves",
+                    _runs_of(ds, curves, ref), c["verdict"]))
+    sc = spread_claim(ds, ref=ref)
+    claim = "LMKF has the lowest spread (std over runs) of the RMSE of the four methods (fig. 6)"
+    out.append((claim, "no data", "0", None) if sc is None else
+               (claim, f"lowest in {sc['wins']}/{sc['total']} cells", sc["runs"], sc["verdict"]))
+    return out
+
+
+def claims_section(ds) -> list[str]:
+    L = ["## The paper's claims\n",
+         f"Every claim is graded against **the paper's LMKF**, `{PAPER_LMKF}` ({LABELS[PAPER_LMKF]}): G ignored in "
+         "the motion model and in its noise, as the paper ran it (Section 3: \"sigma_G affects only on the EKF "
+         "and UnFS and sigma_theta affects on LMKF\"). The last two columns apply the same rule with **our LMKF "
+         f"with G**, `{OUR_LMKF}`, as the reference: our improvement, not a verdict on the paper. "
+         "Paired ratios are mean(RMSE of the baseline) / mean(RMSE of LMKF) over the seeds both ran in a cell, "
+         "with a 95 % bootstrap interval over seeds. Verdict rules: see the top of `experiments/analysis/report.py` "
+         f"(ratio claims: median over cells inside the claimed range and LMKF better in every cell; "
+         f"\"nearly flat\": largest/smallest mean RMSE along the curve <= {FLAT}, and flatter than the baselines).\n",
+         f"| claim (paper) | measured, paper's LMKF (`{PAPER_LMKF}`) | runs per cell | verdict | "
+         f"measured, our LMKF with G (`{OUR_LMKF}`) | verdict with G |", "|---|---|---|---|---|---|"]
+    ours = {c[0]: c for c in _claim_cells(ds, OUR_LMKF)}
+    for claim, text, runs, verdict in _claim_cells(ds, PAPER_LMKF):
+        o = ours.get(claim, (claim, "no data", "0", None))
+        L.append(f"| {claim} | {text} | {runs} | {VERDICT_MARK[verdict]} | {o[1]} | {VERDICT_MARK[o[3]]} |")
     L.append("")
     return L
 
 
-def _runs_of(ds, curves) -> str:
+def _runs_of(ds, curves, ref=PAPER_LMKF) -> str:
     ns = []
     for _, conds in curves:
         for c in conds:
-            n = len(ds.values("rmse_position_m", "lmkf", **c))
+            n = len(ds.values("rmse_position_m", ref, **c))
             if n:
                 ns.append(n)
     return _n_range(ns)
@@ -446,43 +495,85 @@ def _runs_of(ds, curves) -> str:
 def open_questions_section(ds) -> list[str]:
     L = ["## Three questions the paper leaves open\n"]
     cells = grid_cells("closed_loop") + grid_cells("open_loop")
-    # Q1
     L.append("**1. Does LMKF's advantage survive against `ekf_compass`, the EKF that fuses the same compass?** "
-             "Paired ratio EKF+compass / LMKF of the position RMSE (above 1: LMKF better):\n")
-    summary = _ratio_summary(ds, "ekf_compass", cells)
-    L.append(summary + "\n")
-    # Q2
-    L.append("**2. What does ignoring G cost?** Paired ratio LMKF without G (`use_steering=False`, the paper's "
-             "setting) / LMKF with G:\n")
-    L.append(_ratio_summary(ds, "lmkf_nosteer", cells) + "\n")
-    # Q3
-    L.append("**3. Does `lmkf_corr` keep LMKF consistent at high compass noise?** Mean over runs of the "
-             "time-averaged NEES of the (x, y) estimate (median over runs in brackets), against the two-sided "
-             "95 % band of an N-run average of chi-square(2) values; a consistent filter sits inside the band. "
-             "The median is given beside the mean because a few runs with a large NEES can dominate a mean.\n")
-    for scenario in PATHS:
-        L.append(f"{scenario}:\n")
-        L.append(nees_table(ds, scenario) + "\n")
+             "Paired ratio EKF+compass / LMKF of the position RMSE (above 1: LMKF better).\n")
+    for ref in (PAPER_LMKF, OUR_LMKF):
+        L.append(f"- against {'the paper' if ref == PAPER_LMKF else 'our'} LMKF (`{ref}`): "
+                 + _ratio_summary(ds, "ekf_compass", cells, ref) + "\n")
+    L.append("**2. What does ignoring G cost?** Paired ratio of the paper's LMKF (`lmkf_nosteer`, G ignored) to "
+             "our LMKF with G (`lmkf`):\n")
+    L.append(_ratio_summary(ds, PAPER_LMKF, cells, OUR_LMKF, better="LMKF with G") + "\n")
+    L += consistency_section(ds)
     return L
 
 
-def _ratio_summary(ds, est, cells) -> str:
-    rs = ratio_cells(ds, est, cells)
+def consistency_section(ds) -> list[str]:
+    """Question 3: the step-by-step NEES test of every estimator on the figs. 4 and 5 cells."""
+    L = ["**3. Which filters are consistent?** The standard test (Bar-Shalom, Li and Kirubarajan 2001, "
+         "sec. 5.4): at each step the average NEES of the (x, y) estimate over the N runs of a cell against the "
+         "two-sided 95 % band chi2(2N)/N; the number is the **percentage of the steps inside the band** (about "
+         "95 % for a consistent filter; steps above the band mean overconfidence). The time average of that "
+         "N-run average is in brackets, for reading only: a time average has a far smaller spread than one step's "
+         "average, so the band says almost nothing about it. N (runs with a stored per-step NEES) is given per "
+         "estimator.\n"]
+    ests = [e for e in ds.estimators()]
+    for scenario in PATHS:
+        table, ns = stepwise_nees_table(ds, scenario, ests)
+        if table is None:
+            continue
+        L.append(f"{scenario}, % of steps inside the band (time-averaged NEES):\n")
+        L.append(table + "\n")
+    if len(L) == 1:
+        L.append("No per-step NEES stored yet (the fig. 4 / fig. 5 sweeps store it).\n")
+    return L
+
+
+def stepwise_nees_table(ds, scenario, ests):
+    cols = {}
+    rows = []
+    n_by_est = defaultdict(set)
+    for v, s, cond in grid_cells(scenario):
+        cells = []
+        for e in ests:
+            t = stepwise_nees(ds.nees_curves(e, **cond))
+            if t is None:
+                cells.append("-")
+                continue
+            n_by_est[e].add(t.n_runs)
+            cols[e] = True
+            cells.append(f"{100 * t.fraction_inside:.0f} % ({t.time_average:.2f})")
+        rows.append((v, s, cells))
+    used = [e for e in ests if cols.get(e)]
+    if not used:
+        return None, {}
+    idx = [ests.index(e) for e in used]
+    head = ("| v (m/s) | sigma (deg) | " + " | ".join(f"{LABELS.get(e, e)} (N={_n_range(sorted(n_by_est[e]))})"
+                                                      for e in used) + " |")
+    lines = [head, "|" + "---|" * (len(used) + 2)]
+    for v, s, cells in rows:
+        picked = [cells[i] for i in idx]
+        if any(c != "-" for c in picked):
+            lines.append(f"| {v:g} | {s:g} | " + " | ".join(picked) + " |")
+    return "\n".join(lines), n_by_est
+
+
+def _ratio_summary(ds, est, cells, ref=None, better="LMKF") -> str:
+    ref = ref or PAPER_LMKF
+    rs = ratio_cells(ds, est, cells, ref=ref)
     if not rs:
         return f"no data for {est} yet."
-    better = sum(r.lo > 1 for _, r in rs)
+    n_better = sum(r.lo > 1 for _, r in rs)
     worse = sum(r.hi < 1 for _, r in rs)
     vals = [r.ratio for _, r in rs]
     by_path = []
     for scenario in PATHS:
-        sub = ratio_cells(ds, est, grid_cells(scenario))
+        sub = ratio_cells(ds, est, grid_cells(scenario), ref=ref)
         if sub:
             by_path.append(f"{scenario}: median {np.median([r.ratio for _, r in sub]):.2f} "
                            f"(range {min(r.ratio for _, r in sub):.2f}-{max(r.ratio for _, r in sub):.2f})")
     return (f"over {len(rs)} cells (figs. 4 + 5 grids, {_n_range([r.n for _, r in rs])} paired runs each): "
-            f"median {np.median(vals):.2f}, {'; '.join(by_path)}; LMKF significantly better in {better}, "
-            f"significantly worse in {worse}, not distinguishable in {len(rs) - better - worse} cells. "
-            "Per-cell values with intervals are in the fig. 4 / fig. 5 ratio tables below.")
+            f"median {np.median(vals):.2f}, {'; '.join(by_path)}; {better} significantly better in {n_better}, "
+            f"significantly worse in {worse}, not distinguishable in {len(rs) - n_better - worse} cells.")
 
 
 def smoother_section(ds) -> list[str]:
@@ -547,7 +638,8 @@ def figure_sections(ds, ests, fig_paths) -> list[str]:
                 L.append(t + "\n")
         L.append("Landmark RMSE (m), mean +- std over runs:\n")
         L.append(cell_table(ds, grid_cells(scenario), ests, metric="rmse_landmarks_m") + "\n")
-        L.append("Paired ratios of the robot RMSE to LMKF's, with 95 % bootstrap intervals over seeds:\n")
+        L.append(f"Paired ratios of the robot RMSE to the paper's LMKF (`{PAPER_LMKF}`), with 95 % bootstrap "
+                 "intervals over seeds:\n")
         L.append(ratio_table(ds, grid_cells(scenario), ests) + "\n")
     L.append("## Fig. 6: spread of the RMSE over the runs\n")
     img("fig6_rmse_spread", "fig6")
@@ -632,7 +724,8 @@ def setup_section(ds) -> list[str]:
          "Every filter assumes the true noise (`FilterConfig.matching`), knows the start pose and uses the "
          "simulator's landmark ids (known association). UnFS runs 5 particles, as in the paper, its own random draws seeded with the run's seed.",
          "- Estimators: " + ", ".join(f"`{e}` ({LABELS.get(e, e)})" for e in ds.estimators())
-         + "; `lmkf_nosteer` is `lmkf` with `use_steering=False` (the paper's experimental setting).",
+         + "; `lmkf_nosteer` is the paper's LMKF (its Section 3 setting: G ignored in the motion model and in its "
+           "noise, `lmkf.lmkf_filter.LMKFNoSteer`), `lmkf` our LMKF with G (eq. 1's direction theta + G).",
          ]
     counts = defaultdict(lambda: defaultdict(int))
     for r in ds.rows:

@@ -139,6 +139,13 @@ def scaling(name, sizes, quick=False):
 
 def dense_kf_update_time(n_landmarks=139):
     """filterpy KalmanFilter.update of LMKF's linear model (dense H) at ``n_landmarks``."""
+    kf, zz, _est = dense_kf(n_landmarks)
+    return _best_time(lambda: kf.update(zz), 0.2)
+
+
+def dense_kf(n_landmarks=139):
+    """(filterpy KalmanFilter, z, LMKF): LMKF's state and linear model for the first landmark's
+    detection as a dense-H filterpy filter (the same update as ``est.update`` of that detection)."""
     import numpy as np
     from filterpy.kalman import KalmanFilter
     est = _estimator_with_map("lmkf", n_landmarks)
@@ -153,8 +160,7 @@ def dense_kf_update_time(n_landmarks=139):
     r, b, _ = _map_detections(n_landmarks)
     z, Rz = est._convert(r[:1], b[:1], 0.0)
     kf.R = Rz[0]
-    zz = z[0]
-    return _best_time(lambda: kf.update(zz), 0.2)
+    return kf, z[0], est
 
 
 def closed_loop_log(source="auto", quick=False):

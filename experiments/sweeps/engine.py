@@ -134,7 +134,8 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
         h = config_hash(rec)
         configs[h] = rec
         prev = per_config.get(h)
-        per_config[h] = (key, c.noise, c.curve or (prev is not None and prev[2]), None, mode)
+        per_config[h] = (key, c.noise, c.curve or (prev is not None and prev[2]), None, mode,
+                         c.nees_curve or (prev is not None and prev[5]))
     if nav_cells:
         from experiments.sweeps.presets import NAV_ROUTE_M
         route_m = float(nav_route_m or NAV_ROUTE_M)
@@ -146,7 +147,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
             rec["log_source"] = "nav"
             h = config_hash(rec)
             configs[h] = rec
-            per_config[h] = (None, c.noise, False, (c.scenario, c.speed_mps, route_m), ("oracle", True))
+            per_config[h] = (None, c.noise, False, (c.scenario, c.speed_mps, route_m), ("oracle", True), False)
     store.add_configs(configs)
     if retry_failed:
         store.delete_failed(list(configs))
@@ -159,20 +160,25 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
         log(f"note: {len(stale)} stored rows come from another version of their estimator's code "
             "(kept; --rerun-stale reruns them)")
     done = store.finished_keys()
-    # a curve task is finished once its curve is stored (or it failed: failed rows have none)
-    done_curves = store.finished_keys(with_curves=True) | store.failed_keys()
+    # a curve task is finished once its curve is stored (or it failed: failed rows have none);
+    # a finished row whose curve is missing is replayed again for it (same code, same numbers:
+    # the row itself is kept, ON CONFLICT DO NOTHING)
+    failed = store.failed_keys()
+    done_curves = store.finished_keys(with_curves=True) | failed
+    done_nees = store.finished_keys(with_nees_curves=True) | failed
     chunks, n_total, n_skipped = [], 0, 0
     for seed in range(first_seed, first_seed + runs):
-        for h, (key, noise, curve, nav, mode) in per_config.items():
+        for h, (key, noise, curve, nav, mode, nees_curve) in per_config.items():
             tasks = []
             for est in estimators:
                 n_total += 1
                 k = (h, est, seed)
-                if k in (done_curves if curve else done):
+                if k in done and (not curve or k in done_curves) and (not nees_curve or k in done_nees):
                     n_skipped += 1
                     continue
                 if nav is None:
-                    tasks.append(Task(h, noise, est, seed, curve, landmarks=mode[0], known_association=mode[1]))
+                    tasks.append(Task(h, noise, est, seed, curve, landmarks=mode[0], known_association=mode[1],
+                                      nees_curve=nees_curve))
                 else:
                     tasks.append(Task(h, noise, est, seed, kind="nav", scenario=nav[0], speed_mps=nav[1],
                                       route_length_m=nav[2]))

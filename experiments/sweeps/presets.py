@@ -58,7 +58,8 @@ NAV_ROUTE_M = 200.0  # the first 200 m of the closed-loop route
 class Cell:
     """One configuration of a sweep: path, speed, noise; ``kind`` 'replay' or 'nav'.
 
-    ``curve`` asks the task to store the per-step position error (fig3). ``landmarks``
+    ``curve`` asks the task to store the per-step position error (fig3); ``nees_curve`` the per-step NEES (figs. 4, 5:
+    the step-by-step consistency test of the report). ``landmarks``
     ("oracle" or "lidar") and ``known_association`` select the perception of the run
     (:mod:`experiments.sweeps.perception`; the defaults are the oracle with true ids).
     """
@@ -70,6 +71,7 @@ class Cell:
     curve: bool = False
     landmarks: str = "oracle"
     known_association: bool = True
+    nees_curve: bool = False
 
     @property
     def sigma_deg(self) -> float:
@@ -88,7 +90,7 @@ def _fig3():
 
 
 def _speed_grid(scenario):
-    return tuple(Cell(scenario, v, paper_noise(sig)) for v in SPEEDS_MPS for sig in SIGMAS_DEG)
+    return tuple(Cell(scenario, v, paper_noise(sig), nees_curve=True) for v in SPEEDS_MPS for sig in SIGMAS_DEG)
 
 
 def _fig7():

@@ -16,6 +16,9 @@ Tables
 ``curves``
     per-step position error ``|p_hat_k - p_k|`` (m) of one run as a float32 BLOB (only for
     presets that plot error over time, fig3); same key as ``runs``.
+``nees_curves``
+    per-step NEES of the (x, y) estimate of one run as a float32 BLOB (NaN where undefined),
+    for the step-by-step consistency test (figs. 4 and 5 cells); same key as ``runs``.
 
 ``claims``
     tasks a running sweep has taken (``owner``, ``expires_at``): two sweeps on one database
@@ -93,6 +96,14 @@ CREATE TABLE IF NOT EXISTS curves (
     dt_s REAL NOT NULL,
     n INTEGER NOT NULL,
     errors BLOB NOT NULL,
+    UNIQUE (config_hash, estimator, seed)
+);
+CREATE TABLE IF NOT EXISTS nees_curves (
+    config_hash TEXT NOT NULL,
+    estimator TEXT NOT NULL,
+    seed INTEGER NOT NULL,
+    n INTEGER NOT NULL,
+    nees BLOB NOT NULL,
     UNIQUE (config_hash, estimator, seed)
 );
 CREATE TABLE IF NOT EXISTS sweeps (
@@ -240,8 +251,8 @@ class ResultsStore:
         """Insert finished rows in one transaction; rows already present are ignored.
 
         Each row is a dict with config_hash, estimator, seed, status, error, runtime_s,
-        metrics (dict) and optionally curve (float array) and curve_dt_s. Returns the number
-        of rows inserted.
+        metrics (dict) and optionally curve (float array) and curve_dt_s, and nees_curve (float
+        array). Returns the number of rows inserted.
         """
         host = socket.gethostname()
         now = time.time()
@@ -269,6 +280,13 @@ class ResultsStore:
                         "ON CONFLICT (config_hash, estimator, seed) DO NOTHING",
                         (r["config_hash"], r["estimator"], int(r["seed"]), float(r["curve_dt_s"]),
                          int(arr.size), arr.tobytes()))
+                nees = r.get("nees_curve")
+                if nees is not None and r["status"] == "ok":
+                    arr = np.ascontiguousarray(nees, dtype="<f4")
+                    self.conn.execute(
+                        "INSERT INTO nees_curves VALUES (?, ?, ?, ?, ?) "
+                        "ON CONFLICT (config_hash, estimator, seed) DO NOTHING",
+                        (r["config_hash"], r["estimator"], int(r["seed"]), int(arr.size), arr.tobytes()))
         return inserted
 
     # -- what the database holds ----------------------------------------------------------
@@ -381,14 +399,16 @@ class ResultsStore:
             for k in keys:
                 n += self.conn.execute("DELETE FROM runs WHERE config_hash=? AND estimator=? AND seed=?", k).rowcount
                 self.conn.execute("DELETE FROM curves WHERE config_hash=? AND estimator=? AND seed=?", k)
+                self.conn.execute("DELETE FROM nees_curves WHERE config_hash=? AND estimator=? AND seed=?", k)
         return n
 
     # -- reading ------------------------------------------------------------------------
-    def finished_keys(self, with_curves: bool = False) -> set[tuple[str, str, int]]:
-        """Keys (config_hash, estimator, seed) of stored rows (with a stored curve if asked)."""
-        if with_curves:
-            q = ("SELECT r.config_hash, r.estimator, r.seed FROM runs r JOIN curves c USING "
-                 "(config_hash, estimator, seed)")
+    def finished_keys(self, with_curves: bool = False, with_nees_curves: bool = False) -> set[tuple[str, str, int]]:
+        """Keys (config_hash, estimator, seed) of stored rows (with a stored curve, or NEES
+        curve, if asked)."""
+        if with_curves or with_nees_curves:
+            q = ("SELECT r.config_hash, r.estimator, r.seed FROM runs r JOIN "
+                 f"{'curves' if with_curves else 'nees_curves'} c USING (config_hash, estimator, seed)")
         else:
             q = "SELECT config_hash, estimator, seed FROM runs"
         return {(h, e, int(s)) for h, e, s in self.conn.execute(q)}
@@ -416,6 +436,12 @@ class ResultsStore:
             out.setdefault(row["estimator"], {})[int(row["seed"])] = np.frombuffer(
                 row["errors"], dtype="<f4", count=row["n"]).astype(float)
         return out
+
+    def nees_curves(self, config_hash: str, estimator: str) -> dict[int, np.ndarray]:
+        """{seed: per-step NEES} of one configuration and estimator (empty if none stored)."""
+        return {int(row["seed"]): np.frombuffer(row["nees"], dtype="<f4", count=row["n"]).astype(float)
+                for row in self.conn.execute("SELECT seed, n, nees FROM nees_curves WHERE config_hash=? AND "
+                                             "estimator=?", (config_hash, estimator))}
 
     def curve_dt(self, config_hash: str) -> float | None:
         row = self.conn.execute("SELECT dt_s FROM curves WHERE config_hash=? LIMIT 1",

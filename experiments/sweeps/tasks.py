@@ -84,6 +84,7 @@ class Task:
     estimator: str
     seed: int
     curve: bool = False
+    nees_curve: bool = False  # also keep the per-step NEES of the (x, y) estimate
     kind: str = "replay"  # or "nav": a closed-loop episode, no log
     scenario: str = ""  # nav only
     speed_mps: float = 0.0  # nav only
@@ -163,6 +164,8 @@ def replay_task(log, task: Task, *, trajectories=None, trajectory_seed_below=Non
     if task.curve:
         row["curve"] = np.asarray(result.position_error, dtype=np.float32)
         row["curve_dt_s"] = float(np.median(log.dt))
+    if task.nees_curve:
+        row["nees_curve"] = np.asarray(result.nees, dtype=np.float32)
     return row
 
 
@@ -210,6 +213,8 @@ def synthetic_task(log, task: Task, *, sleep_s: float = 0.0, fail: str = "") -> 
     if task.curve:
         row["curve"] = np.abs(noisy.speed - log.speed).astype(np.float32)
         row["curve_dt_s"] = float(np.median(log.dt))
+    if task.nees_curve:
+        row["nees_curve"] = rng.chisquare(2, log.n_steps).astype(np.float32)
     return row
 
 

@@ -24,16 +24,20 @@ def test_random_agent_is_seeded_and_stays_in_the_box():
         RandomAgent(gym.spaces.Box(-np.inf, np.inf, (2,)))
 
 
-def test_random_agent_drives_carslamnav_to_an_episode_end():
+def test_random_agent_drives_carslamnav_until_the_time_limit_truncates_it():
+    # 5 s at the 10 Hz control rate: truncated at exactly the 50th step, not before (seed 0 neither
+    # collides nor reaches the goal in 5 s), so a time limit off by any step fails
     env = CarSlamNavEnv("lmkf", "open_loop", route_length_m=20.0, time_limit_s=5.0)
     agent = RandomAgent(env.action_space, seed=0)
     obs, _ = env.reset(seed=0)
+    ends = []
     for k in range(1000):
         obs, r, term, trunc, info = env.step(agent.act(obs))
+        assert env.observation_space.contains(obs)
         if term or trunc:
+            ends.append((k + 1, term, trunc, info["time_s"], info["collision"], info["goal_reached"]))
             break
-    assert term or trunc
-    assert env.observation_space.contains(obs)
+    assert ends == [(50, False, True, pytest.approx(5.0), False, False)]
 
 
 def test_estimate_follower_on_obs_waypoint_is_bailey_on_the_estimated_pose():

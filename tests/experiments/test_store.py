@@ -60,6 +60,17 @@ def test_curves_round_trip_as_float32_and_count_as_finished(store):
     assert store.finished_keys(with_curves=True) == {("h1", "lmkf", 0)}
 
 
+def test_nees_curves_round_trip_keep_nan_and_are_deleted_with_their_row(store):
+    nees = np.array([np.nan, 1.5, 2.5, 0.25])
+    store.add_rows([_row(0, nees_curve=nees), _row(1)])
+    got = store.nees_curves("h1", "lmkf")
+    assert set(got) == {0}
+    np.testing.assert_array_equal(got[0], nees.astype(np.float32))
+    assert store.finished_keys(with_nees_curves=True) == {("h1", "lmkf", 0)}
+    store.delete_keys([("h1", "lmkf", 0)])
+    assert store.nees_curves("h1", "lmkf") == {}
+
+
 def test_failed_rows_are_kept_with_their_error_and_can_be_deleted_for_a_retry(store):
     store.add_rows([_row(0, status="failed"), _row(1)])
     assert store.count() == {"failed": 1, "ok": 1}

@@ -116,6 +116,26 @@ def test_a_rerun_skips_finished_rows_and_adds_only_the_new_seeds(tmp_path, capsy
     assert set(first) <= set(second) and len(second) == 12
 
 
+def test_grid_cells_keep_per_step_nees_and_a_row_stored_without_it_is_replayed_once_for_it(tmp_path, capsys):
+    assert all(c.nees_curve for c in preset_cells("fig4") + preset_cells("fig5"))
+    assert not any(c.nees_curve for c in preset_cells("fig3"))
+    common = ["--preset", "fig4", "--estimators", "lmkf", "--runs", "1", "--workers", "1"]
+    assert run_cli(tmp_path, *common) == 0
+    with open_store(tmp_path / "r.db") as s:
+        keys = s.finished_keys(with_nees_curves=True)
+        assert keys == s.finished_keys() and len(keys) == 15
+        h, _, _ = sorted(keys)[0]
+        (cfg,) = s.configs("config_hash=?", (h,))
+        (nees,) = s.nees_curves(h, "lmkf").values()
+        assert nees.size == cfg["n_steps"] and np.isfinite(nees[1:]).all()
+        s.conn.execute("DELETE FROM nees_curves WHERE config_hash=?", (h,))
+    capsys.readouterr()
+    assert run_cli(tmp_path, *common) == 0
+    assert "15 planned, 14 already in the database, 1 ran ok" in capsys.readouterr().out
+    assert run_cli(tmp_path, *common) == 0
+    assert "15 planned, 15 already in the database, 0 ran ok" in capsys.readouterr().out
+
+
 def test_a_crashing_task_is_a_failed_row_and_the_sweep_goes_on(tmp_path, capsys):
     code = run_cli(tmp_path, "--preset", "fig3", "--estimators", "lmkf,ekf", "--runs", "2",
                    "--task", "synthetic:fail=ekf", "--workers", "1")

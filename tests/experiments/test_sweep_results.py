@@ -105,3 +105,76 @@ def test_the_all_preset_writes_every_figure_with_bias_and_nav_cells_kept_apart(t
     names = {p.stem for p in (tmp_path / "out").glob("*.png")}
     assert names == {"fig3_rmse_over_time", "fig4_closed_loop_rmse", "fig5_open_loop_rmse", "fig6_rmse_spread",
                      "fig7_speed_noise", "compass_bias", "nav_closed_loop"}
+
+
+# -- the step-by-step NEES test and the import of a row export --------------------------------
+def test_stepwise_nees_averages_over_runs_at_each_step_and_counts_the_steps_inside_the_band():
+    from experiments.analysis.dataset import stepwise_nees
+    from lmkf.metrics import nees_bounds
+    # N = 2 runs: band chi2(4)/2 = [0.24, 5.57]; step 0 undefined (NaN in one run) is left out;
+    # the run averages of steps 1-3 are 1, 2 and 100: two of three inside, one above
+    t = stepwise_nees({0: np.array([np.nan, 1.0, 3.0, 100.0]), 1: np.array([0.0, 1.0, 1.0, 100.0])})
+    lo, hi = nees_bounds(2, 2)
+    assert (t.n_runs, t.n_steps, t.lower, t.upper) == (2, 3, lo, hi)
+    assert t.fraction_inside == pytest.approx(2 / 3) and t.fraction_above == pytest.approx(1 / 3)
+    assert t.time_average == pytest.approx((1 + 2 + 100) / 3)
+    # an infinite NEES (singular covariance, non-zero error) is outside, not dropped
+    t = stepwise_nees({0: np.array([1.0, np.inf]), 1: np.array([2.0, 2.0])})
+    assert t.n_steps == 2 and t.fraction_inside == 0.5 and t.fraction_above == 0.5
+    assert stepwise_nees({}) is None
+    with pytest.raises(ValueError, match="different lengths"):
+        stepwise_nees({0: np.ones(3), 1: np.ones(4)})
+
+
+def test_stepwise_nees_of_consistent_runs_is_about_95_percent_inside():
+    from experiments.analysis.dataset import stepwise_nees
+    rng = np.random.default_rng(0)
+    ok = stepwise_nees({i: rng.chisquare(2, 4000) for i in range(50)})
+    assert 0.93 < ok.fraction_inside < 0.97 and ok.time_average == pytest.approx(2.0, abs=0.02)
+    # covariance too small by a factor of two: every NEES doubles, almost no step inside
+    bad = stepwise_nees({i: 2 * rng.chisquare(2, 4000) for i in range(50)})
+    assert bad.fraction_inside < 0.05 and bad.fraction_above > 0.95
+
+
+def test_a_row_export_imports_back_into_an_equal_database(tmp_path):
+    from experiments import cli
+    from experiments.analysis.dataset import export_rows, import_rows, load
+    argv = ["sweep", "--db", str(tmp_path / "a.db"), "--log-dir", str(tmp_path / "logs"), "--out",
+            str(tmp_path / "out"), "--log-source", "tiny", "--no-progress", "--no-figures", "--preset", "fig3",
+            "--estimators", "lmkf,ekf", "--runs", "2", "--workers", "1"]
+    assert cli.main(argv) == 0
+    text = export_rows(load(tmp_path / "a.db"), "csv")
+    (tmp_path / "rows.csv").write_text(text)
+    counts = import_rows(tmp_path / "rows.csv", tmp_path / "b.db", tmp_path / "logs", presets=("fig3",),
+                         source="tiny")
+    assert counts == dict(imported=8, already_present=0, unmatched=0)
+    assert export_rows(load(tmp_path / "b.db"), "csv") == text
+    assert import_rows(tmp_path / "rows.csv", tmp_path / "b.db", tmp_path / "logs", presets=("fig3",),
+                       source="tiny")["already_present"] == 8
+    # rows of a configuration the presets do not make are left out, not mixed in
+    other = import_rows(tmp_path / "rows.csv", tmp_path / "c.db", tmp_path / "logs", presets=("fig4",),
+                        source="tiny")
+    assert other == dict(imported=0, already_present=0, unmatched=8)
+
+
+@pytest.mark.slow
+def test_report_grades_against_the_papers_lmkf_tests_consistency_step_by_step_and_links_other_pages(tmp_path):
+    from experiments.analysis import report
+    argv = ["sweep", "--db", str(tmp_path / "r.db"), "--log-dir", str(tmp_path / "logs"), "--out",
+            str(tmp_path / "out"), "--log-source", "tiny", "--no-progress", "--no-figures", "--preset", "fig4",
+            "--estimators", "lmkf,lmkf_nosteer,ekf", "--runs", "3", "--workers", "1"]
+    assert cli.main(argv) == 0
+    (tmp_path / "docs" / "results").mkdir(parents=True)
+    notes = tmp_path / "docs" / "results" / "notes.md"
+    notes.write_text("## Summary (hand-written)\n\n- a note\n")
+    (tmp_path / "docs" / "results" / "policy_results.md").write_text("# Policies on the estimate\n\ntext\n")
+    out = tmp_path / "RESULTS.md"
+    report.write_report(load(tmp_path / "r.db"), db=tmp_path / "r.db", out=out, figures_dir=tmp_path / "figs",
+                        notes=notes)
+    text = out.read_text()
+    assert "nothing is typed in by hand" not in text and "The summary is the one hand-written part" in text
+    assert "- a note" in text
+    assert "- [Policies on the estimate](docs/results/policy_results.md)" in text
+    assert "| claim (paper) | measured, paper's LMKF (`lmkf_nosteer`) |" in text
+    # the step-by-step test: one row per closed-loop cell of the grid, N = 3 runs for each estimator
+    assert "closed_loop, % of steps inside the band" in text and "| LMKF (N=3) | LMKF (no G) (N=3) | EKF (N=3) |" in text
