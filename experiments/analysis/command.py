@@ -4,6 +4,7 @@
     lmkf-gym results report --db out/sweeps.db [--out RESULTS.md] [--figures docs/figures]
     lmkf-gym results check  --db out/sweeps.db [--salvage NEW.db]
     lmkf-gym results import --csv docs/results/sweep_rows.csv.gz --db out/sweeps.db
+    lmkf-gym results model-error [--runs 20]   (the car against eq. (1); experiments.analysis.model_error)
 
 Every action opens the database read-only (``check --salvage`` writes only NEW.db, ``import``
 only the database it builds).
@@ -32,6 +33,8 @@ def add_parser(sub) -> None:
     e.add_argument("--format", choices=("csv", "markdown"), default="csv")
     e.add_argument("--out", default="-", help="output file (default: stdout)")
     e.set_defaults(func=_export)
+    from experiments.analysis import model_error
+    model_error.add_parser(rs)
     i = rs.add_parser("import", help="rebuild a database from a committed row export (CSV)")
     i.add_argument("--csv", default="docs/results/sweep_rows.csv.gz")
     i.add_argument("--db", default="out/sweeps.db")
