@@ -115,7 +115,7 @@ class Dataset:
         if not hashes or not self.db:
             return {}
         ok = {int(r["seed"]) for r in rows}
-        with open_store(self.db) as st:
+        with open_store(self.db, readonly=True) as st:
             curves = st.nees_curves(hashes.pop(), estimator)
         return {s: c for s, c in curves.items() if s in ok}
 
@@ -309,6 +309,7 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
 
     from experiments.sweeps import logs as logs_mod
     from experiments.sweeps.presets import preset_cells
+    from experiments.sweeps.store import METRICS
     from experiments.sweeps.tasks import config_hash, config_record
 
     opener = gzip.open if str(csv_path).endswith(".gz") else open
@@ -344,7 +345,8 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
             counts["unmatched"] += 1
             continue
         metrics = {}
-        for k in (*METRICS, "task_cpu_s", "success", "cross_track_m", "time_to_goal_s"):
+        for k in dict.fromkeys((*METRICS, *EXPORT_METRICS, "task_cpu_s", "success", "cross_track_m",
+                                "time_to_goal_s")):
             v = r.get(k, "")
             if v not in ("", None):
                 metrics[k] = float(v)
@@ -355,6 +357,7 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
                         metrics=metrics, code_version="import", estimator_version=r["estimator_version"]))
     t0 = time.time()
     with open_store(db) as st:
+        st.require_content("real")
         used = {r["config_hash"] for r in out}
         st.add_configs({h: rec for h, (rec, _) in configs.items() if h in used})
         n = st.add_rows(out)

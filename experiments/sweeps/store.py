@@ -121,7 +121,7 @@ CREATE INDEX IF NOT EXISTS runs_by_config ON runs (config_hash, estimator);
 """
 
 #: tables a salvage copies, in an order that keeps foreign keys satisfied
-TABLES = ("meta", "configs", "runs", "curves", "sweeps")
+TABLES = ("meta", "configs", "runs", "curves", "nees_curves", "sweeps")
 #: what a database holds (``meta.content``): real results or the test suite's synthetic rows
 CONTENTS = ("real", "synthetic")
 
