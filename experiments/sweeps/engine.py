@@ -272,7 +272,9 @@ class ClaimedChunks:
         while self.pending:
             path, tasks = self.pending.pop(0)
             keys = [(t.config_hash, t.estimator, int(t.seed)) for t in tasks]
-            got = set(self.store.claim(keys, self.owner, self.ttl_s))
+            need = {k: ("runs",) + (("curves",) if getattr(t, "curve", False) else ())
+                    + (("nees_curves",) if getattr(t, "nees_curve", False) else ()) for t, k in zip(tasks, keys)}
+            got = set(self.store.claim(keys, self.owner, self.ttl_s, need=need))
             mine = [t for t, k in zip(tasks, keys) if k in got]
             self.passed += [k for k in keys if k not in got]
             if mine:

@@ -317,13 +317,17 @@ class ResultsStore:
                 self.conn.execute("INSERT INTO meta VALUES ('content', ?)", (content,))
 
     # -- claims (concurrent sweeps share the work) ------------------------------------------
-    def claim(self, keys, owner: str, ttl_s: float) -> list[tuple[str, str, int]]:
+    def claim(self, keys, owner: str, ttl_s: float, need=None) -> list[tuple[str, str, int]]:
         """Claim the keys that are neither stored nor claimed by another live owner.
 
         In one ``BEGIN IMMEDIATE`` transaction (so two sweeps never claim the same key):
         expired claims are dropped, then each free key is claimed by ``owner`` until
-        now + ``ttl_s``. Returns the keys claimed (in the order given).
+        now + ``ttl_s``. Returns the keys claimed (in the order given). ``need`` ({key: tables})
+        names, for a task that also stores a curve, the tables that must all hold the key for
+        it to count as stored (default: ``runs`` only), so a row whose curve is missing is
+        claimed and replayed for it.
         """
+        need = need or {}
         now = time.time()
         got = []
         with self.transaction():
@@ -333,8 +337,9 @@ class ResultsStore:
                     self.conn.execute("DELETE FROM claims WHERE owner=?", (other,))
             for h, e, seed in keys:
                 k = (h, e, int(seed))
-                if self.conn.execute("SELECT 1 FROM runs WHERE config_hash=? AND estimator=? AND seed=?",
-                                     k).fetchone():
+                tables = need.get(k, ("runs",))
+                if all(self.conn.execute(f"SELECT 1 FROM {t} WHERE config_hash=? AND estimator=? AND seed=?",
+                                         k).fetchone() for t in tables if t in ("runs", "curves", "nees_curves")):
                     continue
                 cur = self.conn.execute(
                     "INSERT INTO claims VALUES (?, ?, ?, ?, ?) ON CONFLICT (config_hash, estimator, seed) "

@@ -177,4 +177,4 @@ def test_report_grades_against_the_papers_lmkf_tests_consistency_step_by_step_an
     assert "- [Policies on the estimate](docs/results/policy_results.md)" in text
     assert "| claim (paper) | measured, paper's LMKF (`lmkf_nosteer`) |" in text
     # the step-by-step test: one row per closed-loop cell of the grid, N = 3 runs for each estimator
-    assert "closed_loop, % of steps inside the band" in text and "| LMKF (N=3) | LMKF (no G) (N=3) | EKF (N=3) |" in text
+    assert "closed_loop, % of steps inside the band" in text and "| LMKF (N=3) | LMKF (paper, no G) (N=3) | EKF (N=3) |" in text
