@@ -14,8 +14,9 @@ It reports, per range bin of 5 m: recall (visible trunks detected / visible, by 
 precision (true detections / detections, by detected range), bias and standard deviation of
 range and bearing against the true centre; overall: false detections per scan, duplicates, the
 mean NEES of the fit's (range, bearing) covariance (2 if consistent), and the extraction time
-per scan (the extractor alone, on the recorded noisy scans: median and 95th percentile, with
-the machine's load average, since the 2 cores are shared). Then env steps/s in lidar and in
+per scan (the extractor alone, on the recorded noisy scans: median and 95th percentile by the
+wall clock and the median of the thread's CPU time, with the machine's load average, since the
+2 cores are shared). Then env steps/s in lidar and in
 oracle mode, timed in alternating rounds on the same actions: the ratio lidar / oracle (target
 >= 0.7, i.e. lidar mode costs at most 30 %), by the wall clock and by the thread's CPU time
 (less disturbed by other processes on a loaded machine), and the RMS errors that
@@ -106,11 +107,12 @@ def measure(scenario, *, speed_mps: float = 3.0, noise=None, seed: int = 0, max_
             break
     extractor = env.tree_detector.extractor
     env.close()
-    times = []
+    times, cpu = [], []
     for s in scans:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         extractor(s)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
     vis_r, vis_hit = np.array(vis_r), np.array(vis_hit, dtype=bool)
     det_r, det_true = np.array(det_r), np.array(det_true, dtype=bool)
     err_r, err_b, true_r = np.array(err_r), np.array(err_b), np.array(true_r)
@@ -140,6 +142,7 @@ def measure(scenario, *, speed_mps: float = 3.0, noise=None, seed: int = 0, max_
         bearing_rms_deg=float(np.degrees(np.sqrt(np.mean(err_b ** 2)))),
         mean_nees=float(np.mean(nees)), median_nees=float(np.median(nees)),
         extract_us_median=float(np.median(t_us)), extract_us_p95=float(np.percentile(t_us, 95)),
+        extract_cpu_us_median=float(np.median(1e6 * np.array(cpu))),
         bins=bins)
 
 
@@ -213,6 +216,7 @@ def main(args) -> int:
         print(f"  range error {1e3 * w['range_bias_m']:+.1f} +- {1e3 * w['range_std_m']:.1f} mm, bearing error "
               f"{w['bearing_bias_deg']:+.4f} +- {w['bearing_std_deg']:.4f} deg")
         print(f"  extraction {w['extract_us_median']:.0f} us median, {w['extract_us_p95']:.0f} us p95 per scan "
+              f"by the wall clock, {w['extract_cpu_us_median']:.0f} us median of this thread's CPU time "
               f"(target <= {TARGET_EXTRACT_US:.0f})")
         print("    range m   visible  recall  detections  precision  range bias/std mm   bearing bias/std deg")
         for b in w["bins"]:
