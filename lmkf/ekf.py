@@ -158,14 +158,16 @@ class EKF(GaussianSLAMBase):
         m = self.map
         x, P = m.x, m.P
         lm = m.landmark_means_view()
-        with np.errstate(divide="ignore", invalid="ignore"):      # a landmark at the sensor
-            zhat, Hv, Hf = observe_jacobians(x[:3], lm, self.offset)  # (L,2), (L,2,3), (L,2,2)
         Pvv = P[:3, :3]
         Pvl = m.pose_landmark_blocks()                                    # (L,3,2)
         Pll = m.landmark_blocks()                                         # (L,2,2)
-        HvPvlHf = Hv @ Pvl @ np.swapaxes(Hf, 1, 2)
-        S = Hv @ Pvv @ np.swapaxes(Hv, 1, 2) + HvPvlHf + np.swapaxes(HvPvlHf, 1, 2) \
-            + Hf @ Pll @ np.swapaxes(Hf, 1, 2) + self.R
+        # a landmark estimate at the sensor gives an infinite Jacobian and a NaN S: its NIS is
+        # then infinite (lmkf.association.nis_and_logdet), never a match
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            zhat, Hv, Hf = observe_jacobians(x[:3], lm, self.offset)  # (L,2), (L,2,3), (L,2,2)
+            HvPvlHf = Hv @ Pvl @ np.swapaxes(Hf, 1, 2)
+            S = Hv @ Pvv @ np.swapaxes(Hv, 1, 2) + HvPvlHf + np.swapaxes(HvPvlHf, 1, 2) \
+                + Hf @ Pll @ np.swapaxes(Hf, 1, 2) + self.R
         nu = np.empty((r.shape[0], lm.shape[0], 2))
         nu[..., 0] = r[:, None] - zhat[None, :, 0]
         nu[..., 1] = wrap_angle(b[:, None] - zhat[None, :, 1])

@@ -85,6 +85,8 @@ def checked_control(control, dt: float):
 def heading_reading(value, where: str) -> float:
     """A compass reading as a float (NaN or inf: no reading, skipped by the caller); a value
     that is not a real number (complex, bool, string) -> ValueError naming ``where``."""
+    if type(value) is float:                       # the common case, fast
+        return value
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real):
         raise ValueError(f"{where} must be a real number (NaN: no reading), got {value!r} of type "
                          f"{type(value).__name__}")
@@ -96,6 +98,18 @@ def raise_overflow(name: str, v: float, dt: float):
     raise StateOverflowError(
         f"{name}.predict: the motion v dt = {v!r} m/s * {dt!r} s drives the pose mean or covariance "
         f"beyond {STATE_LIMIT:g} (overflow); the input is refused and the state left unchanged")
+
+
+def _chol3_ok(p00, p01, p02, p11, p12, p22) -> bool:
+    """Whether the symmetric 3x3 matrix has a Cholesky factor (is positive definite)."""
+    if not p00 > 0.0:
+        return False
+    l10, l20 = p01 / math.sqrt(p00), p02 / math.sqrt(p00)
+    d1 = p11 - l10 * l10
+    if not d1 > 0.0:
+        return False
+    l21 = (p12 - l20 * l10) / math.sqrt(d1)
+    return p22 - l20 * l20 - l21 * l21 > 0.0
 
 
 def chol2_inv(S):
@@ -350,14 +364,19 @@ class GaussianMap:
         """Step 3 of :meth:`check_and_repair`; True if a block was inflated."""
         P = self.P
         repaired = False
-        w = np.linalg.eigvalsh(P[:3, :3])
-        lim = tol * max(abs(w[0]), abs(w[-1]))
-        if w[0] < -lim:
-            delta = lim - w[0]
-            P[0, 0] += delta
-            P[1, 1] += delta
-            P[2, 2] += delta
-            repaired = True
+        p00, p01, p02, p11, p12, p22 = (P.item(0, 0), P.item(0, 1), P.item(0, 2), P.item(1, 1),
+                                        P.item(1, 2), P.item(2, 2))
+        # lambda_min >= -tol * trace  <=>  Cholesky of Pvv + tol * trace * I succeeds (cheap)
+        shift = tol * (abs(p00) + abs(p11) + abs(p22))
+        if not _chol3_ok(p00 + shift, p01, p02, p11 + shift, p12, p22 + shift):
+            w = np.linalg.eigvalsh(P[:3, :3])
+            lim = tol * max(abs(w[0]), abs(w[-1]))
+            if w[0] < -lim:
+                delta = lim - w[0]
+                P[0, 0] += delta
+                P[1, 1] += delta
+                P[2, 2] += delta
+                repaired = True
         if self.n > 3:
             d = np.diagonal(P)
             a, c = d[3::2], d[4::2]
