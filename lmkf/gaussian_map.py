@@ -222,9 +222,10 @@ class GaussianMap:
         self.t_theta = 0.0
         self.pending = True
 
-    def sync(self) -> None:
+    def sync(self, check: bool = True) -> None:
         """Apply the pending prediction to x and P: x_v, Pvv; Pvm = M Pvm0 (O(n)); Pmm -= c m m^T
-        (rank 1, BLAS, O(n^2), only after heading fusions)."""
+        (rank 1, BLAS, O(n^2), only after heading fusions, then :meth:`check_and_repair` unless
+        ``check`` is False: the caller checks later)."""
         if not self.pending:
             return
         self.pending = False
@@ -249,7 +250,7 @@ class GaussianMap:
             prior = float(np.diagonal(P).max())
             self.downdate(w)
             # the compass fusions may have collapsed the map's variance: check as after an epoch
-            if self.check_and_repair(prior_scale=prior) and self.stats is not None:
+            if check and self.check_and_repair(prior_scale=prior) and self.stats is not None:
                 self.stats.covariance_repairs += 1
 
     def variance_scale(self) -> float:
@@ -381,7 +382,10 @@ class GaussianMap:
             d = np.diagonal(P)
             a, c = d[3::2], d[4::2]
             b = np.diagonal(P, 1)[3::2]                              # P[3+2j, 4+2j]
-            t = 0.5 * (a + c)
+            s = a + c
+            if np.all(a * c - b * b >= -tol * s * s):               # det >= -tol lambda_max^2
+                return repaired
+            t = 0.5 * s
             r = np.hypot(0.5 * (a - c), b)
             lmin = t - r
             lim = tol * np.maximum(np.abs(lmin), np.abs(t + r))
@@ -511,6 +515,7 @@ class GaussianSLAMBase(Estimator):
         new = dec == NEW
         dropped = 0
         prior_scale = self.map.variance_scale()
+        self.map.sync(check=False)            # checked after the epoch
         with single_threaded():   # low-rank BLAS downdates: a thread pool only slows them down
             if matched.any():
                 dropped = self._fuse(r[matched], b[matched], dec[matched])

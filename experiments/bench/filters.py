@@ -27,8 +27,10 @@ profiler's overhead inflates Python-heavy code). ``--json`` prints one JSON obje
      "lmkf_update_speedup_vs_dense_kf", "lmkf_replay_speedup_vs_ekf", "targets", "log"}
 
 Targets: LMKF's predict flat in the map size, its update >= 20x the dense KF, its replay
->= 5000x real time; the EKF replay within 3x LMKF's (issue 11: a baseline implemented as
+>= 5000x real time (wall); the EKF replay within 3x LMKF's (issue 11: a baseline implemented as
 carefully as LMKF; the paper reports LMKF 1.16x faster than EKF); UnFS and ICKF within 3x EKF.
+The relative targets compare CPU times of the same alternating rounds (the work done; on a
+shared machine the wall time adds waits that have nothing to do with the filter).
 """
 
 from __future__ import annotations
@@ -268,8 +270,9 @@ def _run(args) -> int:
                                    realtime_factor_cpu=rc, x_lmkf=x_lmkf, rmse_position_m=rmse[name])
         say(f"  {name:12s} {secs[name]:8.3f} {rt:9.0f}x {cpu[name]:8.3f} {rc:9.0f}x {x_lmkf:6.2f}x   "
             f"(RMSE {rmse[name]:.3f} m)")
-    ekf = out["replay"].get("ekf", {}).get("seconds")
-    lm = out["replay"].get("lmkf", {}).get("seconds")
+    # relative speeds from CPU time (the work; wall time on a shared machine adds the waits)
+    ekf = out["replay"].get("ekf", {}).get("cpu_seconds")
+    lm = out["replay"].get("lmkf", {}).get("cpu_seconds")
     out["lmkf_replay_speedup_vs_ekf"] = ekf / lm if ekf and lm else float("nan")
     if getattr(args, "profile", False):
         out["profile"] = {}
@@ -291,7 +294,7 @@ def _run(args) -> int:
         t["ekf_replay_within_3x_lmkf"] = ekf <= 3 * lm
     for other in ("unfs", "ickf"):
         if other in out["replay"] and ekf:
-            t[f"{other}_within_3x_ekf"] = out["replay"][other]["seconds"] <= 3 * ekf
+            t[f"{other}_within_3x_ekf"] = out["replay"][other]["cpu_seconds"] <= 3 * ekf
     if lm:
         t["lmkf_replay_5000x_realtime"] = out["replay"]["lmkf"]["realtime_factor"] >= 5000
     out["targets"] = t
