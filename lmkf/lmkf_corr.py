@@ -102,8 +102,8 @@ from scipy.linalg import blas
 from lmkf.association import NEW
 from lmkf.blas_threads import single_threaded
 from lmkf.estimator import Control, Detections
-from lmkf.lmkf_filter import LMKF, LMKFConfig, _need_heading, _wrap
-from lmkf.validation import check_control, clean_detections
+from lmkf.lmkf_filter import STIFF_CONDITION, LMKF, LMKFConfig, _need_heading, _wrap
+from lmkf.validation import MAX_STEP_M, check_control, check_step_length, clean_detections
 from lmkf.whitened_update import whiten
 
 _dsyrk = blas.dsyrk
@@ -147,6 +147,29 @@ def polar_moment(g1, g2, var_minus, var_plus):
     out[..., 1, 1] = 0.5 * (cd - cs)
     out[..., 0, 1] = 0.5 * (ss - sd)
     out[..., 1, 0] = 0.5 * (ss + sd)
+    return out
+
+
+def _psd2(M):
+    """Symmetric (k, 2, 2) noise covariances with eigenvalues clipped at 0 (closed form).
+
+    R^v = Cov(zeta) - sigma_theta^2 J J^T and the second-moment differences of fix (b) are
+    differences of nearly equal numbers when sigma_r and sigma_phi are tiny against r: their
+    round-off (about eps r^2) can make them indefinite, and a new landmark's block carries R^v
+    as its Schur complement in the whole covariance."""
+    a, b, c = M[:, 0, 0], 0.5 * (M[:, 0, 1] + M[:, 1, 0]), M[:, 1, 1]
+    half = 0.5 * (a + c)
+    rad = np.hypot(0.5 * (a - c), b)
+    if not np.any(half - rad < 0):
+        return M
+    lo, hi = np.maximum(half - rad, 0.0), np.maximum(half + rad, 0.0)
+    # eigenvector of the larger eigenvalue: angle t with tan 2t = 2b / (a - c)
+    t = 0.5 * np.arctan2(2.0 * b, a - c)
+    ct, st = np.cos(t), np.sin(t)
+    out = np.empty_like(M)
+    out[:, 0, 0] = hi * ct * ct + lo * st * st
+    out[:, 1, 1] = hi * st * st + lo * ct * ct
+    out[:, 0, 1] = out[:, 1, 0] = (hi - lo) * ct * st
     return out
 
 
@@ -220,7 +243,7 @@ class LMKFCorrelated(LMKF):
         else:
             Rv = cov
             J = np.zeros_like(J)
-        return J, Rv, cov
+        return J, _psd2(Rv), cov
 
     def _init_model(self, r, alpha, theta):
         """Moments of a new landmark, l - p = m - J_b e + v_b, from one detection.
@@ -258,8 +281,8 @@ class LMKFCorrelated(LMKF):
         cov = second - m[:, :, None] * m[:, None, :]
         cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
         if self._nuis:
-            return m, J, cov - vt * J[:, :, None] * J[:, None, :]
-        return m, np.zeros_like(J), cov
+            return m, J, _psd2(cov - vt * J[:, :, None] * J[:, None, :])
+        return m, np.zeros_like(J), _psd2(cov)
 
     # -- the two verbs --------------------------------------------------------------------
     def update(self, detections: Detections) -> None:
@@ -317,8 +340,10 @@ class LMKFCorrelated(LMKF):
         """LMKF's prediction with a debiased u_k; after an epoch, the e-coupled step then
         marginalisation of e (module docstring)."""
         v, G = control.speed_mps, control.steering_rad
-        if not (math.isfinite(v) and math.isfinite(G) and math.isfinite(dt) and dt > 0):
+        if not (math.isfinite(v) and math.isfinite(G) and math.isfinite(dt) and dt > 0
+                and abs(v) * dt <= MAX_STEP_M):
             check_control(control, dt)          # raises, naming the field
+            check_step_length(v, dt)
         self._theta = _wrap(_need_heading(control.heading_rad, "Control.heading_rad"))
         a = self._theta + G if self._use_G else self._theta
         ca, sa = math.cos(a), math.sin(a)
@@ -380,6 +405,9 @@ class LMKFCorrelated(LMKF):
             if not (s00 > 0 and det > 0 and math.isfinite(det)):
                 self.stats.detections_dropped += 1
                 return
+        tr = s00 + s11
+        if tr * tr > STIFF_CONDITION * det:      # ill-conditioned S: check the whole P after the epoch
+            self._stiff = True
         P, x = self._P, self._x
         Wt = self._gain_rows(li)
         Wt[0] += j0 * c                                 # (P H^T + c J^T)^T

@@ -85,17 +85,24 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import blas
+from scipy.linalg import blas, lapack
 
 from lmkf.angles import wrap_scalar as _wrap
 from lmkf.association import NEW, associate_known, associate_nearest, nis_and_logdet
 from lmkf.blas_threads import single_threaded
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
-from lmkf.validation import check_control, clean_detections, real_number
+from lmkf.validation import MAX_STEP_M, check_control, check_step_length, clean_detections, real_number
 from lmkf.whitened_update import whiten
 
 _dsyrk = blas.dsyrk
+_dpotrf = lapack.dpotrf
+
+#: an innovation covariance with cond(S) above about this (tr^2 / det) makes the epoch check the
+#: whole covariance by Cholesky (round-off in S^-1 grows with it); never reached at sane noise
+STIFF_CONDITION = 1e10
+#: relative floor of the 2x2 blocks' smaller eigenvalue (see LMKF._fix_blocks)
+BLOCK_FLOOR = 1e-12
 
 
 @dataclass(frozen=True)
@@ -199,6 +206,7 @@ class LMKF(Estimator):
         self._theta = _wrap(float(c.initial_pose[2]))
         self._dx = self._dy = self._d00 = self._d01 = self._d11 = 0.0
         self._pending = False
+        self._stiff = False
         self._ids: list[int] = []
         self._id_to_index: dict[int, int] = {}
 
@@ -300,8 +308,10 @@ class LMKF(Estimator):
         G Q G^T is written out for the 2x2 block.
         """
         v, G = control.speed_mps, control.steering_rad
-        if not (math.isfinite(v) and math.isfinite(G) and math.isfinite(dt) and dt > 0):
+        if not (math.isfinite(v) and math.isfinite(G) and math.isfinite(dt) and dt > 0
+                and abs(v) * dt <= MAX_STEP_M):
             check_control(control, dt)          # raises, naming the field
+            check_step_length(v, dt)
         theta = _wrap(_need_heading(control.heading_rad, "Control.heading_rad"))
         self._theta = theta
         a = theta + G if self._use_G else theta
@@ -434,6 +444,9 @@ class LMKF(Estimator):
             if not (s00 > 0 and det > 0 and math.isfinite(det)):
                 self.stats.detections_dropped += 1
                 return
+        tr = s00 + s11
+        if tr * tr > STIFF_CONDITION * det:      # ill-conditioned S: check the whole P after the epoch
+            self._stiff = True
         P, x = self._P, self._x
         Wt = self._gain_rows(li)
         # S_inn = L L^T (2x2 Cholesky); V^T = L^-1 W^T; P -= V V^T; x += V^T.T L^-1 nu
@@ -489,10 +502,48 @@ class LMKF(Estimator):
 
     # -- numerical health -----------------------------------------------------------------
     def _check_health(self) -> None:
+        """After an epoch: repair the covariance if it is not finite, has a negative variance,
+        or (after an ill-conditioned innovation covariance) fails a Cholesky test; then make
+        the robot block and every landmark block PSD relative to its own scale."""
         d = self._P.diagonal()
         total = float(np.add.reduce(self._x)) + float(np.add.reduce(d))   # NaN/inf anywhere -> not finite
         if not (math.isfinite(total) and d.min() >= 0):
             self._repair()
+        elif self._stiff and not self._passes_cholesky():
+            self._repair()
+        self._stiff = False
+        self._fix_blocks()
+
+    def _passes_cholesky(self) -> bool:
+        """Cholesky of P + 1e-10 max(diag P) I (lower triangle only): True when P is PSD within
+        1e-10 of its scale. O(n^3); run only after an ill-conditioned innovation covariance."""
+        P = self._P
+        A = np.tril(P)
+        A.flat[:: self._n + 1] += 1e-10 * float(P.diagonal().max())
+        _, info = _dpotrf(A.T, lower=0, overwrite_a=1, clean=0)   # A.T is F-ordered, upper = our lower
+        return info == 0
+
+    def _fix_blocks(self) -> None:
+        """Make every 2x2 diagonal block (robot, landmarks) PSD within 1e-12 of its own largest
+        eigenvalue by adding to its diagonal (which keeps the whole P PSD); counted as a repair.
+
+        The rank-2 update is exact relative to the *whole* covariance's scale, but a block much
+        smaller than the rest (a landmark or robot variance shrunk by a precise update) can
+        lose its positivity to round-off in the subtraction."""
+        P = self._P
+        d = P.diagonal()
+        a, c = d[0::2], d[1::2]
+        b = P.diagonal(-1)[0::2]                     # P[2i+1, 2i]: the lower triangle
+        half = 0.5 * (a + c)
+        rad = np.hypot(0.5 * (a - c), b)
+        low = half - rad
+        bad = low < -BLOCK_FLOOR * (half + rad)
+        if bad.any():
+            idx = np.flatnonzero(bad)
+            add = BLOCK_FLOOR * (half[idx] + rad[idx]) - low[idx]
+            P.flat[2 * idx * (self._n + 1)] += add
+            P.flat[(2 * idx + 1) * (self._n + 1)] += add
+            self.stats.covariance_repairs += int(idx.size)
 
     def _repair(self) -> None:
         """Make the covariance symmetric PSD again (counted in ``stats.covariance_repairs``).
@@ -510,7 +561,7 @@ class LMKF(Estimator):
         S = self.covariance
         np.nan_to_num(S, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         w, V = np.linalg.eigh(S)
-        floor = 1e-12 * max(1.0, float(np.abs(w).max(initial=0.0)))
+        floor = 1e-12 * float(np.abs(w).max(initial=0.0))      # relative to P's own scale
         w = np.maximum(w, floor)
         S = (V * w) @ V.T
         P[:] = 0.5 * (S + S.T)

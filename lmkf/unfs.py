@@ -105,7 +105,7 @@ from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator, EstimatorStats
 from lmkf.landmarks import landmark_position
-from lmkf.validation import check_control, clean_detections, real_number
+from lmkf.validation import check_control, check_step_length, clean_detections, real_number
 from lmkf.vehicle import motion, observe, observe_jacobians
 
 EPS = np.finfo(float).eps
@@ -113,6 +113,8 @@ RESAMPLING = ("stratified", "systematic")
 _LOG_2PI = math.log(2.0 * math.pi)
 _EPS_EYE = {n: EPS * np.eye(n) for n in (2, 3, 4, 5)}
 _MAX = np.maximum.reduce
+#: relative floor of the smallest eigenvalue of every particle covariance (UnscentedFastSLAM._keep_psd)
+PSD_FLOOR = 1e-12
 
 
 @dataclass(frozen=True)
@@ -313,6 +315,24 @@ class UnscentedFastSLAM(Estimator):
             P = np.where(bad[..., None, None], _sym(fixed), P)
         return P
 
+    def _keep_psd(self, P):
+        """Batch of small covariances made PSD within ``PSD_FLOOR`` of each one's own scale
+        (eigenvalues clipped at PSD_FLOOR times the largest); the repaired ones are counted.
+
+        The standard-form updates P - K S K^T (proposal, landmark update) lose positivity to
+        round-off when S is ill-conditioned (e.g. sigma_r = 10 m with sigma_phi = 1e-6 rad)."""
+        P = _sym(P)
+        w = np.linalg.eigvalsh(P)
+        top = np.abs(w).max(axis=-1)
+        bad = w[..., 0] < PSD_FLOOR * top
+        if not bad.any():
+            return P
+        self.stats.covariance_repairs += int(bad.sum())
+        wb, V = np.linalg.eigh(P[bad])
+        wb = np.maximum(wb, PSD_FLOOR * top[bad][..., None])
+        P[bad] = _sym((V * wb[..., None, :]) @ np.swapaxes(V, -1, -2))
+        return P
+
     def _chol(self, c, P):
         """Lower Cholesky factor of c P + eps I (the code's sigma spread); repairs P if needed.
 
@@ -360,6 +380,7 @@ class UnscentedFastSLAM(Estimator):
         only shift v or G by +-sqrt(c q + eps).
         """
         check_control(control, dt)
+        check_step_length(control.speed_mps, dt)
         wm, wc, c = self._w_pred
         L, self.Pv = self._chol(c, self.Pv)                 # (N, 3, 3)
         cols = np.swapaxes(L, -1, -2)                       # row i = column i of L
@@ -517,7 +538,7 @@ class UnscentedFastSLAM(Estimator):
             xn[:, 2] = _wrapped(xn[:, 2])
             Pn = Pv - K @ np.swapaxes(U, 1, 2)
             self.xv[p] = xn
-            self.Pv[p] = 0.5 * (Pn + np.swapaxes(Pn, 1, 2))
+            self.Pv[p] = self._keep_psd(Pn)
             det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
             nis = np.einsum("ni,nij,nj->n", nu, Si, nu)
             ok = det > 0                                    # S = Gram + R is PD; guard anyway
@@ -551,7 +572,7 @@ class UnscentedFastSLAM(Estimator):
             self._record_innovation(nu[k], St[k])
         self.lm[pi, slots] = lm + (K @ nu[:, :, None])[:, :, 0]
         Pn = lP - K @ St @ np.swapaxes(K, 1, 2)
-        self.lP[pi, slots] = 0.5 * (Pn + np.swapaxes(Pn, 1, 2))
+        self.lP[pi, slots] = self._keep_psd(Pn)
 
     def _normalise(self) -> None:
         """Normalise the log-weights (log-sum-exp); all -inf/NaN -> uniform, counted."""
@@ -609,7 +630,7 @@ class UnscentedFastSLAM(Estimator):
         mean = np.einsum("k,nki->ni", wm, Lk)
         d = Lk - mean[:, None, :]
         self.lm[pi, slots] = mean
-        self.lP[pi, slots] = _sym(np.einsum("k,nki,nkj->nij", wc, d, d))
+        self.lP[pi, slots] = self._keep_psd(np.einsum("k,nki,nkj->nij", wc, d, d))
         sid = ids[dj] if self.config.known_association else np.full(dj.size, -1, dtype=np.int64)
         self.slot_id[pi, slots] = sid
         self.nlm += new.sum(axis=1)

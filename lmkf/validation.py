@@ -130,3 +130,18 @@ def clean_detections(detections: Detections):
     ok[ok] = ~repeated_ids(ids[ok])   # one rule for a repeated id (lmkf.association)
     n_bad = int(r.shape[0] - np.count_nonzero(ok))
     return r[ok], b[ok], ids[ok], n_bad          # copies: callers may modify them
+
+
+#: the longest move one control step may make (m): far beyond any vehicle (50 m/s for 100 s is
+#: 5 km), far below what overflows a covariance ((v dt)^2 sigma^2 is inf for v dt ~ 1e154)
+MAX_STEP_M = 1e6
+
+
+def check_step_length(speed_mps: float, dt: float) -> None:
+    """Raise ValueError when |v| dt exceeds :data:`MAX_STEP_M` (finite but absurd motion, which
+    would turn a covariance into inf/NaN); the estimator is left unchanged."""
+    step = abs(speed_mps) * dt
+    if not step <= MAX_STEP_M:
+        raise ValueError(f"Control.speed_mps * dt = {speed_mps!r} m/s * {dt!r} s = {step:.3g} m in one "
+                         f"step; at most MAX_STEP_M = {MAX_STEP_M:g} m is accepted (the covariance "
+                         f"would overflow)")

@@ -43,8 +43,6 @@ PI = math.pi
 
 #: estimators that still fail the properties at the CI profile: name -> owner and what fails
 XFAIL: dict[str, str] = {
-    "lmkf_corr": "owner lmkfunfs: a landmark covariance goes non-PSD (relative eigenvalue -2.8e-6)",
-    "unfs": "owner lmkfunfs: a landmark covariance goes non-PSD (relative eigenvalue -1.8e-8)",
     "isam2": "owner evalsm: raises RuntimeError (gtsam) on valid input",
 }
 
@@ -189,3 +187,66 @@ def test_valid_input_keeps_every_estimator_valid(name, same_examples_in_any_sess
         run_sequence(name, cfg, ops)
 
     prop()
+
+
+# -- regression cases (found by this harness; each failed before the fix it names) ------------
+REGRESSIONS = {
+    # sigma_r = 1e-6 with sigma_phi = 10 rad at 1e4 m: a conditioning of 1e22 in S R S^T; the
+    # rank-2 update left a robot/landmark block non-PSD (-1.8e-5): LMKF._fix_blocks
+    "lmkf": (dict(sigma_v_mps=4e-5, sigma_G_rad=10.0, sigma_theta_rad=0.0085, sigma_r_m=1e-6,
+                  sigma_phi_rad=10.0, wheelbase_m=0.77, known_association=True),
+             [("update", dict(r=[35.8], b=[0.724], ids=[2], h=0.0)),
+              ("update", dict(r=[1e-12, 9.27e3], b=[PI, 0.0], ids=[4, 1], h=-1.27)),
+              ("update", dict(r=[811, 99.3, 8.2e3, 25.1, 6.86e3], b=[0, 2.59, 1.48, 0.0, -PI],
+                              ids=[4, 2, 0, 0, 3], h=-2.82)),
+              ("update", dict(r=[1e-12, 1e4], b=[1.19e-7, -2.14], ids=[1, 3], h=0.813)),
+              ("predict", dict(v=-50.0, G=-1.5, h=-PI, dt=100.0)),
+              ("update", dict(r=[8.17e3, 1e-12], b=[0.0, PI], ids=[0, 4], h=0.0))]),
+    # all sigmas tiny against 1e4 m ranges: R^v of a new landmark indefinite by round-off
+    # (-3.7e-9 of the whole covariance): lmkf_corr._psd2
+    "lmkf_corr": (dict(sigma_v_mps=0.0131, sigma_G_rad=0.0131, sigma_theta_rad=1e-6, sigma_r_m=1e-6,
+                       sigma_phi_rad=1e-6, wheelbase_m=4.47, known_association=True,
+                       initial_position_std_m=1.0),
+                  [("update", dict(r=[2.22e-16, 1.16e3, 1e4, 1e4, 1e-12], b=[-PI, -0.972, -2.72, -PI, PI],
+                                   ids=[2, 0, -1, 3, -1], h=PI)),
+                   ("update", dict(r=[1e-12, 3.12], b=[-PI, 0.0], ids=[0, -1], h=PI)),
+                   ("update", dict(r=[1.0, 3.44e3, 546, 1e-12], b=[-PI, 1.32, -0.538, 0.0],
+                                   ids=[4, 2, 1, 0], h=0.0)),
+                   ("update", dict(r=[58.3, 0.333], b=[0.0, 0.0], ids=[0, 4], h=-0.113)),
+                   ("update", dict(r=[2.22e-16, 1.16e3, 1e4, 1e4, 1e-12], b=[-PI, -0.972, -2.72, -PI, PI],
+                                   ids=[2, 0, -1, 3, -1], h=PI)),
+                   ("update", dict(r=[34.2], b=[-PI], ids=[3], h=PI))]),
+    # sigma_phi = 10 rad: a landmark covariance non-PSD (-1.8e-8) after the unscented update:
+    # UnscentedFastSLAM._keep_psd
+    "unfs": (dict(sigma_v_mps=1.0, sigma_G_rad=1e-6, sigma_theta_rad=0.00707004389755844,
+                  sigma_r_m=5.857966034986758e-05, sigma_phi_rad=10.0, wheelbase_m=0.6753843581961486,
+                  known_association=True, n_particles=4, seed=445),
+             [("update", dict(r=[3.091881607185827e-35, 1e-12], b=[-PI, 0.0], ids=[1, 4], h=0.3938154468947981)),
+              ("update", dict(r=[1569.5583826169338, 0.0, 1e-12, 0.0, 9999.999999999998],
+                              b=[-3.2074480548432614e-177, -3.7585464949338485e-14, -1.401298464324817e-45, PI, PI],
+                              ids=[0, 4, -1, 3, 2], h=-PI))]),
+}
+
+
+@pytest.mark.parametrize("name", sorted(REGRESSIONS))
+def test_regression_cases_stay_valid_and_count_their_repairs(name):
+    cfg, ops = REGRESSIONS[name]
+    est = run_sequence(name, cfg, ops)
+    assert est.stats.covariance_repairs > 0
+
+
+@pytest.mark.parametrize("name", ["lmkf", "lmkf_corr", "lmkf_nosteer", "unfs"])
+def test_absurd_motion_is_refused_and_leaves_the_estimate_usable(name):
+    """v dt ~ 1e154 (issue 12): a ValueError naming the step, not inf/NaN carried on (UnFS used
+    to stay NaN for good)."""
+    est = lmkf.make_estimator(name)
+    est.update(Detections(np.array([10.0]), np.array([0.3]), np.array([0]), 0.0))
+    est.predict(Control(1.0, 0.0, 0.0), 0.1)
+    before = est.pose.copy(), est.pose_cov.copy()
+    with pytest.raises(ValueError, match=r"speed_mps \* dt .* MAX_STEP_M"):
+        est.predict(Control(1e152, 0.0, 0.0), 100.0)
+    np.testing.assert_array_equal(est.pose, before[0])
+    np.testing.assert_array_equal(est.pose_cov, before[1])
+    est.predict(Control(1.0, 0.0, 0.0), 0.1)
+    est.update(Detections(np.array([9.9]), np.array([0.31]), np.array([0]), 0.0))
+    check_invariants(est)
