@@ -51,20 +51,26 @@ Where this deviates from the public code (deliberately; each is a documented cho
 ----------------------------------------------------------------------------------
 * Motion and observation models are this project's shared eq. (1) front-axle model and
   range-bearing model with lever arm (``lmkf.vehicle``), not the code's ACFR Victoria Park model.
-* Proposal: the code stacks the sigma deviations of all features of an epoch into one batch
-  update using the *same* sigma columns for the landmark parts of different features, which
-  correlates the innovations of distinct, independent landmarks (its own comment marks the line
-  "ISSUE"). Here the proposal is refined sequentially, one associated landmark at a time, each
-  with sigma points of [pose; that landmark] (the paper's per-landmark recursion); the
-  product of the per-landmark likelihoods is the particle's weight factor.
+* Proposal (``proposal``): the code stacks the sigma deviations of all features of an epoch
+  into one batch update using the *same* sigma columns for the landmark parts of different
+  features, which correlates the innovations of distinct, independent landmarks (its own
+  comment marks the line "ISSUE"). By default (``"sequential"``) the proposal is refined one
+  associated landmark at a time, each with sigma points of [pose; that landmark] (the paper's
+  per-landmark recursion), and the product of the per-landmark likelihoods is the particle's
+  weight factor. ``proposal="batch"`` is the code's form (:meth:`_proposals_batch`). Measured
+  on the closed-loop route (139 landmarks, 50 seeds, known association):
+  see docs/estimators.md, "UnFS: batch or sequential proposal".
 * Weight: the exact Gaussian density log N(nu; 0, S) = -(nu^T S^-1 nu + log det S)/2 - log 2 pi
   (the code's normaliser sqrt(2 pi det S) differs by a constant factor that only matters when
   particles associate different numbers of detections).
 * Bearing wrapping: the code's sign-unification of sigma-point bearings is replaced by taking
   every sigma point's bearing relative to the central one, wrapped; equal for spreads < pi.
-* New landmarks: ``add_feature.m`` is not in the public repository; ``setconfigfile.m`` sets
-  SUT parameters for "feature initialization" (n = 2), so the SUT of the inverse observation
-  is used (item 4).
+* New landmarks: Kim's ``add_feature.m`` (public in ``OpenSLAM-org/openslam_ufastslam``)
+  initialises linearly, as Bailey's EKF-SLAM does: x_f = x_v + r [cos, sin](theta + b),
+  P_f = G_z R G_z^T with G_z = [[c, -r s], [s, r c]]. Ours uses the SUT of the inverse
+  observation (item 4: ``setconfigfile.m`` sets SUT parameters for "feature initialization",
+  n = 2), which keeps the mean and covariance of the bent range-bearing uncertainty to
+  second order where the code linearises; the two agree as sigma_phi -> 0.
 * Data association uses the project's one association path (:mod:`lmkf.association`): known
   ids through ``associate_known``; otherwise, per particle, gated nearest neighbour on the NIS
   of the linearised innovation (``nis_and_logdet`` + ``associate_nearest``). The code
@@ -110,6 +116,7 @@ from lmkf.vehicle import motion, observe, observe_jacobians
 
 EPS = np.finfo(float).eps
 RESAMPLING = ("stratified", "systematic")
+PROPOSALS = ("sequential", "batch")
 _LOG_2PI = math.log(2.0 * math.pi)
 _EPS_EYE = {n: EPS * np.eye(n) for n in (2, 3, 4, 5)}
 _MAX = np.maximum.reduce
@@ -130,6 +137,8 @@ class UnFSConfig(FilterConfig):
     resampling : "stratified" (the code's) or "systematic".
     resample_threshold : resample when N_eff < resample_threshold * N (the code's 0.5).
     association_pose_cov : include the pose covariance in the association NIS (see module doc).
+    proposal : "sequential" (one associated landmark at a time, default) or "batch" (Kim's
+        code: all landmarks of the epoch in one update; see the module docstring).
     seed : seed of the estimator's own random generator (pose sampling and resampling).
     """
 
@@ -141,6 +150,7 @@ class UnFSConfig(FilterConfig):
     resampling: str = "stratified"
     resample_threshold: float = 0.5
     association_pose_cov: bool = True
+    proposal: str = "sequential"
     seed: int = 0
 
     def __post_init__(self):
@@ -155,6 +165,8 @@ class UnFSConfig(FilterConfig):
             raise ValueError(f"{cls}.alpha must be in (0, 1], got {self.alpha!r}")
         if not 0 <= self.resample_threshold <= 1:
             raise ValueError(f"{cls}.resample_threshold must be in [0, 1], got {self.resample_threshold!r}")
+        if self.proposal not in PROPOSALS:
+            raise ValueError(f"{cls}.proposal must be one of {list(PROPOSALS)}, got {self.proposal!r}")
         if self.resampling not in RESAMPLING:
             raise ValueError(f"{cls}.resampling must be one of {list(RESAMPLING)}, got {self.resampling!r}")
         for name in ("lambda_shift_code", "association_pose_cov"):
@@ -505,6 +517,9 @@ class UnscentedFastSLAM(Estimator):
         F[:, 9:11] -= cf
         Fall = np.empty((N, m, 11, 2))
         Fall[pi, dj] = F
+        if self.config.proposal == "batch":
+            self._proposals_batch(matched, Fall, z)
+            return
         X = self._Xq
         R = self.R
         every = matched.all(axis=0)
@@ -544,6 +559,49 @@ class UnscentedFastSLAM(Estimator):
             ok = det > 0                                    # S = Gram + R is PD; guard anyway
             ll = -0.5 * (nis + np.log(np.where(ok, det, 1.0))) - _LOG_2PI
             self.logw[p] += np.where(ok & np.isfinite(ll), ll, -np.inf)
+
+    def _proposals_batch(self, matched, Fall, z):
+        """Kim's batch proposal (``sample_proposaluf.m``): per particle, the deviations of all
+        its associated landmarks' sigma points stacked into one 2k-vector, S = sum W_c a a^T +
+        blkdiag(R, ..., R), U = sum W_c (X - x_v) a^T, one update x_v += U S^-1 nu,
+        P_v -= U S^-1 U^T, and log w += log N(nu; 0, S). The landmark sigma columns of distinct
+        landmarks share indices, so S gets cross-terms between independent landmarks (the
+        code's "ISSUE"); kept as the code has it."""
+        wm, wc, c = self._w_prop
+        R = self.R
+        for i in np.flatnonzero(matched.any(axis=1)).tolist():
+            js = np.flatnonzero(matched[i])
+            k = js.size
+            Lv, Pv = self._chol(c, self.Pv[i:i + 1])
+            Lv, Pv = Lv[0], Pv[0]
+            X = np.empty((11, 3))
+            X[:] = self.xv[i]
+            X[1:4] += Lv.T
+            X[6:9] -= Lv.T
+            Z = observe(np.broadcast_to(X, (k, 11, 3)), Fall[i, js], self.offset)   # (k, 11, 2)
+            b0 = Z[:, 0, 1].copy()
+            Z[:, :, 1] = _wrapped(Z[:, :, 1] - b0[:, None])
+            zhat = wm @ Z                                                            # (k, 2)
+            A = np.swapaxes(Z - zhat[:, None, :], 1, 2).reshape(2 * k, 11)          # stacked a_k
+            S = (A * wc) @ A.T
+            S = 0.5 * (S + S.T) + np.kron(np.eye(k), R)
+            U = wc[1] * (Lv @ (A[:, 1:4] - A[:, 6:9]).T)                            # (3, 2k)
+            nu = z[js] - zhat
+            nu[:, 1] = wrap_angle(nu[:, 1] - b0)
+            nu = nu.reshape(-1)
+            try:
+                Lc = np.linalg.cholesky(S)
+            except np.linalg.LinAlgError:
+                self.logw[i] = -np.inf
+                continue
+            Vt = np.linalg.solve(Lc, U.T)                                            # L^-1 U^T
+            g = np.linalg.solve(Lc, nu)
+            xn = self.xv[i] + Vt.T @ g
+            xn[2] = wrap_angle(xn[2])
+            self.xv[i] = xn
+            self.Pv[i] = self._keep_psd((Pv - Vt.T @ Vt)[None])[0]
+            logdet = 2.0 * float(np.log(np.diag(Lc)).sum())
+            self.logw[i] += -0.5 * (float(g @ g) + logdet) - k * _LOG_2PI
 
     def _feature_update(self, pi, slots, z):
         """SUT of [x_f; w] with the sampled pose exact (``feature_updateu.m``), all pairs at once."""

@@ -358,3 +358,62 @@ def test_registry_builds_unfs_with_the_papers_five_particles():
     assert isinstance(est, UnscentedFastSLAM) and est.n_particles == 5
     assert est.config.alpha == 0.9 and est.config.beta == 2.0 and est.config.kappa == 0.0
     assert est.config.resampling == "stratified" and est.pose_cov.shape == (3, 3)
+
+
+def _kim_batch(xv, Pv, lms, lPs, zs, R):
+    """sample_proposaluf.m written out with filterpy's sigma points: per feature the SUT of
+    [x_v; x_f] (n = 5, the code's lambda + 2), deviations stacked into one 2k-vector per sigma
+    point, S = sum W_c a a^T + blkdiag(R), U = sum W_c (X - x_v) a^T, K = U S^-1."""
+    pts = _merwe(5, 2.0 / ALPHA ** 2)
+    Wm, Wc = pts.Wm, pts.Wc
+    A, zhat, nus, X = [], [], [], None
+    for lm, lP, z in zip(lms, lPs, zs):
+        P = np.block([[Pv, np.zeros((3, 2))], [np.zeros((2, 3)), lP]])
+        sig = pts.sigma_points(np.concatenate([xv, lm]), P)            # (11, 5)
+        X = sig[:, :3]
+        Zi = np.array([observe(s[:3], s[3:]) for s in sig])
+        Zi[:, 1] = _wrap(Zi[:, 1] - Zi[0, 1])
+        zh = Wm @ Zi
+        A.append(Zi - zh)
+        nu = z - zh
+        nu[1] = _wrap(nu[1] - observe(sig[0, :3], sig[0, 3:])[1])
+        nus.append(nu)
+    A = np.concatenate(A, axis=1)                                      # (11, 2k)
+    k = len(lms)
+    S = sum(Wc[q] * np.outer(A[q], A[q]) for q in range(11)) + np.kron(np.eye(k), R)
+    U = sum(Wc[q] * np.outer(X[q] - xv, A[q]) for q in range(11))
+    K = U @ np.linalg.inv(S)
+    nu = np.concatenate(nus)
+    ll = -0.5 * (nu @ np.linalg.solve(S, nu) + np.linalg.slogdet(S)[1]) - k * math.log(2 * math.pi)
+    return xv + K @ nu, Pv - K @ U.T, ll
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_batch_proposal_equals_kims_stacked_update(k):
+    rng = np.random.default_rng(11)
+    est = _one_particle(proposal="batch")
+    est.update(Detections(np.array([5.0, 7.0, 9.0]), np.array([0.1, -0.4, 0.8]), np.array([0, 1, 2])))
+    xv, Pv = np.array([1.0, 2.0, 0.4]), _spd(rng, 3, 0.04)
+    lms = np.array([[9.0, 6.0], [4.0, -3.0], [-2.0, 8.0]])
+    lPs = np.stack([_spd(rng, 2, 0.3) for _ in range(3)])
+    est.lm[0, :3], est.lP[0, :3] = lms, lPs
+    est.xv[0], est.Pv[0] = xv, Pv
+    est.logw[:] = 0.0
+    zs = np.array([observe(xv, lm) for lm in lms]) + [[0.3, 0.02], [-0.2, -0.03], [0.1, 0.04]]
+    x_ref, P_ref, ll_ref = _kim_batch(xv, Pv, lms[:k], lPs[:k], zs[:k], est.R)
+    matched = np.ones((1, k), dtype=bool)
+    est._proposals(matched, np.zeros(k, dtype=int), np.arange(k), np.arange(k), zs[:k])
+    np.testing.assert_allclose(est.xv[0], x_ref, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(est.Pv[0], P_ref, rtol=0, atol=1e-9)
+    assert est.logw[0] == pytest.approx(ll_ref, abs=1e-9)
+    if k > 1:   # the sequential default differs (no cross-terms between the landmarks)
+        seq = _one_particle()
+        seq.update(Detections(np.array([5.0, 7.0, 9.0]), np.array([0.1, -0.4, 0.8]), np.array([0, 1, 2])))
+        seq.lm[0, :3], seq.lP[0, :3], seq.xv[0], seq.Pv[0] = lms, lPs, xv, Pv
+        seq._proposals(matched, np.zeros(k, dtype=int), np.arange(k), np.arange(k), zs[:k])
+        assert np.abs(seq.xv[0] - x_ref).max() > 1e-6
+
+
+def test_proposal_choice_is_checked():
+    with pytest.raises(ValueError, match="proposal must be one of"):
+        UnFSConfig(proposal="joint")
