@@ -334,9 +334,14 @@ class UnscentedFastSLAM(Estimator):
         The standard-form updates P - K S K^T (proposal, landmark update) lose positivity to
         round-off when S is ill-conditioned (e.g. sigma_r = 10 m with sigma_phi = 1e-6 rad)."""
         P = _sym(P)
-        w = np.linalg.eigvalsh(P)
-        top = np.abs(w).max(axis=-1)
-        bad = w[..., 0] < PSD_FLOOR * top
+        if P.shape[-1] == 2:                      # closed form, cheaper than LAPACK for 2x2
+            half = 0.5 * (P[..., 0, 0] + P[..., 1, 1])
+            rad = np.hypot(0.5 * (P[..., 0, 0] - P[..., 1, 1]), P[..., 0, 1])
+            low, top = half - rad, np.abs(half) + rad
+        else:
+            w = np.linalg.eigvalsh(P)
+            low, top = w[..., 0], np.abs(w).max(axis=-1)
+        bad = low < PSD_FLOOR * top
         if not bad.any():
             return P
         self.stats.covariance_repairs += int(bad.sum())
@@ -553,12 +558,14 @@ class UnscentedFastSLAM(Estimator):
             xn[:, 2] = _wrapped(xn[:, 2])
             Pn = Pv - K @ np.swapaxes(U, 1, 2)
             self.xv[p] = xn
-            self.Pv[p] = self._keep_psd(Pn)
+            self.Pv[p] = 0.5 * (Pn + np.swapaxes(Pn, 1, 2))   # kept PSD after the loop
             det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
             nis = np.einsum("ni,nij,nj->n", nu, Si, nu)
             ok = det > 0                                    # S = Gram + R is PD; guard anyway
             ll = -0.5 * (nis + np.log(np.where(ok, det, 1.0))) - _LOG_2PI
             self.logw[p] += np.where(ok & np.isfinite(ll), ll, -np.inf)
+        rows = np.flatnonzero(matched.any(axis=1))
+        self.Pv[rows] = self._keep_psd(self.Pv[rows])
 
     def _proposals_batch(self, matched, Fall, z):
         """Kim's batch proposal (``sample_proposaluf.m``): per particle, the deviations of all
