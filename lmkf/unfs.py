@@ -58,8 +58,11 @@ Where this deviates from the public code (deliberately; each is a documented cho
   associated landmark at a time, each with sigma points of [pose; that landmark] (the paper's
   per-landmark recursion), and the product of the per-landmark likelihoods is the particle's
   weight factor. ``proposal="batch"`` is the code's form (:meth:`_proposals_batch`). Measured
-  on the closed-loop route (139 landmarks, 50 seeds, known association):
-  see docs/estimators.md, "UnFS: batch or sequential proposal".
+  on the closed-loop route (kinematic log, 139 landmarks, 674 epochs, Table 1 noise, known
+  association, 10 paired seeds; ``python -m experiments.bench.unfs_proposal --runs 10 --log
+  kinematic``): position RMSE 3.25 +- 0.58 m sequential, 3.84 +- 0.56 m batch, paired ratio
+  batch / sequential 1.32 (95 % CI 0.99-1.64), batch lower in 3 of 10 runs: no significant
+  difference at this sample size, if anything the batch form is worse.
 * Weight: the exact Gaussian density log N(nu; 0, S) = -(nu^T S^-1 nu + log det S)/2 - log 2 pi
   (the code's normaliser sqrt(2 pi det S) differs by a constant factor that only matters when
   particles associate different numbers of detections).
