@@ -19,12 +19,19 @@ import time
 
 
 def measure(runs: int, source: str = "auto") -> dict:
-    import lmkf
+    """:func:`compare` on the closed-loop log of ``bench filters``."""
     from experiments.bench.filters import closed_loop_log
 
     log, info = closed_loop_log(source)
+    return compare(log, runs, info)
+
+
+def compare(log, runs: int, info=None) -> dict:
+    """Paired replays of ``log`` through unfs with each proposal (seeds 0..runs-1)."""
+    import lmkf
+
     noise = lmkf.NoiseConfig()
-    out = {"log": info, "runs": runs, "rmse": {}, "runtime_s": {}}
+    out = {"log": info or {}, "runs": runs, "rmse": {}, "runtime_s": {}}
     rmse = {"sequential": [], "batch": []}
     secs = {"sequential": 0.0, "batch": 0.0}
     for seed in range(runs):
