@@ -61,8 +61,10 @@ Where this deviates from the public code (deliberately; each is a documented cho
   on the closed-loop route (kinematic log, 139 landmarks, 674 epochs, Table 1 noise, known
   association, 10 paired seeds; ``python -m experiments.bench.unfs_proposal --runs 10 --log
   kinematic``): position RMSE 3.25 +- 0.58 m sequential, 3.84 +- 0.56 m batch, paired ratio
-  batch / sequential 1.32 (95 % CI 0.99-1.64), batch lower in 3 of 10 runs: no significant
-  difference at this sample size, if anything the batch form is worse.
+  batch / sequential 1.32 (95 % CI 0.99-1.64), batch lower in 3 of 10 runs; on the MuJoCo log
+  of the same route (``--log mujoco``, 675 epochs): 2.69 +- 0.30 m sequential, 3.66 +- 0.56 m
+  batch, ratio 1.49 (95 % CI 0.98-2.01), batch lower in 3 of 10. Not significant at 10 seeds;
+  if anything the batch form (with its cross-terms) is worse, so the default stays sequential.
 * Weight: the exact Gaussian density log N(nu; 0, S) = -(nu^T S^-1 nu + log det S)/2 - log 2 pi
   (the code's normaliser sqrt(2 pi det S) differs by a constant factor that only matters when
   particles associate different numbers of detections).
