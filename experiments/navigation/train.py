@@ -13,7 +13,9 @@ Output directory (``--out``, default ``runs/ppo/<estimator>_d<L>_seed<S>``)::
                          success and collision rates of the episodes finished in that rollout
     checkpoints/         ckpt_<timesteps>.zip + ckpt_<timesteps>_vecnormalize.pkl every
                          --checkpoint-every steps (the last one is where a resumed run continues)
-    policy.zip           the final policy, and vecnormalize.pkl its observation statistics
+    policy.zip           the final policy, and vecnormalize.pkl its observation statistics (also
+                         written when the run is stopped with SIGTERM: it ends the rollout, saves a
+                         checkpoint and the policy, and writes no done.json, so a rerun resumes)
     done.json            the finished-run marker (timesteps, training seconds); a run with it is
                          not retrained
 
@@ -33,7 +35,9 @@ import csv
 import json
 import math
 import os
+import signal
 import sys
+import threading
 import time
 
 import numpy as np
@@ -181,7 +185,13 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
     venv.seed(seed if resume is None else seed + 7919 * (resume // max(1, checkpoint_every)))
 
     t_start = time.perf_counter()
-    state = dict(last_ckpt=resume or 0, n_eps=int(rows[-1]["episodes"]) if rows else 0)
+    state = dict(last_ckpt=resume or 0, n_eps=int(rows[-1]["episodes"]) if rows else 0, stop=False)
+
+    def _stop(_signum, _frame):  # SIGTERM: end the rollout, save, no done.json (a rerun resumes)
+        state["stop"] = True
+
+    previous_handler = signal.signal(signal.SIGTERM, _stop) if threading.current_thread() is threading.main_thread() \
+        else None
 
     class Progress(BaseCallback):
         def _on_rollout_start(self) -> None:
@@ -192,7 +202,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
                 ep = info.get("episode")
                 if ep is not None:
                     self._eps.append((float(ep["r"]), bool(info.get("goal_reached")), bool(info.get("collision"))))
-            return True
+            return not state["stop"]
 
         def _on_rollout_end(self) -> None:
             eps = self._eps
@@ -222,7 +232,20 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
     remaining = int(timesteps) - int(model.num_timesteps)
     if remaining > 0:
         model.learn(total_timesteps=remaining, callback=Progress(), reset_num_timesteps=False)
+    if previous_handler is not None:
+        signal.signal(signal.SIGTERM, previous_handler)
     train_s = wall0 + time.perf_counter() - t_start
+    if state["stop"]:
+        base = os.path.join(ckdir, f"ckpt_{model.num_timesteps}")
+        model.save(base + ".zip")
+        venv.save(base + "_vecnormalize.pkl")
+        model.save(os.path.join(out, "policy.zip"))
+        venv.save(os.path.join(out, "vecnormalize.pkl"))
+        venv.close()
+        if verbose:
+            print(f"{tag} stopped (SIGTERM) at {model.num_timesteps} steps after {_hms(train_s)}: policy.zip is "
+                  f"that policy; the same command resumes", flush=True)
+        return dict(timesteps=int(model.num_timesteps), train_seconds=round(train_s, 1), stopped=True)
     model.save(os.path.join(out, "policy.zip"))
     venv.save(os.path.join(out, "vecnormalize.pkl"))
     cpu_s = cpu0 + _cpu_seconds(venv)

@@ -158,3 +158,28 @@ def test_iqm_and_bootstrap_intervals_match_direct_computations():
     m, lo, hi = bootstrap_ci([1, 0, 1, 1, 0, 1, 1, 1, 0, 1] * 10, n_boot=2000)
     # normal approximation of a proportion 0.7 over 100 draws: +-1.96 * sqrt(0.21 / 100) = +-0.09
     assert m == pytest.approx(0.7) and lo == pytest.approx(0.61, abs=0.03) and hi == pytest.approx(0.79, abs=0.03)
+
+
+def test_sigterm_stops_a_run_with_its_policy_and_a_rerun_resumes(tmp_path):
+    import os
+    import signal
+
+    out = tmp_path / "run"
+    import experiments.navigation.train as tr
+
+    original = tr._write_curve
+
+    def write_and_kill(path, rows):
+        original(path, rows)
+        if len(rows) == 1:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    tr._write_curve = write_and_kill
+    try:
+        res = train("lmkf", timesteps=64 * 8, n_envs=1, out=str(out), subprocess=False, **TINY)
+    finally:
+        tr._write_curve = original
+    assert res["stopped"] and res["timesteps"] < 64 * 8
+    assert (out / "policy.zip").exists() and not (out / "done.json").exists()
+    done = train("lmkf", timesteps=64 * 8, n_envs=1, out=str(out), subprocess=False, **TINY)
+    assert done["resumed_from"] == res["timesteps"] and done["timesteps"] >= 64 * 8
