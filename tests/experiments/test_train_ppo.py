@@ -183,3 +183,21 @@ def test_sigterm_stops_a_run_with_its_policy_and_a_rerun_resumes(tmp_path):
     assert (out / "policy.zip").exists() and not (out / "done.json").exists()
     done = train("lmkf", timesteps=64 * 8, n_envs=1, out=str(out), subprocess=False, **TINY)
     assert done["resumed_from"] == res["timesteps"] and done["timesteps"] >= 64 * 8
+
+
+def test_the_committed_policies_load_and_act_on_the_policy_observation():
+    import pathlib
+
+    from agents.ppo_policy import PPOPolicy
+    from experiments.navigation.worlds import PolicyNavEnv
+
+    root = pathlib.Path(__file__).resolve().parents[2] / "agents" / "policies"
+    for name, estimator in (("lmkf_seed0", "lmkf"), ("truth_seed0", "truth")):
+        policy = PPOPolicy.load(str(root / name))
+        assert policy.config["estimator"] == estimator and policy.config["difficulty"] == 0
+        env = PolicyNavEnv(estimator, 0, "test")
+        obs, _ = env.reset(seed=0)
+        a = policy.act(obs)
+        assert a.shape == (2,) and np.all(np.abs(a) <= 1.0)
+        np.testing.assert_array_equal(a, policy.act(obs))  # deterministic
+        env.close()
