@@ -366,14 +366,14 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
 
 
 def other_results_section(root, exclude=()) -> list[str]:
-    """Links to the hand-maintained result pages in docs/results/ (policies, perception, ...):
+    """Links to the other result pages in docs/results/ (policies, perception, model error, ...):
     kept in their own files so that regenerating RESULTS.md never overwrites them."""
     root = Path(root)
     skip = {Path(p).resolve() for p in exclude if p}
     pages = sorted(p for p in (root / "docs" / "results").glob("*.md") if p.resolve() not in skip)
     if not pages:
         return []
-    L = ["## Other results (hand-maintained pages)\n"]
+    L = ["## Other result pages (docs/results/)\n"]
     for p in pages:
         title = next((ln.lstrip("# ").strip() for ln in p.read_text().splitlines() if ln.startswith("#")), p.stem)
         L.append(f"- [{title}]({p.relative_to(root).as_posix()})")
@@ -780,14 +780,18 @@ def stale_check(ds, per_estimator: int = 2) -> str:
         cfg = _json.loads(_config_json(ds, r))["noise"]
         noise = NoiseConfig(**{k: (tuple(v) if k == "hard_iron" else v) for k, v in cfg.items()})
         m = replay_task(lg, Task(r["config_hash"], noise, e, int(r["seed"])))["metrics"]
-        diffs.append(max(abs(m["rmse_position_m"] - r["rmse_position_m"]), abs(m["nees_mean"] - r["nees_mean"])))
+        diffs.append((max(abs(m["rmse_position_m"] - r["rmse_position_m"]), abs(m["nees_mean"] - r["nees_mean"])),
+                      e))
         picked[e] += 1
         n += 1
     if not n:
         return "No row of earlier code needed a check." if not any(
             r for r in ds.rows) else "Rows of earlier code could not be re-checked (their logs are not cached)."
     return (f"Check of rows of earlier code: {n} of them rerun with the current code when this report was written "
-            f"({per_estimator} per estimator) agree to {max(diffs):.1e} (largest difference of RMSE in m or mean NEES); "
+            f"({per_estimator} per estimator) agree to {max(diffs)[0]:.1e} (largest difference of RMSE in m or mean "
+            "NEES; per estimator: " + ", ".join(f"{e} {d:.1e}" for e, d in sorted(
+                {e: max(x for x, ee in diffs if ee == e) for _, e in diffs}.items(), key=lambda kv: order_key(kv[0])))
+            + "); "
             "`lmkf-gym sweep ... --rerun-stale` reruns them all.")
 
 
