@@ -11,7 +11,7 @@ import numpy as np
 
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
-from lmkf.validation import check_control, clean_detections
+from lmkf.validation import begin_update, check_control
 from lmkf.vehicle import motion, motion_jacobians
 
 
@@ -44,9 +44,7 @@ class DeadReckoning(Estimator):
 
     def update(self, detections: Detections) -> None:
         """Checks the detections as every estimator does (bad ones counted as dropped), uses none."""
-        *_, n_bad = clean_detections(detections)
-        self.stats.detections_dropped += n_bad
-        self.stats.updates += 1
+        begin_update(self, detections)
 
     @property
     def pose(self) -> np.ndarray:

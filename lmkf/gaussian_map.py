@@ -54,7 +54,7 @@ from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_
 from lmkf.blas_threads import single_threaded
 from lmkf.config import FilterConfig
 from lmkf.estimator import Detections, Estimator, StateOverflowError
-from lmkf.validation import check_control, clean_detections
+from lmkf.validation import begin_update, check_control
 
 POSE_DIM = 3
 _IDENTITY3 = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
@@ -504,10 +504,7 @@ class GaussianSLAMBase(Estimator):
 
     # -- the update flow ----------------------------------------------------------------
     def update(self, detections: Detections) -> None:
-        self._begin_innovations()
-        r, b, ids, n_bad = clean_detections(detections)
-        self.stats.detections_dropped += n_bad
-        self.stats.updates += 1
+        r, b, ids = begin_update(self, detections)
         if r.shape[0] == 0:
             return
         dec, new_ids = self._associate(r, b, ids)

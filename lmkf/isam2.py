@@ -56,7 +56,7 @@ from lmkf.association import DROP, NEW, associate_nearest, nis_and_logdet
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
 from lmkf.landmarks import initialise_landmark
-from lmkf.validation import check_control, clean_detections
+from lmkf.validation import begin_update, check_control
 from lmkf.vehicle import motion, motion_jacobians, observe_jacobians
 
 try:
@@ -231,9 +231,7 @@ class ISAM2SLAM(Estimator):
 
     # -- update ---------------------------------------------------------------------------------
     def update(self, detections: Detections) -> None:
-        r, b, ids, n_bad = clean_detections(detections)
-        self.stats.detections_dropped += n_bad
-        self.stats.updates += 1
+        r, b, ids = begin_update(self, detections)
         k = self._k
         if r.shape[0]:
             dec, new_ids = self._associate(r, b, ids)

@@ -103,7 +103,7 @@ from lmkf.association import NEW
 from lmkf.blas_threads import single_threaded
 from lmkf.estimator import Control, Detections
 from lmkf.lmkf_filter import STIFF_CONDITION, LMKF, LMKFConfig, _need_heading, _wrap
-from lmkf.validation import MAX_STEP_M, check_control, check_step_length, clean_detections
+from lmkf.validation import MAX_STEP_M, begin_update, check_control, check_step_length
 from lmkf.whitened_update import whiten
 
 _dsyrk = blas.dsyrk
@@ -292,10 +292,7 @@ class LMKFCorrelated(LMKF):
 
     def _update_epoch(self, detections: Detections) -> None:
         self._flush()
-        self._begin_innovations()
-        r, b, ids, n_bad = clean_detections(detections)
-        self.stats.detections_dropped += n_bad
-        self.stats.updates += 1
+        r, b, ids = begin_update(self, detections)
         self._e_on = False
         if r.shape[0] == 0:
             return

@@ -92,7 +92,7 @@ from lmkf.association import NEW, associate_known, associate_nearest, nis_and_lo
 from lmkf.blas_threads import single_threaded
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator
-from lmkf.validation import MAX_STEP_M, check_control, check_step_length, clean_detections, real_number
+from lmkf.validation import MAX_STEP_M, begin_update, check_control, check_step_length, real_number
 from lmkf.whitened_update import whiten
 
 _dsyrk = blas.dsyrk
@@ -349,10 +349,7 @@ class LMKF(Estimator):
 
     def _update_epoch(self, detections: Detections) -> None:
         self._flush()
-        self._begin_innovations()
-        r, b, ids, n_bad = clean_detections(detections)
-        self.stats.detections_dropped += n_bad
-        self.stats.updates += 1
+        r, b, ids = begin_update(self, detections)
         if r.shape[0] == 0:
             return
         theta = _wrap(_need_heading(detections.heading_rad, "Detections.heading_rad"))

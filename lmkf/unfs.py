@@ -116,7 +116,7 @@ from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_
 from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator, EstimatorStats
 from lmkf.landmarks import landmark_position
-from lmkf.validation import check_control, check_step_length, clean_detections, real_number
+from lmkf.validation import begin_update, check_control, check_step_length, real_number
 from lmkf.vehicle import motion, observe, observe_jacobians
 
 EPS = np.finfo(float).eps
@@ -436,10 +436,7 @@ class UnscentedFastSLAM(Estimator):
 
         :attr:`innovation` / :attr:`innovation_cov` are those of the landmark updates of the
         particle with the highest weight before the epoch."""
-        self._begin_innovations()
-        r, b, ids, n_bad = clean_detections(detections)
-        self.stats.detections_dropped += n_bad
-        self.stats.updates += 1
+        r, b, ids = begin_update(self, detections)
         self.last_resampled = False
         m = r.shape[0]
         if m == 0:

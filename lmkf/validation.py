@@ -145,3 +145,14 @@ def check_step_length(speed_mps: float, dt: float) -> None:
         raise ValueError(f"Control.speed_mps * dt = {speed_mps!r} m/s * {dt!r} s = {step:.3g} m in one "
                          f"step; at most MAX_STEP_M = {MAX_STEP_M:g} m is accepted (the covariance "
                          f"would overflow)")
+
+
+def begin_update(estimator, detections: Detections):
+    """The start every estimator's ``update`` shares: reset its innovation record, drop the
+    unusable detections (:func:`clean_detections`, counted in ``stats.detections_dropped``) and
+    count the update. Returns (ranges, bearings, ids) of the usable ones."""
+    estimator._begin_innovations()
+    r, b, ids, n_bad = clean_detections(detections)
+    estimator.stats.detections_dropped += n_bad
+    estimator.stats.updates += 1
+    return r, b, ids
