@@ -165,8 +165,10 @@ class Estimator(abc.ABC):
         self._innovations = []
 
     def _record_innovation(self, nu, S) -> None:
-        """Record one fused detection's innovation and its covariance (copies kept)."""
-        self._innovations.append((np.array(nu, dtype=float), np.array(S, dtype=float)))
+        """Record one fused detection's innovation and its covariance, as given (tuples of floats
+        or fresh arrays the caller does not modify); converted only when read, so the update's
+        hot loop pays one list append."""
+        self._innovations.append((nu, S))
 
     def __init__(self):
         self.stats = EstimatorStats()

@@ -73,7 +73,8 @@ def slam_estimators() -> tuple[str, ...]:
     """The default set of every "all estimators" option: the registered estimators that build
     a map (``builds_map``) and are not ``opt_in`` (dead reckoning and the isam2 smoother are
     run when named)."""
-    return tuple(n for n in ESTIMATORS if estimator_class(n).builds_map and not estimator_class(n).opt_in)
+    classes = {n: estimator_class(n) for n in ESTIMATORS}
+    return tuple(n for n, c in classes.items() if c.builds_map and not c.opt_in)
 
 
 def build(name: str, noise=None, *, wheelbase_m=None, sensor_offset_m=None, initial_pose=None,
