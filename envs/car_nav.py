@@ -104,8 +104,13 @@ class CarNavEnv(CarSensorsEnv):
     * ``reward_collision`` = ``-collision_penalty`` on hitting a tree (the episode ends): larger
       than the progress of a whole level-0 route, so crashing early never pays.
 
-    No other shaping (no speed, heading or cross-track term): an agent that drives faster
-    collects the same progress sooner, and the time limit is what makes slowness cost.
+    * ``reward_cross_track`` = ``-cross_track_weight * |e| * dt``, with ``e`` the true
+      cross-track error (m) of :class:`envs.route.RouteTracker`: optional shaping, off by default
+      (weight 0). A policy that cuts corners on open routes hits trees on forest routes with
+      trees 1.5-2.5 m from the centre line (level 1); this term prices the cut per second.
+
+    No other shaping (no speed or heading term): an agent that drives faster collects the same
+    progress sooner, and the time limit is what makes slowness cost.
 
     ## Starting State
 
@@ -123,7 +128,7 @@ class CarNavEnv(CarSensorsEnv):
 
     The CarSensors info, plus ``progress_m``, ``cross_track_m`` (true), ``route_length_m``,
     ``goal_reached``, ``time_s``, ``time_limit``, ``reward_progress``, ``reward_goal``,
-    ``reward_collision``, ``waypoint_index``. Every entry has a fixed shape (vector envs stack
+    ``reward_collision``, ``reward_cross_track``, ``waypoint_index``. Every entry has a fixed shape (vector envs stack
     them).
 
     ## Arguments
@@ -148,6 +153,8 @@ class CarNavEnv(CarSensorsEnv):
     goal_bonus           float           100.0        reward on reaching the goal
     collision_penalty    float           100.0        subtracted on hitting a tree
     progress_weight      float           1.0          reward per metre of route progress
+    cross_track_weight   float           0.0          shaping: reward -w |e| per second of true
+                                                      cross-track error e (m)
     time_limit_s         float, None     None         simulated-time limit; None: 2 L / (1 m/s)
                                                       + 60 s for a stored route of length L,
                                                       1.5 L / v_max + 20 s for a random world
@@ -165,10 +172,11 @@ class CarNavEnv(CarSensorsEnv):
                  route_length_m: float | None = None, max_waypoints: int | None = None,
                  goal_radius_m: float = 2.0, goal_bonus: float = 100.0,
                  collision_penalty: float = 100.0, progress_weight: float = 1.0,
-                 time_limit_s: float | None = None, at_waypoint_m: float = 1.0,
+                 cross_track_weight: float = 0.0, time_limit_s: float | None = None, at_waypoint_m: float = 1.0,
                  at_goal_m: float | None = None, **sensor_kwargs):
         for name, value in (("goal_radius_m", goal_radius_m), ("goal_bonus", goal_bonus),
-                            ("collision_penalty", collision_penalty), ("progress_weight", progress_weight)):
+                            ("collision_penalty", collision_penalty), ("progress_weight", progress_weight),
+                            ("cross_track_weight", cross_track_weight)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value >= 0) or (name == "goal_radius_m" and value <= 0):
                 raise ValueError(f"CarNavEnv.{name} must be a finite number "
@@ -188,6 +196,7 @@ class CarNavEnv(CarSensorsEnv):
         self.goal_bonus = float(goal_bonus)
         self.collision_penalty = float(collision_penalty)
         self.progress_weight = float(progress_weight)
+        self.cross_track_weight = float(cross_track_weight)
         self._time_limit_arg = None if time_limit_s is None else float(time_limit_s)
         self.route = Route(self.scenario.waypoints)
         self.tracker = RouteTracker(self.route)
@@ -222,7 +231,7 @@ class CarNavEnv(CarSensorsEnv):
         self.tracker.reset(np.asarray(info["true_pose"])[:2])
         self._steps = 0
         obs, info = self._navigate(raw, info, seed=seed)
-        return obs, self._info(info, goal=False, terms=(0.0, 0.0, 0.0), time_limit=False)
+        return obs, self._info(info, goal=False, terms=(0.0, 0.0, 0.0, 0.0), time_limit=False)
 
     def step(self, action):
         raw, _, _, unstable, info = super().step(action)
@@ -236,12 +245,13 @@ class CarNavEnv(CarSensorsEnv):
         collision = bool(info["collision"])
         r_goal = self.goal_bonus if goal else 0.0
         r_collision = -self.collision_penalty if collision else 0.0
+        r_cross = -self.cross_track_weight * abs(self.tracker.cross_track_m) * self.dt
         obs, info = self._navigate(raw, info)
         terminated = goal or collision
         time_limit = self._steps >= self.max_steps
         truncated = bool(unstable or time_limit or info.get("estimator_failed", False)) and not terminated
-        info = self._info(info, goal, (r_progress, r_goal, r_collision), time_limit)
-        return obs, float(r_progress + r_goal + r_collision), terminated, truncated, info
+        info = self._info(info, goal, (r_progress, r_goal, r_collision, r_cross), time_limit)
+        return obs, float(r_progress + r_goal + r_collision + r_cross), terminated, truncated, info
 
     def _share_tracker(self) -> None:
         """The guide reads the reward's tracker: both follow the true position here."""
@@ -259,7 +269,7 @@ class CarNavEnv(CarSensorsEnv):
                     route_length_m=self.route.length, goal_reached=bool(goal), time_s=self._steps * self.dt,
                     time_limit=bool(time_limit), reward_progress=float(terms[0]),
                     reward_goal=float(terms[1]), reward_collision=float(terms[2]),
-                    waypoint_index=self.guide.index)
+                    reward_cross_track=float(terms[3]), waypoint_index=self.guide.index)
         return info
 
 

@@ -44,9 +44,24 @@ import numpy as np
 
 #: the rollout is ROLLOUT_STEPS samples in all: n_steps = ROLLOUT_STEPS // envs per worker unless given
 ROLLOUT_STEPS = 2048
-PPO_DEFAULTS = dict(n_steps=None, batch_size=256, n_epochs=10, learning_rate=3e-4, gamma=0.99, gae_lambda=0.95,
-                    clip_range=0.2, ent_coef=0.0, net_arch=(128, 128))
+PPO_DEFAULTS = dict(n_steps=None, batch_size=256, n_epochs=10, learning_rate=3e-4, learning_rate_final=None, gamma=0.99,
+                    gae_lambda=0.95, clip_range=0.2, ent_coef=0.0, net_arch=(128, 128))
 CURVE_FIELDS = ("timesteps", "wall_s", "cpu_s", "episodes", "mean_return", "success_rate", "collision_rate", "rollout_episodes")
+
+
+class LinearRate:
+    """PPO's learning rate decayed linearly from ``start`` at step 0 to ``end`` at the run's last
+    step (SB3 calls a schedule with the fraction of training remaining, 1 -> 0, computed from the
+    run's total timesteps, so a resumed run continues on the same line)."""
+
+    def __init__(self, start: float, end: float):
+        self.start, self.end = float(start), float(end)
+
+    def __call__(self, progress_remaining: float) -> float:
+        return self.end + (self.start - self.end) * float(progress_remaining)
+
+    def __repr__(self) -> str:
+        return f"LinearRate({self.start:g} -> {self.end:g})"
 
 
 def default_out(estimator: str, difficulty: int, seed: int) -> str:
@@ -178,8 +193,10 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
         else:
             venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0)
         policy_kwargs = dict(net_arch=dict(pi=list(hp["net_arch"]), vf=list(hp["net_arch"])))
-        model = PPO("MultiInputPolicy", venv, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs,
-                    **{k: v for k, v in hp.items() if k != "net_arch"})
+        ppo_kw = {k: v for k, v in hp.items() if k not in ("net_arch", "learning_rate_final")}
+        if hp["learning_rate_final"] is not None:
+            ppo_kw["learning_rate"] = LinearRate(hp["learning_rate"], hp["learning_rate_final"])
+        model = PPO("MultiInputPolicy", venv, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs, **ppo_kw)
         if init_policy:
             model.set_parameters(os.path.join(init_policy, "policy.zip"), device="cpu")
     venv.seed(seed if resume is None else seed + 7919 * (resume // max(1, checkpoint_every)))
@@ -295,6 +312,13 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default=None, help="run directory (default runs/ppo/<estimator>_d<L>_seed<S>)")
     p.add_argument("--checkpoint-every", type=int, default=100_000, help="timesteps between checkpoints")
     p.add_argument("--init-policy", default=None, help="start from this run's policy (curriculum)")
+    p.add_argument("--lr", type=float, default=PPO_DEFAULTS["learning_rate"], help="PPO learning rate (at the start)")
+    p.add_argument("--lr-final", type=float, default=None,
+                   help="decay the learning rate linearly to this value at the last step (default: constant)")
+    p.add_argument("--ent-coef", type=float, default=PPO_DEFAULTS["ent_coef"], help="PPO entropy bonus")
+    p.add_argument("--cross-track-weight", type=float, default=0.0,
+                   help="reward shaping: subtract this times the true cross-track error (m) per second "
+                        "(CarNavEnv.cross_track_weight; default 0, the env's reward)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 
@@ -308,5 +332,7 @@ def run(args) -> int:
         return 2
     train(args.estimator, timesteps=args.timesteps, n_envs=args.envs, seed=args.seed, out=args.out,
           difficulty=args.difficulty, checkpoint_every=args.checkpoint_every, init_policy=args.init_policy,
-          verbose=not args.quiet, n_steps=args.n_steps)
+          verbose=not args.quiet, n_steps=args.n_steps, learning_rate=args.lr, learning_rate_final=args.lr_final,
+          ent_coef=args.ent_coef,
+          env_kwargs={"cross_track_weight": args.cross_track_weight} if args.cross_track_weight else None)
     return 0

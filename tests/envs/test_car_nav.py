@@ -60,6 +60,27 @@ def test_collision_with_a_tree_terminates_with_the_penalty():
     assert total == pytest.approx(info["progress_m"] - 50.0, abs=1e-6)
 
 
+def test_cross_track_shaping_prices_the_true_offset_per_second():
+    """A car driving parallel to the route 1.5 m off it loses w * 1.5 * dt a step, and the
+    term is zero at the default weight (the env's reward unchanged)."""
+    sc = models.Scenario(name="offset", waypoints=[[0, 0], [60, 0]], landmarks=[[30.0, 20.0]],
+                         landmark_radii=[0.5], start_pose=[0, 1.5, 0])
+    shaped = CarNavEnv(sc, NoiseConfig.noiseless(), cross_track_weight=2.0)
+    plain = CarNavEnv(sc, NoiseConfig.noiseless())
+    for env in (shaped, plain):
+        env.reset(seed=0)
+    for k in range(20):
+        _, r_s, *_, info_s = shaped.step(np.array([2.0, 0.0]))
+        _, r_p, *_, info_p = plain.step(np.array([2.0, 0.0]))
+    e = info_s["cross_track_m"]
+    assert abs(e) == pytest.approx(1.5, abs=0.05)
+    assert info_s["reward_cross_track"] == pytest.approx(-2.0 * abs(e) * shaped.dt, rel=1e-9)
+    assert r_s == pytest.approx(r_p + info_s["reward_cross_track"], abs=1e-12)
+    assert info_p["reward_cross_track"] == 0.0
+    with pytest.raises(ValueError, match="cross_track_weight"):
+        CarNavEnv(sc, cross_track_weight=-1.0)
+
+
 def test_time_limit_truncates():
     env = CarNavEnv(**SHORT, time_limit_s=3.0)
     env.reset(seed=0)

@@ -201,3 +201,25 @@ def test_the_committed_policies_load_and_act_on_the_policy_observation():
         assert a.shape == (2,) and np.all(np.abs(a) <= 1.0)
         np.testing.assert_array_equal(a, policy.act(obs))  # deterministic
         env.close()
+
+
+def test_linear_learning_rate_reaches_its_final_value_and_survives_a_resume(tmp_path):
+    """--lr-final: the optimiser's rate falls on the line from lr at step 0 to lr_final at the
+    run's last step, also after a resume (SB3 computes the fraction from the run's total)."""
+    from stable_baselines3 import PPO
+
+    from experiments.navigation.train import LinearRate
+
+    rate = LinearRate(3e-4, 1e-5)
+    assert rate(1.0) == pytest.approx(3e-4) and rate(0.0) == pytest.approx(1e-5)
+    assert rate(0.5) == pytest.approx(0.5 * (3e-4 + 1e-5))
+    out = tmp_path / "run"
+    kw = dict(n_envs=1, out=str(out), subprocess=False, learning_rate=3e-4, learning_rate_final=1e-5, **TINY)
+    train("lmkf", timesteps=128, **kw)  # "interrupted" at 128: resumed below to 512
+    (out / "done.json").unlink()
+    train("lmkf", timesteps=512, **kw)
+    model = PPO.load(str(out / "policy.zip"), device="cpu")
+    # the last update runs after the last rollout, with nothing left: the final rate
+    assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(1e-5, rel=1e-9)
+    assert model.lr_schedule(0.5) == pytest.approx(0.5 * (3e-4 + 1e-5))  # the schedule is saved with it
+    assert json.loads((out / "config.json").read_text())["ppo"]["learning_rate_final"] == 1e-5
