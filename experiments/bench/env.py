@@ -21,27 +21,17 @@ import time
 import numpy as np
 
 
-def _positive_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
-    return v
-
-
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from experiments.cli.args import estimator_list
+    from experiments.cli.args import estimator_list, positive_int
 
     import lmkf
 
     parser.add_argument("--estimators", type=estimator_list, default=",".join(lmkf.slam_estimators()),
                         help="comma-separated names of lmkf.ESTIMATORS (default: every one that builds a map)")
     parser.add_argument("--scenario", choices=("closed_loop", "open_loop"), default="closed_loop")
-    parser.add_argument("--steps", type=_positive_int, default=2000, help="timed control steps per repeat")
-    parser.add_argument("--warmup", type=_positive_int, default=200, help="untimed steps first")
-    parser.add_argument("--repeats", type=_positive_int, default=5,
+    parser.add_argument("--steps", type=positive_int, default=2000, help="timed control steps per repeat")
+    parser.add_argument("--warmup", type=positive_int, default=200, help="untimed steps first")
+    parser.add_argument("--repeats", type=positive_int, default=5,
                         help="timed repeats (best rate kept, median paired ratio)")
     parser.add_argument("--speed", type=float, default=3.0, help="commanded speed (m/s)")
     parser.add_argument("--random-worlds", action="store_true",

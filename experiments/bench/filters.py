@@ -45,6 +45,8 @@ import sys
 import time
 from pathlib import Path
 
+from experiments.cli.args import positive_int
+
 SIZES = (50, 139, 500, 1000, 2000)
 QUICK_SIZES = (50, 139, 500)
 _CHILD = "LMKF_BENCH_FILTERS_CHILD"
@@ -57,7 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="smoke test: sizes 50/139/500, a 2000-step replay, one round")
     parser.add_argument("--log", choices=("auto", "mujoco", "kinematic"), default="auto",
                         help="closed-loop log to replay (auto: MuJoCo if available)")
-    parser.add_argument("--rounds", type=int, default=3, help="replay rounds (median), default 3")
+    parser.add_argument("--rounds", type=positive_int, default=3, help="replay rounds (median), default 3")
     parser.add_argument("--estimators", default=",".join(_names()),
                         help="comma-separated estimators (default: every SLAM estimator, "
                              "lmkf.slam_estimators(); opt-in ones when named)")
@@ -231,8 +233,6 @@ def profile(name, log, top=8):
 def _run(args) -> int:
     import lmkf
     names = lmkf.check_names(args.estimators, field="--estimators")
-    if args.rounds < 1:
-        raise ValueError(f"--rounds must be >= 1, got {args.rounds}")
     sizes = QUICK_SIZES if args.quick else SIZES
     out = {"scaling": {}, "replay": {}}
     say = (lambda *a: None) if args.json else print

@@ -17,6 +17,8 @@ import math
 import statistics
 import time
 
+from experiments.cli.args import positive_int
+
 
 def measure(runs: int, source: str = "auto") -> dict:
     """:func:`compare` on the closed-loop log of ``bench filters``."""
@@ -55,12 +57,10 @@ def compare(log, runs: int, info=None) -> dict:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--runs", type=int, default=20, help="paired runs (seeds 0..runs-1), default 20")
+    p.add_argument("--runs", type=positive_int, default=20, help="paired runs (seeds 0..runs-1), default 20")
     p.add_argument("--log", choices=("auto", "mujoco", "kinematic"), default="auto")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args(argv)
-    if args.runs < 1:
-        p.error(f"--runs must be >= 1, got {args.runs}")
     out = measure(args.runs, args.log)
     if args.json:
         print(json.dumps(out))

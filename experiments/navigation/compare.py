@@ -35,7 +35,8 @@ import time
 
 import numpy as np
 
-from experiments.cli.args import default_estimators, estimator_list
+from experiments.cli.args import (default_estimators, estimator_list, nonnegative_float, nonnegative_int, positive_float,
+                                  positive_int)
 from experiments.navigation.episode import episode_metrics, run_episode  # noqa: F401  (run_episode: public here too)
 
 #: keys of each entry of ``results`` in the ``--json`` output
@@ -46,22 +47,6 @@ JSON_KEYS = ("estimator", "success_rate", "rmse_position_m", "max_position_error
 SCENARIOS = ("closed_loop", "open_loop")
 
 
-# -- argument types (argparse errors: exit status 2, no traceback) ----------------------------
-def _number(kind, low=None, low_open=False):
-    def parse(text):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {'an integer' if kind is int else 'a number'}, "
-                                             f"got {text!r}") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-        if low is not None and (value <= low if low_open else value < low):
-            raise argparse.ArgumentTypeError(f"must be {'>' if low_open else '>='} {low}, got {text!r}")
-        return value
-    return parse
-
-
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", type=_scenario_arg, default="closed_loop",
                    help=f"route and map: one of {', '.join(SCENARIOS)} or a scenario .json path")
@@ -70,30 +55,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "extracted from the noisy lidar scan (ids unknown)")
     p.add_argument("--unknown-association", action="store_true",
                    help="filters associate by gated nearest neighbour (always so with --landmarks lidar)")
-    p.add_argument("--clutter", type=_number(float, 0.0), default=0.0, metavar="N",
+    p.add_argument("--clutter", type=nonnegative_float, default=0.0, metavar="N",
                    help="oracle only: mean number of false detections per epoch (Poisson)")
-    p.add_argument("--p-miss", type=_number(float, 0.0), default=0.0, metavar="P",
+    p.add_argument("--p-miss", type=nonnegative_float, default=0.0, metavar="P",
                    help="oracle only: probability that a visible landmark is not reported, in [0, 1)")
     p.add_argument("--estimators", type=estimator_list, default=None,
                    help="comma-separated names of lmkf.ESTIMATORS (default: all)")
-    p.add_argument("--runs", type=_number(int, 1), default=5, help="runs per estimator (paired noise seeds)")
-    p.add_argument("--seed", type=_number(int, 0), default=0, help="noise seed of run 0 (run i: seed + i)")
-    p.add_argument("--speed", type=_number(float, 0.0, low_open=True), default=2.0,
+    p.add_argument("--runs", type=positive_int, default=5, help="runs per estimator (paired noise seeds)")
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="noise seed of run 0 (run i: seed + i)")
+    p.add_argument("--speed", type=positive_float, default=2.0,
                    help="commanded speed (m/s), at most the car's speed limit")
-    p.add_argument("--route-length", type=_number(float, 0.0, low_open=True), default=None, metavar="M",
+    p.add_argument("--route-length", type=positive_float, default=None, metavar="M",
                    help="drive only the first M metres of the route (quick runs)")
-    p.add_argument("--max-time", type=_number(float, 0.0, low_open=True), default=None, metavar="S",
+    p.add_argument("--max-time", type=positive_float, default=None, metavar="S",
                    help="time limit per run in simulated seconds (default 1.5 L / speed + 60 s)")
-    p.add_argument("--at-waypoint", type=_number(float, 0.0, low_open=True), default=1.0, metavar="M",
+    p.add_argument("--at-waypoint", type=positive_float, default=1.0, metavar="M",
                    help="waypoint switching distance of the follower on the estimate (Bailey's "
                         "AT_WAYPOINT: 1 m; larger values act as a lookahead)")
-    p.add_argument("--at-goal", type=_number(float, 0.0, low_open=True), default=1.0, metavar="M",
+    p.add_argument("--at-goal", type=positive_float, default=1.0, metavar="M",
                    help="switching distance for the last waypoint: the follower stops there (1 m)")
-    p.add_argument("--sigma-v", type=_number(float, 0.0), default=0.1, help="speed noise (m/s)")
-    p.add_argument("--sigma-g-deg", type=_number(float, 0.0), default=1.0, help="steering noise (deg)")
-    p.add_argument("--sigma-theta-deg", type=_number(float, 0.0), default=1.0, help="compass noise (deg)")
-    p.add_argument("--sigma-r", type=_number(float, 0.0), default=0.1, help="range noise (m)")
-    p.add_argument("--sigma-phi-deg", type=_number(float, 0.0), default=1.0, help="bearing noise (deg)")
+    p.add_argument("--sigma-v", type=nonnegative_float, default=0.1, help="speed noise (m/s)")
+    p.add_argument("--sigma-g-deg", type=nonnegative_float, default=1.0, help="steering noise (deg)")
+    p.add_argument("--sigma-theta-deg", type=nonnegative_float, default=1.0, help="compass noise (deg)")
+    p.add_argument("--sigma-r", type=nonnegative_float, default=0.1, help="range noise (m)")
+    p.add_argument("--sigma-phi-deg", type=nonnegative_float, default=1.0, help="bearing noise (deg)")
     p.add_argument("--out", default=os.path.join("out", "compare"), help="directory for the PNGs")
     p.add_argument("--no-figures", action="store_true", help="do not write the PNGs")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")

@@ -31,6 +31,8 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.cli.args import positive_float, positive_int
+
 # the paper's Table 2 (a part of the run, 620 scans; MATLAB): RMSE m, MAE m, time s
 PAPER_TABLE2 = {
     "ekf": (2.58, 4.41, 52.56),
@@ -244,22 +246,10 @@ def plot_paths(log, outputs, title="Victoria Park: GPS and estimated paths"):
     return fig
 
 
-def _positive(kind):
-    def parse(text):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a number: {text!r}")
-        if not (math.isfinite(value) and value > 0):
-            raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-        return value
-    return parse
-
-
 def _sigma_theta(text):
     if text == "measured":
         return None
-    return _positive(float)(text)
+    return positive_float(text)
 
 
 def add_parser(sub) -> None:
@@ -269,7 +259,7 @@ def add_parser(sub) -> None:
                        "(the paper's Table 2)", description=__doc__.split("\n\n")[0])
     p.add_argument("--estimators", default=",".join(lmkf.ESTIMATORS),
                    help="comma-separated names of lmkf.ESTIMATORS (dead_reckoning included); default: all")
-    p.add_argument("--max-scans", type=_positive(int), default=None,
+    p.add_argument("--max-scans", type=positive_int, default=None,
                    help="use the run up to the N-th scan (the paper used 620); default: all 7230")
     p.add_argument("--data", default=None, help="dataset folder (else $LMKF_VICTORIA_PARK, else "
                    "../shared/data/victoria_park beside the checkout)")
@@ -281,19 +271,19 @@ def add_parser(sub) -> None:
                         "final map as CSV into DIR (lmkf.trajectory_io; checked before any work)")
     p.add_argument("--gps-point", default="laser", choices=("rear_axle", "front_axle", "laser"),
                    help="vehicle point compared with GPS (default: %(default)s)")
-    p.add_argument("--max-range", type=_positive(float), default=30.0,
+    p.add_argument("--max-range", type=positive_float, default=30.0,
                    help="detections beyond this range (m) are not used (default: %(default)s)")
-    p.add_argument("--gate-reject", type=_positive(float), default=4.0,
+    p.add_argument("--gate-reject", type=positive_float, default=4.0,
                    help="NIS below which a detection matches a landmark (default: %(default)s)")
-    p.add_argument("--gate-augment", type=_positive(float), default=25.0,
+    p.add_argument("--gate-augment", type=positive_float, default=25.0,
                    help="NIS above which a detection is a new landmark (default: %(default)s)")
-    p.add_argument("--sigma-v", type=_positive(float), default=DEFAULT_NOISE["sigma_v_mps"],
+    p.add_argument("--sigma-v", type=positive_float, default=DEFAULT_NOISE["sigma_v_mps"],
                    help="assumed speed noise, m/s (default: %(default)s)")
-    p.add_argument("--sigma-g-deg", type=_positive(float), default=DEFAULT_NOISE["sigma_G_deg"],
+    p.add_argument("--sigma-g-deg", type=positive_float, default=DEFAULT_NOISE["sigma_G_deg"],
                    help="assumed steering noise, deg (default: %(default)s)")
-    p.add_argument("--sigma-r", type=_positive(float), default=DEFAULT_NOISE["sigma_r_m"],
+    p.add_argument("--sigma-r", type=positive_float, default=DEFAULT_NOISE["sigma_r_m"],
                    help="assumed range noise, m (default: %(default)s)")
-    p.add_argument("--sigma-phi-deg", type=_positive(float), default=DEFAULT_NOISE["sigma_phi_deg"],
+    p.add_argument("--sigma-phi-deg", type=positive_float, default=DEFAULT_NOISE["sigma_phi_deg"],
                    help="assumed bearing noise, deg (default: %(default)s)")
     p.add_argument("--sigma-theta-deg", type=_sigma_theta, default=DEFAULT_NOISE["sigma_theta_deg"],
                    help="assumed noise of the derived heading, deg (default: %(default)s, the error "

@@ -25,3 +25,27 @@ def test_the_cli_reports_a_bad_scenario_file_without_a_traceback(tmp_path):
     assert out.returncode == 2, out.stderr
     assert "Traceback" not in out.stderr
     assert f"{path}: seed must be an integer >= 0" in out.stderr
+
+
+def test_compare_rejects_zero_runs_naming_the_option():
+    out = _cli("compare", "--runs", "0")
+    assert out.returncode == 2, out.stderr
+    assert "argument --runs: must be >= 1, got '0'" in out.stderr
+
+
+def test_victoria_park_rejects_a_negative_max_range_naming_the_option():
+    out = _cli("victoria-park", "--max-range", "-3")
+    assert out.returncode == 2, out.stderr
+    assert "argument --max-range: must be > 0.0, got '-3'" in out.stderr
+
+
+def test_bench_env_rejects_a_non_integer_step_count_naming_the_option():
+    out = _cli("bench", "env", "--steps", "2.5")
+    assert out.returncode == 2, out.stderr
+    assert "argument --steps: expected an integer, got '2.5'" in out.stderr
+
+
+def test_bench_filters_rejects_zero_rounds_naming_the_option():
+    out = _cli("bench", "filters", "--rounds", "0")
+    assert out.returncode == 2, out.stderr
+    assert "argument --rounds: must be >= 1, got '0'" in out.stderr
