@@ -1,7 +1,7 @@
 """``lmkf-gym results``: export the sweep results and write the report (RESULTS.md).
 
     lmkf-gym results export --db out/sweeps.db --format csv|markdown [--out FILE]
-    lmkf-gym results report --db out/sweeps.db [--out RESULTS.md] [--figures docs/figures]
+    lmkf-gym results report --db out/sweeps.db [--out RESULTS.md] [--figures docs/figures] [--csv F] [--force]
     lmkf-gym results check  --db out/sweeps.db [--salvage NEW.db]
     lmkf-gym results import --csv docs/results/sweep_rows.csv.gz --db out/sweeps.db
     lmkf-gym results model-error [--runs 20]   (the car against eq. (1); experiments.analysis.model_error)
@@ -46,7 +46,12 @@ def add_parser(sub) -> None:
     r.add_argument("--out", default="RESULTS.md")
     r.add_argument("--figures", default="docs/figures", help="directory of the PNG figures")
     r.add_argument("--csv", default="docs/results/sweep_rows.csv.gz",
-                   help="CSV export of the rows used (gzipped if the name ends in .gz)")
+                   help="CSV export of the rows used (gzipped if the name ends in .gz) and sweep_summary.md "
+                        "beside it; an existing file listing runs that --db does not hold (e.g. the committed "
+                        "study export, from a small private database) is not overwritten: the report stops "
+                        "before writing anything unless --force")
+    r.add_argument("--force", action="store_true",
+                   help="overwrite --csv even if it lists runs that --db does not hold")
     r.add_argument("--notes", default="docs/results/notes.md",
                    help="hand-written summary included after the header, if the file exists")
     r.set_defaults(func=_report)
@@ -93,7 +98,8 @@ def _import(args) -> int:
 def _report(args) -> int:
     from experiments.analysis import report
     ds = _open(args.db)
-    report.write_report(ds, db=args.db, out=args.out, figures_dir=args.figures, csv_path=args.csv, notes=args.notes)
+    report.write_report(ds, db=args.db, out=args.out, figures_dir=args.figures, csv_path=args.csv, notes=args.notes,
+                        force=args.force)
     print(f"wrote {args.out}, figures in {args.figures}, rows in {args.csv}")
     return 0
 

@@ -296,10 +296,68 @@ def timing_section(ds: Dataset, sweeps, logs_info) -> list[str]:
     return out
 
 
+#: the columns of the row export that identify a run (the rest are its measurements)
+RUN_KEY_FIELDS = ("scenario", "speed_mps", "sigma_v_mps", "sigma_G_deg", "sigma_theta_deg", "compass_bias_deg",
+                  "hard_iron_x", "hard_iron_y", "estimator", "seed", "log_source", "log_digest", "config_hash")
+
+
+class CsvOverwriteError(ValueError):
+    """The row export exists and holds runs that the database being reported does not."""
+
+
+def _read_csv_text(path) -> str:
+    if str(path).endswith(".gz"):
+        import gzip
+        with gzip.open(path, "rt") as f:
+            return f.read()
+    return Path(path).read_text()
+
+
+def _run_keys(text: str) -> set:
+    import csv
+    import io
+    reader = csv.DictReader(io.StringIO(text))
+    fields = [f for f in RUN_KEY_FIELDS if f in (reader.fieldnames or ())]
+    return {tuple(r[f] for f in fields) if fields else tuple(r.values()) for r in reader}
+
+
+def check_csv_overwrite(csv_path, new_text: str, *, db, force=False) -> None:
+    """Refuse to replace an existing row export by one that would lose runs.
+
+    The committed study export (``docs/results/sweep_rows.csv.gz``) is rewritten freely from a
+    database that holds every run it lists (the same study database, or a larger one); a report
+    of a smaller or different database would silently drop committed data, so it raises
+    :class:`CsvOverwriteError` unless ``force``. A file that cannot be read as a row export
+    counts as foreign too.
+    """
+    path = Path(csv_path)
+    if force or not path.exists():
+        return
+    try:
+        old = _run_keys(_read_csv_text(path))
+    except (OSError, UnicodeDecodeError, EOFError, ValueError) as exc:
+        raise CsvOverwriteError(f"--csv {path} exists and is not a readable row export ({exc}); refusing to "
+                                "overwrite it: give --csv PATH to write elsewhere, or --force") from None
+    lost = old - _run_keys(new_text)
+    if lost:
+        raise CsvOverwriteError(f"--csv {path} holds {len(old)} runs, {len(lost)} of which are not in {db}: "
+                                "refusing to overwrite it with this database's rows (a smaller or other "
+                                "database); give --csv PATH to write elsewhere, or --force to overwrite")
+
+
 def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures", csv_path=None,
-                 store=None, extra_sections=(), notes=None):
+                 store=None, extra_sections=(), notes=None, force=False):
+    """Write ``out`` and its figures; with ``csv_path``, the row export and ``sweep_summary.md`` beside it.
+
+    An existing ``csv_path`` holding runs that ``ds`` lacks is not overwritten unless ``force``
+    (:func:`check_csv_overwrite`); that check runs before anything is written.
+    """
     from experiments.analysis import figures
     from experiments.sweeps.store import open_store
+    csv_text = None
+    if csv_path:
+        csv_text = export_rows(ds, "csv")
+        check_csv_overwrite(csv_path, csv_text, db=db, force=force)
     figures_dir = Path(figures_dir)
     figures_dir.mkdir(parents=True, exist_ok=True)
     with open_store(db, readonly=True) as st:
@@ -315,7 +373,7 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
     summary_path = None
     if csv_path:
         Path(csv_path).parent.mkdir(parents=True, exist_ok=True)
-        text = export_rows(ds, "csv")
+        text = csv_text
         if str(csv_path).endswith(".gz"):
             import gzip
             with gzip.open(csv_path, "wt", compresslevel=9) as f:

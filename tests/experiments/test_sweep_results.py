@@ -86,6 +86,31 @@ def test_the_report_states_verdicts_run_counts_and_writes_its_figures(tiny_db, t
     assert "| closed_loop |" in (tmp_path / "sweep_summary.md").read_text()
 
 
+def test_the_report_refuses_to_overwrite_a_row_export_listing_runs_its_database_lacks(tiny_db, tmp_path, capsys):
+    rows = tmp_path / "rows.csv.gz"
+    argv = ["results", "report", "--db", str(tiny_db), "--out", str(tmp_path / "RESULTS.md"), "--figures",
+            str(tmp_path / "figs"), "--csv", str(rows)]
+    assert cli.main(argv) == 0
+    assert cli.main(argv) == 0            # the same database again: every listed run is still there
+    import gzip
+    text = gzip.open(rows, "rt").read()
+    first = text.splitlines()[1].split(",")
+    first[9] = "999"                      # a run (seed 999) the tiny database does not hold
+    study = text + ",".join(first) + "\n"
+    with gzip.open(rows, "wt") as f:
+        f.write(study)
+    (tmp_path / "RESULTS.md").unlink()
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        cli.main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert f"--csv {rows} holds 13 runs, 1 of which are not in {tiny_db}" in err and "--force" in err
+    assert gzip.open(rows, "rt").read() == study and not (tmp_path / "RESULTS.md").exists()  # nothing written
+    assert cli.main([*argv, "--force"]) == 0
+    assert gzip.open(rows, "rt").read() == text
+
+
 def test_navigation_rows_do_not_mix_with_replay_rows_of_the_same_path_and_noise():
     from experiments.analysis.dataset import Dataset
     base = dict(scenario="closed_loop", speed_mps=1.0, wheelbase_m=1.0, sigma_v_mps=0.1, sigma_G_deg=1.0,
