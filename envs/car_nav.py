@@ -104,10 +104,12 @@ class CarNavEnv(CarSensorsEnv):
     * ``reward_collision`` = ``-collision_penalty`` on hitting a tree (the episode ends): larger
       than the progress of a whole level-0 route, so crashing early never pays.
 
-    * ``reward_cross_track`` = ``-cross_track_weight * |e| * dt``, with ``e`` the true
-      cross-track error (m) of :class:`envs.route.RouteTracker`: optional shaping, off by default
-      (weight 0). A policy that cuts corners on open routes hits trees on forest routes with
-      trees 1.5-2.5 m from the centre line (level 1); this term prices the cut per second.
+    * ``reward_cross_track`` = ``-cross_track_weight * min(|e|, cross_track_cap_m) * dt``, with
+      ``e`` the true cross-track error (m) of :class:`envs.route.RouteTracker`: optional shaping,
+      off by default (weight 0). A policy that cuts corners on open routes hits trees on forest
+      routes with trees 1.5-2.5 m from the centre line (level 1); this term prices the cut per
+      second. The cap keeps it bounded: without it a car lost 30 m from the route pays more per
+      second than a crash costs once, and ending the episode on a tree becomes the best move.
 
     No other shaping (no speed or heading term): an agent that drives faster collects the same
     progress sooner, and the time limit is what makes slowness cost.
@@ -153,8 +155,9 @@ class CarNavEnv(CarSensorsEnv):
     goal_bonus           float           100.0        reward on reaching the goal
     collision_penalty    float           100.0        subtracted on hitting a tree
     progress_weight      float           1.0          reward per metre of route progress
-    cross_track_weight   float           0.0          shaping: reward -w |e| per second of true
-                                                      cross-track error e (m)
+    cross_track_weight   float           0.0          shaping: reward -w min(|e|, cap) per second
+                                                      of true cross-track error e (m)
+    cross_track_cap_m    float           2.0          the cap of that term (m)
     time_limit_s         float, None     None         simulated-time limit; None: 2 L / (1 m/s)
                                                       + 60 s for a stored route of length L,
                                                       1.5 L / v_max + 20 s for a random world
@@ -172,11 +175,11 @@ class CarNavEnv(CarSensorsEnv):
                  route_length_m: float | None = None, max_waypoints: int | None = None,
                  goal_radius_m: float = 2.0, goal_bonus: float = 100.0,
                  collision_penalty: float = 100.0, progress_weight: float = 1.0,
-                 cross_track_weight: float = 0.0, time_limit_s: float | None = None, at_waypoint_m: float = 1.0,
+                 cross_track_weight: float = 0.0, cross_track_cap_m: float = 2.0, time_limit_s: float | None = None, at_waypoint_m: float = 1.0,
                  at_goal_m: float | None = None, **sensor_kwargs):
         for name, value in (("goal_radius_m", goal_radius_m), ("goal_bonus", goal_bonus),
                             ("collision_penalty", collision_penalty), ("progress_weight", progress_weight),
-                            ("cross_track_weight", cross_track_weight)):
+                            ("cross_track_weight", cross_track_weight), ("cross_track_cap_m", cross_track_cap_m)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
                     math.isfinite(value) and value >= 0) or (name == "goal_radius_m" and value <= 0):
                 raise ValueError(f"CarNavEnv.{name} must be a finite number "
@@ -197,6 +200,7 @@ class CarNavEnv(CarSensorsEnv):
         self.collision_penalty = float(collision_penalty)
         self.progress_weight = float(progress_weight)
         self.cross_track_weight = float(cross_track_weight)
+        self.cross_track_cap_m = float(cross_track_cap_m)
         self._time_limit_arg = None if time_limit_s is None else float(time_limit_s)
         self.route = Route(self.scenario.waypoints)
         self.tracker = RouteTracker(self.route)
@@ -245,7 +249,7 @@ class CarNavEnv(CarSensorsEnv):
         collision = bool(info["collision"])
         r_goal = self.goal_bonus if goal else 0.0
         r_collision = -self.collision_penalty if collision else 0.0
-        r_cross = -self.cross_track_weight * abs(self.tracker.cross_track_m) * self.dt
+        r_cross = -self.cross_track_weight * min(abs(self.tracker.cross_track_m), self.cross_track_cap_m) * self.dt
         obs, info = self._navigate(raw, info)
         terminated = goal or collision
         time_limit = self._steps >= self.max_steps

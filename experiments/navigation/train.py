@@ -317,8 +317,9 @@ def add_parser(sub) -> None:
                    help="decay the learning rate linearly to this value at the last step (default: constant)")
     p.add_argument("--ent-coef", type=float, default=PPO_DEFAULTS["ent_coef"], help="PPO entropy bonus")
     p.add_argument("--cross-track-weight", type=float, default=0.0,
-                   help="reward shaping: subtract this times the true cross-track error (m) per second "
-                        "(CarNavEnv.cross_track_weight; default 0, the env's reward)")
+                   help="reward shaping: subtract this times the true cross-track error (m, capped at "
+                        "CarNavEnv.cross_track_cap_m = 2) per second (CarNavEnv.cross_track_weight; default 0, "
+                        "the env's reward)")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
 

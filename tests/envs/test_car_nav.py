@@ -77,6 +77,11 @@ def test_cross_track_shaping_prices_the_true_offset_per_second():
     assert info_s["reward_cross_track"] == pytest.approx(-2.0 * abs(e) * shaped.dt, rel=1e-9)
     assert r_s == pytest.approx(r_p + info_s["reward_cross_track"], abs=1e-12)
     assert info_p["reward_cross_track"] == 0.0
+    capped = CarNavEnv(sc, NoiseConfig.noiseless(), cross_track_weight=2.0, cross_track_cap_m=1.0)
+    capped.reset(seed=0)
+    for k in range(20):
+        *_, info_c = capped.step(np.array([2.0, 0.0]))
+    assert info_c["reward_cross_track"] == pytest.approx(-2.0 * 1.0 * capped.dt, rel=1e-9)  # 1.5 m capped at 1
     with pytest.raises(ValueError, match="cross_track_weight"):
         CarNavEnv(sc, cross_track_weight=-1.0)
 
