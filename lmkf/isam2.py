@@ -41,6 +41,30 @@ the first detection counts, the others are dropped (the one rule of :mod:`lmkf.a
 
 Covariances: GTSAM's Pose2 marginals are in the body frame (x * Exp(xi)); they are rotated to
 the world frame (blkdiag(R(theta), 1)) before they are returned or used.
+
+Guarded update (issue 12: valid input never makes it raise a gtsam error or return a non-finite
+or non-PSD covariance; every repair is counted in ``stats``, an :class:`ISAM2Stats`):
+
+* a detection nearer than ``MIN_RANGE_M`` = 1e-4 m is dropped (``near_detections_dropped``,
+  also in ``detections_dropped``), and a landmark that near the sensor is no association
+  candidate: GTSAM's bearing of a point within 1e-5 m is 0 with a zero Jacobian
+  (``Rot2::relativeBearing``), so iSAM2 stopped as indeterminate near the landmark (r = 1e-12
+  m at bearing pi) or returned NaN means and marginals (r = 1e-148 m at bearing 0);
+* when iSAM2 still raises (``RuntimeError``, e.g. IndeterminantLinearSystemException) or
+  returns a non-finite pose, marginal or landmark, the epoch is retried (``solver_retries``):
+  iSAM2 is rebuilt from the whole graph, linearised afresh at the last finite estimate, with
+  every odometry covariance whose eigenvalues span more than ``MAX_ODOMETRY_COND`` = 1e8 given
+  (largest eigenvalue / 1e8) on its diagonal (``factors_floored``; seen: sigma_G = 10 rad over
+  v dt = 5 km, ~1e17 against the 1e-4 m floor, indeterminate near x_1). If the rebuilt graph
+  fails too, it is rebuilt once more without the epoch's landmark factors and the landmarks
+  they created (``epoch_factors_skipped``; the detections are then not counted as used).
+  :class:`SmootherFailure` (documented, never seen in the property tests) only if that fails;
+* a returned pose covariance whose smallest eigenvalue is below -``PSD_TOL`` (1e-12) of its
+  largest has its negative eigenvalues clipped to 0 (``covariance_repairs``; seen: the compass
+  update of the causal marginal with sigma_theta = 1e-6 against P_thth ~ 1e7 cancelled to a
+  relative eigenvalue of -1).
+
+None of these fires on normal input, whose results are unchanged.
 """
 
 from __future__ import annotations
@@ -54,7 +78,7 @@ import numpy as np
 from lmkf.angles import wrap_angle
 from lmkf.association import DROP, NEW, associate_nearest, nis_and_logdet
 from lmkf.config import FilterConfig
-from lmkf.estimator import Control, Detections, Estimator
+from lmkf.estimator import Control, Detections, Estimator, EstimatorStats
 from lmkf.landmarks import initialise_landmark
 from lmkf.validation import begin_update, check_control
 from lmkf.vehicle import motion, motion_jacobians, observe_jacobians
@@ -117,6 +141,40 @@ class ISAM2Config(FilterConfig):
                 raise ValueError(f"{cls}.{name} must be an integer >= 1, got {v!r}")
 
 
+#: GTSAM's bearing of a point within 1e-5 m of the sensor is 0 with a zero Jacobian
+#: (``Rot2::relativeBearing``): such a factor leaves the landmark's tangential coordinate free
+#: (IndeterminantLinearSystemException) or NaN. Detections nearer than this are dropped.
+MIN_RANGE_M = 1e-4
+
+
+#: in a retry (module docstring, "Guarded update"), an odometry covariance whose eigenvalues
+#: span more than this ratio gets (largest eigenvalue / MAX_ODOMETRY_COND) added on its diagonal
+MAX_ODOMETRY_COND = 1e8
+
+#: a returned covariance whose smallest eigenvalue is below -PSD_TOL x its largest is repaired
+#: (eigenvalues clipped at 0) and counted in ``stats.covariance_repairs``
+PSD_TOL = 1e-12
+
+
+class SmootherFailure(RuntimeError):
+    """iSAM2 failed on an epoch even after every repair of the guarded update (module
+    docstring); not seen on any input of the property tests."""
+
+
+class _Unusable(Exception):
+    """iSAM2 returned a non-finite estimate or marginal."""
+
+
+@dataclass
+class ISAM2Stats(EstimatorStats):
+    """:class:`EstimatorStats` plus the smoother's repairs (module docstring, "Guarded update")."""
+
+    near_detections_dropped: int = 0   # range < MIN_RANGE_M (also in detections_dropped)
+    solver_retries: int = 0            # updates retried after iSAM2 failed
+    factors_floored: int = 0           # odometry factors whose covariance was floored in a retry
+    epoch_factors_skipped: int = 0     # landmark factors of an epoch left out when a retry failed too
+
+
 def _X(k: int) -> int:
     return gtsam.symbol("x", k)
 
@@ -127,6 +185,16 @@ def _L(j: int) -> int:
 
 def _S(k: int) -> int:
     return gtsam.symbol("s", k)
+
+
+def _psd(M: np.ndarray) -> tuple[np.ndarray, bool]:
+    """(M, False) when the symmetric M is PSD within PSD_TOL, else (M with its negative
+    eigenvalues set to 0, True)."""
+    w, V = np.linalg.eigh(M)
+    if w[0] >= -PSD_TOL * max(abs(w[0]), abs(w[-1])):
+        return M, False
+    M = (V * np.maximum(w, 0.0)) @ V.T
+    return 0.5 * (M + M.T), True
 
 
 def _to_world(cov_body: np.ndarray, theta: float) -> np.ndarray:
@@ -151,6 +219,7 @@ class ISAM2SLAM(Estimator):
 
     def __init__(self, config: ISAM2Config | None = None):
         super().__init__()
+        self.stats = ISAM2Stats()
         cfg = config or self.config_class()
         self.config = cfg
         self.offset = tuple(cfg.sensor_offset_m)
@@ -161,9 +230,11 @@ class ISAM2SLAM(Estimator):
         params.setRelinearizeThreshold(cfg.relinearize_threshold)
         params.relinearizeSkip = cfg.relinearize_skip
         params.setFactorization(cfg.factorization)
+        self._params = params
         self._isam = gtsam.ISAM2(params)
         self._graph = gtsam.NonlinearFactorGraph()        # every factor (for the batch solve)
         self._initial = gtsam.Values()                    # every initial value
+        self._odometry: dict[int, tuple] = {}             # graph index -> (k, u, cov) of each odometry factor
         self._new_factors = gtsam.NonlinearFactorGraph()
         self._new_values = gtsam.Values()
         self._compass_noise = gtsam.noiseModel.Isotropic.Sigma(1, cfg.sigma_theta_rad)
@@ -211,6 +282,7 @@ class ISAM2SLAM(Estimator):
         c, s = math.cos(dth), math.sin(dth)
         J = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) @ Jw
         cov = J @ self.Q @ J.T + cfg.motion_floor_sigma ** 2 * np.eye(3)
+        self._odometry[self._graph.size()] = (k, u, cov)
         self._add(gtsam.BetweenFactorPose2(_X(k), _X(k + 1), u, gtsam.noiseModel.Gaussian.Covariance(cov)))
         # the causal prediction of the pose and its marginal (as a filter's predict)
         Gv, Gu = motion_jacobians(self._x[2], v, G, dt, D)
@@ -227,20 +299,30 @@ class ISAM2SLAM(Estimator):
         self._x = self._x + K * wrap_angle(heading - self._x[2])
         self._x[2] = wrap_angle(self._x[2])
         self._P = self._P - np.outer(K, self._P[2, :])
-        self._P = 0.5 * (self._P + self._P.T)
+        self._P, repaired = _psd(0.5 * (self._P + self._P.T))   # cancellation when sigma_theta << P_thth
+        self.stats.covariance_repairs += repaired
 
     # -- update ---------------------------------------------------------------------------------
     def update(self, detections: Detections) -> None:
         r, b, ids = begin_update(self, detections)
+        near = r < MIN_RANGE_M
+        if near.any():
+            keep = ~near
+            r, b, ids = r[keep], b[keep], ids[keep]
+            self.stats.detections_dropped += int(near.sum())
+            self.stats.near_detections_dropped += int(near.sum())
         k = self._k
+        n0 = len(self._ids)
+        epoch: list = []            # this epoch's landmark factors and the values they add
+        epoch_values: list = []
         if r.shape[0]:
             dec, new_ids = self._associate(r, b, ids)
             key = _X(k)
             if self._has_offset:
                 key = _S(k)
                 o = gtsam.Pose2(self.offset[0], self.offset[1], 0.0)
-                self._add(gtsam.BetweenFactorPose2(_X(k), key, o, self._arm))
-                self._insert(key, gtsam.Pose2(*self._x).compose(o))
+                epoch.append(gtsam.BetweenFactorPose2(_X(k), key, o, self._arm))
+                epoch_values.append((key, gtsam.Pose2(*self._x).compose(o)))
             for rr, bb, d, nid in zip(r.tolist(), b.tolist(), dec.tolist(), new_ids.tolist()):
                 if d == DROP:
                     continue
@@ -250,13 +332,13 @@ class ISAM2SLAM(Estimator):
                     if nid >= 0 and self.config.known_association:
                         self._index_of[int(nid)] = d
                     l, _, _ = initialise_landmark(self._x, rr, bb, self.offset)
-                    self._insert(_L(d), gtsam.Point2(*l))
+                    epoch_values.append((_L(d), gtsam.Point2(*l)))
                     self._lm = np.vstack([self._lm, l])
                     self.stats.landmarks_added += 1
-                self._add(gtsam.BearingRangeFactor2D(key, _L(d), gtsam.Rot2(bb), rr, self._br_noise))
+                epoch.append(gtsam.BearingRangeFactor2D(key, _L(d), gtsam.Rot2(bb), rr, self._br_noise))
                 self.stats.detections_used += 1
             self.stats.associations_rejected += int((dec == DROP).sum())
-        self._solve()
+        self._solve(epoch, epoch_values, n0)
 
     def _associate(self, r, b, ids):
         """Decisions (map index, NEW or DROP) and the id each NEW landmark gets."""
@@ -285,7 +367,7 @@ class ISAM2SLAM(Estimator):
         sx = self._x[0] + c * self.offset[0] - s * self.offset[1]
         sy = self._x[1] + s * self.offset[0] + c * self.offset[1]
         d = np.hypot(self._lm[:, 0] - sx, self._lm[:, 1] - sy)
-        return np.flatnonzero(d <= self.config.candidate_range_m)
+        return np.flatnonzero((d <= self.config.candidate_range_m) & (d >= MIN_RANGE_M))
 
     def _nearest(self, r, b, cand):
         lm = self._lm[cand]
@@ -312,24 +394,136 @@ class ISAM2SLAM(Estimator):
                 self._lm_cov[j] = np.eye(2) * 1e6
         return self._lm_cov[j]
 
-    def _solve(self) -> None:
+    def _solve(self, epoch: list, epoch_values: list, n0: int) -> None:
+        """The guarded update (module docstring): iSAM2 with the factors since the last epoch;
+        if it raises or returns a non-finite estimate, :meth:`_repair`."""
         t0 = time.perf_counter()
-        self._isam.update(self._new_factors, self._new_values)
+        for f in epoch:
+            self._new_factors.add(f)
+        for key, value in epoch_values:
+            self._new_values.insert(key, value)
+        try:
+            self._isam.update(self._new_factors, self._new_values)
+            for _ in range(self.config.iterations_per_epoch - 1):
+                self._isam.update()
+            state = self._read(self._isam, len(self._ids))
+        except (RuntimeError, _Unusable):
+            state = self._repair(epoch, epoch_values, n0)
+        else:
+            self._commit(epoch, epoch_values)
         self._new_factors = gtsam.NonlinearFactorGraph()
         self._new_values = gtsam.Values()
-        isam = self._isam
-        for _ in range(self.config.iterations_per_epoch - 1):
-            isam.update()
-        p = isam.calculateEstimatePose2(_X(self._k))
-        self._x = np.array([p.x(), p.y(), p.theta()])
-        self._P = _to_world(isam.marginalCovariance(_X(self._k)), self._x[2])
-        n = len(self._ids)
-        if n:
-            point = isam.calculateEstimatePoint2
-            self._lm = np.array([point(_L(j)) for j in range(n)], dtype=float).reshape(n, 2)
+        self._x, self._P, self._lm = state
         self._lm_cov = None
         self._solved = True
         self.solve_time_s += time.perf_counter() - t0
+
+    def _commit(self, epoch: list, epoch_values: list) -> None:
+        for f in epoch:
+            self._graph.add(f)
+        for key, value in epoch_values:
+            self._initial.insert(key, value)
+
+    def _read(self, isam, n: int):
+        """(pose, world-frame pose marginal, landmark means) of the current step from ``isam``;
+        _Unusable when any is not finite."""
+        p = isam.calculateEstimatePose2(_X(self._k))
+        x = np.array([p.x(), p.y(), p.theta()])
+        P = isam.marginalCovariance(_X(self._k))
+        if not (np.all(np.isfinite(x)) and np.all(np.isfinite(P))):
+            raise _Unusable
+        P, repaired = _psd(_to_world(P, x[2]))
+        self.stats.covariance_repairs += repaired
+        if n:
+            point = isam.calculateEstimatePoint2
+            lm = np.array([point(_L(j)) for j in range(n)], dtype=float).reshape(n, 2)
+            if not np.all(np.isfinite(lm)):
+                raise _Unusable
+        else:
+            lm = np.zeros((0, 2))
+        return x, P, lm
+
+    def _repair(self, epoch: list, epoch_values: list, n0: int):
+        """iSAM2 failed on this epoch. Rebuild it from the whole graph, linearised afresh at the
+        last finite estimate (the initial guess where there is none), with every odometry
+        covariance conditioned to at most MAX_ODOMETRY_COND (counted in ``factors_floored``);
+        if that fails too, rebuild again without this epoch's landmark factors and the
+        landmarks they created (counted in ``epoch_factors_skipped``)."""
+        self.stats.solver_retries += 1
+        start = self._last_estimate()
+        self._floor_odometry()
+        for with_epoch in (True, False):
+            isam = gtsam.ISAM2(self._params)
+            graph = gtsam.NonlinearFactorGraph(self._graph)
+            values = gtsam.Values(start)
+            if with_epoch:
+                for f in epoch:
+                    graph.add(f)
+                for key, value in epoch_values:
+                    values.insert(key, value)
+            n = len(self._ids) if with_epoch else n0
+            try:
+                isam.update(graph, values)
+                for _ in range(self.config.iterations_per_epoch - 1):
+                    isam.update()
+                state = self._read(isam, n)
+            except (RuntimeError, _Unusable):
+                continue
+            if with_epoch:
+                self._commit(epoch, epoch_values)
+            else:
+                self._drop_epoch_landmarks(n0)
+                n_br = sum(isinstance(f, gtsam.BearingRangeFactor2D) for f in epoch)
+                self.stats.detections_used -= n_br
+                self.stats.epoch_factors_skipped += n_br
+            self._isam = isam
+            return state
+        raise SmootherFailure(f"iSAM2 failed at step {self._k} even without the epoch's landmark factors")
+
+    def _last_estimate(self) -> gtsam.Values:
+        """A value for every committed key: iSAM2's estimate where it is finite, else the initial
+        guess."""
+        try:
+            est = self._isam.calculateEstimate() if self._solved else gtsam.Values()
+        except RuntimeError:
+            est = gtsam.Values()
+        out = gtsam.Values()
+        for key in self._initial.keys():
+            is_point = gtsam.Symbol(key).chr() == ord("l")
+            value = None
+            if est.exists(key):
+                value = est.atPoint2(key) if is_point else est.atPose2(key)
+                vec = value if is_point else np.array([value.x(), value.y(), value.theta()])
+                if not np.all(np.isfinite(vec)):
+                    value = None
+            if value is None:
+                value = self._initial.atPoint2(key) if is_point else self._initial.atPose2(key)
+            out.insert(key, value)
+        return out
+
+    def _floor_odometry(self) -> None:
+        """Replace (in the graph) each odometry factor whose covariance is conditioned worse than
+        MAX_ODOMETRY_COND by one with (largest eigenvalue / MAX_ODOMETRY_COND) added on its
+        diagonal."""
+        for index, (k, u, cov) in self._odometry.items():
+            w = np.linalg.eigvalsh(cov)
+            if w[-1] <= MAX_ODOMETRY_COND * w[0]:
+                continue
+            cov = cov + (w[-1] / MAX_ODOMETRY_COND) * np.eye(3)
+            self._odometry[index] = (k, u, cov)
+            self._graph.replace(index, gtsam.BetweenFactorPose2(
+                _X(k), _X(k + 1), u, gtsam.noiseModel.Gaussian.Covariance(cov)))
+            self.stats.factors_floored += 1
+
+    def _drop_epoch_landmarks(self, n0: int) -> None:
+        """Forget the landmarks created in an epoch whose landmark factors were skipped."""
+        n_new = len(self._ids) - n0
+        for nid in self._ids[n0:]:
+            if self._index_of.get(nid) is not None and self._index_of[nid] >= n0:
+                del self._index_of[nid]
+        del self._ids[n0:]
+        self._lm = self._lm[:n0]
+        self.stats.landmarks_added -= n_new
 
     # -- the smoothed optimum --------------------------------------------------------------------
     def batch_solve(self, max_iterations: int = 100):

@@ -42,9 +42,7 @@ PHASES = (Phase.explicit, Phase.generate) + ((Phase.shrink,) if os.environ.get("
 PI = math.pi
 
 #: estimators that still fail the properties at the CI profile: name -> owner and what fails
-XFAIL: dict[str, str] = {
-    "isam2": "owner evalsm: raises RuntimeError (gtsam) on valid input",
-}
+XFAIL: dict[str, str] = {}
 
 
 # -- strategies ------------------------------------------------------------------------------
@@ -233,6 +231,60 @@ def test_regression_cases_stay_valid_and_count_their_repairs(name):
     cfg, ops = REGRESSIONS[name]
     est = run_sequence(name, cfg, ops)
     assert est.stats.covariance_repairs > 0
+
+
+#: isam2's cases (each raised or returned NaN/non-PSD before the guard of lmkf.isam2; the
+#: counter it increments now). ``tiny``: every sigma 1e-6.
+_TINY = dict(sigma_v_mps=1e-6, sigma_G_rad=1e-6, sigma_theta_rad=1e-6, sigma_r_m=1e-6, sigma_phi_rad=1e-6,
+             wheelbase_m=1.0, known_association=False)
+ISAM2_REGRESSIONS = {
+    # a range of 1e-12 m: GTSAM's bearing within 1e-5 m has a zero Jacobian ->
+    # IndeterminantLinearSystemException near l0; now dropped (range < MIN_RANGE_M)
+    "near_range_raises": (_TINY, [("update", dict(r=[1e-12], b=[PI], ids=[0], h=PI))],
+                          "near_detections_dropped"),
+    # the same beside a usable detection: landmark means NaN, no exception
+    "near_range_nan_map": (_TINY, [("update", dict(r=[0.0, 0.0, 0.0, 1.0, 1e-12], b=[PI] * 5,
+                                                   ids=[0, 0, 0, 0, 1], h=PI))],
+                           "near_detections_dropped"),
+    # at bearing 0: pose marginal NaN
+    "near_range_nan_pose": (_TINY, [("update", dict(r=[1.129e-148], b=[0.0], ids=[0], h=PI))],
+                            "near_detections_dropped"),
+    # sigma_G = 10 rad over v dt = 5 km: odometry covariance conditioned ~1e17 against its 1e-4 m
+    # floor -> IndeterminantLinearSystemException near x1; now retried with it floored
+    "odometry_conditioning": (dict(_TINY, sigma_G_rad=10.0),
+                              [("predict", dict(v=0.0, G=0.0, h=PI, dt=1e-9)),
+                               ("predict", dict(v=50.0, G=0.0, h=PI, dt=100.0)),
+                               ("update", dict(r=[], b=[], ids=[], h=PI))],
+                              "factors_floored"),
+    # sigma_theta = 1e-6 against P_thth ~ 1e7: the compass update of the causal pose marginal
+    # cancelled to a relative eigenvalue of -1; now clipped
+    "compass_cancellation": (dict(_TINY, sigma_G_rad=3.16, wheelbase_m=4.5),
+                             [("predict", dict(v=50.0, G=0.0, h=PI, dt=100.0)),
+                              ("predict", dict(v=0.0, G=0.0, h=PI, dt=1e-9))],
+                             "covariance_repairs"),
+}
+
+
+@pytest.mark.skipif("isam2" not in lmkf.ESTIMATORS, reason="needs the gtsam extra")
+@pytest.mark.parametrize("case", sorted(ISAM2_REGRESSIONS))
+def test_isam2_regression_cases_stay_valid_and_count_their_repairs(case):
+    cfg, ops, counter = ISAM2_REGRESSIONS[case]
+    est = run_sequence("isam2", cfg, ops)
+    assert getattr(est.stats, counter) > 0
+
+
+@pytest.mark.skipif("isam2" not in lmkf.ESTIMATORS, reason="needs the gtsam extra")
+def test_isam2_guard_skips_an_epoch_that_fails_even_when_rebuilt(monkeypatch):
+    """Without the near-range drop the degenerate factor reaches iSAM2: the guarded update
+    rebuilds, fails again and leaves the epoch's landmark factors out (counted), no exception."""
+    import lmkf.isam2
+    monkeypatch.setattr(lmkf.isam2, "MIN_RANGE_M", 0.0)
+    est = run_sequence("isam2", _TINY, [("update", dict(r=[1e-6, 3.0], b=[PI, 0.0], ids=[0, 1], h=PI)),
+                                        ("predict", dict(v=1.0, G=0.0, h=0.0, dt=0.1)),
+                                        ("update", dict(r=[2.9], b=[0.0], ids=[1], h=0.0))])
+    assert est.stats.solver_retries == 1 and est.stats.epoch_factors_skipped == 2
+    assert est.stats.landmarks_added == 1 and est.stats.detections_used == 1
+    np.testing.assert_allclose(est.landmark_means, [[2.9 + 0.1, 0.0]], atol=1e-3)
 
 
 @pytest.mark.parametrize("name", ["lmkf", "lmkf_corr", "lmkf_nosteer", "unfs"])
