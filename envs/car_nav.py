@@ -391,8 +391,7 @@ class CarSlamNavEnv(CarNavEnv):
             obs, info = self.slam.start(raw, info, seed)
         else:
             obs, info = self.slam.advance(raw, info)
-        pose = obs["pose"]
-        obs.update(self.guide.observe(float(pose[0]), float(pose[1]), float(pose[2])))
+        obs.update(self.guide.observe(*self.slam.observed_pose))  # obs["pose"] as floats
         return obs, info
 
 

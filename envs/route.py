@@ -9,6 +9,7 @@ an earlier part of the route is not teleported along it.
 
 from __future__ import annotations
 
+import bisect
 import math
 
 import numpy as np
@@ -34,6 +35,12 @@ class Route:
         seg = np.diff(self.waypoints, axis=0)
         self.seg_len = np.hypot(seg[:, 0], seg[:, 1])
         self.cum = np.concatenate([[0.0], np.cumsum(self.seg_len)])
+        # per segment as Python floats for the projection on a few segments (_project_few):
+        # start (ax, ay), direction (dx, dy) = end - start, L^2 and L
+        pts = [(float(x), float(y)) for x, y in self.waypoints]
+        self._cum_f = [float(c) for c in self.cum]
+        self._segs = [(ax, ay, bx - ax, by - ay, L * L, L)
+                      for ((ax, ay), (bx, by), L) in zip(pts, pts[1:], self.seg_len.tolist())]
 
     @property
     def length(self) -> float:
@@ -86,20 +93,16 @@ class Route:
 
 
     def _project_few(self, px: float, py: float, first: int, last: int):
-        if not hasattr(self, "_pts"):
-            self._pts = [(float(x), float(y)) for x, y in self.waypoints]
-            self._cum = [float(c) for c in self.cum]
-            self._len = [float(v) for v in self.seg_len]
-        pts, best = self._pts, None
+        """:meth:`project` on segments ``first .. last`` in plain floats (a handful of them)."""
+        segs, best_d = self._segs, None
         for j in range(first, last + 1):
-            (ax, ay), (bx, by) = pts[j], pts[j + 1]
-            dx, dy, L = bx - ax, by - ay, self._len[j]
-            t = ((px - ax) * dx + (py - ay) * dy) / (L * L)
+            ax, ay, dx, dy, LL, _ = segs[j]
+            t = ((px - ax) * dx + (py - ay) * dy) / LL
             t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
             d = math.hypot(ax + t * dx - px, ay + t * dy - py)
-            if best is None or d < best[2]:
-                best = (j, self._cum[j] + t * L, d)
-        return best
+            if best_d is None or d < best_d:
+                best_j, best_t, best_d = j, t, d
+        return best_j, self._cum_f[best_j] + best_t * segs[best_j][5], best_d
 
 
 class RouteTracker:
@@ -132,12 +135,16 @@ class RouteTracker:
     def update(self, xy):
         """Project ``xy``; returns (progress_m, cross_track_m)."""
         r = self.route
-        if len(r.seg_len):
-            s_limit = self._cum[self.segment + 1] + self.lookahead_m
-            last = self.segment + 1
-            while last < len(self._cum) - 1 and self._cum[last] < s_limit:
-                last += 1
-            self.segment, self.progress_m, self.cross_track_m = r.project(xy, self.segment, last)
+        cum = self._cum
+        if len(cum) > 1:
+            first = self.segment
+            # the segments starting less than lookahead_m past the current one's end
+            last = bisect.bisect_left(cum, cum[first + 1] + self.lookahead_m, first + 1, len(cum) - 1)
+            if last - first < 32:
+                self.segment, self.progress_m, self.cross_track_m = r._project_few(
+                    float(xy[0]), float(xy[1]), first, min(last, len(cum) - 2))
+            else:
+                self.segment, self.progress_m, self.cross_track_m = r.project(xy, first, last)
         else:
             _, self.progress_m, self.cross_track_m = r.project(xy)
         return self.progress_m, self.cross_track_m
@@ -209,6 +216,7 @@ class RouteGuide:
         self.switch = WaypointSwitch(route.waypoints, at_waypoint_m, at_goal_m)
         self.at_waypoint_m, self.at_goal_m = self.switch.at_waypoint_m, self.switch.at_goal_m
         self.lookahead_m = np.asarray(lookahead_m, dtype=float)
+        self._lookahead = self.lookahead_m.tolist()
         self.set_route(route)
 
     index = property(lambda self: self.switch.index, doc="the current waypoint")
@@ -234,15 +242,18 @@ class RouteGuide:
         self.tracker = tracker if tracker is not None else RouteTracker(route)
         self.switch.set_waypoints(route.waypoints)
         self._goal = self.switch.waypoints[-1]
-        self._pts = self.switch.waypoints
-        self._cum = [float(v) for v in route.cum]
+        self._pts = pts = self.switch.waypoints
+        self._cum = cum = [float(v) for v in route.cum]
         self._length = route.length
+        # per segment: start, end - start, start arc length, arc length (the interpolation's terms)
+        self._segs = [(ax, ay, bx - ax, by - ay, c0, c1 - c0)
+                      for (ax, ay), (bx, by), c0, c1 in zip(pts, pts[1:], cum, cum[1:])]
         self.reset()
 
     def reset(self) -> None:
         self.switch.reset()
         self._started = False
-        self.last_points = None
+        self._ahead = None
 
     def observe(self, x: float, y: float, theta: float) -> dict:
         """The guide's keys (fresh arrays) at pose (x, y, theta); advances the switching."""
@@ -258,30 +269,44 @@ class RouteGuide:
         else:
             tr.reset((x, y))
             s_here, self._started = tr.progress_m, True
-        # the points ahead, walking the segments from the tracker's (plain floats: ~10 us)
-        pts, cum, L = self._pts, self._cum, self._length
-        last_seg = len(pts) - 2
-        j = min(tr.segment, max(last_seg, 0))
-        world, local = [], []
-        for a in self.lookahead_m.tolist():
-            sa = min(s_here + a, L)
-            while j < last_seg and cum[j + 1] <= sa:
-                j += 1
-            if last_seg < 0:
-                px, py = pts[0]
-            else:
-                (ax, ay), (bx, by) = pts[j], pts[j + 1]
-                seg = cum[j + 1] - cum[j]
-                t = (sa - cum[j]) / seg if seg > 0 else 0.0
-                px, py = ax + t * (bx - ax), ay + t * (by - ay)
-            world.append((px, py))
-            qx, qy = px - x, py - y
-            local.append((c * qx + s * qy, -s * qx + c * qy))
-        self.last_points = world  # world frame, for drawing
+        self._ahead = (s_here, tr.segment)  # last_points: the world-frame points, when drawn
         gx, gy = self._goal[0] - x, self._goal[1] - y
         return {
             "waypoint": np.array([math.hypot(dx, dy), bearing]),
-            "waypoints": np.array(local),
+            "waypoints": np.array(self._local_ahead(s_here, tr.segment, x, y, c, s)).reshape(-1, 2),
             "goal": np.array([c * gx + s * gy, -s * gx + c * gy]),
             "route_done": np.array([1.0 if self.done else 0.0]),
         }
+
+    def _local_ahead(self, s_here: float, segment: int, x: float, y: float, c: float, s: float) -> list:
+        """The route points :attr:`lookahead_m` ahead of arc length ``s_here`` (clipped to the
+        goal), walking the segments from ``segment``, in the frame of pose (x, y, theta) with
+        c, s = cos theta, sin theta: a flat list [x'_1, y'_1, x'_2, ...] (plain floats: a
+        handful of points)."""
+        cum, L, segs = self._cum, self._length, self._segs
+        last_seg = len(segs) - 1
+        if last_seg < 0:
+            qx, qy = self._pts[0][0] - x, self._pts[0][1] - y
+            return [c * qx + s * qy, -s * qx + c * qy] * len(self._lookahead)
+        j, ns, out = min(segment, last_seg), -s, []
+        for a in self._lookahead:
+            sa = s_here + a
+            if sa > L:
+                sa = L
+            while j < last_seg and cum[j + 1] <= sa:
+                j += 1
+            ax, ay, ex, ey, c0, seg = segs[j]
+            t = (sa - c0) / seg if seg > 0 else 0.0
+            qx, qy = ax + t * ex - x, ay + t * ey - y
+            out.append(c * qx + s * qy)
+            out.append(ns * qx + c * qy)
+        return out
+
+    @property
+    def last_points(self):
+        """The route points ahead of the last :meth:`observe` in the world frame (for
+        drawing), or None before the first."""
+        if self._ahead is None:
+            return None
+        flat = self._local_ahead(*self._ahead, 0.0, 0.0, 1.0, 0.0)
+        return list(zip(flat[0::2], flat[1::2]))

@@ -153,6 +153,7 @@ class SlamEstimate:
                              f"lmkf.Estimator object, got {estimator!r}")
         self._dt = float(base.dt)
         self.estimator: Estimator | None = None
+        self.observed_pose = None  # obs["pose"] of the last step as floats (x, y, theta)
         self._last_obs = None
         self._failure = ""
         k = self.k_landmarks
@@ -209,7 +210,12 @@ class SlamEstimate:
         base = self.base
         true_pose = np.asarray(info["true_pose"], dtype=float)
         self._true_landmarks = np.asarray(base.scenario.landmarks, dtype=float).reshape(-1, 2)
-        self.estimator = self._new_estimator(true_pose, seed)
+        self.estimator = est = self._new_estimator(true_pose, seed)
+        # what the estimator is read by, fixed for the episode: (x, y) covariance from
+        # estimate_row() when it has one and no heading state (LMKF), and the heading variance
+        self._row = None if est.has_heading_state else getattr(est, "estimate_row", None)
+        self._heading_state = bool(est.has_heading_state)
+        self._heading_var_cfg = self.heading_var_assumed
         self._lm_rmse = float("nan")
         self._failure = ""
         self._last_obs = None
@@ -218,28 +224,30 @@ class SlamEstimate:
         self.estimator_seconds = 0.0
         self._seen = np.zeros(len(self._true_landmarks), dtype=bool)
         self._mark_seen(info)
+        readings = self._readings(raw)
         t0 = time.perf_counter()
         try:
-            self._fuse(raw, predict=False)
+            self._fuse(raw, readings, predict=False)
         except EstimatorFailure as exc:
             self._failure = str(exc)
         ms = 1e3 * (time.perf_counter() - t0)
-        self._pending = self._readings(raw)
-        return self._observe(raw, info, ms)
+        self._pending = readings
+        return self._observe(readings, info, ms)
 
     def advance(self, raw, info):
         """One step: predict with the interval's odometry, update on an epoch: (keys, info)."""
         self._mark_seen(info)
+        readings = self._readings(raw)
         ms = 0.0
         if not self._failure:
             t0 = time.perf_counter()
             try:
-                self._fuse(raw, predict=True)
+                self._fuse(raw, readings, predict=True)
             except EstimatorFailure as exc:
                 self._failure = str(exc)
             ms = 1e3 * (time.perf_counter() - t0)
-        self._pending = self._readings(raw)
-        return self._observe(raw, info, ms)
+        self._pending = readings
+        return self._observe(readings, info, ms)
 
     def draw(self, scene, _env=None) -> None:
         """The estimate in a scene (a render callback): the estimated pose (blue) with its
@@ -278,28 +286,33 @@ class SlamEstimate:
     def _readings(raw):
         return (float(raw["speed"][0]), float(raw["steering"][0]), float(raw["heading"][0]))
 
-    def _fuse(self, raw, *, predict: bool) -> None:
+    def _fuse(self, raw, readings, *, predict: bool) -> None:
         """predict(previous readings) then update(this epoch), guarded against failures.
 
-        Reads back the pose, its covariance and the map: every step, or only after updates for
-        an estimator whose ``map_fixed_in_predict`` capability says predict leaves the map as is.
+        ``readings`` are the step's (speed, steering, heading) as floats. Reads back the pose,
+        its covariance and the map: every step, or only after updates for an estimator whose
+        ``map_fixed_in_predict`` capability says predict leaves the map as is.
         """
         est = self.estimator
         epoch = bool(raw["epoch"][0])
         try:
             if predict:
                 theta = self._pending[2]  # compass at the start of the interval
-                est.predict(Control(float(raw["speed"][0]), float(raw["steering"][0]), theta), self._dt)
+                est.predict(Control(readings[0], readings[1], theta), self._dt)
             if epoch:
                 mask = raw["det_mask"] > 0
                 ids = raw["det_id"][mask].astype(np.int64)
                 self._seen[ids[ids >= 0]] = True
                 est.update(Detections(raw["det_range"][mask].astype(float),
                                       raw["det_bearing"][mask].astype(float), ids,
-                                      heading_rad=float(raw["heading"][0])))
-            pose = est.pose
-            cov = est.position_cov
-            full = est.pose_cov if est.has_heading_state else None
+                                      heading_rad=readings[2]))
+            pose = est.pose.tolist()  # reading the pose applies the estimator's pending prediction
+            if self._row is not None:  # the same (x, y) covariance without the 2x2 array
+                _, _, _, pxx, pxy, pyy = self._row()
+                cov = (pxx, pxy, pxy, pyy)
+            else:
+                cov = tuple(est.position_cov.ravel().tolist())
+            full = est.pose_cov if self._heading_state else None
             if epoch or self._map_means is None or not est.map_fixed_in_predict:
                 self._map_ids = est.landmark_ids
                 self._map_means = est.landmark_means
@@ -307,14 +320,14 @@ class SlamEstimate:
         except Exception as exc:  # an estimator bug must end the episode, not the program
             raise EstimatorFailure(f"{self.estimator_name} raised {type(exc).__name__}: {exc}") from exc
         # one sum catches any NaN or inf (inf - inf is NaN too)
-        if not math.isfinite(sum(pose.tolist()) + sum(cov.ravel().tolist())):
+        if not math.isfinite(sum(pose) + sum(cov)):
             raise EstimatorFailure(f"{self.estimator_name} diverged: non-finite pose or covariance")
-        trace = float(cov[0, 0] + cov[1, 1])
+        trace = cov[0] + cov[3]
         if trace > self.max_position_var_m2:
             raise EstimatorFailure(f"{self.estimator_name} diverged: position variance "
                                    f"{trace:.3g} m^2 > {self.max_position_var_m2:.3g}")
-        self._pose, self._cov = pose, cov
-        self._heading_var = float(full[2, 2]) if full is not None else self.heading_var_assumed
+        self._pose, self._cov = pose, cov  # Python floats: [x, y, theta], (P_xx, P_xy, P_yx, P_yy)
+        self._heading_var = float(full[2, 2]) if full is not None else self._heading_var_cfg
         if epoch:
             if not math.isfinite(float(self._map_means.sum())):
                 raise EstimatorFailure(f"{self.estimator_name} diverged: non-finite landmark estimate")
@@ -333,65 +346,84 @@ class SlamEstimate:
         seen = np.flatnonzero(self._seen)
         return landmark_errors(ids, means, self._true_landmarks, by_id=False, true_ids=seen).rmse_m
 
-    def _observe(self, raw, info, ms):
+    def _observe(self, readings, info, ms):
         info = dict(info)
         true_pose = info["true_pose"]
         info["estimator_failed"] = bool(self._failure)
         info["estimator_failure"] = self._failure
         self.estimator_seconds += 1e-3 * ms
         info["estimator_ms"] = float(ms) if self.timing_info else 0.0
+        speed, steering, heading = readings
         if self._failure:
             if self._last_obs is None:  # failed at reset: a neutral observation at the start pose
-                self._last_obs = self._zero_obs(raw, true_pose)
+                self._last_obs = self._zero_obs(readings, true_pose)
             obs = {k: v.copy() for k, v in self._last_obs.items()}
+            self.observed_pose = tuple(obs["pose"].tolist())
             info.update(position_error_m=float("nan"), landmark_rmse_m=float("nan"),
                         landmarks_mapped=0, nees=float("nan"))
             return obs, info
 
-        pose = np.array(self._pose, dtype=np.float64)
+        x, y, th = self._pose
+        if not self._heading_state:  # no heading state (LMKF): the compass is the heading estimate
+            th = heading
+        self.observed_pose = (x, y, th)
+        pose = np.array(self.observed_pose)
         pcov = self._cov
-        if not self.estimator.has_heading_state:  # no heading state (LMKF): the compass is the heading estimate
-            pose[2] = float(raw["heading"][0])
-        x, y, th = float(pose[0]), float(pose[1]), float(pose[2])
-        c, s = math.cos(th), math.sin(th)
 
         k = self.k_landmarks
-        lm = np.zeros(2 * k)
-        lm_cov = np.zeros(4 * k)
-        mask = np.zeros(k)
         means = self._map_means
         n = means.shape[0]
         if n:
+            c, s = math.cos(th), math.sin(th)
             d = means - pose[:2]
-            dist2 = np.einsum("ij,ij->i", d, d)
-            near = np.argsort(dist2, kind="stable")[:k] if n > k else np.argsort(dist2, kind="stable")
+            near = self._nearest(np.einsum("ij,ij->i", d, d), k)
             m = near.shape[0]
             R = np.array([[c, -s], [s, c]])
-            lm[:2 * m] = (d[near] @ R).ravel()                                 # rows R^T (l - p)
-            lm_cov[:4 * m] = (R.T @ self._map_covs[near] @ R).ravel()          # R^T C R
-            mask[:m] = 1.0
+            rel = (d[near] @ R).ravel()                                        # rows R^T (l - p)
+            rel_cov = (R.T @ self._map_covs[near] @ R).ravel()                 # R^T C R
+        if n >= k:  # k landmarks mapped: the products are the (fresh) keys
+            lm, lm_cov, mask = rel, rel_cov, np.ones(k)
+        else:
+            lm, lm_cov, mask = np.zeros(2 * k), np.zeros(4 * k), np.zeros(k)
+            if n:
+                lm[:2 * m] = rel
+                lm_cov[:4 * m] = rel_cov
+                mask[:m] = 1.0
 
         obs = {
             "pose": pose,
-            "position_cov": pcov.reshape(4).copy(),
+            "position_cov": np.array(pcov),
             "heading_var": np.array([self._heading_var]),
             "landmarks": lm,
             "landmarks_cov": lm_cov,
             "landmarks_mask": mask,
-            "speed": np.array([float(raw["speed"][0])]),
-            "steering": np.array([float(raw["steering"][0])]),
+            "speed": np.array([speed]),
+            "steering": np.array([steering]),
         }
         self._last_obs = obs  # drawn by draw(), copied if the estimator fails next
         ex, ey = x - float(true_pose[0]), y - float(true_pose[1])
         info.update(position_error_m=math.hypot(ex, ey), landmark_rmse_m=self._lm_rmse,
-                    landmarks_mapped=int(n), nees=nees_2d(ex, ey, pcov))
+                    landmarks_mapped=int(n), nees=nees_2d(ex, ey, (pcov[0:2], pcov[2:4])))
         return obs, info
 
-    def _zero_obs(self, raw, true_pose):
+    @staticmethod
+    def _nearest(dist2, k):
+        """Indices of the ``k`` smallest ``dist2``, nearest first, ties in index order: exactly
+        ``np.argsort(dist2, kind="stable")[:k]``. A large map is first cut to the candidates
+        within the k-th smallest distance (``np.argpartition``, O(n)), which the stable sort
+        then orders the same way."""
+        n = dist2.shape[0]
+        if n > 4 * k + 32:
+            kth = dist2[np.argpartition(dist2, k - 1)[k - 1]]
+            cand = np.flatnonzero(dist2 <= kth)  # index order: the stable sort keeps ties so
+            return cand[np.argsort(dist2[cand], kind="stable")[:k]]
+        return np.argsort(dist2, kind="stable")[:k]
+
+    def _zero_obs(self, readings, true_pose):
         obs = {k: np.zeros(sp.shape) for k, sp in self.spaces.items()}
         obs["pose"] = np.asarray(true_pose, dtype=np.float64)[:3].copy()
-        obs["speed"] = np.array([float(raw["speed"][0])])
-        obs["steering"] = np.array([float(raw["steering"][0])])
+        obs["speed"] = np.array([readings[0]])
+        obs["steering"] = np.array([readings[1]])
         return obs
 
 
@@ -454,8 +486,7 @@ class SlamObservation(gym.Wrapper):
         return obs, reward, terminated, truncated or self.slam.failed, info
 
     def _guided(self, obs, info):
-        pose = obs["pose"]
-        obs.update(self.guide.observe(float(pose[0]), float(pose[1]), float(pose[2])))
+        obs.update(self.guide.observe(*self.slam.observed_pose))
         info["waypoint_index"] = self.guide.index
         return obs, info
 
