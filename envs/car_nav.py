@@ -241,7 +241,7 @@ class CarNavEnv(CarSensorsEnv):
         raw, _, _, unstable, info = super().step(action)
         self._steps += 1
         before = self.tracker.progress_m
-        x, y = float(info["true_pose"][0]), float(info["true_pose"][1])
+        x, y, _ = info["true_pose"].tolist()
         progress, _ = self.tracker.update((x, y))
         r_progress = self.progress_weight * (progress - before)
         goal = bool(progress >= self._goal_progress
@@ -264,7 +264,7 @@ class CarNavEnv(CarSensorsEnv):
     # -- the observation (CarSlamNavEnv observes an estimate instead) --------------------
     def _navigate(self, raw, info, seed=None):
         """The observation from the step's raw one: the raw keys and the route on the truth."""
-        x, y, th = (float(v) for v in info["true_pose"])
+        x, y, th = info["true_pose"].tolist()
         raw.update(self.guide.observe(x, y, th))
         return raw, info
 

@@ -39,6 +39,9 @@ from lmkf.perception import lidar_detection_sigmas
 
 from envs.route import Route, RouteGuide
 
+#: maps larger than this many times k_landmarks are cut by np.argpartition before the sort
+_PARTITION_FROM = 8
+
 OVERLAY_POSE_RGBA = (0.1, 0.3, 1.0, 1.0)
 OVERLAY_ELLIPSE_RGBA = (0.1, 0.3, 1.0, 0.35)
 OVERLAY_MAP_RGBA = (0.9, 0.1, 0.1, 1.0)
@@ -154,6 +157,7 @@ class SlamEstimate:
         self._dt = float(base.dt)
         self.estimator: Estimator | None = None
         self.observed_pose = None  # obs["pose"] of the last step as floats (x, y, theta)
+        self._all_k = np.ones(self.k_landmarks)
         self._last_obs = None
         self._failure = ""
         k = self.k_landmarks
@@ -376,13 +380,14 @@ class SlamEstimate:
         if n:
             c, s = math.cos(th), math.sin(th)
             d = means - pose[:2]
-            near = self._nearest(np.einsum("ij,ij->i", d, d), k)
+            dist2 = np.einsum("ij,ij->i", d, d)
+            near = dist2.argsort(kind="stable")[:k] if n <= _PARTITION_FROM * k else self._nearest(dist2, k)
             m = near.shape[0]
             R = np.array([[c, -s], [s, c]])
             rel = (d[near] @ R).ravel()                                        # rows R^T (l - p)
             rel_cov = (R.T @ self._map_covs[near] @ R).ravel()                 # R^T C R
         if n >= k:  # k landmarks mapped: the products are the (fresh) keys
-            lm, lm_cov, mask = rel, rel_cov, np.ones(k)
+            lm, lm_cov, mask = rel, rel_cov, self._all_k.copy()
         else:
             lm, lm_cov, mask = np.zeros(2 * k), np.zeros(4 * k), np.zeros(k)
             if n:
@@ -409,15 +414,14 @@ class SlamEstimate:
     @staticmethod
     def _nearest(dist2, k):
         """Indices of the ``k`` smallest ``dist2``, nearest first, ties in index order: exactly
-        ``np.argsort(dist2, kind="stable")[:k]``. A large map is first cut to the candidates
-        within the k-th smallest distance (``np.argpartition``, O(n)), which the stable sort
-        then orders the same way."""
-        n = dist2.shape[0]
-        if n > 4 * k + 32:
-            kth = dist2[np.argpartition(dist2, k - 1)[k - 1]]
-            cand = np.flatnonzero(dist2 <= kth)  # index order: the stable sort keeps ties so
-            return cand[np.argsort(dist2[cand], kind="stable")[:k]]
-        return np.argsort(dist2, kind="stable")[:k]
+        ``np.argsort(dist2, kind="stable")[:k]``, in O(n) for a large map: first cut to the
+        candidates within the k-th smallest distance (``np.argpartition``), which the stable
+        sort then orders the same way (they are in index order)."""
+        if dist2.shape[0] <= k:
+            return dist2.argsort(kind="stable")
+        kth = dist2[np.argpartition(dist2, k - 1)[k - 1]]
+        cand = np.flatnonzero(dist2 <= kth)
+        return cand[dist2[cand].argsort(kind="stable")[:k]]
 
     def _zero_obs(self, readings, true_pose):
         obs = {k: np.zeros(sp.shape) for k, sp in self.spaces.items()}

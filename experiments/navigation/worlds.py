@@ -144,8 +144,9 @@ class PolicyNavEnv(gym.Env):
         else:
             lm, mask = obs["landmarks"].copy(), obs["landmarks_mask"].copy()
             pcov, hvar = obs["position_cov"].copy(), obs["heading_var"].copy()
-        return {"waypoints": np.asarray(obs["waypoints"], dtype=np.float64).reshape(-1).copy(),
-                "goal": np.asarray(obs["goal"], dtype=np.float64).copy(), "landmarks": lm, "landmarks_mask": mask,
+        # copies (np.array copies), so that the policy's arrays and inner_obs never alias
+        return {"waypoints": np.array(obs["waypoints"], dtype=np.float64).reshape(-1),
+                "goal": np.array(obs["goal"], dtype=np.float64), "landmarks": lm, "landmarks_mask": mask,
                 "position_cov": pcov, "heading_var": hvar,
-                "speed": np.asarray(obs["speed"], dtype=np.float64).copy(),
-                "steering": np.asarray(obs["steering"], dtype=np.float64).copy()}
+                "speed": np.array(obs["speed"], dtype=np.float64),
+                "steering": np.array(obs["steering"], dtype=np.float64)}

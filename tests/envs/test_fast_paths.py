@@ -1,0 +1,128 @@
+"""The per-step fast paths of the navigation envs equal the plain formulas bit for bit.
+
+The SLAM wrapper's landmark keys, the route guide's lookahead points and the route tracker's
+projection are written for speed (floats precomputed per segment, argpartition on large maps,
+the products used as the keys). Each is checked here, every step of an episode, against the
+straightforward computation it replaces: equal arrays, not close ones.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from agents import EstimateFollower
+from envs.car_nav import CarSlamNavEnv
+from envs.route import Route, RouteGuide, RouteTracker
+from envs.slam_wrapper import SlamEstimate
+
+
+def _reference_landmarks(est, pose, k):
+    """The k nearest mapped landmarks and their covariances in the frame of ``pose``."""
+    means, covs = est.landmark_means, est.landmark_covs
+    lm, lm_cov, mask = np.zeros(2 * k), np.zeros(4 * k), np.zeros(k)
+    if means.shape[0]:
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        d = means - pose[:2]
+        near = np.argsort(np.einsum("ij,ij->i", d, d), kind="stable")[:k]
+        m = near.shape[0]
+        R = np.array([[c, -s], [s, c]])
+        lm[:2 * m] = (d[near] @ R).ravel()
+        lm_cov[:4 * m] = (R.T @ covs[near] @ R).ravel()
+        mask[:m] = 1.0
+    return lm, lm_cov, mask
+
+
+def _reference_lookahead(route, s_here, segment, x, y, theta, lookahead):
+    """Route points ``lookahead`` m of arc length ahead of ``s_here`` (clipped to the goal), in
+    the frame of (x, y, theta): the segment walk in plain floats."""
+    pts = [(float(a), float(b)) for a, b in route.waypoints]
+    cum = [float(v) for v in route.cum]
+    c, s = math.cos(theta), math.sin(theta)
+    last_seg = len(pts) - 2
+    j = min(segment, max(last_seg, 0))
+    out = []
+    for a in lookahead:
+        sa = min(s_here + a, route.length)
+        while j < last_seg and cum[j + 1] <= sa:
+            j += 1
+        (ax, ay), (bx, by) = pts[j], pts[j + 1]
+        t = (sa - cum[j]) / (cum[j + 1] - cum[j])
+        qx, qy = ax + t * (bx - ax) - x, ay + t * (by - ay) - y
+        out.append((c * qx + s * qy, -s * qx + c * qy))
+    return np.array(out)
+
+
+def _reference_projection(route, px, py, first, last):
+    """(segment, arc length, distance) of the nearest foot on segments first..last."""
+    best = None
+    for j in range(first, last + 1):
+        (ax, ay), (bx, by) = route.waypoints[j].tolist(), route.waypoints[j + 1].tolist()
+        dx, dy, L = bx - ax, by - ay, float(route.seg_len[j])
+        t = min(max(((px - ax) * dx + (py - ay) * dy) / (L * L), 0.0), 1.0)
+        d = math.hypot(ax + t * dx - px, ay + t * dy - py)
+        if best is None or d < best[2]:
+            best = (j, float(route.cum[j]) + t * L, d)
+    return best
+
+
+@pytest.mark.parametrize("kw", [dict(scenario="random", difficulty=1, k_landmarks=8),
+                                dict(scenario="closed_loop", k_landmarks=3, at_waypoint_m=5.0)],
+                         ids=["random-level1-k8", "closed_loop-k3-large-map"])
+def test_slam_nav_keys_equal_the_plain_formulas(kw):
+    """Every step: the landmark keys, the lookahead points and both route trackers. The
+    closed-loop run maps more than 8 k landmarks, so the argpartition cut is exercised."""
+    env = CarSlamNavEnv("lmkf", **kw)
+    k = env.k_landmarks
+    f = EstimateFollower(2.0)
+    obs, info = env.reset(seed=5)
+    biggest_map = 0
+    truth = RouteTracker(env.route)
+    truth.reset(info["true_pose"][:2])
+    for _ in range(400):
+        est = env.estimator
+        lm, lm_cov, mask = _reference_landmarks(est, obs["pose"], k)
+        assert np.array_equal(obs["landmarks"], lm) and np.array_equal(obs["landmarks_cov"], lm_cov)
+        assert np.array_equal(obs["landmarks_mask"], mask)
+        g = env.guide
+        x, y, th = obs["pose"].tolist()
+        ahead = _reference_lookahead(env.route, g.tracker.progress_m, g.tracker.segment, x, y, th, g.lookahead_m)
+        assert np.array_equal(obs["waypoints"], ahead)
+        biggest_map = max(biggest_map, est.n_landmarks)
+        obs, _, term, trunc, info = env.step(f.act(obs, 0.1))
+        assert env.tracker.progress_m == truth.update(info["true_pose"][:2])[0]
+        if term or trunc:
+            break
+    if kw["scenario"] == "closed_loop":
+        assert biggest_map > 8 * k  # the partition path ran
+
+
+def test_route_tracker_projection_equals_the_plain_loop():
+    rng = np.random.default_rng(0)
+    wp = np.cumsum(rng.uniform(0.5, 6.0, size=(40, 2)) * rng.choice([-1, 1], size=(40, 2)), axis=0)
+    route = Route(wp)
+    for _ in range(500):
+        px, py = (wp[rng.integers(len(wp))] + rng.normal(0.0, 3.0, 2)).tolist()
+        first = int(rng.integers(len(route.seg_len)))
+        last = min(first + int(rng.integers(0, 8)), len(route.seg_len) - 1)
+        assert route.project((px, py), first, last) == _reference_projection(route, px, py, first, last)
+
+
+def test_route_guide_last_points_are_the_lookahead_in_the_world_frame():
+    route = Route([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])
+    guide = RouteGuide(route)
+    assert guide.last_points is None
+    obs = guide.observe(2.0, 0.5, 0.3)
+    world = np.array(guide.last_points)
+    c, s = math.cos(0.3), math.sin(0.3)
+    np.testing.assert_allclose((world - [2.0, 0.5]) @ np.array([[c, -s], [s, c]]), obs["waypoints"], atol=1e-12)
+    np.testing.assert_allclose(world[0], [4.0, 0.0], atol=0.6)  # 2 m ahead of the projection at x = 2
+
+
+def test_nearest_is_the_stable_argsort_with_ties():
+    rng = np.random.default_rng(1)
+    for n in (1, 3, 8, 9, 70, 500):
+        for k in (1, 3, 8):
+            dist2 = rng.integers(0, 6, size=n).astype(float)  # many ties
+            np.testing.assert_array_equal(SlamEstimate._nearest(dist2, k),
+                                          np.argsort(dist2, kind="stable")[:k])
