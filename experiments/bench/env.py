@@ -9,7 +9,8 @@ the repeats is reported (the least disturbed by other processes on a shared mach
 estimator's round follows a raw-env round of its own, and the ratio to raw is the median of
 these paired ratios, so a change of the machine's speed during the run (a shared host) does
 not enter it the way the best raw rate of the whole run would.
-Target: with LMKF the wrapper keeps >= 50 % of the raw env's rate.
+Target: with LMKF the wrapper keeps >= 50 % of the raw env's rate. ``--cpu-time`` counts the
+process's CPU time instead of wall time (on a shared machine, what a free core would give).
 """
 
 from __future__ import annotations
@@ -39,6 +40,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "make_vec, SB3 SubprocVecEnv), and the reset cost into a new world")
     parser.add_argument("--difficulty", type=int, choices=(0, 1, 2), default=1,
                         help="--random-worlds: the level of the worlds")
+    parser.add_argument("--cpu-time", action="store_true",
+                        help="closed-loop rates in CPU time of the process (time.process_time: what a free "
+                             "core would give, on a loaded machine) instead of wall time; --random-worlds "
+                             "always reports both")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -61,8 +66,10 @@ def _rate(make_env, act, steps: int, warmup: int, reset_driver=lambda: None, clo
         env.close()
 
 
-def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=3, speed=3.0) -> dict:
-    """Best-of-``repeats`` steps/s of the raw env and of CarSlamNav per estimator."""
+def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=3, speed=3.0,
+            clock=time.perf_counter) -> dict:
+    """Best-of-``repeats`` steps/s of the raw env and of CarSlamNav per estimator (``clock``:
+    ``time.process_time`` for CPU time)."""
     import models
     from agents import EstimateFollower, WaypointFollower
     from envs.car_nav import CarSlamNavEnv
@@ -87,9 +94,9 @@ def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=
     for _ in range(repeats):
         for name in estimators:  # a raw round right before each estimator's round: a pair
             make, act, driver = raw()
-            r_raw = _rate(make, act, steps, warmup, driver.reset)
+            r_raw = _rate(make, act, steps, warmup, driver.reset, clock=clock)
             make, act, driver = slam(name)
-            r_slam = _rate(make, act, steps, warmup, driver.reset)
+            r_slam = _rate(make, act, steps, warmup, driver.reset, clock=clock)
             raw_best, best[name] = max(raw_best, r_raw), max(best[name], r_slam)
             pairs[name].append(r_slam / r_raw)
     out = {"raw_steps_per_s": raw_best, "slam_steps_per_s": best}
@@ -97,7 +104,8 @@ def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=
     out["ratio_range"] = {n: (float(min(v)), float(max(v))) for n, v in pairs.items()}
     out["lmkf_ratio_to_raw"] = out["ratio_to_raw"].get("lmkf")
     out["config"] = {"scenario": scenario, "steps": steps, "warmup": warmup, "repeats": repeats,
-                     "speed_mps": speed, "control_period_s": noise.control_period_s}
+                     "speed_mps": speed, "control_period_s": noise.control_period_s,
+                     "clock": "cpu" if clock is time.process_time else "wall"}
     return out
 
 
@@ -124,7 +132,9 @@ def _follow_vector(venv, n, steps, autoreset_next_step=True):
 
 def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> dict:
     """Steps/s of ``LMKF/CarSlamNav-v0`` (lmkf) on random worlds: one env next to the raw
-    CarSensors env on the same worlds (paired rounds), gymnasium's sync and async vector envs
+    CarSensors env on the same worlds (paired rounds; also the policy env
+    :class:`experiments.navigation.worlds.PolicyNavEnv` with the same follower, in CPU time),
+    gymnasium's sync and async vector envs
     (shared memory) and SB3's SubprocVecEnv with 1 and 2 envs; the reset cost into a new world
     (the tree pool moved) next to building the env for that world from XML."""
     import gymnasium as gym
@@ -133,6 +143,7 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
     from agents import EstimateFollower, WaypointFollower
     from envs.car_nav import CarSlamNavEnv
     from envs.car_sensors import CarSensorsEnv
+    from experiments.navigation.worlds import PolicyNavEnv
 
     kw = dict(scenario="random", difficulty=difficulty)
     state = {}
@@ -149,8 +160,22 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
         state.pop("raw_world", None)
         return state["raw"]
 
+    def policy_rate():
+        f = EstimateFollower(2.0)
+        pol = {}
+
+        def make():
+            pol["env"] = PolicyNavEnv("lmkf", difficulty)
+            return pol["env"]
+
+        def act(obs, info):  # the follower on the inner env's waypoint, as a policy action in [-1, 1]^2
+            env = pol["env"]
+            v, G = f.act(env.inner_obs, 0.1).tolist()
+            return np.array([2.0 * v / env.v_max - 1.0, G / env.g_max])
+        return _rate(make, act, steps, 50, f.reset, clock=time.process_time)
+
     out = {"difficulty": difficulty, "steps": steps, "repeats": repeats}
-    pairs, cpu_pairs, raw_best, slam_best = [], [], 0.0, 0.0
+    pairs, cpu_pairs, policy_cpu_pairs, raw_best, slam_best = [], [], [], 0.0, 0.0
     for _ in range(repeats):
         rates = {}
         for clock in (time.perf_counter, time.process_time):
@@ -162,9 +187,11 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
         (r_raw, r_slam), (c_raw, c_slam) = rates[time.perf_counter], rates[time.process_time]
         pairs.append(r_slam / r_raw)
         cpu_pairs.append(c_slam / c_raw)
+        policy_cpu_pairs.append(policy_rate() / c_raw)  # right after the CPU-time raw round
         raw_best, slam_best = max(raw_best, r_raw), max(slam_best, r_slam)
     out.update(raw_steps_per_s=raw_best, slam_steps_per_s=slam_best, slam_ratio_to_raw=float(np.median(pairs)),
-               slam_cpu_ratio_to_raw=float(np.median(cpu_pairs)))
+               slam_cpu_ratio_to_raw=float(np.median(cpu_pairs)),
+               policy_cpu_ratio_to_raw=float(np.median(policy_cpu_pairs)))
 
     vec = {}
     for mode in ("sync", "async"):
@@ -238,6 +265,8 @@ def _main_random_worlds(args) -> int:
     print(f"  {'CarSlamNav, 1 env':<34}{res['slam_steps_per_s']:>10.0f}{1.0:>10.2f}"
           f"   {100 * res['slam_ratio_to_raw']:.0f} % of raw (median of paired rounds; target >= 60 %; "
           f"in CPU time {100 * res['slam_cpu_ratio_to_raw']:.0f} %)")
+    print(f"  {'PolicyNavEnv (lmkf), 1 env':<34}{'':>10}{'':>10}   {100 * res['policy_cpu_ratio_to_raw']:.0f} % "
+          f"of raw in CPU time (median of paired rounds; target >= 60 %)")
     for key, rate in res["vector_steps_per_s"].items():
         print(f"  {key:<34}{rate:>10.0f}{rate / res['slam_steps_per_s']:>10.2f}")
     ok = "meets" if res["async_2_over_single"] >= 1.6 else "MISSES"
@@ -254,12 +283,14 @@ def main(args) -> int:
     if getattr(args, "random_worlds", False):
         return _main_random_worlds(args)
     estimators = args.estimators if isinstance(args.estimators, list) else args.estimators.split(",")
-    res = measure(estimators, args.scenario, args.steps, args.warmup, args.repeats, args.speed)
+    res = measure(estimators, args.scenario, args.steps, args.warmup, args.repeats, args.speed,
+                  clock=time.process_time if args.cpu_time else time.perf_counter)
     if args.json:  # exactly the issue's keys
         print(json.dumps({k: res[k] for k in ("raw_steps_per_s", "slam_steps_per_s", "lmkf_ratio_to_raw")}))
         return 0
     dt = res["config"]["control_period_s"]
-    print(f"bench env: {args.scenario}, {args.steps} steps x {args.repeats} repeats (best), v = {args.speed} m/s")
+    print(f"bench env: {args.scenario}, {args.steps} steps x {args.repeats} repeats (best), v = {args.speed} m/s, "
+          f"{'CPU' if res['config']['clock'] == 'cpu' else 'wall'} time")
     print(f"  {'env':<24}{'steps/s':>10}{'x real time':>13}{'vs raw':>9}  (paired ratios: median, range)")
     print(f"  {'CarSensors (raw)':<24}{res['raw_steps_per_s']:>10.0f}{res['raw_steps_per_s'] * dt:>13.0f}{1.0:>9.2f}")
     for name, rate in res["slam_steps_per_s"].items():

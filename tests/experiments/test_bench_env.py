@@ -19,6 +19,20 @@ def test_bench_env_json_has_the_documented_keys(capsys):
     assert 0 < res["slam_steps_per_s"]["lmkf"] / res["lmkf_ratio_to_raw"] <= res["raw_steps_per_s"] * (1 + 1e-12)
 
 
+def test_bench_env_cpu_time_mode_times_with_the_process_clock(capsys, monkeypatch):
+    import time
+
+    from experiments.bench import env as bench_env
+
+    clocks = []
+    real = bench_env._rate
+    monkeypatch.setattr(bench_env, "_rate", lambda *a, clock=None, **k: clocks.append(clock) or real(*a, clock=clock, **k))
+    assert main(["bench", "env", "--estimators", "lmkf", "--steps", "5", "--warmup", "1", "--repeats", "1",
+                 "--cpu-time"]) == 0
+    assert clocks == [time.process_time, time.process_time]  # the raw round and the lmkf round
+    assert "CPU time" in capsys.readouterr().out
+
+
 def test_ratio_to_raw_is_the_median_of_paired_rounds(monkeypatch):
     """Each estimator's round is divided by the raw round timed right before it; the best
     rates are reported beside the median of those paired ratios."""
@@ -41,6 +55,7 @@ def test_bench_env_random_worlds_reports_every_configuration():
 
     res = bench_env.measure_random_worlds(difficulty=0, steps=20, repeats=1, n_resets=3)
     assert res["raw_steps_per_s"] > 0 and res["slam_steps_per_s"] > 0 and res["slam_ratio_to_raw"] > 0
+    assert res["slam_cpu_ratio_to_raw"] > 0 and res["policy_cpu_ratio_to_raw"] > 0
     keys = {"sync_1", "sync_2", "async_1", "async_2"}
     assert keys <= set(res["vector_steps_per_s"]) and all(v > 0 for v in res["vector_steps_per_s"].values())
     assert res["async_2_over_single"] == pytest.approx(res["vector_steps_per_s"]["async_2"] / res["slam_steps_per_s"])
