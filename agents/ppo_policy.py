@@ -35,22 +35,31 @@ class PPOPolicy:
         self.vecnormalize = vecnormalize
         self.config = dict(config or {})
 
+    @staticmethod
+    def files(path: str) -> tuple[str, str, str]:
+        """(model, statistics, config) paths of a policy directory or of a training checkpoint
+        ``<run>/checkpoints/ckpt_<t>.zip`` (its statistics ``ckpt_<t>_vecnormalize.pkl``)."""
+        if path.endswith(".zip"):
+            run = os.path.dirname(os.path.dirname(os.path.abspath(path)))
+            return path, path[:-4] + "_vecnormalize.pkl", os.path.join(run, "config.json")
+        return (os.path.join(path, "policy.zip"), os.path.join(path, "vecnormalize.pkl"),
+                os.path.join(path, "config.json"))
+
     @classmethod
     def load(cls, directory: str) -> "PPOPolicy":
-        """Load ``directory/policy.zip`` and ``directory/vecnormalize.pkl``."""
+        """Load ``directory/policy.zip`` and ``directory/vecnormalize.pkl`` (or a checkpoint's
+        ``ckpt_<t>.zip`` and its ``ckpt_<t>_vecnormalize.pkl``)."""
         from stable_baselines3 import PPO
 
-        path = os.path.join(directory, "policy.zip")
+        path, vn_path, cfg_path = cls.files(directory)
         if not os.path.exists(path):
-            raise ValueError(f"policy directory {directory!r} has no policy.zip (train one with `lmkf-gym train`)")
+            raise ValueError(f"policy {directory!r}: no {os.path.basename(path)} (train one with `lmkf-gym train`)")
         model = PPO.load(path, device="cpu")
         vn = None
-        vn_path = os.path.join(directory, "vecnormalize.pkl")
         if os.path.exists(vn_path):
             with open(vn_path, "rb") as f:
                 vn = pickle.load(f)  # VecNormalize.load without attaching a vector env
             vn.training = False
-        cfg_path = os.path.join(directory, "config.json")
         config = json.load(open(cfg_path)) if os.path.exists(cfg_path) else {}
         return cls(model, vn, config)
 

@@ -144,7 +144,7 @@ class CarNavEnv(CarSensorsEnv):
                                                       paper's Table 1, or the level's on random
     difficulty           int, None       0            random worlds: the level (0, 1, 2; the
                                                       table of :func:`models.random_world`)
-    world_split          str, None       "train"      random worlds: "train" or "test" seeds
+    world_split          str, None       "train"      random worlds: "train", "test" or "validation"
                                                       (:data:`envs.worlds.WORLD_SPLITS`)
     world_kwargs         dict, None      None         random worlds: ``route_length_m``,
                                                       ``n_corners``, ``tree_density``,

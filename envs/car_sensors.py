@@ -156,7 +156,7 @@ class CarSensorsEnv(gym.Env):
                                                       random worlds the level's sigmas
     difficulty        int|None        0               random worlds: level 0, 1 or 2
                                                       (:func:`models.scenarios.random_world`)
-    world_split       str|None        "train"         random worlds: "train" or "test" seeds
+    world_split       str|None        "train"         random worlds: "train", "test" or "validation" seeds
     world_kwargs      dict|None       None            random worlds: overrides of the level
     wheelbase_m       float           1.0             D (m), > 0
     max_steer_rad     float           30 deg          |G| limit

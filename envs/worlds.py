@@ -29,8 +29,10 @@ import numpy as np
 from lmkf.noise import NoiseConfig
 from models.scenarios import DIFFICULTY_LEVELS, max_trees, random_world, world_settings
 
-#: world seeds of each split: [start, stop)
-WORLD_SPLITS = {"train": (0, 2 ** 31), "test": (2 ** 31, 2 ** 32)}
+#: world seeds of each split: [start, stop). ``validation`` (for choosing among a training run's
+#: checkpoints, ``lmkf-gym select-checkpoint``) lies beyond both, so that choosing a checkpoint
+#: never looks at a test world and the train and test ranges stay as they were.
+WORLD_SPLITS = {"train": (0, 2 ** 31), "test": (2 ** 31, 2 ** 32), "validation": (2 ** 32, 2 ** 32 + 2 ** 31)}
 
 
 class WorldSampler:
@@ -39,7 +41,7 @@ class WorldSampler:
     Parameters
     ----------
     difficulty : a level of :data:`models.scenarios.DIFFICULTY_LEVELS` (0, 1, 2).
-    world_split : ``"train"`` or ``"test"`` (:data:`WORLD_SPLITS`).
+    world_split : ``"train"``, ``"test"`` or ``"validation"`` (:data:`WORLD_SPLITS`).
     world_kwargs : overrides of the level's world (:data:`models.scenarios.WORLD_KWARGS`).
     """
 

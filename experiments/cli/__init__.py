@@ -17,6 +17,7 @@ SUBCOMMANDS = (
     "experiments.navigation.compare",
     "experiments.navigation.train",
     "experiments.navigation.evaluate",
+    "experiments.navigation.select",
     "experiments.navigation.study",
     "experiments.sweeps.engine",
     "experiments.analysis.command",

@@ -106,8 +106,12 @@ def evaluate(policy: str, estimator: str, *, difficulty: int = 0, world_split: s
     from experiments.navigation.worlds import PolicyNavEnv
 
     PolicyNavEnv(estimator, difficulty, world_split)  # validate the names
-    if policy != "follower" and not os.path.exists(os.path.join(policy, "policy.zip")):
-        raise ValueError(f"--policy must be a directory with policy.zip or 'follower', got {policy!r}")
+    if policy != "follower":
+        from agents.ppo_policy import PPOPolicy
+
+        if not os.path.exists(PPOPolicy.files(policy)[0]):
+            raise ValueError(f"--policy must be a directory with policy.zip, a checkpoint ckpt_<t>.zip or "
+                             f"'follower', got {policy!r}")
     if int(episodes) < 1 or int(workers) < 1:
         raise ValueError(f"episodes and workers must be >= 1, got {episodes}, {workers}")
     jobs = [(seed0 + i, i) for i in range(int(episodes))]
@@ -153,7 +157,7 @@ def add_parser(sub) -> None:
                        description=__doc__.splitlines()[0])
     p.add_argument("--policy", required=True, help="a run / policy directory, or 'follower'")
     p.add_argument("--estimator", default="lmkf", help="a name of lmkf.ESTIMATORS, or 'truth'")
-    p.add_argument("--world-split", choices=("train", "test"), default="test")
+    p.add_argument("--world-split", choices=("train", "test", "validation"), default="test")
     p.add_argument("--difficulty", type=int, default=0)
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--seed0", type=int, default=0, help="episode i uses reset(seed=seed0 + i)")

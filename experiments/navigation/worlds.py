@@ -41,7 +41,7 @@ import numpy as np
 
 from lmkf.noise import NoiseConfig
 
-WORLD_SPLITS = ("train", "test")
+WORLD_SPLITS = ("train", "test", "validation")  # envs.worlds.WORLD_SPLITS
 K_LANDMARKS = 8
 N_WAYPOINTS = 10
 TRUTH = "truth"

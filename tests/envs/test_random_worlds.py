@@ -54,7 +54,11 @@ def test_same_seed_same_world_and_same_episode_other_seed_other_world():
 
 def test_train_and_test_world_seeds_never_overlap():
     (tr_lo, tr_hi), (te_lo, te_hi) = WORLD_SPLITS["train"], WORLD_SPLITS["test"]
-    assert tr_lo < tr_hi <= te_lo < te_hi
+    va_lo, va_hi = WORLD_SPLITS["validation"]
+    assert tr_lo < tr_hi <= te_lo < te_hi <= va_lo < va_hi  # validation: beyond both
+    val = CarNavEnv("random", world_split="validation")
+    val.reset(seed=0)
+    assert va_lo <= val.world_seed < va_hi
     train = CarNavEnv("random", world_split="train")
     test = CarNavEnv("random", world_split="test")
     seen_train, seen_test = set(), set()

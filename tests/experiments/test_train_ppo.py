@@ -223,3 +223,35 @@ def test_linear_learning_rate_reaches_its_final_value_and_survives_a_resume(tmp_
     assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(1e-5, rel=1e-9)
     assert model.lr_schedule(0.5) == pytest.approx(0.5 * (3e-4 + 1e-5))  # the schedule is saved with it
     assert json.loads((out / "config.json").read_text())["ppo"]["learning_rate_final"] == 1e-5
+
+
+@pytest.mark.slow
+def test_select_checkpoint_evaluates_every_checkpoint_on_validation_worlds_and_copies_the_best(tmp_path, capsys):
+    from agents.ppo_policy import PPOPolicy
+    from envs.worlds import WORLD_SPLITS
+    from experiments.cli import main
+    from experiments.navigation.evaluate import evaluate
+
+    out = tmp_path / "run"
+    train("lmkf", timesteps=128, n_envs=1, out=str(out), subprocess=False, **TINY)  # ckpt_64, ckpt_128 + final
+    assert main(["select-checkpoint", str(out), "--episodes", "2"]) == 0
+    printed = capsys.readouterr().out
+    assert printed.count("validation worlds") == 2 and "best:" in printed  # final == ckpt_128: evaluated once
+    chosen = json.loads((out / "best" / "selection.json").read_text())
+    assert chosen["world_split"] == "validation" and chosen["candidates"] == 2
+    rows = (out / "selection.csv").read_text().splitlines()[1:]
+    # the chosen one is the best row by the stated rule, and its numbers are reproduced by evaluate
+    again = evaluate(str(out / "best"), "lmkf", difficulty=0, world_split="validation", episodes=2)
+    assert sum(e["success"] for e in again) / 2 == chosen["success_rate"]
+    lo, hi = WORLD_SPLITS["validation"]
+    assert all(lo <= e["world_seed"] < hi for e in again)
+    assert all(not (WORLD_SPLITS["test"][0] <= e["world_seed"] < WORLD_SPLITS["test"][1]) for e in again)
+    assert PPOPolicy.load(str(out / "checkpoints" / "ckpt_64.zip")).vecnormalize is not None
+    assert len(rows) == 2
+    # a rerun evaluates nothing again
+    assert main(["select-checkpoint", str(out), "--episodes", "2"]) == 0
+    assert "validation worlds" not in capsys.readouterr().out
+    from experiments.navigation.select import select
+
+    with pytest.raises(ValueError, match="no config.json"):
+        select(str(tmp_path))
