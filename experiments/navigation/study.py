@@ -47,22 +47,37 @@ def _eval_path(out, policy_name, estimator, level):
     return os.path.join(out, "eval", f"{policy_name}__{estimator}__d{level}.csv")
 
 
+def _chosen(run, select_episodes, verbose=True) -> str:
+    """The run's policy to use: its validation-selected checkpoint (``<run>/best``) when
+    ``select_episodes`` > 0 (:mod:`experiments.navigation.select`), else its final policy."""
+    if not select_episodes or not os.path.exists(os.path.join(run, "done.json")):
+        return run
+    from experiments.navigation.select import select
+
+    select(run, episodes=select_episodes, verbose=verbose)
+    return os.path.join(run, "best")
+
+
 def train_one(out, estimator, seed, *, timesteps, train_difficulty, curriculum, curriculum_timesteps, n_envs,
-              verbose=True, **ppo_overrides) -> str:
-    """Train (or resume, or skip) one run; returns its directory (with ``policy.zip``)."""
+              verbose=True, select_episodes=0, cross_track_weight=0.0, **ppo_overrides) -> str:
+    """Train (or resume, or skip) one run; returns the policy directory to evaluate (the run's,
+    or its ``best`` checkpoint with ``select_episodes`` > 0). ``cross_track_weight`` shapes the
+    training on ``train_difficulty`` (with a curriculum, not its level-0 stage)."""
     from experiments.navigation.train import train
 
     run = _run_dir(out, estimator, seed)
+    shaped = dict(env_kwargs={"cross_track_weight": float(cross_track_weight)}) if cross_track_weight else {}
     if curriculum and train_difficulty > 0:
         first = run + "_level0"
         train(estimator, timesteps=curriculum_timesteps, n_envs=n_envs, seed=seed, out=first, difficulty=0,
               verbose=verbose, **ppo_overrides)
         train(estimator, timesteps=timesteps - curriculum_timesteps, n_envs=n_envs, seed=seed, out=run,
-              difficulty=train_difficulty, init_policy=first, verbose=verbose, **ppo_overrides)
+              difficulty=train_difficulty, init_policy=_chosen(first, select_episodes, verbose), verbose=verbose,
+              **shaped, **ppo_overrides)
     else:
         train(estimator, timesteps=timesteps, n_envs=n_envs, seed=seed, out=run, difficulty=train_difficulty,
-              verbose=verbose, **ppo_overrides)
-    return run
+              verbose=verbose, **shaped, **ppo_overrides)
+    return _chosen(run, select_episodes, verbose)
 
 
 def evaluate_one(out, run, policy_name, estimator, level, episodes, workers, verbose=True) -> list[dict]:
@@ -104,7 +119,7 @@ def _typed(r):
 def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(0, 1, 2), timesteps=1_500_000,
               train_difficulty=0, curriculum=False, curriculum_timesteps=1_000_000, eval_levels=(1, 2),
               episodes=100, n_envs=2, workers=1, eval_estimators=None, only_finished=False, verbose=True,
-              **ppo_overrides) -> dict:
+              select_episodes=0, cross_track_weight=0.0, **ppo_overrides) -> dict:
     """Train what is missing, evaluate what is missing, and summarise everything finished.
 
     ``only_finished``: train nothing, evaluate only finished runs (for a report while runs go on).
@@ -118,22 +133,25 @@ def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(
     for lv in eval_levels:
         if lv not in (0, 1, 2):
             raise ValueError(f"eval_levels must be among 0, 1, 2, got {lv!r}")
-    runs = {}
+    runs, policies = {}, {}
     for est in estimators:
         for seed in seeds:
             run = _run_dir(out, est, seed)
             if not only_finished:
                 train_one(out, est, seed, timesteps=timesteps, train_difficulty=train_difficulty, curriculum=curriculum,
-                          curriculum_timesteps=curriculum_timesteps, n_envs=n_envs, verbose=verbose, **ppo_overrides)
+                          curriculum_timesteps=curriculum_timesteps, n_envs=n_envs, verbose=verbose,
+                          select_episodes=select_episodes, cross_track_weight=cross_track_weight, **ppo_overrides)
             if os.path.exists(os.path.join(run, "done.json")):
                 runs[(est, seed)] = run
+                policies[(est, seed)] = _chosen(run, select_episodes, verbose)
     evals = {}
     for (est, seed), run in runs.items():
         name = f"{est}_seed{seed}"
         targets = eval_estimators if est == "lmkf" else (est,)
         for target in targets:
             for lv in eval_levels:
-                evals[(name, target, lv)] = evaluate_one(out, run, name, target, lv, episodes, workers, verbose)
+                evals[(name, target, lv)] = evaluate_one(out, policies[(est, seed)], name, target, lv, episodes,
+                                                         workers, verbose)
     summary = summarise_study(out, runs, evals, estimators, eval_levels)
     return summary
 
@@ -256,6 +274,13 @@ def add_parser(sub) -> None:
     p.add_argument("--envs", type=int, default=2)
     p.add_argument("--workers", type=int, default=1, help="evaluation processes")
     p.add_argument("--only-finished", action="store_true", help="train nothing; evaluate and report finished runs")
+    p.add_argument("--select-episodes", type=int, default=0,
+                   help="choose each stage's best checkpoint on this many validation worlds (lmkf-gym "
+                        "select-checkpoint) for the next stage and the evaluation; 0: the final policies")
+    p.add_argument("--cross-track-weight", type=float, default=0.0,
+                   help="cross-track shaping on --train-difficulty (not on a curriculum's level-0 stage)")
+    p.add_argument("--lr", type=float, default=3e-4, help="PPO learning rate")
+    p.add_argument("--checkpoint-every", type=int, default=100_000, help="timesteps between checkpoints")
     p.set_defaults(func=run)
 
 
@@ -264,7 +289,9 @@ def run(args) -> int:
                   train_difficulty=args.train_difficulty, curriculum=args.curriculum,
                   curriculum_timesteps=args.curriculum_timesteps, eval_levels=tuple(args.eval_levels),
                   episodes=args.episodes, n_envs=args.envs, workers=args.workers,
-                  eval_estimators=args.eval_estimators, only_finished=args.only_finished)
+                  eval_estimators=args.eval_estimators, only_finished=args.only_finished,
+                  select_episodes=args.select_episodes, cross_track_weight=args.cross_track_weight,
+                  learning_rate=args.lr, checkpoint_every=args.checkpoint_every)
     with open(os.path.join(args.out, "policy_results.md")) as f:
         print(f.read())
     print(f"written {args.out}/ (summary.json, policy_results.md, learning_curves.png, eval/*.csv); "

@@ -146,6 +146,22 @@ def test_policy_study_trains_evaluates_pairs_and_resumes(tmp_path):
         run_study(str(out), **dict(kw, estimators=("nope",)))
 
 
+@pytest.mark.slow
+def test_policy_study_curriculum_selects_each_stage_on_validation_and_shapes_only_the_last(tmp_path):
+    from experiments.navigation.study import run_study
+
+    out = tmp_path / "study"
+    s = run_study(str(out), estimators=("lmkf",), seeds=(0,), timesteps=128, curriculum=True, curriculum_timesteps=64,
+                  train_difficulty=1, eval_levels=(0,), episodes=1, n_envs=1, eval_estimators=("lmkf",), verbose=False,
+                  select_episodes=1, cross_track_weight=0.5, n_steps=64, batch_size=32, n_epochs=1, checkpoint_every=64)
+    run = out / "train" / "lmkf_seed0"
+    level0 = json.loads((out / "train" / "lmkf_seed0_level0" / "config.json").read_text())
+    level1 = json.loads((run / "config.json").read_text())
+    assert level0["env_kwargs"] is None and level1["env_kwargs"] == {"cross_track_weight": 0.5}
+    assert level1["init_policy"].endswith("lmkf_seed0_level0/best")
+    assert (run / "best" / "selection.json").exists() and set(s["per_run"]) == {"lmkf_seed0|lmkf|0"}
+
+
 def test_iqm_and_bootstrap_intervals_match_direct_computations():
     from scipy.stats import trim_mean
 
