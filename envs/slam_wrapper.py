@@ -39,8 +39,9 @@ from lmkf.perception import lidar_detection_sigmas
 
 from envs.route import Route, RouteGuide
 
-#: maps larger than this many times k_landmarks are cut by np.argpartition before the sort
-_PARTITION_FROM = 8
+#: maps of more landmarks than this are cut by np.argpartition before the sort (below, one
+#: stable argsort is faster: 2 us at 100 landmarks, 11 us at 500, against 7 us cut first)
+_PARTITION_FROM = 400
 
 OVERLAY_POSE_RGBA = (0.1, 0.3, 1.0, 1.0)
 OVERLAY_ELLIPSE_RGBA = (0.1, 0.3, 1.0, 0.35)
@@ -381,7 +382,7 @@ class SlamEstimate:
             c, s = math.cos(th), math.sin(th)
             d = means - pose[:2]
             dist2 = np.einsum("ij,ij->i", d, d)
-            near = dist2.argsort(kind="stable")[:k] if n <= _PARTITION_FROM * k else self._nearest(dist2, k)
+            near = dist2.argsort(kind="stable")[:k] if n <= max(_PARTITION_FROM, k) else self._nearest(dist2, k)
             m = near.shape[0]
             R = np.array([[c, -s], [s, c]])
             rel = (d[near] @ R).ravel()                                        # rows R^T (l - p)

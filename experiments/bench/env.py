@@ -132,8 +132,9 @@ def _follow_vector(venv, n, steps, autoreset_next_step=True):
 
 def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> dict:
     """Steps/s of ``LMKF/CarSlamNav-v0`` (lmkf) on random worlds: one env next to the raw
-    CarSensors env on the same worlds (paired rounds; also the policy env
-    :class:`experiments.navigation.worlds.PolicyNavEnv` with the same follower, in CPU time),
+    CarSensors env on the same worlds (paired rounds; also, in CPU time, the policy env
+    :class:`experiments.navigation.worlds.PolicyNavEnv` with the same follower against that raw
+    round, and CarSlamNav against ``LMKF/CarNav-v0`` on the truth: the estimator's own cost),
     gymnasium's sync and async vector envs
     (shared memory) and SB3's SubprocVecEnv with 1 and 2 envs; the reset cost into a new world
     (the tree pool moved) next to building the env for that world from XML."""
@@ -141,7 +142,7 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
 
     import envs  # noqa: F401  (registers the ids)
     from agents import EstimateFollower, WaypointFollower
-    from envs.car_nav import CarSlamNavEnv
+    from envs.car_nav import CarNavEnv, CarSlamNavEnv
     from envs.car_sensors import CarSensorsEnv
     from experiments.navigation.worlds import PolicyNavEnv
 
@@ -175,7 +176,7 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
         return _rate(make, act, steps, 50, f.reset, clock=time.process_time)
 
     out = {"difficulty": difficulty, "steps": steps, "repeats": repeats}
-    pairs, cpu_pairs, policy_cpu_pairs, raw_best, slam_best = [], [], [], 0.0, 0.0
+    pairs, cpu_pairs, policy_cpu_pairs, nav_cpu_pairs, raw_best, slam_best = [], [], [], [], 0.0, 0.0
     for _ in range(repeats):
         rates = {}
         for clock in (time.perf_counter, time.process_time):
@@ -187,11 +188,16 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
         (r_raw, r_slam), (c_raw, c_slam) = rates[time.perf_counter], rates[time.process_time]
         pairs.append(r_slam / r_raw)
         cpu_pairs.append(c_slam / c_raw)
-        policy_cpu_pairs.append(policy_rate() / c_raw)  # right after the CPU-time raw round
+        policy_cpu_pairs.append(policy_rate() / c_raw)  # against the raw round of the CPU-time pair
+        f = EstimateFollower(2.0)  # the same task on the truth: what the estimator itself costs
+        c_nav = _rate(lambda: CarNavEnv(**kw), lambda obs, info: f.act(obs, 0.1), steps, 50, f.reset,
+                      clock=time.process_time)
+        nav_cpu_pairs.append(c_slam / c_nav)
         raw_best, slam_best = max(raw_best, r_raw), max(slam_best, r_slam)
     out.update(raw_steps_per_s=raw_best, slam_steps_per_s=slam_best, slam_ratio_to_raw=float(np.median(pairs)),
                slam_cpu_ratio_to_raw=float(np.median(cpu_pairs)),
-               policy_cpu_ratio_to_raw=float(np.median(policy_cpu_pairs)))
+               policy_cpu_ratio_to_raw=float(np.median(policy_cpu_pairs)),
+               slam_cpu_ratio_to_nav_truth=float(np.median(nav_cpu_pairs)))
 
     vec = {}
     for mode in ("sync", "async"):
@@ -267,6 +273,9 @@ def _main_random_worlds(args) -> int:
           f"in CPU time {100 * res['slam_cpu_ratio_to_raw']:.0f} %)")
     print(f"  {'PolicyNavEnv (lmkf), 1 env':<34}{'':>10}{'':>10}   {100 * res['policy_cpu_ratio_to_raw']:.0f} % "
           f"of raw in CPU time (median of paired rounds; target >= 60 %)")
+    print(f"  {'CarSlamNav vs CarNav on the truth':<34}{'':>10}{'':>10}   "
+          f"{100 * res['slam_cpu_ratio_to_nav_truth']:.0f} % in CPU time (the same task and follower "
+          f"without the estimator)")
     for key, rate in res["vector_steps_per_s"].items():
         print(f"  {key:<34}{rate:>10.0f}{rate / res['slam_steps_per_s']:>10.2f}")
     ok = "meets" if res["async_2_over_single"] >= 1.6 else "MISSES"

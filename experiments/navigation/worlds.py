@@ -116,8 +116,9 @@ class PolicyNavEnv(gym.Env):
 
     def action(self, a) -> np.ndarray:
         """The env action [speed, steering] of a policy action in [-1, 1]^2."""
-        a = np.clip(np.asarray(a, dtype=np.float64).reshape(2), -1.0, 1.0)
-        return np.array([0.5 * (a[0] + 1.0) * self.v_max, a[1] * self.g_max])
+        s, g = np.asarray(a, dtype=np.float64).reshape(2).tolist()
+        s, g = min(max(s, -1.0), 1.0), min(max(g, -1.0), 1.0)  # np.clip's values (NaN stays NaN)
+        return np.array([0.5 * (s + 1.0) * self.v_max, g * self.g_max])
 
     def step(self, action):
         obs, reward, term, trunc, info = self.env.step(self.action(action))

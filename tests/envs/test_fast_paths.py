@@ -14,6 +14,7 @@ import pytest
 from agents import EstimateFollower
 from envs.car_nav import CarSlamNavEnv
 from envs.route import Route, RouteGuide, RouteTracker
+from envs import slam_wrapper
 from envs.slam_wrapper import SlamEstimate
 
 
@@ -69,9 +70,11 @@ def _reference_projection(route, px, py, first, last):
 @pytest.mark.parametrize("kw", [dict(scenario="random", difficulty=1, k_landmarks=8),
                                 dict(scenario="closed_loop", k_landmarks=3, at_waypoint_m=5.0)],
                          ids=["random-level1-k8", "closed_loop-k3-large-map"])
-def test_slam_nav_keys_equal_the_plain_formulas(kw):
+def test_slam_nav_keys_equal_the_plain_formulas(kw, monkeypatch):
     """Every step: the landmark keys, the lookahead points and both route trackers. The
-    closed-loop run maps more than 8 k landmarks, so the argpartition cut is exercised."""
+    closed-loop run with the argpartition cut from 24 landmarks on (monkeypatched: the stored
+    worlds have fewer than the default 400) exercises the cut."""
+    monkeypatch.setattr(slam_wrapper, "_PARTITION_FROM", 24)
     env = CarSlamNavEnv("lmkf", **kw)
     k = env.k_landmarks
     f = EstimateFollower(2.0)
@@ -94,7 +97,7 @@ def test_slam_nav_keys_equal_the_plain_formulas(kw):
         if term or trunc:
             break
     if kw["scenario"] == "closed_loop":
-        assert biggest_map > 8 * k  # the partition path ran
+        assert biggest_map > 24  # the partition path ran
 
 
 def test_route_tracker_projection_equals_the_plain_loop():

@@ -56,6 +56,7 @@ def test_bench_env_random_worlds_reports_every_configuration():
     res = bench_env.measure_random_worlds(difficulty=0, steps=20, repeats=1, n_resets=3)
     assert res["raw_steps_per_s"] > 0 and res["slam_steps_per_s"] > 0 and res["slam_ratio_to_raw"] > 0
     assert res["slam_cpu_ratio_to_raw"] > 0 and res["policy_cpu_ratio_to_raw"] > 0
+    assert res["slam_cpu_ratio_to_nav_truth"] > 0
     keys = {"sync_1", "sync_2", "async_1", "async_2"}
     assert keys <= set(res["vector_steps_per_s"]) and all(v > 0 for v in res["vector_steps_per_s"].values())
     assert res["async_2_over_single"] == pytest.approx(res["vector_steps_per_s"]["async_2"] / res["slam_steps_per_s"])
