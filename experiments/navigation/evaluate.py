@@ -167,6 +167,9 @@ def add_parser(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--episodes-csv", default=None, help="write one row per episode here")
     p.add_argument("--video", default=None, help="record the first 3 episodes into this directory")
+    p.add_argument("--paired-with", default=None, metavar="EPISODES_CSV",
+                   help="an --episodes-csv of another agent on the same episodes: print the paired "
+                        "differences (success, collisions, time to goal on the episodes both reached)")
     p.set_defaults(func=run)
 
 
@@ -177,14 +180,27 @@ def run(args) -> int:
         except ImportError:
             print("lmkf-gym evaluate --policy DIR needs the rl extra: pip install -e '.[rl]'", file=sys.stderr)
             return 2
-    from experiments.navigation.stats import summarise
+    from experiments.navigation.stats import paired, summarise
 
+    reference = None
+    if args.paired_with:
+        if not os.path.exists(args.paired_with):
+            print(f"--paired-with: no such file {args.paired_with!r}", file=sys.stderr)
+            return 2
+        with open(args.paired_with) as f:
+            reference = list(csv.DictReader(f))
     rows = evaluate(args.policy, args.estimator, difficulty=args.difficulty, world_split=args.world_split,
                     episodes=args.episodes, seed0=args.seed0, workers=args.workers,
                     follower_speed=args.follower_speed, video=args.video)
     if args.episodes_csv:
         write_episodes(args.episodes_csv, rows)
     s = summarise(rows)
+    if reference is not None:
+        try:
+            s["paired"] = paired(rows, reference)
+        except ValueError as exc:
+            print(f"--paired-with: {exc}", file=sys.stderr)
+            return 2
     if args.json:  # NaN (no episode reached the goal) as null: strict JSON
         print(json.dumps(_nan_to_none(s), allow_nan=False))
         return 0
@@ -196,4 +212,11 @@ def run(args) -> int:
         v = s[key]
         txt = "n/a" if not math.isfinite(v) else f"{v * scale:.2f} {unit}  [{ci[key][0] * scale:.2f}, {ci[key][1] * scale:.2f}]"
         print(f"  {key:<22}{txt}")
+    if reference is not None:
+        p = s["paired"]
+        print(f"  paired with {args.paired_with} on {p['episodes']} episodes: success {100 * p['success_rate_diff']:+.0f} "
+              f"points [{100 * p['success_rate_diff_ci95'][0]:+.0f}, {100 * p['success_rate_diff_ci95'][1]:+.0f}] "
+              f"(only this reached {p['only_this_reached']}, only the other {p['only_reference_reached']}); "
+              f"time to goal on the {p['both_reached']} both reached: {p['time_to_goal_diff_s']:+.2f} s "
+              f"[{p['time_to_goal_diff_s_ci95'][0]:+.2f}, {p['time_to_goal_diff_s_ci95'][1]:+.2f}]")
     return 0

@@ -83,3 +83,37 @@ def summarise(episodes: list[dict], *, n_boot: int = 2000, seed: int = 0) -> dic
     out["episodes"] = len(episodes)
     out["ci95"] = ci
     return out
+
+
+def paired(episodes: list[dict], reference: list[dict], *, n_boot: int = 2000, seed: int = 0) -> dict:
+    """This evaluation against a reference on the same episodes (same ``episode`` and
+    ``world_seed``: same world, same noise).
+
+    Returns the success and collision rate differences (this - reference) with bootstrap
+    intervals over the paired episodes, the counts of episodes only one of them reached, and
+    the mean paired time-to-goal difference (this - reference, negative: this is faster) over
+    the episodes both reached, with its interval.
+
+    Raises ValueError if the two do not hold the same episodes.
+    """
+    ref = {int(r["episode"]): r for r in reference}
+    mine = {int(r["episode"]): r for r in episodes}
+    if set(ref) != set(mine) or any(int(ref[k]["world_seed"]) != int(mine[k]["world_seed"]) for k in mine):
+        raise ValueError("the paired evaluation must hold the same episodes (episode numbers and world_seed); "
+                         "evaluate both with the same --difficulty, --world-split, --episodes and --seed0")
+    keys = sorted(mine)
+    ds = [float(_flag(mine[k]["success"])) - float(_flag(ref[k]["success"])) for k in keys]
+    dc = [float(_flag(mine[k]["collision"])) - float(_flag(ref[k]["collision"])) for k in keys]
+    both = [k for k in keys if _flag(mine[k]["success"]) and _flag(ref[k]["success"])]
+    dt = [float(mine[k]["time_s"]) - float(ref[k]["time_s"]) for k in both]
+    out = dict(episodes=len(keys), both_reached=len(both),
+               only_this_reached=sum(1 for d in ds if d > 0), only_reference_reached=sum(1 for d in ds if d < 0))
+    for key, vals in (("success_rate_diff", ds), ("collision_rate_diff", dc), ("time_to_goal_diff_s", dt)):
+        est, lo, hi = bootstrap_ci(vals, n_boot=n_boot, seed=seed)
+        out[key] = est
+        out[key + "_ci95"] = [lo, hi]
+    return out
+
+
+def _flag(v) -> bool:
+    return v is True or v == "True" or (not isinstance(v, str) and bool(v))

@@ -102,6 +102,15 @@ def test_evaluate_json_has_the_documented_keys_and_pairs_worlds(tmp_path, capsys
     assert seeds == [r["world_seed"] for r in evaluate("follower", "ekf", episodes=2)]  # paired
     assert all(r["success"] for r in rows)  # the follower drives these open level-0 worlds
     assert (tmp_path / "eps.csv").read_text().count("\n") == 3
+    # paired with itself: no difference, and the CLI prints it
+    assert main(["evaluate", "--policy", "follower", "--difficulty", "0", "--episodes", "2",
+                 "--episodes-csv", str(tmp_path / "f.csv")]) == 0
+    capsys.readouterr()
+    assert main(["evaluate", "--policy", "follower", "--difficulty", "0", "--episodes", "2", "--json",
+                 "--paired-with", str(tmp_path / "f.csv")]) == 0
+    p = json.loads(capsys.readouterr().out)["paired"]
+    assert p["both_reached"] == 2 and p["time_to_goal_diff_s"] == 0.0
+    assert main(["evaluate", "--policy", "follower", "--episodes", "3", "--paired-with", str(tmp_path / "f.csv")]) == 2
 
 
 def test_evaluate_rejects_a_directory_without_a_policy(tmp_path):
@@ -160,6 +169,30 @@ def test_policy_study_curriculum_selects_each_stage_on_validation_and_shapes_onl
     assert level0["env_kwargs"] is None and level1["env_kwargs"] == {"cross_track_weight": 0.5}
     assert level1["init_policy"].endswith("lmkf_seed0_level0/best")
     assert (run / "best" / "selection.json").exists() and set(s["per_run"]) == {"lmkf_seed0|lmkf|0"}
+
+
+def test_paired_differences_match_a_direct_count_and_refuse_unpaired_episodes():
+    from experiments.navigation.stats import paired
+
+    def ep(i, success, collision, t):
+        return dict(episode=i, world_seed=100 + i, success=success, collision=collision, time_s=t)
+
+    a = [ep(0, True, False, 50.0), ep(1, True, False, 60.0), ep(2, False, True, 10.0), ep(3, True, False, 70.0)]
+    b = [ep(0, True, False, 55.0), ep(1, False, False, 99.0), ep(2, True, False, 80.0), ep(3, True, False, 72.0)]
+    p = paired(a, b)
+    assert p["episodes"] == 4 and p["both_reached"] == 2
+    assert p["only_this_reached"] == 1 and p["only_reference_reached"] == 1
+    assert p["success_rate_diff"] == pytest.approx(0.0) and p["collision_rate_diff"] == pytest.approx(0.25)
+    assert p["time_to_goal_diff_s"] == pytest.approx(((50 - 55) + (70 - 72)) / 2)
+    lo, hi = p["time_to_goal_diff_s_ci95"]
+    assert -5.0 <= lo <= hi <= -2.0  # the bootstrap of two differences stays between them
+    # CSV rows (strings) give the same
+    as_text = [{k: str(v) for k, v in r.items()} for r in b]
+    assert paired(a, as_text)["time_to_goal_diff_s"] == p["time_to_goal_diff_s"]
+    with pytest.raises(ValueError, match="same episodes"):
+        paired(a, [dict(r, world_seed=1) for r in b])
+    with pytest.raises(ValueError, match="same episodes"):
+        paired(a, b[:3])
 
 
 def test_iqm_and_bootstrap_intervals_match_direct_computations():
