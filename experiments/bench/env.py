@@ -23,7 +23,7 @@ import numpy as np
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from experiments.cli.args import estimator_list, positive_int
+    from experiments.cli.args import estimator_list, nonnegative_int, positive_int
 
     import lmkf
 
@@ -44,6 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="closed-loop rates in CPU time of the process (time.process_time: what a free "
                              "core would give, on a loaded machine) instead of wall time; --random-worlds "
                              "always reports both")
+    parser.add_argument("--ppo-steps", type=nonnegative_int, default=8192,
+                        help="--random-worlds: also time a PPO training of this many env steps (collection and "
+                             "updates, 2 workers; 0: skip; needs the rl extra)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -259,8 +262,34 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
     return out
 
 
+def measure_ppo(difficulty=1, steps=8192, n_envs=2) -> dict | None:
+    """PPO end to end (collection and updates) on the random-world policy env with lmkf:
+    :func:`experiments.navigation.train.train` with the default recipe for ``steps`` env steps
+    (whole rollouts of 2048) over ``n_envs`` SubprocVecEnv workers, in a temporary directory;
+    env steps per wall second and per CPU second (main process and workers). None without the
+    rl extra."""
+    try:
+        import stable_baselines3  # noqa: F401
+        import torch  # noqa: F401
+    except ImportError:
+        return None
+    import tempfile
+
+    from experiments.navigation.train import train
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        done = train("lmkf", timesteps=steps, n_envs=n_envs, seed=0, out=tmp, difficulty=difficulty,
+                     checkpoint_every=10 ** 9, verbose=False)
+        wall = time.perf_counter() - t0
+    return dict(envs=n_envs, timesteps=done["timesteps"], wall_s=wall, steps_per_s=done["timesteps"] / wall,
+                steps_per_cpu_s=done["timesteps"] / done["cpu_seconds"],
+                note="includes the workers' start-up (about 1 s)")
+
+
 def _main_random_worlds(args) -> int:
     res = measure_random_worlds(args.difficulty, args.steps, args.repeats)
+    res["ppo"] = measure_ppo(args.difficulty, args.ppo_steps) if args.ppo_steps else None
     if args.json:
         print(json.dumps(res))
         return 0
@@ -280,6 +309,12 @@ def _main_random_worlds(args) -> int:
         print(f"  {key:<34}{rate:>10.0f}{rate / res['slam_steps_per_s']:>10.2f}")
     ok = "meets" if res["async_2_over_single"] >= 1.6 else "MISSES"
     print(f"  async vector env, 2 envs: {res['async_2_over_single']:.2f}x one env ({ok} the 1.6x target)")
+    ppo = res["ppo"]
+    if ppo is not None:
+        print(f"  PPO end to end ({ppo['envs']} SubprocVecEnv workers, {ppo['timesteps']} steps, collection + "
+              f"updates): {ppo['steps_per_s']:.0f} env steps/s wall, {ppo['steps_per_cpu_s']:.0f} per CPU-second")
+    elif args.ppo_steps:
+        print("  PPO end to end: skipped (needs the rl extra)")
     r = res["reset_ms"]
     print(f"  reset into a new world: {r['slam_median']:.1f} ms median wall, {r['slam_cpu_median']:.1f} ms CPU "
           f"(max {r['slam_max']:.1f}; raw env "

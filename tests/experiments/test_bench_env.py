@@ -62,3 +62,14 @@ def test_bench_env_random_worlds_reports_every_configuration():
     assert res["async_2_over_single"] == pytest.approx(res["vector_steps_per_s"]["async_2"] / res["slam_steps_per_s"])
     r = res["reset_ms"]
     assert 0 < r["slam_median"] <= r["slam_max"] and r["rebuild_from_xml_median"] > 0
+
+
+@pytest.mark.slow
+def test_bench_env_ppo_row_counts_whole_rollouts_and_its_rates_agree():
+    pytest.importorskip("stable_baselines3")
+    from experiments.bench import env as bench_env
+
+    ppo = bench_env.measure_ppo(difficulty=0, steps=2048, n_envs=2)
+    assert ppo["timesteps"] == 2048 and ppo["envs"] == 2  # one rollout of 2 x 1024
+    assert ppo["steps_per_s"] == pytest.approx(ppo["timesteps"] / ppo["wall_s"])
+    assert ppo["steps_per_s"] > 0 and ppo["steps_per_cpu_s"] > 0
