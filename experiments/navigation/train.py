@@ -131,8 +131,8 @@ def _latest_checkpoint(ckdir):
 
 
 def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, difficulty=0,
-          checkpoint_every=100_000, init_policy=None, subprocess=True, verbose=True, env_kwargs=None,
-          **ppo_overrides) -> dict:
+          checkpoint_every=100_000, init_policy=None, init_log_std=None, subprocess=True, verbose=True,
+          env_kwargs=None, **ppo_overrides) -> dict:
     """Train (or resume, or skip if finished) one PPO run; returns ``done.json``'s content."""
     import torch
     from stable_baselines3 import PPO
@@ -164,7 +164,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
             print(f"{tag} already finished ({done['timesteps']} steps): {out}", flush=True)
         return done
     config = dict(estimator=estimator, difficulty=difficulty, timesteps=int(timesteps), envs=int(n_envs), seed=int(seed),
-                  init_policy=init_policy, env_kwargs=env_kwargs, ppo={k: (list(v) if isinstance(v, tuple) else v) for k, v in hp.items()},
+                  init_policy=init_policy, init_log_std=init_log_std, env_kwargs=env_kwargs, ppo={k: (list(v) if isinstance(v, tuple) else v) for k, v in hp.items()},
                   level=DIFFICULTY_LEVELS.get(difficulty), torch_threads=1, torch_version=torch.__version__)
     _atomic_write(os.path.join(out, "config.json"), json.dumps(config, indent=1, default=str))
 
@@ -199,6 +199,9 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
         model = PPO("MultiInputPolicy", venv, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs, **ppo_kw)
         if init_policy:
             model.set_parameters(os.path.join(init_policy, "policy.zip"), device="cpu")
+        if init_log_std is not None:  # the Gaussian's spread at the start (SB3 starts at log std 0: std 1 of [-1, 1])
+            with torch.no_grad():
+                model.policy.log_std.fill_(float(init_log_std))
     venv.seed(seed if resume is None else seed + 7919 * (resume // max(1, checkpoint_every)))
 
     t_start = time.perf_counter()
@@ -312,6 +315,10 @@ def add_parser(sub) -> None:
     p.add_argument("--out", default=None, help="run directory (default runs/ppo/<estimator>_d<L>_seed<S>)")
     p.add_argument("--checkpoint-every", type=int, default=100_000, help="timesteps between checkpoints")
     p.add_argument("--init-policy", default=None, help="start from this run's policy (curriculum)")
+    p.add_argument("--init-log-std", type=float, default=None,
+                   help="set the policy's action log standard deviation at the start (e.g. -1: std 0.37 of the "
+                        "[-1, 1] box; SB3's default start is 0, std 1); a curriculum stage into a forest with "
+                        "trees 1.5 m from the route crashes on std-1 steering noise")
     p.add_argument("--lr", type=float, default=PPO_DEFAULTS["learning_rate"], help="PPO learning rate (at the start)")
     p.add_argument("--lr-final", type=float, default=None,
                    help="decay the learning rate linearly to this value at the last step (default: constant)")
@@ -333,6 +340,7 @@ def run(args) -> int:
         return 2
     train(args.estimator, timesteps=args.timesteps, n_envs=args.envs, seed=args.seed, out=args.out,
           difficulty=args.difficulty, checkpoint_every=args.checkpoint_every, init_policy=args.init_policy,
+          init_log_std=args.init_log_std,
           verbose=not args.quiet, n_steps=args.n_steps, learning_rate=args.lr, learning_rate_final=args.lr_final,
           ent_coef=args.ent_coef,
           env_kwargs={"cross_track_weight": args.cross_track_weight} if args.cross_track_weight else None)

@@ -304,3 +304,14 @@ def test_select_checkpoint_evaluates_every_checkpoint_on_validation_worlds_and_c
 
     with pytest.raises(ValueError, match="no config.json"):
         select(str(tmp_path))
+
+
+def test_init_log_std_sets_the_starting_action_spread(tmp_path):
+    from stable_baselines3 import PPO
+
+    out = tmp_path / "run"
+    train("lmkf", timesteps=64, n_envs=1, out=str(out), subprocess=False, init_log_std=-1.5,
+          **dict(TINY, n_epochs=1, learning_rate=1e-12))  # a vanishing step: log std stays where it was set
+    model = PPO.load(str(out / "policy.zip"), device="cpu")
+    assert model.policy.log_std.detach().numpy() == pytest.approx([-1.5, -1.5], abs=1e-6)
+    assert json.loads((out / "config.json").read_text())["init_log_std"] == -1.5
