@@ -18,6 +18,7 @@ SUBCOMMANDS = (
     "experiments.navigation.train",
     "experiments.navigation.evaluate",
     "experiments.navigation.select",
+    "experiments.navigation.imitate",
     "experiments.navigation.study",
     "experiments.sweeps.engine",
     "experiments.analysis.command",

@@ -315,3 +315,26 @@ def test_init_log_std_sets_the_starting_action_spread(tmp_path):
     model = PPO.load(str(out / "policy.zip"), device="cpu")
     assert model.policy.log_std.detach().numpy() == pytest.approx([-1.5, -1.5], abs=1e-6)
     assert json.loads((out / "config.json").read_text())["init_log_std"] == -1.5
+
+
+@pytest.mark.slow
+def test_imitate_fits_the_follower_and_gives_a_policy_train_can_start_from(tmp_path):
+    from agents.ppo_policy import PPOPolicy
+    from experiments.navigation.imitate import collect, fit, imitate
+
+    obs, actions, returns, eps = collect("lmkf", 0, episodes=1, seed=3, noise=0.1, verbose=False)
+    assert eps[0]["success"] and len(actions) == eps[0]["steps"] == len(returns)
+    assert np.all(np.abs(actions) <= 1.0)
+    model, venv, losses = fit(obs, actions, returns, "lmkf", 0, epochs=40, log_std=-1.6, verbose=False)
+    # a fresh PPO actor outputs ~0 (SB3 initialises the action layer with gain 0.01): the fit must beat that
+    assert losses["action_mse"] < 0.25 * float(np.mean(actions ** 2))
+    assert venv.obs_rms["waypoints"].mean == pytest.approx(obs["waypoints"].mean(axis=0))
+    assert model.policy.log_std.detach().numpy() == pytest.approx([-1.6, -1.6])
+    venv.close()
+    out = tmp_path / "bc"
+    imitate(str(out), "lmkf", 0, episodes=1, epochs=2, verbose=False)
+    assert (out / "done.json").exists() and PPOPolicy.load(str(out)).act(
+        {k: v[0] for k, v in obs.items()}).shape == (2,)
+    done = train("lmkf", timesteps=64, n_envs=1, out=str(tmp_path / "ft"), subprocess=False, init_policy=str(out),
+                 **TINY)
+    assert done["timesteps"] == 64
