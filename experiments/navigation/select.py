@@ -9,8 +9,9 @@ test range, so the choice never sees a test world), on the run's own estimator a
 unless given, and copies the best into ``<run>/best/`` (``policy.zip``, ``vecnormalize.pkl``,
 ``config.json``, and ``selection.json`` saying which checkpoint it is and why).
 
-Best = the highest success rate; ties go to fewer collisions, then to the earlier checkpoint
-(less training). Every checkpoint's validation numbers are written to ``<run>/selection.csv``
+Best = the highest success rate; ties go to fewer collisions, then to the shorter mean time to
+goal (the task's second measure: at 100 % success on every late checkpoint, it is what still
+tells them apart), then to the earlier checkpoint (less training). Every checkpoint's validation numbers are written to ``<run>/selection.csv``
 (one row a checkpoint, appended as each finishes, so an interrupted selection resumes where it
 stopped). Report test-world numbers only for the selected policy, evaluated afterwards with
 ``lmkf-gym evaluate --policy <run>/best --world-split test``.
@@ -46,7 +47,9 @@ def checkpoints(run: str) -> list[tuple[int, str]]:
 
 
 def _key(row) -> tuple:
-    return (-float(row["success_rate"]), float(row["collision_rate"]), int(row["timesteps"]))
+    ttg = row["mean_time_to_goal_s"]
+    ttg = float(ttg) if ttg not in ("", None) else float("inf")
+    return (-float(row["success_rate"]), float(row["collision_rate"]), ttg, int(row["timesteps"]))
 
 
 def select(run: str, *, episodes: int = 50, estimator: str | None = None, difficulty: int | None = None,
@@ -103,7 +106,8 @@ def select(run: str, *, episodes: int = 50, estimator: str | None = None, diffic
     chosen = dict(checkpoint=best["checkpoint"], timesteps=int(best["timesteps"]), estimator=estimator,
                   difficulty=difficulty, world_split="validation", episodes=int(best["episodes"]),
                   success_rate=float(best["success_rate"]), collision_rate=float(best["collision_rate"]),
-                  rule="highest validation success; ties: fewer collisions, then fewer timesteps",
+                  rule="highest validation success; ties: fewer collisions, then shorter mean time to goal, "
+                       "then fewer timesteps",
                   candidates=len(rows))
     with open(os.path.join(dest, "selection.json"), "w") as f:
         json.dump(chosen, f, indent=1)
