@@ -51,8 +51,9 @@ def nis_and_logdet(innovations, covariances):
     nu = np.asarray(innovations, dtype=float)
     S = np.asarray(covariances, dtype=float)
     a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
-    det = a * d - b * c
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # a huge or NaN S (a landmark at the sensor, sigmas of 10 at 1e4 m) overflows: NIS inf
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        det = a * d - b * c
         nis = (d * nu[..., 0] ** 2 - (b + c) * nu[..., 0] * nu[..., 1] + a * nu[..., 1] ** 2) / det
         logdet = np.log(det)
     bad = ~(det > 0) | ~np.isfinite(nis)

@@ -298,6 +298,7 @@ class LMKFCorrelated(LMKF):
             return
         theta = _wrap(_need_heading(detections.heading_rad, "Detections.heading_rad"))
         self._theta = theta
+        self._peak = float(self._P.diagonal().max())      # the epoch's largest prior variance
         zeta = self._zeta(r, b, theta)
         if self.config.known_association and bool(np.all(ids >= 0)):
             cov_m = None                                      # no nearest neighbour needed
@@ -476,3 +477,4 @@ class LMKFCorrelated(LMKF):
                 self._id_to_index.setdefault(lid, len(self._ids) - 1)
         self._c = np.concatenate([c_old[:n], cpt - Js * self._see])
         self.stats.landmarks_added += k
+        self._peak = max(self._peak, float(P.diagonal()[n:].max()))   # before repeats' updates

@@ -103,6 +103,11 @@ _dpotrf = lapack.dpotrf
 STIFF_CONDITION = 1e10
 #: relative floor of the 2x2 blocks' smaller eigenvalue (see LMKF._fix_blocks)
 BLOCK_FLOOR = 1e-12
+#: an epoch whose largest variance fell by more than this factor (a huge prior variance, e.g.
+#: sigma_G = 10 rad over a 5 km step, pinned down by precise detections) has lost up to
+#: eps * CANCELLATION_RATIO of its new scale to cancellation in P - V V^T: the epoch checks the
+#: whole covariance by Cholesky (LMKF._check_health); never reached at sane noise
+CANCELLATION_RATIO = 1e4
 
 
 @dataclass(frozen=True)
@@ -207,6 +212,7 @@ class LMKF(Estimator):
         self._dx = self._dy = self._d00 = self._d01 = self._d11 = 0.0
         self._pending = False
         self._stiff = False
+        self._peak = 0.0
         self._ids: list[int] = []
         self._id_to_index: dict[int, int] = {}
 
@@ -354,6 +360,7 @@ class LMKF(Estimator):
             return
         theta = _wrap(_need_heading(detections.heading_rad, "Detections.heading_rad"))
         self._theta = theta
+        self._peak = float(self._P.diagonal().max())      # the epoch's largest prior variance
         zl, Rl = self._convert_lists(r.tolist(), b.tolist(), theta)
         decisions = self._associate(zl, Rl, ids)
         new = []
@@ -494,19 +501,25 @@ class LMKF(Estimator):
             if lid >= 0:
                 self._id_to_index.setdefault(lid, len(self._ids) - 1)
         self.stats.landmarks_added += k
+        if later:
+            self._peak = max(self._peak, float(P.diagonal()[n:].max()))
         for i in later:
             self._update_one(self._id_to_index[int(ids[i])], zeta[i], Rz[i])
 
     # -- numerical health -----------------------------------------------------------------
     def _check_health(self) -> None:
         """After an epoch: repair the covariance if it is not finite, has a negative variance,
-        or (after an ill-conditioned innovation covariance) fails a Cholesky test; then make
-        the robot block and every landmark block PSD relative to its own scale."""
+        or fails a Cholesky test, which runs after an ill-conditioned innovation covariance or
+        when the epoch shrank the largest variance by more than ``CANCELLATION_RATIO`` (the
+        round-off of P - V V^T is relative to the prior's scale, eps * P_prior, not to the
+        posterior's); then make the robot block and every landmark block PSD relative to its
+        own scale."""
         d = self._P.diagonal()
         total = float(np.add.reduce(self._x)) + float(np.add.reduce(d))   # NaN/inf anywhere -> not finite
         if not (math.isfinite(total) and d.min() >= 0):
             self._repair()
-        elif self._stiff and not self._passes_cholesky():
+        elif ((self._stiff or self._peak > CANCELLATION_RATIO * float(d.max()))
+              and not self._passes_cholesky()):
             self._repair()
         self._stiff = False
         self._fix_blocks()

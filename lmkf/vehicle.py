@@ -73,6 +73,10 @@ def observe_jacobians(pose, landmark, offset=(0.0, 0.0)):
     """Predicted observation and Jacobians Hv = dz/dpose (2x3), Hf = dz/dlandmark (2x2).
 
     Vectorised: ``landmark`` may be (n, 2), giving z (n, 2), Hv (n, 2, 3), Hf (n, 2, 2).
+
+    A landmark at the sensor (squared distance 0 in floating point, e.g. one initialised from
+    a range of 1e-17 m) has no Jacobian: its rows of Hv and Hf are NaN (its z is [0, -theta]),
+    without dividing by zero; callers treat a NaN innovation covariance as "no match".
     """
     pose = np.asarray(pose, dtype=float)
     landmark = np.asarray(landmark, dtype=float)
@@ -87,11 +91,19 @@ def observe_jacobians(pose, landmark, offset=(0.0, 0.0)):
     q = dx * dx + dy * dy
     r = np.sqrt(q)
     z = np.stack([r, wrap_angle(np.arctan2(dy, dx) - th) * np.ones_like(r)], axis=-1)
+    at_sensor = ~(q > 0)
+    if at_sensor.any():                              # divide by 1 there, then NaN the rows
+        q = np.where(at_sensor, 1.0, q)
+        r_div = np.where(at_sensor, 1.0, r)
+    else:
+        r_div = r
     Hf = np.empty(landmark.shape[:-1] + (2, 2))
-    Hf[..., 0, 0] = dx / r
-    Hf[..., 0, 1] = dy / r
+    Hf[..., 0, 0] = dx / r_div
+    Hf[..., 0, 1] = dy / r_div
     Hf[..., 1, 0] = -dy / q
     Hf[..., 1, 1] = dx / q
+    if at_sensor.any():
+        Hf[at_sensor] = np.nan
     Hv = np.empty(landmark.shape[:-1] + (2, 3))
     Hv[..., :, :2] = -Hf
     Hv[..., :, 2] = -(Hf @ dsdth)

@@ -233,6 +233,82 @@ def test_regression_cases_stay_valid_and_count_their_repairs(name):
     assert est.stats.covariance_repairs > 0
 
 
+#: sigma_G = 10 rad over a 5 km step (robot variance 2.5e9 m^2 across the track) pinned down by
+#: six landmarks mapped with sigma_r = 1 m, sigma_phi = 1e-6 rad: P - V V^T cancels from 2.5e9
+#: to ~1 and leaves eps * 2.5e9 of round-off, the full covariance at -2e-8 of its scale
+#: (hypothesis, 1000 examples, seed 3: -9.9e-7 with 40-detection epochs; this is the same case
+#: cut by hand). Now the epoch's variance drop (> CANCELLATION_RATIO) triggers the Cholesky
+#: check and the repair: LMKF._check_health
+CANCELLATION = (dict(sigma_v_mps=1e-6, sigma_G_rad=10.0, sigma_theta_rad=1e-6, sigma_r_m=1.0,
+                     sigma_phi_rad=1e-6, wheelbase_m=1.0, known_association=True),
+                [("update", dict(r=[10.0 + 7 * i for i in range(6)], b=[-2.0 + 0.9 * i for i in range(6)],
+                                 ids=list(range(6)), h=PI)),
+                 ("predict", dict(v=50.0, G=1.5, h=PI, dt=100.0)),
+                 ("update", dict(r=[38.2, 16.2, 2.46, 0.99, 48.8, 54.8], b=[1.62, -0.016, 0.18, 1.80, -0.54, 1.47],
+                                 ids=list(range(6)), h=PI))])
+
+
+def test_cancellation_of_a_huge_prior_variance_is_checked_and_repaired(monkeypatch):
+    import lmkf.lmkf_filter
+    cfg, ops = CANCELLATION
+    est = run_sequence("lmkf", cfg, ops)
+    assert est.stats.covariance_repairs == 1
+    P = est.covariance
+    assert np.linalg.eigvalsh(P).min() >= -1e-11 * np.abs(P).max()
+    # without the check: not PSD, and the repair moved it by round-off only
+    monkeypatch.setattr(lmkf.lmkf_filter, "CANCELLATION_RATIO", math.inf)
+    with pytest.raises(AssertionError, match="covariance not PSD"):
+        run_sequence("lmkf", cfg, ops)
+    raw = lmkf.make_estimator("lmkf", **cfg)
+    for kind, a in ops:
+        if kind == "predict":
+            raw.predict(Control(a["v"], a["G"], a["h"]), a["dt"])
+        else:
+            raw.update(Detections(np.asarray(a["r"]), np.asarray(a["b"]), np.asarray(a["ids"]), a["h"]))
+    assert raw.stats.covariance_repairs == 0
+    np.testing.assert_allclose(est.covariance, raw.covariance, rtol=0, atol=1e-6 * np.abs(P).max())
+    np.testing.assert_array_equal(est.landmark_means, raw.landmark_means)
+
+
+def test_the_cancellation_check_stays_off_on_sane_noise(monkeypatch):
+    """The same sequence at the paper's Table 1 noise and a 0.5 m step never runs the O(n^3)
+    check (the fast path; nor does the bench's closed-loop replay at 0.1-10x that noise)."""
+    import lmkf.lmkf_filter
+
+    def no_check(self):
+        raise AssertionError("Cholesky check on sane input")
+    monkeypatch.setattr(lmkf.lmkf_filter.LMKF, "_passes_cholesky", no_check)
+    _, ops = CANCELLATION
+    est = run_sequence("lmkf", {}, [("predict", dict(v=5.0, G=0.1, h=PI, dt=0.1)) if k == "predict" else (k, a)
+                                    for k, a in ops])
+    assert est.stats.covariance_repairs == 0
+
+
+def test_a_landmark_estimate_at_the_sensor_warns_nowhere():
+    """A range of 1e-17 m from (1, 0) maps a landmark at exactly the sensor (1 + 1e-17 == 1):
+    its range-bearing Jacobian is undefined. lmkf.vehicle.observe_jacobians used to divide 0/0
+    there (RuntimeWarning 'invalid value in divide', seen under UnFS association); now its rows
+    are NaN without a division by zero, and nearest-neighbour association gives it no match."""
+    import warnings
+
+    from lmkf.vehicle import observe_jacobians
+    ops = [("update", dict(r=[1e-300], b=[0.0], ids=[-1], h=0.0)),
+           ("predict", dict(v=1.0, G=0.0, h=0.0, dt=1.0)),
+           ("update", dict(r=[1e-17], b=[0.0], ids=[-1], h=0.0)),
+           ("update", dict(r=[1.0], b=[0.0], ids=[-1], h=0.0))]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for name in ("unfs", "ekf", "ekf_compass", "isam2"):
+            if name in lmkf.ESTIMATORS:
+                run_sequence(name, dict(known_association=False), ops)
+        z, Hv, Hf = observe_jacobians(np.array([1.0, 2.0, 0.3]), np.array([[1.0, 2.0], [4.0, 6.0]]))
+    assert np.isnan(Hv[0]).all() and np.isnan(Hf[0]).all()
+    np.testing.assert_allclose(z[0], [0.0, -0.3], rtol=0, atol=1e-15)
+    # the other landmark as before: d = (3, 4), r = 5
+    np.testing.assert_array_equal(Hf[1], [[3 / 5, 4 / 5], [-4 / 25, 3 / 25]])
+    assert np.isfinite(Hv[1]).all()
+
+
 #: isam2's cases (each raised or returned NaN/non-PSD before the guard of lmkf.isam2; the
 #: counter it increments now). ``tiny``: every sigma 1e-6.
 _TINY = dict(sigma_v_mps=1e-6, sigma_G_rad=1e-6, sigma_theta_rad=1e-6, sigma_r_m=1e-6, sigma_phi_rad=1e-6,
