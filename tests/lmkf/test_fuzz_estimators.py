@@ -16,7 +16,9 @@ The number of examples per estimator is CI-sized (``LMKF_FUZZ_EXAMPLES``, defaul
 run is deterministic (``derandomize=True``, no example database), so CI sees the same cases
 every time; failures are not shrunk unless ``LMKF_FUZZ_SHRINK=1``. A larger run:
 ``LMKF_FUZZ_EXAMPLES=3000 LMKF_FUZZ_SHRINK=1 pytest tests/lmkf/test_fuzz_estimators.py
---hypothesis-show-statistics`` (docs/reliability.md).
+--hypothesis-show-statistics`` (docs/reliability.md). ``LMKF_FUZZ_SEED=N`` draws another
+reproducible set (seed N, not derandomized) and keeps failures in hypothesis's database
+(``.hypothesis/``), which replays them first next time.
 
 Estimators that still fail are marked ``xfail(strict=True)`` with their owner: the mark fails
 as soon as the estimator passes, so it has to be removed then.
@@ -29,7 +31,7 @@ import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, Phase, given, seed, settings
 from hypothesis import strategies as st
 
 import lmkf
@@ -39,6 +41,7 @@ TOL = 1e-9
 EXAMPLES = int(os.environ.get("LMKF_FUZZ_EXAMPLES", "40"))
 #: shrinking a failure to a minimal case is slow: only when asked (LMKF_FUZZ_SHRINK=1)
 PHASES = (Phase.explicit, Phase.generate) + ((Phase.shrink,) if os.environ.get("LMKF_FUZZ_SHRINK") else ())
+SEED = os.environ.get("LMKF_FUZZ_SEED")
 PI = math.pi
 
 #: estimators that still fail the properties at the CI profile: name -> owner and what fails
@@ -178,12 +181,15 @@ def same_examples_in_any_session(monkeypatch):
 
 @pytest.mark.parametrize("name", [_param(n) for n in lmkf.ESTIMATORS])
 def test_valid_input_keeps_every_estimator_valid(name, same_examples_in_any_session):
-    @settings(max_examples=EXAMPLES, derandomize=True, database=None, deadline=None, phases=PHASES,
+    where = dict(derandomize=True, database=None) if SEED is None else {}
+    @settings(max_examples=EXAMPLES, deadline=None, phases=PHASES, **where,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
     @given(cfg=configs(name), ops=operations)
     def prop(cfg, ops):
         run_sequence(name, cfg, ops)
 
+    if SEED is not None:
+        prop = seed(int(SEED))(prop)
     prop()
 
 
