@@ -338,3 +338,22 @@ def test_imitate_fits_the_follower_and_gives_a_policy_train_can_start_from(tmp_p
     done = train("lmkf", timesteps=64, n_envs=1, out=str(tmp_path / "ft"), subprocess=False, init_policy=str(out),
                  **TINY)
     assert done["timesteps"] == 64
+
+
+@pytest.mark.slow
+def test_the_committed_level1_policy_drives_a_held_out_forest_world_to_the_goal():
+    """agents/policies/lmkf_d1_seed0 on test world 0 of level 1 (as in policy_results.md's
+    evaluation, episode 0): goal reached, no tree hit, close to the route."""
+    import pathlib
+
+    from agents.ppo_policy import PPOPolicy
+    from experiments.navigation.evaluate import run_episode
+    from experiments.navigation.worlds import PolicyNavEnv
+
+    root = pathlib.Path(__file__).resolve().parents[2] / "agents" / "policies"
+    policy = PPOPolicy.load(str(root / "lmkf_d1_seed0"))
+    env = PolicyNavEnv("lmkf", 1, "test")
+    ep = run_episode(env, policy.act, seed=0)
+    env.close()
+    assert ep["success"] and not ep["collision"], ep
+    assert ep["route_length_m"] >= 300.0 and ep["mean_cross_track_m"] < 0.5
