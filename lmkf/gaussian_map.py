@@ -60,6 +60,13 @@ POSE_DIM = 3
 _IDENTITY3 = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
 
 
+CANCELLATION_RATIO = 1e4
+"""An epoch whose largest variance fell by more than this factor gets its whole spectrum checked
+(:meth:`GaussianMap.check_and_repair`, step 2): the round-off it may have left is eps times the
+prior's scale, up to ~1e-11 of the posterior's per unit of this ratio's excess. 1e6 let a
+ratio of 4e4 through at -4.2e-9 (ekf_compass, sigma_v = 10 m/s over 100 s, then sigma_r = 1e-6
+detections; tests/lmkf/test_fuzz_estimators.py); never reached on the closed-loop replays."""
+
 STATE_LIMIT = 1e100
 """Largest magnitude a pose mean, variance or pose-row factor may take (a standard deviation of
 1e50 m): the filters' products of two or three such numbers stay finite below it. A predict
@@ -326,10 +333,10 @@ class GaussianMap:
 
         1. A non-finite mean or diagonal, or a negative variance: non-finite entries are zeroed
            and the eigenvalues of the symmetrised P clipped to ``floor`` (O(n^3), rare).
-        2. ``prior_scale`` (the largest variance before the epoch) more than 1e6 times the
-           largest variance now: the epoch removed all but 1e-6 of the variance, so the
-           round-off of the covariance form (eps times the prior scale) may exceed 1e-10 of the
-           posterior's; the full spectrum is checked (O(n^3), only after such extreme updates)
+        2. ``prior_scale`` (the largest variance before the epoch) more than
+           ``CANCELLATION_RATIO`` (1e4) times the largest variance now: the epoch removed all
+           but 1e-4 of the variance, so the round-off of the covariance form (eps times the
+           prior scale) may exceed 1e-10 of the posterior's; the full spectrum is checked (O(n^3), only after such extreme updates)
            and negative eigenvalues beyond 1e-12 of the largest are clipped.
         3. The pose block and every landmark 2x2 block, each against its *own* scale (the
            largest absolute eigenvalue; O(n), every epoch): a block whose smallest eigenvalue is
@@ -344,7 +351,7 @@ class GaussianMap:
         if not (math.isfinite(float(d.sum()) + float(x.sum())) and float(d.min()) >= 0.0):
             self._clip_spectrum(floor)
             repaired = True
-        elif prior_scale is not None and prior_scale > 1e6 * dmax:
+        elif prior_scale is not None and prior_scale > CANCELLATION_RATIO * dmax:
             w = np.linalg.eigvalsh(P)
             if w[0] < -1e-12 * max(abs(w[0]), abs(w[-1])):
                 self._clip_spectrum(floor)

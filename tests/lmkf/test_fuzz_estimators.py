@@ -88,18 +88,24 @@ def small_epochs(draw):
                            h=draw(headings)))
 
 
-@st.composite
-def large_epochs(draw):
-    """40 or 300 detections drawn from a seed (cheap for hypothesis), special values mixed in."""
-    m = draw(st.sampled_from([40, 300]))
-    rng = np.random.default_rng(draw(st.integers(0, 2 ** 16)))
+def seeded_epoch(seed, m, h):
+    """An update of m detections drawn from ``seed``, special values mixed in."""
+    rng = np.random.default_rng(seed)
     r = rng.uniform(0.0, 60.0, m)
     r[rng.random(m) < 0.05] = 0.0
     b = rng.uniform(-PI, PI, m)
     b[rng.random(m) < 0.05] = PI
     b[rng.random(m) < 0.05] = -PI
     ids = rng.integers(-1, m // 2, m)
-    return ("update", dict(r=r.tolist(), b=b.tolist(), ids=ids.tolist(), h=draw(headings)))
+    return ("update", dict(r=r.tolist(), b=b.tolist(), ids=ids.tolist(), h=h))
+
+
+@st.composite
+def large_epochs(draw):
+    """40 or 300 detections drawn from a seed (cheap for hypothesis), special values mixed in."""
+    m = draw(st.sampled_from([40, 300]))
+    seed = draw(st.integers(0, 2 ** 16))
+    return seeded_epoch(seed, m, draw(headings))
 
 
 predicts = st.builds(lambda v, g, h, dt: ("predict", dict(v=v, G=g, h=h, dt=dt)),
@@ -274,6 +280,39 @@ def test_cancellation_of_a_huge_prior_variance_is_checked_and_repaired(monkeypat
     assert raw.stats.covariance_repairs == 0
     np.testing.assert_allclose(est.covariance, raw.covariance, rtol=0, atol=1e-6 * np.abs(P).max())
     np.testing.assert_array_equal(est.landmark_means, raw.landmark_means)
+
+
+_STEP0 = ("predict", dict(v=0.0, G=0.0, h=PI, dt=1e-9))
+#: the harness's shrunk cases of that kind (1000 examples, hypothesis seed 3 for lmkf, 300 and
+#: seed 0 for ekf_compass; epochs of 40 detections from seeded_epoch): estimator, config, calls,
+#: and the safeguard (module, attribute, its value before the fix) without which they fail
+SHRUNK_CANCELLATIONS = {
+    # full covariance at -9.9e-7
+    "lmkf": (dict(sigma_v_mps=1e-6, sigma_G_rad=10.0, sigma_theta_rad=1e-6, sigma_r_m=1.0, sigma_phi_rad=1e-6,
+                  wheelbase_m=1.0, known_association=True, initial_position_std_m=0.0),
+             [_STEP0, _STEP0, seeded_epoch(1, 40, PI), ("predict", dict(v=50.0, G=1.5, h=PI, dt=100.0)),
+              seeded_epoch(0, 40, PI)],
+             ("lmkf.lmkf_filter", "CANCELLATION_RATIO", math.inf)),
+    # sigma_v = 10 m/s standing still for 100 s (position variance 1e6), then sigma_r = 1e-6
+    # detections: the largest variance fell by 4.1e4, under the old 1e6 threshold of the
+    # spectrum check; full covariance at -4.2e-9 (lmkf.gaussian_map.CANCELLATION_RATIO)
+    "ekf_compass": (dict(sigma_v_mps=10.0, sigma_G_rad=1e-6, sigma_theta_rad=1.0, sigma_r_m=1e-6, sigma_phi_rad=0.1,
+                         wheelbase_m=1.0, known_association=True),
+                    [_STEP0, _STEP0, ("predict", dict(v=0.0, G=1.5, h=PI, dt=100.0)), seeded_epoch(9, 40, PI),
+                     _STEP0, ("predict", dict(v=0.0, G=0.0, h=PI, dt=100.0)), seeded_epoch(0, 40, PI)],
+                    ("lmkf.gaussian_map", "CANCELLATION_RATIO", 1e6)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SHRUNK_CANCELLATIONS))
+def test_shrunk_cancellation_cases_stay_valid_and_failed_without_their_safeguard(name, monkeypatch):
+    import importlib
+    cfg, ops, (module, attr, before) = SHRUNK_CANCELLATIONS[name]
+    est = run_sequence(name, cfg, ops)
+    assert est.stats.covariance_repairs > 0
+    monkeypatch.setattr(importlib.import_module(module), attr, before)
+    with pytest.raises(AssertionError, match="covariance not PSD"):
+        run_sequence(name, cfg, ops)
 
 
 def test_the_cancellation_check_stays_off_on_sane_noise(monkeypatch):
