@@ -42,7 +42,7 @@ from lmkf.log import SensorLog
 from lmkf.noise import NoiseConfig
 
 SOURCES = ("mujoco", "kinematic", "tiny")
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]  # the checkout (this file is experiments/sweeps/logs.py)
 
 # files whose contents define each source's logs (the code version)
 _CODE = {
@@ -50,7 +50,7 @@ _CODE = {
     "kinematic": ("models", "agents/waypoint_follower.py", "lmkf/kinematic.py", "lmkf/vehicle.py",
                   "lmkf/log.py", "lmkf/noise.py"),
     "tiny": ("agents/waypoint_follower.py", "lmkf/kinematic.py", "lmkf/vehicle.py", "lmkf/log.py",
-             "lmkf/noise.py", "experiments/logs.py"),
+             "lmkf/noise.py", "experiments/sweeps/logs.py"),
 }
 
 # the recorded geometry: noise-free, Table 1 sensing limits and timing

@@ -285,3 +285,21 @@ def test_smoother_preset_with_isam2_and_the_report_section(tmp_path):
     assert len(rows) == 12 and all(r.split("|")[3].strip() == "1.00" for r in rows)  # itself / itself
     batch = [float(line.split("|")[3]) for line in text.splitlines() if line.startswith("| isam2 batch optimum |")]
     assert len(batch) == 12 and np.median(batch) < 1.0    # the smoothed optimum beats the causal estimate
+
+
+def test_the_log_code_version_is_that_of_the_simulator_files_not_of_the_checkout():
+    """code_version(source) names the files that make a source's logs; every one exists (a
+    wrong root once made the list empty, so the version was HEAD and changed at every commit)."""
+    import subprocess
+
+    from experiments.sweeps import logs
+
+    for source, paths in logs._CODE.items():
+        missing = [p for p in paths if not (logs.ROOT / p).exists()]
+        assert not missing, (source, missing)
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=logs.ROOT, capture_output=True, text=True)
+    if head.returncode != 0:
+        pytest.skip("not a git checkout")
+    want = subprocess.run(["git", "log", "-1", "--format=%h", "--", *logs._CODE["mujoco"]], cwd=logs.ROOT,
+                          capture_output=True, text=True).stdout.strip()
+    assert want and logs.code_version("mujoco") == want
