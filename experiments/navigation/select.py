@@ -30,13 +30,10 @@ SELECTION_FIELDS = ("checkpoint", "timesteps", "episodes", "success_rate", "coll
 
 def checkpoints(run: str) -> list[tuple[int, str]]:
     """(timesteps, path) of the run's checkpoints with their statistics, and of its final policy."""
+    from experiments.navigation.train import checkpoint_steps
+
     ckdir = os.path.join(run, "checkpoints")
-    out = []
-    if os.path.isdir(ckdir):
-        for name in os.listdir(ckdir):
-            if name.startswith("ckpt_") and name.endswith(".zip") and name[5:-4].isdigit():
-                if os.path.exists(os.path.join(ckdir, name[:-4] + "_vecnormalize.pkl")):
-                    out.append((int(name[5:-4]), os.path.join(ckdir, name)))
+    out = [(t, os.path.join(ckdir, f"ckpt_{t}.zip")) for t in checkpoint_steps(ckdir)]
     done = os.path.join(run, "done.json")
     if os.path.exists(os.path.join(run, "policy.zip")) and os.path.exists(done):
         with open(done) as f:
@@ -56,6 +53,7 @@ def select(run: str, *, episodes: int = 50, estimator: str | None = None, diffic
            workers: int = 1, verbose: bool = True) -> dict:
     """Evaluate the run's checkpoints on validation worlds and copy the best to ``<run>/best``."""
     from experiments.navigation.evaluate import evaluate
+    from experiments.navigation.train import write_csv
 
     cfg_path = os.path.join(run, "config.json")
     if not os.path.exists(cfg_path):
@@ -87,7 +85,7 @@ def select(run: str, *, episodes: int = 50, estimator: str | None = None, diffic
                    mean_time_to_goal_s=sum(reached) / len(reached) if reached else "",
                    mean_cross_track_m=sum(e["mean_cross_track_m"] for e in eps) / len(eps))
         rows.append(row)
-        _write(table, rows)
+        write_csv(table, SELECTION_FIELDS, rows)
         if verbose:
             print(f"[select {os.path.basename(os.path.normpath(run))}] {steps:>9,d} steps: success "
                   f"{100 * row['success_rate']:5.1f}%  collisions {100 * row['collision_rate']:5.1f}%  "
@@ -116,15 +114,6 @@ def select(run: str, *, episodes: int = 50, estimator: str | None = None, diffic
               f"{100 * chosen['success_rate']:.0f}%, collisions {100 * chosen['collision_rate']:.0f}%) -> {dest}",
               flush=True)
     return chosen
-
-
-def _write(path, rows):
-    tmp = path + ".tmp"
-    with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=SELECTION_FIELDS)
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(tmp, path)
 
 
 def add_parser(sub) -> None:

@@ -118,16 +118,19 @@ def _atomic_write(path, text):
     os.replace(tmp, path)
 
 
-def _latest_checkpoint(ckdir):
+def checkpoint_steps(ckdir) -> list[int]:
+    """Timesteps of the complete checkpoints in ``ckdir`` (``ckpt_<t>.zip`` with its
+    ``ckpt_<t>_vecnormalize.pkl``), in increasing order."""
     if not os.path.isdir(ckdir):
-        return None
-    best = None
-    for name in os.listdir(ckdir):
-        if name.startswith("ckpt_") and name.endswith(".zip"):
-            steps = int(name[5:-4])
-            if os.path.exists(os.path.join(ckdir, f"ckpt_{steps}_vecnormalize.pkl")) and (best is None or steps > best):
-                best = steps
-    return best
+        return []
+    return sorted(int(name[5:-4]) for name in os.listdir(ckdir)
+                  if name.startswith("ckpt_") and name.endswith(".zip") and name[5:-4].isdigit()
+                  and os.path.exists(os.path.join(ckdir, f"{name[:-4]}_vecnormalize.pkl")))
+
+
+def _latest_checkpoint(ckdir):
+    steps = checkpoint_steps(ckdir)
+    return steps[-1] if steps else None
 
 
 def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, difficulty=0,
@@ -279,13 +282,19 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
     return done
 
 
-def _write_curve(path, rows):
+def write_csv(path, fieldnames, rows) -> None:
+    """Write ``rows`` (dicts) as CSV through a temporary file and a rename: a reader never sees
+    half a file, and a kill mid-write leaves the previous one."""
     tmp = path + ".tmp"
     with open(tmp, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=CURVE_FIELDS)
+        w = csv.DictWriter(f, fieldnames=fieldnames)
         w.writeheader()
         w.writerows(rows)
     os.replace(tmp, path)
+
+
+def _write_curve(path, rows):
+    write_csv(path, CURVE_FIELDS, rows)
 
 
 def read_curve(path) -> dict:
