@@ -33,6 +33,7 @@ import json
 import math
 import os
 import time
+import warnings
 
 import numpy as np
 
@@ -211,9 +212,12 @@ def learning_curves_figure(runs):
         t = curves[0]["timesteps"][:n]
         for ax, key, scale in ((axes[0], "success_rate", 100.0), (axes[1], "mean_return", 1.0)):
             ys = np.array([_smooth(c[key][:n]) * scale for c in curves])
-            line, = ax.plot(t, np.nanmean(ys, axis=0), label=f"{est} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
+            with warnings.catch_warnings():  # a rollout in which no seed finished an episode: NaN, a gap
+                warnings.simplefilter("ignore", RuntimeWarning)
+                mean, low, high = np.nanmean(ys, axis=0), np.nanmin(ys, axis=0), np.nanmax(ys, axis=0)
+            line, = ax.plot(t, mean, label=f"{est} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
             if len(curves) > 1:
-                ax.fill_between(t, np.nanmin(ys, axis=0), np.nanmax(ys, axis=0), color=line.get_color(), alpha=0.2)
+                ax.fill_between(t, low, high, color=line.get_color(), alpha=0.2)
     axes[0].set_ylabel("training episodes reaching the goal (%)")
     axes[1].set_ylabel("training episode return")
     for ax in axes:

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import socket
 import sqlite3
 import time
@@ -150,6 +151,28 @@ def _connect(path: Path, readonly: bool, timeout: float = 30.0):
     return sqlite3.connect(os.fspath(path), timeout=timeout, isolation_level=None)
 
 
+def _enable_wal(conn, timeout: float = 30.0) -> None:
+    """``PRAGMA journal_mode=WAL``, retried while another process holds the file.
+
+    Switching a new database from the rollback journal to WAL needs an exclusive lock, and
+    SQLite answers "database is locked" at once instead of calling the busy handler, so two
+    sweeps that create one database at the same moment would otherwise fail (CI saw it).
+    """
+    deadline = time.monotonic() + timeout
+    delay = 0.005
+    while True:
+        try:
+            conn.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as exc:
+            if "locked" not in str(exc) and "busy" not in str(exc):
+                raise
+            if time.monotonic() > deadline:
+                raise
+        time.sleep(delay * (0.5 + random.random()))
+        delay = min(2 * delay, 0.5)
+
+
 def _quick_check(conn, limit: int = 5) -> list[str]:
     """Problems ``PRAGMA quick_check`` reports (empty when the file is sound)."""
     try:
@@ -197,7 +220,7 @@ class ResultsStore:
                         f"results database {self.path} is damaged (PRAGMA quick_check: "
                         f"{'; '.join(problems[:3])}); it was left unchanged. {_recovery_hint(self.path)}")
             if not readonly:
-                self.conn.execute("PRAGMA journal_mode=WAL")
+                _enable_wal(self.conn)
                 self.conn.execute("PRAGMA synchronous=NORMAL")
                 self.conn.execute("PRAGMA foreign_keys=ON")
                 self.conn.executescript(_SCHEMA)

@@ -192,6 +192,30 @@ def test_a_live_claim_is_respected_and_an_expired_one_is_taken_over(tmp_path, ca
         assert [tuple(r) for r in s.conn.execute("SELECT owner FROM claims")] == [("otherhost:1:live",)]
 
 
+def _open_at(args):
+    path, start = args
+    while time.time() < start:
+        pass
+    try:
+        open_store(path).close()
+        return "ok"
+    except StoreError as exc:
+        return str(exc)
+
+
+def test_processes_that_create_one_database_at_the_same_moment_all_open_it(tmp_path):
+    """Switching a new file to WAL needs an exclusive lock and SQLite refuses it at once
+    ("database is locked") instead of waiting; the store retries (seen in CI as a flaky
+    two-sweep test). Without the retry about one trial in three fails here."""
+    import multiprocessing as mp
+    results = []
+    with mp.get_context("fork").Pool(4) as pool:
+        for trial in range(15):
+            start = time.time() + 0.2
+            results += pool.map(_open_at, [(str(tmp_path / f"s{trial}.db"), start)] * 4)
+    assert results == ["ok"] * len(results), [r for r in results if r != "ok"][:3]
+
+
 @pytest.mark.slow
 def test_two_sweeps_on_one_database_share_the_work(tmp_path):
     args = ["--preset", "fig4", "--estimators", "lmkf,ekf", "--runs", "4", "--workers", "1",
