@@ -1,12 +1,15 @@
 """``lmkf-gym policy-study``: does the estimator change what a learned policy achieves?
 
 Two parts, resumable (every finished training run and every finished evaluation is stored and
-skipped on a rerun; an interrupted training continues from its last checkpoint):
+skipped on a rerun; an interrupted training continues from its last checkpoint; each run is
+evaluated as soon as it is trained, seed by seed, so an interrupted study has whole seeds):
 
 (a) one PPO policy per estimator of ``--estimators`` (default lmkf, ekf_compass, ekf) and training
     seed of ``--seeds`` (default 0 1 2), trained with :func:`experiments.navigation.train.train`
     on ``--train-difficulty`` (``--curriculum``: first ``--curriculum-timesteps`` on level 0, then
-    the rest on the training level starting from that policy), each evaluated on its own estimator;
+    the rest on the training level starting from that policy; ``--imitate-episodes N``: PPO starts
+    from a policy imitating the follower on N training worlds, :mod:`experiments.navigation.imitate`,
+    the recipe that learned level 1), each evaluated on its own estimator;
 (b) the policies trained on ``lmkf`` evaluated under every estimator of ``lmkf.ESTIMATORS`` (the
     policy fixed, the estimate varied);
 
@@ -23,6 +26,7 @@ the seeds' minimum and maximum) as PNG. The tables are written as Markdown to
 Layout of ``--out`` (default ``runs/policy_study``)::
 
     train/<estimator>_seed<S>/          lmkf-gym train run directories (done.json when finished)
+    train/<estimator>_seed<S>_imitation/ the imitation start (with --imitate-episodes)
     eval/<policy>__<estimator>__d<L>.csv one row per episode (written when the evaluation finished)
     learning_curves.png, policy_results.md, summary.json
 """
@@ -59,16 +63,31 @@ def _chosen(run, select_episodes, verbose=True) -> str:
     return os.path.join(run, "best")
 
 
+#: the imitation data of training seed S are the train-split worlds IMITATION_SEED_STRIDE * S + i
+IMITATION_SEED_STRIDE = 100_000
+
+
 def train_one(out, estimator, seed, *, timesteps, train_difficulty, curriculum, curriculum_timesteps, n_envs,
-              verbose=True, select_episodes=0, cross_track_weight=0.0, **ppo_overrides) -> str:
+              verbose=True, select_episodes=0, cross_track_weight=0.0, imitate_episodes=0, imitate_epochs=30,
+              **ppo_overrides) -> str:
     """Train (or resume, or skip) one run; returns the policy directory to evaluate (the run's,
     or its ``best`` checkpoint with ``select_episodes`` > 0). ``cross_track_weight`` shapes the
-    training on ``train_difficulty`` (with a curriculum, not its level-0 stage)."""
+    training on ``train_difficulty`` (with a curriculum, not its level-0 stage; with imitation,
+    also the reward the imitation's critic is fitted to). ``imitate_episodes`` > 0: PPO starts
+    from the follower imitated on that many training worlds of ``train_difficulty``."""
     from experiments.navigation.train import train
 
     run = _run_dir(out, estimator, seed)
     shaped = dict(env_kwargs={"cross_track_weight": float(cross_track_weight)}) if cross_track_weight else {}
-    if curriculum and train_difficulty > 0:
+    if imitate_episodes and not os.path.exists(os.path.join(run, "done.json")):
+        from experiments.navigation.imitate import imitate
+
+        start = run + "_imitation"
+        imitate(start, estimator, train_difficulty, episodes=imitate_episodes, seed=IMITATION_SEED_STRIDE * seed,
+                epochs=imitate_epochs, cross_track_weight=cross_track_weight, verbose=verbose)
+        train(estimator, timesteps=timesteps, n_envs=n_envs, seed=seed, out=run, difficulty=train_difficulty,
+              init_policy=start, verbose=verbose, **shaped, **ppo_overrides)
+    elif curriculum and train_difficulty > 0:
         first = run + "_level0"
         train(estimator, timesteps=curriculum_timesteps, n_envs=n_envs, seed=seed, out=first, difficulty=0,
               verbose=verbose, **ppo_overrides)
@@ -120,10 +139,13 @@ def _typed(r):
 def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(0, 1, 2), timesteps=1_500_000,
               train_difficulty=0, curriculum=False, curriculum_timesteps=1_000_000, eval_levels=(1, 2),
               episodes=100, n_envs=2, workers=1, eval_estimators=None, only_finished=False, verbose=True,
-              select_episodes=0, cross_track_weight=0.0, **ppo_overrides) -> dict:
+              select_episodes=0, cross_track_weight=0.0, imitate_episodes=0, imitate_epochs=30,
+              **ppo_overrides) -> dict:
     """Train what is missing, evaluate what is missing, and summarise everything finished.
 
-    ``only_finished``: train nothing, evaluate only finished runs (for a report while runs go on).
+    Seed by seed, estimator by estimator: a run is evaluated (and the summary rewritten) as soon
+    as it is trained. ``only_finished``: train nothing, evaluate only finished runs (for a report
+    while runs go on).
     """
     import lmkf
 
@@ -131,30 +153,35 @@ def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(
         if e not in lmkf.ESTIMATORS:
             raise ValueError(f"estimators must be names of lmkf.ESTIMATORS ({', '.join(lmkf.ESTIMATORS)}), got {e!r}")
     eval_estimators = tuple(eval_estimators or lmkf.ESTIMATORS)
+    for e in eval_estimators:
+        if e not in lmkf.ESTIMATORS:
+            raise ValueError(f"eval_estimators must be names of lmkf.ESTIMATORS ({', '.join(lmkf.ESTIMATORS)}), "
+                             f"got {e!r}")
     for lv in eval_levels:
         if lv not in (0, 1, 2):
             raise ValueError(f"eval_levels must be among 0, 1, 2, got {lv!r}")
-    runs, policies = {}, {}
-    for est in estimators:
-        for seed in seeds:
+    if imitate_episodes and curriculum:
+        raise ValueError("imitate_episodes and curriculum are two different starts for PPO; choose one")
+    if imitate_episodes < 0:
+        raise ValueError(f"imitate_episodes must be >= 0, got {imitate_episodes}")
+    runs, evals, summary = {}, {}, None
+    for seed in seeds:
+        for est in estimators:
             run = _run_dir(out, est, seed)
             if not only_finished:
                 train_one(out, est, seed, timesteps=timesteps, train_difficulty=train_difficulty, curriculum=curriculum,
                           curriculum_timesteps=curriculum_timesteps, n_envs=n_envs, verbose=verbose,
-                          select_episodes=select_episodes, cross_track_weight=cross_track_weight, **ppo_overrides)
-            if os.path.exists(os.path.join(run, "done.json")):
-                runs[(est, seed)] = run
-                policies[(est, seed)] = _chosen(run, select_episodes, verbose)
-    evals = {}
-    for (est, seed), run in runs.items():
-        name = f"{est}_seed{seed}"
-        targets = eval_estimators if est == "lmkf" else (est,)
-        for target in targets:
-            for lv in eval_levels:
-                evals[(name, target, lv)] = evaluate_one(out, policies[(est, seed)], name, target, lv, episodes,
-                                                         workers, verbose)
-    summary = summarise_study(out, runs, evals, estimators, eval_levels)
-    return summary
+                          select_episodes=select_episodes, cross_track_weight=cross_track_weight,
+                          imitate_episodes=imitate_episodes, imitate_epochs=imitate_epochs, **ppo_overrides)
+            if not os.path.exists(os.path.join(run, "done.json")):
+                continue
+            runs[(est, seed)] = run
+            policy, name = _chosen(run, select_episodes, verbose), f"{est}_seed{seed}"
+            for target in (eval_estimators if est == "lmkf" else (est,)):
+                for lv in eval_levels:
+                    evals[(name, target, lv)] = evaluate_one(out, policy, name, target, lv, episodes, workers, verbose)
+            summary = summarise_study(out, runs, evals, estimators, eval_levels)
+    return summary if summary is not None else summarise_study(out, runs, evals, estimators, eval_levels)
 
 
 def summarise_study(out, runs, evals, estimators, eval_levels) -> dict:
@@ -285,6 +312,10 @@ def add_parser(sub) -> None:
                    help="cross-track shaping on --train-difficulty (not on a curriculum's level-0 stage)")
     p.add_argument("--lr", type=float, default=3e-4, help="PPO learning rate")
     p.add_argument("--checkpoint-every", type=int, default=100_000, help="timesteps between checkpoints")
+    p.add_argument("--imitate-episodes", type=int, default=0,
+                   help="start PPO from the follower imitated on this many training worlds (lmkf-gym imitate); "
+                        "0: from scratch")
+    p.add_argument("--imitate-epochs", type=int, default=30)
     p.set_defaults(func=run)
 
 
@@ -295,6 +326,7 @@ def run(args) -> int:
                   episodes=args.episodes, n_envs=args.envs, workers=args.workers,
                   eval_estimators=args.eval_estimators, only_finished=args.only_finished,
                   select_episodes=args.select_episodes, cross_track_weight=args.cross_track_weight,
+                  imitate_episodes=args.imitate_episodes, imitate_epochs=args.imitate_epochs,
                   learning_rate=args.lr, checkpoint_every=args.checkpoint_every)
     with open(os.path.join(args.out, "policy_results.md")) as f:
         print(f.read())

@@ -171,6 +171,26 @@ def test_policy_study_curriculum_selects_each_stage_on_validation_and_shapes_onl
     assert (run / "best" / "selection.json").exists() and set(s["per_run"]) == {"lmkf_seed0|lmkf|0"}
 
 
+@pytest.mark.slow
+def test_policy_study_imitation_start_is_per_seed_and_ppo_continues_from_it(tmp_path):
+    from experiments.navigation.study import IMITATION_SEED_STRIDE, run_study
+
+    out = tmp_path / "study"
+    kw = dict(estimators=("lmkf",), seeds=(1,), timesteps=64, train_difficulty=0, eval_levels=(0,), episodes=1,
+              n_envs=1, eval_estimators=("lmkf",), verbose=False, imitate_episodes=1, imitate_epochs=1,
+              cross_track_weight=0.5, n_steps=64, batch_size=32, n_epochs=1)
+    s = run_study(str(out), **kw)
+    start = json.loads((out / "train" / "lmkf_seed1_imitation" / "config.json").read_text())
+    ppo = json.loads((out / "train" / "lmkf_seed1" / "config.json").read_text())
+    assert start["seed"] == IMITATION_SEED_STRIDE and start["env_kwargs"] == {"cross_track_weight": 0.5}
+    assert ppo["init_policy"].endswith("lmkf_seed1_imitation") and ppo["env_kwargs"] == {"cross_track_weight": 0.5}
+    assert set(s["per_run"]) == {"lmkf_seed1|lmkf|0"}
+    with pytest.raises(ValueError, match="choose one"):
+        run_study(str(tmp_path / "x"), **dict(kw, curriculum=True))
+    with pytest.raises(ValueError, match="eval_estimators must be names"):
+        run_study(str(tmp_path / "x"), **dict(kw, eval_estimators=("nope",)))
+
+
 def test_paired_differences_match_a_direct_count_and_refuse_unpaired_episodes():
     from experiments.navigation.stats import paired
 
