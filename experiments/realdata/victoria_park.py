@@ -95,7 +95,7 @@ def replay_log(log, *, max_range_m=30.0, heading_at_scans_only=False):
 
 
 def run_estimator(log, estimator, *, max_range_m=30.0, name=None,
-                  heading_at_scans_only=False) -> RunOutput:
+                  heading_at_scans_only=False, progress=False) -> RunOutput:
     """Run ``estimator`` over ``log`` with :func:`lmkf.replay` (update at the scan of a step,
     record the estimate at t[k], predict over dt[k]) and time the filter loop.
 
@@ -107,7 +107,7 @@ def run_estimator(log, estimator, *, max_range_m=30.0, name=None,
     name = name or getattr(estimator, "name", "?")
     rlog = replay_log(log, max_range_m=max_range_m, heading_at_scans_only=heading_at_scans_only)
     try:
-        result = lmkf.replay(rlog, estimator)
+        result = lmkf.replay(rlog, estimator, progress=progress)
     except Exception as exc:  # a filter that fails on real data is reported, not hidden
         stats = estimator.stats.as_dict() if hasattr(estimator, "stats") else {}
         return RunOutput(name=name, poses=np.full((log.n_steps, 3), np.nan), runtime_s=float("nan"),
@@ -266,6 +266,8 @@ def add_parser(sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.add_argument("--out", default="out/victoria_park", help="folder for the PNG (default: %(default)s)")
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG")
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress bar and per-estimator lines on stderr (stdout is the table or JSON either way)")
     p.add_argument("--trajectories", default=None, metavar="DIR",
                    help="write each estimator's GPS-point track and the GPS fixes as TUM files and its "
                         "final map as CSV into DIR (lmkf.trajectory_io; checked before any work)")
@@ -316,12 +318,19 @@ def run(args) -> tuple[object, list[RunOutput], list[dict]]:
     outputs, rows = [], []
     for name in names:
         est = make_estimator(name, log, **kw)
-        if not args.json:
-            print(f"running {name} ...", file=sys.stderr, flush=True)
+        progress = not getattr(args, "no_progress", False)
+        if progress:
+            print(f"[victoria-park] {len(outputs) + 1}/{len(names)} {name}: {log.n_steps} steps, "
+                  f"{log.obs_steps.shape[0]} scans ...", file=sys.stderr, flush=True)
         out = run_estimator(log, est, max_range_m=args.max_range, name=name,
-                            heading_at_scans_only=est.compass_is_measurement)
+                            heading_at_scans_only=est.compass_is_measurement, progress=progress)
         outputs.append(out)
         rows.append(summarise(log, out))
+        if progress:  # the numbers so far survive an interrupted run in the log
+            r = rows[-1]
+            print(f"[victoria-park] {name}: " + (f"failed: {r['error']}" if r["error"] else
+                  f"RMSE vs GPS {r['rmse_position_m']:.2f} m, ATE {r['ate_se2_m']:.2f} m, "
+                  f"{r['runtime_s']:.1f} s"), file=sys.stderr, flush=True)
     return log, outputs, rows
 
 

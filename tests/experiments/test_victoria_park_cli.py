@@ -78,6 +78,20 @@ def test_same_run_twice_gives_the_same_numbers(capsys):
     assert strip(a) == strip(b)
 
 
+def test_json_run_shows_progress_on_stderr_and_keeps_stdout_json(capsys):
+    assert main(["victoria-park", "--json", "--estimators", "dead_reckoning,lmkf", "--max-scans", "60",
+                 "--no-plot"]) == 0
+    cap = capsys.readouterr()
+    data = json.loads(cap.out)
+    lines = [ln for ln in cap.err.splitlines() if ln.startswith("[victoria-park]")]
+    assert [ln.split()[1] for ln in lines] == ["1/2", "dead_reckoning:", "2/2", "lmkf:"], cap.err
+    lm = next(r for r in data["results"] if r["estimator"] == "lmkf")
+    assert f"RMSE vs GPS {lm['rmse_position_m']:.2f} m" in lines[-1]
+    assert main(["victoria-park", "--json", "--estimators", "lmkf", "--max-scans", "60", "--no-plot",
+                 "--no-progress"]) == 0
+    assert "[victoria-park]" not in capsys.readouterr().err
+
+
 def test_table_prints_paper_numbers_beside_ours(capsys):
     assert main(["victoria-park", "--estimators", "lmkf", "--max-scans", "100", "--no-plot"]) == 0
     text = capsys.readouterr().out
