@@ -206,12 +206,8 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
     det_r, det_b, det_i = log.det_range, log.det_bearing, log.det_id
     steps = range(K)
     if progress:
-        import sys
-
         from tqdm import tqdm
-        # a log file (not a terminal) gets a line every 10 s, not every 0.1 s
-        steps = tqdm(steps, desc=f"replay {name}", unit="step", leave=False,
-                     mininterval=0.1 if sys.stderr.isatty() else 10.0)
+        steps = tqdm(steps, desc=f"replay {name}", unit="step", leave=False)
     update, predict = est.update, est.predict
     row = getattr(est, "estimate_row", None)       # optional allocation-free recording
     rows = []

@@ -25,6 +25,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -319,6 +320,8 @@ def run(args) -> tuple[object, list[RunOutput], list[dict]]:
     for name in names:
         est = make_estimator(name, log, **kw)
         progress = not getattr(args, "no_progress", False)
+        if progress and not sys.stderr.isatty():  # a log file gets a line every 10 s, not every 0.1 s
+            os.environ.setdefault("TQDM_MININTERVAL", "10")
         if progress:
             print(f"[victoria-park] {len(outputs) + 1}/{len(names)} {name}: {log.n_steps} steps, "
                   f"{log.obs_steps.shape[0]} scans ...", file=sys.stderr, flush=True)
