@@ -166,7 +166,7 @@ def imitate(out, estimator="lmkf", difficulty=1, *, episodes=40, seed=0, noise=0
 
 
 def add_parser(sub) -> None:
-    from experiments.cli.args import nonnegative_float, positive_int
+    from experiments.cli.args import nonnegative_float, positive_float, positive_int
 
     p = sub.add_parser("imitate", help="a PPO-shaped policy fitted to the waypoint follower (behaviour cloning), "
                                        "to start `train --init-policy` from (needs the rl extra)",
@@ -178,6 +178,8 @@ def add_parser(sub) -> None:
     p.add_argument("--noise", type=nonnegative_float, default=0.1, help="std of the executed action's noise (DART)")
     p.add_argument("--epochs", type=positive_int, default=30)
     p.add_argument("--log-std", type=float, default=-1.6, help="the policy's action log std after the fit")
+    p.add_argument("--follower-speed", type=positive_float, default=2.0,
+                   help="the teacher's commanded speed, m/s (at most the level's speed limit)")
     p.add_argument("--cross-track-weight", type=nonnegative_float, default=0.0,
                    help="the reward the critic is fitted on (use the fine-tuning's)")
     p.add_argument("--out", required=True)
@@ -191,5 +193,6 @@ def run(args) -> int:
         print("lmkf-gym imitate needs the rl extra: pip install -e '.[rl]'", file=sys.stderr)
         return 2
     imitate(args.out, args.estimator, args.difficulty, episodes=args.episodes, seed=args.seed, noise=args.noise,
-            epochs=args.epochs, log_std=args.log_std, cross_track_weight=args.cross_track_weight)
+            epochs=args.epochs, log_std=args.log_std, cross_track_weight=args.cross_track_weight,
+            follower_speed=args.follower_speed)
     return 0

@@ -288,6 +288,8 @@ def markdown(summary, runs) -> str:
 
 
 def add_parser(sub) -> None:
+    from experiments.cli.args import nonnegative_int, positive_int
+
     p = sub.add_parser("policy-study", help="PPO policies per estimator, evaluated on paired held-out worlds "
                                             "(resumable; needs the rl extra)",
                        description=__doc__.splitlines()[0])
@@ -312,10 +314,10 @@ def add_parser(sub) -> None:
                    help="cross-track shaping on --train-difficulty (not on a curriculum's level-0 stage)")
     p.add_argument("--lr", type=float, default=3e-4, help="PPO learning rate")
     p.add_argument("--checkpoint-every", type=int, default=100_000, help="timesteps between checkpoints")
-    p.add_argument("--imitate-episodes", type=int, default=0,
+    p.add_argument("--imitate-episodes", type=nonnegative_int, default=0,
                    help="start PPO from the follower imitated on this many training worlds (lmkf-gym imitate); "
                         "0: from scratch")
-    p.add_argument("--imitate-epochs", type=int, default=30)
+    p.add_argument("--imitate-epochs", type=positive_int, default=30)
     p.set_defaults(func=run)
 
 
