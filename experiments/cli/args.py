@@ -50,3 +50,58 @@ nonnegative_float = number(float, 0.0)
 positive_int = number(int, 1)
 #: int >= 0
 nonnegative_int = number(int, 0)
+
+
+# -- perception options (compare, sweep) -------------------------------------------------------
+#: values of ``--landmarks``
+LANDMARK_SOURCES = ("oracle", "lidar")
+
+
+def probability_below_one(text: str) -> float:
+    """An argparse ``type``: a finite float in [0, 1) (``--p-miss``: 1 would detect nothing)."""
+    value = nonnegative_float(text)
+    if not value < 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1), got {text!r}")
+    return value
+
+
+def add_perception_arguments(p: argparse.ArgumentParser, *, per_cell: bool = False) -> None:
+    """``--landmarks``, ``--unknown-association``, ``--clutter`` and ``--p-miss``.
+
+    ``per_cell`` (the sweeps): the options default to None / False, meaning "as the preset's
+    cell says"; given, they override every cell (:func:`experiments.sweeps.presets.with_perception`).
+    Check the combination with :func:`perception_options`.
+    """
+    keep = " (default: each cell's own)" if per_cell else ""
+    p.add_argument("--landmarks", choices=LANDMARK_SOURCES, default=None if per_cell else "oracle",
+                   help="landmark detections: the oracle (ray at each centre, true ids) or trunks "
+                        "extracted from the noisy lidar scan (ids unknown)" + keep)
+    p.add_argument("--unknown-association", action="store_true",
+                   help="filters associate by gated nearest neighbour (always so with --landmarks lidar)")
+    p.add_argument("--clutter", type=nonnegative_float, default=None if per_cell else 0.0, metavar="N",
+                   help="oracle only: mean number of false detections per epoch (Poisson)" + keep)
+    p.add_argument("--p-miss", type=probability_below_one, default=None if per_cell else 0.0, metavar="P",
+                   help="oracle only: probability that a visible landmark is not reported, in [0, 1)" + keep)
+
+
+def check_oracle_only(landmarks, clutter=None, p_miss=None, where: str = "--landmarks lidar") -> None:
+    """ValueError if a nonzero ``--clutter`` or ``--p-miss`` meets lidar detections: both act on
+    the oracle's detections; with the lidar, misses and false detections come from the world."""
+    given = [f"{name} {value:g}" for name, value in (("--clutter", clutter), ("--p-miss", p_miss)) if value]
+    if landmarks == "lidar" and given:
+        raise ValueError(f"{' and '.join(given)}: --clutter and --p-miss act on the oracle's detections; "
+                         f"with {where} misses and false detections come from the world (a scenario JSON "
+                         "with clutter, e.g. from models.random_scenario(seed, clutter_per_100m=10))")
+
+
+def perception_options(args) -> dict:
+    """The perception options of parsed ``args`` as keywords (``landmarks``,
+    ``unknown_association``, ``clutter_per_epoch``, ``p_miss``), checked together
+    (:func:`check_oracle_only`); ``--landmarks lidar`` implies unknown association, as in the
+    SLAM wrapper (the extractor reports no ids)."""
+    landmarks = getattr(args, "landmarks", None)
+    opts = dict(landmarks=landmarks,
+                unknown_association=bool(getattr(args, "unknown_association", False)) or landmarks == "lidar",
+                clutter_per_epoch=getattr(args, "clutter", None), p_miss=getattr(args, "p_miss", None))
+    check_oracle_only(landmarks, opts["clutter_per_epoch"], opts["p_miss"])
+    return opts

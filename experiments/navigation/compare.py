@@ -35,8 +35,8 @@ import time
 
 import numpy as np
 
-from experiments.cli.args import (default_estimators, estimator_list, nonnegative_float, nonnegative_int, positive_float,
-                                  positive_int)
+from experiments.cli.args import (add_perception_arguments, default_estimators, estimator_list, nonnegative_float,
+                                  nonnegative_int, perception_options, positive_float, positive_int)
 from experiments.navigation.episode import episode_metrics, run_episode  # noqa: F401  (run_episode: public here too)
 
 #: keys of each entry of ``results`` in the ``--json`` output
@@ -50,15 +50,7 @@ SCENARIOS = ("closed_loop", "open_loop")
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenario", type=_scenario_arg, default="closed_loop",
                    help=f"route and map: one of {', '.join(SCENARIOS)} or a scenario .json path")
-    p.add_argument("--landmarks", choices=("oracle", "lidar"), default="oracle",
-                   help="landmark detections: the oracle (ray at each centre, true ids) or trunks "
-                        "extracted from the noisy lidar scan (ids unknown)")
-    p.add_argument("--unknown-association", action="store_true",
-                   help="filters associate by gated nearest neighbour (always so with --landmarks lidar)")
-    p.add_argument("--clutter", type=nonnegative_float, default=0.0, metavar="N",
-                   help="oracle only: mean number of false detections per epoch (Poisson)")
-    p.add_argument("--p-miss", type=nonnegative_float, default=0.0, metavar="P",
-                   help="oracle only: probability that a visible landmark is not reported, in [0, 1)")
+    add_perception_arguments(p)   # --landmarks, --unknown-association, --clutter, --p-miss
     p.add_argument("--estimators", type=estimator_list, default=None,
                    help="comma-separated names of lmkf.ESTIMATORS (default: all)")
     p.add_argument("--runs", type=positive_int, default=5, help="runs per estimator (paired noise seeds)")
@@ -114,14 +106,8 @@ def add_parser(sub) -> argparse.ArgumentParser:
 def noise_from_args(args):
     from lmkf.noise import NoiseConfig
 
-    p_miss = getattr(args, "p_miss", 0.0)
-    clutter = getattr(args, "clutter", 0.0)
-    if not 0.0 <= p_miss < 1.0:
-        raise ValueError(f"--p-miss must be in [0, 1), got {p_miss}")
-    if getattr(args, "landmarks", "oracle") == "lidar" and (p_miss or clutter):
-        raise ValueError("--clutter and --p-miss act on the oracle's detections; with --landmarks lidar "
-                         "misses and false detections come from the world (a scenario JSON with clutter, "
-                         "e.g. from models.random_scenario(seed, clutter_per_100m=10))")
+    opts = perception_options(args)   # clutter / p-miss with lidar: ValueError
+    p_miss, clutter = opts["p_miss"] or 0.0, opts["clutter_per_epoch"] or 0.0
     return NoiseConfig.from_degrees(sigma_v_mps=args.sigma_v, sigma_G_deg=args.sigma_g_deg,
                                     sigma_theta_deg=args.sigma_theta_deg, sigma_r_m=args.sigma_r,
                                     sigma_phi_deg=args.sigma_phi_deg, p_miss=p_miss,
@@ -284,7 +270,7 @@ def main(args) -> int:
         from lmkf.trajectory_io import prepare_directory
         traj_dir = prepare_directory(args.trajectories)       # before any work
     results = {name: [] for name in estimators}
-    est_config = {"known_association": False} if args.unknown_association else {}
+    est_config = {"known_association": False} if args.unknown_association else {}  # lidar: the wrapper's default
     t0 = time.perf_counter()
     tasks = [(i, name) for i in range(args.runs) for name in estimators]
     bar = tqdm(tasks, desc="compare", unit="run", file=sys.stderr, disable=args.no_progress)

@@ -2,6 +2,7 @@
 
     lmkf-gym sweep --preset fig4 --runs 50 [--estimators lmkf,ekf,...] [--workers N]
                    [--scheduler tcp://HOST:PORT] [--db out/sweeps.db] [--out out/sweeps]
+                   [--landmarks oracle|lidar] [--unknown-association] [--clutter N] [--p-miss P]
 
 Each preset (:mod:`experiments.sweeps.presets`) is a grid of cells (path, speed, noise); every
 estimator runs on every cell with the seeds 0..runs-1 (paired: the same seed is the same noise
@@ -13,6 +14,10 @@ so a rerun of the same command skips the finished rows, Ctrl-C (or SIGTERM, or S
 every finished row, and the next run resumes. Work runs in local worker processes (spawned,
 BLAS pinned to one thread each) or, with ``--scheduler``, on a dask.distributed cluster.
 All input is checked before any work starts.
+
+``--landmarks``, ``--unknown-association``, ``--clutter`` and ``--p-miss`` (as in ``lmkf-gym
+compare``) override every cell of the preset; the overridden cells are configurations of their
+own (another configuration hash), so they never mix with the preset's rows in one database.
 """
 
 from __future__ import annotations
@@ -32,11 +37,12 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from experiments.cli.args import add_perception_arguments, perception_options
 from experiments.sweeps import logs as logs_mod
-from experiments.sweeps.presets import PRESETS, preset_cells
+from experiments.sweeps.presets import PRESETS, preset_cells, with_perception
 from experiments.sweeps.store import StoreError, open_store
 from experiments.sweeps.tasks import (Task, all_estimators, check_estimators, config_hash, config_record,
-                               parse_task_kind, run_chunk)
+                                      parse_task_kind, run_chunk, with_perception_mode)
 
 BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS",
             "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
@@ -80,6 +86,15 @@ def git_version() -> str:
 
 
 # -- planning ------------------------------------------------------------------------------
+def sweep_cells(preset: str, perception=None) -> tuple:
+    """The cells of ``preset`` with the perception overrides (keywords of
+    :func:`experiments.sweeps.presets.with_perception`; None or all unset: the preset's cells)."""
+    cells = preset_cells(preset)
+    if perception and any(v not in (None, False) for v in perception.values()):
+        cells = with_perception(cells, **perception)
+    return cells
+
+
 @dataclass
 class Plan:
     """Every task of a sweep, grouped in chunks of one configuration and one seed."""
@@ -95,9 +110,13 @@ class Plan:
 
 def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mujoco", wheelbase_m=1.0,
                first_seed=0, retry_failed=False, rerun_stale=False, record_fn=logs_mod.record, pin_logs=False,
-               nav_route_m=None, log=print) -> Plan:
-    """Record or load the logs of ``preset``, register its configurations, list pending tasks."""
-    all_cells = preset_cells(preset)
+               nav_route_m=None, perception=None, log=print) -> Plan:
+    """Record or load the logs of ``preset``, register its configurations, list pending tasks.
+
+    ``perception``: keywords of :func:`experiments.sweeps.presets.with_perception` (the sweep's
+    ``--landmarks``, ``--unknown-association``, ``--clutter``, ``--p-miss``) applied to every
+    cell; they enter each cell's configuration record and hash (:func:`sweep_cells`)."""
+    all_cells = sweep_cells(preset, perception)
     cells = [c for c in all_cells if c.kind == "replay"]
     nav_cells = [c for c in all_cells if c.kind == "nav"]
     keys = sorted({logs_mod.LogKey(source, c.scenario, c.speed_mps, wheelbase_m) for c in cells},
@@ -119,11 +138,10 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
     for c in cells:
         key = logs_mod.LogKey(source, c.scenario, c.speed_mps, wheelbase_m)
         digest, n_steps = logs_info[key]
-        rec = config_record(key, digest, n_steps, c.noise)
         mode = (c.landmarks, bool(c.known_association))
-        if mode != ("oracle", True):  # perception cells: their own configurations
-            rec["log_source"] = f"{key.source}/{c.landmarks}" + ("" if c.known_association else "-unknown-ids")
-            rec.update(landmarks=c.landmarks, known_association=bool(c.known_association))
+        # perception cells: their own configurations (log_source mujoco/lidar-unknown-ids, ...)
+        rec = with_perception_mode(config_record(key, digest, n_steps, c.noise), *mode)
+        if mode != ("oracle", True):
             if c.landmarks == "lidar":
                 if key.source != "mujoco":
                     raise ValueError(f"lidar cells need --log-source mujoco (the scans come from the "
@@ -143,11 +161,12 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
         for c in nav_cells:
             key = logs_mod.LogKey("mujoco", c.scenario, c.speed_mps, wheelbase_m)
             n_steps = int(round(route_m / c.speed_mps / c.noise.control_period_s))
+            mode = (c.landmarks, bool(c.known_association))
             rec = config_record(key, f"nav{route_m:g}m-sim{sim_version}", n_steps, c.noise)
-            rec["log_source"] = "nav"
+            rec = with_perception_mode(dict(rec, log_source="nav"), *mode)   # nav/lidar-unknown-ids, ...
             h = config_hash(rec)
             configs[h] = rec
-            per_config[h] = (None, c.noise, False, (c.scenario, c.speed_mps, route_m), ("oracle", True), False)
+            per_config[h] = (None, c.noise, False, (c.scenario, c.speed_mps, route_m), mode, False)
     store.add_configs(configs)
     if retry_failed:
         store.delete_failed(list(configs))
@@ -181,7 +200,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
                                       nees_curve=nees_curve))
                 else:
                     tasks.append(Task(h, noise, est, seed, kind="nav", scenario=nav[0], speed_mps=nav[1],
-                                      route_length_m=nav[2]))
+                                      route_length_m=nav[2], landmarks=mode[0], known_association=mode[1]))
             if nav is not None:  # one episode a chunk: episodes are long
                 chunks += [(None, [t]) for t in tasks]
             elif tasks:
@@ -467,6 +486,7 @@ def add_parser(sub) -> None:
     p.add_argument("--log-source", default="mujoco", choices=logs_mod.SOURCES,
                    help="physics of the logs: mujoco (default), kinematic (Bailey's eq. 1 simulator), "
                         "tiny (a small kinematic test loop)")
+    add_perception_arguments(p, per_cell=True)   # the same options and checks as compare
     p.add_argument("--wheelbase", type=float, default=1.0, help="wheelbase D in m (default 1.0)")
     p.add_argument("--nav-route-m", type=float, default=None,
                    help="route length of the nav preset's episodes in m (default 200)")
@@ -512,7 +532,12 @@ def main(args, *, task: str = "replay", claim_ttl_s: float = CLAIM_TTL_S) -> int
         raise ValueError(f"--nav-route-m must be > 0, got {args.nav_route_m}")
     if not args.wheelbase > 0:
         raise ValueError(f"--wheelbase must be > 0, got {args.wheelbase}")
-    cells = preset_cells(args.preset)
+    perception = perception_options(args)
+    cells = sweep_cells(args.preset, perception)
+    overridden = cells != preset_cells(args.preset)
+    if args.log_source != "mujoco" and any(c.kind == "replay" and c.landmarks == "lidar" for c in cells):
+        raise ValueError(f"--log-source {args.log_source}: lidar cells need --log-source mujoco (the scans "
+                         "are MuJoCo ray casts recorded along the log's route)")
     for scenario in sorted({c.scenario for c in cells}):
         if args.log_source != "tiny":
             logs_mod.check_scenario(args.log_source, scenario)
@@ -537,7 +562,7 @@ def main(args, *, task: str = "replay", claim_ttl_s: float = CLAIM_TTL_S) -> int
             plan = plan_sweep(args.preset, args.runs, estimators, store=store, log_dir=args.log_dir,
                               source=args.log_source, wheelbase_m=args.wheelbase, first_seed=args.first_seed,
                               retry_failed=args.retry_failed, rerun_stale=args.rerun_stale,
-                              pin_logs=args.pin_logs, nav_route_m=args.nav_route_m)
+                              pin_logs=args.pin_logs, nav_route_m=args.nav_route_m, perception=perception)
             where = f"dask at {address}" if client else f"{workers} local worker process(es)"
             print(f"sweep {args.preset}: {len(plan.configs)} configurations x {len(estimators)} estimators x "
                   f"{args.runs} runs = {plan.n_total} tasks; {plan.n_skipped} already stored; "
@@ -553,7 +578,10 @@ def main(args, *, task: str = "replay", claim_ttl_s: float = CLAIM_TTL_S) -> int
                             code_version=git_version())
             for line in summary.lines():
                 print(line)
-            if not args.no_figures and not summary.interrupted:
+            if overridden and not args.no_figures:
+                print("figures: not written (the preset's figures select cells by path, speed and noise, "
+                      "not by landmark source, association, clutter or misses)")
+            elif not args.no_figures and not summary.interrupted:
                 _write_figures(args.preset, store, args.out, estimators)
     finally:
         if client is not None:

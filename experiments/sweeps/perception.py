@@ -92,9 +92,10 @@ def load_scans(path):
     return _SCANS[key]
 
 
-def perception_task(log, task, log_ref) -> dict:
-    """One run of a perception cell (see the module docstring): a row of metrics."""
-    from experiments.sweeps.tasks import run_spec
+def perception_task(log, task, log_ref, *, trajectories=None, trajectory_seed_below=None) -> dict:
+    """One run of a perception cell (see the module docstring): a row of metrics, with the
+    curves and trajectories the task asks for (:func:`experiments.sweeps.tasks.replay_row`)."""
+    from experiments.sweeps.tasks import replay_row, run_spec
     from lmkf.perception import lidar_detection_sigmas
     from lmkf.perception.audit import AuditedEstimator
     from lmkf.perception.logs import lidar_log
@@ -118,7 +119,8 @@ def perception_task(log, task, log_ref) -> dict:
                    map_to_true=float(result.metrics["landmarks"]) / seen if seen else float("nan"),
                    detections=float(noisy.det_id.shape[0]),
                    false_detections=float(np.sum(noisy.det_id < 0)))
-    return dict(metrics=metrics, runtime_s=runtime)
+    return replay_row(noisy, task, result, metrics, runtime, trajectories=trajectories,
+                      trajectory_seed_below=trajectory_seed_below)
 
 
 # -- summary and figure ---------------------------------------------------------------------

@@ -34,10 +34,14 @@ perception     beyond the paper: every estimator under (oracle, known ids), (ora
                speed and noise and would mix its unknown-id runs in
 all            every cell above but perception (each configuration once)
 =============  =============================================================================
+
+``lmkf-gym sweep --landmarks/--unknown-association/--clutter/--p-miss`` apply to every cell of
+the chosen preset (:func:`with_perception`); without them the cells are exactly the preset's.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -146,6 +150,36 @@ def preset_cells(name: str) -> tuple[Cell, ...]:
     if name == "all":
         return _dedupe(c for p in PRESETS if p not in ("all", "perception") for c in preset_cells(p))
     return PRESETS[name]()
+
+
+def with_perception(cells, *, landmarks=None, unknown_association=False, clutter_per_epoch=None,
+                    p_miss=None) -> tuple[Cell, ...]:
+    """The cells with the perception options of ``lmkf-gym sweep`` applied to each.
+
+    ``landmarks`` ("oracle" or "lidar", None: each cell's own) sets :attr:`Cell.landmarks`;
+    lidar detections carry no ids, so a lidar cell has ``known_association=False`` (as in the
+    SLAM wrapper), and ``unknown_association`` sets it False on every cell. ``clutter_per_epoch``
+    and ``p_miss`` (None: each cell's own) replace those fields of the cell's noise; they act
+    on the oracle's detections, so a nonzero value on a lidar cell is a ValueError naming the
+    option. Cells that become equal are kept once. With no option given the cells are returned
+    unchanged (the same configurations and hashes as the preset's).
+    """
+    from experiments.cli.args import LANDMARK_SOURCES, check_oracle_only
+    if landmarks is not None and landmarks not in LANDMARK_SOURCES:
+        raise ValueError(f"--landmarks: invalid choice {landmarks!r}; valid choices: {', '.join(LANDMARK_SOURCES)}")
+    out = []
+    for c in cells:
+        src = c.landmarks if landmarks is None else landmarks
+        where = "--landmarks lidar" if landmarks else "the preset's lidar cells (add --landmarks oracle)"
+        check_oracle_only(src, clutter_per_epoch, p_miss, where=where)
+        noise = c.noise
+        changes = {k: float(v) for k, v in (("clutter_per_epoch", clutter_per_epoch), ("p_miss", p_miss))
+                   if v is not None}
+        if changes:
+            noise = dataclasses.replace(noise, **changes)
+        known = c.known_association and not unknown_association and src != "lidar"
+        out.append(dataclasses.replace(c, noise=noise, landmarks=src, known_association=known))
+    return _dedupe(out)
 
 
 PRESETS = {

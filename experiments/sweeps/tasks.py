@@ -64,6 +64,18 @@ def config_record(log_key, digest: str, n_steps: int, noise: NoiseConfig) -> dic
         clutter_per_epoch=noise.clutter_per_epoch, noise=noise_record(noise))
 
 
+def with_perception_mode(record: dict, landmarks: str = "oracle", known_association: bool = True) -> dict:
+    """``record`` of a cell whose perception is not the default (oracle, known ids): its
+    ``log_source`` becomes ``<source>/<landmarks>[-unknown-ids]`` (e.g.
+    ``mujoco/lidar-unknown-ids``, ``nav/oracle-unknown-ids``), so it hashes apart from the
+    default cell on the same log and noise, and it gets ``landmarks`` and ``known_association``
+    keys (config_json). A default cell's record is returned unchanged (its hash as before)."""
+    if (landmarks, bool(known_association)) == ("oracle", True):
+        return record
+    source = f"{record['log_source']}/{landmarks}" + ("" if known_association else "-unknown-ids")
+    return dict(record, log_source=source, landmarks=landmarks, known_association=bool(known_association))
+
+
 def config_hash(record: dict) -> str:
     """Hash (16 hex digits) of a configuration: the log (by content digest) and the noise."""
     # the lidar fields enter the hash only when they differ from their defaults, so the hashes
@@ -156,11 +168,18 @@ def replay_task(log, task: Task, *, trajectories=None, trajectory_seed_below=Non
     # sensor offset, the true initial pose and (uses_rng) the run's seed (lmkf.registry.build)
     result = replay(log, task.estimator, noise=task.noise, seed=int(task.seed))
     runtime = time.perf_counter() - t0
-    metrics = dict(result.summary())
+    return replay_row(log, task, result, dict(result.summary()), runtime, trajectories=trajectories,
+                      trajectory_seed_below=trajectory_seed_below)
+
+
+def replay_row(log, task: Task, result, metrics: dict, runtime_s: float, *, trajectories=None,
+               trajectory_seed_below=None) -> dict:
+    """The row of a finished replay (:class:`lmkf.replay.RunResult`): the metrics and, as the task
+    asks, the per-step position error and NEES curves; writes the trajectories if asked."""
     stem = _trajectory_stem(task, trajectories, trajectory_seed_below)
     if stem:
         result.write_trajectories(trajectories, stem)
-    row = dict(metrics=metrics, runtime_s=runtime)
+    row = dict(metrics=metrics, runtime_s=runtime_s)
     if task.curve:
         row["curve"] = np.asarray(result.position_error, dtype=np.float32)
         row["curve_dt_s"] = float(np.median(log.dt))
@@ -172,12 +191,18 @@ def replay_task(log, task: Task, *, trajectories=None, trajectory_seed_below=Non
 def nav_task(log, task: Task, *, trajectories=None, trajectory_seed_below=None) -> dict:
     """One closed-loop episode of ``LMKF/CarSlamNav-v0``: the waypoint follower acts on the
     estimate of ``task.estimator`` (:func:`experiments.navigation.episode.run_episode`); the metrics are the
-    outcome (success, collision, time to goal) and the errors measured in true coordinates."""
+    outcome (success, collision, time to goal) and the errors measured in true coordinates.
+    ``task.landmarks`` is the env's ``landmark_source``; ``task.known_association`` False makes
+    the filter associate by gated nearest neighbour (as ``lmkf-gym compare``)."""
     from experiments.navigation.episode import episode_metrics, run_episode
     base, overrides = run_spec(task)
+    if not task.known_association:
+        overrides = dict(overrides, known_association=False)
     t0 = time.perf_counter()
+    # with lidar the SLAM wrapper also assumes the extractor's measured detection noise (as compare)
     ep = run_episode(base, task.scenario, task.noise, int(task.seed), task.speed_mps,
-                     route_length_m=task.route_length_m or None, estimator_config=overrides or None)
+                     route_length_m=task.route_length_m or None, estimator_config=overrides or None,
+                     sensor_kwargs={"landmark_source": task.landmarks} if task.landmarks != "oracle" else None)
     runtime = time.perf_counter() - t0
     stem = _trajectory_stem(task, trajectories, trajectory_seed_below)
     if stem:
@@ -270,9 +295,10 @@ def run_chunk(log_ref, tasks, kind: str = "replay", options=None, code_version: 
             continue
         fn = synthetic_task if kind == "synthetic" else nav_task if task.kind == "nav" else replay_task
         try:
-            if kind != "synthetic" and (task.landmarks != "oracle" or not task.known_association):
+            perceived = task.landmarks != "oracle" or not task.known_association
+            if kind != "synthetic" and task.kind != "nav" and perceived:
                 from experiments.sweeps.perception import perception_task
-                out = perception_task(log, task, log_ref)
+                out = perception_task(log, task, log_ref, **options)
             else:
                 out = fn(log, task, **options)
             # CPU seconds of the task in this process: the compute budget without contention

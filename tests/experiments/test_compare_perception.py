@@ -28,7 +28,7 @@ def test_compare_oracle_with_unknown_ids_clutter_and_misses(capsys):
 
 @pytest.mark.parametrize("argv,match", [
     (["--scenario", "nowhere"], "unknown scenario"),
-    (["--p-miss", "1.5"], "p-miss must be in"),
+    (["--p-miss", "1.5"], "argument --p-miss: must be in [0, 1)"),
     (["--landmarks", "lidar", "--clutter", "1"], "act on the oracle"),
     (["--landmarks", "camera"], "invalid choice"),
 ])
