@@ -105,3 +105,19 @@ def perception_options(args) -> dict:
                 clutter_per_epoch=getattr(args, "clutter", None), p_miss=getattr(args, "p_miss", None))
     check_oracle_only(landmarks, opts["clutter_per_epoch"], opts["p_miss"])
     return opts
+
+
+def scenario_arg(text: str) -> str:
+    """An argparse ``type`` for ``--scenario``: a stored scenario name (``models.SCENARIO_NAMES``)
+    or the path of a scenario ``.json`` file, loaded now (:func:`models.scenarios.load_scenario`),
+    so a missing or malformed file is an argparse error naming it."""
+    from models.scenarios import SCENARIO_NAMES, load_scenario
+    if text in SCENARIO_NAMES:
+        return text
+    if text.endswith(".json"):
+        try:
+            load_scenario(text)
+        except (OSError, ValueError) as exc:
+            raise argparse.ArgumentTypeError(f"{text}: {exc}")
+        return text
+    raise argparse.ArgumentTypeError(f"unknown scenario {text!r}; valid: {', '.join(SCENARIO_NAMES)} or a .json path")

@@ -36,7 +36,7 @@ import time
 import numpy as np
 
 from experiments.cli.args import (add_perception_arguments, default_estimators, estimator_list, nonnegative_float,
-                                  nonnegative_int, perception_options, positive_float, positive_int)
+                                  nonnegative_int, perception_options, positive_float, positive_int, scenario_arg)
 from experiments.navigation.episode import episode_metrics, run_episode  # noqa: F401  (run_episode: public here too)
 
 #: keys of each entry of ``results`` in the ``--json`` output
@@ -48,7 +48,7 @@ SCENARIOS = ("closed_loop", "open_loop")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--scenario", type=_scenario_arg, default="closed_loop",
+    p.add_argument("--scenario", type=scenario_arg, default="closed_loop",
                    help=f"route and map: one of {', '.join(SCENARIOS)} or a scenario .json path")
     add_perception_arguments(p)   # --landmarks, --unknown-association, --clutter, --p-miss
     p.add_argument("--estimators", type=estimator_list, default=None,
@@ -78,20 +78,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trajectories", default=None, metavar="DIR",
                    help="write each run's estimated and true trajectory (TUM) and final map (CSV) into "
                         "DIR as {estimator}_run{i}_seed{seed}_* (lmkf.trajectory_io; checked before any work)")
-
-
-def _scenario_arg(text: str) -> str:
-    """A stored scenario name or a path to a scenario .json file (checked now)."""
-    if text in SCENARIOS:
-        return text
-    if text.endswith(".json"):
-        from models.scenarios import load_scenario
-        try:
-            load_scenario(text)
-        except (OSError, ValueError) as exc:
-            raise argparse.ArgumentTypeError(f"{text}: {exc}")
-        return text
-    raise argparse.ArgumentTypeError(f"unknown scenario {text!r}; valid: {', '.join(SCENARIOS)} or a .json path")
 
 
 def add_parser(sub) -> argparse.ArgumentParser:

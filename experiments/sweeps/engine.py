@@ -3,6 +3,7 @@
     lmkf-gym sweep --preset fig4 --runs 50 [--estimators lmkf,ekf,...] [--workers N]
                    [--scheduler tcp://HOST:PORT] [--db out/sweeps.db] [--out out/sweeps]
                    [--landmarks oracle|lidar] [--unknown-association] [--clutter N] [--p-miss P]
+                   [--scenario NAME|PATH.json]
 
 Each preset (:mod:`experiments.sweeps.presets`) is a grid of cells (path, speed, noise); every
 estimator runs on every cell with the seeds 0..runs-1 (paired: the same seed is the same noise
@@ -16,8 +17,9 @@ BLAS pinned to one thread each) or, with ``--scheduler``, on a dask.distributed 
 All input is checked before any work starts.
 
 ``--landmarks``, ``--unknown-association``, ``--clutter`` and ``--p-miss`` (as in ``lmkf-gym
-compare``) override every cell of the preset; the overridden cells are configurations of their
-own (another configuration hash), so they never mix with the preset's rows in one database.
+compare``) override every cell of the preset, ``--scenario`` puts every cell on one path; the
+overridden cells are configurations of their own (another configuration hash), so they never
+mix with the preset's rows in one database.
 """
 
 from __future__ import annotations
@@ -37,9 +39,9 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from experiments.cli.args import add_perception_arguments, perception_options
+from experiments.cli.args import add_perception_arguments, perception_options, scenario_arg
 from experiments.sweeps import logs as logs_mod
-from experiments.sweeps.presets import PRESETS, preset_cells, with_perception
+from experiments.sweeps.presets import PRESETS, preset_cells, with_perception, with_scenario
 from experiments.sweeps.store import StoreError, open_store
 from experiments.sweeps.tasks import (Task, all_estimators, check_estimators, config_hash, config_record,
                                       parse_task_kind, run_chunk, with_perception_mode)
@@ -86,12 +88,16 @@ def git_version() -> str:
 
 
 # -- planning ------------------------------------------------------------------------------
-def sweep_cells(preset: str, perception=None) -> tuple:
+def sweep_cells(preset: str, perception=None, scenario=None) -> tuple:
     """The cells of ``preset`` with the perception overrides (keywords of
-    :func:`experiments.sweeps.presets.with_perception`; None or all unset: the preset's cells)."""
+    :func:`experiments.sweeps.presets.with_perception`) and on ``scenario`` (a stored name or a
+    scenario .json path, made absolute; :func:`~experiments.sweeps.presets.with_scenario`);
+    None or all unset: the preset's cells."""
     cells = preset_cells(preset)
     if perception and any(v not in (None, False) for v in perception.values()):
         cells = with_perception(cells, **perception)
+    if scenario is not None:
+        cells = with_scenario(cells, logs_mod.scenario_id(scenario))
     return cells
 
 
@@ -110,13 +116,15 @@ class Plan:
 
 def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mujoco", wheelbase_m=1.0,
                first_seed=0, retry_failed=False, rerun_stale=False, record_fn=logs_mod.record, pin_logs=False,
-               nav_route_m=None, perception=None, log=print) -> Plan:
+               nav_route_m=None, perception=None, scenario=None, log=print) -> Plan:
     """Record or load the logs of ``preset``, register its configurations, list pending tasks.
 
     ``perception``: keywords of :func:`experiments.sweeps.presets.with_perception` (the sweep's
     ``--landmarks``, ``--unknown-association``, ``--clutter``, ``--p-miss``) applied to every
-    cell; they enter each cell's configuration record and hash (:func:`sweep_cells`)."""
-    all_cells = sweep_cells(preset, perception)
+    cell; they enter each cell's configuration record and hash (:func:`sweep_cells`).
+    ``scenario``: every cell on this path (its configuration's ``scenario``; the log's digest
+    covers the world's contents)."""
+    all_cells = sweep_cells(preset, perception, scenario)
     cells = [c for c in all_cells if c.kind == "replay"]
     nav_cells = [c for c in all_cells if c.kind == "nav"]
     keys = sorted({logs_mod.LogKey(source, c.scenario, c.speed_mps, wheelbase_m) for c in cells},
@@ -487,6 +495,9 @@ def add_parser(sub) -> None:
                    help="physics of the logs: mujoco (default), kinematic (Bailey's eq. 1 simulator), "
                         "tiny (a small kinematic test loop)")
     add_perception_arguments(p, per_cell=True)   # the same options and checks as compare
+    p.add_argument("--scenario", type=scenario_arg, default=None,
+                   help="run every cell on this path: a stored scenario name or a scenario .json path "
+                        "(default: each cell's own; not with --log-source tiny)")
     p.add_argument("--wheelbase", type=float, default=1.0, help="wheelbase D in m (default 1.0)")
     p.add_argument("--nav-route-m", type=float, default=None,
                    help="route length of the nav preset's episodes in m (default 200)")
@@ -533,7 +544,10 @@ def main(args, *, task: str = "replay", claim_ttl_s: float = CLAIM_TTL_S) -> int
     if not args.wheelbase > 0:
         raise ValueError(f"--wheelbase must be > 0, got {args.wheelbase}")
     perception = perception_options(args)
-    cells = sweep_cells(args.preset, perception)
+    on_scenario = getattr(args, "scenario", None)
+    if on_scenario is not None and args.log_source == "tiny":
+        raise ValueError("--scenario: --log-source tiny drives its own fixed test loop; use mujoco or kinematic")
+    cells = sweep_cells(args.preset, perception, on_scenario)
     overridden = cells != preset_cells(args.preset)
     if args.log_source != "mujoco" and any(c.kind == "replay" and c.landmarks == "lidar" for c in cells):
         raise ValueError(f"--log-source {args.log_source}: lidar cells need --log-source mujoco (the scans "
@@ -562,7 +576,8 @@ def main(args, *, task: str = "replay", claim_ttl_s: float = CLAIM_TTL_S) -> int
             plan = plan_sweep(args.preset, args.runs, estimators, store=store, log_dir=args.log_dir,
                               source=args.log_source, wheelbase_m=args.wheelbase, first_seed=args.first_seed,
                               retry_failed=args.retry_failed, rerun_stale=args.rerun_stale,
-                              pin_logs=args.pin_logs, nav_route_m=args.nav_route_m, perception=perception)
+                              pin_logs=args.pin_logs, nav_route_m=args.nav_route_m, perception=perception,
+                              scenario=on_scenario)
             where = f"dask at {address}" if client else f"{workers} local worker process(es)"
             print(f"sweep {args.preset}: {len(plan.configs)} configurations x {len(estimators)} estimators x "
                   f"{args.runs} runs = {plan.n_total} tasks; {plan.n_skipped} already stored; "
@@ -579,8 +594,8 @@ def main(args, *, task: str = "replay", claim_ttl_s: float = CLAIM_TTL_S) -> int
             for line in summary.lines():
                 print(line)
             if overridden and not args.no_figures:
-                print("figures: not written (the preset's figures select cells by path, speed and noise, "
-                      "not by landmark source, association, clutter or misses)")
+                print("figures: not written (the preset's figures select cells by the preset's paths, speed "
+                      "and noise, not by landmark source, association, clutter or misses)")
             elif not args.no_figures and not summary.interrupted:
                 _write_figures(args.preset, store, args.out, estimators)
     finally:

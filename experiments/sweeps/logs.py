@@ -114,13 +114,30 @@ def log_digest(log: SensorLog) -> str:
     return h.hexdigest()[:16]
 
 
+def scenario_id(scenario: str) -> str:
+    """How a sweep names a path: a stored scenario by its name, a scenario .json file by its
+    absolute path (so a rerun from another directory finds the same configurations)."""
+    return os.path.abspath(scenario) if str(scenario).endswith(".json") else scenario
+
+
+def _scenario_label(scenario: str) -> str:
+    """The scenario in a log's file name: its name, or for a .json file its name without the
+    suffix and a digest of its contents (a changed file is another recording, also under --pin-logs)."""
+    if not str(scenario).endswith(".json"):
+        return scenario
+    digest = hashlib.sha256(Path(scenario).read_bytes()).hexdigest()[:10]
+    return f"{Path(scenario).stem}-{digest}"
+
+
 def _stem(key: LogKey) -> str:
-    return f"{key.source}-{key.scenario}-v{key.speed_mps:g}-D{key.wheelbase_m:g}"
+    return f"{key.source}-{_scenario_label(key.scenario)}-v{key.speed_mps:g}-D{key.wheelbase_m:g}"
 
 
 def log_path(key: LogKey, log_dir, version: str | None = None) -> Path:
     version = code_version(key.source) if version is None else version
     ident = json.dumps([key.source, key.scenario, key.speed_mps, key.wheelbase_m, version])
+    if key.scenario.endswith(".json"):
+        ident = json.dumps([key.source, _scenario_label(key.scenario), key.speed_mps, key.wheelbase_m, version])
     h = hashlib.sha256(ident.encode()).hexdigest()[:12]
     return Path(log_dir) / f"{_stem(key)}-{h}.npz"
 
@@ -136,7 +153,9 @@ def check_scenario(source: str, scenario: str) -> None:
     if source == "tiny":
         return
     import models
-    if scenario not in models.SCENARIO_NAMES:
+    if str(scenario).endswith(".json"):
+        models.load_scenario(scenario)   # ScenarioFormatError (a ValueError) naming the file
+    elif scenario not in models.SCENARIO_NAMES:
         raise ValueError(f"unknown scenario {scenario!r}; valid choices: {', '.join(models.SCENARIO_NAMES)}")
 
 

@@ -36,7 +36,8 @@ all            every cell above but perception (each configuration once)
 =============  =============================================================================
 
 ``lmkf-gym sweep --landmarks/--unknown-association/--clutter/--p-miss`` apply to every cell of
-the chosen preset (:func:`with_perception`); without them the cells are exactly the preset's.
+the chosen preset (:func:`with_perception`), and ``--scenario`` puts every cell on one path
+(:func:`with_scenario`); without them the cells are exactly the preset's.
 """
 
 from __future__ import annotations
@@ -180,6 +181,12 @@ def with_perception(cells, *, landmarks=None, unknown_association=False, clutter
         known = c.known_association and not unknown_association and src != "lidar"
         out.append(dataclasses.replace(c, noise=noise, landmarks=src, known_association=known))
     return _dedupe(out)
+
+
+def with_scenario(cells, scenario: str) -> tuple[Cell, ...]:
+    """The cells on ``scenario`` (a stored name or a scenario .json path) instead of their own
+    path; cells that become equal (fig6's closed- and open-loop twins) are kept once."""
+    return _dedupe(dataclasses.replace(c, scenario=scenario) for c in cells)
 
 
 PRESETS = {

@@ -255,3 +255,58 @@ def test_bad_perception_options_exit_2_naming_the_option_before_any_work(tmp_pat
     err = capsys.readouterr().err
     assert match in err and "Traceback" not in err
     assert not (tmp_path / "r.db").exists()
+
+
+# -- --scenario -------------------------------------------------------------------------------
+def _world(path, seed):
+    """A 40 m x 30 m loop with trees 5-7 m off the route, shifted by ``seed`` (another world)."""
+    import numpy as np
+    from models.scenarios import Scenario
+    rng = np.random.default_rng(seed)
+    wp = np.array([[0, 0], [40, 0], [40, 30], [0, 30], [0, 0]], float)
+    lm = np.concatenate([np.stack([np.linspace(2, 38, 6), np.full(6, y)], 1) for y in (-6.0, 6.0, 24.0, 36.0)])
+    lm += rng.uniform(-1.0, 1.0, lm.shape)
+    Scenario(name="w", waypoints=wp, landmarks=lm, landmark_radii=np.full(len(lm), 0.3),
+             start_pose=np.zeros(3)).save(path)
+    return path
+
+
+def test_a_sweep_on_a_scenario_json_keys_logs_and_configurations_by_the_world(tmp_path, capsys):
+    world = _world(tmp_path / "w.json", 3)
+    argv = _argv(tmp_path, "--preset", "fig3", "--estimators", "lmkf", "--runs", "1", "--scenario", str(world),
+                 "--landmarks", "lidar", source="mujoco")
+    assert cli.main(["sweep", *argv]) == 0
+    (log,) = (tmp_path / "logs").glob("*.npz")        # fig3's two paths became one
+    assert log.name.startswith("mujoco-w-") and perception.scans_path(log).exists()
+    configs, runs = _configs(tmp_path / "r.db")
+    assert [(c["scenario"], c["log_source"]) for c in configs] == [(str(world), "mujoco/lidar-unknown-ids")]
+    with open_store(tmp_path / "r.db") as st:
+        (row,) = st.rows()
+    m = json.loads(row["metrics_json"])
+    assert row["status"] == "ok" and m["rmse_position_m"] < 1.0 and m["detections"] > 50 and m["true_seen"] >= 12
+    capsys.readouterr()
+    assert cli.main(["sweep", *argv]) == 0
+    assert "1 planned, 1 already in the database, 0 ran ok" in capsys.readouterr().out
+    # another world in the same file: another recording and configuration, the old rows kept apart
+    _world(world, 4)
+    assert cli.main(["sweep", *argv]) == 0
+    assert len(list((tmp_path / "logs").glob("*.npz"))) == 2
+    configs, runs = _configs(tmp_path / "r.db")
+    assert len(configs) == 2 and sorted(runs.values()) == [1, 1]
+
+
+@pytest.mark.parametrize("args,match", [
+    (["--scenario", "nowhere.json"], "argument --scenario: nowhere.json: scenario file nowhere.json does not exist"),
+    (["--scenario", "forest"], "argument --scenario: unknown scenario 'forest'; valid: closed_loop, open_loop"),
+])
+def test_a_bad_scenario_is_an_argparse_error(tmp_path, capsys, args, match):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["sweep", *_argv(tmp_path, "--preset", "fig3", *args)])
+    assert exc.value.code == 2 and match in capsys.readouterr().err
+
+
+def test_a_scenario_json_with_the_tiny_log_source_is_an_error(tmp_path, capsys):
+    world = _world(tmp_path / "w.json", 3)
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["sweep", *_argv(tmp_path, "--preset", "fig3", "--scenario", str(world))])
+    assert exc.value.code == 2 and "--scenario: --log-source tiny drives its own" in capsys.readouterr().err
