@@ -125,6 +125,7 @@ PROPOSALS = ("sequential", "batch")
 _LOG_2PI = math.log(2.0 * math.pi)
 _EPS_EYE = {n: EPS * np.eye(n) for n in (2, 3, 4, 5)}
 _MAX = np.maximum.reduce
+_MIN = np.minimum.reduce
 #: relative floor of the smallest eigenvalue of every particle covariance (UnscentedFastSLAM._keep_psd)
 PSD_FLOOR = 1e-12
 
@@ -295,17 +296,29 @@ class UnscentedFastSLAM(Estimator):
         self._post = None          # refined proposals of the last update (until the next predict)
         self._moments = None       # cached pose moments
         self._wcache = None        # (logw array, weights, sqrt weights), valid while logw is that array
+        self._wlist = None         # (logw array, weights as a list), the same for estimate_row
         c = self._w_pred[2]
         sv = math.sqrt(c * self.Q[0, 0] + EPS)             # chol of the diagonal Q block (+ eps I)
         sg = math.sqrt(c * self.Q[1, 1] + EPS)
-        self._dv = np.zeros(11)
-        self._dG = np.zeros(11)
-        self._dv[4], self._dv[9] = sv, -sv
-        self._dG[5], self._dG[10] = sg, -sg
         wc = self._w_pred[1]
-        self._swc_pred = np.sqrt(wc)[:, None] if np.all(wc >= 0) else None
-        self._Xp = np.empty((N, 11, 3))                     # scratch sigma points
-        self._Xq = np.empty((N, 11, 3))
+        self._swc_pred = np.sqrt(wc) if np.all(wc >= 0) else None
+        self._sv_sg = (sv, sg)
+        self._vdt = np.empty(11)                            # scratch of predict
+        self._Gk = np.empty(11)
+        self._inc = np.zeros(11)
+        self._Sp = np.zeros((3, N, 11))                     # sigma deviations (pose points only)
+        self._Dp = np.empty((3, N, 11))
+        self._Sq = np.zeros((3, N, 11))                     # the same in the proposal
+        wc = self._w_prop[1]
+        self._swc_prop = np.sqrt(wc) if np.all(wc >= 0) else None
+        wc, c = self._w_feat[1:]
+        self._swc_feat = np.sqrt(wc) if np.all(wc >= 0) else None
+        W = np.zeros((2, 1, 9))                             # noise columns of the landmark update
+        W[0, 0, 3] = math.sqrt(c * self.R[0, 0] + EPS)
+        W[1, 0, 4] = math.sqrt(c * self.R[1, 1] + EPS)
+        W[:, :, 7:9] = -W[:, :, 3:5]
+        self._W_feat = W
+        self._adj_sign = np.array([[1.0, -1.0], [-1.0, 1.0]])  # adj(S) = sign * S[::-1, ::-1] (S symmetric)
 
     # ------------------------------------------------------------------ helpers
     @property
@@ -405,27 +418,51 @@ class UnscentedFastSLAM(Estimator):
         check_step_length(control.speed_mps, dt)
         wm, wc, c = self._w_pred
         L, self.Pv = self._chol(c, self.Pv)                 # (N, 3, 3)
-        cols = np.swapaxes(L, -1, -2)                       # row i = column i of L
-        X = self._Xp
-        X[:] = self.xv[:, None, :]
-        X[:, 1:4] += cols
-        X[:, 6:9] -= cols
-        Y = motion(X, self._dv + float(control.speed_mps), self._dG + float(control.steering_rad),
-                   dt, self.config.wheelbase_m)             # (N, 11, 3), theta wrapped
-        th0 = Y[:, 0, 2]
-        dth = _wrapped(Y[:, :, 2] - th0[:, None])           # angles relative to the centre point
-        mean = wm @ Y
-        mth = dth @ wm
-        d = Y - mean[:, None, :]
-        d[:, :, 2] = dth - mth[:, None]
+        # Sigma points relative to x_v, component-major: S[i, n, k] is component i of point k of
+        # particle n minus x_v; zero but for the +-columns of L. The motion is evaluated as
+        # increments D on S (x_v added to the mean only), headings relative to the centre point's.
+        S, D = self._Sp, self._Dp
+        Lt = L.transpose(1, 0, 2)                           # Lt[i, n, k] = L[n, i, k]
+        S[:, :, 1:4] = Lt
+        np.negative(Lt, out=S[:, :, 6:9])
+        v, G = float(control.speed_mps), float(control.steering_rad)
+        sv, sg = self._sv_sg
+        vdt = self._vdt                                     # (v + dv_k) dt, k = 0..10
+        vdt.fill(v * dt)
+        vdt[4], vdt[9] = (sv + v) * dt, (-sv + v) * dt
+        Gk = self._Gk                                       # G + dG_k
+        Gk.fill(G)
+        Gk[5], Gk[10] = sg + G, -sg + G
+        # heading increments of eq. (1), v_k dt sin(G_k) / D, relative to the centre point's:
+        # nonzero only for the four noise points
+        wb, sG = self.config.wheelbase_m, math.sin(G)
+        inc0 = v * dt * sG / wb
+        inc = self._inc
+        inc[4] = (sv + v) * dt * sG / wb - inc0
+        inc[9] = (-sv + v) * dt * sG / wb - inc0
+        inc[5] = v * dt * math.sin(sg + G) / wb - inc0
+        inc[10] = v * dt * math.sin(-sg + G) / wb - inc0
+        a = S[2] + self.xv[:, 2:3]                          # sigma headings
+        a += Gk
+        np.multiply(np.cos(a), vdt, out=D[0])
+        np.multiply(np.sin(a), vdt, out=D[1])
+        D[:2] += S[:2]
+        np.add(S[2], inc, out=D[2])
+        if _MAX(np.abs(D[2]), axis=None) >= np.pi:          # spreads beyond pi: wrapped
+            D[2] = wrap_angle(D[2])
+        m = D @ wm                                          # (3, N)
+        d = D - m[:, :, None]
         if self._swc_pred is not None:                      # B^T B is exactly symmetric
-            B = d * self._swc_pred
+            B = (d * self._swc_pred).transpose(1, 2, 0)     # (N, 11, 3)
             self.Pv = np.swapaxes(B, 1, 2) @ B
         else:                                               # a negative W_c^0 (small alpha)
+            d = d.transpose(1, 2, 0)
             P = (np.swapaxes(d, 1, 2) * wc) @ d
             self.Pv = 0.5 * (P + np.swapaxes(P, 1, 2))
-        mean[:, 2] = _wrapped(th0 + mth)
-        self.xv = mean
+        x = self.xv + m.T
+        x[:, 2] += inc0
+        x[:, 2] = _wrapped(x[:, 2])
+        self.xv = x
         self._post = None
         self._moments = None
         self.stats.predictions += 1
@@ -517,55 +554,106 @@ class UnscentedFastSLAM(Estimator):
         # landmark sigma columns (the landmarks do not change during the proposal loop)
         Lf, lP = self._chol(c, self.lP[pi, slots])
         self.lP[pi, slots] = lP
-        F = np.empty((pi.size, 11, 2))
-        F[:] = self.lm[pi, slots][:, None, :]
-        cf = np.swapaxes(Lf, -1, -2)
-        F[:, 4:6] += cf
-        F[:, 9:11] -= cf
-        Fall = np.empty((N, m, 11, 2))
-        Fall[pi, dj] = F
         if self.config.proposal == "batch":
+            F = np.empty((pi.size, 11, 2))
+            F[:] = self.lm[pi, slots][:, None, :]
+            cf = np.swapaxes(Lf, -1, -2)
+            F[:, 4:6] += cf
+            F[:, 9:11] -= cf
+            Fall = np.empty((N, m, 11, 2))
+            Fall[pi, dj] = F
             self._proposals_batch(matched, Fall, z)
             return
-        X = self._Xq
+        # Component-major sigma points: F[i, n, j, k] is component i of landmark point k for
+        # particle n and detection j; the pose points are x_v + S[:, n, k], S zero but for the
+        # +-columns of chol(c P_v + eps I) (order 0, +pose 1..3, +landmark 4..5, -pose, -landmark).
+        F = np.empty((2, pi.size, 11))
+        F[:] = self.lm[pi, slots].T[:, :, None]
+        cf = Lf.transpose(1, 0, 2)                          # cf[i, p, k] = Lf[p, i, k]
+        F[:, :, 4:6] += cf
+        F[:, :, 9:11] -= cf
+        Fall = np.empty((2, N, m, 11))
+        Fall[:, pi, dj] = F
         R = self.R
+        ox, oy = self.offset
+        swc = self._swc_prop
         every = matched.all(axis=0)
         for j in range(m):
             if every[j]:
                 p = slice(None)
-                xv, Pv, Fj, Xj = self.xv, self.Pv, Fall[:, j], X
+                xv, Pv, Fj, Sj = self.xv, self.Pv, Fall[:, :, j], self._Sq
             else:
                 p = np.flatnonzero(matched[:, j])
                 if p.size == 0:
                     continue
-                xv, Pv, Fj, Xj = self.xv[p], self.Pv[p], Fall[p, j], X[p]
+                xv, Pv, Fj, Sj = self.xv[p], self.Pv[p], Fall[:, p, j], self._Sq[:, :p.size]
             Lv, Pv = self._chol(c, Pv)
-            cv = np.swapaxes(Lv, -1, -2)
-            Xj[:] = xv[:, None, :]
-            Xj[:, 1:4] += cv
-            Xj[:, 6:9] -= cv
-            Z = observe(Xj, Fj, self.offset)                # (P, 11, 2)
-            b0 = Z[:, 0, 1].copy()
-            Z[:, :, 1] = _wrapped(Z[:, :, 1] - b0[:, None])     # bearings relative to the centre
-            zhat = wm @ Z
-            A = Z - zhat[:, None, :]
-            S = _weighted_gram(A, wc) + R
+            Lt = Lv.transpose(1, 0, 2)
+            Sj[:, :, 1:4] = Lt
+            np.negative(Lt, out=Sj[:, :, 6:9])
+            # observe(x_v + S, F), every bearing relative to the centre point's, wrapped
+            th = Sj[2] + xv[:, 2:3]
+            dx = Fj[0] - xv[:, 0:1]
+            dx -= Sj[0]
+            dy = Fj[1] - xv[:, 1:2]
+            dy -= Sj[1]
+            if ox or oy:                                    # the sensor's lever arm
+                ct, st = np.cos(th), np.sin(th)
+                dx -= ct * ox - st * oy
+                dy -= st * ox + ct * oy
+            Z = np.empty((2,) + dx.shape)
+            np.hypot(dx, dy, out=Z[0])
+            bk = Z[1]
+            np.arctan2(dy, dx, out=bk)
+            bk -= th
+            b0 = bk[:, 0].copy()
+            bk -= b0[:, None]
+            if _MAX(np.abs(bk), axis=None) >= np.pi:
+                Z[1] = wrap_angle(bk)
+            zhat = Z @ wm                                   # (2, P)
+            A = Z - zhat[:, :, None]
+            if swc is not None:                             # S = B^T B + R, exactly symmetric
+                B = A * swc
+                S = B.transpose(1, 0, 2) @ B.transpose(1, 2, 0)
+            else:
+                S = (A * wc).transpose(1, 0, 2) @ A.transpose(1, 2, 0)
+                S = 0.5 * (S + np.swapaxes(S, 1, 2))
+            S += R
             # U = sum_k Wc_k (X_k - x_v) A_k^T: only the +-pose columns are nonzero
-            U = wc[1] * (Lv @ (A[:, 1:4] - A[:, 6:9]))     # (P, 3, 2)
-            Si = np.linalg.inv(S)
+            U = wc[1] * (Lv @ (A[:, :, 1:4] - A[:, :, 6:9]).transpose(1, 2, 0))   # (P, 3, 2)
+            f = S.reshape(-1, 4)
+            det = f[:, 0] * f[:, 3] - f[:, 1] * f[:, 2]
+            nu = z[j] - zhat.T
+            nb = nu[:, 1]
+            nb -= b0
+            nb += np.pi                                     # wrap_angle, inline
+            np.mod(nb, 2.0 * np.pi, out=nb)
+            nb -= np.pi
+            pd = _MIN(det) > 0                              # S = Gram + R is PD; NaN is not
+            Si = S[:, ::-1, ::-1] * (self._adj_sign / det[:, None, None]) if pd else np.linalg.inv(S)
             K = U @ Si
-            nu = z[j] - zhat
-            nu[:, 1] = wrap_angle(nu[:, 1] - b0)
             xn = xv + (K @ nu[:, :, None])[:, :, 0]
             xn[:, 2] = _wrapped(xn[:, 2])
             Pn = Pv - K @ np.swapaxes(U, 1, 2)
-            self.xv[p] = xn
-            self.Pv[p] = 0.5 * (Pn + np.swapaxes(Pn, 1, 2))   # kept PSD after the loop
-            det = S[:, 0, 0] * S[:, 1, 1] - S[:, 0, 1] * S[:, 1, 0]
-            nis = np.einsum("ni,nij,nj->n", nu, Si, nu)
-            ok = det > 0                                    # S = Gram + R is PD; guard anyway
-            ll = -0.5 * (nis + np.log(np.where(ok, det, 1.0))) - _LOG_2PI
-            self.logw[p] += np.where(ok & np.isfinite(ll), ll, -np.inf)
+            Pn += np.swapaxes(Pn, 1, 2)
+            Pn *= 0.5                                       # kept PSD after the loop
+            nis = (nu[:, None, :] @ (Si @ nu[:, :, None]))[:, 0, 0]
+            if pd:
+                ll = -0.5 * (nis + np.log(det)) - _LOG_2PI
+                if not math.isfinite(ll.sum()):
+                    ll = np.where(np.isfinite(ll), ll, -np.inf)
+            else:
+                ok = det > 0
+                ll = -0.5 * (nis + np.log(np.where(ok, det, 1.0))) - _LOG_2PI
+                ll = np.where(ok & np.isfinite(ll), ll, -np.inf)
+            if every[j]:
+                self.xv = xn
+                self.Pv = Pn
+                self.logw += ll
+            else:
+                self.xv[p] = xn
+                self.Pv[p] = Pn
+                self.logw[p] += ll
         rows = np.flatnonzero(matched.any(axis=1))
         self.Pv[rows] = self._keep_psd(self.Pv[rows])
 
@@ -617,24 +705,52 @@ class UnscentedFastSLAM(Estimator):
         wm, wc, c = self._w_feat
         lm, lP = self.lm[pi, slots], self.lP[pi, slots]
         Lf, lP = self._chol(c, lP)
-        cf = np.swapaxes(Lf, -1, -2)
-        F = np.repeat(lm[:, None, :], 9, axis=1)            # sigma order: 0, +f1 +f2 +w1 +w2, -...
-        F[:, 1:3] += cf
-        F[:, 5:7] -= cf
-        W = np.zeros((9, 2))
-        W[3, 0] = math.sqrt(c * self.R[0, 0] + EPS)
-        W[4, 1] = math.sqrt(c * self.R[1, 1] + EPS)
-        W[7:9] = -W[3:5]
-        Z = observe(self.xv[pi][:, None, :], F, self.offset) + W
-        b0 = Z[:, 0, 1].copy()
-        Z[:, :, 1] = _wrapped(Z[:, :, 1] - b0[:, None])
-        zhat = wm @ Z
-        D = Z - zhat[:, None, :]
-        St = _weighted_gram(D, wc)
-        Sig = wc[1] * (Lf @ (D[:, 1:3] - D[:, 5:7]))      # only the +-landmark columns move x_f
-        K = Sig @ np.linalg.inv(St)
-        nu = z - zhat
-        nu[:, 1] = wrap_angle(nu[:, 1] - b0)
+        # component-major sigma points F[i, p, k] (order 0, +f1 +f2 +w1 +w2, -f1 -f2 -w1 -w2)
+        F = np.empty((2, pi.size, 9))
+        F[:] = lm.T[:, :, None]
+        cf = Lf.transpose(1, 0, 2)                          # cf[i, p, k] = Lf[p, i, k]
+        F[:, :, 1:3] += cf
+        F[:, :, 5:7] -= cf
+        xv = self.xv[pi]
+        sx, sy = xv[:, 0:1], xv[:, 1:2]                     # the sensor (one pose per pair)
+        ox, oy = self.offset
+        if ox or oy:
+            ct, st = np.cos(xv[:, 2:3]), np.sin(xv[:, 2:3])
+            sx = sx + (ct * ox - st * oy)
+            sy = sy + (st * ox + ct * oy)
+        F[0] -= sx
+        F[1] -= sy
+        Z = np.empty_like(F)
+        np.hypot(F[0], F[1], out=Z[0])
+        bk = Z[1]
+        np.arctan2(F[1], F[0], out=bk)
+        b0 = bk[:, 0] - xv[:, 2]                            # the centre point's bearing, unwrapped
+        bk -= bk[:, :1].copy()                              # bearings relative to it (theta cancels)
+        Z += self._W_feat                                   # the noise points: +-sqrt(c R) columns
+        if _MAX(np.abs(bk), axis=None) >= np.pi:
+            Z[1] = wrap_angle(bk)
+        zhat = Z @ wm                                       # (2, P)
+        D = Z - zhat[:, :, None]
+        if self._swc_feat is not None:
+            B = D * self._swc_feat
+            St = B.transpose(1, 0, 2) @ B.transpose(1, 2, 0)
+        else:
+            St = (D * wc).transpose(1, 0, 2) @ D.transpose(1, 2, 0)
+            St = 0.5 * (St + np.swapaxes(St, 1, 2))
+        # only the +-landmark columns move x_f
+        Sig = wc[1] * (Lf @ (D[:, :, 1:3] - D[:, :, 5:7]).transpose(1, 2, 0))
+        f = St.reshape(-1, 4)
+        det = f[:, 0] * f[:, 3] - f[:, 1] * f[:, 2]
+        if _MIN(det) > 0:                                   # closed-form inverse of S_t
+            K = Sig @ (St[:, ::-1, ::-1] * (self._adj_sign / det[:, None, None]))
+        else:
+            K = Sig @ np.linalg.inv(St)
+        nu = z - zhat.T
+        nb = nu[:, 1]
+        nb -= b0
+        nb += np.pi                                         # wrap_angle, inline
+        np.mod(nb, 2.0 * np.pi, out=nb)
+        nb -= np.pi
         for k in np.flatnonzero(pi == getattr(self, "_innovation_particle", -1)).tolist():
             self._record_innovation(nu[k], St[k])
         self.lm[pi, slots] = lm + (K @ nu[:, :, None])[:, :, 0]
@@ -749,6 +865,29 @@ class UnscentedFastSLAM(Estimator):
     @property
     def position_cov(self) -> np.ndarray:
         return self._pose_moments()[1][:2, :2].copy()
+
+    def estimate_row(self) -> tuple:
+        """(x, y, theta, P_xx, P_xy, P_yy) as Python floats: :attr:`pose` and the (x, y) block of
+        :attr:`pose_cov` (the same mixture moments, to round-off), the allocation-free fast path
+        of :func:`lmkf.replay`. Scalar arithmetic: a few particles cost less than numpy calls."""
+        xv, Pv = self._post if self._post is not None else (self.xv, self.Pv)
+        if self._wlist is None or self._wlist[0] is not self.logw:
+            self._wlist = (self.logw, self.weights.tolist())
+        w = self._wlist[1]
+        X = xv.tolist()
+        mx = my = s = co = 0.0
+        for wi, (x, y, t) in zip(w, X):
+            mx += wi * x
+            my += wi * y
+            s += wi * math.sin(t)
+            co += wi * math.cos(t)
+        pxx = pxy = pyy = 0.0
+        for wi, (x, y, _), p in zip(w, X, Pv[:, :2, :2].reshape(-1, 4).tolist()):
+            dx, dy = x - mx, y - my
+            pxx += wi * (p[0] + dx * dx)
+            pxy += wi * (0.5 * (p[1] + p[2]) + dx * dy)
+            pyy += wi * (p[3] + dy * dy)
+        return (mx, my, math.atan2(s, co), pxx, pxy, pyy)
 
     @property
     def best_particle(self) -> int:
