@@ -117,7 +117,7 @@ from lmkf.config import FilterConfig
 from lmkf.estimator import Control, Detections, Estimator, EstimatorStats
 from lmkf.landmarks import landmark_position
 from lmkf.validation import begin_update, check_control, check_step_length, real_number
-from lmkf.vehicle import motion, observe, observe_jacobians
+from lmkf.vehicle import observe, observe_jacobians
 
 EPS = np.finfo(float).eps
 RESAMPLING = ("stratified", "systematic")
@@ -217,34 +217,12 @@ def resample_indices(weights, positions):
     return np.searchsorted(cumulative, positions, side="right")
 
 
-def _inv2(S):
-    """Closed-form inverse of (..., 2, 2) matrices."""
-    a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
-    det = a * d - b * c
-    out = np.empty_like(S)
-    out[..., 0, 0] = d / det
-    out[..., 0, 1] = -b / det
-    out[..., 1, 0] = -c / det
-    out[..., 1, 1] = a / det
-    return out
-
-
 def _wrapped(a):
     """``wrap_angle(a)``, skipped when every entry is already inside (-pi, pi) (the common case:
     spreads of sigma points and particles); equal to within the rounding of wrap_angle."""
     if _MAX(np.abs(a), axis=None) < np.pi:
         return a
     return wrap_angle(a)
-
-
-def _weighted_gram(A, wc):
-    """sum_k wc_k A_k A_k^T for A (P, K, d): as B^T B with B = sqrt(wc) A (exactly symmetric)
-    when every weight is >= 0, else the plain weighted sum, symmetrised."""
-    if wc.min() >= 0:
-        B = A * np.sqrt(wc)[:, None]
-        return np.swapaxes(B, 1, 2) @ B
-    G = (np.swapaxes(A, 1, 2) * wc) @ A
-    return 0.5 * (G + np.swapaxes(G, 1, 2))
 
 
 def _sym(P):
@@ -399,12 +377,16 @@ class UnscentedFastSLAM(Estimator):
         idx = np.flatnonzero(mask)
         if idx.size == 0:
             return
-        L, P = self._chol(1.0, self.Pv[idx])
-        self.Pv[idx] = P
-        xs = self.xv[idx] + np.einsum("nij,nj->ni", L, self.rng.standard_normal((idx.size, 3)))
-        xs[:, 2] = wrap_angle(xs[:, 2])
+        if idx.size == mask.size:
+            idx = slice(None)                               # every particle: no fancy indexing
+        L, _ = self._chol(1.0, self.Pv[idx])
+        xs = self.xv[idx] + (L @ self.rng.standard_normal((L.shape[0], 3, 1)))[:, :, 0]
+        th = xs[:, 2]
+        th += np.pi                                         # wrap_angle, inline
+        np.mod(th, 2.0 * np.pi, out=th)
+        th -= np.pi
         self.xv[idx] = xs
-        self.Pv[idx] = EPS * np.eye(3)
+        self.Pv[idx] = _EPS_EYE[3]
 
     # ------------------------------------------------------------------ prediction
     def predict(self, control: Control, dt: float) -> None:
@@ -459,8 +441,8 @@ class UnscentedFastSLAM(Estimator):
             d = d.transpose(1, 2, 0)
             P = (np.swapaxes(d, 1, 2) * wc) @ d
             self.Pv = 0.5 * (P + np.swapaxes(P, 1, 2))
+        m[2] += inc0
         x = self.xv + m.T
-        x[:, 2] += inc0
         x[:, 2] = _wrapped(x[:, 2])
         self.xv = x
         self._post = None
@@ -634,9 +616,7 @@ class UnscentedFastSLAM(Estimator):
             K = U @ Si
             xn = xv + (K @ nu[:, :, None])[:, :, 0]
             xn[:, 2] = _wrapped(xn[:, 2])
-            Pn = Pv - K @ np.swapaxes(U, 1, 2)
-            Pn += np.swapaxes(Pn, 1, 2)
-            Pn *= 0.5                                       # kept PSD after the loop
+            Pn = Pv - K @ np.swapaxes(U, 1, 2)               # symmetrised and kept PSD after
             nis = (nu[:, None, :] @ (Si @ nu[:, :, None]))[:, 0, 0]
             if pd:
                 ll = -0.5 * (nis + np.log(det)) - _LOG_2PI

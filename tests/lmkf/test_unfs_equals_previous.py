@@ -66,9 +66,13 @@ def lockstep(log, **cfg) -> dict:
     new, old = _pair(log, **cfg)
     epochs = {int(k): j for j, k in enumerate(log.obs_steps)}
     state = est = 0.0
+    ties = 0
     for k in range(log.n_steps):
         if k in epochs:
             _, r, b, i = log.epoch(epochs[k])
+            if new.best_particle != old.best_particle:          # weights equal to round-off
+                assert abs(old.logw[new.best_particle] - old.logw[old.best_particle]) <= TOL
+                ties += 1
             new.update(Detections(r, b, i, heading_rad=log.heading[k]))
             old.update(Detections(r, b, i, heading_rad=log.heading[k]))
             state = max(state, _state_diff(new, old))
@@ -87,9 +91,12 @@ def lockstep(log, **cfg) -> dict:
     map_diff = float(np.abs(new.landmark_means - old.landmark_means).max(initial=0.0))
     map_diff = max(map_diff, float(np.abs(new.landmark_covs - old.landmark_covs).max(initial=0.0)))
     pose_diff = float(np.abs(np.concatenate([new.pose - old.pose, (new.pose_cov - old.pose_cov).ravel()])).max())
-    assert dataclasses.asdict(new.stats) == dataclasses.asdict(old.stats)
+    # the counters; those of the best particle's detections only when no tie reordered it
+    per_best = ("detections_used", "associations_rejected", "landmarks_added") if ties else ()
+    a, b = dataclasses.asdict(new.stats), dataclasses.asdict(old.stats)
+    assert {k: v for k, v in a.items() if k not in per_best} == {k: v for k, v in b.items() if k not in per_best}
     return dict(state=state, estimate=est, map=map_diff, pose_views=pose_diff,
-                resamples=new.stats.resamples, landmarks=new.n_landmarks)
+                resamples=new.stats.resamples, landmarks=new.n_landmarks, ties=ties)
 
 
 CASES = [
@@ -97,6 +104,7 @@ CASES = [
     pytest.param({"known_association": False, "sensor_offset_m": (0.5, -0.2)}, id="unknown-offset"),
     pytest.param({"proposal": "batch", "resampling": "systematic"}, id="batch-systematic"),
     pytest.param({"n_particles": 1, "lambda_shift_code": False}, id="one-particle"),
+    pytest.param({"alpha": 0.3, "lambda_shift_code": False}, id="negative-wc0"),   # W_c^0 = -7.2
 ]
 
 
