@@ -21,7 +21,8 @@ in four places, as in the code:
 
 1. **Vehicle prediction** (``predictACFRu.m``), every control step: SUT of the augmented state
    [x_v; v; G] ~ N([x_v; v_meas; G_meas], blkdiag(P_v, Q)), n = 5, through eq. (1)
-   (:func:`lmkf.vehicle.motion`); x_v, P_v <- mean and covariance of the transformed points.
+   (:func:`lmkf.vehicle.motion`, evaluated inline as increments on x_v); x_v, P_v <- mean and
+   covariance of the transformed points.
    P_v accumulates the motion uncertainty between observation epochs.
 2. **Proposal** (``sample_proposaluf.m``), for each detection associated with landmark j:
    SUT of [x_v; x_f,j] ~ N(., blkdiag(P_v, P_f,j)), n = 5, through the observation model
@@ -97,6 +98,24 @@ drawn from (Rao-Blackwellised; re-indexed through resampling), because the 5 sam
 often duplicated by resampling and with P_v = eps I, would give a near-singular covariance.
 After a prediction they are the propagated particles. The map (``landmark_ids/means/covs``)
 is the **highest-weight particle's** map; ``state_size`` is 3 + 2 n of that particle.
+
+Cost (issue 11 sec. 3)
+----------------------
+The particles are stacked arrays, so each step is a fixed number of numpy calls on N x 11 sigma
+points; at N = 5 the per-call overhead (0.5-1.5 us a call), not the arithmetic, is the cost. The
+sigma points are kept relative to x_v in component-major scratch arrays and observed inline, 2x2
+innovation covariances are inverted in closed form (LAPACK when one is not positive definite, as
+before), bearings are wrapped only when a spread reaches pi: the same numbers to round-off as
+the straightforward form (tests/lmkf/test_unfs_equals_previous.py: <= 1e-9 against the previous
+implementation, 1.8e-11 over the MuJoCo closed-loop log). One replay of that log (13,492 steps,
+675 epochs, 4.3 detections each; ``lmkf-gym bench filters --profile``, docs/benchmarks.md): the
+prediction about 45 % (one batched 3x3 Cholesky factorisation and ~22 vectorised operations per
+step, ~25 us), the update about 40 % (the sequential proposal, ~35 calls per detection, about
+half of it; the landmark update, association, sampling, resampling), the recorded estimate
+(:meth:`estimate_row`) about 5 %; the 18,307 Cholesky factorisations (numpy's wrapper around
+LAPACK, ~5 us each) are 15-20 % of the whole. Inherent at this level: a 5-D SUT per particle at
+every control step (EKF predicts in O(1) Python floats) and a sequential loop over each epoch's
+detections (the per-landmark recursion); hence about 4.3x EKF's replay time, not <= 3x.
 
 Known limits (of the algorithm with 5 particles, measured, not bugs): the particle set
 collapses at resampling, so ``pose_cov`` is much smaller than the actual error over long runs
@@ -392,9 +411,16 @@ class UnscentedFastSLAM(Estimator):
     def predict(self, control: Control, dt: float) -> None:
         """SUT of [x_v; v; G] through eq. (1) for every particle (``predictACFRu.m``).
 
-        Sigma points (order 0, +1..+5, -1..-5): the pose columns are the columns of
-        chol(c P_v + eps I); since P_aug = blkdiag(P_v, Q) and Q is diagonal, the noise columns
-        only shift v or G by +-sqrt(c q + eps).
+        Sigma points (order 0, +1..+5, -1..-5): x_v + s_k, the pose columns s_k = +- the columns
+        of chol(c P_v + eps I); since P_aug = blkdiag(P_v, Q) and Q is diagonal, the noise columns
+        only shift v or G by +-sqrt(c q + eps) (s_k = 0). Eq. (1) as increments on x_v:
+
+            D_k = s_k + [v_k dt cos(theta + s_k,theta + G_k), v_k dt sin(.), h_k - h_0],
+            h_k = v_k dt sin(G_k) / D,   m = sum_k Wm_k D_k,
+            x_v <- x_v + m + [0, 0, h_0],   P_v <- sum_k Wc_k (D_k - m)(D_k - m)^T,
+
+        the mean and covariance of the transformed points with headings relative to the centre
+        point's (wrapped when a spread reaches pi), computed for all particles at once.
         """
         check_control(control, dt)
         check_step_length(control.speed_mps, dt)
