@@ -110,9 +110,9 @@ the straightforward form (tests/lmkf/test_unfs_equals_previous.py: <= 1e-9 again
 implementation, 1.8e-11 over the MuJoCo closed-loop log). One replay of that log (13,492 steps,
 675 epochs, 4.3 detections each; ``lmkf-gym bench filters --profile``, docs/benchmarks.md): the
 prediction about 45 % (one batched 3x3 Cholesky factorisation and ~22 vectorised operations per
-step, ~25 us), the update about 40 % (the sequential proposal, ~35 calls per detection, about
+step, ~30 us), the update about 40 % (the sequential proposal, ~35 calls per detection, about
 half of it; the landmark update, association, sampling, resampling), the recorded estimate
-(:meth:`estimate_row`) about 5 %; the 18,307 Cholesky factorisations (numpy's wrapper around
+(:meth:`estimate_row`) about 8 %; the 18,307 Cholesky factorisations (numpy's wrapper around
 LAPACK, ~5 us each) are 15-20 % of the whole. Inherent at this level: a 5-D SUT per particle at
 every control step (EKF predicts in O(1) Python floats) and a sequential loop over each epoch's
 detections (the per-landmark recursion); hence about 4.3x EKF's replay time, not <= 3x.
