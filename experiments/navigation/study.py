@@ -17,8 +17,8 @@ all on the same held-out worlds and noise seeds of each level of ``--eval-levels
 episode i of a level is ``reset(seed=i)`` of the test split, for every policy and estimator.
 
 Statistics (:mod:`experiments.navigation.stats`): per policy, success rate, collision rate, time to
-goal and true cross-track error with 95 % bootstrap intervals over episodes; per estimator, the
-interquartile mean over training seeds (runs x levels) with a stratified-bootstrap interval.
+goal and true cross-track error with 95 % bootstrap intervals over episodes; per estimator and
+level, the interquartile mean of the rates over training seeds with a bootstrap interval over seeds.
 Learning curves (success and return against timesteps, one line per estimator, shaded between
 the seeds' minimum and maximum) as PNG. The tables are written as Markdown to
 ``<out>/policy_results.md`` (and ``--results-md PATH``).
@@ -195,8 +195,9 @@ def summarise_study(out, runs, evals, estimators, eval_levels) -> dict:
         if not seeds:
             continue
         for metric in ("success_rate", "collision_rate"):
-            m = np.array([[per_run[f"{est}_seed{s}|{est}|{lv}"][metric] for lv in eval_levels] for s in seeds])
-            iqm[f"{est}|{metric}"] = dict(zip(("iqm", "low", "high"), iqm_ci(m)), runs=len(seeds))
+            for lv in eval_levels:  # one level is one task: a policy's rate there is one score per seed
+                m = np.array([[per_run[f"{est}_seed{s}|{est}|{lv}"][metric]] for s in seeds])
+                iqm[f"{est}|{metric}|{lv}"] = dict(zip(("iqm", "low", "high"), iqm_ci(m)), runs=len(seeds))
     summary = dict(runs={f"{e}_seed{s}": r for (e, s), r in runs.items()}, per_run=per_run, iqm=iqm,
                    eval_levels=list(eval_levels))
     os.makedirs(out, exist_ok=True)
@@ -271,13 +272,15 @@ def markdown(summary, runs) -> str:
         lines.append(f"| {pol} | {est} | {lv} | {s['episodes']} | {_fmt(s, 'success_rate', 100, 0)} | "
                      f"{_fmt(s, 'collision_rate', 100, 0)} | {_fmt(s, 'mean_time_to_goal_s')} | "
                      f"{_fmt(s, 'mean_cross_track_m', 1, 2)} |")
-    lines += ["", "IQM over training seeds (runs x levels), 95 % stratified-bootstrap interval:", "",
-              "| trained and evaluated on | runs | success % | collisions % |", "|---|---|---|---|"]
-    ests = sorted({k.split("|")[0] for k in summary["iqm"]})
-    for est in ests:
-        s, c = summary["iqm"][f"{est}|success_rate"], summary["iqm"][f"{est}|collision_rate"]
-        lines.append(f"| {est} | {s['runs']} | {100 * s['iqm']:.0f} [{100 * s['low']:.0f}, {100 * s['high']:.0f}] | "
-                     f"{100 * c['iqm']:.0f} [{100 * c['low']:.0f}, {100 * c['high']:.0f}] |")
+    lines += ["", "Interquartile mean over training seeds of each policy's rate on its own estimator, per level, "
+              "with a 95 % bootstrap interval over seeds (rliable's statistic, computed by "
+              "experiments.navigation.stats.iqm_ci; with 3 seeds the IQM is their mean):", "",
+              "| trained and evaluated on | level | seeds | success % | collisions % |", "|---|---|---|---|---|"]
+    keys = sorted({tuple(k.split("|")[::2]) for k in summary["iqm"]}, key=lambda k: (k[1], k[0]))
+    for est, lv in keys:
+        s, c = summary["iqm"][f"{est}|success_rate|{lv}"], summary["iqm"][f"{est}|collision_rate|{lv}"]
+        lines.append(f"| {est} | {lv} | {s['runs']} | {100 * s['iqm']:.0f} [{100 * s['low']:.0f}, "
+                     f"{100 * s['high']:.0f}] | {100 * c['iqm']:.0f} [{100 * c['low']:.0f}, {100 * c['high']:.0f}] |")
     lines += ["", "Training runs:", ""]
     for (est, seed), run in sorted(runs.items()):
         with open(os.path.join(run, "done.json")) as f:

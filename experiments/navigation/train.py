@@ -93,11 +93,17 @@ def make_vec_env(estimator: str, difficulty: int, n_envs: int, seed: int, subpro
     return DummyVecEnv(fns)
 
 
-def _cpu_seconds(venv) -> float:
-    """User + system CPU seconds of this process and of the vector env's worker processes
-    (``/proc/<pid>/stat``); the training's cost independent of how loaded the machine is."""
+def _own_cpu_seconds() -> float:
     t = os.times()
-    total = t.user + t.system
+    return t.user + t.system
+
+
+def _cpu_seconds(venv, since: float = 0.0) -> float:
+    """User + system CPU seconds of this process since ``since`` (its own CPU time when the
+    training started: a process that trains several runs, ``policy-study``, counts each run's
+    own) and of the vector env's worker processes (``/proc/<pid>/stat``); the training's cost
+    independent of how loaded the machine is."""
+    total = _own_cpu_seconds() - since
     tick = os.sysconf("SC_CLK_TCK")
     while hasattr(venv, "venv"):
         venv = venv.venv
@@ -179,6 +185,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
     curve_path = os.path.join(out, "curve.csv")
     rows = []
     wall0 = cpu0 = 0.0
+    own_cpu0 = _own_cpu_seconds()
     if resume is not None:
         venv = VecNormalize.load(os.path.join(ckdir, f"ckpt_{resume}_vecnormalize.pkl"), venv)
         venv.training = True
@@ -232,7 +239,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
             state["n_eps"] += len(eps)
             wall = wall0 + time.perf_counter() - t_start
             row = dict(timesteps=int(self.num_timesteps), wall_s=round(wall, 2),
-                       cpu_s=round(cpu0 + _cpu_seconds(self.training_env), 1), episodes=state["n_eps"],
+                       cpu_s=round(cpu0 + _cpu_seconds(self.training_env, own_cpu0), 1), episodes=state["n_eps"],
                        mean_return=float(np.mean([e[0] for e in eps])) if eps else float("nan"),
                        success_rate=float(np.mean([e[1] for e in eps])) if eps else float("nan"),
                        collision_rate=float(np.mean([e[2] for e in eps])) if eps else float("nan"),
@@ -271,7 +278,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
         return dict(timesteps=int(model.num_timesteps), train_seconds=round(train_s, 1), stopped=True)
     model.save(os.path.join(out, "policy.zip"))
     venv.save(os.path.join(out, "vecnormalize.pkl"))
-    cpu_s = cpu0 + _cpu_seconds(venv)
+    cpu_s = cpu0 + _cpu_seconds(venv, own_cpu0)
     venv.close()
     done = dict(timesteps=int(model.num_timesteps), train_seconds=round(train_s, 1), cpu_seconds=round(cpu_s, 1),
                 resumed_from=resume,

@@ -1,6 +1,7 @@
 """experiments.navigation.train / evaluate: PPO runs are written, resumed, reproducible, and learn."""
 
 import json
+import time
 
 import numpy as np
 import pytest
@@ -144,7 +145,8 @@ def test_policy_study_trains_evaluates_pairs_and_resumes(tmp_path):
     assert set(s["runs"]) == {"lmkf_seed0", "ekf_seed0"}
     # the lmkf policy under every listed estimator, the others on their own
     assert set(s["per_run"]) == {"lmkf_seed0|lmkf|0", "lmkf_seed0|ekf_compass|0", "ekf_seed0|ekf|0"}
-    assert set(s["iqm"]) == {"lmkf|success_rate", "lmkf|collision_rate", "ekf|success_rate", "ekf|collision_rate"}
+    assert set(s["iqm"]) == {"lmkf|success_rate|0", "lmkf|collision_rate|0", "ekf|success_rate|0",
+                             "ekf|collision_rate|0"}
     for name in ("summary.json", "policy_results.md", "learning_curves.png"):
         assert (out / name).stat().st_size > 0
     csvs = sorted((out / "eval").glob("*.csv"))
@@ -169,6 +171,14 @@ def test_policy_study_curriculum_selects_each_stage_on_validation_and_shapes_onl
     assert level0["env_kwargs"] is None and level1["env_kwargs"] == {"cross_track_weight": 0.5}
     assert level1["init_policy"].endswith("lmkf_seed0_level0/best")
     assert (run / "best" / "selection.json").exists() and set(s["per_run"]) == {"lmkf_seed0|lmkf|0"}
+
+
+def test_a_runs_cpu_time_does_not_include_what_its_process_spent_before(tmp_path):
+    t0 = time.process_time()
+    while time.process_time() - t0 < 4.0:  # a process that has already worked (policy-study trains several runs)
+        pass
+    done = train("lmkf", timesteps=64, n_envs=1, out=str(tmp_path / "run"), subprocess=False, **TINY)
+    assert 0.0 < done["cpu_seconds"] < 3.5, done
 
 
 @pytest.mark.slow
