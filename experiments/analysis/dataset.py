@@ -18,7 +18,13 @@ Statistics (all over the stored ``ok`` rows of one cell, one row per noise seed)
 
 A cell is (log source, path, speed, wheelbase, noise). When the database holds results of more
 than one recording of a log (the simulator changed), only the recording with the most rows is
-used (the others are counted and reported). The ``lmkf-gym results`` command is
+used (the others are counted and reported).
+
+Every row has a perception mode (:func:`perception_mode`, the field ``perception_mode``): the
+landmark source and association of its configuration, plus clutter and misses when nonzero,
+e.g. ``oracle`` (the paper's: simulator ids, no clutter, no miss), ``oracle-unknown-ids``,
+``lidar-unknown-ids``, ``oracle-unknown-ids+clutter=1+p_miss=0.1``. The paper's tables and
+figures use :meth:`Dataset.in_mode` of :data:`PAPER_MODE` only; the exports list every mode. The ``lmkf-gym results`` command is
 :mod:`experiments.analysis.command`.
 """
 
@@ -48,7 +54,7 @@ EXPORT_METRICS = ("rmse_position_m", "max_position_error_m", "rmse_landmarks_m",
                   "rpe_frame_heading_rad", "batch_rmse_position_m", "batch_rmse_landmarks_m")
 EXPORT_FIELDS = ("scenario", "speed_mps", "sigma_v_mps", "sigma_G_deg", "sigma_theta_deg", "compass_bias_deg",
                  "hard_iron_x", "hard_iron_y", "estimator", "seed", "status", *EXPORT_METRICS, "runtime_s", "task_cpu_s",
-                 "success", "cross_track_m", "time_to_goal_s", "log_source", "log_digest", "config_hash",
+                 "success", "cross_track_m", "time_to_goal_s", "log_source", "perception_mode", "log_digest", "config_hash",
                  "estimator_version", "error")
 
 #: order of the estimators in tables and figures: the registry's
@@ -61,12 +67,65 @@ def order_key(name: str):
     return (ORDER.index(name) if name in ORDER else len(ORDER), name)
 
 
+# -- perception modes -----------------------------------------------------------------------
+#: the paper's perception: the simulator's landmarks with their ids, no clutter, no miss
+PAPER_MODE = "oracle"
+_UNKNOWN_IDS = "-unknown-ids"
+
+
+def perception_mode(row) -> str:
+    """The perception mode of a configuration record (a mapping: a row of the ``configs`` table
+    with its config_json, or a run row joined with its configuration).
+
+    ``<landmarks>`` + ``-unknown-ids`` when the filters associate without ids, then
+    ``+clutter=N`` and ``+p_miss=P`` when the noise has false detections or misses:
+    ``oracle``, ``oracle-unknown-ids``, ``lidar-unknown-ids``, ``oracle+clutter=1+p_miss=0.1``.
+    The landmark source and association are the configuration's ``landmarks`` and
+    ``known_association`` (config_json, written by ``experiments.sweeps.tasks.with_perception_mode``);
+    without them, the suffix of ``log_source`` (``mujoco/lidar-unknown-ids``: the same fields, as
+    the sweep writes them), and none means the oracle with ids. Only a text ``landmarks`` is a
+    landmark source (a run's metrics hold a ``landmarks`` count).
+    """
+    landmarks, known = row.get("landmarks"), row.get("known_association")
+    if not isinstance(landmarks, str):
+        landmarks = None
+    if landmarks is None or known is None:
+        _, _, suffix = str(row.get("log_source") or "").partition("/")
+        unknown = suffix.endswith(_UNKNOWN_IDS)
+        landmarks = landmarks or (suffix[:-len(_UNKNOWN_IDS)] if unknown else suffix) or "oracle"
+        known = (not unknown) if known is None else known
+    mode = str(landmarks) + ("" if bool(known) else _UNKNOWN_IDS)
+    for field in ("clutter_per_epoch", "p_miss"):
+        value = float(row.get(field) or 0.0)
+        if value:
+            mode += f"+{'clutter' if field == 'clutter_per_epoch' else field}={value:g}"
+    return mode
+
+
+def base_source(row) -> str:
+    """The log source of a row without its perception suffix (``nav/lidar-unknown-ids`` -> ``nav``)."""
+    return str(row["log_source"]).partition("/")[0]
+
+
 # -- loading --------------------------------------------------------------------------------
 @dataclass
 class Dataset:
     rows: list  # ok and failed rows of the selected recordings
     dropped: int  # rows of other recordings of the same logs (not used)
     db: str = ""  # the database they came from
+
+    def __post_init__(self):
+        for r in self.rows:
+            if "perception_mode" not in r:
+                r["perception_mode"] = perception_mode(r)
+
+    def modes(self) -> list[str]:
+        """The perception modes of the rows, the paper's first."""
+        return sorted({r["perception_mode"] for r in self.rows}, key=lambda m: (m != PAPER_MODE, m))
+
+    def in_mode(self, mode: str = PAPER_MODE) -> "Dataset":
+        """The rows of one perception mode (default: the paper's), as a dataset of the same database."""
+        return Dataset([r for r in self.rows if r["perception_mode"] == mode], self.dropped, self.db)
 
     def cell_key(self, r) -> tuple:
         return tuple(r[f] for f in CELL_FIELDS)
@@ -81,17 +140,18 @@ class Dataset:
         return idx
 
     def select(self, status="ok", **conds) -> list:
-        """Rows with ``status`` matching every condition; navigation rows (log_source 'nav') only
-        when asked for with ``log_source='nav'`` (replay and nav cells share path and noise)."""
+        """Rows with ``status`` matching every condition; navigation rows (log_source 'nav', or
+        'nav/<mode>') only when asked for with ``log_source='nav'`` or ``'nav/<mode>'`` (replay and
+        nav cells share path and noise). Conditions may name any row field, e.g. ``perception_mode``."""
         out = []
-        nav = conds.get("log_source") == "nav"
+        nav = str(conds.get("log_source", "")).partition("/")[0] == "nav"
         rows = self.rows
         if "estimator" in conds and "scenario" in conds and "speed_mps" in conds:
             rows = self._index().get((conds["estimator"], conds["scenario"], round(float(conds["speed_mps"]), 6)), [])
         for r in rows:
             if status and r["status"] != status:
                 continue
-            if (r["log_source"] == "nav") != nav:
+            if (base_source(r) == "nav") != nav:
                 continue
             if all(_match(r[k], v) for k, v in conds.items()):
                 out.append(r)
@@ -136,9 +196,13 @@ def load(db) -> Dataset:
     """All rows of ``db`` joined with their configuration, one recording per log."""
     with open_store(db, readonly=True) as store:
         rows = store.rows()
+        # the mode of each configuration, from its record (columns and config_json; a row's metrics
+        # have a "landmarks" of their own: the number of landmarks)
+        modes = {c["config_hash"]: perception_mode({**c, **json.loads(c["config_json"])}) for c in store.configs()}
     for i, r in enumerate(rows):  # metrics without a column of their own (nav outcomes, counters)
         for k, v in json.loads(r["metrics_json"]).items():
             r.setdefault(k, v)
+        r["perception_mode"] = modes[r["config_hash"]]
         rows[i] = upgrade_keys(r)     # old databases: mae_position_m -> max_position_error_m
     counts: dict[tuple, dict[str, int]] = defaultdict(lambda: defaultdict(int))
     for r in rows:
@@ -248,9 +312,11 @@ def stepwise_nees(curves: dict[int, np.ndarray], dim: int = 2, confidence: float
 
 # -- export ---------------------------------------------------------------------------------
 def export_rows(ds: Dataset, fmt: str) -> str:
+    """The rows as CSV (one line per run, every perception mode, each with its ``perception_mode``)
+    or the per-cell markdown summary (:func:`markdown_summary`)."""
     rows = sorted(ds.rows, key=lambda r: (r["scenario"], r["speed_mps"], r["sigma_v_mps"], r["sigma_theta_deg"],
-                                          r["compass_bias_deg"], r["hard_iron_x"], order_key(r["estimator"]),
-                                          r["seed"]))
+                                          r["compass_bias_deg"], r["hard_iron_x"], _mode_key(r["perception_mode"]),
+                                          order_key(r["estimator"]), r["seed"]))
     if fmt == "csv":
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
@@ -269,21 +335,32 @@ def _fmt_csv(v):
     return "" if v is None else v
 
 
+def _mode_key(mode: str):
+    return (mode != PAPER_MODE, mode)
+
+
 def markdown_summary(ds: Dataset) -> str:
-    """One line per (cell, estimator): runs, failures, mean +- std of RMSE, landmark RMSE, NEES, ms."""
+    """One line per (cell, estimator): runs, failures, mean +- std of RMSE, landmark RMSE, NEES, ms.
+
+    When the rows hold more than one perception mode a ``perception`` column gives each line's
+    (:func:`perception_mode`); with one mode the table is as before the modes existed."""
     groups: dict[tuple, list] = defaultdict(list)
     for r in ds.rows:
-        groups[(ds.cell_key(r), r["estimator"])].append(r)
-    lines = ["| path | v (m/s) | sigma_v (m/s) | sigma_G = sigma_theta (deg) | bias (deg) | hard iron | estimator "
+        groups[(ds.cell_key(r), r["perception_mode"], r["estimator"])].append(r)
+    mixed = len(ds.modes()) > 1
+    lines = ["| path | v (m/s) | sigma_v (m/s) | sigma_G = sigma_theta (deg) | bias (deg) | hard iron | "
+             + ("perception | " if mixed else "") + "estimator "
              "| runs ok | failed | RMSE pos (m) mean +- std | RMSE landmarks (m) | mean NEES | ms/step |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for (cell, est), rs in sorted(groups.items(), key=lambda kv: (kv[0][0][1:], order_key(kv[0][1]))):
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|" + ("---|" if mixed else "")]
+    order = lambda kv: (kv[0][0][1:], _mode_key(kv[0][1]), order_key(kv[0][2]))  # noqa: E731
+    for (cell, mode, est), rs in sorted(groups.items(), key=order):
         c = dict(zip(CELL_FIELDS, cell))
         ok = [r for r in rs if r["status"] == "ok"]
         p, lm, ne, ms = (stat(r[m] for r in ok) for m in ("rmse_position_m", "rmse_landmarks_m", "nees_mean",
                                                            "ms_per_step"))
         lines.append(f"| {c['scenario']} | {c['speed_mps']:g} | {c['sigma_v_mps']:g} | {c['sigma_theta_deg']:g} | "
-                     f"{c['compass_bias_deg']:g} | {_hi(c)} | {est} | {len(ok)} | {len(rs) - len(ok)} | "
+                     f"{c['compass_bias_deg']:g} | {_hi(c)} | " + (f"{mode} | " if mixed else "")
+                     + f"{est} | {len(ok)} | {len(rs) - len(ok)} | "
                      f"{p.mean:.3f} +- {p.std:.3f} | {lm.mean:.3f} +- {lm.std:.3f} | {ne.mean:.2f} | {ms.mean:.3f} |")
     return "\n".join(lines) + "\n"
 

@@ -266,10 +266,16 @@ def fig3_curves(store, ds, estimators=None) -> dict:
     return out
 
 
-def figures_for_preset(preset: str, store, estimators=None):
-    """[(name, Figure)] of a preset from the store (the sweep CLI saves them)."""
-    from experiments.analysis.dataset import Dataset, load
-    ds = load(store.path) if not isinstance(store, Dataset) else store
+def figures_for_preset(preset: str, store, estimators=None, ds=None):
+    """[(name, Figure)] of a preset from the store (the sweep CLI saves them).
+
+    The figures are the paper's: only rows of its perception mode (oracle landmarks with ids, no
+    clutter, no miss; :meth:`experiments.analysis.dataset.Dataset.in_mode`) are plotted, from
+    ``ds`` (default: the store's rows), so rows of other modes in the same database never enter."""
+    from experiments.analysis.dataset import PAPER_MODE, Dataset, load
+    if ds is None:
+        ds = store if isinstance(store, Dataset) else load(store.path)
+    ds = ds.in_mode(PAPER_MODE)
     est = estimators or ds.estimators()
     out = []
     if preset in ("fig3", "all"):

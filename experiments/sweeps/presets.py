@@ -29,9 +29,9 @@ smoother       the smoothing reference: fig4 and fig5 cells at v in {1, 3} m/s a
 perception     beyond the paper: every estimator under (oracle, known ids), (oracle, unknown
                ids) and (lidar, unknown ids: trunks extracted from the noisy scan), v in {1, 3}
                m/s, sigma_G = sigma_theta in {1, 5} deg, both paths
-               (:mod:`experiments.sweeps.perception`); not part of ``all``: store it in a
-               database of its own (``--db``), the paper's figures select cells by path,
-               speed and noise and would mix its unknown-id runs in
+               (:mod:`experiments.sweeps.perception`); not part of ``all``; it may share a
+               database with the paper's sweeps: the paper's report and figures use the
+               rows of the oracle with ids only (``experiments.analysis.dataset.perception_mode``)
 all            every cell above but perception (each configuration once)
 =============  =============================================================================
 
