@@ -130,21 +130,48 @@ SUMMARY_KEYS = ("rmse_position_m", "rmse_landmarks_m", "nees_mean", "misassociat
                 "false_fused", "detections")
 
 
+#: the configuration columns that place a stored configuration on a cell (with its mode, log_source)
+_CELL_COLUMNS = ("scenario", "speed_mps", "log_source", "sigma_v_mps", "sigma_G_deg", "sigma_theta_deg", "sigma_r_m",
+                 "sigma_phi_deg", "compass_bias_deg", "hard_iron_x", "hard_iron_y", "p_miss", "clutter_per_epoch")
+
+
+def _cell_keys(cells) -> set:
+    """The :data:`_CELL_COLUMNS` values a sweep stores for each of ``cells`` (mujoco logs)."""
+    from experiments.sweeps.logs import LogKey
+    from experiments.sweeps.tasks import config_record, with_perception_mode
+    keys = set()
+    for c in cells:
+        rec = config_record(LogKey("mujoco", c.scenario, c.speed_mps, 1.0), "", 0, c.noise)
+        rec = with_perception_mode(rec, c.landmarks, c.known_association)
+        keys.add(tuple(rec[k] for k in _CELL_COLUMNS))
+    return keys
+
+
 def load_rows(db_path, preset_cells=None) -> list[dict]:
     """Finished runs of the perception cells in a sweep database: one dict per run with the
-    cell (scenario, speed, sigma_theta_deg, mode) and its metrics."""
+    cell (scenario, speed, sigma_theta_deg, mode) and its metrics.
+
+    Only the configurations of ``preset_cells`` (default: the ``perception`` preset's) count, each
+    in its own mode: rows of other sweeps in the same database (other noise, or ``sweep
+    --unknown-association --clutter 1`` on the same cells) are left out, not pooled."""
     import json
     import sqlite3
 
+    from experiments.sweeps.presets import preset_cells as cells_of
+    wanted = _cell_keys(cells_of("perception") if preset_cells is None else preset_cells)
     con = sqlite3.connect(f"file:{os.fspath(db_path)}?mode=ro", uri=True)
-    q = ("SELECT r.estimator, r.seed, r.status, r.metrics_json, c.scenario, c.speed_mps, c.log_source, "
-         "c.config_json FROM runs r JOIN configs c USING (config_hash) WHERE c.log_source IN (?, ?, ?)")
+    q = (f"SELECT r.estimator, r.seed, r.status, r.metrics_json, {', '.join('c.' + k for k in _CELL_COLUMNS)}, "
+         "c.config_json FROM runs r JOIN configs c USING (config_hash) "
+         f"WHERE c.log_source IN ({', '.join('?' * len(MODE_LABELS))})")
     rows = []
-    for est, seed, status, mj, sc, v, src, cj in con.execute(q, tuple(MODE_LABELS)):
+    for est, seed, status, mj, *cell, cj in con.execute(q, tuple(MODE_LABELS)):
+        if tuple(cell) not in wanted:
+            continue
+        c = dict(zip(_CELL_COLUMNS, cell))
         cfg = json.loads(cj)
-        rows.append(dict(estimator=est, seed=int(seed), status=status, scenario=sc, speed_mps=float(v),
-                         sigma_deg=round(float(cfg["sigma_theta_deg"]), 6), mode=MODE_LABELS[src],
-                         metrics=json.loads(mj) if mj else {}))
+        rows.append(dict(estimator=est, seed=int(seed), status=status, scenario=c["scenario"],
+                         speed_mps=float(c["speed_mps"]), sigma_deg=round(float(cfg["sigma_theta_deg"]), 6),
+                         mode=MODE_LABELS[c["log_source"]], metrics=json.loads(mj) if mj else {}))
     con.close()
     return rows
 

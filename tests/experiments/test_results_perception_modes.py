@@ -166,3 +166,33 @@ def test_the_export_command_shows_the_mode_column(dbs, capsys):
     assert cli.main(["results", "export", "--db", str(mixed), "--format", "markdown"]) == 0
     out = capsys.readouterr().out
     assert "| lidar-unknown-ids | lmkf_nosteer |" in out
+
+
+def test_the_perception_summary_keeps_its_three_modes_and_leaves_other_sweeps_rows_out(tmp_path):
+    """`python -m experiments.sweeps.perception` reads the perception preset's cells only: an
+    unknown-id sweep with clutter on the same cell is not pooled into its unknown-id mode."""
+    import dataclasses
+
+    from experiments.sweeps.logs import LogKey
+    from experiments.sweeps.perception import MODE_LABELS, load_rows, summary
+    from experiments.sweeps.presets import paper_noise
+    from experiments.sweeps.tasks import config_record
+
+    key = LogKey("mujoco", "closed_loop", 1.0, 1.0)
+    modes = [("oracle", True, 0.0), ("oracle", False, 0.0), ("lidar", False, 0.0), ("oracle", False, 1.0)]
+    configs, rows = {}, []
+    for i, (src, known, clutter) in enumerate(modes):
+        noise = dataclasses.replace(paper_noise(5.0), clutter_per_epoch=clutter)
+        rec = with_perception_mode(config_record(key, "digest", 100, noise), src, known)
+        h = config_hash(rec)
+        configs[h] = rec
+        rows += [dict(config_hash=h, estimator="ekf", seed=s, status="ok", error=None, runtime_s=0.0,
+                      metrics=dict(rmse_position_m=1.0 + i)) for s in range(3)]
+    with open_store(tmp_path / "p.db") as st:
+        st.add_configs(configs)
+        st.add_rows(rows)
+    got = load_rows(tmp_path / "p.db")
+    assert sorted((r["mode"], r["metrics"]["rmse_position_m"]) for r in got if r["seed"] == 0) == sorted(
+        zip(MODE_LABELS.values(), (1.0, 2.0, 3.0)))
+    assert {(r["mode"], r["runs"], r["rmse_position_m_mean"]) for r in summary(got)} == {
+        ("oracle, known ids", 3, 1.0), ("oracle, unknown ids", 3, 2.0), ("lidar, unknown ids", 3, 3.0)}
