@@ -1,6 +1,6 @@
 """`lmkf-gym results` on a database holding several perception modes of the same cells.
 
-An oracle sweep of fig3 + fig4 (synthetic task, tiny logs) is stored twice: alone, and beside
+An oracle sweep of fig3 + fig4 (synthetic task, tiny logs) is stored alone, and a copy of it beside
 an oracle-unknown-ids + clutter sweep of fig4 (``sweep --unknown-association --clutter 1``) and
 a lidar-unknown-ids copy of every oracle configuration (inserted through the store, with
 different numbers). The paper's report and figures must be those of the oracle rows alone; the
@@ -10,6 +10,7 @@ exports must list every mode with its name.
 import csv
 import io
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -61,7 +62,8 @@ def _add_lidar_copy(db):
 def dbs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("modes")
     _oracle_sweeps(tmp, "oracle.db")
-    _oracle_sweeps(tmp, "mixed.db")
+    # the same oracle rows (a second sweep would time its runs differently: the report's compute budget)
+    shutil.copyfile(tmp / "oracle.db", tmp / "mixed.db")
     _add_lidar_copy(tmp / "mixed.db")
     assert run_cli(tmp, "--preset", "fig4", "--estimators", ESTIMATORS, "--runs", "3", "--workers", "1",
                    "--unknown-association", "--clutter", "1", "--task", "synthetic", db="mixed.db") == 0
