@@ -248,7 +248,10 @@ def learning_curves_figure(runs):
                 ax.fill_between(t, low, high, color=line.get_color(), alpha=0.2)
     axes[0].set_ylabel("training episodes reaching the goal (%)")
     axes[1].set_ylabel("training episode return")
+    from matplotlib.ticker import FuncFormatter
+
     for ax in axes:
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _pos: f"{x / 1e3:g}k" if x else "0"))
         ax.set_xlabel("timesteps")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
