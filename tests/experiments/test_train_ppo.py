@@ -201,6 +201,36 @@ def test_policy_study_imitation_start_is_per_seed_and_ppo_continues_from_it(tmp_
         run_study(str(tmp_path / "x"), **dict(kw, eval_estimators=("nope",)))
 
 
+@pytest.mark.slow
+def test_the_committed_policy_study_tables_are_those_of_its_committed_episodes():
+    """docs/results/policy_study: summary.json (the tables of policy_results.md) recomputed from
+    the committed per-episode CSVs, and the episodes paired (world seed i of the test split)."""
+    import csv
+    import pathlib
+
+    from experiments.navigation.stats import iqm_ci, summarise
+    from experiments.navigation.study import _typed
+
+    root = pathlib.Path(__file__).resolve().parents[2] / "docs" / "results" / "policy_study"
+    summary = json.loads((root / "summary.json").read_text())
+    assert len(summary["per_run"]) == 18 and summary["eval_levels"] == [1, 2]
+    seeds_of_episode = set()
+    for key, s in summary["per_run"].items():
+        pol, est, lv = key.split("|")
+        with open(root / "eval" / f"{pol}__{est}__d{lv}.csv") as f:
+            rows = [_typed(r) for r in csv.DictReader(f)]
+        assert len(rows) == 100
+        seeds_of_episode.add((lv, tuple(int(r["world_seed"]) for r in rows)))
+        again = summarise(rows)
+        for metric in ("success_rate", "collision_rate", "mean_cross_track_m"):
+            assert again[metric] == pytest.approx(s[metric], abs=1e-12), (key, metric)
+    assert len(seeds_of_episode) == 2  # every policy of a level drove the same 100 worlds
+    for est in ("lmkf", "ekf_compass", "ekf"):
+        for lv in (1, 2):
+            rates = [[summary["per_run"][f"{est}_seed{k}|{est}|{lv}"]["success_rate"]] for k in range(3)]
+            assert iqm_ci(rates)[0] == pytest.approx(summary["iqm"][f"{est}|success_rate|{lv}"]["iqm"])
+
+
 def test_paired_differences_match_a_direct_count_and_refuse_unpaired_episodes():
     from experiments.navigation.stats import paired
 
