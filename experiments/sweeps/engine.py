@@ -112,6 +112,9 @@ class Plan:
     log_seconds: float  # physics time spent recording logs in this run
     n_stale: int = 0  # stored rows of another estimator version (kept unless rerun_stale)
     log_paths: dict = field(default_factory=dict)  # LogKey -> path
+    #: with rerun_stale, {estimator: current estimator_version}: stale keys are claimed and their
+    #: rows replaced as the reruns finish (None: stored rows of any version count as done)
+    versions: dict | None = None
 
 
 def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mujoco", wheelbase_m=1.0,
@@ -179,14 +182,19 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
     if retry_failed:
         store.delete_failed(list(configs))
     from experiments.sweeps.tasks import estimator_version
-    stale = store.stale_keys(configs, {e: estimator_version(e) for e in estimators})
+    versions = {e: estimator_version(e) for e in estimators}
+    stale = store.stale_keys(configs, versions)
     if stale and rerun_stale:
-        store.delete_keys(stale)
-        log(f"deleted {len(stale)} rows of older estimator code; they are rerun")
+        # nothing is deleted here: each stale row stays until its rerun's row replaces it
+        # (store.add_rows(replace_stale=True)), so an interrupted sweep loses no result
+        log(f"rerunning {len(stale)} rows of older estimator code; each stored row is replaced when its "
+            "rerun finishes (kept if the rerun fails or the sweep stops)")
     elif stale:
         log(f"note: {len(stale)} stored rows come from another version of their estimator's code "
             "(kept; --rerun-stale reruns them)")
     done = store.finished_keys()
+    if rerun_stale:
+        done -= stale   # planned as not done, with their curves
     # a curve task is finished once its curve is stored (or it failed: failed rows have none);
     # a finished row whose curve is missing is replayed again for it (same code, same numbers:
     # the row itself is kept, ON CONFLICT DO NOTHING)
@@ -214,7 +222,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
             elif tasks:
                 chunks.append((log_paths[key], tasks))
     return Plan(chunks, configs, n_total, n_skipped, log_seconds, n_stale=0 if rerun_stale else len(stale),
-                log_paths=log_paths)
+                log_paths=log_paths, versions=versions if rerun_stale else None)
 
 
 # -- execution -----------------------------------------------------------------------------
@@ -286,9 +294,11 @@ class ClaimedChunks:
     is claimed ahead of the workers; a killed sweep's claims expire after ``ttl_s``.
     """
 
-    def __init__(self, chunks, store, *, ttl_s: float = CLAIM_TTL_S, owner: str | None = None):
+    def __init__(self, chunks, store, *, ttl_s: float = CLAIM_TTL_S, owner: str | None = None,
+                 versions: dict | None = None):
         self.pending = list(chunks)
         self.store = store
+        self.versions = versions   # Plan.versions: stale rows are claimable (--rerun-stale)
         self.ttl_s = float(ttl_s)
         self.owner = owner or f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self.passed: list[tuple[str, str, int]] = []   # tasks another sweep had claimed or done
@@ -301,7 +311,7 @@ class ClaimedChunks:
             keys = [(t.config_hash, t.estimator, int(t.seed)) for t in tasks]
             need = {k: ("runs",) + (("curves",) if getattr(t, "curve", False) else ())
                     + (("nees_curves",) if getattr(t, "nees_curve", False) else ()) for t, k in zip(tasks, keys)}
-            got = set(self.store.claim(keys, self.owner, self.ttl_s, need=need))
+            got = set(self.store.claim(keys, self.owner, self.ttl_s, need=need, versions=self.versions))
             mine = [t for t, k in zip(tasks, keys) if k in got]
             self.passed += [k for k in keys if k not in got]
             if mine:
@@ -442,7 +452,7 @@ def execute(plan: Plan, store, *, workers=1, client=None, kind="replay", options
     t0 = time.perf_counter()
 
     def on_rows(rows):
-        store.add_rows(rows)
+        store.add_rows(rows, replace_stale=plan.versions is not None)
         for r in rows:
             if r["status"] == "ok":
                 summary.n_ok += 1
@@ -454,7 +464,7 @@ def execute(plan: Plan, store, *, workers=1, client=None, kind="replay", options
         if summary.n_failed:
             bar.set_postfix(failed=summary.n_failed, refresh=False)
 
-    feeder = ClaimedChunks(plan.chunks, store, ttl_s=claim_ttl_s)
+    feeder = ClaimedChunks(plan.chunks, store, ttl_s=claim_ttl_s, versions=plan.versions)
     try:
         with _StopFlag() as stop:
             if n_pending and client is not None:
@@ -470,6 +480,8 @@ def execute(plan: Plan, store, *, workers=1, client=None, kind="replay", options
         feeder.release()
         if feeder.passed:
             done = store.finished_keys()
+            if plan.versions is not None:   # a stale row still stored is not done
+                done -= store.stale_keys(plan.configs, plan.versions)
             summary.n_by_others = sum(k in done for k in feeder.passed)
             summary.n_claimed = len(feeder.passed) - summary.n_by_others
         summary.wall_s = time.perf_counter() - t0
@@ -505,7 +517,8 @@ def add_parser(sub) -> None:
                    help="reuse the newest cached physics logs even if the simulator changed since")
     p.add_argument("--retry-failed", action="store_true", help="rerun rows stored as failed")
     p.add_argument("--rerun-stale", action="store_true",
-                   help="rerun rows made by another version of their estimator's code")
+                   help="rerun rows made by another version of their estimator's code (each old row "
+                        "stays until its rerun's row replaces it; kept if the rerun fails)")
     p.add_argument("--no-figures", action="store_true", help="do not write the preset's figures")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--trajectories", default=None, metavar="DIR",

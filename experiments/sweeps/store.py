@@ -270,12 +270,20 @@ class ResultsStore:
                     f"VALUES (?, {', '.join('?' * len(CONFIG_COLUMNS))}, ?)",
                     (h, *[rec[c] for c in CONFIG_COLUMNS], json.dumps(rec, sort_keys=True)))
 
-    def add_rows(self, rows) -> int:
+    def add_rows(self, rows, *, replace_stale: bool = False) -> int:
         """Insert finished rows in one transaction; rows already present are ignored.
 
         Each row is a dict with config_hash, estimator, seed, status, error, runtime_s,
         metrics (dict) and optionally curve (float array) and curve_dt_s, and nees_curve (float
-        array). Returns the number of rows inserted.
+        array). Returns the number of rows inserted (replacements included).
+
+        ``replace_stale`` (``sweep --rerun-stale``): a row whose key is stored with another
+        ``estimator_version`` replaces the stored row and its curve and NEES curve, in this same
+        transaction, so the old row stays until its rerun is committed (an interrupted sweep
+        loses nothing). A *failed* rerun of a stored ``ok`` row is not stored: the old row is
+        kept (still stale, so the next ``--rerun-stale`` retries it); the failure is only
+        counted and printed by the sweep. A row of the same version is still ignored (a
+        curve-only replay of a finished row keeps the row).
         """
         host = socket.gethostname()
         now = time.time()
@@ -283,6 +291,16 @@ class ResultsStore:
         with self.transaction():
             for r in rows:
                 metrics = r.get("metrics") or {}
+                key = (r["config_hash"], r["estimator"], int(r["seed"]))
+                if replace_stale:
+                    old = self.conn.execute("SELECT status, estimator_version FROM runs WHERE config_hash=? "
+                                            "AND estimator=? AND seed=?", key).fetchone()
+                    if old is not None and old[1] != r.get("estimator_version", "unknown"):
+                        if old[0] == "ok" and r["status"] != "ok":
+                            self.conn.execute("DELETE FROM claims WHERE config_hash=? AND estimator=? AND seed=?",
+                                              key)
+                            continue
+                        self._delete_key(key)
                 cur = self.conn.execute(
                     f"INSERT INTO runs (config_hash, estimator, seed, status, error, "
                     f"{', '.join(METRICS)}, runtime_s, metrics_json, code_version, estimator_version, host, "
@@ -340,7 +358,7 @@ class ResultsStore:
                 self.conn.execute("INSERT INTO meta VALUES ('content', ?)", (content,))
 
     # -- claims (concurrent sweeps share the work) ------------------------------------------
-    def claim(self, keys, owner: str, ttl_s: float, need=None) -> list[tuple[str, str, int]]:
+    def claim(self, keys, owner: str, ttl_s: float, need=None, versions=None) -> list[tuple[str, str, int]]:
         """Claim the keys that are neither stored nor claimed by another live owner.
 
         In one ``BEGIN IMMEDIATE`` transaction (so two sweeps never claim the same key):
@@ -348,9 +366,13 @@ class ResultsStore:
         now + ``ttl_s``. Returns the keys claimed (in the order given). ``need`` ({key: tables})
         names, for a task that also stores a curve, the tables that must all hold the key for
         it to count as stored (default: ``runs`` only), so a row whose curve is missing is
-        claimed and replayed for it.
+        claimed and replayed for it. ``versions`` ({estimator: estimator_version}, ``sweep
+        --rerun-stale``): a row of one of these estimators counts as stored only if it has
+        that version, so a stale key is claimable (and replaced by :meth:`add_rows` with
+        ``replace_stale``) while its old row stays stored.
         """
         need = need or {}
+        versions = versions or {}
         now = time.time()
         got = []
         with self.transaction():
@@ -361,7 +383,12 @@ class ResultsStore:
             for h, e, seed in keys:
                 k = (h, e, int(seed))
                 tables = need.get(k, ("runs",))
-                if all(self.conn.execute(f"SELECT 1 FROM {t} WHERE config_hash=? AND estimator=? AND seed=?",
+                stale = False
+                if e in versions:
+                    row = self.conn.execute("SELECT estimator_version FROM runs WHERE config_hash=? AND "
+                                            "estimator=? AND seed=?", k).fetchone()
+                    stale = row is not None and row[0] != versions[e]   # not stored for this sweep
+                if not stale and all(self.conn.execute(f"SELECT 1 FROM {t} WHERE config_hash=? AND estimator=? AND seed=?",
                                          k).fetchone() for t in tables if t in ("runs", "curves", "nees_curves")):
                     continue
                 cur = self.conn.execute(
@@ -422,12 +449,14 @@ class ResultsStore:
 
     def delete_keys(self, keys) -> int:
         """Delete the rows (and curves) of these keys, in one transaction."""
-        n = 0
         with self.transaction():
-            for k in keys:
-                n += self.conn.execute("DELETE FROM runs WHERE config_hash=? AND estimator=? AND seed=?", k).rowcount
-                self.conn.execute("DELETE FROM curves WHERE config_hash=? AND estimator=? AND seed=?", k)
-                self.conn.execute("DELETE FROM nees_curves WHERE config_hash=? AND estimator=? AND seed=?", k)
+            return sum(self._delete_key(k) for k in keys)
+
+    def _delete_key(self, k) -> int:
+        """Delete one key's row, curve and NEES curve (inside the caller's transaction)."""
+        n = self.conn.execute("DELETE FROM runs WHERE config_hash=? AND estimator=? AND seed=?", k).rowcount
+        self.conn.execute("DELETE FROM curves WHERE config_hash=? AND estimator=? AND seed=?", k)
+        self.conn.execute("DELETE FROM nees_curves WHERE config_hash=? AND estimator=? AND seed=?", k)
         return n
 
     # -- reading ------------------------------------------------------------------------

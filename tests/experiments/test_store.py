@@ -113,3 +113,56 @@ def test_max_position_error_is_read_under_its_new_name_from_old_and_new_rows(sto
     ds = load(store.path)
     assert sorted(r["max_position_error_m"] for r in ds.rows) == [2.5, 3.5]
     assert all("mae_position_m" not in r for r in ds.rows)
+
+
+# -- stale rows (sweep --rerun-stale): kept until their rerun replaces them ----------------------
+def _stored(store, seed):
+    (r,) = store.rows("r.seed=?", (seed,))
+    return r["status"], r["rmse_position_m"], r["estimator_version"]
+
+
+def test_a_stale_row_is_replaced_with_its_curves_only_when_asked(store):
+    store.add_rows([_row(0, rmse=1.0, estimator_version="old", curve=np.ones(3), curve_dt_s=0.1,
+                         nees_curve=np.ones(4))])
+    new = _row(0, rmse=2.0, estimator_version="new", curve=np.full(5, 2.0), curve_dt_s=0.1,
+               nees_curve=np.full(6, 3.0))
+    assert store.add_rows([new]) == 0                       # a plain sweep keeps the stale row
+    assert _stored(store, 0) == ("ok", 1.0, "old")
+    assert store.add_rows([new], replace_stale=True) == 1
+    assert _stored(store, 0) == ("ok", 2.0, "new")
+    np.testing.assert_array_equal(store.curves("h1")["lmkf"][0], np.full(5, 2.0, np.float32))
+    np.testing.assert_array_equal(store.nees_curves("h1", "lmkf")[0], np.full(6, 3.0, np.float32))
+    # a second row of the current version is still ignored (a curve-only replay keeps the row)
+    assert store.add_rows([dict(new, metrics=dict(rmse_position_m=9.0))], replace_stale=True) == 0
+    assert _stored(store, 0) == ("ok", 2.0, "new")
+
+
+def test_a_failed_rerun_keeps_the_old_ok_row_but_replaces_an_old_failed_one(store):
+    store.add_rows([_row(0, estimator_version="old"), _row(1, status="failed", estimator_version="old")])
+    store.claim([("h1", "lmkf", 0), ("h1", "lmkf", 1)], "me", 600, versions={"lmkf": "new"})
+    fails = [_row(s, rmse=3.0, status="failed", estimator_version="new") for s in (0, 1)]
+    assert store.add_rows(fails, replace_stale=True) == 1
+    assert _stored(store, 0) == ("ok", 1.0, "old")          # kept, still stale
+    assert _stored(store, 1) == ("failed", 3.0, "new")
+    assert store.claimed_by_others("other") == set()        # both claims released
+    assert store.stale_keys(["h1"], {"lmkf": "new"}) == {("h1", "lmkf", 0)}
+
+
+def test_a_batch_replacing_stale_rows_that_fails_midway_keeps_the_old_rows(store):
+    store.add_rows([_row(0, rmse=1.0, estimator_version="old", curve=np.ones(3), curve_dt_s=0.1)])
+    bad = dict(_row(5), status="unknown-status")
+    with pytest.raises(sqlite3.IntegrityError):
+        store.add_rows([_row(0, rmse=2.0, estimator_version="new"), bad], replace_stale=True)
+    assert _stored(store, 0) == ("ok", 1.0, "old") and set(store.curves("h1")["lmkf"]) == {0}
+
+
+def test_a_stale_key_is_claimable_with_versions_and_still_claimed_once(store):
+    store.add_rows([_row(0, estimator_version="old"), _row(1, estimator_version="new", curve=np.ones(2),
+                                                           curve_dt_s=0.1)])
+    keys = [("h1", "lmkf", 0), ("h1", "lmkf", 1)]
+    assert store.claim(keys, "a", 600) == []                             # stored, whatever the version
+    need = {k: ("runs", "curves") for k in keys}
+    assert store.claim(keys, "a", 600, need=need, versions={"lmkf": "new"}) == [("h1", "lmkf", 0)]
+    assert store.claim(keys, "b", 600, need=need, versions={"lmkf": "new"}) == []   # a's claim holds
+    assert store.claim(keys, "a", 600, versions={"ekf": "x"}) == []   # versions of other estimators only
+    assert store.claim(keys, "a", 600, versions={"lmkf": "new"}) == [("h1", "lmkf", 0)]   # a renews its own

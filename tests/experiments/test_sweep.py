@@ -191,15 +191,55 @@ def test_rows_of_changed_estimator_code_are_reported_and_rerun_on_request(tmp_pa
         conn.execute("UPDATE runs SET estimator_version='old' WHERE seed=0")
     conn.close()
     capsys.readouterr()
-    assert run_cli(tmp_path, *common) == 0
-    assert "note: 2 stored rows come from another version" in capsys.readouterr().out
+    before = _runs(tmp_path / "r.db")
+    assert run_cli(tmp_path, *common) == 0   # without --rerun-stale: reported, skipped, kept unchanged
+    out = capsys.readouterr().out
+    assert "note: 2 stored rows come from another version" in out and "4 already in the database" in out
+    assert _runs(tmp_path / "r.db") == before
     assert run_cli(tmp_path, *common, "--rerun-stale") == 0
     out = capsys.readouterr().out
-    assert "deleted 2 rows of older estimator code" in out and "2 ran ok" in out
+    assert "rerunning 2 rows of older estimator code; each stored row is replaced" in out and "2 ran ok" in out
     conn = sqlite3.connect(tmp_path / "r.db")
     assert {v for (v,) in conn.execute("SELECT estimator_version FROM runs")} != {"old"}
     assert conn.execute("SELECT COUNT(*) FROM runs WHERE estimator_version='old'").fetchone()[0] == 0
     conn.close()
+
+
+def _runs(db):
+    """{key: the whole stored row} of every run, with its curve."""
+    conn = sqlite3.connect(db)
+    conn.row_factory = sqlite3.Row
+    rows = {(r["config_hash"], r["estimator"], r["seed"]): dict(r) for r in conn.execute(
+        "SELECT r.*, c.errors FROM runs r LEFT JOIN curves c USING (config_hash, estimator, seed)")}
+    conn.close()
+    return rows
+
+
+def test_a_failed_rerun_of_a_stale_row_keeps_the_old_row(tmp_path, capsys):
+    """--rerun-stale: a rerun that fails stores nothing; the old ok row stays (still stale, so the
+    next --rerun-stale retries it); the failure is counted and the exit status is 1."""
+    common = ["--preset", "fig3", "--estimators", "lmkf,ekf", "--runs", "2", "--workers", "1"]
+    assert run_cli(tmp_path, *common, "--task", "synthetic") == 0
+    conn = sqlite3.connect(tmp_path / "r.db")
+    with conn:
+        conn.execute("UPDATE runs SET estimator_version='old' WHERE seed=0")
+    conn.close()
+    before = _runs(tmp_path / "r.db")
+    capsys.readouterr()
+    assert run_cli(tmp_path, *common, "--task", "synthetic:fail=lmkf", "--rerun-stale") == 1
+    out = capsys.readouterr().out
+    assert "rerunning 4 rows" in out and "2 ran ok, 2 failed" in out and "failed lmkf: RuntimeError" in out
+    after = _runs(tmp_path / "r.db")
+    assert set(after) == set(before)
+    for k, r in after.items():
+        if k[1] == "lmkf" or k[2] == 1:
+            assert r == before[k]                          # the failed reruns' rows and current rows: unchanged
+        else:
+            assert r["status"] == "ok" and r["estimator_version"] not in ("old", "unknown")
+            assert r["finished_at"] > before[k]["finished_at"] and r["errors"] is not None
+    assert run_cli(tmp_path, *common, "--task", "synthetic", "--rerun-stale") == 0
+    assert "rerunning 2 rows" in capsys.readouterr().out
+    assert all(r["estimator_version"] != "old" for r in _runs(tmp_path / "r.db").values())
 
 
 def test_the_nav_preset_drives_episodes_on_the_estimate_and_stores_their_outcome(tmp_path):

@@ -135,3 +135,61 @@ def test_workers_exit_when_the_sweep_process_is_killed(tmp_path):
     for p in left:
         os.kill(p, signal.SIGKILL)
     assert not left, f"orphan workers {left} kept running"
+
+
+def _snapshot(db):
+    conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=10)
+    conn.row_factory = sqlite3.Row
+    try:
+        return {(r["config_hash"], r["estimator"], r["seed"]): dict(r) for r in conn.execute("SELECT * FROM runs")}
+    finally:
+        conn.close()
+
+
+def test_an_interrupted_rerun_stale_sweep_keeps_every_stale_row_until_its_rerun_replaces_it(tmp_path, reference):
+    db = tmp_path / "s.db"
+    out = subprocess.run(sweep_cmd(tmp_path, "s.db", 0.0), capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    conn = sqlite3.connect(db)
+    with conn:
+        conn.execute("UPDATE runs SET estimator_version='old'")   # every row now comes from "older code"
+    conn.close()
+    old = _snapshot(db)
+    assert len(old) == N_TASKS
+    proc = subprocess.Popen(sweep_cmd(tmp_path, "s.db", 0.1) + ["--rerun-stale"], start_new_session=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    t0 = time.monotonic()
+    while sum(r["estimator_version"] != "old" for r in _snapshot(db).values()) < 10:
+        if proc.poll() is not None or time.monotonic() - t0 > 120:
+            proc.kill()
+            pytest.fail(f"sweep ended or stalled before 10 reruns:\n{proc.communicate()[0]}")
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    text, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, text
+    assert f"rerunning {N_TASKS} rows of older estimator code" in text and "deleted" not in text
+    total, _ = check_integrity(db)
+    assert total == N_TASKS                                    # no row lost
+    now = _snapshot(db)
+    rerun = {k for k, r in now.items() if r["estimator_version"] != "old"}
+    assert 10 <= len(rerun) < N_TASKS
+    for k, r in now.items():
+        if k in rerun:
+            assert r["status"] == "ok" and r["finished_at"] > old[k]["finished_at"]
+        else:
+            assert r == old[k]                                 # not rerun yet: unchanged
+    versions = {now[k]["estimator"]: now[k]["estimator_version"] for k in rerun}
+    conn = sqlite3.connect(db)
+    assert conn.execute("SELECT COUNT(*) FROM claims").fetchone()[0] == 0   # released on the stop
+    conn.close()
+    # a second --rerun-stale finishes the rest, to the rows of an uninterrupted sweep
+    again = subprocess.run(sweep_cmd(tmp_path, "s.db", 0.0) + ["--rerun-stale"], capture_output=True, text=True,
+                           timeout=300)
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert (f"rerunning {N_TASKS - len(rerun)} rows" in again.stdout
+            and f"{len(rerun)} already in the database, {N_TASKS - len(rerun)} ran ok" in again.stdout)
+    final = _snapshot(db)
+    assert all(r["estimator_version"] == versions.get(r["estimator"], r["estimator_version"]) != "old"
+               for r in final.values())
+    assert all(final[k] == now[k] for k in rerun)              # the first sweep's reruns kept
+    assert result_rows(db) == reference
