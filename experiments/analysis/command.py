@@ -2,6 +2,7 @@
 
     lmkf-gym results export --db out/sweeps.db --format csv|markdown [--out FILE]
     lmkf-gym results report --db out/sweeps.db [--out RESULTS.md] [--figures docs/figures] [--csv F] [--force]
+    lmkf-gym results nav    --db out/sweeps.db [--mode MODE]   (the nav table of every perception mode)
     lmkf-gym results check  --db out/sweeps.db [--salvage NEW.db]
     lmkf-gym results import --csv docs/results/sweep_rows.csv.gz --db out/sweeps.db
     lmkf-gym results model-error [--runs 20]   (the car against eq. (1); experiments.analysis.model_error)
@@ -19,7 +20,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments.analysis.dataset import Dataset, export_rows, load
+from experiments.analysis.dataset import PAPER_MODE, Dataset, export_rows, load
 from experiments.sweeps.store import StoreError, check_store, salvage_store
 
 
@@ -55,6 +56,11 @@ def add_parser(sub) -> None:
     r.add_argument("--notes", default="docs/results/notes.md",
                    help="hand-written summary included after the header, if the file exists")
     r.set_defaults(func=_report)
+    n = rs.add_parser("nav", help="the nav table (success / cross-track / time to goal) of every perception mode")
+    n.add_argument("--db", default="out/sweeps.db")
+    n.add_argument("--mode", default=None,
+                   help="one perception mode (oracle, lidar-unknown-ids, ...; default: every mode with nav rows)")
+    n.set_defaults(func=_nav)
     c = rs.add_parser("check", help="check a database's integrity and list what is readable")
     c.add_argument("--db", default="out/sweeps.db")
     c.add_argument("--salvage", default=None, metavar="NEW.db",
@@ -69,6 +75,32 @@ def _open(db) -> Dataset:
         return load(db)
     except StoreError as exc:
         raise ValueError(str(exc)) from None
+
+
+def _nav(args) -> int:
+    """RESULTS.md's nav table for each perception mode of the database's nav episodes (the report
+    itself shows only the paper's mode; e.g. ``sweep --preset nav --landmarks lidar``)."""
+    from experiments.analysis import report
+    ds = _open(args.db)
+    nav = [r for r in ds.rows if str(r["log_source"]).split("/")[0] == "nav"]
+    modes = sorted({r["perception_mode"] for r in nav}, key=lambda m: (m != PAPER_MODE, m))  # the paper's first
+    if not modes:
+        raise ValueError(f"results database {args.db} holds no nav episodes (run lmkf-gym sweep --preset nav)")
+    if args.mode is not None:
+        if args.mode not in modes:
+            raise ValueError(f"--mode must be one of the modes of {args.db}'s nav episodes: {', '.join(modes)}; "
+                             f"got {args.mode!r}")
+        modes = [args.mode]
+    for mode in modes:
+        rows = [r for r in nav if r["perception_mode"] == mode]
+        sources = sorted({r["log_source"] for r in rows})
+        ests = sorted({r["estimator"] for r in rows}, key=report.order_key)
+        for src in sources:
+            sel = [r for r in rows if r["log_source"] == src]
+            sys.stdout.write("\n".join(report.nav_section(
+                Dataset(sel, 0, ds.db), ests, sel, log_source=src,
+                heading=f"## Navigation on the estimate, perception mode `{mode}` ({len(sel)} episodes)")) + "\n")
+    return 0
 
 
 def _export(args) -> int:

@@ -757,10 +757,13 @@ def figure_sections(ds, ests, fig_paths) -> list[str]:
     return L
 
 
-def nav_section(ds, ests, nav_rows) -> list[str]:
+def nav_section(ds, ests, nav_rows, log_source="nav", heading="## Beyond the paper: navigation on the estimate "
+                "(`nav`)") -> list[str]:
+    """The nav table of the rows of ``log_source`` (the paper's mode: ``nav``; another perception
+    mode: ``nav/lidar-unknown-ids`` and so on, as ``lmkf-gym results nav`` prints them)."""
     from experiments.sweeps.presets import NAV_SIGMAS_DEG, NAV_SPEEDS_MPS
     route = sorted({r.get("route_length_m") for r in nav_rows if r.get("route_length_m")})
-    L = [f"## Beyond the paper: navigation on the estimate (`nav`)\n",
+    L = [heading + "\n",
          f"The waypoint follower acts on each estimator's pose in `LMKF/CarSlamNav-v0` on the first "
          f"{', '.join(f'{x:.0f}' for x in route)} m of the closed-loop route; success = goal reached without a "
          "collision; cross-track error measured in true coordinates. Cells: success % / mean |cross-track| (m) / "
@@ -769,7 +772,7 @@ def nav_section(ds, ests, nav_rows) -> list[str]:
          "|" + "---|" * (len(ests) + 3)]
     for v in NAV_SPEEDS_MPS:
         for sig in NAV_SIGMAS_DEG:
-            cond = dict(log_source="nav", speed_mps=v, **_sig(sig))
+            cond = dict(log_source=log_source, speed_mps=v, **_sig(sig))
             cols, ns = [], []
             for e in ests:
                 succ = list(ds.values("success", e, **cond).values())
