@@ -340,9 +340,10 @@ def check_csv_overwrite(csv_path, new_text: str, *, db, force=False) -> None:
                                 "overwrite it: give --csv PATH to write elsewhere, or --force") from None
     lost = old - _run_keys(new_text)
     if lost:
-        raise CsvOverwriteError(f"--csv {path} holds {len(old)} runs, {len(lost)} of which are not in {db}: "
-                                "refusing to overwrite it with this database's rows (a smaller or other "
-                                "database); give --csv PATH to write elsewhere, or --force to overwrite")
+        raise CsvOverwriteError(f"--csv {path} holds {len(old)} runs, {len(lost)} of which are not in the rows "
+                                f"this report of {db} uses: refusing to overwrite it (a smaller or other "
+                                "database, or rows the report no longer uses, e.g. an older recording of "
+                                "cells rerun since); give --csv PATH to write elsewhere, or --force to overwrite")
 
 
 def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures", csv_path=None,

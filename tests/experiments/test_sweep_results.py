@@ -105,7 +105,7 @@ def test_the_report_refuses_to_overwrite_a_row_export_listing_runs_its_database_
         cli.main(argv)
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert f"--csv {rows} holds 13 runs, 1 of which are not in {tiny_db}" in err and "--force" in err
+    assert f"--csv {rows} holds 13 runs, 1 of which are not in the rows this report of {tiny_db} uses" in err and "--force" in err
     assert gzip.open(rows, "rt").read() == study and not (tmp_path / "RESULTS.md").exists()  # nothing written
     assert cli.main([*argv, "--force"]) == 0
     assert gzip.open(rows, "rt").read() == text
