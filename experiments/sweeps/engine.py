@@ -101,6 +101,14 @@ def sweep_cells(preset: str, perception=None, scenario=None) -> tuple:
     return cells
 
 
+def check_log_source(cells, source: str) -> None:
+    """ValueError if a replay cell with lidar landmarks would be replayed on a non-MuJoCo log:
+    its scans are MuJoCo ray casts recorded along the log's route."""
+    if source != "mujoco" and any(c.kind == "replay" and c.landmarks == "lidar" for c in cells):
+        raise ValueError(f"--log-source {source}: lidar cells need --log-source mujoco (the scans "
+                         "are MuJoCo ray casts recorded along the log's route)")
+
+
 @dataclass
 class Plan:
     """Every task of a sweep, grouped in chunks of one configuration and one seed."""
@@ -128,6 +136,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
     ``scenario``: every cell on this path (its configuration's ``scenario``; the log's digest
     covers the world's contents)."""
     all_cells = sweep_cells(preset, perception, scenario)
+    check_log_source(all_cells, source)   # before any log is recorded
     cells = [c for c in all_cells if c.kind == "replay"]
     nav_cells = [c for c in all_cells if c.kind == "nav"]
     keys = sorted({logs_mod.LogKey(source, c.scenario, c.speed_mps, wheelbase_m) for c in cells},
@@ -153,10 +162,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
         # perception cells: their own configurations (log_source mujoco/lidar-unknown-ids, ...)
         rec = with_perception_mode(config_record(key, digest, n_steps, c.noise), *mode)
         if mode != ("oracle", True):
-            if c.landmarks == "lidar":
-                if key.source != "mujoco":
-                    raise ValueError(f"lidar cells need --log-source mujoco (the scans come from the "
-                                     f"MuJoCo ray casts), got {key.source!r}")
+            if c.landmarks == "lidar":   # a MuJoCo log (check_log_source)
                 from experiments.sweeps.perception import get_scans
                 get_scans(log_paths[key], logs_mod.load_cached(log_paths[key]), key.scenario, key.speed_mps,
                           key.wheelbase_m)
@@ -562,9 +568,7 @@ def main(args, *, task: str = "replay", claim_ttl_s: float = CLAIM_TTL_S) -> int
         raise ValueError("--scenario: --log-source tiny drives its own fixed test loop; use mujoco or kinematic")
     cells = sweep_cells(args.preset, perception, on_scenario)
     overridden = cells != preset_cells(args.preset)
-    if args.log_source != "mujoco" and any(c.kind == "replay" and c.landmarks == "lidar" for c in cells):
-        raise ValueError(f"--log-source {args.log_source}: lidar cells need --log-source mujoco (the scans "
-                         "are MuJoCo ray casts recorded along the log's route)")
+    check_log_source(cells, args.log_source)   # before the database is opened
     for scenario in sorted({c.scenario for c in cells}):
         if args.log_source != "tiny":
             logs_mod.check_scenario(args.log_source, scenario)

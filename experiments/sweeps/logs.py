@@ -135,9 +135,8 @@ def _stem(key: LogKey) -> str:
 
 def log_path(key: LogKey, log_dir, version: str | None = None) -> Path:
     version = code_version(key.source) if version is None else version
-    ident = json.dumps([key.source, key.scenario, key.speed_mps, key.wheelbase_m, version])
-    if key.scenario.endswith(".json"):
-        ident = json.dumps([key.source, _scenario_label(key.scenario), key.speed_mps, key.wheelbase_m, version])
+    # a stored scenario's label is its name: the same hashes as before JSON worlds
+    ident = json.dumps([key.source, _scenario_label(key.scenario), key.speed_mps, key.wheelbase_m, version])
     h = hashlib.sha256(ident.encode()).hexdigest()[:12]
     return Path(log_dir) / f"{_stem(key)}-{h}.npz"
 
