@@ -20,7 +20,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments.analysis.dataset import PAPER_MODE, Dataset, export_rows, load
+from experiments.analysis.dataset import Dataset, base_source, export_rows, load
 from experiments.sweeps.store import StoreError, check_store, salvage_store
 
 
@@ -82,8 +82,8 @@ def _nav(args) -> int:
     itself shows only the paper's mode; e.g. ``sweep --preset nav --landmarks lidar``)."""
     from experiments.analysis import report
     ds = _open(args.db)
-    nav = [r for r in ds.rows if str(r["log_source"]).split("/")[0] == "nav"]
-    modes = sorted({r["perception_mode"] for r in nav}, key=lambda m: (m != PAPER_MODE, m))  # the paper's first
+    nav = [r for r in ds.rows if base_source(r) == "nav"]
+    modes = Dataset(nav, 0, ds.db).modes()   # the paper's first
     if not modes:
         raise ValueError(f"results database {args.db} holds no nav episodes (run lmkf-gym sweep --preset nav)")
     if args.mode is not None:

@@ -121,7 +121,7 @@ class Dataset:
 
     def modes(self) -> list[str]:
         """The perception modes of the rows, the paper's first."""
-        return sorted({r["perception_mode"] for r in self.rows}, key=lambda m: (m != PAPER_MODE, m))
+        return sorted({r["perception_mode"] for r in self.rows}, key=_mode_key)
 
     def in_mode(self, mode: str = PAPER_MODE) -> "Dataset":
         """The rows of one perception mode (default: the paper's), as a dataset of the same database."""

@@ -316,12 +316,25 @@ def run(args) -> tuple[object, list[RunOutput], list[dict]]:
               gate_reject=args.gate_reject, gate_augment=args.gate_augment)
     if args.gate_augment < args.gate_reject:
         raise ValueError(f"--gate-augment ({args.gate_augment}) must be >= --gate-reject ({args.gate_reject})")
+    progress = not getattr(args, "no_progress", False)
+    # a log file (not a terminal) gets a progress line every 10 s, not every 0.1 s: tqdm's default
+    # interval through its environment variable, for this command only (lmkf.replay draws the bar)
+    slow_bar = progress and not sys.stderr.isatty() and "TQDM_MININTERVAL" not in os.environ
+    if slow_bar:
+        os.environ["TQDM_MININTERVAL"] = "10"
+    try:
+        outputs, rows = _run_all(args, log, names, kw, progress)
+    finally:
+        if slow_bar:
+            del os.environ["TQDM_MININTERVAL"]
+    return log, outputs, rows
+
+
+def _run_all(args, log, names, kw, progress):
+    """(outputs, rows) of every estimator of ``names`` in turn, each reported on stderr with ``progress``."""
     outputs, rows = [], []
     for name in names:
         est = make_estimator(name, log, **kw)
-        progress = not getattr(args, "no_progress", False)
-        if progress and not sys.stderr.isatty():  # a log file gets a line every 10 s, not every 0.1 s
-            os.environ.setdefault("TQDM_MININTERVAL", "10")
         if progress:
             print(f"[victoria-park] {len(outputs) + 1}/{len(names)} {name}: {log.n_steps} steps, "
                   f"{log.obs_steps.shape[0]} scans ...", file=sys.stderr, flush=True)
@@ -334,7 +347,7 @@ def run(args) -> tuple[object, list[RunOutput], list[dict]]:
             print(f"[victoria-park] {name}: " + (f"failed: {r['error']}" if r["error"] else
                   f"RMSE vs GPS {r['rmse_position_m']:.2f} m, ATE {r['ate_se2_m']:.2f} m, "
                   f"{r['runtime_s']:.1f} s"), file=sys.stderr, flush=True)
-    return log, outputs, rows
+    return outputs, rows
 
 
 def write_trajectories(directory, log, outputs) -> list:
