@@ -79,7 +79,7 @@ def train_one(out, estimator, seed, *, timesteps, train_difficulty, curriculum, 
 
     run = _run_dir(out, estimator, seed)
     shaped = dict(env_kwargs={"cross_track_weight": float(cross_track_weight)}) if cross_track_weight else {}
-    if imitate_episodes and not os.path.exists(os.path.join(run, "done.json")):
+    if imitate_episodes:   # imitate and train each skip what they have finished (their done.json)
         from experiments.navigation.imitate import imitate
 
         start = run + "_imitation"
