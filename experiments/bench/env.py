@@ -235,6 +235,7 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
         pass
     out["vector_steps_per_s"] = vec
     out["async_2_over_single"] = vec["async_2"] / slam_best
+    out["async_ceiling"] = _async_ceiling(1.0 / slam_best, kw, steps, repeats)
 
     env = CarSlamNavEnv("lmkf", **kw)
     raw = CarSensorsEnv(**kw)
@@ -260,6 +261,22 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
                        "raw_median": 1e3 * float(np.median(t_raw)),
                        "rebuild_from_xml_median": 1e3 * float(np.median(t_xml))}
     return out
+
+
+def _async_ceiling(step_s, kw, steps, repeats) -> dict:
+    """The async vector env on a stand-in env that spins for one SLAM env step's time
+    (:mod:`experiments.bench.vector_ceiling`): alone (the protocol's ceiling) and returning
+    a recorded observation and info of CarSlamNav (what the env's own I/O adds)."""
+    from envs.car_nav import CarSlamNavEnv
+    from experiments.bench import vector_ceiling
+
+    env = CarSlamNavEnv("lmkf", **kw)
+    try:
+        env.reset(seed=0)
+        obs, _, _, _, info = env.step(np.zeros(2))
+        return vector_ceiling.measure(step_s, env.observation_space, obs, info, steps, repeats)
+    finally:
+        env.close()
 
 
 def measure_ppo(difficulty=1, steps=8192, n_envs=2) -> dict | None:
@@ -309,6 +326,10 @@ def _main_random_worlds(args) -> int:
         print(f"  {key:<34}{rate:>10.0f}{rate / res['slam_steps_per_s']:>10.2f}")
     ok = "meets" if res["async_2_over_single"] >= 1.6 else "MISSES"
     print(f"  async vector env, 2 envs: {res['async_2_over_single']:.2f}x one env ({ok} the 1.6x target)")
+    c = res["async_ceiling"]
+    print(f"  the same async vector env on a stand-in env spinning {c['step_us']:.0f} us a step (one CarSlamNav "
+          f"step): 2 envs {c['protocol']['async_2_over_single']:.2f}x one (the protocol's ceiling here), "
+          f"{c['with_env_io']['async_2_over_single']:.2f}x with CarSlamNav's observation and info")
     ppo = res["ppo"]
     if ppo is not None:
         print(f"  PPO end to end ({ppo['envs']} SubprocVecEnv workers, {ppo['timesteps']} steps, collection + "

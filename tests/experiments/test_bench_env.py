@@ -60,6 +60,9 @@ def test_bench_env_random_worlds_reports_every_configuration():
     keys = {"sync_1", "sync_2", "async_1", "async_2"}
     assert keys <= set(res["vector_steps_per_s"]) and all(v > 0 for v in res["vector_steps_per_s"].values())
     assert res["async_2_over_single"] == pytest.approx(res["vector_steps_per_s"]["async_2"] / res["slam_steps_per_s"])
+    c = res["async_ceiling"]
+    assert c["step_us"] == pytest.approx(1e6 / res["slam_steps_per_s"])
+    assert c["protocol"]["async_2_over_single"] > 0 and c["with_env_io"]["async_2_over_single"] > 0
     r = res["reset_ms"]
     assert 0 < r["slam_median"] <= r["slam_max"] and r["rebuild_from_xml_median"] > 0
 
