@@ -124,6 +124,12 @@ def _import(args) -> int:
         raise ValueError(str(exc)) from None
     print(f"{args.db}: {counts['imported']} rows imported, {counts['already_present']} already present, "
           f"{counts['unmatched']} of other configurations left out")
+    if counts["other_logs"]:
+        n = sum(counts["other_logs"].values())
+        print(f"  {n} of them were made on physics logs that {args.log_dir} does not hold (another simulator "
+              f"code or MuJoCo release records another log; put the study's own logs in --log-dir to import them):")
+        for (src, scenario, speed, digest), k in sorted(counts["other_logs"].items()):
+            print(f"    {k:>6} rows  {src} {scenario} v={speed} m/s, log digest {digest}")
     return 0
 
 

@@ -378,7 +378,10 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
     hash is one of them, so a row of another recording or noise model is never mixed in (it is
     counted). Metrics outside the export (counters, per-step curves) are not restored; rows
     keep their estimator code version, so a later ``sweep --rerun-stale`` reruns the changed
-    ones. Returns counts {imported, already_present, unmatched}.
+    ones. Returns counts {imported, already_present, unmatched, other_logs}; ``other_logs``
+    counts, per (log source, path, speed, log digest), the unmatched rows made on a physics log
+    that ``log_dir`` does not hold (recorded by other simulator code or another MuJoCo release:
+    the same path then has another digest).
     """
     import gzip
     import re
@@ -414,12 +417,16 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
             logs[key] = (logs_mod.log_digest(lg), lg.n_steps)
         rec = config_record(key, *logs[key], c.noise)
         configs[config_hash(rec)] = (rec, None)
-    counts = dict(imported=0, already_present=0, unmatched=0)
+    counts = dict(imported=0, already_present=0, unmatched=0, other_logs={})
+    known_digests = {rec["log_digest"] for rec, _ in configs.values()}
     out = []
     for r in rows:
         hit = configs.get(r["config_hash"])
         if hit is None:
             counts["unmatched"] += 1
+            if r["log_digest"] not in known_digests:  # made on a physics log that log_dir does not hold
+                key = (r.get("log_source", ""), r.get("scenario", ""), r.get("speed_mps", ""), r["log_digest"])
+                counts["other_logs"][key] = counts["other_logs"].get(key, 0) + 1
             continue
         metrics = {}
         for k in dict.fromkeys((*METRICS, *EXPORT_METRICS, "task_cpu_s", "success", "cross_track_m",

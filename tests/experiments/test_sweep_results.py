@@ -161,7 +161,7 @@ def test_stepwise_nees_of_consistent_runs_is_about_95_percent_inside():
     assert bad.fraction_inside < 0.05 and bad.fraction_above > 0.95
 
 
-def test_a_row_export_imports_back_into_an_equal_database(tmp_path):
+def test_a_row_export_imports_back_into_an_equal_database(tmp_path, capsys):
     from experiments import cli
     from experiments.analysis.dataset import export_rows, import_rows, load
     argv = ["sweep", "--db", str(tmp_path / "a.db"), "--log-dir", str(tmp_path / "logs"), "--out",
@@ -172,14 +172,31 @@ def test_a_row_export_imports_back_into_an_equal_database(tmp_path):
     (tmp_path / "rows.csv").write_text(text)
     counts = import_rows(tmp_path / "rows.csv", tmp_path / "b.db", tmp_path / "logs", presets=("fig3",),
                          source="tiny")
-    assert counts == dict(imported=8, already_present=0, unmatched=0)
+    assert counts == dict(imported=8, already_present=0, unmatched=0, other_logs={})
     assert export_rows(load(tmp_path / "b.db"), "csv") == text
     assert import_rows(tmp_path / "rows.csv", tmp_path / "b.db", tmp_path / "logs", presets=("fig3",),
                        source="tiny")["already_present"] == 8
     # rows of a configuration the presets do not make are left out, not mixed in
     other = import_rows(tmp_path / "rows.csv", tmp_path / "c.db", tmp_path / "logs", presets=("fig4",),
                         source="tiny")
-    assert other == dict(imported=0, already_present=0, unmatched=8)
+    assert other == dict(imported=0, already_present=0, unmatched=8, other_logs={})
+    # rows made on a physics log the log directory does not hold (another simulator or MuJoCo
+    # release records another log): counted per log and named by the command
+    first = load(tmp_path / "a.db").rows[0]
+    moved_text = text.replace(first["log_digest"], "0123456789abcdef")
+    for h in {r["config_hash"] for r in load(tmp_path / "a.db").rows}:  # the hash covers the digest
+        moved_text = moved_text.replace(h, h[::-1])
+    (tmp_path / "moved.csv").write_text(moved_text)
+    moved = import_rows(tmp_path / "moved.csv", tmp_path / "d.db", tmp_path / "logs", presets=("fig3",),
+                        source="tiny")
+    assert moved["imported"] == 0 and moved["unmatched"] == 8
+    assert sum(moved["other_logs"].values()) == 8
+    assert all(key[-1] == "0123456789abcdef" for key in moved["other_logs"])
+    capsys.readouterr()
+    assert cli.main(["results", "import", "--csv", str(tmp_path / "moved.csv"), "--db", str(tmp_path / "e.db"),
+                     "--log-dir", str(tmp_path / "logs")]) == 0
+    printed = capsys.readouterr().out
+    assert "8 of them were made on physics logs that" in printed and "log digest 0123456789abcdef" in printed
 
 
 @pytest.mark.slow
