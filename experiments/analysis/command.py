@@ -3,6 +3,7 @@
     lmkf-gym results export --db out/sweeps.db --format csv|markdown [--out FILE]
     lmkf-gym results report --db out/sweeps.db [--out RESULTS.md] [--figures docs/figures] [--csv F] [--force]
     lmkf-gym results nav    --db out/sweeps.db [--mode MODE]   (the nav table of every perception mode)
+    lmkf-gym results smoother --db runs/smoother.db   (every filter against isam2, one table)
     lmkf-gym results check  --db out/sweeps.db [--salvage NEW.db]
     lmkf-gym results import --csv docs/results/sweep_rows.csv.gz --db out/sweeps.db
     lmkf-gym results model-error [--runs 20]   (the car against eq. (1); experiments.analysis.model_error)
@@ -61,6 +62,10 @@ def add_parser(sub) -> None:
     n.add_argument("--mode", default=None,
                    help="one perception mode (oracle, lidar-unknown-ids, ...; default: every mode with nav rows)")
     n.set_defaults(func=_nav)
+    sm = rs.add_parser("smoother", help="the smoother study in one table: each filter against isam2 "
+                                         "(docs/evaluation.md, section 4)")
+    sm.add_argument("--db", default="out/sweeps.db")
+    sm.set_defaults(func=_smoother)
     c = rs.add_parser("check", help="check a database's integrity and list what is readable")
     c.add_argument("--db", default="out/sweeps.db")
     c.add_argument("--salvage", default=None, metavar="NEW.db",
@@ -75,6 +80,16 @@ def _open(db) -> Dataset:
         return load(db)
     except StoreError as exc:
         raise ValueError(str(exc)) from None
+
+
+def _smoother(args) -> int:
+    from experiments.analysis import report
+    ds = _open(args.db)
+    if "isam2" not in ds.estimators():
+        raise ValueError(f"results database {args.db} holds no isam2 rows (run lmkf-gym sweep --preset smoother "
+                         f"--estimators isam2,lmkf,lmkf_corr,ekf_compass,ekf)")
+    sys.stdout.write("\n".join(report.smoother_summary(ds)) + "\n")
+    return 0
 
 
 def _nav(args) -> int:

@@ -694,6 +694,49 @@ def smoother_section(ds) -> list[str]:
     return L
 
 
+SMOOTHER_SUMMARY_FILTERS = ("lmkf", "lmkf_corr", "ekf_compass", "ekf")
+
+
+def smoother_summary(ds) -> list[str]:
+    """The smoother study in one table (docs/evaluation.md, section 4): per cell with isam2 rows,
+    isam2's causal position RMSE (ATE `none`), its batch optimum over it, each filter of
+    :data:`SMOOTHER_SUMMARY_FILTERS` as the paired ratio mean(filter) / mean(isam2 causal) with
+    its 95 % bootstrap interval, the NEES averaged over steps and runs (2 when consistent) and the
+    landmark RMSE of LMKF and isam2's causal estimate."""
+    from experiments.sweeps.presets import SMOOTHER_SIGMAS_DEG, SMOOTHER_SPEEDS_MPS
+
+    filters = [e for e in SMOOTHER_SUMMARY_FILTERS if e in ds.estimators()]
+    head = ["path", "v m/s", "sigma deg", "runs", "isam2 causal RMSE m", "batch / causal",
+            *(f"{LABELS.get(e, e)} / isam2" for e in filters),
+            "NEES LMKF / EKF+c / isam2", "landmark RMSE LMKF / isam2 m"]
+    L = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def mean(vals):
+        return f"{stat(vals.values()).mean:.3f}" if vals else "-"
+
+    def nees(e, cond):
+        vals = ds.values("nees_mean", e, **cond)
+        return f"{stat(vals.values()).mean:.2f}" if vals else "-"
+
+    for scenario in PATHS:
+        for v in SMOOTHER_SPEEDS_MPS:
+            for sig in SMOOTHER_SIGMAS_DEG:
+                cond = _base(scenario=scenario, speed_mps=v, sigma_v_mps=0.1, **_sig(sig))
+                ref = ds.values("rmse_position_m", "isam2", **cond)
+                if not ref:
+                    continue
+                batch = paired_ratio(ds.values("batch_rmse_position_m", "isam2", **cond), ref)
+                cols = [scenario.replace("_", " "), f"{v:g}", f"{sig:g}", str(len(ref)), mean(ref),
+                        f"{batch.ratio:.2f}"]
+                for e in filters:
+                    r = paired_ratio(ds.values("rmse_position_m", e, **cond), ref)
+                    cols.append(f"{r.ratio:.2f} [{r.lo:.2f}, {r.hi:.2f}]")
+                cols.append(" / ".join(nees(e, cond) for e in ("lmkf", "ekf_compass", "isam2")))
+                cols.append(" / ".join(mean(ds.values("rmse_landmarks_m", e, **cond)) for e in ("lmkf", "isam2")))
+                L.append("| " + " | ".join(cols) + " |")
+    return L
+
+
 def figure_sections(ds, ests, fig_paths) -> list[str]:
     L = []
 

@@ -325,6 +325,20 @@ def test_smoother_preset_with_isam2_and_the_report_section(tmp_path):
     assert len(rows) == 12 and all(r.split("|")[3].strip() == "1.00" for r in rows)  # itself / itself
     batch = [float(line.split("|")[3]) for line in text.splitlines() if line.startswith("| isam2 batch optimum |")]
     assert len(batch) == 12 and np.median(batch) < 1.0    # the smoothed optimum beats the causal estimate
+    # the one-table summary (lmkf-gym results smoother): a row per cell, LMKF's ratio to isam2's
+    # causal RMSE recomputed here from the stored rows
+    summary = report.smoother_summary(ds)
+    assert len(summary) == 2 + 12
+    first = [c.strip() for c in summary[2].split("|")[1:-1]]
+    assert first[:4] == ["closed loop", "1", "1", "2"]
+    cond = dict(scenario="closed_loop", speed_mps=1.0)
+    cell = [r for r in ds.rows if all(r[k] == v for k, v in cond.items())
+            and abs(r["sigma_theta_deg"] - 1.0) < 1e-9 and r["status"] == "ok"]
+    mean = {e: np.mean([r["rmse_position_m"] for r in cell if r["estimator"] == e]) for e in ("lmkf", "isam2")}
+    assert first[4] == f"{mean['isam2']:.3f}"
+    assert first[6].split(" [")[0] == f"{mean['lmkf'] / mean['isam2']:.2f}"
+    from experiments import cli
+    assert cli.main(["results", "smoother", "--db", str(tmp_path / "r.db")]) == 0
 
 
 def test_the_log_code_version_is_that_of_the_simulator_files_not_of_the_checkout():
