@@ -16,6 +16,10 @@ import numpy as np
 
 from lmkf.angles import wrap_scalar
 
+#: how much farther than the best projection so far a segment's distance bound must be for
+#: :meth:`Route._project_few` to skip the segment (m; the rounding is ~1e-13 m on these routes)
+SKIP_MARGIN_M = 1e-6
+
 
 class Route:
     """A polyline route with its cumulative arc length.
@@ -41,6 +45,10 @@ class Route:
         self._cum_f = [float(c) for c in self.cum]
         self._segs = [(ax, ay, bx - ax, by - ay, L * L, L)
                       for ((ax, ay), (bx, by), L) in zip(pts, pts[1:], self.seg_len.tolist())]
+        # per segment its midpoint and half length (the bound by which _project_few skips it),
+        # and a bound on the coordinates' magnitude (for the rounding margin of that test)
+        self._bounds = [(ax + 0.5 * dx, ay + 0.5 * dy, 0.5 * L) for ax, ay, dx, dy, _, L in self._segs]
+        self._extent = float(np.abs(self.waypoints).max() + self.seg_len.max(initial=0.0))
 
     @property
     def length(self) -> float:
@@ -93,9 +101,24 @@ class Route:
 
 
     def _project_few(self, px: float, py: float, first: int, last: int):
-        """:meth:`project` on segments ``first .. last`` in plain floats (a handful of them)."""
-        segs, best_d = self._segs, None
+        """:meth:`project` on segments ``first .. last`` in plain floats (a handful of them).
+
+        A segment that cannot be nearer than the best one so far is skipped: each of its points
+        is at least |p - midpoint| - half length from p, and the test asks this bound to exceed
+        the best distance by :data:`SKIP_MARGIN_M` plus 1e-12 of the coordinates' magnitude,
+        far more than the rounding of either side (~1e-16 of it). The skipped segment's own
+        distance would have been larger than the best, and only a strictly smaller one replaces
+        the best: the result is the full loop's, bit for bit. A NaN or infinite p or distance
+        fails every skip test, so then nothing is skipped.
+        """
+        segs, bounds, best_d = self._segs, self._bounds, None
+        margin = SKIP_MARGIN_M + 1e-12 * (abs(px) + abs(py) + self._extent)
         for j in range(first, last + 1):
+            if best_d is not None:
+                mx, my, h = bounds[j]
+                ex, ey, reach = px - mx, py - my, best_d + h + margin
+                if ex * ex + ey * ey > reach * reach:
+                    continue
             ax, ay, dx, dy, LL, _ = segs[j]
             t = ((px - ax) * dx + (py - ay) * dy) / LL
             t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)

@@ -111,6 +111,36 @@ def test_route_tracker_projection_equals_the_plain_loop():
         assert route.project((px, py), first, last) == _reference_projection(route, px, py, first, last)
 
 
+def test_route_projection_skipping_far_segments_equals_the_plain_loop():
+    """Route._project_few skips segments by a distance bound: the same (segment, s, distance)
+    as the plain loop over every segment, on self-crossing routes, scales from 0.1 m to 10 km,
+    points on vertices and midpoints (ties), and for non-finite points (nothing skipped)."""
+    rng = np.random.default_rng(5)
+    t = np.linspace(0.0, 4.0 * np.pi, 80)
+    for trial in range(60):
+        scale = 10.0 ** rng.uniform(-1, 4)
+        if trial % 3 == 0:  # a figure eight driven twice: crossings and repeated parts
+            wp = scale * np.c_[np.cos(t), np.sin(2 * t)]
+        else:
+            wp = np.cumsum(rng.normal(size=(int(rng.integers(2, 50)), 2)) * scale, axis=0)
+        route = Route(wp)
+        n_seg = len(route.seg_len)
+        for _ in range(80):
+            first = int(rng.integers(n_seg))
+            last = min(first + int(rng.integers(0, 31)), n_seg - 1)
+            if rng.random() < 0.3:
+                j = int(rng.integers(n_seg))
+                a, b = route.waypoints[j], route.waypoints[j + 1]
+                px, py = (a + rng.choice([0.0, 0.5, 1.0]) * (b - a)).tolist()
+            else:
+                px, py = (wp.mean(axis=0) + rng.normal(size=2) * 3.0 * scale).tolist()
+            assert route._project_few(px, py, first, last) == _reference_projection(route, px, py, first, last)
+    for px, py in ((math.nan, 0.0), (math.inf, 1.0), (-math.inf, math.inf)):
+        got = route._project_few(px, py, 0, min(5, n_seg - 1))
+        want = _reference_projection(route, px, py, 0, min(5, n_seg - 1))
+        assert got[0] == want[0] and all(a == b or (a != a and b != b) for a, b in zip(got[1:], want[1:]))
+
+
 def test_route_guide_last_points_are_the_lookahead_in_the_world_frame():
     route = Route([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0]])
     guide = RouteGuide(route)
