@@ -42,6 +42,9 @@ from envs.route import Route, RouteGuide
 #: maps of more landmarks than this are cut by np.argpartition before the sort (below, one
 #: stable argsort is faster: 2 us at 100 landmarks, 11 us at 500, against 7 us cut first)
 _PARTITION_FROM = 400
+#: maps of at most this many landmarks are searched in Python floats (SlamEstimate._nearest_plain):
+#: fewer numpy calls, each of which costs more inside the env loop than its own arithmetic
+_PLAIN_UP_TO = 16
 
 OVERLAY_POSE_RGBA = (0.1, 0.3, 1.0, 1.0)
 OVERLAY_ELLIPSE_RGBA = (0.1, 0.3, 1.0, 0.35)
@@ -225,6 +228,7 @@ class SlamEstimate:
         self._failure = ""
         self._last_obs = None
         self._map_means = None
+        self._map_xy = None
 
         self.estimator_seconds = 0.0
         self._seen = np.zeros(len(self._true_landmarks), dtype=bool)
@@ -322,6 +326,7 @@ class SlamEstimate:
                 self._map_ids = est.landmark_ids
                 self._map_means = est.landmark_means
                 self._map_covs = est.landmark_covs
+                self._map_xy = None  # the means as Python floats, listed when first searched
         except Exception as exc:  # an estimator bug must end the episode, not the program
             raise EstimatorFailure(f"{self.estimator_name} raised {type(exc).__name__}: {exc}") from exc
         # one sum catches any NaN or inf (inf - inf is NaN too)
@@ -380,12 +385,17 @@ class SlamEstimate:
         n = means.shape[0]
         if n:
             c, s = math.cos(th), math.sin(th)
-            d = means - pose[:2]
-            dist2 = np.einsum("ij,ij->i", d, d)
-            near = dist2.argsort(kind="stable")[:k] if n <= max(_PARTITION_FROM, k) else self._nearest(dist2, k)
-            m = near.shape[0]
+            found = self._nearest_plain(x, y, k) if n <= _PLAIN_UP_TO else None
+            if found is not None:
+                near, d_near = found
+            else:
+                d = means - pose[:2]
+                dist2 = np.einsum("ij,ij->i", d, d)
+                near = dist2.argsort(kind="stable")[:k] if n <= max(_PARTITION_FROM, k) else self._nearest(dist2, k)
+                d_near = d[near]
+            m = len(near)
             R = np.array([[c, -s], [s, c]])
-            rel = (d[near] @ R).ravel()                                        # rows R^T (l - p)
+            rel = (d_near @ R).ravel()                                         # rows R^T (l - p)
             rel_cov = (R.T @ self._map_covs[near] @ R).ravel()                 # R^T C R
         if n >= k:  # k landmarks mapped: the products are the (fresh) keys
             lm, lm_cov, mask = rel, rel_cov, self._all_k.copy()
@@ -411,6 +421,27 @@ class SlamEstimate:
         info.update(position_error_m=math.hypot(ex, ey), landmark_rmse_m=self._lm_rmse,
                     landmarks_mapped=int(n), nees=nees_2d(ex, ey, (pcov[0:2], pcov[2:4])))
         return obs, info
+
+    def _nearest_plain(self, x, y, k):
+        """The ``k`` mapped landmarks nearest to (x, y) of a small map, in Python floats: their
+        indices (a list, nearest first) and their offsets l - p as an (m, 2) array, or None
+        when a squared distance is NaN (then the caller's numpy search decides).
+
+        The same numbers as the numpy search: the offsets are the same float subtractions,
+        the squared distances dx * dx + dy * dy are what ``np.einsum("ij,ij->i", d, d)``
+        computes (a multiply and an add per term, no fused multiply-add), and Python's sort is
+        stable like ``argsort(kind="stable")`` (ties in map order). Only NaN would order
+        differently (numpy sorts it last), hence the fallback; a NaN term makes the sum of
+        these non-negative terms NaN.
+        """
+        if self._map_xy is None:
+            self._map_xy = self._map_means.tolist()
+        d = [(mx - x, my - y) for mx, my in self._map_xy]
+        dist2 = [dx * dx + dy * dy for dx, dy in d]
+        if math.isnan(sum(dist2)):
+            return None
+        near = sorted(range(len(d)), key=dist2.__getitem__)[:k]
+        return near, np.array([d[i] for i in near])
 
     @staticmethod
     def _nearest(dist2, k):

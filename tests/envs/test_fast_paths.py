@@ -1,8 +1,9 @@
 """The per-step fast paths of the navigation envs equal the plain formulas bit for bit.
 
 The SLAM wrapper's landmark keys, the route guide's lookahead points and the route tracker's
-projection are written for speed (floats precomputed per segment, argpartition on large maps,
-the products used as the keys). Each is checked here, every step of an episode, against the
+projection are written for speed (floats precomputed per segment, the nearest landmarks of a
+small map searched in Python floats, argpartition on large maps, the products used as the keys,
+segments skipped by a distance bound). Each is checked here, every step of an episode, against the
 straightforward computation it replaces: equal arrays, not close ones.
 """
 
@@ -159,3 +160,29 @@ def test_nearest_is_the_stable_argsort_with_ties():
             dist2 = rng.integers(0, 6, size=n).astype(float)  # many ties
             np.testing.assert_array_equal(SlamEstimate._nearest(dist2, k),
                                           np.argsort(dist2, kind="stable")[:k])
+
+
+def test_plain_nearest_of_a_small_map_is_the_numpy_search():
+    """SlamEstimate._nearest_plain (maps of up to _PLAIN_UP_TO landmarks, Python floats): the
+    indices of the stable argsort of einsum's squared distances, and offsets equal to d[near]
+    (also with ties: repeated landmarks, integer coordinates); None when a distance is NaN."""
+    rng = np.random.default_rng(3)
+    est = SlamEstimate.__new__(SlamEstimate)
+    for trial in range(3000):
+        n = int(rng.integers(1, slam_wrapper._PLAIN_UP_TO + 1))
+        k = int(rng.integers(1, 10))
+        scale = 10.0 ** rng.uniform(-2, 3)
+        means = rng.normal(size=(n, 2)) * scale
+        if trial % 3 == 0:
+            means[rng.integers(n, size=n // 2)] = means[0]
+            means = np.round(means)
+        x, y = (np.round(rng.normal(size=2) * scale) if trial % 2 else rng.normal(size=2) * scale).tolist()
+        est._map_means, est._map_xy = means, None
+        near, d_near = est._nearest_plain(x, y, k)
+        d = means - np.array([x, y])
+        want = np.argsort(np.einsum("ij,ij->i", d, d), kind="stable")[:k]
+        assert near == want.tolist()
+        np.testing.assert_array_equal(d_near, d[want])
+        assert d_near.dtype == np.float64 and d_near.flags.c_contiguous
+    est._map_means, est._map_xy = np.array([[1.0, np.nan], [0.0, 0.0]]), None
+    assert est._nearest_plain(0.0, 0.0, 2) is None
