@@ -197,6 +197,11 @@ def test_a_row_export_imports_back_into_an_equal_database(tmp_path, capsys):
                      "--log-dir", str(tmp_path / "logs")]) == 0
     printed = capsys.readouterr().out
     assert "8 of them were made on physics logs that" in printed and "log digest 0123456789abcdef" in printed
+    # the smoother table of a database without isam2 rows: a clear error, not an empty table
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["results", "smoother", "--db", str(tmp_path / "a.db")])
+    assert exit_info.value.code == 2
+    assert "holds no isam2 rows" in capsys.readouterr().err
 
 
 @pytest.mark.slow
