@@ -263,7 +263,7 @@ def format_summary(summary_rows) -> str:
 
 #: the oracle study's comparisons re-checked here: (numerator, denominator) of the paired RMSE ratio
 CLAIMS = (("ekf", "lmkf"), ("ickf", "lmkf"), ("unfs", "lmkf"), ("ckf", "lmkf"), ("ekf_compass", "lmkf"),
-          ("lmkf_nosteer", "lmkf"), ("lmkf_corr", "lmkf"))
+          ("lmkf_nosteer", "lmkf"), ("lmkf_corr", "lmkf"), ("isam2", "lmkf"))
 
 
 def _paired(rows):
