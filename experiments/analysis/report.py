@@ -656,41 +656,47 @@ def _ratio_summary(ds, est, cells, ref=None, better="LMKF") -> str:
             f"significantly worse in {worse}, not distinguishable in {len(rs) - n_better - worse} cells.")
 
 
+def _smoother_cells(ds):
+    """(path, v, sigma, conditions, isam2's causal position RMSE by seed) of every smoother
+    preset cell that holds isam2 rows."""
+    from experiments.sweeps.presets import SMOOTHER_SIGMAS_DEG, SMOOTHER_SPEEDS_MPS
+
+    for scenario in PATHS:
+        for v in SMOOTHER_SPEEDS_MPS:
+            for sig in SMOOTHER_SIGMAS_DEG:
+                cond = _base(scenario=scenario, speed_mps=v, sigma_v_mps=0.1, **_sig(sig))
+                ref = ds.values("rmse_position_m", "isam2", **cond)
+                if ref:
+                    yield scenario, v, sig, cond, ref
+
+
 def smoother_section(ds) -> list[str]:
     """How far each filter is from the smoothing reference ``isam2`` (docs/evaluation.md), on
     every cell holding isam2 rows: the position RMSE (ATE `none`) and the paired ratios
     mean(filter) / mean(isam2 causal) and / mean(isam2 batch optimum), landmark RMSE and NEES."""
-    from experiments.sweeps.presets import SMOOTHER_SIGMAS_DEG, SMOOTHER_SPEEDS_MPS
-
     L = []
-    for scenario in PATHS:
-        for v in SMOOTHER_SPEEDS_MPS:
-            for s in SMOOTHER_SIGMAS_DEG:
-                cond = _base(scenario=scenario, speed_mps=v, sigma_v_mps=0.1, **_sig(s))
-                ref = ds.values("rmse_position_m", "isam2", **cond)
-                if not ref:
-                    continue
-                batch = ds.values("batch_rmse_position_m", "isam2", **cond)
-                L.append(f"{scenario.replace('_', ' ')}, v = {v:g} m/s, sigma_G = sigma_theta = {s:g} deg "
-                         f"({len(ref)} paired runs):\n")
-                L.append("| estimator | RMSE m (ATE none) | / isam2 causal | / isam2 batch | ATE se2 m | "
-                         "landmark RMSE m | NEES |")
-                L.append("|---|---|---|---|---|---|---|")
-                rows = [("isam2 batch optimum", batch, None)] + [
-                    (LABELS.get(e, e), ds.values("rmse_position_m", e, **cond), e) for e in ds.estimators()]
-                for label, vals, e in rows:
-                    if not vals:
-                        continue
-                    r1, r2 = paired_ratio(vals, ref), paired_ratio(vals, batch) if batch else None
-                    cols = [f"{stat(vals.values()).mean:.3f}", f"{r1.ratio:.2f}",
-                            f"{r2.ratio:.2f}" if r2 else "-"]
-                    for metric in ("ate_se2_m", "rmse_landmarks_m", "nees_mean"):
-                        key = {"ate_se2_m": "batch_ate_se2_m", "rmse_landmarks_m": "batch_rmse_landmarks_m"}.get(metric)
-                        src = ds.values(key, "isam2", **cond) if e is None and key else (
-                            ds.values(metric, e, **cond) if e else {})
-                        cols.append(f"{stat(src.values()).mean:.3f}" if src else "-")
-                    L.append(f"| {label} | " + " | ".join(cols) + " |")
-                L.append("")
+    for scenario, v, s, cond, ref in _smoother_cells(ds):
+        batch = ds.values("batch_rmse_position_m", "isam2", **cond)
+        L.append(f"{scenario.replace('_', ' ')}, v = {v:g} m/s, sigma_G = sigma_theta = {s:g} deg "
+                 f"({len(ref)} paired runs):\n")
+        L.append("| estimator | RMSE m (ATE none) | / isam2 causal | / isam2 batch | ATE se2 m | "
+                 "landmark RMSE m | NEES |")
+        L.append("|---|---|---|---|---|---|---|")
+        rows = [("isam2 batch optimum", batch, None)] + [
+            (LABELS.get(e, e), ds.values("rmse_position_m", e, **cond), e) for e in ds.estimators()]
+        for label, vals, e in rows:
+            if not vals:
+                continue
+            r1, r2 = paired_ratio(vals, ref), paired_ratio(vals, batch) if batch else None
+            cols = [f"{stat(vals.values()).mean:.3f}", f"{r1.ratio:.2f}",
+                    f"{r2.ratio:.2f}" if r2 else "-"]
+            for metric in ("ate_se2_m", "rmse_landmarks_m", "nees_mean"):
+                key = {"ate_se2_m": "batch_ate_se2_m", "rmse_landmarks_m": "batch_rmse_landmarks_m"}.get(metric)
+                src = ds.values(key, "isam2", **cond) if e is None and key else (
+                    ds.values(metric, e, **cond) if e else {})
+                cols.append(f"{stat(src.values()).mean:.3f}" if src else "-")
+            L.append(f"| {label} | " + " | ".join(cols) + " |")
+        L.append("")
     return L
 
 
@@ -703,8 +709,6 @@ def smoother_summary(ds) -> list[str]:
     :data:`SMOOTHER_SUMMARY_FILTERS` as the paired ratio mean(filter) / mean(isam2 causal) with
     its 95 % bootstrap interval, the NEES averaged over steps and runs (2 when consistent) and the
     landmark RMSE of LMKF and isam2's causal estimate."""
-    from experiments.sweeps.presets import SMOOTHER_SIGMAS_DEG, SMOOTHER_SPEEDS_MPS
-
     filters = [e for e in SMOOTHER_SUMMARY_FILTERS if e in ds.estimators()]
     head = ["path", "v m/s", "sigma deg", "runs", "isam2 causal RMSE m", "batch / causal",
             *(f"{LABELS.get(e, e)} / isam2" for e in filters),
@@ -718,22 +722,16 @@ def smoother_summary(ds) -> list[str]:
         vals = ds.values("nees_mean", e, **cond)
         return f"{stat(vals.values()).mean:.2f}" if vals else "-"
 
-    for scenario in PATHS:
-        for v in SMOOTHER_SPEEDS_MPS:
-            for sig in SMOOTHER_SIGMAS_DEG:
-                cond = _base(scenario=scenario, speed_mps=v, sigma_v_mps=0.1, **_sig(sig))
-                ref = ds.values("rmse_position_m", "isam2", **cond)
-                if not ref:
-                    continue
-                batch = paired_ratio(ds.values("batch_rmse_position_m", "isam2", **cond), ref)
-                cols = [scenario.replace("_", " "), f"{v:g}", f"{sig:g}", str(len(ref)), mean(ref),
-                        f"{batch.ratio:.2f}"]
-                for e in filters:
-                    r = paired_ratio(ds.values("rmse_position_m", e, **cond), ref)
-                    cols.append(f"{r.ratio:.2f} [{r.lo:.2f}, {r.hi:.2f}]")
-                cols.append(" / ".join(nees(e, cond) for e in ("lmkf", "ekf_compass", "isam2")))
-                cols.append(" / ".join(mean(ds.values("rmse_landmarks_m", e, **cond)) for e in ("lmkf", "isam2")))
-                L.append("| " + " | ".join(cols) + " |")
+    for scenario, v, sig, cond, ref in _smoother_cells(ds):
+        batch = paired_ratio(ds.values("batch_rmse_position_m", "isam2", **cond), ref)
+        cols = [scenario.replace("_", " "), f"{v:g}", f"{sig:g}", str(len(ref)), mean(ref),
+                f"{batch.ratio:.2f}"]
+        for e in filters:
+            r = paired_ratio(ds.values("rmse_position_m", e, **cond), ref)
+            cols.append(f"{r.ratio:.2f} [{r.lo:.2f}, {r.hi:.2f}]")
+        cols.append(" / ".join(nees(e, cond) for e in ("lmkf", "ekf_compass", "isam2")))
+        cols.append(" / ".join(mean(ds.values("rmse_landmarks_m", e, **cond)) for e in ("lmkf", "isam2")))
+        L.append("| " + " | ".join(cols) + " |")
     return L
 
 
