@@ -110,11 +110,17 @@ def _nav(args) -> int:
         rows = [r for r in nav if r["perception_mode"] == mode]
         sources = sorted({r["log_source"] for r in rows})
         ests = sorted({r["estimator"] for r in rows}, key=report.order_key)
+        paths = sorted({r["scenario"] for r in rows}, key=lambda p: (p.endswith(".json"), p))  # stored routes first
         for src in sources:
-            sel = [r for r in rows if r["log_source"] == src]
-            sys.stdout.write("\n".join(report.nav_section(
-                Dataset(sel, 0, ds.db), ests, sel, log_source=src,
-                heading=f"## Navigation on the estimate, perception mode `{mode}` ({len(sel)} episodes)")) + "\n")
+            for path in paths:  # one table a route: a table pools no two routes
+                sel = [r for r in rows if r["log_source"] == src and r["scenario"] == path]
+                if not sel:
+                    continue
+                on = "" if len(paths) == 1 else f", {Path(path).stem}"
+                sys.stdout.write("\n".join(report.nav_section(
+                    Dataset(sel, 0, ds.db), ests, sel, log_source=src,
+                    heading=f"## Navigation on the estimate, perception mode `{mode}`{on} ({len(sel)} episodes)"))
+                    + "\n")
     return 0
 
 

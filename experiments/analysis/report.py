@@ -805,9 +805,13 @@ def nav_section(ds, ests, nav_rows, log_source="nav", heading="## Beyond the pap
     mode: ``nav/lidar-unknown-ids`` and so on, as ``lmkf-gym results nav`` prints them)."""
     from experiments.sweeps.presets import NAV_SIGMAS_DEG, NAV_SPEEDS_MPS
     route = sorted({r.get("route_length_m") for r in nav_rows if r.get("route_length_m")})
+    paths = sorted({r["scenario"] for r in nav_rows})
+    where = ("the closed-loop route" if paths in ([], ["closed_loop"])
+             else " and ".join(f"the route of `{Path(p).stem}`" + (f" (`{p}`)" if p.endswith(".json") else "")
+                               for p in paths))
     L = [heading + "\n",
          f"The waypoint follower acts on each estimator's pose in `LMKF/CarSlamNav-v0` on the first "
-         f"{', '.join(f'{x:.0f}' for x in route)} m of the closed-loop route; success = goal reached without a "
+         f"{', '.join(f'{x:.0f}' for x in route)} m of {where}; success = goal reached without a "
          "collision; cross-track error measured in true coordinates. Cells: success % / mean |cross-track| (m) / "
          "mean time to goal (s).\n",
          "| v (m/s) | sigma (deg) | " + " | ".join(LABELS.get(e, e) for e in ests) + " | runs |",
