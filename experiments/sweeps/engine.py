@@ -179,7 +179,10 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
             key = logs_mod.LogKey("mujoco", c.scenario, c.speed_mps, wheelbase_m)
             n_steps = int(round(route_m / c.speed_mps / c.noise.control_period_s))
             mode = (c.landmarks, bool(c.known_association))
-            rec = config_record(key, f"nav{route_m:g}m-sim{sim_version}", n_steps, c.noise)
+            digest = f"nav{route_m:g}m-sim{sim_version}"
+            if str(c.scenario).endswith(".json"):   # the world's contents: a changed file is another cell
+                digest += f"-{logs_mod.scenario_label(c.scenario)}"
+            rec = config_record(key, digest, n_steps, c.noise)
             rec = with_perception_mode(dict(rec, log_source="nav"), *mode)   # nav/lidar-unknown-ids, ...
             h = config_hash(rec)
             configs[h] = rec

@@ -116,11 +116,12 @@ def log_digest(log: SensorLog) -> str:
 
 def scenario_id(scenario: str) -> str:
     """How a sweep names a path: a stored scenario by its name, a scenario .json file by its
-    absolute path (so a rerun from another directory finds the same configurations)."""
+    absolute path (so the workers load it from any directory; the configurations key it by its
+    file name and contents, :func:`experiments.sweeps.tasks.config_hash`)."""
     return os.path.abspath(scenario) if str(scenario).endswith(".json") else scenario
 
 
-def _scenario_label(scenario: str) -> str:
+def scenario_label(scenario: str) -> str:
     """The scenario in a log's file name: its name, or for a .json file its name without the
     suffix and a digest of its contents (a changed file is another recording, also under --pin-logs)."""
     if not str(scenario).endswith(".json"):
@@ -130,13 +131,13 @@ def _scenario_label(scenario: str) -> str:
 
 
 def _stem(key: LogKey) -> str:
-    return f"{key.source}-{_scenario_label(key.scenario)}-v{key.speed_mps:g}-D{key.wheelbase_m:g}"
+    return f"{key.source}-{scenario_label(key.scenario)}-v{key.speed_mps:g}-D{key.wheelbase_m:g}"
 
 
 def log_path(key: LogKey, log_dir, version: str | None = None) -> Path:
     version = code_version(key.source) if version is None else version
     # a stored scenario's label is its name: the same hashes as before JSON worlds
-    ident = json.dumps([key.source, _scenario_label(key.scenario), key.speed_mps, key.wheelbase_m, version])
+    ident = json.dumps([key.source, scenario_label(key.scenario), key.speed_mps, key.wheelbase_m, version])
     h = hashlib.sha256(ident.encode()).hexdigest()[:12]
     return Path(log_dir) / f"{_stem(key)}-{h}.npz"
 

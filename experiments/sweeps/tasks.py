@@ -77,12 +77,19 @@ def with_perception_mode(record: dict, landmarks: str = "oracle", known_associat
 
 
 def config_hash(record: dict) -> str:
-    """Hash (16 hex digits) of a configuration: the log (by content digest) and the noise."""
+    """Hash (16 hex digits) of a configuration: the log (by content digest) and the noise.
+
+    A scenario file enters by its file name only, not by where it lies: its contents are in the
+    log digest (a replay's recording; a nav cell's digest carries the file's own digest), so the
+    same file in another checkout is the same configuration and a changed file another one."""
     # the lidar fields enter the hash only when they differ from their defaults, so the hashes
     # of configurations stored before NoiseConfig had them stay the same
     defaults = {f.name: f.default for f in dataclasses.fields(NoiseConfig) if f.name.startswith("lidar_")}
     noise = {k: v for k, v in record["noise"].items() if not (k in defaults and v == defaults[k])}
-    ident = dict(log=[record["log_source"], record["scenario"], record["speed_mps"], record["wheelbase_m"],
+    scenario = str(record["scenario"])
+    if scenario.endswith(".json"):
+        scenario = os.path.basename(scenario)
+    ident = dict(log=[record["log_source"], scenario, record["speed_mps"], record["wheelbase_m"],
                       record["log_digest"]], noise=noise)
     return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
 

@@ -295,6 +295,31 @@ def test_a_sweep_on_a_scenario_json_keys_logs_and_configurations_by_the_world(tm
     assert len(configs) == 2 and sorted(runs.values()) == [1, 1]
 
 
+def test_a_scenario_json_is_keyed_by_its_name_and_contents_not_by_where_it_lies(tmp_path, capsys):
+    """The same world file in another directory (another checkout) is the same configuration,
+    replay and nav cells alike: a rerun resumes; the file changed is another configuration."""
+    import shutil
+
+    for d in ("a", "b"):
+        (tmp_path / d).mkdir()
+    here, there = _world(tmp_path / "a" / "w.json", 3), tmp_path / "b" / "w.json"
+    shutil.copy(here, there)
+    for preset, extra, n_cells in (("fig3", [], 1), ("nav", ["--nav-route-m", "10"], 9)):
+        db = f"{preset}.db"
+        argv = lambda world: ["sweep", *_argv(tmp_path, "--preset", preset, "--estimators", "lmkf", "--runs", "1",
+                                              "--scenario", str(world), *extra, db=db, source="mujoco")]
+        assert cli.main(argv(here)) == 0
+        capsys.readouterr()
+        assert cli.main(argv(there)) == 0
+        assert f"{n_cells} planned, {n_cells} already in the database, 0 ran ok" in capsys.readouterr().out
+        _world(there, 4)                                  # another world under the same name
+        assert cli.main(argv(there)) == 0
+        assert f"{n_cells} planned, 0 already in the database, {n_cells} ran ok" in capsys.readouterr().out
+        configs, runs = _configs(tmp_path / db)
+        assert len(configs) == 2 * n_cells and sorted(runs.values()) == [1] * (2 * n_cells)
+        shutil.copy(here, there)                          # back to the first world
+
+
 @pytest.mark.parametrize("args,match", [
     (["--scenario", "nowhere.json"], "argument --scenario: nowhere.json: scenario file nowhere.json does not exist"),
     (["--scenario", "forest"], "argument --scenario: unknown scenario 'forest'; valid: closed_loop, open_loop"),
