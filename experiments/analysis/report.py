@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import math
+import os
 from collections import defaultdict
 from pathlib import Path
 
@@ -799,6 +800,13 @@ def figure_sections(ds, ests, fig_paths) -> list[str]:
     return L
 
 
+def _shown_path(path: str) -> str:
+    """A file path as a reader of the report would type it: relative to the working directory
+    when it lies below it, else as stored."""
+    rel = os.path.relpath(path)
+    return path if rel.startswith("..") else rel
+
+
 def nav_section(ds, ests, nav_rows, log_source="nav", heading="## Beyond the paper: navigation on the estimate "
                 "(`nav`)") -> list[str]:
     """The nav table of the rows of ``log_source`` (the paper's mode: ``nav``; another perception
@@ -807,7 +815,7 @@ def nav_section(ds, ests, nav_rows, log_source="nav", heading="## Beyond the pap
     route = sorted({r.get("route_length_m") for r in nav_rows if r.get("route_length_m")})
     paths = sorted({r["scenario"] for r in nav_rows})
     where = ("the closed-loop route" if paths in ([], ["closed_loop"])
-             else " and ".join(f"the route of `{Path(p).stem}`" + (f" (`{p}`)" if p.endswith(".json") else "")
+             else " and ".join(f"the route of `{Path(p).stem}`" + (f" (`{_shown_path(p)}`)" if p.endswith(".json") else "")
                                for p in paths))
     L = [heading + "\n",
          f"The waypoint follower acts on each estimator's pose in `LMKF/CarSlamNav-v0` on the first "
