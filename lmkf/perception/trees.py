@@ -60,6 +60,7 @@ from dataclasses import dataclass
 import numpy as np
 
 _TINY = 1e-12
+_INF_BITS = 0x7FF0000000000000  # the bits of the double inf
 
 
 @dataclass(frozen=True)
@@ -171,9 +172,11 @@ class TreeDetections:
     __slots__ = ("ranges", "bearings", "diameters", "covs", "diameter_vars", "n_beams", "rms_m",
                  "first_beam", "last_beam", "ids")
 
-    def __init__(self, **arrays):
-        for k in self.__slots__:
-            setattr(self, k, arrays[k])
+    def __init__(self, *, ranges, bearings, diameters, covs, diameter_vars, n_beams, rms_m, first_beam,
+                 last_beam, ids):
+        self.ranges, self.bearings, self.diameters, self.covs = ranges, bearings, diameters, covs
+        self.diameter_vars, self.n_beams, self.rms_m = diameter_vars, n_beams, rms_m
+        self.first_beam, self.last_beam, self.ids = first_beam, last_beam, ids
 
     def __len__(self) -> int:
         return int(self.ranges.shape[0])
@@ -190,8 +193,21 @@ class TreeDetections:
                    last_beam=zi.copy(), ids=zi.copy())
 
 
+def _const(value, dtype=float) -> np.ndarray:
+    """A 0-d array: numpy takes it faster than a Python number as an operand (same value)."""
+    return np.array(value, dtype=dtype)
+
+
+_HALF, _TWO, _FOUR, _ZERO, _ONE, _TINY_0D = (_const(v) for v in (0.5, 2.0, 4.0, 0.0, 1.0, _TINY))
+_INT_0, _INT_1, _INT_2 = (_const(v, np.int64) for v in (0, 1, 2))
+
+
 class TreeExtractor:
-    """Callable scan -> :class:`TreeDetections` (see the module docstring for the method)."""
+    """Callable scan -> :class:`TreeDetections` (see the module docstring for the method).
+
+    A scan has a few dozen returns, so the time is the overhead of the numpy calls rather than
+    arithmetic: the extractor works on the returns only, in as few calls as it can.
+    """
 
     def __init__(self, config: TreeExtractorConfig | None = None):
         c = TreeExtractorConfig() if config is None else config
@@ -202,10 +218,19 @@ class TreeExtractor:
         self.angles = np.linspace(-0.5 * c.fov_rad, 0.5 * c.fov_rad, n)
         self._cos, self._sin = np.cos(self.angles), np.sin(self.angles)
         d_alpha = c.fov_rad / (n - 1)
-        self._gain = math.sin(d_alpha) / math.sin(c.breakpoint_lambda_rad - d_alpha)
+        self._gain = _const(math.sin(d_alpha) / math.sin(c.breakpoint_lambda_rad - d_alpha))
         self._sigma = c.beam_sigma_m
-        self._big = 2.0 * c.no_return_m + 1.0
-        self._idx = np.arange(n)
+        self._big = _const(2.0 * c.no_return_m + 1.0)
+        self._seg_ids = np.arange(n)
+        counts = np.arange(n + 1)
+        self._count_ok = (counts >= c.min_beams) & (counts <= c.max_beams)   # by number of returns
+        self._dof = np.maximum(counts - 3.0, 1.0)   # n - 3, at least 1 (n = 3 fits exactly: SSR = 0)
+        self._minus_one = np.full(n, -1, dtype=np.int64)
+        self._no_return, self._margin, self._notch_depth, self._min_curvature, self._sigma2 = (
+            _const(v) for v in (c.no_return_m, c.breakpoint_margin_m, c.notch_depth_m,
+                                (c.curvature_sigmas * self._sigma) ** 2, self._sigma ** 2))
+        self._min_d, self._max_d, self._max_rms, self._max_range = (
+            _const(v) for v in (c.min_diameter_m, c.max_diameter_m, c.max_rms_m, c.max_detection_range_m))
 
     # -- input ----------------------------------------------------------------------------
     def _check(self, scan) -> np.ndarray:
@@ -213,6 +238,10 @@ class TreeExtractor:
         n = self.config.n_beams
         if rho.shape != (n,):
             raise ValueError(f"scan must be {n} ranges (TreeExtractorConfig.n_beams), got shape {rho.shape}")
+        # read as unsigned integers, the doubles with the sign bit set (negative, -0.0, some NaNs),
+        # inf and NaN are all >= the bits of inf: one reduction clears the usual scan
+        if np.maximum.reduce(rho.view(np.uint64)) < _INF_BITS:
+            return rho
         bad = ~np.isfinite(rho)
         if bad.any():
             raise ValueError(f"scan has NaN or inf ranges at beams {np.flatnonzero(bad)[:10].tolist()}")
@@ -224,135 +253,99 @@ class TreeExtractor:
     def __call__(self, scan) -> TreeDetections:
         c = self.config
         rho = self._check(scan)
-        n = rho.shape[0]
-        valid = rho < c.no_return_m
-        thr = rho[:-1] * self._gain + c.breakpoint_margin_m
-        near = np.abs(np.diff(rho)) <= thr
-        # a lone beam without a return between two continuous returns is bridged
-        gap = np.zeros(n, dtype=bool)
-        gap[1:-1] = ~valid[1:-1] & valid[:-2] & valid[2:] & (np.abs(rho[2:] - rho[:-2]) <= 2.0 * thr[:-1])
-        member = valid | gap
-        link = member[:-1] & member[1:] & (near | gap[:-1] | gap[1:])
-        notch = self._notches(rho, valid, link)
-        if notch.any():
-            member &= ~notch
-            link &= ~notch[:-1] & ~notch[1:]
-        start = member.copy()
-        start[1:] &= ~link
-        end = member.copy()
-        end[:-1] &= ~link
-        s_idx = np.flatnonzero(start)
-        e_idx = np.flatnonzero(end)
-        if s_idx.size == 0:
+        beam = (rho < self._no_return).nonzero()[0]   # the returns
+        if beam.shape[0] < c.min_beams:
             return TreeDetections.empty()
-        vcum = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(valid, out=vcum[1:])
-        n_ret = vcum[e_idx + 1] - vcum[s_idx]
-        cand = (n_ret >= c.min_beams) & (n_ret <= c.max_beams)
+        r = rho[beam]
+        first, count = self._segments(r, beam)
+        cand = self._count_ok[count]
         if c.reject_fov_edge:
-            cand &= (s_idx > 0) & (e_idx < n - 1)
-        if not cand.any():
+            cand[0] &= beam[0] > 0
+            cand[-1] &= beam[-1] < rho.shape[0] - 1
+        k = cand.nonzero()[0]
+        if k.shape[0] == 0:
             return TreeDetections.empty()
-        s_idx, e_idx, n_ret = s_idx[cand], e_idx[cand], n_ret[cand].astype(float)
-        return self._fit(rho, valid, s_idx, e_idx, n_ret)
+        fit = cand.repeat(count)
+        first, count = first[k], count[k]
+        return self._fit(r[fit], beam[fit], beam[first], beam[first + count - 1], count)
 
-    def _notches(self, rho, valid, link) -> np.ndarray:
-        """Beams at a notch between two trunks in one segment (see the module docstring)."""
-        c = self.config
-        n = rho.shape[0]
-        inner = np.zeros(n, dtype=bool)
-        inner[1:-1] = valid[1:-1] & link[:-1] & link[1:] & valid[:-2] & valid[2:]
-        if not inner.any():
-            return inner
-        inner[1:-1] &= (rho[1:-1] >= rho[:-2]) & (rho[1:-1] >= rho[2:])
-        if not inner.any():
-            return inner
-        # minimum of the segment's ranges before / after each beam: running minima that restart
-        # at each segment (an offset per segment keeps other segments out of the minimum)
-        seg_start = np.ones(n, dtype=bool)
-        seg_start[1:] = ~link
-        lab = np.cumsum(seg_start) - 1
+    def _segments(self, r, beam):
+        """Segments of the returns (ranges ``r`` at beams ``beam``): the index of the first return
+        of each and its number of returns; a notch beam is a segment of its own.
+
+        Returns j and j+1 are linked when they are neighbours with |r_{j+1} - r_j| <= t_j, the
+        breakpoint threshold t_j = r_j sin(d_alpha) / sin(lambda - d_alpha) + margin, or one beam
+        without a return apart (a bridged dropout) with |r_{j+1} - r_j| <= 2 t_j.
+        """
+        step = beam[1:] - beam[:-1]
+        dr = r[1:] - r[:-1]
+        adr = np.abs(dr)
+        t = r[:-1] * self._gain + self._margin
+        link = adjacent = (adr <= t) & (step == _INT_1)
+        bridge = step == _INT_2
+        if np.count_nonzero(bridge):
+            link = adjacent | (bridge & (adr <= _TWO * t))
+        notch = self._notches(r, beam, link, adjacent, step, dr)
+        if notch is not None:
+            link[:-1] &= ~notch
+            link[1:] &= ~notch
+        cut = np.empty(r.shape[0] + 1, dtype=bool)
+        cut[0] = cut[-1] = True
+        np.logical_not(link, out=cut[1:-1])
+        edges = cut.nonzero()[0]
+        return edges[:-1], edges[1:] - edges[:-1]
+
+    def _notches(self, r, beam, link, adjacent, step, dr):
+        """Which of the returns 1 .. n-2 are notches between two trunks in one segment (see the
+        module docstring; ``adjacent``: linked neighbours); None if none is."""
+        inner = (adjacent & (dr >= _ZERO))[:-1] & (adjacent & (dr <= _ZERO))[1:]   # linked local maxima
+        if not np.count_nonzero(inner):
+            return None
+        # minimum of the segment's ranges before / after each return: running minima over the
+        # scan, kept in the segment by an offset big * (its label, counted over all the beams
+        # as beam index minus the links before it; a bridged dropout is two links)
+        lab = beam.copy()
+        lab[1:] -= np.add.accumulate(link * step)
         off = lab * self._big
-        w = np.where(valid, rho - off, np.inf)
-        before = np.minimum.accumulate(w) + off
-        w = np.where(valid, rho + off, np.inf)
-        after = np.minimum.accumulate(w[::-1])[::-1] - off
-        h = c.notch_depth_m
-        return inner & (rho - before > h) & (rho - after > h)
+        before = np.minimum.accumulate(r - off) + off
+        after = np.minimum.accumulate((r + off)[::-1])[::-1] - off
+        h = self._notch_depth
+        notch = inner & (r[1:-1] - before[1:-1] > h) & (r[1:-1] - after[1:-1] > h)
+        return notch if np.count_nonzero(notch) else None
 
-    def _fit(self, rho, valid, s_idx, e_idx, n_ret) -> TreeDetections:
-        c = self.config
-        span = e_idx - s_idx + 1
-        S = span.shape[0]
-        # the returns of the candidate segments, contiguous per segment (bridged gaps left out)
-        first = np.zeros(S, dtype=np.int64)
-        np.cumsum(span[:-1], out=first[1:])
-        beams = np.repeat(s_idx - first, span) + np.arange(int(span.sum()))
-        beams = beams[valid[beams]]
-        counts = n_ret.astype(np.int64)
-        offsets = np.zeros(S, dtype=np.int64)
-        np.cumsum(counts[:-1], out=offsets[1:])
-        seg = np.repeat(np.arange(S), counts)
-        nf = n_ret
-        r = rho[beams]
+    def _fit(self, r, beams, s_idx, e_idx, counts) -> TreeDetections:
+        """Circle fits of the candidate segments (their returns ``r`` at ``beams``, contiguous
+        per segment, ``counts`` of them) and the detections that pass the tests."""
+        S = counts.shape[0]
+        offsets = np.add.accumulate(counts) - counts
+        seg = self._seg_ids[:S].repeat(counts)
+        nf = counts.astype(float)
         x = r * self._cos[beams]
         y = r * self._sin[beams]
         mx = np.add.reduceat(x, offsets) / nf
         my = np.add.reduceat(y, offsets) / nf
         u = x - mx[seg]                                          # centred coordinates
         v = y - my[seg]
-        z = u * u + v * v
-        W = np.empty((u.shape[0], 7))
-        np.multiply(u, u, out=W[:, 0])
-        np.multiply(u, v, out=W[:, 1])
-        np.multiply(v, v, out=W[:, 2])
-        np.multiply(u, z, out=W[:, 3])
-        np.multiply(v, z, out=W[:, 4])
-        W[:, 5] = z
-        Suu, Suv, Svv, Suz, Svz, Sz = np.add.reduceat(W[:, :6], offsets, axis=0).T
+        W = np.empty((7, u.shape[0]))
+        uu = np.multiply(u, u, out=W[0])
+        np.multiply(u, v, out=W[1])
+        vv = np.multiply(v, v, out=W[2])
+        z = uu + vv
+        np.multiply(u, z, out=W[3])
+        np.multiply(v, z, out=W[4])
+        Suu, Suv, Svv, Suz, Svz = np.add.reduceat(W[:5], offsets, axis=1)
         # line fit (total least squares): the smallest eigenvalue of the scatter matrix
         tr, det2 = Suu + Svv, Suu * Svv - Suv * Suv
-        ssr_line = 0.5 * (tr - np.sqrt(np.maximum(tr * tr - 4.0 * det2, 0.0)))
+        ssr_line = _HALF * (tr - np.sqrt(np.maximum(tr * tr - _FOUR * det2, _ZERO)))
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             # Kasa: [Suu Suv; Suv Svv] [D; E] = -[Suz; Svz], F = -Sz / n; centre (-D/2, -E/2)
-            a = 0.5 * (Svv * Suz - Suv * Svz) / det2
-            b = 0.5 * (Suu * Svz - Suv * Suz) / det2
+            a = _HALF * (Svv * Suz - Suv * Svz) / det2
+            b = _HALF * (Suu * Svz - Suv * Suz) / det2
             ok = np.isfinite(a) & np.isfinite(b)
-            if not ok.all():
+            if np.count_nonzero(ok) < S:
                 a[~ok] = 0.0
                 b[~ok] = 1.0
-            # Gauss-Newton on the geometric distances with R eliminated (variable projection:
-            # R(c) = mean_j |p_j - c|, residuals d_j = |p_j - c| - R(c), Jacobian rows
-            # -(e_j - mean e)^T with e_j = (p_j - c) / |p_j - c|). The J^T J kept for the
-            # covariance is that of the last pass, before its update (two steps are within 0.5 mm of
-            # the converged fit, 1/30 of the range noise: tests/lmkf/test_perception_trees.py)
-            steps = int(c.gauss_newton_steps)
-            for it in range(max(steps, 1)):
-                du = u - a[seg]
-                dv = v - b[seg]
-                dist = np.hypot(du, dv)
-                np.maximum(dist, _TINY, out=dist)
-                R = np.add.reduceat(dist, offsets) / nf
-                res = dist - R[seg]
-                cx = du / dist
-                cy = dv / dist
-                np.multiply(cx, cx, out=W[:, 0])
-                np.multiply(cx, cy, out=W[:, 1])
-                np.multiply(cy, cy, out=W[:, 2])
-                W[:, 3] = cx
-                W[:, 4] = cy
-                np.multiply(cx, res, out=W[:, 5])
-                np.multiply(cy, res, out=W[:, 6])
-                Sxx, Sxy, Syy, Sx, Sy, Sxr, Syr = np.add.reduceat(W, offsets, axis=0).T
-                ex, ey = Sx / nf, Sy / nf
-                Axx = Sxx - nf * ex * ex                       # J^T J of the reduced problem
-                Axy = Sxy - nf * ex * ey
-                Ayy = Syy - nf * ey * ey
-                detA = Axx * Ayy - Axy * Axy
-                if steps == 0:
-                    break
-                a = a + (Ayy * Sxr - Axy * Syr) / detA
-                b = b + (Axx * Syr - Axy * Sxr) / detA
+            a, b, Axx, Axy, Ayy, detA, ex, ey = self._gauss_newton(u, v, a, b, W, seg, offsets, nf)
             # R and the residuals at the final centre
             dist = np.hypot(u - a[seg], v - b[seg])
             R = np.add.reduceat(dist, offsets) / nf
@@ -361,35 +354,77 @@ class TreeExtractor:
             # covariance of (a, b, R): the inverse of the full J^T J = [[A + n e e^T, n e], [n e^T, n]]
             # by its Schur complement A: cov(a, b) = A^-1, var R = 1/n + e^T A^-1 e
             iaa, iab, ibb = Ayy / detA, -Axy / detA, Axx / detA
-            iRR = 1.0 / nf + ex * ex * iaa + 2 * ex * ey * iab + ey * ey * ibb
+            iRR = _ONE / nf + ex * ex * iaa + _TWO * ex * ey * iab + ey * ey * ibb
         rms = np.sqrt(SSR / nf)
-        s2 = np.maximum(SSR / np.maximum(nf - 3, 1), self._sigma ** 2)  # n = 3 fits exactly: SSR = 0
         A, B = a + mx, b + my  # centre in the sensor frame
         rc = np.hypot(A, B)
-        nearest = np.minimum.reduceat(r, offsets)
-        ok &= (detA > _TINY) & np.isfinite(rc) & np.isfinite(R) & np.isfinite(iRR)
-        ok &= (2 * R >= c.min_diameter_m) & (2 * R <= c.max_diameter_m)
-        ok &= rms <= c.max_rms_m
-        ok &= ssr_line - SSR > (c.curvature_sigmas * self._sigma) ** 2
-        ok &= rc - nearest >= 0.5 * R
-        ok &= rc <= c.max_detection_range_m
-        if not ok.any():
+        # the tests of step 3 (a NaN or inf R or rc fails the diameter or the range test)
+        D = _TWO * R
+        ok &= (detA > _TINY_0D) & np.isfinite(iRR) & (D >= self._min_d) & (D <= self._max_d)
+        ok &= (rms <= self._max_rms) & (ssr_line - SSR > self._min_curvature)
+        ok &= (rc - np.minimum.reduceat(r, offsets) >= _HALF * R) & (rc <= self._max_range)
+        k = ok.nonzero()[0]
+        if k.shape[0] == 0:
             return TreeDetections.empty()
-        k = np.flatnonzero(ok)
-        A, B, rc, R, s2 = A[k], B[k], rc[k], R[k], s2[k]
-        Caa, Cab, Cbb, CRR = s2 * iaa[k], s2 * iab[k], s2 * ibb[k], s2 * iRR[k]
-        # polar conversion: J = [[A/r, B/r], [-B/r^2, A/r^2]]
-        j11, j12, j21, j22 = A / rc, B / rc, -B / rc ** 2, A / rc ** 2
-        covs = np.empty((k.size, 2, 2))
-        covs[:, 0, 0] = j11 * j11 * Caa + 2 * j11 * j12 * Cab + j12 * j12 * Cbb
-        covs[:, 0, 1] = covs[:, 1, 0] = j11 * j21 * Caa + (j11 * j22 + j12 * j21) * Cab + j12 * j22 * Cbb
-        covs[:, 1, 1] = j21 * j21 * Caa + 2 * j21 * j22 * Cab + j22 * j22 * Cbb
-        order = np.argsort(rc, kind="stable")
+        k = k[rc[k].argsort(kind="stable")]                      # by range
+        A, B, rc = A[k], B[k], rc[k]
+        s2 = np.maximum(SSR[k] / self._dof[counts[k]], self._sigma2)
         return TreeDetections(
-            ranges=rc[order], bearings=np.arctan2(B, A)[order], diameters=2.0 * R[order], covs=covs[order],
-            diameter_vars=4.0 * CRR[order], n_beams=counts[k][order], rms_m=rms[k][order],
-            first_beam=s_idx[k][order].astype(np.int64), last_beam=e_idx[k][order].astype(np.int64),
-            ids=np.full(k.size, -1, dtype=np.int64))
+            ranges=rc, bearings=np.arctan2(B, A), diameters=D[k],
+            covs=self._polar_cov(A, B, rc, s2 * iaa[k], s2 * iab[k], s2 * ibb[k]),
+            diameter_vars=_FOUR * (s2 * iRR[k]), n_beams=counts[k], rms_m=rms[k], first_beam=s_idx[k],
+            last_beam=e_idx[k], ids=self._minus_one[:k.shape[0]].copy())
+
+    def _gauss_newton(self, u, v, a, b, W, seg, offsets, nf):
+        """``gauss_newton_steps`` steps from the centres (a, b); returns the centres, the reduced
+        J^T J (Axx, Axy, Ayy) of the last pass before its update, its determinant and the mean
+        unit vector (ex, ey).
+
+        Geometric distances with R eliminated (variable projection: R(c) = mean_j |p_j - c|,
+        residuals d_j = |p_j - c| - R(c), Jacobian rows -(e_j - mean e)^T with
+        e_j = (p_j - c) / |p_j - c|). The J^T J kept for the covariance is that of the last pass
+        (two steps are within 0.5 mm of the converged fit, 1/30 of the range noise:
+        tests/lmkf/test_perception_trees.py).
+        """
+        steps = int(self.config.gauss_newton_steps)
+        for _ in range(max(steps, 1)):
+            du = u - a[seg]
+            dv = v - b[seg]
+            dist = np.hypot(du, dv)
+            np.maximum(dist, _TINY_0D, out=dist)
+            R = np.add.reduceat(dist, offsets) / nf
+            res = dist - R[seg]
+            cx = np.divide(du, dist, out=W[3])
+            cy = np.divide(dv, dist, out=W[4])
+            np.multiply(cx, cx, out=W[0])
+            np.multiply(cx, cy, out=W[1])
+            np.multiply(cy, cy, out=W[2])
+            np.multiply(cx, res, out=W[5])
+            np.multiply(cy, res, out=W[6])
+            Sxx, Sxy, Syy, Sx, Sy, Sxr, Syr = np.add.reduceat(W, offsets, axis=1)
+            ex, ey = Sx / nf, Sy / nf
+            nex, ney = nf * ex, nf * ey
+            Axx = Sxx - nex * ex                                  # J^T J of the reduced problem
+            Axy = Sxy - nex * ey
+            Ayy = Syy - ney * ey
+            detA = Axx * Ayy - Axy * Axy
+            if steps == 0:
+                break
+            a = a + (Ayy * Sxr - Axy * Syr) / detA
+            b = b + (Axx * Syr - Axy * Sxr) / detA
+        return a, b, Axx, Axy, Ayy, detA, ex, ey
+
+    @staticmethod
+    def _polar_cov(A, B, rc, Caa, Cab, Cbb):
+        """Covariance of (range, bearing) of the centres (A, B) at range ``rc`` from that of
+        (A, B), with the Jacobian of the polar conversion J = [[A/r, B/r], [-B/r^2, A/r^2]]."""
+        rc2 = rc * rc
+        j11, j12, j21, j22 = A / rc, B / rc, -B / rc2, A / rc2
+        covs = np.empty((rc.shape[0], 2, 2))
+        covs[:, 0, 0] = j11 * j11 * Caa + _TWO * j11 * j12 * Cab + j12 * j12 * Cbb
+        covs[:, 0, 1] = covs[:, 1, 0] = j11 * j21 * Caa + (j11 * j22 + j12 * j21) * Cab + j12 * j22 * Cbb
+        covs[:, 1, 1] = j21 * j21 * Caa + _TWO * j21 * j22 * Cab + j22 * j22 * Cbb
+        return covs
 
 
 def extract_trees(scan, config: TreeExtractorConfig | None = None) -> TreeDetections:
