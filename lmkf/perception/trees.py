@@ -390,8 +390,7 @@ class TreeExtractor:
         for _ in range(max(steps, 1)):
             du = u - a[seg]
             dv = v - b[seg]
-            dist = np.hypot(du, dv)
-            np.maximum(dist, _TINY_0D, out=dist)
+            dist = np.maximum(np.hypot(du, dv), _TINY_0D)
             R = np.add.reduceat(dist, offsets) / nf
             res = dist - R[seg]
             cx = np.divide(du, dist, out=W[3])

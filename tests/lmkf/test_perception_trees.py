@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lmkf.noise import NoiseConfig, noisy_scan
-from lmkf.perception import TreeExtractor, TreeExtractorConfig, extract_trees
+from lmkf.perception import TreeDetections, TreeExtractor, TreeExtractorConfig, extract_trees
 from lmkf.perception.synthetic import beam_angles, synthetic_scan
 
 NOISE = NoiseConfig(lidar_p_dropout=0.0)  # LMS-class default: sigma 10 mm, 10 mm quantisation
@@ -123,6 +123,35 @@ def test_a_lone_dropout_inside_a_trunk_does_not_split_it():
     det = extract_trees(scan, CFG)
     assert len(det) == 1 and det.n_beams[0] == len(hit) - 1
     assert det.ranges[0] == pytest.approx(6.0, abs=1e-9)
+
+
+def test_each_detection_is_bit_for_bit_the_fit_of_its_segment_alone():
+    """The fit is vectorised over segments: a trunk's detection in a scan of many (touching
+    pairs, walls, dropouts) is exactly that of a scan holding only its segment's beams. The
+    noise is not quantised, so no range lies exactly on a notch or breakpoint threshold."""
+    noise = NoiseConfig(lidar_range_resolution_m=0.0, lidar_p_dropout=0.02)
+    cfg = TreeExtractorConfig.from_noise(noise)
+    ex = TreeExtractor(cfg)
+    rng = np.random.default_rng(11)
+    checked = 0
+    for _ in range(40):
+        k = int(rng.integers(5, 25))
+        circles = np.c_[rng.uniform(1, 22, k), rng.uniform(-20, 20, k), rng.uniform(0.08, 0.5, k)]
+        x, y, r = circles[0]
+        circles = np.r_[circles, [[x, y + 2 * r, r]]]                    # a touching pair
+        walls = [tuple(rng.uniform(-20, 20, 4)) for _ in range(2)]
+        scan = noisy_scan(synthetic_scan(circles, segments=walls), noise, rng)
+        det = ex(scan)
+        for i in range(len(det)):
+            alone = np.full_like(scan, cfg.no_return_m)
+            beams = slice(det.first_beam[i], det.last_beam[i] + 1)
+            alone[beams] = scan[beams]
+            one = ex(alone)
+            assert len(one) == 1
+            for name in TreeDetections.__slots__:
+                assert np.array_equal(getattr(one, name)[0], getattr(det, name)[i]), name
+            checked += 1
+    assert checked > 150
 
 
 def test_empty_scan_and_out_of_range_trunks_give_no_detection():
