@@ -199,7 +199,7 @@ def _const(value, dtype=float) -> np.ndarray:
 
 
 _HALF, _TWO, _FOUR, _ZERO, _ONE, _TINY_0D = (_const(v) for v in (0.5, 2.0, 4.0, 0.0, 1.0, _TINY))
-_INT_0, _INT_1, _INT_2 = (_const(v, np.int64) for v in (0, 1, 2))
+_INT_1, _INT_2 = (_const(v, np.int64) for v in (1, 2))
 
 
 class TreeExtractor:
