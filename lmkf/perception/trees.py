@@ -417,13 +417,17 @@ class TreeExtractor:
     def _polar_cov(A, B, rc, Caa, Cab, Cbb):
         """Covariance of (range, bearing) of the centres (A, B) at range ``rc`` from that of
         (A, B), with the Jacobian of the polar conversion J = [[A/r, B/r], [-B/r^2, A/r^2]]."""
-        rc2 = rc * rc
-        j11, j12, j21, j22 = A / rc, B / rc, -B / rc2, A / rc2
-        covs = np.empty((rc.shape[0], 2, 2))
-        covs[:, 0, 0] = j11 * j11 * Caa + _TWO * j11 * j12 * Cab + j12 * j12 * Cbb
-        covs[:, 0, 1] = covs[:, 1, 0] = j11 * j21 * Caa + (j11 * j22 + j12 * j21) * Cab + j12 * j22 * Cbb
-        covs[:, 1, 1] = j21 * j21 * Caa + _TWO * j21 * j22 * Cab + j22 * j22 * Cbb
-        return covs
+        # a few detections a scan: Python floats (the same IEEE operations in the same order as
+        # numpy's elementwise ones) cost less than a dozen numpy calls
+        out = []
+        for a, b, r, caa, cab, cbb in zip(A.tolist(), B.tolist(), rc.tolist(), Caa.tolist(), Cab.tolist(),
+                                          Cbb.tolist()):
+            r2 = r * r
+            j11, j12, j21, j22 = a / r, b / r, -b / r2, a / r2
+            c01 = j11 * j21 * caa + (j11 * j22 + j12 * j21) * cab + j12 * j22 * cbb
+            out.append(((j11 * j11 * caa + 2.0 * j11 * j12 * cab + j12 * j12 * cbb, c01),
+                        (c01, j21 * j21 * caa + 2.0 * j21 * j22 * cab + j22 * j22 * cbb)))
+        return np.array(out).reshape(-1, 2, 2)
 
 
 def extract_trees(scan, config: TreeExtractorConfig | None = None) -> TreeDetections:
