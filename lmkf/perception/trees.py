@@ -6,7 +6,8 @@ Park laser: 361 beams over 180 deg). A range >= ``no_return_m`` means "no return
 extractor returns, for each trunk-like object, the range and bearing of the fitted circle's
 centre and its diameter, with a covariance from the fit; ids are unknown (-1).
 
-Steps (all vectorised over the scan and over segments; no Python loop over beams or segments)
+Steps (vectorised over the scan and over segments: no Python loop over beams or segments; only
+the covariances of the few accepted detections are computed per detection, in Python floats)
 
 1. **Segmentation** at range discontinuities with the adaptive breakpoint detector of Borges &
    Aldon (2004): beams i and i+1 belong to one segment when both have returns and
