@@ -252,7 +252,8 @@ class CarSensorsEnv(gym.Env):
         self.render_camera = render_camera
         self.render_distance_m = float(render_distance_m)
         pool = {} if self.worlds is None else dict(tree_slots=self.worlds.tree_slots,
-                                                   extent_m=self.worlds.extent_m)
+                                                   extent_m=self.worlds.extent_m,
+                                                   clutter_slots=self.worlds.clutter_slots)
         self.physics = CarPhysics(self.scenario, self.params, timestep_s=timestep_s,
                                   render_width=max(640, self.render_width),
                                   render_height=max(480, self.render_height), **pool)

@@ -33,7 +33,8 @@ import numpy as np
 
 from lmkf.noise import heading_from_field
 from models.car import TREE_GROUP, CarParams, ackermann_angles, bicycle_angle
-from models.world import build_model, canopy_geom_ids, rear_axle_from_reference, set_trees, tree_geom_ids
+from models.world import build_model, canopy_geom_ids, clutter_geom_ids, rear_axle_from_reference, set_clutter, \
+    set_trees, tree_geom_ids
 
 
 def yaw_from_quat(w: float, x: float, y: float, z: float) -> float:
@@ -54,17 +55,21 @@ class CarPhysics:
 
     def __init__(self, scenario, params: CarParams | None = None, *, timestep_s: float = 0.01,
                  render_width: int = 640, render_height: int = 480, tree_slots: int | None = None,
-                 extent_m: float | None = None):
+                 extent_m: float | None = None, clutter_slots: int | None = None):
         self.scenario = scenario
         self.params = params or CarParams()
         self.model = build_model(scenario, self.params, render_width=render_width,
                                  render_height=render_height, timestep_s=timestep_s,
-                                 tree_slots=tree_slots, extent_m=extent_m)
+                                 tree_slots=tree_slots, extent_m=extent_m, clutter_slots=clutter_slots)
         self.data = mujoco.MjData(self.model)
         m = self.model
         self.tree_slots = scenario.n_landmarks if tree_slots is None else int(tree_slots)
         self._pool_trunks = tree_geom_ids(m, self.tree_slots)
         self._pool_canopies = canopy_geom_ids(m, self.tree_slots)
+        self.clutter_slots = clutter_slots
+        if clutter_slots is not None:  # the pools are compiled hidden: this world's clutter in them
+            self._pool_boxes, self._pool_bushes = clutter_geom_ids(m, int(clutter_slots))
+            set_clutter(m, self._pool_boxes, self._pool_bushes, getattr(scenario, "clutter", None))
         self.tree_geoms = self._pool_trunks[:scenario.n_landmarks]
         self.tree_radii = np.asarray(scenario.landmark_radii, dtype=float)
         self.chassis_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "chassis")
@@ -114,6 +119,8 @@ class CarPhysics:
         its start pose."""
         set_trees(self.model, self._pool_trunks, self._pool_canopies, scenario.landmarks,
                   scenario.landmark_radii)
+        if self.clutter_slots is not None:
+            set_clutter(self.model, self._pool_boxes, self._pool_bushes, getattr(scenario, "clutter", None))
         self.scenario = scenario
         self.tree_geoms = self._pool_trunks[:scenario.n_landmarks]
         self.tree_radii = np.asarray(scenario.landmark_radii, dtype=float)

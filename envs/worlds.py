@@ -18,6 +18,9 @@ lie in the env's split).
 
 The MuJoCo model is compiled once, with a pool of :meth:`WorldSampler.tree_slots` tree geoms
 (enough for any world of the settings); a new world moves them (:func:`models.world.set_trees`).
+With ``world_kwargs={"clutter_per_100m": c}`` it also has two pools of clutter geoms (boxes and
+bushes, :attr:`WorldSampler.clutter_slots` each), moved and resized the same way
+(:func:`models.world.set_clutter`).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ import math
 import numpy as np
 
 from lmkf.noise import NoiseConfig
-from models.scenarios import DIFFICULTY_LEVELS, max_trees, random_world, world_settings
+from models.scenarios import DIFFICULTY_LEVELS, max_clutter, max_trees, random_world, world_settings
 
 #: world seeds of each split: [start, stop). ``validation`` (for choosing among a training run's
 #: checkpoints, ``lmkf-gym select-checkpoint``) lies beyond both, so that choosing a checkpoint
@@ -54,6 +57,8 @@ class WorldSampler:
         self.world_kwargs = dict(world_kwargs or {})
         self.seed_range = WORLD_SPLITS[world_split]
         self.tree_slots = max_trees(difficulty, world_kwargs)
+        #: size of each clutter pool (boxes, bushes); None without clutter (no pool compiled)
+        self.clutter_slots = max_clutter(difficulty, world_kwargs) or None
         # the ground: a square around the origin that holds any route of these lengths
         self.extent_m = 1.05 * self.settings["route_length_m"][1] + 30.0
 

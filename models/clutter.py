@@ -41,18 +41,21 @@ def clutter_problem(clutter) -> str | None:
     return None
 
 
-def clutter_xml(clutter, group: int, rgba_box="0.55 0.55 0.6 1", rgba_bush="0.3 0.45 0.2 1") -> str:
-    """MJCF geoms (one line each) of the clutter rows, named ``clutter_<i>``."""
+def clutter_xml(clutter, group: int, rgba_box="0.55 0.55 0.6 1", rgba_bush="0.3 0.45 0.2 1", *,
+                names=None, z=None) -> str:
+    """MJCF geoms (one line each) of the clutter rows, named ``clutter_<i>`` (or ``names``);
+    ``z`` puts every geom's centre at that height instead of its kind's (a hidden pool)."""
     lines = []
     for i, (kind, x, y, yaw, a, b) in enumerate(np.asarray(clutter, dtype=float).reshape(-1, 6)):
         q = f'{math.cos(yaw / 2):.9f} 0 0 {math.sin(yaw / 2):.9f}'
+        name = f"clutter_{i}" if names is None else names[i]
         if int(kind) == BOX:
-            geom = (f'type="box" pos="{x:.6f} {y:.6f} {BOX_HEIGHT_M / 2}" '
+            geom = (f'type="box" pos="{x:.6f} {y:.6f} {BOX_HEIGHT_M / 2 if z is None else z}" '
                     f'size="{a:.6f} {b:.6f} {BOX_HEIGHT_M / 2}" rgba="{rgba_box}"')
         else:
-            geom = (f'type="ellipsoid" pos="{x:.6f} {y:.6f} {BUSH_CENTRE_Z_M}" '
+            geom = (f'type="ellipsoid" pos="{x:.6f} {y:.6f} {BUSH_CENTRE_Z_M if z is None else z}" '
                     f'size="{a:.6f} {b:.6f} {BUSH_HALF_HEIGHT_M}" rgba="{rgba_bush}"')
-        lines.append(f'    <geom name="clutter_{i}" {geom} quat="{q}" group="{group}" contype="2" conaffinity="2"/>')
+        lines.append(f'    <geom name="{name}" {geom} quat="{q}" group="{group}" contype="2" conaffinity="2"/>')
     return "\n".join(lines)
 
 

@@ -501,8 +501,12 @@ DIFFICULTY_LEVELS = {
             summary="level 1's worlds with sigma_theta = sigma_G = 5 deg and 3 m/s"),
 }
 
-#: keys of ``world_kwargs`` (:func:`random_world`) and what they override in the level
-WORLD_KWARGS = ("kind", "route_length_m", "n_corners", "tree_density", "near_fraction")
+#: keys of ``world_kwargs`` (:func:`random_world`) and what they override in the level;
+#: ``clutter_per_100m`` (default 0, every level) adds non-tree objects beside the route
+WORLD_KWARGS = ("kind", "route_length_m", "n_corners", "tree_density", "near_fraction", "clutter_per_100m")
+#: the most clutter objects per 100 m of route a procedural world takes (they keep 2.5 m from
+#: the route and 1 m from trees and each other: :func:`models.clutter.place_clutter`)
+MAX_CLUTTER_PER_100M = 20.0
 
 #: trees are at most this far (centre) from the route; radii are drawn in TREE_RADIUS_RANGE_M
 FAR_MAX_OFFSET_M = 14.0
@@ -520,7 +524,7 @@ def world_settings(difficulty: int = 0, world_kwargs: dict | None = None) -> dic
     """
     if isinstance(difficulty, bool) or difficulty not in DIFFICULTY_LEVELS:
         raise ValueError(f"difficulty must be one of {sorted(DIFFICULTY_LEVELS)}, got {difficulty!r}")
-    cfg = dict(DIFFICULTY_LEVELS[difficulty])
+    cfg = dict(DIFFICULTY_LEVELS[difficulty], clutter_per_100m=0.0)
     kw = dict(world_kwargs or {})
     unknown = sorted(set(kw) - set(WORLD_KWARGS))
     if unknown:
@@ -539,7 +543,7 @@ def world_settings(difficulty: int = 0, world_kwargs: dict | None = None) -> dic
     nc = cfg["n_corners"]
     if isinstance(nc, bool) or not isinstance(nc, (int, np.integer)) or not 3 <= nc <= 20:
         raise ValueError(f"world_kwargs['n_corners'] must be an integer in [3, 20], got {nc!r}")
-    for key, top in (("tree_density", 60.0), ("near_fraction", 1.0)):
+    for key, top in (("tree_density", 60.0), ("near_fraction", 1.0), ("clutter_per_100m", MAX_CLUTTER_PER_100M)):
         v = cfg[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= top:
             raise ValueError(f"world_kwargs[{key!r}] must be a number in [0, {top}], got {v!r}")
@@ -550,6 +554,17 @@ def max_trees(difficulty: int = 0, world_kwargs: dict | None = None) -> int:
     """An upper bound of the number of trees of any world of these settings (a geom pool size)."""
     cfg = world_settings(difficulty, world_kwargs)
     return _tree_counts(cfg, 1.05 * cfg["route_length_m"][1])[2]
+
+
+def max_clutter(difficulty: int = 0, world_kwargs: dict | None = None) -> int:
+    """An upper bound of the number of clutter objects of any world of these settings (the size of
+    each of the two clutter pools, boxes and bushes); 0 without clutter."""
+    cfg = world_settings(difficulty, world_kwargs)
+    return _clutter_count(cfg, 1.05 * cfg["route_length_m"][1])
+
+
+def _clutter_count(cfg, length):
+    return int(round(length * cfg["clutter_per_100m"] / 100.0))
 
 
 def _tree_counts(cfg, length):
@@ -653,7 +668,9 @@ def random_world(seed: int, difficulty: int = 0, world_kwargs: dict | None = Non
 
     Levels (:data:`DIFFICULTY_LEVELS`; ``world_kwargs`` override ``kind``, ``route_length_m``
     (a length or a (min, max) range), ``n_corners``, ``tree_density`` (trees per 100 m of route)
-    and ``near_fraction`` (the share of them 1.5-2.5 m from the route)):
+    and ``near_fraction`` (the share of them 1.5-2.5 m from the route), and add
+    ``clutter_per_100m`` (default 0) non-tree objects, :func:`models.clutter.place_clutter`,
+    drawn after the trees so that a seed's route and forest do not depend on it):
 
     ===== ======= ============ ======= ============================== =============== =========
     level route   length (m)   corners trees                          sigma_theta = G speed
@@ -724,7 +741,13 @@ def random_world(seed: int, difficulty: int = 0, world_kwargs: dict | None = Non
                 count += 1
                 break
     start = np.array([wp[0, 0], wp[0, 1], theta0])
+    n_clutter = _clutter_count(cfg, length)
+    clutter = None
+    if n_clutter:  # drawn after the trees: the route and forest of a seed are the same without it
+        clutter = place_clutter(poly, trees[:count], radii[:count], n_clutter, rng)
     return Scenario(name=name or f"random_d{difficulty}_{seed}", waypoints=wp, landmarks=trees[:count],
                     landmark_radii=radii[:count], start_pose=start, seed=int(seed),
                     description=f"random world, difficulty {difficulty}, seed {seed}: "
-                                f"{DIFFICULTY_LEVELS[difficulty]['summary']}")
+                                f"{DIFFICULTY_LEVELS[difficulty]['summary']}"
+                                + (f", {n_clutter} clutter objects" if n_clutter else ""),
+                    clutter=clutter)

@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 
 from models.car import TIMESTEP_S, TREE_GROUP, CarParams, car_actuators_xml, car_body_xml
-from models.clutter import clutter_xml
+from models.clutter import BOX, BOX_HEIGHT_M, BUSH, BUSH_CENTRE_Z_M, BUSH_HALF_HEIGHT_M, clutter_xml
 
 TREE_HEIGHT_M = 4.0
 #: radius of the decorative canopy (group 2, no contacts, above the ray height)
@@ -35,7 +35,7 @@ def rear_axle_from_reference(pose, wheelbase_m: float):
 
 def world_xml(scenario, params: CarParams | None = None, *, render_width: int = 640,
               render_height: int = 480, timestep_s: float = TIMESTEP_S, tree_slots: int | None = None,
-              extent_m: float | None = None) -> str:
+              extent_m: float | None = None, clutter_slots: int | None = None) -> str:
     """MJCF string of the scenario's world with the car at the scenario's start pose.
 
     ``tree_slots`` (>= the scenario's landmarks) makes a pool of that many tree geoms, the
@@ -43,7 +43,9 @@ def world_xml(scenario, params: CarParams | None = None, *, render_width: int = 
     world's forest in the same model; ``extent_m`` then makes the ground a square of that half
     side around the origin, for any world of that pool. A pool's model has MuJoCo's collision
     mid-phase off (its bounding-volume hierarchy of the world body is static; measured: without
-    this the chassis drove through a moved tree).
+    this the chassis drove through a moved tree). ``clutter_slots`` (with ``tree_slots``) makes
+    two pools of that many hidden clutter geoms, boxes and bushes (:func:`clutter_pool_xml`),
+    instead of the scenario's own clutter, for :func:`set_clutter`.
     """
     p = params or CarParams()
     n = scenario.n_landmarks
@@ -91,11 +93,54 @@ def world_xml(scenario, params: CarParams | None = None, *, render_width: int = 
     <geom name="ground" type="plane" pos="{cx:.3f} {cy:.3f} 0" size="{hx:.3f} {hy:.3f} 0.1"
           contype="1" conaffinity="1" friction="1.2 0.005 0.0001" material="grid"/>
 {trees}
-{clutter_xml(getattr(scenario, "clutter", np.zeros((0, 6))), TREE_GROUP)}
+{clutter_xml(getattr(scenario, "clutter", np.zeros((0, 6))), TREE_GROUP) if clutter_slots is None
+ else clutter_pool_xml(int(clutter_slots), TREE_GROUP)}
 {car}
   </worldbody>
 {car_actuators_xml(p)}
 </mujoco>"""
+
+
+def clutter_pool_xml(slots: int, group: int) -> str:
+    """MJCF of two pools of ``slots`` clutter geoms each, hidden at :data:`HIDDEN_TREE_Z`:
+    boxes ``clutter_box_<i>`` and ellipsoid bushes ``clutter_bush_<i>`` (the kinds of
+    :mod:`models.clutter`, with its colours and contacts); :func:`set_clutter` places them."""
+    # compiled turned (yaw 1 rad): MuJoCo marks a geom compiled in its body's orientation as such
+    # (geom_sameframe) and then ignores a geom_quat written later
+    rows = np.array([[kind, 0.0, 0.0, 1.0, 0.5, 0.5] for kind in (BOX, BUSH) for _ in range(slots)])
+    names = [f"clutter_{label}_{i}" for label in ("box", "bush") for i in range(slots)]
+    return clutter_xml(rows.reshape(-1, 6), group, names=names, z=HIDDEN_TREE_Z)
+
+
+def clutter_geom_ids(model: mujoco.MjModel, slots: int) -> tuple[np.ndarray, np.ndarray]:
+    """Geom ids of a model's clutter pools: (``clutter_box_<i>``, ``clutter_bush_<i>``)."""
+    return tuple(np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"clutter_{label}_{i}")
+                           for i in range(slots)], dtype=np.int32) for label in ("box", "bush"))
+
+
+def set_clutter(model: mujoco.MjModel, box_ids, bush_ids, clutter) -> None:
+    """Put a world's clutter rows (:mod:`models.clutter`) into a model's clutter pools without
+    recompiling it: the boxes into ``box_ids``, the bushes into ``bush_ids``, in row order; the rest
+    hidden at :data:`HIDDEN_TREE_Z`. Writes ``geom_pos``, ``geom_quat`` (the yaw), ``geom_size``
+    and what MuJoCo's compiler derives from them for the broad phases: ``geom_rbound`` (a box's
+    half-diagonal |size|, an ellipsoid's largest semi-axis) and the local box ``geom_aabb``
+    (the half sizes). Call ``mj_forward`` afterwards so ``geom_xpos`` and ``geom_xmat`` follow."""
+    c = np.asarray(clutter if clutter is not None else np.zeros((0, 6)), dtype=float).reshape(-1, 6)
+    for kind, ids, z, hz in ((BOX, np.asarray(box_ids), BOX_HEIGHT_M / 2, BOX_HEIGHT_M / 2),
+                             (BUSH, np.asarray(bush_ids), BUSH_CENTRE_Z_M, BUSH_HALF_HEIGHT_M)):
+        rows = c[c[:, 0] == kind]
+        n = rows.shape[0]
+        if n > ids.shape[0]:
+            raise ValueError(f"the world has {n} clutter objects of kind {kind} but the model's pool "
+                             f"holds {ids.shape[0]}")
+        live, hidden = ids[:n], ids[n:]
+        size = np.c_[rows[:, 4], rows[:, 5], np.full(n, hz)]
+        model.geom_pos[live] = np.c_[rows[:, 1], rows[:, 2], np.full(n, z)]
+        model.geom_quat[live] = np.c_[np.cos(rows[:, 3] / 2), np.zeros(n), np.zeros(n), np.sin(rows[:, 3] / 2)]
+        model.geom_size[live] = size
+        model.geom_rbound[live] = np.linalg.norm(size, axis=1) if kind == BOX else size.max(axis=1)
+        model.geom_aabb[live, 3:6] = size
+        model.geom_pos[hidden] = (0.0, 0.0, HIDDEN_TREE_Z)
 
 
 def build_model(scenario, params: CarParams | None = None, **kw) -> mujoco.MjModel:

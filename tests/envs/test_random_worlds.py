@@ -219,3 +219,70 @@ def test_observation_keys_are_the_documented_ones():
     assert set(ROUTE_KEYS) <= set(nav.observation_space.spaces)
     obs, _ = slam.reset(seed=0)
     assert set(obs) == set(ESTIMATE_KEYS) | set(ROUTE_KEYS) and slam.observation_space.contains(obs)
+
+
+# -- clutter in procedural worlds (world_kwargs={"clutter_per_100m": c}) ------------------------
+CLUTTER = {"clutter_per_100m": 10.0}
+
+
+def test_clutter_is_opt_in_and_leaves_the_route_and_forest_of_a_seed_as_they_were():
+    plain, cluttered = random_world(7, 1), random_world(7, 1, CLUTTER)
+    np.testing.assert_array_equal(plain.waypoints, cluttered.waypoints)
+    np.testing.assert_array_equal(plain.landmarks, cluttered.landmarks)
+    assert getattr(plain, "clutter", None) is None or len(plain.clutter) == 0
+    c = cluttered.clutter
+    length = float(np.sum(np.hypot(*np.diff(cluttered.waypoints, axis=0).T)))
+    assert c.shape == (round(length * 10.0 / 100.0), 6) and set(c[:, 0]) == {0.0, 1.0}
+    np.testing.assert_array_equal(random_world(7, 1, CLUTTER).clutter, c)   # same seed, same clutter
+    a_env, b_env = (CarNavEnv("random", difficulty=1, world_kwargs=CLUTTER, lidar=True) for _ in range(2))
+    (ea, _), (eb, _) = _episode(a_env, 9), _episode(b_env, 9)             # same seed, same episode
+    assert len(ea) == len(eb) and all(np.array_equal(x[k], y[k]) for x, y in zip(ea, eb) for k in x)
+    # the default env compiles no clutter pool: the same model as before the option existed
+    env = CarNavEnv("random", difficulty=1)
+    assert env.physics.clutter_slots is None
+    assert mujoco.mj_name2id(env.physics.model, mujoco.mjtObj.mjOBJ_GEOM, "clutter_box_0") == -1
+    with pytest.raises(ValueError, match="clutter_per_100m"):
+        CarNavEnv("random", world_kwargs={"clutter_per_100m": -1.0})
+    with pytest.raises(ValueError, match="clutter_per_100m"):
+        CarNavEnv("random", world_kwargs={"clutter_per_100m": 50.0})
+
+
+def test_moved_clutter_pool_matches_a_model_compiled_for_the_world():
+    """Boxes and bushes moved, turned and resized in place are seen by the lidar and hide trees
+    from the oracle as in a model built from XML for that world, over several new worlds."""
+    env = CarNavEnv("random", NoiseConfig.noiseless(), difficulty=1, world_kwargs=CLUTTER, lidar=True,
+                    max_detections=128)
+    for seed in (3, 11):
+        obs, info = env.reset(seed=seed)
+        sc = env.scenario
+        assert len(sc.clutter) >= 20
+        fresh = CarNavEnv(sc, NoiseConfig.noiseless(), lidar=True, max_detections=128)
+        obs2, _ = fresh.reset(seed=seed)
+        # the XML rounds sizes and positions to 1e-6 m, which a grazing beam magnifies tenfold
+        np.testing.assert_allclose(obs["scan"], obs2["scan"], rtol=0, atol=1e-4)
+        assert np.sum(obs["scan"] < 29.0) > 20
+        for k in ("det_range", "det_id"):
+            np.testing.assert_allclose(obs[k], obs2[k], rtol=0, atol=1e-5)
+        m = fresh.physics.model
+        boxes, bushes = env.physics._pool_boxes, env.physics._pool_bushes
+        kinds = sc.clutter[:, 0]
+        live = np.r_[boxes[:np.sum(kinds == 0)], bushes[:np.sum(kinds == 1)]]
+        ref = np.r_[[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"clutter_{i}") for i in np.flatnonzero(kinds == 0)],
+                    [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"clutter_{i}") for i in np.flatnonzero(kinds == 1)]]
+        for field in ("geom_pos", "geom_size", "geom_rbound", "geom_aabb", "geom_quat", "geom_type"):
+            np.testing.assert_allclose(getattr(env.physics.model, field)[live], getattr(m, field)[ref], atol=1e-5)
+        hidden = np.r_[boxes[np.sum(kinds == 0):], bushes[np.sum(kinds == 1):]]
+        assert np.all(env.physics.model.geom_pos[hidden, 2] < -50)
+        fresh.close()
+
+
+def test_driving_into_moved_clutter_is_a_collision():
+    env = CarNavEnv("random", NoiseConfig.noiseless(), difficulty=0, world_kwargs=CLUTTER)
+    env.reset(seed=5)
+    kind, x, y, yaw, a, b = env.scenario.clutter[0]
+    env.reset(seed=5, options={"start_pose": [x - 6.0 - a - b, y, 0.0]})
+    for _ in range(120):
+        *_, term, trunc, info = env.step(np.array([2.0, 0.0]))
+        if term or trunc:
+            break
+    assert info["collision"] and term
