@@ -71,13 +71,14 @@ def run_episode(env, act, seed: int, episode: int = 0) -> dict:
 
 
 def _episodes_chunk(args):
-    policy, estimator, difficulty, split, seeds, follower_speed, video = args
-    import torch
-
+    policy, estimator, difficulty, split, seeds, follower_speed, video, env_kwargs = args
     from experiments.navigation.worlds import PolicyNavEnv
 
-    torch.set_num_threads(1)
-    env = PolicyNavEnv(estimator, difficulty, split, render_mode="rgb_array" if video else None)
+    if policy != "follower":  # the follower needs no torch (the core install has none)
+        import torch
+
+        torch.set_num_threads(1)
+    env = PolicyNavEnv(estimator, difficulty, split, render_mode="rgb_array" if video else None, **env_kwargs)
     if policy == "follower":
         act = follower_agent(env, follower_speed)
     else:
@@ -101,11 +102,13 @@ def _episodes_chunk(args):
 
 def evaluate(policy: str, estimator: str, *, difficulty: int = 0, world_split: str = "test", episodes: int = 100,
              seed0: int = 0, workers: int = 1, follower_speed: float = 2.0, video: str | None = None,
-             video_episodes: int = 3) -> list[dict]:
-    """Run the episodes (in ``workers`` processes) and return their rows, in episode order."""
+             video_episodes: int = 3, env_kwargs: dict | None = None) -> list[dict]:
+    """Run the episodes (in ``workers`` processes) and return their rows, in episode order.
+    ``env_kwargs`` go to the env (e.g. ``landmark_source="lidar"``, ``world_kwargs={...}``)."""
     from experiments.navigation.worlds import PolicyNavEnv
 
-    PolicyNavEnv(estimator, difficulty, world_split)  # validate the names
+    env_kwargs = dict(env_kwargs or {})
+    PolicyNavEnv(estimator, difficulty, world_split, **env_kwargs).close()  # validate the names and values
     if policy != "follower":
         from agents.ppo_policy import PPOPolicy
 
@@ -119,19 +122,19 @@ def evaluate(policy: str, estimator: str, *, difficulty: int = 0, world_split: s
     if video:
         os.makedirs(video, exist_ok=True)
         rows += _episodes_chunk((policy, estimator, difficulty, world_split, jobs[:video_episodes], follower_speed,
-                                 video))
+                                 video, env_kwargs))
         jobs = jobs[video_episodes:]
     if not jobs:
         return rows
     if workers == 1:
-        rows += _episodes_chunk((policy, estimator, difficulty, world_split, jobs, follower_speed, None))
+        rows += _episodes_chunk((policy, estimator, difficulty, world_split, jobs, follower_speed, None, env_kwargs))
     else:
         import multiprocessing as mp
 
         chunks = [jobs[i::workers] for i in range(workers)]
         with mp.get_context("forkserver").Pool(workers) as pool:
-            for part in pool.map(_episodes_chunk, [(policy, estimator, difficulty, world_split, c, follower_speed, None)
-                                                   for c in chunks if c]):
+            for part in pool.map(_episodes_chunk, [(policy, estimator, difficulty, world_split, c, follower_speed, None,
+                                                    env_kwargs) for c in chunks if c]):
                 rows += part
     return sorted(rows, key=lambda r: r["episode"])
 
@@ -167,6 +170,11 @@ def add_parser(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--episodes-csv", default=None, help="write one row per episode here")
     p.add_argument("--video", default=None, help="record the first 3 episodes into this directory")
+    p.add_argument("--landmarks", choices=("oracle", "lidar"), default=None,
+                   help="landmark detections: the oracle (default) or trunks extracted from the lidar scan "
+                        "(unknown ids)")
+    p.add_argument("--world-kwargs", default=None, metavar="JSON",
+                   help='overrides of the level\'s worlds, e.g. \'{"clutter_per_100m": 10}\' (docs/envs.md)')
     p.add_argument("--paired-with", default=None, metavar="EPISODES_CSV",
                    help="an --episodes-csv of another agent on the same episodes: print the paired "
                         "differences (success, collisions, time to goal on the episodes both reached)")
@@ -189,9 +197,22 @@ def run(args) -> int:
             return 2
         with open(args.paired_with) as f:
             reference = list(csv.DictReader(f))
+    env_kwargs = {}
+    if args.landmarks is not None:
+        env_kwargs["landmark_source"] = args.landmarks
+    if args.world_kwargs is not None:
+        try:
+            world = json.loads(args.world_kwargs)
+        except json.JSONDecodeError as exc:
+            print(f"--world-kwargs must be a JSON object, e.g. '{{\"clutter_per_100m\": 10}}': {exc}", file=sys.stderr)
+            return 2
+        if not isinstance(world, dict):
+            print(f"--world-kwargs must be a JSON object, got {args.world_kwargs!r}", file=sys.stderr)
+            return 2
+        env_kwargs["world_kwargs"] = world
     rows = evaluate(args.policy, args.estimator, difficulty=args.difficulty, world_split=args.world_split,
                     episodes=args.episodes, seed0=args.seed0, workers=args.workers,
-                    follower_speed=args.follower_speed, video=args.video)
+                    follower_speed=args.follower_speed, video=args.video, env_kwargs=env_kwargs)
     if args.episodes_csv:
         write_episodes(args.episodes_csv, rows)
     s = summarise(rows)
