@@ -27,6 +27,8 @@ import sys
 
 import numpy as np
 
+from experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
+
 EPISODE_FIELDS = ("episode", "world_seed", "success", "collision", "timeout", "estimator_failed", "time_s",
                   "mean_cross_track_m", "max_cross_track_m", "return", "steps", "route_length_m",
                   "mean_position_error_m")
@@ -170,11 +172,7 @@ def add_parser(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--episodes-csv", default=None, help="write one row per episode here")
     p.add_argument("--video", default=None, help="record the first 3 episodes into this directory")
-    p.add_argument("--landmarks", choices=("oracle", "lidar"), default=None,
-                   help="landmark detections: the oracle (default) or trunks extracted from the lidar scan "
-                        "(unknown ids)")
-    p.add_argument("--world-kwargs", default=None, metavar="JSON",
-                   help='overrides of the level\'s worlds, e.g. \'{"clutter_per_100m": 10}\' (docs/envs.md)')
+    add_env_arguments(p)
     p.add_argument("--paired-with", default=None, metavar="EPISODES_CSV",
                    help="an --episodes-csv of another agent on the same episodes: print the paired "
                         "differences (success, collisions, time to goal on the episodes both reached)")
@@ -197,19 +195,7 @@ def run(args) -> int:
             return 2
         with open(args.paired_with) as f:
             reference = list(csv.DictReader(f))
-    env_kwargs = {}
-    if args.landmarks is not None:
-        env_kwargs["landmark_source"] = args.landmarks
-    if args.world_kwargs is not None:
-        try:
-            world = json.loads(args.world_kwargs)
-        except json.JSONDecodeError as exc:
-            print(f"--world-kwargs must be a JSON object, e.g. '{{\"clutter_per_100m\": 10}}': {exc}", file=sys.stderr)
-            return 2
-        if not isinstance(world, dict):
-            print(f"--world-kwargs must be a JSON object, got {args.world_kwargs!r}", file=sys.stderr)
-            return 2
-        env_kwargs["world_kwargs"] = world
+    env_kwargs = env_kwargs_from_args(args)
     rows = evaluate(args.policy, args.estimator, difficulty=args.difficulty, world_split=args.world_split,
                     episodes=args.episodes, seed0=args.seed0, workers=args.workers,
                     follower_speed=args.follower_speed, video=args.video, env_kwargs=env_kwargs)

@@ -42,6 +42,8 @@ import time
 
 import numpy as np
 
+from experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
+
 #: the rollout is ROLLOUT_STEPS samples in all: n_steps = ROLLOUT_STEPS // envs per worker unless given
 ROLLOUT_STEPS = 2048
 PPO_DEFAULTS = dict(n_steps=None, batch_size=256, n_epochs=10, learning_rate=3e-4, learning_rate_final=None, gamma=0.99,
@@ -343,8 +345,16 @@ def add_parser(sub) -> None:
                    help="reward shaping: subtract this times the true cross-track error (m, capped at "
                         "CarNavEnv.cross_track_cap_m = 2) per second (CarNavEnv.cross_track_weight; default 0, "
                         "the env's reward)")
+    add_env_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
+
+
+def _env_kwargs(args) -> dict | None:
+    kw = env_kwargs_from_args(args)
+    if args.cross_track_weight:
+        kw["cross_track_weight"] = args.cross_track_weight
+    return kw or None
 
 
 def run(args) -> int:
@@ -359,5 +369,5 @@ def run(args) -> int:
           init_log_std=args.init_log_std,
           verbose=not args.quiet, n_steps=args.n_steps, learning_rate=args.lr, learning_rate_final=args.lr_final,
           ent_coef=args.ent_coef,
-          env_kwargs={"cross_track_weight": args.cross_track_weight} if args.cross_track_weight else None)
+          env_kwargs=_env_kwargs(args))
     return 0

@@ -46,3 +46,25 @@ def test_evaluate_refuses_bad_world_options_with_a_message(capsys):
     assert "unknown world_kwargs ['clutter']" in err and "clutter_per_100m" in err
     assert main([*base, "--world-kwargs", '{"clutter_per_100m": -3}']) == 2
     assert "clutter_per_100m" in capsys.readouterr().err
+
+
+def test_train_and_evaluate_read_the_same_env_options():
+    """One parser for both commands: the same keywords from the same flags."""
+    import argparse
+
+    from experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
+
+    p = argparse.ArgumentParser()
+    add_env_arguments(p)
+    assert env_kwargs_from_args(p.parse_args([])) == {}
+    got = env_kwargs_from_args(p.parse_args(["--landmarks", "lidar", "--world-kwargs", '{"clutter_per_100m": 5}']))
+    assert got == {"landmark_source": "lidar", "world_kwargs": {"clutter_per_100m": 5}}
+    from experiments.navigation import train  # importable without the rl extra
+
+    top = argparse.ArgumentParser()
+    train.add_parser(top.add_subparsers())
+    args = top.parse_args(["train", "--estimator", "lmkf", "--landmarks", "lidar", "--world-kwargs",
+                           '{"clutter_per_100m": 5}', "--cross-track-weight", "0.5"])
+    assert train._env_kwargs(args) == {"landmark_source": "lidar", "world_kwargs": {"clutter_per_100m": 5},
+                                       "cross_track_weight": 0.5}
+    assert train._env_kwargs(top.parse_args(["train", "--estimator", "lmkf"])) is None
