@@ -25,6 +25,9 @@ CLUTTER_KINDS = {BOX: "box", BUSH: "bush"}
 BOX_HEIGHT_M = 1.2
 BUSH_HALF_HEIGHT_M = 0.8
 BUSH_CENTRE_Z_M = 0.5
+#: per kind: the MuJoCo geom type, the height of its centre and its vertical half size (m)
+CLUTTER_SHAPES = {BOX: ("box", BOX_HEIGHT_M / 2, BOX_HEIGHT_M / 2),
+                  BUSH: ("ellipsoid", BUSH_CENTRE_Z_M, BUSH_HALF_HEIGHT_M)}
 
 
 def clutter_problem(clutter) -> str | None:
@@ -49,12 +52,9 @@ def clutter_xml(clutter, group: int, rgba_box="0.55 0.55 0.6 1", rgba_bush="0.3 
     for i, (kind, x, y, yaw, a, b) in enumerate(np.asarray(clutter, dtype=float).reshape(-1, 6)):
         q = f'{math.cos(yaw / 2):.9f} 0 0 {math.sin(yaw / 2):.9f}'
         name = f"clutter_{i}" if names is None else names[i]
-        if int(kind) == BOX:
-            geom = (f'type="box" pos="{x:.6f} {y:.6f} {BOX_HEIGHT_M / 2 if z is None else z}" '
-                    f'size="{a:.6f} {b:.6f} {BOX_HEIGHT_M / 2}" rgba="{rgba_box}"')
-        else:
-            geom = (f'type="ellipsoid" pos="{x:.6f} {y:.6f} {BUSH_CENTRE_Z_M if z is None else z}" '
-                    f'size="{a:.6f} {b:.6f} {BUSH_HALF_HEIGHT_M}" rgba="{rgba_bush}"')
+        shape, zc, hz = CLUTTER_SHAPES[BOX if int(kind) == BOX else BUSH]
+        geom = (f'type="{shape}" pos="{x:.6f} {y:.6f} {zc if z is None else z}" '
+                f'size="{a:.6f} {b:.6f} {hz}" rgba="{rgba_box if int(kind) == BOX else rgba_bush}"')
         lines.append(f'    <geom name="{name}" {geom} quat="{q}" group="{group}" contype="2" conaffinity="2"/>')
     return "\n".join(lines)
 

@@ -17,7 +17,7 @@ import mujoco
 import numpy as np
 
 from models.car import TIMESTEP_S, TREE_GROUP, CarParams, car_actuators_xml, car_body_xml
-from models.clutter import BOX, BOX_HEIGHT_M, BUSH, BUSH_CENTRE_Z_M, BUSH_HALF_HEIGHT_M, clutter_xml
+from models.clutter import BOX, BUSH, CLUTTER_SHAPES, clutter_xml
 
 TREE_HEIGHT_M = 4.0
 #: radius of the decorative canopy (group 2, no contacts, above the ray height)
@@ -114,8 +114,7 @@ def clutter_pool_xml(slots: int, group: int) -> str:
 
 def clutter_geom_ids(model: mujoco.MjModel, slots: int) -> tuple[np.ndarray, np.ndarray]:
     """Geom ids of a model's clutter pools: (``clutter_box_<i>``, ``clutter_bush_<i>``)."""
-    return tuple(np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"clutter_{label}_{i}")
-                           for i in range(slots)], dtype=np.int32) for label in ("box", "bush"))
+    return _geom_ids(model, "clutter_box_", slots), _geom_ids(model, "clutter_bush_", slots)
 
 
 def set_clutter(model: mujoco.MjModel, box_ids, bush_ids, clutter) -> None:
@@ -126,8 +125,8 @@ def set_clutter(model: mujoco.MjModel, box_ids, bush_ids, clutter) -> None:
     half-diagonal |size|, an ellipsoid's largest semi-axis) and the local box ``geom_aabb``
     (the half sizes). Call ``mj_forward`` afterwards so ``geom_xpos`` and ``geom_xmat`` follow."""
     c = np.asarray(clutter if clutter is not None else np.zeros((0, 6)), dtype=float).reshape(-1, 6)
-    for kind, ids, z, hz in ((BOX, np.asarray(box_ids), BOX_HEIGHT_M / 2, BOX_HEIGHT_M / 2),
-                             (BUSH, np.asarray(bush_ids), BUSH_CENTRE_Z_M, BUSH_HALF_HEIGHT_M)):
+    for kind, ids in ((BOX, np.asarray(box_ids)), (BUSH, np.asarray(bush_ids))):
+        shape, z, hz = CLUTTER_SHAPES[kind]
         rows = c[c[:, 0] == kind]
         n = rows.shape[0]
         if n > ids.shape[0]:
@@ -138,7 +137,7 @@ def set_clutter(model: mujoco.MjModel, box_ids, bush_ids, clutter) -> None:
         model.geom_pos[live] = np.c_[rows[:, 1], rows[:, 2], np.full(n, z)]
         model.geom_quat[live] = np.c_[np.cos(rows[:, 3] / 2), np.zeros(n), np.zeros(n), np.sin(rows[:, 3] / 2)]
         model.geom_size[live] = size
-        model.geom_rbound[live] = np.linalg.norm(size, axis=1) if kind == BOX else size.max(axis=1)
+        model.geom_rbound[live] = np.linalg.norm(size, axis=1) if shape == "box" else size.max(axis=1)
         model.geom_aabb[live, 3:6] = size
         model.geom_pos[hidden] = (0.0, 0.0, HIDDEN_TREE_Z)
 
@@ -148,16 +147,20 @@ def build_model(scenario, params: CarParams | None = None, **kw) -> mujoco.MjMod
     return mujoco.MjModel.from_xml_string(world_xml(scenario, params, **kw))
 
 
+def _geom_ids(model: mujoco.MjModel, prefix: str, n: int) -> np.ndarray:
+    """Geom ids of ``<prefix>0 .. <prefix>{n-1}``."""
+    return np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{prefix}{i}") for i in range(n)],
+                    dtype=np.int32)
+
+
 def tree_geom_ids(model: mujoco.MjModel, n_landmarks: int) -> np.ndarray:
     """Geom ids of ``tree_0 .. tree_{n-1}`` (landmark id -> geom id)."""
-    return np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"tree_{i}")
-                     for i in range(n_landmarks)], dtype=np.int32)
+    return _geom_ids(model, "tree_", n_landmarks)
 
 
 def canopy_geom_ids(model: mujoco.MjModel, n: int) -> np.ndarray:
     """Geom ids of ``canopy_0 .. canopy_{n-1}``."""
-    return np.array([mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"canopy_{i}")
-                     for i in range(n)], dtype=np.int32)
+    return _geom_ids(model, "canopy_", n)
 
 
 def set_trees(model: mujoco.MjModel, trunk_ids, canopy_ids, landmarks, radii) -> None:
