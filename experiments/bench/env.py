@@ -330,6 +330,9 @@ def _main_random_worlds(args) -> int:
     print(f"  the same async vector env on a stand-in env spinning {c['step_us']:.0f} us a step (one CarSlamNav "
           f"step): 2 envs {c['protocol']['async_2_over_single']:.2f}x one (the protocol's ceiling here), "
           f"{c['with_env_io']['async_2_over_single']:.2f}x with CarSlamNav's observation and info")
+    print(f"  the protocol's own cost: {c['protocol_cost_us']:.0f} us a step of 2 async envs that do nothing; "
+          f"2 envs >= 1.6x one needs an env step >= 4 x that = {c['step_needed_for_1_6x_us']:.0f} us "
+          f"(CarSlamNav: {c['step_us']:.0f} us)")
     ppo = res["ppo"]
     if ppo is not None:
         print(f"  PPO end to end ({ppo['envs']} SubprocVecEnv workers, {ppo['timesteps']} steps, collection + "

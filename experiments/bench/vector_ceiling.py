@@ -15,6 +15,11 @@ into what the protocol itself allows and what the env's own observation and info
 
 Ratios are against the same :class:`BusyEnv` stepped alone in this process (one env, no vector
 wrapper), as the target "2 async envs >= 1.6x one env" is stated.
+
+The protocol's fixed cost C (:func:`protocol_cost_us`) is the wall time of one step of 2 async
+stand-in envs that do no work at all. With a step of T seconds spent in each worker, a vector
+step of 2 envs takes at least T + C, so 2 envs give at most 2 T / (T + C) times one bare env:
+1.6x needs T >= 4 C.
 """
 
 from __future__ import annotations
@@ -91,6 +96,14 @@ def _async_rate(make, n, steps):
         venv.close()
 
 
+def protocol_cost_us(steps=2000, repeats=3, n=2) -> float:
+    """The wall time (us) of one step of ``n`` async :class:`BusyEnv` s that do no work (an
+    8-float observation, an empty info): what gymnasium's async protocol costs per vector step
+    by itself (best of ``repeats``)."""
+    make = functools.partial(BusyEnv, 0.0)
+    return 1e6 * n / max(_async_rate(make, n, steps) for _ in range(repeats))
+
+
 def measure(step_s: float, obs_space=None, obs=None, info=None, steps=2000, repeats=3) -> dict:
     """Best-of-``repeats`` steps/s of :class:`BusyEnv` alone and in gymnasium's async vector env
     with 1 and 2 envs (shared memory, ``copy=False``), for the protocol alone and, when
@@ -98,7 +111,9 @@ def measure(step_s: float, obs_space=None, obs=None, info=None, steps=2000, repe
     cases = {"protocol": functools.partial(BusyEnv, step_s)}
     if obs_space is not None:
         cases["with_env_io"] = functools.partial(BusyEnv, step_s, obs_space, obs, info)
-    out = {"step_us": 1e6 * step_s, "steps": steps, "repeats": repeats}
+    cost = protocol_cost_us(steps, repeats)
+    out = {"step_us": 1e6 * step_s, "steps": steps, "repeats": repeats, "protocol_cost_us": cost,
+           "step_needed_for_1_6x_us": 4.0 * cost}  # 2 T / (T + C) >= 1.6  <=>  T >= 4 C
     for name, make in cases.items():
         single = max(_single_rate(make, steps) for _ in range(repeats))
         a1 = max(_async_rate(make, 1, steps) for _ in range(repeats))
@@ -118,6 +133,9 @@ def main(argv=None) -> int:
     p.add_argument("--steps", type=int, default=2000)
     p.add_argument("--repeats", type=int, default=2)
     args = p.parse_args(argv)
+    cost = protocol_cost_us(args.steps, args.repeats)
+    print(f"protocol cost: {cost:.0f} us a step of 2 async envs that do nothing; 2 envs >= 1.6x one "
+          f"needs an env step >= {4 * cost:.0f} us", flush=True)
     for us in args.step_us:
         r = measure(us * 1e-6, steps=args.steps, repeats=args.repeats)["protocol"]
         print(f"step {us:6.0f} us: async 1 env {r['async_1_over_single']:.2f}x, 2 envs "

@@ -49,4 +49,12 @@ def test_measure_reports_the_protocol_and_the_env_io_cases():
     for case in ("protocol", "with_env_io"):
         r = res[case]
         assert r["single_steps_per_s"] > 0 and r["async_1_over_single"] > 0 and r["async_2_over_single"] > 0
-    assert set(vector_ceiling.measure(1e-5, steps=10, repeats=1)) == {"step_us", "steps", "repeats", "protocol"}
+    assert res["protocol_cost_us"] > 0 and res["step_needed_for_1_6x_us"] == 4 * res["protocol_cost_us"]
+    assert set(vector_ceiling.measure(1e-5, steps=10, repeats=1)) == {"step_us", "steps", "repeats", "protocol",
+                                                                     "protocol_cost_us", "step_needed_for_1_6x_us"}
+
+
+def test_protocol_cost_is_the_time_of_one_vector_step_of_idle_envs():
+    cost = vector_ceiling.protocol_cost_us(steps=60, repeats=1)
+    # two pipe round trips and the vector env's bookkeeping: more than nothing, far less than 0.1 s
+    assert 1.0 < cost < 1e5
