@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from experiments.sweeps.logs import scenario_shown
 from experiments.sweeps.store import StoreError, open_store
 from lmkf.metrics import upgrade_keys
 from lmkf.registry import ESTIMATORS, estimator_class
@@ -322,7 +323,7 @@ def export_rows(ds: Dataset, fmt: str) -> str:
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(EXPORT_FIELDS)
         for r in rows:
-            w.writerow([_fmt_csv(r.get(f)) for f in EXPORT_FIELDS])
+            w.writerow([_fmt_csv(scenario_shown(r["scenario"]) if f == "scenario" else r.get(f)) for f in EXPORT_FIELDS])
         return buf.getvalue()
     if fmt == "markdown":
         return markdown_summary(ds)
@@ -358,7 +359,7 @@ def markdown_summary(ds: Dataset) -> str:
         ok = [r for r in rs if r["status"] == "ok"]
         p, lm, ne, ms = (stat(r[m] for r in ok) for m in ("rmse_position_m", "rmse_landmarks_m", "nees_mean",
                                                            "ms_per_step"))
-        lines.append(f"| {c['scenario']} | {c['speed_mps']:g} | {c['sigma_v_mps']:g} | {c['sigma_theta_deg']:g} | "
+        lines.append(f"| {scenario_shown(c['scenario'])} | {c['speed_mps']:g} | {c['sigma_v_mps']:g} | {c['sigma_theta_deg']:g} | "
                      f"{c['compass_bias_deg']:g} | {_hi(c)} | " + (f"{mode} | " if mixed else "")
                      + f"{est} | {len(ok)} | {len(rs) - len(ok)} | "
                      f"{p.mean:.3f} +- {p.std:.3f} | {lm.mean:.3f} +- {lm.std:.3f} | {ne.mean:.2f} | {ms.mean:.3f} |")

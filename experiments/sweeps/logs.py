@@ -121,6 +121,19 @@ def scenario_id(scenario: str) -> str:
     return os.path.abspath(scenario) if str(scenario).endswith(".json") else scenario
 
 
+def scenario_shown(scenario: str) -> str:
+    """How reports and row exports write a path: a scenario .json file stored by its absolute
+    path (:func:`scenario_id`) relative to the current directory when it lies below it (e.g.
+    ``docs/results/scenarios/cluttered_1.json`` from the checkout's root), so an export does not
+    carry the machine's directories; anything else as it is."""
+    s = str(scenario)
+    if s.endswith(".json") and os.path.isabs(s):
+        rel = os.path.relpath(s)
+        if not rel.startswith(os.pardir):
+            return rel
+    return s
+
+
 def scenario_label(scenario: str) -> str:
     """The scenario in a log's file name: its name, or for a .json file its name without the
     suffix and a digest of its contents (a changed file is another recording, also under --pin-logs)."""

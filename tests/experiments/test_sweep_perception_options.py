@@ -295,6 +295,29 @@ def test_a_sweep_on_a_scenario_json_keys_logs_and_configurations_by_the_world(tm
     assert len(configs) == 2 and sorted(runs.values()) == [1, 1]
 
 
+def test_an_export_writes_a_scenario_json_relative_to_the_current_directory(tmp_path, capsys, monkeypatch):
+    """The store keeps the file's absolute path (the workers load it from there); a row export
+    and the markdown summary made from a directory above it write it relative to that
+    directory, so an export carries no machine's paths."""
+    (tmp_path / "worlds").mkdir()
+    world = _world(tmp_path / "worlds" / "w.json", 3)
+    argv = _argv(tmp_path, "--preset", "fig3", "--estimators", "lmkf", "--runs", "1", "--scenario", str(world),
+                 source="mujoco")
+    assert cli.main(["sweep", *argv]) == 0
+    monkeypatch.chdir(tmp_path)
+    capsys.readouterr()
+    assert cli.main(["results", "export", "--db", str(tmp_path / "r.db")]) == 0
+    header, row = capsys.readouterr().out.strip().splitlines()[:2]
+    assert header.startswith("scenario,") and row.startswith("worlds/w.json,")
+    assert cli.main(["results", "export", "--db", str(tmp_path / "r.db"), "--format", "markdown"]) == 0
+    out = capsys.readouterr().out
+    assert "| worlds/w.json |" in out and str(tmp_path) not in out
+    (tmp_path / "other").mkdir()   # a directory not above the file: its absolute path
+    monkeypatch.chdir(tmp_path / "other")
+    assert cli.main(["results", "export", "--db", str(tmp_path / "r.db")]) == 0
+    assert capsys.readouterr().out.splitlines()[1].startswith(f"{world},")
+
+
 def test_a_scenario_json_is_keyed_by_its_name_and_contents_not_by_where_it_lies(tmp_path, capsys):
     """The same world file in another directory (another checkout) is the same configuration,
     replay and nav cells alike: a rerun resumes; the file changed is another configuration."""
