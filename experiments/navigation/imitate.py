@@ -21,6 +21,10 @@ complex dexterous manipulation with deep RL and demonstrations").
   reward, with the same ``--cross-track-weight`` the fine-tuning will use) of the follower's
   episodes, so that PPO's first advantages are not those of a random critic.
 
+``--landmarks oracle|lidar`` and ``--world-kwargs JSON`` choose the env as for ``train`` and
+``evaluate`` (:mod:`experiments.navigation.env_options`), so a policy for lidar landmarks or
+cluttered worlds starts from demonstrations made there.
+
 Writes ``DIR/policy.zip``, ``vecnormalize.pkl``, ``config.json`` (the arguments, the fit's final
 losses) and ``done.json``; a directory with ``done.json`` is not rebuilt.
 """
@@ -33,6 +37,8 @@ import sys
 import time
 
 import numpy as np
+
+from experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
 
 
 def collect(estimator="lmkf", difficulty=1, episodes=40, seed=0, noise=0.1, follower_speed=2.0,
@@ -134,14 +140,17 @@ def fit(obs, actions, returns, estimator, difficulty, *, epochs=30, log_std=-1.6
 
 
 def imitate(out, estimator="lmkf", difficulty=1, *, episodes=40, seed=0, noise=0.1, epochs=30, log_std=-1.6,
-            cross_track_weight=0.0, follower_speed=2.0, verbose=True) -> dict:
+            cross_track_weight=0.0, follower_speed=2.0, env_kwargs=None, verbose=True) -> dict:
     done_path = os.path.join(out, "done.json")
     if os.path.exists(done_path):
         with open(done_path) as f:
             return json.load(f)
     if int(episodes) < 1 or int(epochs) < 1:
         raise ValueError(f"episodes and epochs must be >= 1, got {episodes}, {epochs}")
-    env_kwargs = {"cross_track_weight": float(cross_track_weight)} if cross_track_weight else None
+    env_kwargs = dict(env_kwargs or {})   # landmark_source, world_kwargs (env_options)
+    if cross_track_weight:
+        env_kwargs["cross_track_weight"] = float(cross_track_weight)
+    env_kwargs = env_kwargs or None
     t0 = time.perf_counter()
     obs, actions, returns, eps = collect(estimator, difficulty, episodes, seed, noise, follower_speed, env_kwargs,
                                          verbose=verbose)
@@ -182,6 +191,7 @@ def add_parser(sub) -> None:
                    help="the teacher's commanded speed, m/s (at most the level's speed limit)")
     p.add_argument("--cross-track-weight", type=nonnegative_float, default=0.0,
                    help="the reward the critic is fitted on (use the fine-tuning's)")
+    add_env_arguments(p)
     p.add_argument("--out", required=True)
     p.set_defaults(func=run)
 
@@ -192,7 +202,8 @@ def run(args) -> int:
     except ImportError:
         print("lmkf-gym imitate needs the rl extra: pip install -e '.[rl]'", file=sys.stderr)
         return 2
+    env_kwargs = env_kwargs_from_args(args)   # a bad --world-kwargs: ValueError, reported by the CLI
     imitate(args.out, args.estimator, args.difficulty, episodes=args.episodes, seed=args.seed, noise=args.noise,
             epochs=args.epochs, log_std=args.log_std, cross_track_weight=args.cross_track_weight,
-            follower_speed=args.follower_speed)
+            follower_speed=args.follower_speed, env_kwargs=env_kwargs)
     return 0

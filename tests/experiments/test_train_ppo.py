@@ -400,6 +400,30 @@ def test_imitate_fits_the_follower_and_gives_a_policy_train_can_start_from(tmp_p
     assert done["timesteps"] == 64
 
 
+def test_imitate_takes_the_env_options_of_train_and_evaluate(tmp_path, capsys):
+    """`lmkf-gym imitate --landmarks lidar --world-kwargs JSON`: the follower's demonstrations on
+    lidar landmarks (the env keywords recorded in config.json, as train records them); a bad
+    --world-kwargs is a clear error before any episode runs."""
+    from experiments.cli import main
+    from experiments.navigation.imitate import collect
+
+    out = tmp_path / "bc"
+    assert main(["imitate", "--difficulty", "0", "--episodes", "1", "--epochs", "1", "--landmarks", "lidar",
+                 "--world-kwargs", '{"clutter_per_100m": 5}', "--cross-track-weight", "0.5", "--out", str(out)]) == 0
+    config = json.loads((out / "config.json").read_text())
+    assert config["env_kwargs"] == {"landmark_source": "lidar", "world_kwargs": {"clutter_per_100m": 5},
+                                    "cross_track_weight": 0.5}
+    # the demonstrations are those of lidar-mode episodes: another map than the oracle's
+    lidar = collect("lmkf", 0, episodes=1, seed=0, noise=0.0, env_kwargs={"landmark_source": "lidar"}, verbose=False)
+    oracle = collect("lmkf", 0, episodes=1, seed=0, noise=0.0, verbose=False)
+    assert not np.array_equal(lidar[0]["landmarks"][:50], oracle[0]["landmarks"][:50])
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:   # the CLI's clear-error exit
+        main(["imitate", "--episodes", "1", "--world-kwargs", "[1]", "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2
+    assert "--world-kwargs must be a JSON object" in capsys.readouterr().err and not (tmp_path / "x").exists()
+
+
 @pytest.mark.slow
 def test_the_committed_level1_policy_drives_a_held_out_forest_world_to_the_goal():
     """agents/policies/lmkf_d1_seed0 on test world 0 of level 1 (as in policy_results.md's
