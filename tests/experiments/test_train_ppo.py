@@ -441,3 +441,28 @@ def test_the_committed_level1_policy_drives_a_held_out_forest_world_to_the_goal(
     env.close()
     assert ep["success"] and not ep["collision"], ep
     assert ep["route_length_m"] >= 300.0 and ep["mean_cross_track_m"] < 0.5
+
+
+@pytest.mark.slow
+def test_the_committed_lidar_policy_drives_a_held_out_forest_world_on_lidar_landmarks():
+    """agents/policies/lmkf_d1_lidar_seed0 (trained with landmark_source="lidar") on test world 0
+    of level 1 in lidar mode, as episode 0 of docs/results/policy_lidar: the same world and
+    outcome, to the goal without a collision."""
+    import csv
+    import pathlib
+
+    from agents.ppo_policy import PPOPolicy
+    from experiments.navigation.evaluate import run_episode
+    from experiments.navigation.worlds import PolicyNavEnv
+
+    repo = pathlib.Path(__file__).resolve().parents[2]
+    policy = PPOPolicy.load(str(repo / "agents" / "policies" / "lmkf_d1_lidar_seed0"))
+    assert policy.config["env_kwargs"]["landmark_source"] == "lidar" and policy.config["difficulty"] == 1
+    with open(repo / "docs" / "results" / "policy_lidar" / "lmkf_d1_lidar_seed0__lidar.csv") as f:
+        row = next(csv.DictReader(f))
+    env = PolicyNavEnv("lmkf", 1, "test", landmark_source="lidar")
+    ep = run_episode(env, policy.act, seed=0)
+    env.close()
+    assert ep["success"] and not ep["collision"], ep
+    assert str(ep["world_seed"]) == row["world_seed"] and row["success"] == "True"
+    assert ep["route_length_m"] >= 300.0 and ep["mean_cross_track_m"] < 0.5
