@@ -6,6 +6,7 @@
     lmkf-gym results smoother --db runs/smoother.db   (every filter against isam2, one table)
     lmkf-gym results check  --db out/sweeps.db [--salvage NEW.db]
     lmkf-gym results import --csv docs/results/sweep_rows.csv.gz --db out/sweeps.db
+                           [--preset P] [--landmarks ...] [--scenario PATH]   (the sweep's options)
     lmkf-gym results model-error [--runs 20]   (the car against eq. (1); experiments.analysis.model_error)
 
 Every action opens the database read-only (``check --salvage`` writes only NEW.db, ``import``
@@ -22,6 +23,8 @@ import sys
 from pathlib import Path
 
 from experiments.analysis.dataset import Dataset, base_source, export_rows, load
+from experiments.cli.args import add_perception_arguments, perception_options, scenario_arg
+from experiments.sweeps.presets import PRESETS
 from experiments.sweeps.store import StoreError, check_store, salvage_store
 
 
@@ -42,6 +45,12 @@ def add_parser(sub) -> None:
     i.add_argument("--db", default="out/sweeps.db")
     i.add_argument("--log-dir", default="out/study-logs",
                    help="physics logs of the configurations (recorded if missing, reused if present)")
+    i.add_argument("--preset", default="all",
+                   help=f"the sweep's preset whose configurations the rows are matched to (default all: every "
+                        f"stored-name preset but perception); one of {', '.join(PRESETS)}")
+    add_perception_arguments(i, per_cell=True)   # the sweep's overrides, to rebuild its configurations
+    i.add_argument("--scenario", type=scenario_arg, default=None,
+                   help="the sweep's --scenario (a stored name or a scenario .json path)")
     i.set_defaults(func=_import)
     r = rs.add_parser("report", help="write RESULTS.md and its figures from the database")
     r.add_argument("--db", default="out/sweeps.db")
@@ -139,8 +148,11 @@ def _import(args) -> int:
     from experiments.analysis.dataset import import_rows
     if not Path(args.csv).exists():
         raise ValueError(f"row export {args.csv} does not exist")
+    if args.preset not in PRESETS:
+        raise ValueError(f"unknown preset {args.preset!r}; valid choices: {', '.join(PRESETS)}")
     try:
-        counts = import_rows(args.csv, args.db, args.log_dir)
+        counts = import_rows(args.csv, args.db, args.log_dir, presets=(args.preset,),
+                             perception=perception_options(args), scenario=args.scenario)
     except StoreError as exc:
         raise ValueError(str(exc)) from None
     print(f"{args.db}: {counts['imported']} rows imported, {counts['already_present']} already present, "

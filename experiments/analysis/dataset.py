@@ -371,13 +371,17 @@ def _hi(c) -> str:
 
 
 # -- import ---------------------------------------------------------------------------------
-def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), source="mujoco") -> dict:
+def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), source="mujoco", perception=None,
+                scenario=None) -> dict:
     """Rebuild a results database from a row export (:func:`export_rows`, CSV, gzipped or not).
 
     The configurations are those of the presets, on the physics logs of ``log_dir`` (recorded
     if missing, reused if present: ``--pin-logs``); a row is imported when its configuration
     hash is one of them, so a row of another recording or noise model is never mixed in (it is
-    counted). Metrics outside the export (counters, per-step curves) are not restored; rows
+    counted). ``perception`` and ``scenario`` are the sweep's overrides
+    (:func:`experiments.sweeps.engine.sweep_cells`): give those the sweep was run with (e.g. the
+    ``perception`` preset as is, or ``nav`` with ``landmarks="lidar"`` on a scenario file) to
+    rebuild its configurations. Metrics outside the export (counters, per-step curves) are not restored; rows
     keep their estimator code version, so a later ``sweep --rerun-stale`` reruns the changed
     ones. Returns counts {imported, already_present, unmatched, other_logs}; ``other_logs``
     counts, per (log source, path, speed, log digest), the unmatched rows made on a physics log
@@ -389,9 +393,9 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
     import time
 
     from experiments.sweeps import logs as logs_mod
-    from experiments.sweeps.presets import preset_cells
+    from experiments.sweeps.engine import sweep_cells
     from experiments.sweeps.store import METRICS
-    from experiments.sweeps.tasks import config_hash, config_record
+    from experiments.sweeps.tasks import config_hash, config_record, with_perception_mode
 
     opener = gzip.open if str(csv_path).endswith(".gz") else open
     with opener(csv_path, "rt", newline="") as f:
@@ -399,24 +403,25 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
     missing = [c for c in ("config_hash", "estimator", "seed", "status", "log_digest") if rows and c not in rows[0]]
     if missing:
         raise ValueError(f"{csv_path} is not a row export of `lmkf-gym results export`: no column(s) {missing}")
-    nav_digests = {r["log_digest"] for r in rows if r.get("log_source") == "nav"}
+    nav_digests = {r["log_digest"] for r in rows if base_source(r) == "nav"}
     configs = {}
-    cells = [c for p in presets for c in preset_cells(p)]
+    cells = [c for p in presets for c in sweep_cells(p, perception, scenario)]
     logs = {}
     for c in cells:
         key = logs_mod.LogKey("mujoco" if c.kind == "nav" else source, c.scenario, c.speed_mps, 1.0)
+        mode = (c.landmarks, bool(c.known_association))   # as plan_sweep records the cell
         if c.kind == "nav":
             for d in nav_digests:
                 m = re.match(r"nav([0-9.]+)m-", d)
                 route = float(m.group(1)) if m else 0.0
                 n_steps = int(round(route / c.speed_mps / c.noise.control_period_s))
-                rec = dict(config_record(key, d, n_steps, c.noise), log_source="nav")
+                rec = with_perception_mode(dict(config_record(key, d, n_steps, c.noise), log_source="nav"), *mode)
                 configs[config_hash(rec)] = (rec, route)
             continue
         if key not in logs:
             _, lg, _ = logs_mod.get_log(key, log_dir, pin=True)
             logs[key] = (logs_mod.log_digest(lg), lg.n_steps)
-        rec = config_record(key, *logs[key], c.noise)
+        rec = with_perception_mode(config_record(key, *logs[key], c.noise), *mode)
         configs[config_hash(rec)] = (rec, None)
     counts = dict(imported=0, already_present=0, unmatched=0, other_logs={})
     known_digests = {rec["log_digest"] for rec, _ in configs.values()}

@@ -225,3 +225,59 @@ def test_report_grades_against_the_papers_lmkf_tests_consistency_step_by_step_an
     assert "| claim (paper) | measured, paper's LMKF (`lmkf_nosteer`) |" in text
     # the step-by-step test: one row per closed-loop cell of the grid, N = 3 runs for each estimator
     assert "closed_loop, % of steps inside the band" in text and "| LMKF (N=3) | LMKF (paper, no G) (N=3) | EKF (N=3) |" in text
+
+
+def test_an_export_of_a_sweep_with_overrides_imports_with_the_same_options(tmp_path, capsys):
+    """`results import` takes the sweep's --preset and perception options: the rows of a sweep
+    run with --unknown-association match only configurations built with it."""
+    from experiments import cli
+    from experiments.analysis.dataset import export_rows, import_rows, load
+    argv = ["sweep", "--db", str(tmp_path / "a.db"), "--log-dir", str(tmp_path / "logs"), "--out",
+            str(tmp_path / "out"), "--log-source", "tiny", "--no-progress", "--no-figures", "--preset", "fig3",
+            "--estimators", "lmkf,ekf", "--runs", "2", "--workers", "1", "--unknown-association"]
+    assert cli.main(argv) == 0
+    text = export_rows(load(tmp_path / "a.db"), "csv")
+    (tmp_path / "rows.csv").write_text(text)
+    plain = import_rows(tmp_path / "rows.csv", tmp_path / "b.db", tmp_path / "logs", presets=("fig3",), source="tiny")
+    assert plain["imported"] == 0 and plain["unmatched"] == 8
+    counts = import_rows(tmp_path / "rows.csv", tmp_path / "c.db", tmp_path / "logs", presets=("fig3",), source="tiny",
+                         perception={"unknown_association": True})
+    assert counts == dict(imported=8, already_present=0, unmatched=0, other_logs={})
+    assert export_rows(load(tmp_path / "c.db"), "csv") == text
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["results", "import", "--csv", str(tmp_path / "rows.csv"), "--db", str(tmp_path / "d.db"),
+                  "--preset", "fig99"])
+    assert exit_info.value.code == 2 and "unknown preset 'fig99'" in capsys.readouterr().err
+
+
+def test_the_committed_cluttered_nav_export_rebuilds_its_database(tmp_path, capsys, monkeypatch):
+    """docs/results/nav_clutter_rows.csv.gz (3,600 episodes) imports with the options its sweep
+    ran with, and `results nav` prints its table again (e.g. LMKF 82 % at 2 m/s, 5 deg)."""
+    import pathlib
+
+    from experiments import cli
+    repo = pathlib.Path(__file__).resolve().parents[2]
+    monkeypatch.chdir(repo)
+    db = str(tmp_path / "nav.db")
+    assert cli.main(["results", "import", "--csv", "docs/results/nav_clutter_rows.csv.gz", "--db", db,
+                     "--preset", "nav", "--landmarks", "lidar",
+                     "--scenario", "docs/results/scenarios/cluttered_1.json"]) == 0
+    assert "3600 rows imported, 0 already present, 0 of other configurations left out" in capsys.readouterr().out
+    assert cli.main(["results", "nav", "--db", db]) == 0
+    table = capsys.readouterr().out
+    assert "`docs/results/scenarios/cluttered_1.json`" in table
+    assert "| 2 | 5 | 82 / 0.45 / 101 |" in table
+
+
+@pytest.mark.slow
+def test_the_committed_perception_export_rebuilds_its_database(tmp_path, capsys, monkeypatch):
+    """docs/results/perception_rows.csv.gz (10,800 replays) imports with --preset perception on
+    logs recorded afresh (the physics reproduces the study's log digests)."""
+    import pathlib
+
+    from experiments import cli
+    monkeypatch.chdir(pathlib.Path(__file__).resolve().parents[2])
+    assert cli.main(["results", "import", "--csv", "docs/results/perception_rows.csv.gz", "--db",
+                     str(tmp_path / "p.db"), "--log-dir", str(tmp_path / "logs"), "--preset", "perception"]) == 0
+    assert "10800 rows imported, 0 already present, 0 of other configurations left out" in capsys.readouterr().out
