@@ -295,7 +295,8 @@ def main(args) -> int:
         results_json = [{k: r[k] for k in JSON_KEYS} for r in rows]
         config["details"] = [{k: v for k, v in r.items() if k not in JSON_KEYS or k == "estimator"}
                              for r in rows]
-        print(json.dumps(_jsonable({"results": results_json, "config": config})))
+        from experiments.cli.jsonable import jsonable
+        print(json.dumps(jsonable({"results": results_json, "config": config}), allow_nan=False))
     else:
         print(f"closed-loop navigation on the estimate: {args.scenario} "
               f"({config['route_length_m']:.0f} m), v = {args.speed} m/s, {args.runs} run(s) each, "
@@ -336,13 +337,3 @@ def _noise_dict(noise) -> dict:
     return noise.to_dict()
 
 
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, np.generic):
-        return _jsonable(x.item())
-    return x

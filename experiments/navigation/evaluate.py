@@ -149,14 +149,6 @@ def write_episodes(path, rows) -> None:
         w.writerows(rows)
 
 
-def _nan_to_none(x):
-    if isinstance(x, dict):
-        return {k: _nan_to_none(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_nan_to_none(v) for v in x]
-    return None if isinstance(x, float) and not math.isfinite(x) else x
-
-
 def add_parser(sub) -> None:
     p = sub.add_parser("evaluate", help="evaluate a navigation policy or the follower on held-out worlds",
                        description=__doc__.splitlines()[0])
@@ -209,7 +201,8 @@ def run(args) -> int:
             print(f"--paired-with: {exc}", file=sys.stderr)
             return 2
     if args.json:  # NaN (no episode reached the goal) as null: strict JSON
-        print(json.dumps(_nan_to_none(s), allow_nan=False))
+        from experiments.cli.jsonable import jsonable
+        print(json.dumps(jsonable(s), allow_nan=False))
         return 0
     ci = s["ci95"]
     print(f"{args.policy} on {args.estimator}, level {args.difficulty}, {args.world_split} worlds, "

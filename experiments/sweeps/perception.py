@@ -304,18 +304,25 @@ def format_claims(rows) -> str:
     out += ["", "| estimator | median RMSE m (3 modes) | mis-association (unknown ids: oracle / lidar) "
             "| map / true (oracle / lidar) | median NEES at 5 deg (3 modes) |", "|---|---|---|---|---|"]
     ests = sorted({k[3] for k in full})
+    missing_audit = False
     for e in ests:
         def agg(mode, key, fn, sel=lambda c: True):
             vals = [full[(*c, e, s)][mode].get(key, np.nan) for c in cells if sel(c) for s in seeds
                     if (*c, e, s) in full]
             vals = np.array(vals, dtype=float)
             return fn(vals[np.isfinite(vals)]) if np.any(np.isfinite(vals)) else float("nan")
-        rm = " / ".join(f"{agg(m, 'rmse_position_m', np.median):.2f}" for m in modes)
-        mis = " / ".join(f"{agg(m, 'misassociation_rate', np.mean):.3f}" for m in modes[1:])
-        mt = " / ".join(f"{agg(m, 'map_to_true', np.mean):.2f}" for m in modes[1:])
-        ne = " / ".join(f"{agg(m, 'nees_mean', np.median, lambda c: c[2] == 5):.1f}" for m in modes)
+        num = lambda v, spec: format(v, spec) if np.isfinite(v) else "-"  # noqa: E731
+        rm = " / ".join(num(agg(m, 'rmse_position_m', np.median), ".2f") for m in modes)
+        mis_v = [agg(m, 'misassociation_rate', np.mean) for m in modes[1:]]
+        missing_audit |= not any(np.isfinite(v) for v in mis_v)
+        mis = " / ".join(num(v, ".3f") for v in mis_v)
+        mt = " / ".join(num(agg(m, 'map_to_true', np.mean), ".2f") for m in modes[1:])
+        ne = " / ".join(num(agg(m, 'nees_mean', np.median, lambda c: c[2] == 5), ".1f") for m in modes)
         out.append(f"| {e} | {rm} | {mis} | {mt} | {ne} |")
     n = {len([s for s in seeds if (*c, e, s) in full]) for c in cells for e in ests}
+    if missing_audit:
+        out += ["", "-: not in these rows (the association audit is not part of a row export, so a database "
+                    "rebuilt by `lmkf-gym results import` lacks it)."]
     out.append("")
     out.append(f"{len(cells)} cells x {len(ests)} estimators; paired seeds per cell and estimator: "
                f"{min(n) if n else 0}-{max(n) if n else 0} (each in all three modes).")
@@ -339,7 +346,9 @@ def main(argv=None) -> int:
     fig.savefig(Path(args.out) / args.figure_name, dpi=110)
     raw = load_rows(args.db)
     (Path(args.out) / "perception_summary.md").write_text(format_claims(raw) + "\n\n" + format_summary(rows) + "\n")
-    (Path(args.out) / "perception_summary.json").write_text(json.dumps(rows, indent=0))
+    from experiments.cli.jsonable import jsonable
+    # strict JSON: a metric a cell lacks is null, not NaN
+    (Path(args.out) / "perception_summary.json").write_text(json.dumps(jsonable(rows), indent=0, allow_nan=False))
     print(f"{len(rows)} rows; {Path(args.out) / args.figure_name}")
     return 0
 

@@ -29,3 +29,18 @@ def test_good_values_parse_to_their_kind():
     assert args.nonnegative_float("0") == 0.0
     assert args.positive_int("3") == 3 and isinstance(args.positive_int("3"), int)
     assert args.nonnegative_int("0") == 0
+
+
+def test_jsonable_gives_strict_json_for_nan_inf_and_numpy_scalars():
+    import json
+    import math
+
+    import numpy as np
+
+    from experiments.cli.jsonable import jsonable
+
+    x = {"a": math.nan, "b": [1.0, math.inf, (np.float64(-np.inf), np.int64(3))], "c": {"d": np.float32(0.5)},
+         "e": "nan", "f": None, "g": True}
+    out = json.loads(json.dumps(jsonable(x), allow_nan=False))
+    assert out == {"a": None, "b": [1.0, None, [None, 3]], "c": {"d": 0.5}, "e": "nan", "f": None, "g": True}
+    assert type(jsonable(np.int64(3))) is int

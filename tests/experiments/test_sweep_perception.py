@@ -79,3 +79,16 @@ def test_summary_claims_and_figure_from_rows():
     assert "| closed_loop | 1 | 5 | ekf | 3 |" in format_summary(s)
     fig = figure_perception(s)
     assert len(fig.axes) == 4
+
+
+def test_claims_say_so_when_rows_lack_the_association_audit():
+    """Rows rebuilt from a row export (results import) have no audit metrics: the claims table
+    shows '-' and says why, not nan."""
+    from experiments.sweeps.perception import format_claims
+    rows = _rows()
+    for r in rows:
+        r["metrics"] = {k: v for k, v in r["metrics"].items() if k not in ("misassociation_rate", "map_to_true")}
+    claims = format_claims(rows)
+    assert "nan" not in claims and "| lmkf | 0.55 / 0.55 / 0.55 | - / - | - / - | 2.0 / 2.0 / 2.0 |" in claims
+    assert "the association audit is not part of a row export" in claims
+    assert "the association audit" not in format_claims(_rows())
