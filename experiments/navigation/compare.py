@@ -138,7 +138,15 @@ def summarise(runs: list[dict]) -> dict:
     }
 
 
+def _num(v: float, spec: str) -> str:
+    """``v`` formatted, or "-" when it is undefined (NaN: e.g. the time to goal when no run
+    reached it); an infinite value (a singular covariance's NEES) stays visible as inf."""
+    return "-" if math.isnan(v) else format(v, spec)
+
+
 def format_table(rows: list[dict]) -> str:
+    """The comparison table; "-" marks a value no run defines (no run reached the goal: no time
+    to goal)."""
     head = ("estimator", "success", "crash/miss/fail", "t_goal s", "xtrack m", "RMSE m", "max m", "ATE se2 m",
             "RPE10 m", "lm RMSE m", "NEES (95% band)", "ms/step")
     lines = []
@@ -146,10 +154,11 @@ def format_table(rows: list[dict]) -> str:
         lo, hi = r["nees_bounds_95"]
         lines.append((r["estimator"], f"{r['success_rate'] * 100:.0f}% ({round(r['success_rate'] * r['runs'])}/{r['runs']})",
                       f"{r['collisions']}/{r['missed']}/{r['estimator_failures']}",
-                      f"{r['time_to_goal_s']:.1f}", f"{r['cross_track_m']:.2f}", f"{r['rmse_position_m']:.3f}",
-                      f"{r['max_position_error_m']:.3f}", f"{r.get('ate_se2_m', math.nan):.3f}",
-                      f"{r.get('rpe_10m_m', math.nan):.3f}", f"{r['rmse_landmarks_m']:.3f}",
-                      f"{r['nees_mean']:.2f} [{lo:.2f}, {hi:.2f}]", f"{r['ms_per_step']:.3f}"))
+                      _num(r['time_to_goal_s'], ".1f"), _num(r['cross_track_m'], ".2f"),
+                      _num(r['rmse_position_m'], ".3f"), _num(r['max_position_error_m'], ".3f"),
+                      _num(r.get('ate_se2_m', math.nan), ".3f"), _num(r.get('rpe_10m_m', math.nan), ".3f"),
+                      _num(r['rmse_landmarks_m'], ".3f"), f"{_num(r['nees_mean'], '.2f')} [{lo:.2f}, {hi:.2f}]",
+                      _num(r['ms_per_step'], ".3f")))
     widths = [max(len(h), *(len(l[i]) for l in lines)) for i, h in enumerate(head)]
     fmt = lambda cells: "  ".join(c.rjust(w) if i else c.ljust(w) for i, (c, w) in enumerate(zip(cells, widths)))  # noqa: E731
     return "\n".join([fmt(head), fmt(["-" * w for w in widths])] + [fmt(l) for l in lines])

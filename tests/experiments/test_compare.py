@@ -148,3 +148,19 @@ def test_error_figure_mean_is_over_all_runs_and_run_ends_are_marked():
     assert len(thick) == 1 and len(thick[0].get_xdata()) == 3
     markers = {ln.get_marker() for ln in ax.lines if len(ln.get_xdata()) == 1}
     assert {"x", "o"} <= markers
+
+
+def test_the_table_marks_undefined_values_with_a_dash_not_nan():
+    """A row where no run reached the goal has no time to goal: '-' in the table, not 'nan';
+    an infinite NEES (a singular covariance) stays 'inf'."""
+    import math
+
+    from experiments.navigation.compare import format_table
+    row = dict(estimator="unfs", success_rate=0.0, runs=2, collisions=1, missed=1, estimator_failures=0,
+               time_to_goal_s=math.nan, cross_track_m=1.91, rmse_position_m=4.843, max_position_error_m=13.12,
+               ate_se2_m=3.136, rpe_10m_m=1.006, rmse_landmarks_m=4.116, nees_mean=math.inf,
+               nees_bounds_95=(0.24, 5.57), ms_per_step=0.244)
+    table = format_table([row, dict(row, estimator="lmkf", success_rate=1.0, time_to_goal_s=444.6, nees_mean=2.88)])
+    unfs, lmkf = table.splitlines()[2:]
+    assert "nan" not in table and unfs.split()[4] == "-" and "inf [0.24, 5.57]" in unfs
+    assert lmkf.split()[4] == "444.6" and "2.88 [0.24, 5.57]" in lmkf
