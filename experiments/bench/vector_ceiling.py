@@ -104,14 +104,15 @@ def protocol_cost_us(steps=2000, repeats=3, n=2) -> float:
     return 1e6 * n / max(_async_rate(make, n, steps) for _ in range(repeats))
 
 
-def measure(step_s: float, obs_space=None, obs=None, info=None, steps=2000, repeats=3) -> dict:
+def measure(step_s: float, obs_space=None, obs=None, info=None, steps=2000, repeats=3, cost_us=None) -> dict:
     """Best-of-``repeats`` steps/s of :class:`BusyEnv` alone and in gymnasium's async vector env
     with 1 and 2 envs (shared memory, ``copy=False``), for the protocol alone and, when
-    ``obs_space``/``obs``/``info`` are given, with that observation and info."""
+    ``obs_space``/``obs``/``info`` are given, with that observation and info; with the
+    protocol's fixed cost (``cost_us``: measured here by :func:`protocol_cost_us` unless given)."""
     cases = {"protocol": functools.partial(BusyEnv, step_s)}
     if obs_space is not None:
         cases["with_env_io"] = functools.partial(BusyEnv, step_s, obs_space, obs, info)
-    cost = protocol_cost_us(steps, repeats)
+    cost = protocol_cost_us(steps, repeats) if cost_us is None else float(cost_us)
     out = {"step_us": 1e6 * step_s, "steps": steps, "repeats": repeats, "protocol_cost_us": cost,
            "step_needed_for_1_6x_us": 4.0 * cost}  # 2 T / (T + C) >= 1.6  <=>  T >= 4 C
     for name, make in cases.items():
@@ -137,7 +138,7 @@ def main(argv=None) -> int:
     print(f"protocol cost: {cost:.0f} us a step of 2 async envs that do nothing; 2 envs >= 1.6x one "
           f"needs an env step >= {4 * cost:.0f} us", flush=True)
     for us in args.step_us:
-        r = measure(us * 1e-6, steps=args.steps, repeats=args.repeats)["protocol"]
+        r = measure(us * 1e-6, steps=args.steps, repeats=args.repeats, cost_us=cost)["protocol"]
         print(f"step {us:6.0f} us: async 1 env {r['async_1_over_single']:.2f}x, 2 envs "
               f"{r['async_2_over_single']:.2f}x one bare env ({r['single_steps_per_s']:.0f} steps/s)", flush=True)
     return 0

@@ -238,6 +238,11 @@ def figure_perception(summary_rows, metric: str = "rmse_position_m"):
     return fig
 
 
+def _cell(v: float, spec: str = ".2f") -> str:
+    """A table cell: ``v`` formatted, or "-" where the rows give no finite value."""
+    return format(v, spec) if np.isfinite(v) else "-"
+
+
 def format_summary(summary_rows) -> str:
     """A markdown table of the summary."""
     head = ("| path | v m/s | sigma deg | estimator | runs | RMSE m (oracle, known / oracle, unknown / lidar, unknown) "
@@ -246,18 +251,17 @@ def format_summary(summary_rows) -> str:
     by = {}
     for r in summary_rows:
         by.setdefault((r["scenario"], r["speed_mps"], r["sigma_deg"], r["estimator"]), {})[r["mode"]] = r
-    fmt = lambda v, f="{:.2f}": "-" if not np.isfinite(v) else f.format(v)  # noqa: E731
     for (sc, v, sig, est), m in sorted(by.items()):
         get = lambda mode, k: m.get(mode, {}).get(k, float("nan"))  # noqa: E731
         modes = list(MODE_LABELS.values())
         runs = min(m[x]["runs"] for x in m)
         lines.append(
             f"| {sc} | {v:g} | {sig:g} | {est} | {runs} | "
-            + " / ".join(fmt(get(x, "rmse_position_m_median")) for x in modes) + " | "
-            + " / ".join(fmt(get(x, "rmse_landmarks_m_median")) for x in modes) + " | "
-            + " / ".join(fmt(get(x, "nees_mean_median"), "{:.1f}") for x in modes) + " | "
-            + " / ".join(fmt(get(x, "misassociation_rate_mean"), "{:.3f}") for x in modes[1:]) + " | "
-            + " / ".join(fmt(get(x, "map_to_true_mean")) for x in modes[1:]) + " |")
+            + " / ".join(_cell(get(x, "rmse_position_m_median")) for x in modes) + " | "
+            + " / ".join(_cell(get(x, "rmse_landmarks_m_median")) for x in modes) + " | "
+            + " / ".join(_cell(get(x, "nees_mean_median"), ".1f") for x in modes) + " | "
+            + " / ".join(_cell(get(x, "misassociation_rate_mean"), ".3f") for x in modes[1:]) + " | "
+            + " / ".join(_cell(get(x, "map_to_true_mean")) for x in modes[1:]) + " |")
     return "\n".join(lines)
 
 
@@ -311,13 +315,12 @@ def format_claims(rows) -> str:
                     if (*c, e, s) in full]
             vals = np.array(vals, dtype=float)
             return fn(vals[np.isfinite(vals)]) if np.any(np.isfinite(vals)) else float("nan")
-        num = lambda v, spec: format(v, spec) if np.isfinite(v) else "-"  # noqa: E731
-        rm = " / ".join(num(agg(m, 'rmse_position_m', np.median), ".2f") for m in modes)
+        rm = " / ".join(_cell(agg(m, 'rmse_position_m', np.median)) for m in modes)
         mis_v = [agg(m, 'misassociation_rate', np.mean) for m in modes[1:]]
         missing_audit |= not any(np.isfinite(v) for v in mis_v)
-        mis = " / ".join(num(v, ".3f") for v in mis_v)
-        mt = " / ".join(num(agg(m, 'map_to_true', np.mean), ".2f") for m in modes[1:])
-        ne = " / ".join(num(agg(m, 'nees_mean', np.median, lambda c: c[2] == 5), ".1f") for m in modes)
+        mis = " / ".join(_cell(v, ".3f") for v in mis_v)
+        mt = " / ".join(_cell(agg(m, 'map_to_true', np.mean)) for m in modes[1:])
+        ne = " / ".join(_cell(agg(m, 'nees_mean', np.median, lambda c: c[2] == 5), ".1f") for m in modes)
         out.append(f"| {e} | {rm} | {mis} | {mt} | {ne} |")
     n = {len([s for s in seeds if (*c, e, s) in full]) for c in cells for e in ests}
     if missing_audit:
