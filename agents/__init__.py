@@ -1,7 +1,7 @@
 """agents: controllers and policies that act on observations (true or estimated poses)."""
 
-from agents.estimate_follower import EstimateFollower
-from agents.random_agent import RandomAgent
-from agents.waypoint_follower import WaypointFollower
+from lmkf_gym.agents.estimate_follower import EstimateFollower
+from lmkf_gym.agents.random_agent import RandomAgent
+from lmkf_gym.agents.waypoint_follower import WaypointFollower
 
 __all__ = ["EstimateFollower", "RandomAgent", "WaypointFollower"]

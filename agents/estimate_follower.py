@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from agents.waypoint_follower import bailey_steering, check_positive
+from lmkf_gym.agents.waypoint_follower import bailey_steering, check_positive
 
 
 class EstimateFollower:

@@ -19,8 +19,8 @@ import math
 
 import numpy as np
 
-from envs.route import WaypointSwitch
-from lmkf.angles import wrap_scalar
+from lmkf_gym.envs.route import WaypointSwitch
+from lmkf_gym.lmkf.angles import wrap_scalar
 
 
 def bailey_steering(bearing: float, steering: float, max_step: float, max_steer: float) -> float:

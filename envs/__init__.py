@@ -7,17 +7,17 @@ Importing this package registers (idempotently) the Gymnasium ids below, so
 
 import gymnasium as gym
 
-from envs.car_sensors import CarSensorsEnv, SensorReadings
-from envs.physics import CarPhysics
-from envs.record import record_log
-from envs.sensors import LandmarkSensor, Lidar
-from lmkf.noise import NoiseConfig
+from lmkf_gym.envs.car_sensors import CarSensorsEnv, SensorReadings
+from lmkf_gym.envs.physics import CarPhysics
+from lmkf_gym.envs.record import record_log
+from lmkf_gym.envs.sensors import LandmarkSensor, Lidar
+from lmkf_gym.lmkf.noise import NoiseConfig
 
 # id -> entry point. Other env modules add their line here.
 ENV_IDS = {
-    "LMKF/CarSensors-v0": "envs.car_sensors:CarSensorsEnv",
-    "LMKF/CarNav-v0": "envs.car_nav:CarNavEnv",
-    "LMKF/CarSlamNav-v0": "envs.car_nav:CarSlamNavEnv",
+    "LMKF/CarSensors-v0": "lmkf_gym.envs.car_sensors:CarSensorsEnv",
+    "LMKF/CarNav-v0": "lmkf_gym.envs.car_nav:CarNavEnv",
+    "LMKF/CarSlamNav-v0": "lmkf_gym.envs.car_nav:CarSlamNavEnv",
 }
 
 
@@ -35,6 +35,6 @@ __all__ = ["CarPhysics", "CarSensorsEnv", "ENV_IDS", "LandmarkSensor", "Lidar", 
 
 def __getattr__(name):  # lazy: the SLAM wrapper pulls in the estimators
     if name == "SlamObservation":
-        from envs.slam_wrapper import SlamObservation
+        from lmkf_gym.envs.slam_wrapper import SlamObservation
         return SlamObservation
     raise AttributeError(f"module 'envs' has no attribute {name!r}")

@@ -17,13 +17,13 @@ import math
 import numpy as np
 from gymnasium import spaces
 
-import models
-from lmkf.noise import NoiseConfig
+import lmkf_gym.models as models
+from lmkf_gym.lmkf.noise import NoiseConfig
 
-from envs.car_sensors import CarSensorsEnv
-from envs.render import draw_navigation
-from envs.route import Route, RouteGuide, RouteTracker
-from envs.slam_wrapper import SlamEstimate
+from lmkf_gym.envs.car_sensors import CarSensorsEnv
+from lmkf_gym.envs.render import draw_navigation
+from lmkf_gym.envs.route import Route, RouteGuide, RouteTracker
+from lmkf_gym.envs.slam_wrapper import SlamEstimate
 
 SENSORS_ID = "LMKF/CarSensors-v0"
 

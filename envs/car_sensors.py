@@ -9,14 +9,14 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from envs.physics import CarPhysics
-from envs.render import CAR_RGBA, Overlay, draw_car, draw_legend, marker_scale
-from envs.sensors import LandmarkSensor, Lidar, LidarTreeDetector
-from envs.worlds import WorldSampler
-from lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
-from models.car import CarParams
-from lmkf.validation import real_number
-from models.scenarios import load_scenario
+from lmkf_gym.envs.physics import CarPhysics
+from lmkf_gym.envs.render import CAR_RGBA, Overlay, draw_car, draw_legend, marker_scale
+from lmkf_gym.envs.sensors import LandmarkSensor, Lidar, LidarTreeDetector
+from lmkf_gym.envs.worlds import WorldSampler
+from lmkf_gym.lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
+from lmkf_gym.models.car import CarParams
+from lmkf_gym.lmkf.validation import real_number
+from lmkf_gym.models.scenarios import load_scenario
 
 
 

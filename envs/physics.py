@@ -31,9 +31,9 @@ import math
 import mujoco
 import numpy as np
 
-from lmkf.noise import heading_from_field
-from models.car import TREE_GROUP, CarParams, ackermann_angles, bicycle_angle
-from models.world import build_model, canopy_geom_ids, clutter_geom_ids, rear_axle_from_reference, set_clutter, \
+from lmkf_gym.lmkf.noise import heading_from_field
+from lmkf_gym.models.car import TREE_GROUP, CarParams, ackermann_angles, bicycle_angle
+from lmkf_gym.models.world import build_model, canopy_geom_ids, clutter_geom_ids, rear_axle_from_reference, set_clutter, \
     set_trees, tree_geom_ids
 
 

@@ -15,9 +15,9 @@ import math
 
 import numpy as np
 
-from envs.car_sensors import CarSensorsEnv
-from lmkf.log import SensorLog
-from lmkf.noise import NoiseConfig
+from lmkf_gym.envs.car_sensors import CarSensorsEnv
+from lmkf_gym.lmkf.log import SensorLog
+from lmkf_gym.lmkf.noise import NoiseConfig
 
 
 def _noise_json(noise: NoiseConfig) -> dict:

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from lmkf.angles import wrap_scalar
+from lmkf_gym.lmkf.angles import wrap_scalar
 
 #: how much farther than the best projection so far a segment's distance bound must be for
 #: :meth:`Route._project_few` to skip the segment (m; the rounding is ~1e-13 m on these routes)

@@ -38,8 +38,8 @@ import math
 import mujoco
 import numpy as np
 
-from lmkf.noise import NoiseConfig, noisy_scan
-from lmkf.perception import TreeExtractor, TreeExtractorConfig, match_to_truth
+from lmkf_gym.lmkf.noise import NoiseConfig, noisy_scan
+from lmkf_gym.lmkf.perception import TreeExtractor, TreeExtractorConfig, match_to_truth
 
 
 class LandmarkSensor:

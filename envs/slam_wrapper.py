@@ -31,13 +31,13 @@ import time
 import gymnasium as gym
 import numpy as np
 
-import lmkf
-from lmkf.config import FilterConfig
-from lmkf.estimator import Control, Detections, Estimator
-from lmkf.metrics import landmark_errors, landmark_rmse_by_id, nees_2d
-from lmkf.perception import lidar_detection_sigmas
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.lmkf.config import FilterConfig
+from lmkf_gym.lmkf.estimator import Control, Detections, Estimator
+from lmkf_gym.lmkf.metrics import landmark_errors, landmark_rmse_by_id, nees_2d
+from lmkf_gym.lmkf.perception import lidar_detection_sigmas
 
-from envs.route import Route, RouteGuide
+from lmkf_gym.envs.route import Route, RouteGuide
 
 #: maps of more landmarks than this are cut by np.argpartition before the sort (below, one
 #: stable argsort is faster: 2 us at 100 landmarks, 11 us at 500, against 7 us cut first)
@@ -62,7 +62,7 @@ RAW_KEYS = ("speed", "steering", "heading", "det_range", "det_bearing", "det_id"
 
 def overlay_height_m() -> float:
     """Height of the estimate markers: above the tree tops (trunk and canopy of models.world)."""
-    from models import world
+    from lmkf_gym.models import world
 
     return float(world.TREE_HEIGHT_M + getattr(world, "CANOPY_RADIUS_M", 0.0) + 0.3)
 
@@ -262,7 +262,7 @@ class SlamEstimate:
         """The estimate in a scene (a render callback): the estimated pose (blue) with its
         2-sigma position ellipse and the estimated map (red points with their 2-sigma
         ellipses), above the tree tops so the top-down view shows them."""
-        from envs import render as draw
+        from lmkf_gym.envs import render as draw
 
         if self.estimator is None or self._last_obs is None:
             return

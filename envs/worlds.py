@@ -29,8 +29,8 @@ import math
 
 import numpy as np
 
-from lmkf.noise import NoiseConfig
-from models.scenarios import DIFFICULTY_LEVELS, max_clutter, max_trees, random_world, world_settings
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.models.scenarios import DIFFICULTY_LEVELS, max_clutter, max_trees, random_world, world_settings
 
 #: world seeds of each split: [start, stop). ``validation`` (for choosing among a training run's
 #: checkpoints, ``lmkf-gym select-checkpoint``) lies beyond both, so that choosing a checkpoint

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lmkf.validation import real_number, real_vector
+from lmkf_gym.lmkf.validation import real_number, real_vector
 
 
 @dataclass(frozen=True)

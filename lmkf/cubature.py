@@ -109,13 +109,13 @@ from operator import mul as _mul
 import numpy as np
 from scipy.linalg.lapack import dpotrf, dtrtri, dtrtrs
 
-from lmkf.angles import wrap_angle
-from lmkf.estimator import Control
-from lmkf.gaussian_map import (GaussianMapConfig, GaussianSLAMBase, all_finite as _all_finite,
+from lmkf_gym.lmkf.angles import wrap_angle
+from lmkf_gym.lmkf.estimator import Control
+from lmkf_gym.lmkf.gaussian_map import (GaussianMapConfig, GaussianSLAMBase, all_finite as _all_finite,
                                checked_control, chol2_inv, raise_overflow)
-from lmkf.landmarks import landmark_position
-from lmkf.vehicle import observe
-from lmkf.whitened_update import whiten
+from lmkf_gym.lmkf.landmarks import landmark_position
+from lmkf_gym.lmkf.vehicle import observe
+from lmkf_gym.lmkf.whitened_update import whiten
 
 
 @dataclass(frozen=True)

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from lmkf.config import FilterConfig
-from lmkf.estimator import Control, Detections, Estimator
-from lmkf.validation import begin_update, check_control
-from lmkf.vehicle import motion, motion_jacobians
+from lmkf_gym.lmkf.config import FilterConfig
+from lmkf_gym.lmkf.estimator import Control, Detections, Estimator
+from lmkf_gym.lmkf.validation import begin_update, check_control
+from lmkf_gym.lmkf.vehicle import motion, motion_jacobians
 
 
 class DeadReckoning(Estimator):

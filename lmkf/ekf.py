@@ -78,13 +78,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lmkf.angles import wrap_angle
-from lmkf.estimator import Control, Detections, StateOverflowError
-from lmkf.gaussian_map import (GaussianMapConfig, GaussianSLAMBase, all_finite, checked_control,
+from lmkf_gym.lmkf.angles import wrap_angle
+from lmkf_gym.lmkf.estimator import Control, Detections, StateOverflowError
+from lmkf_gym.lmkf.gaussian_map import (GaussianMapConfig, GaussianSLAMBase, all_finite, checked_control,
                                heading_reading, raise_overflow)
-from lmkf.landmarks import initialise_landmark
-from lmkf.vehicle import observe_jacobians
-from lmkf.whitened_update import whiten
+from lmkf_gym.lmkf.landmarks import initialise_landmark
+from lmkf_gym.lmkf.vehicle import observe_jacobians
+from lmkf_gym.lmkf.whitened_update import whiten
 
 
 @dataclass(frozen=True)

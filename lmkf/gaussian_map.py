@@ -50,11 +50,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.blas import dgemm as _dgemm
 
-from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
-from lmkf.blas_threads import single_threaded
-from lmkf.config import FilterConfig
-from lmkf.estimator import Detections, Estimator, StateOverflowError
-from lmkf.validation import begin_update, check_control
+from lmkf_gym.lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
+from lmkf_gym.lmkf.blas_threads import single_threaded
+from lmkf_gym.lmkf.config import FilterConfig
+from lmkf_gym.lmkf.estimator import Detections, Estimator, StateOverflowError
+from lmkf_gym.lmkf.validation import begin_update, check_control
 
 POSE_DIM = 3
 _IDENTITY3 = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]

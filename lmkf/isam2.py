@@ -75,13 +75,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lmkf.angles import wrap_angle
-from lmkf.association import DROP, NEW, associate_nearest, nis_and_logdet
-from lmkf.config import FilterConfig
-from lmkf.estimator import Control, Detections, Estimator, EstimatorStats
-from lmkf.landmarks import initialise_landmark
-from lmkf.validation import begin_update, check_control
-from lmkf.vehicle import motion, motion_jacobians, observe_jacobians
+from lmkf_gym.lmkf.angles import wrap_angle
+from lmkf_gym.lmkf.association import DROP, NEW, associate_nearest, nis_and_logdet
+from lmkf_gym.lmkf.config import FilterConfig
+from lmkf_gym.lmkf.estimator import Control, Detections, Estimator, EstimatorStats
+from lmkf_gym.lmkf.landmarks import initialise_landmark
+from lmkf_gym.lmkf.validation import begin_update, check_control
+from lmkf_gym.lmkf.vehicle import motion, motion_jacobians, observe_jacobians
 
 try:
     import gtsam

@@ -11,9 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from lmkf.log import SensorLog
-from lmkf.noise import NoiseConfig
-from lmkf.vehicle import motion, observe
+from lmkf_gym.lmkf.log import SensorLog
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.lmkf.vehicle import motion, observe
 
 
 def simulate_log(landmarks, driver, n_steps, *, start_pose=(0.0, 0.0, 0.0), noise=None,

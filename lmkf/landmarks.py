@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lmkf.vehicle import sensor_position
+from lmkf_gym.lmkf.vehicle import sensor_position
 
 
 def initialise_landmark(pose, r, b, offset=(0.0, 0.0)):

@@ -99,12 +99,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import blas
 
-from lmkf.association import NEW
-from lmkf.blas_threads import single_threaded
-from lmkf.estimator import Control, Detections
-from lmkf.lmkf_filter import STIFF_CONDITION, LMKF, LMKFConfig, _need_heading, _wrap
-from lmkf.validation import MAX_STEP_M, begin_update, check_control, check_step_length
-from lmkf.whitened_update import whiten
+from lmkf_gym.lmkf.association import NEW
+from lmkf_gym.lmkf.blas_threads import single_threaded
+from lmkf_gym.lmkf.estimator import Control, Detections
+from lmkf_gym.lmkf.lmkf_filter import STIFF_CONDITION, LMKF, LMKFConfig, _need_heading, _wrap
+from lmkf_gym.lmkf.validation import MAX_STEP_M, begin_update, check_control, check_step_length
+from lmkf_gym.lmkf.whitened_update import whiten
 
 _dsyrk = blas.dsyrk
 

@@ -87,13 +87,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import blas, lapack
 
-from lmkf.angles import wrap_scalar as _wrap
-from lmkf.association import NEW, associate_known, associate_nearest, nis_and_logdet
-from lmkf.blas_threads import single_threaded
-from lmkf.config import FilterConfig
-from lmkf.estimator import Control, Detections, Estimator
-from lmkf.validation import MAX_STEP_M, begin_update, check_control, check_step_length, real_number
-from lmkf.whitened_update import whiten
+from lmkf_gym.lmkf.angles import wrap_scalar as _wrap
+from lmkf_gym.lmkf.association import NEW, associate_known, associate_nearest, nis_and_logdet
+from lmkf_gym.lmkf.blas_threads import single_threaded
+from lmkf_gym.lmkf.config import FilterConfig
+from lmkf_gym.lmkf.estimator import Control, Detections, Estimator
+from lmkf_gym.lmkf.validation import MAX_STEP_M, begin_update, check_control, check_step_length, real_number
+from lmkf_gym.lmkf.whitened_update import whiten
 
 _dsyrk = blas.dsyrk
 _dpotrf = lapack.dpotrf

@@ -48,8 +48,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
-from lmkf.validation import check_seed
+from lmkf_gym.lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
+from lmkf_gym.lmkf.validation import check_seed
 
 FORMAT_VERSION = 1
 

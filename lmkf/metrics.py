@@ -415,7 +415,7 @@ def rpe(estimated, reference, delta: float = 10.0, unit: str = "m") -> tuple[Tra
     where either is not finite are dropped before the pairs are formed. With no pair (a path
     shorter than ``delta``) both RMSEs are NaN.
     """
-    from lmkf.angles import wrap_angle
+    from lmkf_gym.lmkf.angles import wrap_angle
 
     est, ref, ok = _finite_rows(estimated, reference)
     if est.shape[1] != 3:

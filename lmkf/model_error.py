@@ -34,9 +34,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lmkf.angles import wrap_angle
-from lmkf.log import SensorLog
-from lmkf.vehicle import motion
+from lmkf_gym.lmkf.angles import wrap_angle
+from lmkf_gym.lmkf.log import SensorLog
+from lmkf_gym.lmkf.vehicle import motion
 
 
 @dataclass(frozen=True)

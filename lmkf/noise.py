@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lmkf.angles import wrap_angle, wrap_scalar
-from lmkf.validation import real_number, real_vector
+from lmkf_gym.lmkf.angles import wrap_angle, wrap_scalar
+from lmkf_gym.lmkf.validation import real_number, real_vector
 
 
 @dataclass(frozen=True)

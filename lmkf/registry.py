@@ -16,20 +16,20 @@ import importlib.util
 
 # name -> (module, class). Imported lazily so that importing lmkf stays cheap.
 _REGISTRY: dict[str, tuple[str, str]] = {
-    "lmkf": ("lmkf.lmkf_filter", "LMKF"),
-    "lmkf_corr": ("lmkf.lmkf_corr", "LMKFCorrelated"),
-    "lmkf_nosteer": ("lmkf.lmkf_filter", "LMKFNoSteer"),   # the paper's setting: G ignored
-    "ekf": ("lmkf.ekf", "EKF"),
-    "ekf_compass": ("lmkf.ekf", "EKFCompass"),
-    "unfs": ("lmkf.unfs", "UnscentedFastSLAM"),
-    "ckf": ("lmkf.cubature", "CKF"),
-    "ickf": ("lmkf.cubature", "ICKF"),
-    "dead_reckoning": ("lmkf.dead_reckoning", "DeadReckoning"),  # odometry only, no map
+    "lmkf": ("lmkf_gym.lmkf.lmkf_filter", "LMKF"),
+    "lmkf_corr": ("lmkf_gym.lmkf.lmkf_corr", "LMKFCorrelated"),
+    "lmkf_nosteer": ("lmkf_gym.lmkf.lmkf_filter", "LMKFNoSteer"),   # the paper's setting: G ignored
+    "ekf": ("lmkf_gym.lmkf.ekf", "EKF"),
+    "ekf_compass": ("lmkf_gym.lmkf.ekf", "EKFCompass"),
+    "unfs": ("lmkf_gym.lmkf.unfs", "UnscentedFastSLAM"),
+    "ckf": ("lmkf_gym.lmkf.cubature", "CKF"),
+    "ickf": ("lmkf_gym.lmkf.cubature", "ICKF"),
+    "dead_reckoning": ("lmkf_gym.lmkf.dead_reckoning", "DeadReckoning"),  # odometry only, no map
 }
 
 #: estimators that need an optional extra: name -> (module, class, importable module, extra)
 _OPTIONAL: dict[str, tuple[str, str, str, str]] = {
-    "isam2": ("lmkf.isam2", "ISAM2SLAM", "gtsam", "gtsam"),   # the smoothing reference
+    "isam2": ("lmkf_gym.lmkf.isam2", "ISAM2SLAM", "gtsam", "gtsam"),   # the smoothing reference
 }
 for _name, (_module, _cls, _needs, _extra) in _OPTIONAL.items():
     if importlib.util.find_spec(_needs) is not None:

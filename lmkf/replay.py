@@ -20,12 +20,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lmkf import metrics as M
-from lmkf.estimator import Control, Detections, Estimator
-from lmkf.log import SensorLog
-from lmkf.noise import NoiseConfig
-from lmkf.registry import build, estimator_class
-from lmkf.validation import check_seed
+from lmkf_gym.lmkf import metrics as M
+from lmkf_gym.lmkf.estimator import Control, Detections, Estimator
+from lmkf_gym.lmkf.log import SensorLog
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.lmkf.registry import build, estimator_class
+from lmkf_gym.lmkf.validation import check_seed
 
 
 @dataclass
@@ -96,7 +96,7 @@ class RunResult:
         (:func:`lmkf.trajectory_io.write_run`) in ``directory`` (checked by
         :func:`lmkf.trajectory_io.prepare_directory`); ``stem`` defaults to
         ``{estimator}_seed{seed}``. Returns {"estimate" | "truth" | "map": path}."""
-        from lmkf import trajectory_io
+        from lmkf_gym.lmkf import trajectory_io
 
         d = trajectory_io.prepare_directory(directory, "directory")
         stem = stem or f"{self.estimator}_seed{self.seed if self.seed is not None else 'none'}"

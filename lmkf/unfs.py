@@ -130,13 +130,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lmkf.angles import wrap_angle
-from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
-from lmkf.config import FilterConfig
-from lmkf.estimator import Control, Detections, Estimator, EstimatorStats
-from lmkf.landmarks import landmark_position
-from lmkf.validation import begin_update, check_control, check_step_length, real_number
-from lmkf.vehicle import observe, observe_jacobians
+from lmkf_gym.lmkf.angles import wrap_angle
+from lmkf_gym.lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
+from lmkf_gym.lmkf.config import FilterConfig
+from lmkf_gym.lmkf.estimator import Control, Detections, Estimator, EstimatorStats
+from lmkf_gym.lmkf.landmarks import landmark_position
+from lmkf_gym.lmkf.validation import begin_update, check_control, check_step_length, real_number
+from lmkf_gym.lmkf.vehicle import observe, observe_jacobians
 
 EPS = np.finfo(float).eps
 RESAMPLING = ("stratified", "systematic")

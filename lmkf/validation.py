@@ -17,8 +17,8 @@ import numbers
 
 import numpy as np
 
-from lmkf.association import repeated_ids
-from lmkf.estimator import Control, Detections
+from lmkf_gym.lmkf.association import repeated_ids
+from lmkf_gym.lmkf.estimator import Control, Detections
 
 
 def real_number(owner: str, name: str, value) -> float:

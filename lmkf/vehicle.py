@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lmkf.angles import wrap_angle
+from lmkf_gym.lmkf.angles import wrap_angle
 
 
 def motion(pose, v, G, dt, wheelbase):

@@ -1,11 +1,11 @@
 """models: the MuJoCo car (MJCF generated from its parameters), the world built from a
 scenario, and the scenario data files. Imports only MuJoCo and numpy."""
 
-from models.car import (TIMESTEP_S, TREE_GROUP, CarParams, ackermann_angles, bicycle_angle,
+from lmkf_gym.models.car import (TIMESTEP_S, TREE_GROUP, CarParams, ackermann_angles, bicycle_angle,
                         car_xml)
-from models.scenarios import (SCENARIO_NAMES, Scenario, ScenarioFormatError, load_scenario,
+from lmkf_gym.models.scenarios import (SCENARIO_NAMES, Scenario, ScenarioFormatError, load_scenario,
                               random_scenario)
-from models.world import build_model, tree_geom_ids, world_xml
+from lmkf_gym.models.world import build_model, tree_geom_ids, world_xml
 
 __all__ = [
     "CarParams", "SCENARIO_NAMES", "Scenario", "ScenarioFormatError", "TIMESTEP_S", "TREE_GROUP",

@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 
-from models.scenarios import (SCENARIO_NAMES, densify, distance_to_polyline, load_scenario_file,
+from lmkf_gym.models.scenarios import (SCENARIO_NAMES, densify, distance_to_polyline, load_scenario_file,
                               paper_scenario, scenario_path, visibility_fraction)
 
 SEEDS = {"closed_loop": 139, "open_loop": 63}

@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from models.clutter import clutter_problem, place_clutter
+from lmkf_gym.models.clutter import clutter_problem, place_clutter
 
 SCENARIO_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scenarios")
 

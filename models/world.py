@@ -16,8 +16,8 @@ import math
 import mujoco
 import numpy as np
 
-from models.car import TIMESTEP_S, TREE_GROUP, CarParams, car_actuators_xml, car_body_xml
-from models.clutter import BOX, BUSH, CLUTTER_SHAPES, clutter_xml
+from lmkf_gym.models.car import TIMESTEP_S, TREE_GROUP, CarParams, car_actuators_xml, car_body_xml
+from lmkf_gym.models.clutter import BOX, BUSH, CLUTTER_SHAPES, clutter_xml
 
 TREE_HEIGHT_M = 4.0
 #: radius of the decorative canopy (group 2, no contacts, above the ray height)

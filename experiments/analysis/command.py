@@ -22,10 +22,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from experiments.analysis.dataset import Dataset, base_source, export_rows, load
-from experiments.cli.args import add_perception_arguments, perception_options, scenario_arg
-from experiments.sweeps.presets import PRESETS
-from experiments.sweeps.store import StoreError, check_store, salvage_store
+from lmkf_gym.experiments.analysis.dataset import Dataset, base_source, export_rows, load
+from lmkf_gym.experiments.cli.args import add_perception_arguments, perception_options, scenario_arg
+from lmkf_gym.experiments.sweeps.presets import PRESETS
+from lmkf_gym.experiments.sweeps.store import StoreError, check_store, salvage_store
 
 
 def add_parser(sub) -> None:
@@ -38,7 +38,7 @@ def add_parser(sub) -> None:
     e.add_argument("--format", choices=("csv", "markdown"), default="csv")
     e.add_argument("--out", default="-", help="output file (default: stdout)")
     e.set_defaults(func=_export)
-    from experiments.analysis import model_error
+    from lmkf_gym.experiments.analysis import model_error
     model_error.add_parser(rs)
     i = rs.add_parser("import", help="rebuild a database from a committed row export (CSV)")
     i.add_argument("--csv", default="docs/results/sweep_rows.csv.gz")
@@ -92,7 +92,7 @@ def _open(db) -> Dataset:
 
 
 def _smoother(args) -> int:
-    from experiments.analysis import report
+    from lmkf_gym.experiments.analysis import report
     ds = _open(args.db)
     if "isam2" not in ds.estimators():
         raise ValueError(f"results database {args.db} holds no isam2 rows (run lmkf-gym sweep --preset smoother "
@@ -104,7 +104,7 @@ def _smoother(args) -> int:
 def _nav(args) -> int:
     """RESULTS.md's nav table for each perception mode of the database's nav episodes (the report
     itself shows only the paper's mode; e.g. ``sweep --preset nav --landmarks lidar``)."""
-    from experiments.analysis import report
+    from lmkf_gym.experiments.analysis import report
     ds = _open(args.db)
     nav = [r for r in ds.rows if base_source(r) == "nav"]
     modes = Dataset(nav, 0, ds.db).modes()   # the paper's first
@@ -145,7 +145,7 @@ def _export(args) -> int:
 
 
 def _import(args) -> int:
-    from experiments.analysis.dataset import import_rows
+    from lmkf_gym.experiments.analysis.dataset import import_rows
     if not Path(args.csv).exists():
         raise ValueError(f"row export {args.csv} does not exist")
     if args.preset not in PRESETS:
@@ -167,7 +167,7 @@ def _import(args) -> int:
 
 
 def _report(args) -> int:
-    from experiments.analysis import report
+    from lmkf_gym.experiments.analysis import report
     ds = _open(args.db)
     report.write_report(ds, db=args.db, out=args.out, figures_dir=args.figures, csv_path=args.csv, notes=args.notes,
                         force=args.force)

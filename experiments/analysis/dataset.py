@@ -40,10 +40,10 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.sweeps.logs import scenario_shown
-from experiments.sweeps.store import StoreError, open_store
-from lmkf.metrics import upgrade_keys
-from lmkf.registry import ESTIMATORS, estimator_class
+from lmkf_gym.experiments.sweeps.logs import scenario_shown
+from lmkf_gym.experiments.sweeps.store import StoreError, open_store
+from lmkf_gym.lmkf.metrics import upgrade_keys
+from lmkf_gym.lmkf.registry import ESTIMATORS, estimator_class
 
 CELL_FIELDS = ("log_source", "scenario", "speed_mps", "wheelbase_m", "sigma_v_mps", "sigma_G_deg",
                "sigma_theta_deg", "sigma_r_m", "sigma_phi_deg", "compass_bias_deg", "hard_iron_x",
@@ -269,7 +269,7 @@ def paired_ratio(num: dict[int, float], den: dict[int, float], n_boot: int = 200
 
 
 def nees_band(n_runs: int) -> tuple[float, float]:
-    from lmkf.metrics import nees_bounds
+    from lmkf_gym.lmkf.metrics import nees_bounds
     return nees_bounds(max(int(n_runs), 1), 2)
 
 
@@ -293,7 +293,7 @@ def stepwise_nees(curves: dict[int, np.ndarray], dim: int = 2, confidence: float
     as at the known start) is left out; an infinite NEES (singular covariance, non-zero error)
     is kept and lies above the band.
     """
-    from lmkf.metrics import nees_bounds
+    from lmkf_gym.lmkf.metrics import nees_bounds
     if not curves:
         return None
     lengths = {len(c) for c in curves.values()}
@@ -392,10 +392,10 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
     import re
     import time
 
-    from experiments.sweeps import logs as logs_mod
-    from experiments.sweeps.engine import sweep_cells
-    from experiments.sweeps.store import METRICS
-    from experiments.sweeps.tasks import config_hash, config_record, with_perception_mode
+    from lmkf_gym.experiments.sweeps import logs as logs_mod
+    from lmkf_gym.experiments.sweeps.engine import sweep_cells
+    from lmkf_gym.experiments.sweeps.store import METRICS
+    from lmkf_gym.experiments.sweeps.tasks import config_hash, config_record, with_perception_mode
 
     opener = gzip.open if str(csv_path).endswith(".gz") else open
     with opener(csv_path, "rt", newline="") as f:

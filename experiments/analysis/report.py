@@ -39,8 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments.sweeps.presets import COMPASS_BIAS_DEG, HARD_IRON, SIGMA_V_MPS, SIGMAS_DEG, SPEEDS_MPS
-from experiments.analysis.dataset import LABELS, PAPER_MODE, Dataset, base_source, export_rows, markdown_summary, \
+from lmkf_gym.experiments.sweeps.presets import COMPASS_BIAS_DEG, HARD_IRON, SIGMA_V_MPS, SIGMAS_DEG, SPEEDS_MPS
+from lmkf_gym.experiments.analysis.dataset import LABELS, PAPER_MODE, Dataset, base_source, export_rows, markdown_summary, \
     order_key, paired_ratio, perception_mode, stat, stepwise_nees
 
 FLAT = 1.5
@@ -361,8 +361,8 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
     An existing ``csv_path`` holding runs that ``ds`` lacks is not overwritten unless ``force``
     (:func:`check_csv_overwrite`); that check runs before anything is written.
     """
-    from experiments.analysis import figures
-    from experiments.sweeps.store import open_store
+    from lmkf_gym.experiments.analysis import figures
+    from lmkf_gym.experiments.sweeps.store import open_store
     csv_text = None
     if csv_path:
         csv_text = export_rows(ds, "csv")
@@ -660,7 +660,7 @@ def _ratio_summary(ds, est, cells, ref=None, better="LMKF") -> str:
 def _smoother_cells(ds):
     """(path, v, sigma, conditions, isam2's causal position RMSE by seed) of every smoother
     preset cell that holds isam2 rows."""
-    from experiments.sweeps.presets import SMOOTHER_SIGMAS_DEG, SMOOTHER_SPEEDS_MPS
+    from lmkf_gym.experiments.sweeps.presets import SMOOTHER_SIGMAS_DEG, SMOOTHER_SPEEDS_MPS
 
     for scenario in PATHS:
         for v in SMOOTHER_SPEEDS_MPS:
@@ -811,7 +811,7 @@ def nav_section(ds, ests, nav_rows, log_source="nav", heading="## Beyond the pap
                 "(`nav`)") -> list[str]:
     """The nav table of the rows of ``log_source`` (the paper's mode: ``nav``; another perception
     mode: ``nav/lidar-unknown-ids`` and so on, as ``lmkf-gym results nav`` prints them)."""
-    from experiments.sweeps.presets import NAV_SIGMAS_DEG, NAV_SPEEDS_MPS
+    from lmkf_gym.experiments.sweeps.presets import NAV_SIGMAS_DEG, NAV_SPEEDS_MPS
     route = sorted({r.get("route_length_m") for r in nav_rows if r.get("route_length_m")})
     paths = sorted({r["scenario"] for r in nav_rows})
     where = ("the closed-loop route" if paths in ([], ["closed_loop"])
@@ -844,7 +844,7 @@ def nav_section(ds, ests, nav_rows, log_source="nav", heading="## Beyond the pap
 
 
 def setup_section(ds) -> list[str]:
-    from experiments.sweeps.tasks import estimator_version
+    from lmkf_gym.experiments.sweeps.tasks import estimator_version
     logs = {}
     for r in ds.rows:
         if r["log_source"] != "nav":
@@ -887,10 +887,10 @@ def stale_check(ds, per_estimator: int = 2) -> str:
     """Rerun a few rows of earlier estimator code with the current code and compare (a sentence)."""
     import json as _json
 
-    from experiments.sweeps.logs import LogKey, newest_cached
-    from experiments.sweeps.tasks import Task, estimator_version, replay_task
-    from lmkf.log import SensorLog
-    from lmkf.noise import NoiseConfig
+    from lmkf_gym.experiments.sweeps.logs import LogKey, newest_cached
+    from lmkf_gym.experiments.sweeps.tasks import Task, estimator_version, replay_task
+    from lmkf_gym.lmkf.log import SensorLog
+    from lmkf_gym.lmkf.noise import NoiseConfig
     diffs, n = [], 0
     picked = defaultdict(int)
     for r in ds.select():
@@ -907,7 +907,7 @@ def stale_check(ds, per_estimator: int = 2) -> str:
             p = newest_cached(LogKey(r["log_source"], r["scenario"], r["speed_mps"], r["wheelbase_m"]), d)
             if p is not None:
                 lg = SensorLog.load(p)
-                from experiments.sweeps.logs import log_digest
+                from lmkf_gym.experiments.sweeps.logs import log_digest
                 if log_digest(lg) == r["log_digest"]:
                     path = p
                     break
@@ -932,7 +932,7 @@ def stale_check(ds, per_estimator: int = 2) -> str:
 
 
 def _config_json(ds, r) -> str:
-    from experiments.sweeps.store import open_store
+    from lmkf_gym.experiments.sweeps.store import open_store
     with open_store(ds.db, readonly=True, check=False) as st:   # checked by load()
         (c,) = st.configs("config_hash=?", (r["config_hash"],))
     return c["config_json"]
@@ -950,14 +950,14 @@ def cell_conditions(cell) -> dict:
                 compass_bias_deg=round(math.degrees(n.compass_bias_rad), 9), hard_iron_x=n.hard_iron[0],
                 hard_iron_y=n.hard_iron[1], perception_mode=mode)
     if cell.kind == "nav":   # nav, nav/lidar-unknown-ids, ...: as the sweep names it
-        from experiments.sweeps.tasks import with_perception_mode
+        from lmkf_gym.experiments.sweeps.tasks import with_perception_mode
         cond["log_source"] = with_perception_mode(dict(log_source="nav"), cell.landmarks,
                                                   cell.known_association)["log_source"]
     return cond
 
 
 def status_section(ds, sweeps, db) -> list[str]:
-    from experiments.sweeps.presets import PRESETS, preset_cells
+    from lmkf_gym.experiments.sweeps.presets import PRESETS, preset_cells
     ests = ds.in_mode(PAPER_MODE).estimators() or ds.estimators()
     L = ["## Status: what finished\n",
          "Runs per cell (min-max over the cells of the preset and the estimators listed in the set-up); "

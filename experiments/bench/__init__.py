@@ -16,9 +16,9 @@ BENCHMARKS = ("sim", "filters", "env", "victoria_park", "perception")
 
 def _module(name):
     try:
-        return importlib.import_module(f"experiments.bench.{name}")
+        return importlib.import_module(f"lmkf_gym.experiments.bench.{name}")
     except ModuleNotFoundError as exc:
-        if exc.name == f"experiments.bench.{name}":
+        if exc.name == f"lmkf_gym.experiments.bench.{name}":
             return None
         raise
 

@@ -23,9 +23,9 @@ import numpy as np
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from experiments.cli.args import estimator_list, nonnegative_int, positive_int
+    from lmkf_gym.experiments.cli.args import estimator_list, nonnegative_int, positive_int
 
-    import lmkf
+    import lmkf_gym.lmkf as lmkf
 
     parser.add_argument("--estimators", type=estimator_list, default=",".join(lmkf.slam_estimators()),
                         help="comma-separated names of lmkf.ESTIMATORS (default: every one that builds a map)")
@@ -73,11 +73,11 @@ def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=
             clock=time.perf_counter) -> dict:
     """Best-of-``repeats`` steps/s of the raw env and of CarSlamNav per estimator (``clock``:
     ``time.process_time`` for CPU time)."""
-    import models
-    from agents import EstimateFollower, WaypointFollower
-    from envs.car_nav import CarSlamNavEnv
-    from envs.car_sensors import CarSensorsEnv
-    from lmkf.noise import NoiseConfig
+    import lmkf_gym.models as models
+    from lmkf_gym.agents import EstimateFollower, WaypointFollower
+    from lmkf_gym.envs.car_nav import CarSlamNavEnv
+    from lmkf_gym.envs.car_sensors import CarSensorsEnv
+    from lmkf_gym.lmkf.noise import NoiseConfig
 
     waypoints = models.load_scenario(scenario).waypoints
     noise = NoiseConfig()
@@ -115,7 +115,7 @@ def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=
 # -- random worlds ---------------------------------------------------------------------------
 def _follow_vector(venv, n, steps, autoreset_next_step=True):
     """Env steps/s of a vector env driven by one follower per sub-env on obs["waypoint"]."""
-    from agents import EstimateFollower
+    from lmkf_gym.agents import EstimateFollower
 
     followers = [EstimateFollower(2.0) for _ in range(n)]
     obs = venv.reset() if not autoreset_next_step else venv.reset(seed=0)[0]  # SB3: seeded by .seed()
@@ -143,11 +143,11 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
     (the tree pool moved) next to building the env for that world from XML."""
     import gymnasium as gym
 
-    import envs  # noqa: F401  (registers the ids)
-    from agents import EstimateFollower, WaypointFollower
-    from envs.car_nav import CarNavEnv, CarSlamNavEnv
-    from envs.car_sensors import CarSensorsEnv
-    from experiments.navigation.worlds import PolicyNavEnv
+    import lmkf_gym.envs as envs  # noqa: F401  (registers the ids)
+    from lmkf_gym.agents import EstimateFollower, WaypointFollower
+    from lmkf_gym.envs.car_nav import CarNavEnv, CarSlamNavEnv
+    from lmkf_gym.envs.car_sensors import CarSensorsEnv
+    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     kw = dict(scenario="random", difficulty=difficulty)
     state = {}
@@ -219,7 +219,7 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
         from stable_baselines3.common.vec_env import SubprocVecEnv
 
         def factory():
-            return gym.make("envs:LMKF/CarSlamNav-v0", **kw)  # workers import envs
+            return gym.make("lmkf_gym.envs:LMKF/CarSlamNav-v0", **kw)  # workers import envs
 
         for n in (1, 2):
             best = 0.0
@@ -267,8 +267,8 @@ def _async_ceiling(step_s, kw, steps, repeats) -> dict:
     """The async vector env on a stand-in env that spins for one SLAM env step's time
     (:mod:`experiments.bench.vector_ceiling`): alone (the protocol's ceiling) and returning
     a recorded observation and info of CarSlamNav (what the env's own I/O adds)."""
-    from envs.car_nav import CarSlamNavEnv
-    from experiments.bench import vector_ceiling
+    from lmkf_gym.envs.car_nav import CarSlamNavEnv
+    from lmkf_gym.experiments.bench import vector_ceiling
 
     env = CarSlamNavEnv("lmkf", **kw)
     try:
@@ -292,7 +292,7 @@ def measure_ppo(difficulty=1, steps=8192, n_envs=2) -> dict | None:
         return None
     import tempfile
 
-    from experiments.navigation.train import train
+    from lmkf_gym.experiments.navigation.train import train
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()

@@ -45,7 +45,7 @@ import sys
 import time
 from pathlib import Path
 
-from experiments.cli.args import positive_int
+from lmkf_gym.experiments.cli.args import positive_int
 
 SIZES = (50, 139, 500, 1000, 2000)
 QUICK_SIZES = (50, 139, 500)
@@ -68,7 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _names():
-    import lmkf
+    import lmkf_gym.lmkf as lmkf
     return list(lmkf.slam_estimators())
 
 
@@ -77,7 +77,7 @@ def main(args) -> int:
     if os.environ.get(_CHILD) != "1":
         env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1",
                    **{_CHILD: "1"})
-        argv = [sys.executable, "-m", "experiments.bench.filters", "--log", args.log,
+        argv = [sys.executable, "-m", "lmkf_gym.experiments.bench.filters", "--log", args.log,
                 "--rounds", str(args.rounds), "--estimators", args.estimators]
         argv += ["--json"] * bool(args.json) + ["--quick"] * bool(args.quick)
         argv += ["--profile"] * bool(getattr(args, "profile", False))
@@ -108,8 +108,8 @@ def _map_detections(n, seed=0):
 
 
 def _estimator_with_map(name, n):
-    import lmkf
-    from lmkf.estimator import Detections
+    import lmkf_gym.lmkf as lmkf
+    from lmkf_gym.lmkf.estimator import Detections
     est = lmkf.make_estimator(name)
     r, b, ids = _map_detections(n)
     est.update(Detections(r, b, ids, heading_rad=0.0))
@@ -121,7 +121,7 @@ def _estimator_with_map(name, n):
 def scaling(name, sizes, quick=False):
     """Predict and single-landmark update time (s) per map size, and the log-log exponents."""
     import numpy as np
-    from lmkf.estimator import Control, Detections
+    from lmkf_gym.lmkf.estimator import Control, Detections
     pred, upd = {}, {}
     for n in sizes:
         est = _estimator_with_map(name, n)
@@ -169,7 +169,7 @@ def dense_kf(n_landmarks=139):
 
 def closed_loop_log(source="auto", quick=False):
     """(log, description): the closed-loop scenario's log at 1 m/s (cached)."""
-    from experiments.sweeps.logs import LogKey, get_log
+    from lmkf_gym.experiments.sweeps.logs import LogKey, get_log
     log_dir = ROOT / "out" / "logs"
     errors = []
     for src in (("mujoco", "kinematic") if source == "auto" else (source,)):
@@ -187,7 +187,7 @@ def closed_loop_log(source="auto", quick=False):
 
 def replays(names, log, rounds):
     """Median wall and CPU time (s) of ``lmkf.replay`` per estimator, alternating rounds."""
-    import lmkf
+    import lmkf_gym.lmkf as lmkf
     noisy = log.with_noise(lmkf.NoiseConfig(), seed=0)
     wall = {n: [] for n in names}
     cpu = {n: [] for n in names}
@@ -212,7 +212,7 @@ def profile(name, log, top=8):
     import cProfile
     import pstats
 
-    import lmkf
+    import lmkf_gym.lmkf as lmkf
     noisy = log.with_noise(lmkf.NoiseConfig(), seed=0)
     prof = cProfile.Profile()
     prof.enable()
@@ -231,7 +231,7 @@ def profile(name, log, top=8):
 
 # -- report ---------------------------------------------------------------------------------
 def _run(args) -> int:
-    import lmkf
+    import lmkf_gym.lmkf as lmkf
     names = lmkf.check_names(args.estimators, field="--estimators")
     sizes = QUICK_SIZES if args.quick else SIZES
     out = {"scaling": {}, "replay": {}}

@@ -49,7 +49,7 @@ def add_arguments(parser) -> None:
 
 def cluttered_world(seed: int = 1, clutter_per_100m: float = 10.0):
     """The cluttered random world of this benchmark (and of the ``perception`` sweep)."""
-    from models.scenarios import random_scenario
+    from lmkf_gym.models.scenarios import random_scenario
 
     return random_scenario(seed, kind="loop", size_m=150.0, landmarks_per_100m=10.0,
                            radius_range_m=(0.1, 0.5), clutter_per_100m=clutter_per_100m,
@@ -59,8 +59,8 @@ def cluttered_world(seed: int = 1, clutter_per_100m: float = 10.0):
 def measure(scenario, *, speed_mps: float = 3.0, noise=None, seed: int = 0, max_steps: int | None = None) -> dict:
     """Drive ``scenario`` once in lidar mode and compare detections with the truth (see the
     module docstring). Returns a dict of the statistics and the raw per-detection errors."""
-    from agents.waypoint_follower import WaypointFollower
-    from envs.car_sensors import CarSensorsEnv
+    from lmkf_gym.agents.waypoint_follower import WaypointFollower
+    from lmkf_gym.envs.car_sensors import CarSensorsEnv
 
     env = CarSensorsEnv(scenario, noise, landmark_source="lidar", max_detections=128)
     sc = env.scenario
@@ -149,8 +149,8 @@ def measure(scenario, *, speed_mps: float = 3.0, noise=None, seed: int = 0, max_
 def steps_per_second(scenario, *, rounds: int = 8, steps: int = 400, speed_mps: float = 3.0) -> dict:
     """Env steps/s with landmark_source "lidar" vs "oracle" (lidar off), alternating rounds on
     the same actions; the ratio is the median of the ratios of adjacent rounds."""
-    from agents.waypoint_follower import WaypointFollower
-    from envs.car_sensors import CarSensorsEnv
+    from lmkf_gym.agents.waypoint_follower import WaypointFollower
+    from lmkf_gym.envs.car_sensors import CarSensorsEnv
 
     envs = {src: CarSensorsEnv(scenario, landmark_source=src) for src in ("oracle", "lidar")}
     sc = envs["oracle"].scenario
@@ -184,7 +184,7 @@ def steps_per_second(scenario, *, rounds: int = 8, steps: int = 400, speed_mps: 
 
 
 def run(args) -> dict:
-    from lmkf.perception import model
+    from lmkf_gym.lmkf.perception import model
 
     worlds = ["closed_loop", cluttered_world(args.clutter_seed, args.clutter_per_100m)]
     out = {"load_average": list(os.getloadavg()), "speed_mps": args.speed, "worlds": []}

@@ -35,7 +35,7 @@ def add_arguments(parser) -> None:
 
 
 def _actions(env, n: int):
-    from agents.waypoint_follower import WaypointFollower
+    from lmkf_gym.agents.waypoint_follower import WaypointFollower
 
     sc = env.unwrapped.scenario
     follower = WaypointFollower(sc.waypoints, 3.0)
@@ -79,7 +79,7 @@ def _time_physics(env, actions) -> float:
 def run_bench_sim(steps: int = 500, rounds: int = 16):
     import gymnasium as gym
 
-    import envs  # noqa: F401  (registers the ids)
+    import lmkf_gym.envs as envs  # noqa: F401  (registers the ids)
 
     env = gym.make("LMKF/CarSensors-v0", scenario="closed_loop")
     lidar_env = gym.make("LMKF/CarSensors-v0", scenario="closed_loop", lidar=True)

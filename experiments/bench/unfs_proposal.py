@@ -17,12 +17,12 @@ import math
 import statistics
 import time
 
-from experiments.cli.args import positive_int
+from lmkf_gym.experiments.cli.args import positive_int
 
 
 def measure(runs: int, source: str = "auto") -> dict:
     """:func:`compare` on the closed-loop log of ``bench filters``."""
-    from experiments.bench.filters import closed_loop_log
+    from lmkf_gym.experiments.bench.filters import closed_loop_log
 
     log, info = closed_loop_log(source)
     return compare(log, runs, info)
@@ -30,7 +30,7 @@ def measure(runs: int, source: str = "auto") -> dict:
 
 def compare(log, runs: int, info=None) -> dict:
     """Paired replays of ``log`` through unfs with each proposal (seeds 0..runs-1)."""
-    import lmkf
+    import lmkf_gym.lmkf as lmkf
 
     noise = lmkf.NoiseConfig()
     out = {"log": info or {}, "runs": runs, "rmse": {}, "runtime_s": {}}

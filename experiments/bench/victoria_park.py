@@ -18,7 +18,7 @@ TARGET_LMKF_REALTIME = 100.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    import lmkf
+    import lmkf_gym.lmkf as lmkf
     parser.add_argument("--estimators", default=",".join(lmkf.ESTIMATORS))
     parser.add_argument("--max-scans", type=int, default=None)
     parser.add_argument("--data", default=None)
@@ -26,7 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args) -> int:
-    from experiments.realdata import victoria_park as vpc
+    from lmkf_gym.experiments.realdata import victoria_park as vpc
 
     cli = argparse.ArgumentParser()
     sub = cli.add_subparsers()

@@ -13,17 +13,17 @@ import sys
 
 # the command modules, in the order of ``lmkf-gym --help``; each adds its own parser
 SUBCOMMANDS = (
-    "experiments.navigation.demo",
-    "experiments.navigation.compare",
-    "experiments.navigation.train",
-    "experiments.navigation.evaluate",
-    "experiments.navigation.select",
-    "experiments.navigation.imitate",
-    "experiments.navigation.study",
-    "experiments.sweeps.engine",
-    "experiments.analysis.command",
-    "experiments.realdata.victoria_park",
-    "experiments.bench",
+    "lmkf_gym.experiments.navigation.demo",
+    "lmkf_gym.experiments.navigation.compare",
+    "lmkf_gym.experiments.navigation.train",
+    "lmkf_gym.experiments.navigation.evaluate",
+    "lmkf_gym.experiments.navigation.select",
+    "lmkf_gym.experiments.navigation.imitate",
+    "lmkf_gym.experiments.navigation.study",
+    "lmkf_gym.experiments.sweeps.engine",
+    "lmkf_gym.experiments.analysis.command",
+    "lmkf_gym.experiments.realdata.victoria_park",
+    "lmkf_gym.experiments.bench",
 )
 
 

@@ -8,7 +8,7 @@ import math
 
 def estimator_list(text: str) -> list[str]:
     """``--estimators a,b,c``: registered names (:func:`lmkf.registry.check_names`)."""
-    from lmkf.registry import check_names
+    from lmkf_gym.lmkf.registry import check_names
     try:
         return list(check_names(text, field="--estimators"))
     except ValueError as exc:
@@ -17,7 +17,7 @@ def estimator_list(text: str) -> list[str]:
 
 def default_estimators() -> list[str]:
     """What ``--estimators`` means when it is not given: every estimator that builds a map."""
-    from lmkf.registry import slam_estimators
+    from lmkf_gym.lmkf.registry import slam_estimators
     return list(slam_estimators())
 
 
@@ -111,7 +111,7 @@ def scenario_arg(text: str) -> str:
     """An argparse ``type`` for ``--scenario``: a stored scenario name (``models.SCENARIO_NAMES``)
     or the path of a scenario ``.json`` file, loaded now (:func:`models.scenarios.load_scenario`),
     so a missing or malformed file is an argparse error naming it."""
-    from models.scenarios import SCENARIO_NAMES, load_scenario
+    from lmkf_gym.models.scenarios import SCENARIO_NAMES, load_scenario
     if text in SCENARIO_NAMES:
         return text
     if text.endswith(".json"):

@@ -35,9 +35,9 @@ import time
 
 import numpy as np
 
-from experiments.cli.args import (add_perception_arguments, default_estimators, estimator_list, nonnegative_float,
+from lmkf_gym.experiments.cli.args import (add_perception_arguments, default_estimators, estimator_list, nonnegative_float,
                                   nonnegative_int, perception_options, positive_float, positive_int, scenario_arg)
-from experiments.navigation.episode import episode_metrics, run_episode  # noqa: F401  (run_episode: public here too)
+from lmkf_gym.experiments.navigation.episode import episode_metrics, run_episode  # noqa: F401  (run_episode: public here too)
 
 #: keys of each entry of ``results`` in the ``--json`` output
 JSON_KEYS = ("estimator", "success_rate", "rmse_position_m", "max_position_error_m", "rmse_landmarks_m",
@@ -90,7 +90,7 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 # -- one run ---------------------------------------------------------------------------------
 def noise_from_args(args):
-    from lmkf.noise import NoiseConfig
+    from lmkf_gym.lmkf.noise import NoiseConfig
 
     opts = perception_options(args)   # clutter / p-miss with lidar: ValueError
     p_miss, clutter = opts["p_miss"] or 0.0, opts["clutter_per_epoch"] or 0.0
@@ -103,7 +103,7 @@ def noise_from_args(args):
 # -- summary ---------------------------------------------------------------------------------
 def summarise(runs: list[dict]) -> dict:
     """The table row of one estimator from its runs (see the module docstring)."""
-    from lmkf.metrics import nees_bounds
+    from lmkf_gym.lmkf.metrics import nees_bounds
 
     n = len(runs)
     per_run = [episode_metrics(r) for r in runs]
@@ -262,7 +262,7 @@ def main(args) -> int:
                   args.estimators if isinstance(args.estimators, list) else estimator_list(args.estimators))
     traj_dir = None
     if getattr(args, "trajectories", None):
-        from lmkf.trajectory_io import prepare_directory
+        from lmkf_gym.lmkf.trajectory_io import prepare_directory
         traj_dir = prepare_directory(args.trajectories)       # before any work
     results = {name: [] for name in estimators}
     est_config = {"known_association": False} if args.unknown_association else {}  # lidar: the wrapper's default
@@ -304,7 +304,7 @@ def main(args) -> int:
         results_json = [{k: r[k] for k in JSON_KEYS} for r in rows]
         config["details"] = [{k: v for k, v in r.items() if k not in JSON_KEYS or k == "estimator"}
                              for r in rows]
-        from experiments.cli.jsonable import jsonable
+        from lmkf_gym.experiments.cli.jsonable import jsonable
         print(json.dumps(jsonable({"results": results_json, "config": config}), allow_nan=False))
     else:
         print(f"closed-loop navigation on the estimate: {args.scenario} "
@@ -324,8 +324,8 @@ def write_trajectories(directory, results: dict) -> list:
     with ``_est.tum``, ``_gt.tum`` and ``_map.csv`` (and ``_smoothed.tum`` for a smoother)."""
     from pathlib import Path
 
-    import lmkf
-    from lmkf import trajectory_io as T
+    import lmkf_gym.lmkf as lmkf
+    from lmkf_gym.lmkf import trajectory_io as T
 
     paths = []
     for name, runs in results.items():

@@ -31,8 +31,8 @@ def drive(scenario="closed_loop", speed=3.0, wheelbase=1.0, seed=0, max_steps=No
     """Drive the route; returns a dict of arrays and counts (see :func:`run`)."""
     import gymnasium as gym
 
-    import envs  # noqa: F401
-    from agents.waypoint_follower import WaypointFollower
+    import lmkf_gym.envs as envs  # noqa: F401
+    from lmkf_gym.agents.waypoint_follower import WaypointFollower
 
     if not (math.isfinite(speed) and speed > 0):
         raise ValueError(f"--speed must be > 0, got {speed!r}")

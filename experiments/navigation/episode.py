@@ -24,8 +24,8 @@ def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
     ``collision``, ``estimator_failed``, ``failure``, ``stopped_short``), the final map
     (``map_ids``, ``map_means``, ``map_covs``) and ``landmark_rmse_m``.
     """
-    from agents.estimate_follower import EstimateFollower
-    from envs.car_nav import CarSlamNavEnv, shortened_scenario
+    from lmkf_gym.agents.estimate_follower import EstimateFollower
+    from lmkf_gym.envs.car_nav import CarSlamNavEnv, shortened_scenario
 
     scenario = shortened_scenario(scenario, route_length_m)
     length = scenario.path_length
@@ -93,7 +93,7 @@ def episode_metrics(ep: dict) -> dict:
     errors of :func:`lmkf.metrics.trajectory_metrics` (ATE without and with SE(2) alignment,
     RPE over 10 m and per frame). All from :mod:`lmkf.metrics`.
     """
-    from lmkf import metrics as M
+    from lmkf_gym.lmkf import metrics as M
 
     err = np.asarray(ep["error"], dtype=float)
     ct = np.abs(np.asarray(ep["cross_track"], dtype=float))

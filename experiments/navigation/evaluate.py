@@ -27,7 +27,7 @@ import sys
 
 import numpy as np
 
-from experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
+from lmkf_gym.experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
 
 EPISODE_FIELDS = ("episode", "world_seed", "success", "collision", "timeout", "estimator_failed", "time_s",
                   "mean_cross_track_m", "max_cross_track_m", "return", "steps", "route_length_m",
@@ -37,7 +37,7 @@ EPISODE_FIELDS = ("episode", "world_seed", "success", "collision", "timeout", "e
 def follower_agent(env, speed_mps: float = 2.0):
     """Bailey's follower (:class:`agents.EstimateFollower`) on the env's own ``waypoint``
     observation (on the estimate, or the truth), its action mapped into the policy box [-1, 1]^2."""
-    from agents.estimate_follower import EstimateFollower
+    from lmkf_gym.agents.estimate_follower import EstimateFollower
 
     follower = EstimateFollower(min(speed_mps, env.v_max))
 
@@ -74,7 +74,7 @@ def run_episode(env, act, seed: int, episode: int = 0) -> dict:
 
 def _episodes_chunk(args):
     policy, estimator, difficulty, split, seeds, follower_speed, video, env_kwargs = args
-    from experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     if policy != "follower":  # the follower needs no torch (the core install has none)
         import torch
@@ -84,7 +84,7 @@ def _episodes_chunk(args):
     if policy == "follower":
         act = follower_agent(env, follower_speed)
     else:
-        from agents.ppo_policy import PPOPolicy
+        from lmkf_gym.agents.ppo_policy import PPOPolicy
 
         act = PPOPolicy.load(policy).act
     rows = []
@@ -107,12 +107,12 @@ def evaluate(policy: str, estimator: str, *, difficulty: int = 0, world_split: s
              video_episodes: int = 3, env_kwargs: dict | None = None) -> list[dict]:
     """Run the episodes (in ``workers`` processes) and return their rows, in episode order.
     ``env_kwargs`` go to the env (e.g. ``landmark_source="lidar"``, ``world_kwargs={...}``)."""
-    from experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     env_kwargs = dict(env_kwargs or {})
     PolicyNavEnv(estimator, difficulty, world_split, **env_kwargs).close()  # validate the names and values
     if policy != "follower":
-        from agents.ppo_policy import PPOPolicy
+        from lmkf_gym.agents.ppo_policy import PPOPolicy
 
         if not os.path.exists(PPOPolicy.files(policy)[0]):
             raise ValueError(f"--policy must be a directory with policy.zip, a checkpoint ckpt_<t>.zip or "
@@ -178,7 +178,7 @@ def run(args) -> int:
         except ImportError:
             print("lmkf-gym evaluate --policy DIR needs the rl extra: pip install -e '.[rl]'", file=sys.stderr)
             return 2
-    from experiments.navigation.stats import paired, summarise
+    from lmkf_gym.experiments.navigation.stats import paired, summarise
 
     reference = None
     if args.paired_with:
@@ -201,7 +201,7 @@ def run(args) -> int:
             print(f"--paired-with: {exc}", file=sys.stderr)
             return 2
     if args.json:  # NaN (no episode reached the goal) as null: strict JSON
-        from experiments.cli.jsonable import jsonable
+        from lmkf_gym.experiments.cli.jsonable import jsonable
         print(json.dumps(jsonable(s), allow_nan=False))
         return 0
     ci = s["ci95"]

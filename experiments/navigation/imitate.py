@@ -38,14 +38,14 @@ import time
 
 import numpy as np
 
-from experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
+from lmkf_gym.experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
 
 
 def collect(estimator="lmkf", difficulty=1, episodes=40, seed=0, noise=0.1, follower_speed=2.0,
             env_kwargs=None, gamma=0.99, verbose=True):
     """Observations (dict of arrays), clean follower actions, returns-to-go, and episode rows."""
-    from experiments.navigation.evaluate import follower_agent
-    from experiments.navigation.worlds import OBS_KEYS, PolicyNavEnv
+    from lmkf_gym.experiments.navigation.evaluate import follower_agent
+    from lmkf_gym.experiments.navigation.worlds import OBS_KEYS, PolicyNavEnv
 
     env = PolicyNavEnv(estimator, difficulty, "train", **(env_kwargs or {}))
     act = follower_agent(env, follower_speed)
@@ -90,8 +90,8 @@ def fit(obs, actions, returns, estimator, difficulty, *, epochs=30, log_std=-1.6
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from experiments.navigation.train import PPO_DEFAULTS
-    from experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.experiments.navigation.train import PPO_DEFAULTS
+    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     torch.set_num_threads(1)
     set_random_seed(seed)
@@ -175,7 +175,7 @@ def imitate(out, estimator="lmkf", difficulty=1, *, episodes=40, seed=0, noise=0
 
 
 def add_parser(sub) -> None:
-    from experiments.cli.args import nonnegative_float, positive_float, positive_int
+    from lmkf_gym.experiments.cli.args import nonnegative_float, positive_float, positive_int
 
     p = sub.add_parser("imitate", help="a PPO-shaped policy fitted to the waypoint follower (behaviour cloning), "
                                        "to start `train --init-policy` from (needs the rl extra)",

@@ -30,7 +30,7 @@ SELECTION_FIELDS = ("checkpoint", "timesteps", "episodes", "success_rate", "coll
 
 def checkpoints(run: str) -> list[tuple[int, str]]:
     """(timesteps, path) of the run's checkpoints with their statistics, and of its final policy."""
-    from experiments.navigation.train import checkpoint_steps
+    from lmkf_gym.experiments.navigation.train import checkpoint_steps
 
     ckdir = os.path.join(run, "checkpoints")
     out = [(t, os.path.join(ckdir, f"ckpt_{t}.zip")) for t in checkpoint_steps(ckdir)]
@@ -52,8 +52,8 @@ def _key(row) -> tuple:
 def select(run: str, *, episodes: int = 50, estimator: str | None = None, difficulty: int | None = None,
            workers: int = 1, verbose: bool = True) -> dict:
     """Evaluate the run's checkpoints on validation worlds and copy the best to ``<run>/best``."""
-    from experiments.navigation.evaluate import evaluate
-    from experiments.navigation.train import write_csv
+    from lmkf_gym.experiments.navigation.evaluate import evaluate
+    from lmkf_gym.experiments.navigation.train import write_csv
 
     cfg_path = os.path.join(run, "config.json")
     if not os.path.exists(cfg_path):
@@ -93,7 +93,7 @@ def select(run: str, *, episodes: int = 50, estimator: str | None = None, diffic
     rows = [r for r in rows if int(r["timesteps"]) in {t for t, _ in found}]
     best = min(rows, key=_key)
     src = dict((t, p) for t, p in found)[int(best["timesteps"])]
-    from agents.ppo_policy import PPOPolicy
+    from lmkf_gym.agents.ppo_policy import PPOPolicy
 
     model, stats, _ = PPOPolicy.files(src)
     dest = os.path.join(run, "best")
@@ -117,7 +117,7 @@ def select(run: str, *, episodes: int = 50, estimator: str | None = None, diffic
 
 
 def add_parser(sub) -> None:
-    from experiments.cli.args import positive_int
+    from lmkf_gym.experiments.cli.args import positive_int
 
     p = sub.add_parser("select-checkpoint", help="choose a training run's best checkpoint on validation worlds "
                                                  "(needs the rl extra)", description=__doc__.splitlines()[0])

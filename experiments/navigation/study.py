@@ -57,7 +57,7 @@ def _chosen(run, select_episodes, verbose=True) -> str:
     ``select_episodes`` > 0 (:mod:`experiments.navigation.select`), else its final policy."""
     if not select_episodes or not os.path.exists(os.path.join(run, "done.json")):
         return run
-    from experiments.navigation.select import select
+    from lmkf_gym.experiments.navigation.select import select
 
     select(run, episodes=select_episodes, verbose=verbose)
     return os.path.join(run, "best")
@@ -75,12 +75,12 @@ def train_one(out, estimator, seed, *, timesteps, train_difficulty, curriculum, 
     training on ``train_difficulty`` (with a curriculum, not its level-0 stage; with imitation,
     also the reward the imitation's critic is fitted to). ``imitate_episodes`` > 0: PPO starts
     from the follower imitated on that many training worlds of ``train_difficulty``."""
-    from experiments.navigation.train import train
+    from lmkf_gym.experiments.navigation.train import train
 
     run = _run_dir(out, estimator, seed)
     shaped = dict(env_kwargs={"cross_track_weight": float(cross_track_weight)}) if cross_track_weight else {}
     if imitate_episodes:   # imitate and train each skip what they have finished (their done.json)
-        from experiments.navigation.imitate import imitate
+        from lmkf_gym.experiments.navigation.imitate import imitate
 
         start = run + "_imitation"
         imitate(start, estimator, train_difficulty, episodes=imitate_episodes, seed=IMITATION_SEED_STRIDE * seed,
@@ -104,7 +104,7 @@ def evaluate_one(out, run, policy_name, estimator, level, episodes, workers, ver
     """Evaluate (or read back) one policy under one estimator on one level's test worlds."""
     import csv
 
-    from experiments.navigation.evaluate import evaluate, write_episodes
+    from lmkf_gym.experiments.navigation.evaluate import evaluate, write_episodes
 
     path = _eval_path(out, policy_name, estimator, level)
     if os.path.exists(path):
@@ -147,7 +147,7 @@ def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(
     as it is trained. ``only_finished``: train nothing, evaluate only finished runs (for a report
     while runs go on).
     """
-    import lmkf
+    import lmkf_gym.lmkf as lmkf
 
     eval_estimators = tuple(eval_estimators or lmkf.ESTIMATORS)
     for field, names in (("estimators", estimators), ("eval_estimators", eval_estimators)):
@@ -183,7 +183,7 @@ def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(
 
 def summarise_study(out, runs, evals, estimators, eval_levels) -> dict:
     """Per-run tables, IQM over seeds, learning curves; writes summary.json and policy_results.md."""
-    from experiments.navigation.stats import iqm_ci, summarise
+    from lmkf_gym.experiments.navigation.stats import iqm_ci, summarise
 
     per_run = {f"{k[0]}|{k[1]}|{k[2]}": summarise(v) for k, v in evals.items()}
     iqm = {}
@@ -226,7 +226,7 @@ def learning_curves_figure(runs):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from experiments.navigation.train import read_curve
+    from lmkf_gym.experiments.navigation.train import read_curve
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     by_est = {}
@@ -291,7 +291,7 @@ def markdown(summary, runs) -> str:
 
 
 def add_parser(sub) -> None:
-    from experiments.cli.args import nonnegative_int, positive_int
+    from lmkf_gym.experiments.cli.args import nonnegative_int, positive_int
 
     p = sub.add_parser("policy-study", help="PPO policies per estimator, evaluated on paired held-out worlds "
                                             "(resumable; needs the rl extra)",

@@ -42,7 +42,7 @@ import time
 
 import numpy as np
 
-from experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
+from lmkf_gym.experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
 
 #: the rollout is ROLLOUT_STEPS samples in all: n_steps = ROLLOUT_STEPS // envs per worker unless given
 ROLLOUT_STEPS = 2048
@@ -75,7 +75,7 @@ def _worker_factory(estimator, difficulty, rank, seed, env_kwargs=None):
         import torch
         from stable_baselines3.common.monitor import Monitor
 
-        from experiments.navigation.worlds import PolicyNavEnv
+        from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
         torch.set_num_threads(1)
         env = Monitor(PolicyNavEnv(estimator, difficulty, "train", **(env_kwargs or {})),
@@ -151,8 +151,8 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from experiments.navigation.worlds import PolicyNavEnv
-    from models.scenarios import DIFFICULTY_LEVELS
+    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.models.scenarios import DIFFICULTY_LEVELS
 
     PolicyNavEnv(estimator, difficulty, **(env_kwargs or {})).close()  # validates the names before any process starts
     if int(timesteps) < 1 or int(n_envs) < 1 or int(checkpoint_every) < 1:

@@ -39,7 +39,7 @@ import math
 import gymnasium as gym
 import numpy as np
 
-from lmkf.noise import NoiseConfig
+from lmkf_gym.lmkf.noise import NoiseConfig
 
 WORLD_SPLITS = ("train", "test", "validation")  # envs.worlds.WORLD_SPLITS
 K_LANDMARKS = 8
@@ -68,8 +68,8 @@ class PolicyNavEnv(gym.Env):
     def __init__(self, estimator: str = "lmkf", difficulty: int = 0, world_split: str = "train",
                  noise: NoiseConfig | None = None, render_mode: str | None = None, scenario: str = "random",
                  route_length_m: float | None = None, **env_kwargs):
-        import lmkf
-        from envs.car_nav import CarNavEnv, CarSlamNavEnv
+        import lmkf_gym.lmkf as lmkf
+        from lmkf_gym.envs.car_nav import CarNavEnv, CarSlamNavEnv
 
         if estimator != TRUTH and estimator not in lmkf.ESTIMATORS:
             raise ValueError(f"estimator must be one of {', '.join(lmkf.ESTIMATORS)}, {TRUTH}; got {estimator!r}")

@@ -39,11 +39,11 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from experiments.cli.args import add_perception_arguments, perception_options, scenario_arg
-from experiments.sweeps import logs as logs_mod
-from experiments.sweeps.presets import PRESETS, preset_cells, with_perception, with_scenario
-from experiments.sweeps.store import StoreError, open_store
-from experiments.sweeps.tasks import (Task, all_estimators, check_estimators, config_hash, config_record,
+from lmkf_gym.experiments.cli.args import add_perception_arguments, perception_options, scenario_arg
+from lmkf_gym.experiments.sweeps import logs as logs_mod
+from lmkf_gym.experiments.sweeps.presets import PRESETS, preset_cells, with_perception, with_scenario
+from lmkf_gym.experiments.sweeps.store import StoreError, open_store
+from lmkf_gym.experiments.sweeps.tasks import (Task, all_estimators, check_estimators, config_hash, config_record,
                                       parse_task_kind, run_chunk, with_perception_mode)
 
 BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS",
@@ -163,7 +163,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
         rec = with_perception_mode(config_record(key, digest, n_steps, c.noise), *mode)
         if mode != ("oracle", True):
             if c.landmarks == "lidar":   # a MuJoCo log (check_log_source)
-                from experiments.sweeps.perception import get_scans
+                from lmkf_gym.experiments.sweeps.perception import get_scans
                 get_scans(log_paths[key], logs_mod.load_cached(log_paths[key]), key.scenario, key.speed_mps,
                           key.wheelbase_m)
         h = config_hash(rec)
@@ -172,7 +172,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
         per_config[h] = (key, c.noise, c.curve or (prev is not None and prev[2]), None, mode,
                          c.nees_curve or (prev is not None and prev[5]))
     if nav_cells:
-        from experiments.sweeps.presets import NAV_ROUTE_M
+        from lmkf_gym.experiments.sweeps.presets import NAV_ROUTE_M
         route_m = float(nav_route_m or NAV_ROUTE_M)
         sim_version = logs_mod.code_version("mujoco")
         for c in nav_cells:
@@ -190,7 +190,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
     store.add_configs(configs)
     if retry_failed:
         store.delete_failed(list(configs))
-    from experiments.sweeps.tasks import estimator_version
+    from lmkf_gym.experiments.sweeps.tasks import estimator_version
     versions = {e: estimator_version(e) for e in estimators}
     stale = store.stale_keys(configs, versions)
     if stale and rerun_stale:
@@ -379,7 +379,7 @@ def run_dask(feeder: ClaimedChunks, client, on_rows, *, kind="replay", options=N
     flight); each log is scattered once to every worker."""
     from distributed import as_completed as dask_completed
 
-    from lmkf.log import SensorLog
+    from lmkf_gym.lmkf.log import SensorLog
     stop = stop or _StopFlag()
     scattered = {}
     window = max(4, 2 * sum(client.nthreads().values()))
@@ -553,7 +553,7 @@ def main(args, *, task: str = "replay", claim_ttl_s: float = CLAIM_TTL_S) -> int
     estimators = check_estimators(args.estimators.split(",") if args.estimators else all_estimators())
     kind, options = parse_task_kind(task)
     if getattr(args, "trajectories", None):
-        from lmkf.trajectory_io import prepare_directory
+        from lmkf_gym.lmkf.trajectory_io import prepare_directory
         if args.trajectory_seeds < 1:
             raise ValueError(f"--trajectory-seeds must be >= 1, got {args.trajectory_seeds}")
         options = dict(options, trajectories=str(prepare_directory(args.trajectories).resolve()),
@@ -628,8 +628,8 @@ def main(args, *, task: str = "replay", claim_ttl_s: float = CLAIM_TTL_S) -> int
 
 def _check_nav_available() -> None:
     try:
-        from envs.car_nav import CarSlamNavEnv  # noqa: F401
-        from experiments.navigation.episode import run_episode  # noqa: F401
+        from lmkf_gym.envs.car_nav import CarSlamNavEnv  # noqa: F401
+        from lmkf_gym.experiments.navigation.episode import run_episode  # noqa: F401
     except ImportError as exc:
         raise ValueError(f"the nav preset needs the closed-loop navigation task (envs.SlamObservation); "
                          f"not available: {exc}") from None
@@ -647,7 +647,7 @@ def _check_writable_dir(d) -> None:
 
 def _write_figures(preset, store, out, estimators) -> None:
     try:
-        from experiments.analysis import figures
+        from lmkf_gym.experiments.analysis import figures
     except ImportError:
         return
     for name, fig in figures.figures_for_preset(preset, store, estimators=estimators):

@@ -43,10 +43,10 @@ def record_scans(log, scenario: str, speed_mps: float, wheelbase_m: float = 1.0)
     """(scan_steps, scans): drive the log's route again (waypoint follower on the true pose, the
     recording of :func:`experiments.sweeps.logs.record`) with the lidar on, keep the clean scan
     of every observation epoch, and check the true poses against the log's."""
-    from agents.waypoint_follower import WaypointFollower
-    from envs.car_sensors import CarSensorsEnv
-    from experiments.sweeps.logs import RECORD_NOISE
-    import models
+    from lmkf_gym.agents.waypoint_follower import WaypointFollower
+    from lmkf_gym.envs.car_sensors import CarSensorsEnv
+    from lmkf_gym.experiments.sweeps.logs import RECORD_NOISE
+    import lmkf_gym.models as models
 
     scn = models.load_scenario(scenario)
     driver = WaypointFollower(scn.waypoints, speed_mps)
@@ -95,11 +95,11 @@ def load_scans(path):
 def perception_task(log, task, log_ref, *, trajectories=None, trajectory_seed_below=None) -> dict:
     """One run of a perception cell (see the module docstring): a row of metrics, with the
     curves and trajectories the task asks for (:func:`experiments.sweeps.tasks.replay_row`)."""
-    from experiments.sweeps.tasks import replay_row, run_spec
-    from lmkf.perception import lidar_detection_sigmas
-    from lmkf.perception.audit import AuditedEstimator
-    from lmkf.perception.logs import lidar_log
-    from lmkf.replay import build_estimator, replay
+    from lmkf_gym.experiments.sweeps.tasks import replay_row, run_spec
+    from lmkf_gym.lmkf.perception import lidar_detection_sigmas
+    from lmkf_gym.lmkf.perception.audit import AuditedEstimator
+    from lmkf_gym.lmkf.perception.logs import lidar_log
+    from lmkf_gym.lmkf.replay import build_estimator, replay
 
     base, overrides = run_spec(task)
     t0 = time.perf_counter()
@@ -137,8 +137,8 @@ _CELL_COLUMNS = ("scenario", "speed_mps", "log_source", "sigma_v_mps", "sigma_G_
 
 def _cell_keys(cells) -> set:
     """The :data:`_CELL_COLUMNS` values a sweep stores for each of ``cells`` (mujoco logs)."""
-    from experiments.sweeps.logs import LogKey
-    from experiments.sweeps.tasks import config_record, with_perception_mode
+    from lmkf_gym.experiments.sweeps.logs import LogKey
+    from lmkf_gym.experiments.sweeps.tasks import config_record, with_perception_mode
     keys = set()
     for c in cells:
         rec = config_record(LogKey("mujoco", c.scenario, c.speed_mps, 1.0), "", 0, c.noise)
@@ -157,7 +157,7 @@ def load_rows(db_path, preset_cells=None) -> list[dict]:
     import json
     import sqlite3
 
-    from experiments.sweeps.presets import preset_cells as cells_of
+    from lmkf_gym.experiments.sweeps.presets import preset_cells as cells_of
     wanted = _cell_keys(cells_of("perception") if preset_cells is None else preset_cells)
     con = sqlite3.connect(f"file:{os.fspath(db_path)}?mode=ro", uri=True)
     q = (f"SELECT r.estimator, r.seed, r.status, r.metrics_json, {', '.join('c.' + k for k in _CELL_COLUMNS)}, "
@@ -349,7 +349,7 @@ def main(argv=None) -> int:
     fig.savefig(Path(args.out) / args.figure_name, dpi=110)
     raw = load_rows(args.db)
     (Path(args.out) / "perception_summary.md").write_text(format_claims(raw) + "\n\n" + format_summary(rows) + "\n")
-    from experiments.cli.jsonable import jsonable
+    from lmkf_gym.experiments.cli.jsonable import jsonable
     # strict JSON: a metric a cell lacks is null, not NaN
     (Path(args.out) / "perception_summary.json").write_text(json.dumps(jsonable(rows), indent=0, allow_nan=False))
     print(f"{len(rows)} rows; {Path(args.out) / args.figure_name}")

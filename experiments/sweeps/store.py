@@ -481,7 +481,7 @@ class ResultsStore:
         if where:
             q += f" WHERE {where}"
         q += " ORDER BY c.scenario, c.speed_mps, c.sigma_v_mps, c.sigma_theta_deg, r.estimator, r.seed"
-        from lmkf.metrics import upgrade_keys
+        from lmkf_gym.lmkf.metrics import upgrade_keys
 
         return [upgrade_keys(dict(row)) for row in self.conn.execute(q, params)]
 
@@ -507,7 +507,7 @@ class ResultsStore:
 
     def configs(self, where: str = "", params=()) -> list[dict]:
         q = "SELECT * FROM configs" + (f" WHERE {where}" if where else "")
-        from lmkf.metrics import upgrade_keys
+        from lmkf_gym.lmkf.metrics import upgrade_keys
 
         return [upgrade_keys(dict(row)) for row in self.conn.execute(q, params)]
 

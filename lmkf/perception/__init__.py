@@ -5,9 +5,9 @@ bearing and diameter with a covariance, unknown ids), on a live scan of ``LMKF/C
 or on a recorded one alike.
 """
 
-from lmkf.perception.trees import TreeDetections, TreeExtractor, TreeExtractorConfig, extract_trees
-from lmkf.perception.model import lidar_detection_sigmas
-from lmkf.perception.truth import match_to_truth
+from lmkf_gym.lmkf.perception.trees import TreeDetections, TreeExtractor, TreeExtractorConfig, extract_trees
+from lmkf_gym.lmkf.perception.model import lidar_detection_sigmas
+from lmkf_gym.lmkf.perception.truth import match_to_truth
 
 __all__ = ["TreeDetections", "TreeExtractor", "TreeExtractorConfig", "extract_trees", "lidar_detection_sigmas",
            "match_to_truth"]

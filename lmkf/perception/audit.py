@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from lmkf.estimator import Estimator
+from lmkf_gym.lmkf.estimator import Estimator
 
 
 class AuditedEstimator(Estimator):

@@ -19,9 +19,9 @@ import dataclasses
 
 import numpy as np
 
-from lmkf.noise import NoiseConfig, noisy_scan
-from lmkf.perception.trees import TreeExtractor, TreeExtractorConfig
-from lmkf.perception.truth import match_to_truth
+from lmkf_gym.lmkf.noise import NoiseConfig, noisy_scan
+from lmkf_gym.lmkf.perception.trees import TreeExtractor, TreeExtractorConfig
+from lmkf_gym.lmkf.perception.truth import match_to_truth
 
 #: second word of the scan-noise generator's seed
 SCAN_STREAM = 13

@@ -6,8 +6,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from agents import EstimateFollower, RandomAgent, WaypointFollower
-from envs.car_nav import CarSlamNavEnv
+from lmkf_gym.agents import EstimateFollower, RandomAgent, WaypointFollower
+from lmkf_gym.envs.car_nav import CarSlamNavEnv
 
 
 def test_random_agent_is_seeded_and_stays_in_the_box():

@@ -10,8 +10,8 @@ import pytest
 
 import gymnasium as gym
 
-import envs  # noqa: F401
-from envs.car_sensors import CarSensorsEnv
+import lmkf_gym.envs as envs  # noqa: F401
+from lmkf_gym.envs.car_sensors import CarSensorsEnv
 
 
 @pytest.mark.parametrize("action", [np.array([1 + 1j, 0.0]), [1.0, 0.5j], np.array([1.0, 0.0], dtype=complex),

@@ -7,11 +7,11 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs  # noqa: F401  (registers the ids)
-import models
-from agents import EstimateFollower
-from envs.car_nav import CarNavEnv, CarSlamNavEnv
-from lmkf.noise import NoiseConfig
+import lmkf_gym.envs as envs  # noqa: F401  (registers the ids)
+import lmkf_gym.models as models
+from lmkf_gym.agents import EstimateFollower
+from lmkf_gym.envs.car_nav import CarNavEnv, CarSlamNavEnv
+from lmkf_gym.lmkf.noise import NoiseConfig
 
 SHORT = dict(scenario="open_loop", route_length_m=30.0)
 

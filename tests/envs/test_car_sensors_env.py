@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import envs
-from agents.waypoint_follower import WaypointFollower
-from envs import CarSensorsEnv, NoiseConfig
-from lmkf.log import LogFormatError, SensorLog
-from models import Scenario, load_scenario
-from models.scenarios import distance_to_polyline
+import lmkf_gym.envs as envs
+from lmkf_gym.agents.waypoint_follower import WaypointFollower
+from lmkf_gym.envs import CarSensorsEnv, NoiseConfig
+from lmkf_gym.lmkf.log import LogFormatError, SensorLog
+from lmkf_gym.models import Scenario, load_scenario
+from lmkf_gym.models.scenarios import distance_to_polyline
 
 
 def test_gymnasium_check_env_passes():
@@ -28,7 +28,7 @@ def test_gymnasium_check_env_passes_in_lidar_mode():
 
 
 def test_registered_through_module_prefix_without_prior_import():
-    code = ("import gymnasium as gym; e = gym.make('envs:LMKF/CarSensors-v0', scenario='open_loop'); "
+    code = ("import gymnasium as gym; e = gym.make('lmkf_gym.envs:LMKF/CarSensors-v0', scenario='open_loop'); "
             "o, i = e.reset(seed=0); print(sorted(o))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                          env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})

@@ -12,11 +12,11 @@ import math
 import numpy as np
 import pytest
 
-from agents import EstimateFollower
-from envs.car_nav import CarSlamNavEnv
-from envs.route import Route, RouteGuide, RouteTracker
-from envs import slam_wrapper
-from envs.slam_wrapper import SlamEstimate
+from lmkf_gym.agents import EstimateFollower
+from lmkf_gym.envs.car_nav import CarSlamNavEnv
+from lmkf_gym.envs.route import Route, RouteGuide, RouteTracker
+from lmkf_gym.envs import slam_wrapper
+from lmkf_gym.envs.slam_wrapper import SlamEstimate
 
 
 def _reference_landmarks(est, pose, k):

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from agents import WaypointFollower
-from envs import CarSensorsEnv, NoiseConfig
-from envs.slam_wrapper import SlamObservation
-from lmkf.perception import model as pmodel
-from models import Scenario
+from lmkf_gym.agents import WaypointFollower
+from lmkf_gym.envs import CarSensorsEnv, NoiseConfig
+from lmkf_gym.envs.slam_wrapper import SlamObservation
+from lmkf_gym.lmkf.perception import model as pmodel
+from lmkf_gym.models import Scenario
 
 
 def _scenario(landmarks, radii):

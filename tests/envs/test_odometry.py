@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from agents import WaypointFollower
-from envs import record_log
-from models import load_scenario
+from lmkf_gym.agents import WaypointFollower
+from lmkf_gym.envs import record_log
+from lmkf_gym.models import load_scenario
 
 
 def _interval_mismatch(log, skip=1):

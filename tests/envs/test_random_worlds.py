@@ -8,12 +8,12 @@ import mujoco
 import numpy as np
 import pytest
 
-import envs  # noqa: F401  (registers the ids)
-from envs.car_nav import CarNavEnv, CarSlamNavEnv
-from envs.worlds import WORLD_SPLITS, WorldSampler
-from lmkf.noise import NoiseConfig
-from models.scenarios import random_world
-from models.world import build_model
+import lmkf_gym.envs as envs  # noqa: F401  (registers the ids)
+from lmkf_gym.envs.car_nav import CarNavEnv, CarSlamNavEnv
+from lmkf_gym.envs.worlds import WORLD_SPLITS, WorldSampler
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.models.scenarios import random_world
+from lmkf_gym.models.world import build_model
 
 
 def _episode(env, seed, n=60):
@@ -85,7 +85,7 @@ def _chassis_clear_of_trees(env) -> bool:
 
 @pytest.mark.parametrize("difficulty", [0, 1, 2])
 def test_random_worlds_are_valid_route_clear_and_start_free(difficulty):
-    from models.scenarios import densify, distance_to_polyline
+    from lmkf_gym.models.scenarios import densify, distance_to_polyline
 
     env = CarNavEnv("random", NoiseConfig.noiseless(), difficulty=difficulty)
     for seed in range(8):
@@ -209,8 +209,8 @@ def test_sampler_pool_holds_every_world():
 
 
 def test_observation_keys_are_the_documented_ones():
-    from envs.car_nav import ROUTE_KEYS
-    from envs.slam_wrapper import ESTIMATE_KEYS
+    from lmkf_gym.envs.car_nav import ROUTE_KEYS
+    from lmkf_gym.envs.slam_wrapper import ESTIMATE_KEYS
 
     slam = CarSlamNavEnv("lmkf", "random")
     assert set(slam.observation_space.spaces) == set(ESTIMATE_KEYS) | set(ROUTE_KEYS)

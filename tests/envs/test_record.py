@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from agents.waypoint_follower import WaypointFollower
-from envs import NoiseConfig, record_log
-from lmkf.log import SensorLog
-from lmkf.vehicle import motion, observe
-from models import load_scenario
+from lmkf_gym.agents.waypoint_follower import WaypointFollower
+from lmkf_gym.envs import NoiseConfig, record_log
+from lmkf_gym.lmkf.log import SensorLog
+from lmkf_gym.lmkf.vehicle import motion, observe
+from lmkf_gym.models import load_scenario
 
 
 @pytest.fixture(scope="module")

@@ -7,10 +7,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs  # noqa: F401  (registers the ids)
-import models
-from envs.car_nav import CarSlamNavEnv
-from envs.car_sensors import CarSensorsEnv
+import lmkf_gym.envs as envs  # noqa: F401  (registers the ids)
+import lmkf_gym.models as models
+from lmkf_gym.envs.car_nav import CarSlamNavEnv
+from lmkf_gym.envs.car_sensors import CarSensorsEnv
 
 
 def _orange(frame):  # the car (CAR_RGBA, lit: about (240, 190, 60))

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-import lmkf
-from envs.car_nav import CarNavEnv
-from envs.slam_wrapper import SlamObservation
-from lmkf.estimator import Control, Detections
-from lmkf.noise import NoiseConfig
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.envs.car_nav import CarNavEnv
+from lmkf_gym.envs.slam_wrapper import SlamObservation
+from lmkf_gym.lmkf.estimator import Control, Detections
+from lmkf_gym.lmkf.noise import NoiseConfig
 
 ROUTE_M = 40.0
 
@@ -133,7 +133,7 @@ def test_observation_arrays_are_fresh_every_step():
 
 
 def test_info_reports_truth_errors_and_timing():
-    from lmkf.metrics import landmark_errors
+    from lmkf_gym.lmkf.metrics import landmark_errors
 
     env = SlamObservation(_nav(), "lmkf", timing_info=True)
     steps = _drive(env, 45)
@@ -226,7 +226,7 @@ def test_failing_estimator_truncates_with_estimator_failed(mode, reason):
 def test_wraps_the_raw_carsensors_env_from_gym_make():
     import gymnasium as gym
 
-    import envs  # noqa: F401
+    import lmkf_gym.envs as envs  # noqa: F401
 
     env = SlamObservation(gym.make("LMKF/CarSensors-v0", scenario="open_loop"), "lmkf")
     obs, info = env.reset(seed=0)
@@ -250,10 +250,10 @@ def test_unknown_association_matches_the_map_to_the_truth_by_position():
 def test_live_wrapper_equals_lmkf_replay_of_the_same_run(name):
     """Noise off, the same driver on ground truth: the wrapper's estimates step by step equal
     lmkf.replay over the log envs.record_log made of that run (one call order, one semantics)."""
-    from agents import WaypointFollower
-    from envs import record_log
-    from envs.car_sensors import CarSensorsEnv
-    from envs.car_nav import shortened_scenario
+    from lmkf_gym.agents import WaypointFollower
+    from lmkf_gym.envs import record_log
+    from lmkf_gym.envs.car_sensors import CarSensorsEnv
+    from lmkf_gym.envs.car_nav import shortened_scenario
 
     sc = shortened_scenario("open_loop", route_length_m=40.0)
     clean = NoiseConfig.noiseless()

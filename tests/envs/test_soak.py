@@ -16,8 +16,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import envs  # noqa: F401  (registers the ids)
-from agents.estimate_follower import EstimateFollower
+import lmkf_gym.envs as envs  # noqa: F401  (registers the ids)
+from lmkf_gym.agents.estimate_follower import EstimateFollower
 
 STEPS = int(os.environ.get("LMKF_SOAK_STEPS", "4000"))
 RESETS = int(os.environ.get("LMKF_SOAK_RESETS", "200"))

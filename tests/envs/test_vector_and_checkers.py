@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import envs
-from envs import ENV_IDS
+import lmkf_gym.envs as envs
+from lmkf_gym.envs import ENV_IDS
 
 # advice the checkers give about every env here, by design: actions in physical units (m/s, rad)
 # and unbounded Boxes for estimates and readings (a bound would clip a real estimate)

@@ -16,8 +16,8 @@ HELPER = os.path.abspath(__file__)
 
 
 def run_sweep(argv, task: str = "replay", **kwargs) -> int:
-    from experiments import cli
-    from experiments.sweeps import engine
+    from lmkf_gym.experiments import cli
+    from lmkf_gym.experiments.sweeps import engine
     parser = cli.build_parser()
     args = parser.parse_args(["sweep", *argv])
     try:

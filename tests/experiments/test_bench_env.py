@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from experiments.cli import main
+from lmkf_gym.experiments.cli import main
 
 
 def test_bench_env_json_has_the_documented_keys(capsys):
@@ -22,7 +22,7 @@ def test_bench_env_json_has_the_documented_keys(capsys):
 def test_bench_env_cpu_time_mode_times_with_the_process_clock(capsys, monkeypatch):
     import time
 
-    from experiments.bench import env as bench_env
+    from lmkf_gym.experiments.bench import env as bench_env
 
     clocks = []
     real = bench_env._rate
@@ -36,7 +36,7 @@ def test_bench_env_cpu_time_mode_times_with_the_process_clock(capsys, monkeypatc
 def test_ratio_to_raw_is_the_median_of_paired_rounds(monkeypatch):
     """Each estimator's round is divided by the raw round timed right before it; the best
     rates are reported beside the median of those paired ratios."""
-    from experiments.bench import env as bench_env
+    from lmkf_gym.experiments.bench import env as bench_env
 
     rates = iter([100.0, 50.0,   # repeat 1: raw, lmkf
                   200.0, 60.0,   # repeat 2 (the machine got faster for raw)
@@ -51,7 +51,7 @@ def test_ratio_to_raw_is_the_median_of_paired_rounds(monkeypatch):
 
 @pytest.mark.slow
 def test_bench_env_random_worlds_reports_every_configuration():
-    from experiments.bench import env as bench_env
+    from lmkf_gym.experiments.bench import env as bench_env
 
     res = bench_env.measure_random_worlds(difficulty=0, steps=20, repeats=1, n_resets=3)
     assert res["raw_steps_per_s"] > 0 and res["slam_steps_per_s"] > 0 and res["slam_ratio_to_raw"] > 0
@@ -70,7 +70,7 @@ def test_bench_env_random_worlds_reports_every_configuration():
 @pytest.mark.slow
 def test_bench_env_ppo_row_counts_whole_rollouts_and_its_rates_agree():
     pytest.importorskip("stable_baselines3")
-    from experiments.bench import env as bench_env
+    from lmkf_gym.experiments.bench import env as bench_env
 
     ppo = bench_env.measure_ppo(difficulty=0, steps=2048, n_envs=2)
     assert ppo["timesteps"] == 2048 and ppo["envs"] == 2  # one rollout of 2 x 1024

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from experiments.bench import filters as B
+from lmkf_gym.experiments.bench import filters as B
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "lmkf"))
 from lmkf_scenes import square_log  # noqa: E402
@@ -53,7 +53,7 @@ def test_estimator_with_map_initialises_each_landmark_from_its_detection():
 
 
 def test_dense_kf_of_the_benchmark_is_the_same_update_as_lmkf():
-    from lmkf.estimator import Detections
+    from lmkf_gym.lmkf.estimator import Detections
     kf, z, est = B.dense_kf(10)
     kf.update(z)
     r, b, _ = B._map_detections(10)
@@ -64,7 +64,7 @@ def test_dense_kf_of_the_benchmark_is_the_same_update_as_lmkf():
 
 
 def test_replays_report_the_accuracy_of_the_seed_0_replay_and_a_time_per_estimator():
-    import lmkf
+    import lmkf_gym.lmkf as lmkf
     log = square_log(300)
     wall, cpu, rmse = B.replays(["lmkf", "ekf"], log, rounds=1)
     assert set(wall) == set(cpu) == set(rmse) == {"lmkf", "ekf"}

@@ -2,7 +2,7 @@
 
 import json
 
-from experiments.cli import main
+from lmkf_gym.experiments.cli import main
 
 
 def test_bench_perception_json_on_short_runs(capsys):

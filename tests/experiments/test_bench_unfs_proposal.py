@@ -10,7 +10,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "lmkf"))
 from lmkf_scenes import square_log  # noqa: E402
 
-from experiments.bench.unfs_proposal import compare, main  # noqa: E402
+from lmkf_gym.experiments.bench.unfs_proposal import compare, main  # noqa: E402
 
 
 def test_paired_runs_give_each_mode_its_own_result_and_the_paired_ratio():

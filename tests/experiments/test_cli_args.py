@@ -4,7 +4,7 @@ import argparse
 
 import pytest
 
-from experiments.cli import args
+from lmkf_gym.experiments.cli import args
 
 
 @pytest.mark.parametrize("kind, bad, message", [
@@ -37,7 +37,7 @@ def test_jsonable_gives_strict_json_for_nan_inf_and_numpy_scalars():
 
     import numpy as np
 
-    from experiments.cli.jsonable import jsonable
+    from lmkf_gym.experiments.cli.jsonable import jsonable
 
     x = {"a": math.nan, "b": [1.0, math.inf, (np.float64(-np.inf), np.int64(3))], "c": {"d": np.float32(0.5)},
          "e": "nan", "f": None, "g": True}

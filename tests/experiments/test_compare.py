@@ -6,7 +6,7 @@ import numpy as np
 
 import pytest
 
-from experiments.cli import main
+from lmkf_gym.experiments.cli import main
 
 SHORT = ["--scenario", "open_loop", "--route-length", "35", "--speed", "3"]
 KEYS = {"estimator", "success_rate", "rmse_position_m", "max_position_error_m", "rmse_landmarks_m", "nees_mean",
@@ -55,8 +55,8 @@ def test_same_seed_same_numbers_and_runs_are_paired(capsys):
 
 
 def test_run_i_uses_the_same_noise_seed_for_every_estimator(monkeypatch, capsys):
-    import experiments.navigation.compare as compare
-    from envs.car_nav import CarSlamNavEnv
+    import lmkf_gym.experiments.navigation.compare as compare
+    from lmkf_gym.envs.car_nav import CarSlamNavEnv
 
     calls = []
     real = compare.run_episode
@@ -135,7 +135,7 @@ def test_unwritable_trajectories_dir_is_a_clear_error_before_any_run(tmp_path, c
 
 
 def test_error_figure_mean_is_over_all_runs_and_run_ends_are_marked():
-    from experiments.navigation.compare import figure_errors, mean_while_all_run
+    from lmkf_gym.experiments.navigation.compare import figure_errors, mean_while_all_run
 
     crash = np.array([1.0, 2.0, 9.0])       # the worst run ends early (a crash)
     good = np.array([1.0, 0.0, 1.0, 0.5, 0.5])
@@ -155,7 +155,7 @@ def test_the_table_marks_undefined_values_with_a_dash_not_nan():
     an infinite NEES (a singular covariance) stays 'inf'."""
     import math
 
-    from experiments.navigation.compare import format_table
+    from lmkf_gym.experiments.navigation.compare import format_table
     row = dict(estimator="unfs", success_rate=0.0, runs=2, collisions=1, missed=1, estimator_failures=0,
                time_to_goal_s=math.nan, cross_track_m=1.91, rmse_position_m=4.843, max_position_error_m=13.12,
                ate_se2_m=3.136, rpe_10m_m=1.006, rmse_landmarks_m=4.116, nees_mean=math.inf,

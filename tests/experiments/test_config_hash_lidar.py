@@ -1,7 +1,7 @@
 """The lidar fields of NoiseConfig leave the hashes of stored (oracle) configurations unchanged."""
 
-from experiments.sweeps.tasks import config_hash, config_record
-from lmkf.noise import NoiseConfig
+from lmkf_gym.experiments.sweeps.tasks import config_hash, config_record
+from lmkf_gym.lmkf.noise import NoiseConfig
 
 
 class _Key:

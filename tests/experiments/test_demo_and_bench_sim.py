@@ -2,7 +2,7 @@
 
 import json
 
-from experiments.cli import main
+from lmkf_gym.experiments.cli import main
 
 
 def test_demo_prints_summary_and_writes_png(tmp_path, capsys):

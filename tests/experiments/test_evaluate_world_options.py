@@ -3,7 +3,7 @@ cluttered procedural worlds, and clear errors for bad options (no PPO, so no rl 
 
 import json
 
-from experiments import cli
+from lmkf_gym.experiments import cli
 
 
 def main(argv):
@@ -52,14 +52,14 @@ def test_train_and_evaluate_read_the_same_env_options():
     """One parser for both commands: the same keywords from the same flags."""
     import argparse
 
-    from experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
+    from lmkf_gym.experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
 
     p = argparse.ArgumentParser()
     add_env_arguments(p)
     assert env_kwargs_from_args(p.parse_args([])) == {}
     got = env_kwargs_from_args(p.parse_args(["--landmarks", "lidar", "--world-kwargs", '{"clutter_per_100m": 5}']))
     assert got == {"landmark_source": "lidar", "world_kwargs": {"clutter_per_100m": 5}}
-    from experiments.navigation import train  # importable without the rl extra
+    from lmkf_gym.experiments.navigation import train  # importable without the rl extra
 
     top = argparse.ArgumentParser()
     train.add_parser(top.add_subparsers())

@@ -4,8 +4,8 @@ closed-loop rule, and the reference (the paper's LMKF) every claim is graded aga
 
 import pytest
 
-from experiments.analysis import report
-from experiments.analysis.dataset import Dataset
+from lmkf_gym.experiments.analysis import report
+from lmkf_gym.experiments.analysis.dataset import Dataset
 
 BASE = [1.0, 1.1, 0.9, 1.05, 0.95]  # LMKF's RMSE over five seeds
 

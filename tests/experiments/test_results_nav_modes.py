@@ -3,7 +3,7 @@ to the paper's mode), one oracle and one lidar sweep of the nav preset in one da
 
 import pytest
 
-from experiments import cli
+from lmkf_gym.experiments import cli
 
 
 def _cli(*argv):
@@ -40,7 +40,7 @@ def test_results_nav_prints_one_table_per_mode_with_its_own_episodes(tmp_path, c
 def test_results_nav_prints_one_table_per_route_and_names_it(tmp_path, capsys):
     """A database with nav episodes on two routes (the stored closed loop and a scenario file):
     one table each, headed and described by its own route, never one table pooling both."""
-    from models.scenarios import load_scenario
+    from lmkf_gym.models.scenarios import load_scenario
 
     world = tmp_path / "loop_copy.json"
     load_scenario("closed_loop").save(str(world))

@@ -15,11 +15,11 @@ import shutil
 import numpy as np
 import pytest
 
-from experiments import cli
-from experiments.analysis import figures, report
-from experiments.analysis.dataset import Dataset, export_rows, load, perception_mode
-from experiments.sweeps.store import open_store
-from experiments.sweeps.tasks import config_hash, with_perception_mode
+from lmkf_gym.experiments import cli
+from lmkf_gym.experiments.analysis import figures, report
+from lmkf_gym.experiments.analysis.dataset import Dataset, export_rows, load, perception_mode
+from lmkf_gym.experiments.sweeps.store import open_store
+from lmkf_gym.experiments.sweeps.tasks import config_hash, with_perception_mode
 from test_sweep import run_cli
 
 ESTIMATORS = "lmkf_nosteer,lmkf,ekf,unfs,ickf"
@@ -175,10 +175,10 @@ def test_the_perception_summary_keeps_its_three_modes_and_leaves_other_sweeps_ro
     unknown-id sweep with clutter on the same cell is not pooled into its unknown-id mode."""
     import dataclasses
 
-    from experiments.sweeps.logs import LogKey
-    from experiments.sweeps.perception import MODE_LABELS, load_rows, summary
-    from experiments.sweeps.presets import paper_noise
-    from experiments.sweeps.tasks import config_record
+    from lmkf_gym.experiments.sweeps.logs import LogKey
+    from lmkf_gym.experiments.sweeps.perception import MODE_LABELS, load_rows, summary
+    from lmkf_gym.experiments.sweeps.presets import paper_noise
+    from lmkf_gym.experiments.sweeps.tasks import config_record
 
     key = LogKey("mujoco", "closed_loop", 1.0, 1.0)
     modes = [("oracle", True, 0.0), ("oracle", False, 0.0), ("lidar", False, 0.0), ("oracle", False, 1.0)]

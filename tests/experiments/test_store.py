@@ -5,7 +5,7 @@ import sqlite3
 import numpy as np
 import pytest
 
-from experiments.sweeps.store import StoreError, open_store
+from lmkf_gym.experiments.sweeps.store import StoreError, open_store
 
 CONFIG = dict(scenario="tiny", speed_mps=2.0, wheelbase_m=1.0, log_source="tiny", log_digest="d",
               n_steps=10, sigma_v_mps=0.1, sigma_G_deg=1.0, sigma_theta_deg=1.0, sigma_r_m=0.1,
@@ -109,7 +109,7 @@ def test_max_position_error_is_read_under_its_new_name_from_old_and_new_rows(sto
     rows = {r["seed"]: r for r in store.rows()}
     assert rows[0]["max_position_error_m"] == 2.5 and rows[1]["max_position_error_m"] == 3.5
     assert "mae_position_m" not in rows[0] and "mae_position_m" not in rows[1]
-    from experiments.analysis.dataset import load
+    from lmkf_gym.experiments.analysis.dataset import load
     ds = load(store.path)
     assert sorted(r["max_position_error_m"] for r in ds.rows) == [2.5, 3.5]
     assert all("mae_position_m" not in r for r in ds.rows)

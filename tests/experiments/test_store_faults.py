@@ -14,8 +14,8 @@ import time
 import numpy as np
 import pytest
 
-from experiments import cli
-from experiments.sweeps.store import DamagedStoreError, StoreError, open_store
+from lmkf_gym.experiments import cli
+from lmkf_gym.experiments.sweeps.store import DamagedStoreError, StoreError, open_store
 from sweep_helpers import helper_cmd, run_sweep
 from test_store import CONFIG, _row
 

@@ -11,10 +11,10 @@ import sqlite3
 import numpy as np
 import pytest
 
-from experiments import cli
-from experiments.sweeps.presets import preset_cells
-from experiments.sweeps.store import open_store
-from experiments.sweeps.engine import check_scheduler_address
+from lmkf_gym.experiments import cli
+from lmkf_gym.experiments.sweeps.presets import preset_cells
+from lmkf_gym.experiments.sweeps.store import open_store
+from lmkf_gym.experiments.sweeps.engine import check_scheduler_address
 from sweep_helpers import run_sweep, split_task
 
 
@@ -262,11 +262,11 @@ def test_replay_task_seeds_unfs_with_the_run_seed(monkeypatch):
     ``uses_rng`` capability); the other estimators have no seed field."""
     import sys
 
-    from experiments.sweeps.tasks import Task, replay_task
-    from lmkf.kinematic import simulate_log
-    from lmkf.noise import NoiseConfig
+    from lmkf_gym.experiments.sweeps.tasks import Task, replay_task
+    from lmkf_gym.lmkf.kinematic import simulate_log
+    from lmkf_gym.lmkf.noise import NoiseConfig
 
-    replay_mod = sys.modules["lmkf.replay"]
+    replay_mod = sys.modules["lmkf_gym.lmkf.replay"]
     built = []
     real_build = replay_mod.build
 
@@ -284,8 +284,8 @@ def test_replay_task_seeds_unfs_with_the_run_seed(monkeypatch):
 
 
 def test_trajectories_of_the_first_seeds_are_written_and_match_the_rows(tmp_path):
-    from lmkf import trajectory_io as T
-    from lmkf import metrics as M
+    from lmkf_gym.lmkf import trajectory_io as T
+    from lmkf_gym.lmkf import metrics as M
 
     d = tmp_path / "traj"
     assert run_cli(tmp_path, "--preset", "fig3", "--estimators", "lmkf,isam2", "--runs", "2", "--workers", "1",
@@ -311,7 +311,7 @@ def test_bad_trajectories_arguments_fail_before_any_work(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_smoother_preset_with_isam2_and_the_report_section(tmp_path):
-    from experiments.analysis import dataset, report
+    from lmkf_gym.experiments.analysis import dataset, report
 
     cells = preset_cells("smoother")
     assert {(c.scenario, c.speed_mps, round(c.sigma_deg, 6)) for c in cells} == {
@@ -337,7 +337,7 @@ def test_smoother_preset_with_isam2_and_the_report_section(tmp_path):
     mean = {e: np.mean([r["rmse_position_m"] for r in cell if r["estimator"] == e]) for e in ("lmkf", "isam2")}
     assert first[4] == f"{mean['isam2']:.3f}"
     assert first[6].split(" [")[0] == f"{mean['lmkf'] / mean['isam2']:.2f}"
-    from experiments import cli
+    from lmkf_gym.experiments import cli
     assert cli.main(["results", "smoother", "--db", str(tmp_path / "r.db")]) == 0
 
 
@@ -346,7 +346,7 @@ def test_the_log_code_version_is_that_of_the_simulator_files_not_of_the_checkout
     wrong root once made the list empty, so the version was HEAD and changed at every commit)."""
     import subprocess
 
-    from experiments.sweeps import logs
+    from lmkf_gym.experiments.sweeps import logs
 
     for source, paths in logs._CODE.items():
         missing = [p for p in paths if not (logs.ROOT / p).exists()]

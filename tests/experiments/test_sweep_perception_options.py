@@ -17,11 +17,11 @@ from types import SimpleNamespace
 
 import pytest
 
-from experiments import cli
-from experiments.sweeps import engine, logs as logs_mod, perception
-from experiments.sweeps.presets import PRESETS, preset_cells, with_perception
-from experiments.sweeps.store import open_store
-from experiments.sweeps.tasks import config_hash, config_record, nav_task, with_perception_mode
+from lmkf_gym.experiments import cli
+from lmkf_gym.experiments.sweeps import engine, logs as logs_mod, perception
+from lmkf_gym.experiments.sweeps.presets import PRESETS, preset_cells, with_perception
+from lmkf_gym.experiments.sweeps.store import open_store
+from lmkf_gym.experiments.sweeps.tasks import config_hash, config_record, nav_task, with_perception_mode
 from sweep_helpers import run_sweep
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -148,7 +148,7 @@ def test_nav_cells_carry_the_mode_to_the_episode(tmp_path, fake_logs, monkeypatc
         seen.update(kw)
         raise RuntimeError("stop here")
 
-    import experiments.navigation.episode as episode
+    import lmkf_gym.experiments.navigation.episode as episode
     monkeypatch.setattr(episode, "run_episode", fake_episode)
     with pytest.raises(RuntimeError, match="stop here"):
         nav_task(None, task)
@@ -211,10 +211,10 @@ def test_a_real_oracle_sweep_with_unknown_ids_and_clutter_replays_through_the_as
 
 
 def _short_mujoco_log(key):
-    from agents.waypoint_follower import WaypointFollower
-    from envs import record_log
-    import models
-    from lmkf.noise import NoiseConfig
+    from lmkf_gym.agents.waypoint_follower import WaypointFollower
+    from lmkf_gym.envs import record_log
+    import lmkf_gym.models as models
+    from lmkf_gym.lmkf.noise import NoiseConfig
     sc = models.load_scenario(key.scenario)
     return record_log(key.scenario, WaypointFollower(sc.waypoints, key.speed_mps), speed_mps=key.speed_mps,
                       noise=NoiseConfig.noiseless(), max_steps=300)
@@ -261,7 +261,7 @@ def test_bad_perception_options_exit_2_naming_the_option_before_any_work(tmp_pat
 def _world(path, seed):
     """A 40 m x 30 m loop with trees 5-7 m off the route, shifted by ``seed`` (another world)."""
     import numpy as np
-    from models.scenarios import Scenario
+    from lmkf_gym.models.scenarios import Scenario
     rng = np.random.default_rng(seed)
     wp = np.array([[0, 0], [40, 0], [40, 30], [0, 30], [0, 0]], float)
     lm = np.concatenate([np.stack([np.linspace(2, 38, 6), np.full(6, y)], 1) for y in (-6.0, 6.0, 24.0, 36.0)])

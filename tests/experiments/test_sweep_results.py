@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from experiments import cli
-from experiments.analysis import figures
-from experiments.analysis.dataset import load, paired_ratio
+from lmkf_gym.experiments import cli
+from lmkf_gym.experiments.analysis import figures
+from lmkf_gym.experiments.analysis.dataset import load, paired_ratio
 from sweep_helpers import run_sweep
 from test_sweep import run_cli
 
@@ -65,7 +65,7 @@ def test_export_of_a_missing_database_is_a_clear_error(tmp_path, capsys):
 
 
 def test_fig3_plots_one_line_per_estimator_per_path(tiny_db):
-    from experiments.sweeps.store import open_store
+    from lmkf_gym.experiments.sweeps.store import open_store
     with open_store(tiny_db) as s:
         ds = load(tiny_db)
         curves = figures.fig3_curves(s, ds)
@@ -112,7 +112,7 @@ def test_the_report_refuses_to_overwrite_a_row_export_listing_runs_its_database_
 
 
 def test_navigation_rows_do_not_mix_with_replay_rows_of_the_same_path_and_noise():
-    from experiments.analysis.dataset import Dataset
+    from lmkf_gym.experiments.analysis.dataset import Dataset
     base = dict(scenario="closed_loop", speed_mps=1.0, wheelbase_m=1.0, sigma_v_mps=0.1, sigma_G_deg=1.0,
                 sigma_theta_deg=1.0, sigma_r_m=0.1, sigma_phi_deg=1.0, compass_bias_deg=0.0, hard_iron_x=0.0,
                 hard_iron_y=0.0, p_miss=0.0, clutter_per_epoch=0.0, estimator="lmkf", seed=0, status="ok")
@@ -134,8 +134,8 @@ def test_the_all_preset_writes_every_figure_with_bias_and_nav_cells_kept_apart(t
 
 # -- the step-by-step NEES test and the import of a row export --------------------------------
 def test_stepwise_nees_averages_over_runs_at_each_step_and_counts_the_steps_inside_the_band():
-    from experiments.analysis.dataset import stepwise_nees
-    from lmkf.metrics import nees_bounds
+    from lmkf_gym.experiments.analysis.dataset import stepwise_nees
+    from lmkf_gym.lmkf.metrics import nees_bounds
     # N = 2 runs: band chi2(4)/2 = [0.24, 5.57]; step 0 undefined (NaN in one run) is left out;
     # the run averages of steps 1-3 are 1, 2 and 100: two of three inside, one above
     t = stepwise_nees({0: np.array([np.nan, 1.0, 3.0, 100.0]), 1: np.array([0.0, 1.0, 1.0, 100.0])})
@@ -152,7 +152,7 @@ def test_stepwise_nees_averages_over_runs_at_each_step_and_counts_the_steps_insi
 
 
 def test_stepwise_nees_of_consistent_runs_is_about_95_percent_inside():
-    from experiments.analysis.dataset import stepwise_nees
+    from lmkf_gym.experiments.analysis.dataset import stepwise_nees
     rng = np.random.default_rng(0)
     ok = stepwise_nees({i: rng.chisquare(2, 4000) for i in range(50)})
     assert 0.93 < ok.fraction_inside < 0.97 and ok.time_average == pytest.approx(2.0, abs=0.02)
@@ -162,8 +162,8 @@ def test_stepwise_nees_of_consistent_runs_is_about_95_percent_inside():
 
 
 def test_a_row_export_imports_back_into_an_equal_database(tmp_path, capsys):
-    from experiments import cli
-    from experiments.analysis.dataset import export_rows, import_rows, load
+    from lmkf_gym.experiments import cli
+    from lmkf_gym.experiments.analysis.dataset import export_rows, import_rows, load
     argv = ["sweep", "--db", str(tmp_path / "a.db"), "--log-dir", str(tmp_path / "logs"), "--out",
             str(tmp_path / "out"), "--log-source", "tiny", "--no-progress", "--no-figures", "--preset", "fig3",
             "--estimators", "lmkf,ekf", "--runs", "2", "--workers", "1"]
@@ -206,7 +206,7 @@ def test_a_row_export_imports_back_into_an_equal_database(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_report_grades_against_the_papers_lmkf_tests_consistency_step_by_step_and_links_other_pages(tmp_path):
-    from experiments.analysis import report
+    from lmkf_gym.experiments.analysis import report
     argv = ["sweep", "--db", str(tmp_path / "r.db"), "--log-dir", str(tmp_path / "logs"), "--out",
             str(tmp_path / "out"), "--log-source", "tiny", "--no-progress", "--no-figures", "--preset", "fig4",
             "--estimators", "lmkf,lmkf_nosteer,ekf", "--runs", "3", "--workers", "1"]
@@ -230,8 +230,8 @@ def test_report_grades_against_the_papers_lmkf_tests_consistency_step_by_step_an
 def test_an_export_of_a_sweep_with_overrides_imports_with_the_same_options(tmp_path, capsys):
     """`results import` takes the sweep's --preset and perception options: the rows of a sweep
     run with --unknown-association match only configurations built with it."""
-    from experiments import cli
-    from experiments.analysis.dataset import export_rows, import_rows, load
+    from lmkf_gym.experiments import cli
+    from lmkf_gym.experiments.analysis.dataset import export_rows, import_rows, load
     argv = ["sweep", "--db", str(tmp_path / "a.db"), "--log-dir", str(tmp_path / "logs"), "--out",
             str(tmp_path / "out"), "--log-source", "tiny", "--no-progress", "--no-figures", "--preset", "fig3",
             "--estimators", "lmkf,ekf", "--runs", "2", "--workers", "1", "--unknown-association"]
@@ -256,7 +256,7 @@ def test_the_committed_cluttered_nav_export_rebuilds_its_database(tmp_path, caps
     ran with, and `results nav` prints its table again (e.g. LMKF 82 % at 2 m/s, 5 deg)."""
     import pathlib
 
-    from experiments import cli
+    from lmkf_gym.experiments import cli
     repo = pathlib.Path(__file__).resolve().parents[2]
     monkeypatch.chdir(repo)
     db = str(tmp_path / "nav.db")
@@ -276,7 +276,7 @@ def test_the_committed_perception_export_rebuilds_its_database(tmp_path, capsys,
     logs recorded afresh (the physics reproduces the study's log digests)."""
     import pathlib
 
-    from experiments import cli
+    from lmkf_gym.experiments import cli
     monkeypatch.chdir(pathlib.Path(__file__).resolve().parents[2])
     assert cli.main(["results", "import", "--csv", "docs/results/perception_rows.csv.gz", "--db",
                      str(tmp_path / "p.db"), "--log-dir", str(tmp_path / "logs"), "--preset", "perception"]) == 0

@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("torch")
 
-from experiments.navigation.train import read_curve, train  # noqa: E402
+from lmkf_gym.experiments.navigation.train import read_curve, train  # noqa: E402
 
 TINY = dict(n_steps=64, batch_size=32, n_epochs=2, checkpoint_every=64, verbose=False)
 #: an easy fixed world: the first metres of the stored open_loop route, a short time limit
@@ -18,7 +18,7 @@ EASY = dict(scenario="open_loop", max_speed_mps=3.0)
 
 @pytest.mark.slow
 def test_train_writes_the_run_and_skips_a_finished_one(tmp_path, capsys):
-    from experiments.cli import main
+    from lmkf_gym.experiments.cli import main
 
     out = tmp_path / "run"
     assert main(["train", "--algo", "ppo", "--estimator", "lmkf", "--timesteps", "128", "--envs", "1",
@@ -83,7 +83,7 @@ def test_bad_arguments_are_clear_errors(tmp_path):
 
 @pytest.mark.slow
 def test_evaluate_json_has_the_documented_keys_and_pairs_worlds(tmp_path, capsys):
-    from experiments.cli import main
+    from lmkf_gym.experiments.cli import main
 
     run = tmp_path / "run"
     train("lmkf", timesteps=64, n_envs=1, out=str(run), subprocess=False, **TINY)
@@ -93,8 +93,8 @@ def test_evaluate_json_has_the_documented_keys_and_pairs_worlds(tmp_path, capsys
     s = json.loads(capsys.readouterr().out)
     assert {"success_rate", "collision_rate", "mean_time_to_goal_s", "mean_cross_track_m", "episodes"} <= set(s)
     assert s["episodes"] == 2
-    from envs.worlds import WORLD_SPLITS
-    from experiments.navigation.evaluate import evaluate
+    from lmkf_gym.envs.worlds import WORLD_SPLITS
+    from lmkf_gym.experiments.navigation.evaluate import evaluate
 
     rows = evaluate("follower", "lmkf", episodes=2)
     seeds = [r["world_seed"] for r in rows]
@@ -115,7 +115,7 @@ def test_evaluate_json_has_the_documented_keys_and_pairs_worlds(tmp_path, capsys
 
 
 def test_evaluate_rejects_a_directory_without_a_policy(tmp_path):
-    from experiments.navigation.evaluate import evaluate
+    from lmkf_gym.experiments.navigation.evaluate import evaluate
 
     with pytest.raises(ValueError, match="policy.zip"):
         evaluate(str(tmp_path), "lmkf", episodes=1)
@@ -136,7 +136,7 @@ def test_a_short_training_on_an_easy_world_raises_the_return(tmp_path):
 
 @pytest.mark.slow
 def test_policy_study_trains_evaluates_pairs_and_resumes(tmp_path):
-    from experiments.navigation.study import run_study
+    from lmkf_gym.experiments.navigation.study import run_study
 
     out = tmp_path / "study"
     kw = dict(estimators=("lmkf", "ekf"), seeds=(0,), timesteps=64, eval_levels=(0,), episodes=1, n_envs=1,
@@ -159,7 +159,7 @@ def test_policy_study_trains_evaluates_pairs_and_resumes(tmp_path):
 
 @pytest.mark.slow
 def test_policy_study_curriculum_selects_each_stage_on_validation_and_shapes_only_the_last(tmp_path):
-    from experiments.navigation.study import run_study
+    from lmkf_gym.experiments.navigation.study import run_study
 
     out = tmp_path / "study"
     s = run_study(str(out), estimators=("lmkf",), seeds=(0,), timesteps=128, curriculum=True, curriculum_timesteps=64,
@@ -183,7 +183,7 @@ def test_a_runs_cpu_time_does_not_include_what_its_process_spent_before(tmp_path
 
 @pytest.mark.slow
 def test_policy_study_imitation_start_is_per_seed_and_ppo_continues_from_it(tmp_path):
-    from experiments.navigation.study import IMITATION_SEED_STRIDE, run_study
+    from lmkf_gym.experiments.navigation.study import IMITATION_SEED_STRIDE, run_study
 
     out = tmp_path / "study"
     kw = dict(estimators=("lmkf",), seeds=(1,), timesteps=64, train_difficulty=0, eval_levels=(0,), episodes=1,
@@ -208,8 +208,8 @@ def test_the_committed_policy_study_tables_are_those_of_its_committed_episodes()
     import csv
     import pathlib
 
-    from experiments.navigation.stats import iqm_ci, summarise
-    from experiments.navigation.study import _typed
+    from lmkf_gym.experiments.navigation.stats import iqm_ci, summarise
+    from lmkf_gym.experiments.navigation.study import _typed
 
     root = pathlib.Path(__file__).resolve().parents[2] / "docs" / "results" / "policy_study"
     summary = json.loads((root / "summary.json").read_text())
@@ -232,7 +232,7 @@ def test_the_committed_policy_study_tables_are_those_of_its_committed_episodes()
 
 
 def test_paired_differences_match_a_direct_count_and_refuse_unpaired_episodes():
-    from experiments.navigation.stats import paired
+    from lmkf_gym.experiments.navigation.stats import paired
 
     def ep(i, success, collision, t):
         return dict(episode=i, world_seed=100 + i, success=success, collision=collision, time_s=t)
@@ -258,7 +258,7 @@ def test_paired_differences_match_a_direct_count_and_refuse_unpaired_episodes():
 def test_iqm_and_bootstrap_intervals_match_direct_computations():
     from scipy.stats import trim_mean
 
-    from experiments.navigation.stats import bootstrap_ci, iqm, iqm_ci
+    from lmkf_gym.experiments.navigation.stats import bootstrap_ci, iqm, iqm_ci
 
     scores = np.array([[0.9, 0.5], [0.7, 0.1], [1.0, 0.6]])
     assert iqm(scores) == pytest.approx(trim_mean(scores.ravel(), 0.25))
@@ -274,7 +274,7 @@ def test_sigterm_stops_a_run_with_its_policy_and_a_rerun_resumes(tmp_path):
     import signal
 
     out = tmp_path / "run"
-    import experiments.navigation.train as tr
+    import lmkf_gym.experiments.navigation.train as tr
 
     original = tr._write_curve
 
@@ -297,8 +297,8 @@ def test_sigterm_stops_a_run_with_its_policy_and_a_rerun_resumes(tmp_path):
 def test_the_committed_policies_load_and_act_on_the_policy_observation():
     import pathlib
 
-    from agents.ppo_policy import PPOPolicy
-    from experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.agents.ppo_policy import PPOPolicy
+    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     root = pathlib.Path(__file__).resolve().parents[2] / "agents" / "policies"
     for name, estimator in (("lmkf_seed0", "lmkf"), ("truth_seed0", "truth")):
@@ -317,7 +317,7 @@ def test_linear_learning_rate_reaches_its_final_value_and_survives_a_resume(tmp_
     run's last step, also after a resume (SB3 computes the fraction from the run's total)."""
     from stable_baselines3 import PPO
 
-    from experiments.navigation.train import LinearRate
+    from lmkf_gym.experiments.navigation.train import LinearRate
 
     rate = LinearRate(3e-4, 1e-5)
     assert rate(1.0) == pytest.approx(3e-4) and rate(0.0) == pytest.approx(1e-5)
@@ -336,10 +336,10 @@ def test_linear_learning_rate_reaches_its_final_value_and_survives_a_resume(tmp_
 
 @pytest.mark.slow
 def test_select_checkpoint_evaluates_every_checkpoint_on_validation_worlds_and_copies_the_best(tmp_path, capsys):
-    from agents.ppo_policy import PPOPolicy
-    from envs.worlds import WORLD_SPLITS
-    from experiments.cli import main
-    from experiments.navigation.evaluate import evaluate
+    from lmkf_gym.agents.ppo_policy import PPOPolicy
+    from lmkf_gym.envs.worlds import WORLD_SPLITS
+    from lmkf_gym.experiments.cli import main
+    from lmkf_gym.experiments.navigation.evaluate import evaluate
 
     out = tmp_path / "run"
     train("lmkf", timesteps=128, n_envs=1, out=str(out), subprocess=False, **TINY)  # ckpt_64, ckpt_128 + final
@@ -360,7 +360,7 @@ def test_select_checkpoint_evaluates_every_checkpoint_on_validation_worlds_and_c
     # a rerun evaluates nothing again
     assert main(["select-checkpoint", str(out), "--episodes", "2"]) == 0
     assert "validation worlds" not in capsys.readouterr().out
-    from experiments.navigation.select import select
+    from lmkf_gym.experiments.navigation.select import select
 
     with pytest.raises(ValueError, match="no config.json"):
         select(str(tmp_path))
@@ -379,8 +379,8 @@ def test_init_log_std_sets_the_starting_action_spread(tmp_path):
 
 @pytest.mark.slow
 def test_imitate_fits_the_follower_and_gives_a_policy_train_can_start_from(tmp_path):
-    from agents.ppo_policy import PPOPolicy
-    from experiments.navigation.imitate import collect, fit, imitate
+    from lmkf_gym.agents.ppo_policy import PPOPolicy
+    from lmkf_gym.experiments.navigation.imitate import collect, fit, imitate
 
     obs, actions, returns, eps = collect("lmkf", 0, episodes=1, seed=3, noise=0.1, verbose=False)
     assert eps[0]["success"] and len(actions) == eps[0]["steps"] == len(returns)
@@ -404,8 +404,8 @@ def test_imitate_takes_the_env_options_of_train_and_evaluate(tmp_path, capsys):
     """`lmkf-gym imitate --landmarks lidar --world-kwargs JSON`: the follower's demonstrations on
     lidar landmarks (the env keywords recorded in config.json, as train records them); a bad
     --world-kwargs is a clear error before any episode runs."""
-    from experiments.cli import main
-    from experiments.navigation.imitate import collect
+    from lmkf_gym.experiments.cli import main
+    from lmkf_gym.experiments.navigation.imitate import collect
 
     out = tmp_path / "bc"
     assert main(["imitate", "--difficulty", "0", "--episodes", "1", "--epochs", "1", "--landmarks", "lidar",
@@ -430,9 +430,9 @@ def test_the_committed_level1_policy_drives_a_held_out_forest_world_to_the_goal(
     evaluation, episode 0): goal reached, no tree hit, close to the route."""
     import pathlib
 
-    from agents.ppo_policy import PPOPolicy
-    from experiments.navigation.evaluate import run_episode
-    from experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.agents.ppo_policy import PPOPolicy
+    from lmkf_gym.experiments.navigation.evaluate import run_episode
+    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     root = pathlib.Path(__file__).resolve().parents[2] / "agents" / "policies"
     policy = PPOPolicy.load(str(root / "lmkf_d1_seed0"))
@@ -451,9 +451,9 @@ def test_the_committed_lidar_policy_drives_a_held_out_forest_world_on_lidar_land
     import csv
     import pathlib
 
-    from agents.ppo_policy import PPOPolicy
-    from experiments.navigation.evaluate import run_episode
-    from experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.agents.ppo_policy import PPOPolicy
+    from lmkf_gym.experiments.navigation.evaluate import run_episode
+    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     repo = pathlib.Path(__file__).resolve().parents[2]
     policy = PPOPolicy.load(str(repo / "agents" / "policies" / "lmkf_d1_lidar_seed0"))

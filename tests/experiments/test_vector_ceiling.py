@@ -9,8 +9,8 @@ import gymnasium as gym
 from gymnasium import spaces
 from gymnasium.utils.env_checker import check_env
 
-from experiments.bench import vector_ceiling
-from experiments.bench.vector_ceiling import BusyEnv
+from lmkf_gym.experiments.bench import vector_ceiling
+from lmkf_gym.experiments.bench.vector_ceiling import BusyEnv
 
 SPACE = spaces.Dict({"pose": spaces.Box(-np.inf, np.inf, (3,), np.float64), "mask": spaces.Box(0.0, 1.0, (4,), np.float64)})
 OBS = {"pose": np.array([1.0, -2.0, 0.5]), "mask": np.array([1.0, 0.0, 1.0, 0.0])}

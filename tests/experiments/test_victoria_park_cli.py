@@ -22,8 +22,8 @@ import json
 import numpy as np
 import pytest
 
-from experiments.cli import main
-from experiments.realdata import victoria_park as cli_vp
+from lmkf_gym.experiments.cli import main
+from lmkf_gym.experiments.realdata import victoria_park as cli_vp
 
 N_SCANS = 2500
 BOUND_M = 5.0
@@ -124,8 +124,8 @@ def test_missing_data_is_a_clear_error(tmp_path, capsys):
 
 
 def test_run_estimator_reports_a_failing_filter_instead_of_crashing():
-    from lmkf.datasets import victoria_park as vp
-    from lmkf.dead_reckoning import DeadReckoning
+    from lmkf_gym.lmkf.datasets import victoria_park as vp
+    from lmkf_gym.lmkf.dead_reckoning import DeadReckoning
 
     class Broken(DeadReckoning):
         def update(self, detections):
@@ -139,7 +139,7 @@ def test_run_estimator_reports_a_failing_filter_instead_of_crashing():
 
 
 def test_sigma_theta_measured_uses_the_heading_validation_error(capsys):
-    from lmkf.datasets import victoria_park as vp
+    from lmkf_gym.lmkf.datasets import victoria_park as vp
     data = _json_run(capsys, "--estimators", "dead_reckoning", "--max-scans", "50", "--no-plot",
                      "--sigma-theta-deg", "measured")
     import math

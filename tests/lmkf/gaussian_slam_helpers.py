@@ -13,10 +13,10 @@ import math
 
 import numpy as np
 
-from agents import WaypointFollower
-from lmkf.estimator import Control, Detections
-from lmkf.kinematic import simulate_log
-from lmkf.noise import NoiseConfig
+from lmkf_gym.agents import WaypointFollower
+from lmkf_gym.lmkf.estimator import Control, Detections
+from lmkf_gym.lmkf.kinematic import simulate_log
+from lmkf_gym.lmkf.noise import NoiseConfig
 
 # A counter-clockwise square: heading 0, pi/2, +-pi (the west leg), -pi/2.
 SQUARE = np.array([[40.0, 0.0], [40.0, 40.0], [0.0, 40.0], [0.0, 0.0]])

@@ -10,8 +10,8 @@ import functools
 
 import numpy as np
 
-from agents.waypoint_follower import WaypointFollower
-from lmkf.kinematic import simulate_log
+from lmkf_gym.agents.waypoint_follower import WaypointFollower
+from lmkf_gym.lmkf.kinematic import simulate_log
 
 # Counter-clockwise square: headings 0, pi/2, +-pi (west leg), -pi/2, so every loop crosses +-pi.
 SQUARE = np.array([[60.0, 0.0], [60.0, 60.0], [0.0, 60.0], [0.0, 0.0]])

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
+from lmkf_gym.lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
 
 
 def test_nis_and_logdet_equal_dense_linear_algebra():
@@ -42,7 +42,7 @@ def test_known_ids_map_to_indices_or_new():
 
 
 def test_repeated_ids_small_epochs_agree_with_the_numpy_path():
-    from lmkf import association as A
+    from lmkf_gym.lmkf import association as A
     rng = np.random.default_rng(0)
     for _ in range(500):
         ids = rng.integers(-1, 8, rng.integers(0, 2 * A._SMALL_EPOCH + 5))

@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-import lmkf
-from lmkf.config import FilterConfig
-from lmkf.estimator import Control, Detections
-from lmkf.log import LogNotFoundError, SensorLog
-from lmkf.noise import NoiseConfig
-from lmkf.validation import check_control, clean_detections
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.lmkf.config import FilterConfig
+from lmkf_gym.lmkf.estimator import Control, Detections
+from lmkf_gym.lmkf.log import LogNotFoundError, SensorLog
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.lmkf.validation import check_control, clean_detections
 from lmkf_scenes import square_log
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.linalg import blas
 
-from lmkf import blas_threads
+from lmkf_gym.lmkf import blas_threads
 
 
 def test_single_threaded_sets_one_thread_and_restores():

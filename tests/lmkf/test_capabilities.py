@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-import lmkf
-from lmkf.association import repeated_ids
-from lmkf.estimator import CAPABILITIES, Control, Detections
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.lmkf.association import repeated_ids
+from lmkf_gym.lmkf.estimator import CAPABILITIES, Control, Detections
 
 LANDMARKS = np.array([[10.0, 3.0], [12.0, -4.0], [20.0, 1.0]])
 

@@ -10,11 +10,11 @@ from filterpy.kalman import spherical_radial_sigmas
 from scipy.linalg import block_diag
 
 from gaussian_slam_helpers import f_motion, g_init, h_obs, loop_log, run, wrap
-from lmkf.cubature import CKF, ICKF, CKFConfig
-from lmkf.ekf import EKF
-from lmkf.estimator import Control, Detections
-from lmkf.noise import NoiseConfig
-from lmkf.registry import make_estimator
+from lmkf_gym.lmkf.cubature import CKF, ICKF, CKFConfig
+from lmkf_gym.lmkf.ekf import EKF
+from lmkf_gym.lmkf.estimator import Control, Detections
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.lmkf.registry import make_estimator
 
 
 def circ_mean(values, centre):

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from gaussian_slam_helpers import f_motion, g_init, h_obs, is_symmetric_psd, loop_log, run, wrap
-from lmkf.ekf import EKF, EKFCompass, EKFConfig
-from lmkf.estimator import Control, Detections
-from lmkf.noise import NoiseConfig
-from lmkf.registry import make_estimator
+from lmkf_gym.lmkf.ekf import EKF, EKFCompass, EKFConfig
+from lmkf_gym.lmkf.estimator import Control, Detections
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.lmkf.registry import make_estimator
 
 
 # -- an independent dense EKF-SLAM: full F, G, H matrices, textbook formulas -----------------

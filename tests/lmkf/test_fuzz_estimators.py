@@ -34,8 +34,8 @@ import pytest
 from hypothesis import HealthCheck, Phase, given, seed, settings
 from hypothesis import strategies as st
 
-import lmkf
-from lmkf.estimator import Control, Detections
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.lmkf.estimator import Control, Detections
 
 TOL = 1e-9
 EXAMPLES = int(os.environ.get("LMKF_FUZZ_EXAMPLES", "40"))
@@ -261,7 +261,7 @@ CANCELLATION = (dict(sigma_v_mps=1e-6, sigma_G_rad=10.0, sigma_theta_rad=1e-6, s
 
 
 def test_cancellation_of_a_huge_prior_variance_is_checked_and_repaired(monkeypatch):
-    import lmkf.lmkf_filter
+    import lmkf_gym.lmkf.lmkf_filter
     cfg, ops = CANCELLATION
     est = run_sequence("lmkf", cfg, ops)
     assert est.stats.covariance_repairs == 1
@@ -292,7 +292,7 @@ SHRUNK_CANCELLATIONS = {
                   wheelbase_m=1.0, known_association=True, initial_position_std_m=0.0),
              [_STEP0, _STEP0, seeded_epoch(1, 40, PI), ("predict", dict(v=50.0, G=1.5, h=PI, dt=100.0)),
               seeded_epoch(0, 40, PI)],
-             ("lmkf.lmkf_filter", "CANCELLATION_RATIO", math.inf)),
+             ("lmkf_gym.lmkf.lmkf_filter", "CANCELLATION_RATIO", math.inf)),
     # sigma_v = 10 m/s standing still for 100 s (position variance 1e6), then sigma_r = 1e-6
     # detections: the largest variance fell by 4.1e4, under the old 1e6 threshold of the
     # spectrum check; full covariance at -4.2e-9 (lmkf.gaussian_map.CANCELLATION_RATIO)
@@ -300,7 +300,7 @@ SHRUNK_CANCELLATIONS = {
                          wheelbase_m=1.0, known_association=True),
                     [_STEP0, _STEP0, ("predict", dict(v=0.0, G=1.5, h=PI, dt=100.0)), seeded_epoch(9, 40, PI),
                      _STEP0, ("predict", dict(v=0.0, G=0.0, h=PI, dt=100.0)), seeded_epoch(0, 40, PI)],
-                    ("lmkf.gaussian_map", "CANCELLATION_RATIO", 1e6)),
+                    ("lmkf_gym.lmkf.gaussian_map", "CANCELLATION_RATIO", 1e6)),
 }
 
 
@@ -318,7 +318,7 @@ def test_shrunk_cancellation_cases_stay_valid_and_failed_without_their_safeguard
 def test_the_cancellation_check_stays_off_on_sane_noise(monkeypatch):
     """The same sequence at the paper's Table 1 noise and a 0.5 m step never runs the O(n^3)
     check (the fast path; nor does the bench's closed-loop replay at 0.1-10x that noise)."""
-    import lmkf.lmkf_filter
+    import lmkf_gym.lmkf.lmkf_filter
 
     def no_check(self):
         raise AssertionError("Cholesky check on sane input")
@@ -336,7 +336,7 @@ def test_a_landmark_estimate_at_the_sensor_warns_nowhere():
     are NaN without a division by zero, and nearest-neighbour association gives it no match."""
     import warnings
 
-    from lmkf.vehicle import observe_jacobians
+    from lmkf_gym.lmkf.vehicle import observe_jacobians
     ops = [("update", dict(r=[1e-300], b=[0.0], ids=[-1], h=0.0)),
            ("predict", dict(v=1.0, G=0.0, h=0.0, dt=1.0)),
            ("update", dict(r=[1e-17], b=[0.0], ids=[-1], h=0.0)),
@@ -398,7 +398,7 @@ def test_isam2_regression_cases_stay_valid_and_count_their_repairs(case):
 def test_isam2_guard_skips_an_epoch_that_fails_even_when_rebuilt(monkeypatch):
     """Without the near-range drop the degenerate factor reaches iSAM2: the guarded update
     rebuilds, fails again and leaves the epoch's landmark factors out (counted), no exception."""
-    import lmkf.isam2
+    import lmkf_gym.lmkf.isam2
     monkeypatch.setattr(lmkf.isam2, "MIN_RANGE_M", 0.0)
     est = run_sequence("isam2", _TINY, [("update", dict(r=[1e-6, 3.0], b=[PI, 0.0], ids=[0, 1], h=PI)),
                                         ("predict", dict(v=1.0, G=0.0, h=0.0, dt=0.1)),

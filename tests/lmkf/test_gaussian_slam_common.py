@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from gaussian_slam_helpers import is_symmetric_psd, loop_log, run, state_violation, wrap
-from lmkf.estimator import Control, Detections, StateOverflowError
-from lmkf.registry import make_estimator
+from lmkf_gym.lmkf.estimator import Control, Detections, StateOverflowError
+from lmkf_gym.lmkf.registry import make_estimator
 
 GAUSSIAN = ["ekf", "ekf_compass", "ckf", "ickf"]
 
@@ -66,7 +66,7 @@ def test_replay_equals_the_previous_implementation_to_round_off(name, cfg):
     # position covariance to ~2e-9 of its scale: after the first prediction P_vv is singular
     # up to round-off, so which square root the rule uses (Cholesky or eigen) turns on the
     # sign of a 1e-21 pivot, and the cubature rule depends on the square root at third order.
-    from lmkf.replay import replay
+    from lmkf_gym.lmkf.replay import replay
     log = loop_log(n_landmarks=15, n_steps=1500, seed=21)
     new = replay(log, make_estimator(name, capacity_landmarks=4, **cfg))
     old = replay(log, _legacy(name, capacity_landmarks=4, **cfg))

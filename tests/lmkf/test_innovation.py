@@ -5,9 +5,9 @@ the NIS: on a log whose noise the filter assumes, nu^T S^-1 nu averages 2 per de
 import numpy as np
 import pytest
 
-from lmkf.estimator import Control, Detections
-from lmkf.noise import NoiseConfig
-from lmkf.replay import build_estimator
+from lmkf_gym.lmkf.estimator import Control, Detections
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.lmkf.replay import build_estimator
 from lmkf_scenes import square_log
 
 #: estimators consistent on this log: the mean NIS of 2-d innovations must be 2 (band below);

@@ -12,9 +12,9 @@ import math
 import numpy as np
 import pytest
 
-import lmkf
-from lmkf.estimator import Control, Detections
-from lmkf.replay import build_estimator
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.lmkf.estimator import Control, Detections
+from lmkf_gym.lmkf.replay import build_estimator
 from lmkf_scenes import square_log
 
 

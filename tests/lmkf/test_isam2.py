@@ -8,8 +8,8 @@ import math
 import numpy as np
 import pytest
 
-import lmkf
-from lmkf import registry
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.lmkf import registry
 from lmkf_scenes import square_log
 
 gtsam = pytest.importorskip("gtsam")
@@ -91,8 +91,8 @@ def test_isam2_estimate_equals_the_batch_optimum_of_the_same_graph():
     """Right after an epoch's update, iSAM2's estimate is the optimum of the graph so far when
     it relinearises at every update (the default does every 10th) and iterates (one
     Gauss-Newton step per iSAM2 update; the default takes one per epoch)."""
-    from lmkf.estimator import Control, Detections
-    from lmkf.replay import build_estimator
+    from lmkf_gym.lmkf.estimator import Control, Detections
+    from lmkf_gym.lmkf.replay import build_estimator
 
     log = square_log(1200).truncated(101).with_noise(lmkf.NoiseConfig.from_degrees(sigma_theta_deg=3.0), 6)
     est = build_estimator("isam2", log, estimator_config=dict(relinearize_threshold=1e-9, relinearize_skip=1,
@@ -155,8 +155,8 @@ def test_unknown_association_finds_the_same_map_as_known_ids():
 
 
 def test_lever_arm_uses_the_sensor_pose():
-    from lmkf.kinematic import simulate_log
-    from lmkf.vehicle import observe
+    from lmkf_gym.lmkf.kinematic import simulate_log
+    from lmkf_gym.lmkf.vehicle import observe
     log = square_log(400)
     off = (0.8, 0.4)
     z = observe(log.true_pose[log.det_step], log.landmarks[log.det_id], off)

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
-import lmkf
-from lmkf import metrics
-from lmkf.estimator import Control, Detections
-from lmkf.lmkf_filter import LMKF, LMKFConfig
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.lmkf import metrics
+from lmkf_gym.lmkf.estimator import Control, Detections
+from lmkf_gym.lmkf.lmkf_filter import LMKF, LMKFConfig
 from lmkf_scenes import square_log
 
 

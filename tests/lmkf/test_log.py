@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-import lmkf
-from lmkf.log import LogFormatError, SensorLog
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.lmkf.log import LogFormatError, SensorLog
 from lmkf_scenes import square_log
 
 

@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from lmkf.log import _ARRAYS, LogFormatError, SensorLog
+from lmkf_gym.lmkf.log import _ARRAYS, LogFormatError, SensorLog
 from lmkf_scenes import square_log
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lmkf import metrics as M
+from lmkf_gym.lmkf import metrics as M
 
 
 @pytest.mark.parametrize("n_runs, dim, expected", [(50, 2, (1.48, 2.59)), (50, 3, (2.36, 3.72)),

@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from lmkf.config import FilterConfig
-from lmkf.kinematic import simulate_log
-from lmkf.model_error import ModelError, measure_model_error, motion_residuals
-from lmkf.noise import NoiseConfig
-from lmkf.replay import replay
+from lmkf_gym.lmkf.config import FilterConfig
+from lmkf_gym.lmkf.kinematic import simulate_log
+from lmkf_gym.lmkf.model_error import ModelError, measure_model_error, motion_residuals
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.lmkf.replay import replay
 
 
 def _straight(n=200, v=2.0, G=0.0):

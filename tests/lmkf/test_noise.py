@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from lmkf.noise import NoiseConfig, compass_error_free, noisy_controls, noisy_detections
+from lmkf_gym.lmkf.noise import NoiseConfig, compass_error_free, noisy_controls, noisy_detections
 
 
 def test_defaults_are_the_papers_table_1():

@@ -5,14 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from lmkf import replay
-from lmkf.kinematic import simulate_log
-from lmkf.estimator import Detections, Estimator
-from lmkf.noise import NoiseConfig
-from lmkf.perception.audit import AuditedEstimator
-from lmkf.perception.logs import lidar_log
-from lmkf.perception.synthetic import synthetic_scan
-from lmkf.replay import build_estimator
+from lmkf_gym.lmkf import replay
+from lmkf_gym.lmkf.kinematic import simulate_log
+from lmkf_gym.lmkf.estimator import Detections, Estimator
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.lmkf.perception.audit import AuditedEstimator
+from lmkf_gym.lmkf.perception.logs import lidar_log
+from lmkf_gym.lmkf.perception.synthetic import synthetic_scan
+from lmkf_gym.lmkf.replay import build_estimator
 
 LANDMARKS = np.array([[5, -6], [15, -6], [28, -2], [38, 10], [28, 22], [15, 26], [5, 26],
                       [-8, 22], [-18, 10], [-8, -2], [10, 10], [20, 10]], float)
@@ -20,7 +20,7 @@ RADIUS = 0.3
 
 
 def _tiny():
-    from agents.waypoint_follower import WaypointFollower
+    from lmkf_gym.agents.waypoint_follower import WaypointFollower
     wp = np.array([[0, 0], [20, 0], [30, 10], [20, 20], [0, 20], [-10, 10], [0, 0]], float)
     log = simulate_log(LANDMARKS, WaypointFollower(wp, 2.0), 900, noise=NoiseConfig.noiseless())
     steps, scans = [], []

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from lmkf.noise import NoiseConfig, noisy_scan
-from lmkf.perception import TreeDetections, TreeExtractor, TreeExtractorConfig, extract_trees
-from lmkf.perception.synthetic import beam_angles, synthetic_scan
+from lmkf_gym.lmkf.noise import NoiseConfig, noisy_scan
+from lmkf_gym.lmkf.perception import TreeDetections, TreeExtractor, TreeExtractorConfig, extract_trees
+from lmkf_gym.lmkf.perception.synthetic import beam_angles, synthetic_scan
 
 NOISE = NoiseConfig(lidar_p_dropout=0.0)  # LMS-class default: sigma 10 mm, 10 mm quantisation
 CFG = TreeExtractorConfig.from_noise(NOISE)

@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-import lmkf
-from lmkf.estimator import Estimator
-from lmkf.lmkf_filter import LMKF
-from lmkf.replay import build_estimator
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.lmkf.estimator import Estimator
+from lmkf_gym.lmkf.lmkf_filter import LMKF
+from lmkf_gym.lmkf.replay import build_estimator
 from lmkf_scenes import square_log
 
 

@@ -7,9 +7,9 @@ import os
 import numpy as np
 import pytest
 
-import lmkf
-from lmkf import metrics as M
-from lmkf import trajectory_io as T
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.lmkf import metrics as M
+from lmkf_gym.lmkf import trajectory_io as T
 from lmkf_scenes import square_log
 
 

@@ -8,8 +8,8 @@ import copy
 import numpy as np
 import pytest
 
-from lmkf import metrics as M
-from lmkf import trajectory_io as T
+from lmkf_gym.lmkf import metrics as M
+from lmkf_gym.lmkf import trajectory_io as T
 
 evo_fi = pytest.importorskip("evo.tools.file_interface")
 from evo.core import metrics as evo_metrics  # noqa: E402

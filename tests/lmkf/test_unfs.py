@@ -10,14 +10,14 @@ import pytest
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter, unscented_transform
 from filterpy.monte_carlo import stratified_resample, systematic_resample
 
-import lmkf
-from lmkf.estimator import Control, Detections
-from lmkf.landmarks import landmark_position
-from lmkf.noise import NoiseConfig
-from lmkf.registry import make_estimator
-from lmkf.replay import build_estimator, replay
-from lmkf.unfs import EPS, UnFSConfig, UnscentedFastSLAM, resample_indices, sut_weights
-from lmkf.vehicle import motion, observe
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.lmkf.estimator import Control, Detections
+from lmkf_gym.lmkf.landmarks import landmark_position
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.lmkf.registry import make_estimator
+from lmkf_gym.lmkf.replay import build_estimator, replay
+from lmkf_gym.lmkf.unfs import EPS, UnFSConfig, UnscentedFastSLAM, resample_indices, sut_weights
+from lmkf_gym.lmkf.vehicle import motion, observe
 from lmkf_scenes import square_log
 
 ALPHA, BETA, KAPPA = 0.9, 2.0, 0.0

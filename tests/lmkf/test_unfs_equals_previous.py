@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 import legacy_unfs
-from lmkf.estimator import Control, Detections
-from lmkf.noise import NoiseConfig
-from lmkf.replay import build_estimator
-from lmkf.unfs import UnFSConfig, UnscentedFastSLAM
+from lmkf_gym.lmkf.estimator import Control, Detections
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.lmkf.replay import build_estimator
+from lmkf_gym.lmkf.unfs import UnFSConfig, UnscentedFastSLAM
 from lmkf_scenes import square_log
 
 TOL = 1e-9
@@ -154,6 +154,6 @@ def test_spreads_beyond_pi_take_the_wrapped_branches_and_still_equal(offset):
 
 
 if __name__ == "__main__":
-    from experiments.sweeps.logs import load_cached
+    from lmkf_gym.experiments.sweeps.logs import load_cached
     cached = load_cached(sys.argv[1]).with_noise(NoiseConfig(), seed=0)
     print({"steps": cached.n_steps, **lockstep(cached)})

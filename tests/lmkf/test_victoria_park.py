@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from lmkf.datasets import victoria_park as vp
+from lmkf_gym.lmkf.datasets import victoria_park as vp
 
 
 @pytest.fixture(scope="module")

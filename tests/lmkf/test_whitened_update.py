@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from lmkf.whitened_update import whiten
+from lmkf_gym.lmkf.whitened_update import whiten
 
 
 def test_whiten_equals_the_gain_form():

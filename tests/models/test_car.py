@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from models.car import CarParams, ackermann_angles, bicycle_angle, car_xml
+from lmkf_gym.models.car import CarParams, ackermann_angles, bicycle_angle, car_xml
 
 
 def _fit_circle(pts):

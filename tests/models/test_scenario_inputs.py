@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import pytest
 
-from models.scenarios import MIN_ROUTE_LENGTH_M, Scenario, ScenarioFormatError, load_scenario
+from lmkf_gym.models.scenarios import MIN_ROUTE_LENGTH_M, Scenario, ScenarioFormatError, load_scenario
 
 GOOD = {"name": "hand", "waypoints": [[0, 0], [30, 0]], "landmarks": [[10, 5]],
         "landmark_radii": [0.3], "start_pose": [0, 0, 0], "seed": 4}

@@ -105,12 +105,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.lapack import dpotrf, dtrtri
 
-from lmkf.angles import wrap_angle
-from lmkf.estimator import Control
+from lmkf_gym.lmkf.angles import wrap_angle
+from lmkf_gym.lmkf.estimator import Control
 from legacy_gaussian.gaussian_map import GaussianMapConfig, GaussianSLAMBase, chol2_inv
-from lmkf.landmarks import landmark_position
-from lmkf.validation import check_control
-from lmkf.vehicle import motion, observe
+from lmkf_gym.lmkf.landmarks import landmark_position
+from lmkf_gym.lmkf.validation import check_control
+from lmkf_gym.lmkf.vehicle import motion, observe
 
 
 @dataclass(frozen=True)

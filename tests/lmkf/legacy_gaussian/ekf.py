@@ -57,13 +57,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lmkf.angles import wrap_angle
-from lmkf.blas_threads import single_threaded
-from lmkf.estimator import Control
+from lmkf_gym.lmkf.angles import wrap_angle
+from lmkf_gym.lmkf.blas_threads import single_threaded
+from lmkf_gym.lmkf.estimator import Control
 from legacy_gaussian.gaussian_map import GaussianMapConfig, GaussianSLAMBase, chol2_inv
-from lmkf.landmarks import initialise_landmark
-from lmkf.validation import check_control
-from lmkf.vehicle import motion_jacobians, observe_jacobians
+from lmkf_gym.lmkf.landmarks import initialise_landmark
+from lmkf_gym.lmkf.validation import check_control
+from lmkf_gym.lmkf.vehicle import motion_jacobians, observe_jacobians
 
 
 @dataclass(frozen=True)

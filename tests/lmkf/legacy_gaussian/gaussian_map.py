@@ -30,11 +30,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg.blas import dgemm
 
-from lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
-from lmkf.blas_threads import single_threaded
-from lmkf.config import FilterConfig
-from lmkf.estimator import Detections, Estimator
-from lmkf.validation import clean_detections
+from lmkf_gym.lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
+from lmkf_gym.lmkf.blas_threads import single_threaded
+from lmkf_gym.lmkf.config import FilterConfig
+from lmkf_gym.lmkf.estimator import Detections, Estimator
+from lmkf_gym.lmkf.validation import clean_detections
 
 POSE_DIM = 3
 
