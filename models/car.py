@@ -128,6 +128,11 @@ def _f(x: float) -> str:
     return f"{x:.6g}"
 
 
+def mjcf_float(x: float) -> float:
+    """``x`` at the precision the car's MJCF writes its numbers with (6 significant digits)."""
+    return float(_f(x))
+
+
 def car_body_xml(p: CarParams, pos=(0.0, 0.0, None), yaw: float = 0.0) -> str:
     """The ``<body name="chassis">`` element (with wheels and sites) as an MJCF string.
 

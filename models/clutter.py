@@ -28,6 +28,8 @@ BUSH_CENTRE_Z_M = 0.5
 #: per kind: the MuJoCo geom type, the height of its centre and its vertical half size (m)
 CLUTTER_SHAPES = {BOX: ("box", BOX_HEIGHT_M / 2, BOX_HEIGHT_M / 2),
                   BUSH: ("ellipsoid", BUSH_CENTRE_Z_M, BUSH_HALF_HEIGHT_M)}
+#: per kind: the geom colour (RGBA)
+CLUTTER_RGBA = {BOX: (0.55, 0.55, 0.6, 1.0), BUSH: (0.3, 0.45, 0.2, 1.0)}
 
 
 def clutter_problem(clutter) -> str | None:
@@ -42,21 +44,6 @@ def clutter_problem(clutter) -> str | None:
     if np.any(c[:, 4:] <= 0):
         return "clutter sizes (a, b) must all be > 0"
     return None
-
-
-def clutter_xml(clutter, group: int, rgba_box="0.55 0.55 0.6 1", rgba_bush="0.3 0.45 0.2 1", *,
-                names=None, z=None) -> str:
-    """MJCF geoms (one line each) of the clutter rows, named ``clutter_<i>`` (or ``names``);
-    ``z`` puts every geom's centre at that height instead of its kind's (a hidden pool)."""
-    lines = []
-    for i, (kind, x, y, yaw, a, b) in enumerate(np.asarray(clutter, dtype=float).reshape(-1, 6)):
-        q = f'{math.cos(yaw / 2):.9f} 0 0 {math.sin(yaw / 2):.9f}'
-        name = f"clutter_{i}" if names is None else names[i]
-        shape, zc, hz = CLUTTER_SHAPES[BOX if int(kind) == BOX else BUSH]
-        geom = (f'type="{shape}" pos="{x:.6f} {y:.6f} {zc if z is None else z}" '
-                f'size="{a:.6f} {b:.6f} {hz}" rgba="{rgba_box if int(kind) == BOX else rgba_bush}"')
-        lines.append(f'    <geom name="{name}" {geom} quat="{q}" group="{group}" contype="2" conaffinity="2"/>')
-    return "\n".join(lines)
 
 
 def place_clutter(waypoints, landmarks, radii, n: int, rng: np.random.Generator, *,

@@ -25,6 +25,13 @@ JSON file format::
      "landmarks": [[x, y], ...],             # row index = landmark id
      "landmark_radii": [r, ...],             # trunk radius of each landmark (m)
      "clutter": [[kind, x, y, yaw, a, b], ...]}  # optional: boxes, walls, bushes (models.clutter)
+
+A scenario file is data from others: nothing in it is run or written into MJCF text
+(:func:`models.world.world_spec` sets every value through ``mujoco.MjSpec``). ``name`` takes
+1-100 characters of :data:`NAME_CHARS` (letters, digits and ``_ - . + ( ) [ ]``). Sizes are
+capped (:data:`MAX_LANDMARKS`, :data:`MAX_WAYPOINTS`, :data:`MAX_CLUTTER`, a file of at most
+:data:`MAX_FILE_BYTES`): the largest procedural world has ~1,900 trees and 630 clutter objects;
+a model of 10,000 trees took 1.1 s to build here (2e5 trees took 53 s and 1.8 GB).
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -46,6 +54,26 @@ SCENARIO_NAMES = ("closed_loop", "open_loop")
 CORNER_RADIUS_M = 10.0
 #: shortest route a scenario may have (the waypoint-switch radius, Bailey's AT_WAYPOINT)
 MIN_ROUTE_LENGTH_M = 1.0
+
+
+#: the characters a scenario name may have (it names files, log entries and the MuJoCo model)
+NAME_CHARS = "A-Za-z0-9_.+()[]-"
+_NAME_RE = re.compile(r"[A-Za-z0-9_.+()\[\]-]{1,100}")
+#: size caps of a scenario (see the module docstring)
+MAX_LANDMARKS = 10_000
+MAX_WAYPOINTS = 100_000
+MAX_CLUTTER = 10_000
+MAX_FILE_BYTES = 16 * 1024 * 1024
+
+
+def name_problem(name) -> str | None:
+    """What is wrong with a scenario name, or None (1-100 characters of :data:`NAME_CHARS`)."""
+    if not isinstance(name, str):
+        return f"name must be a string, got {type(name).__name__}"
+    if not _NAME_RE.fullmatch(name):
+        return (f"name must be 1-100 characters of letters, digits and _ - . + ( ) [ ], "
+                f"got {name[:120]!r}")
+    return None
 
 
 class ScenarioFormatError(ValueError):
@@ -80,6 +108,9 @@ class Scenario:
     _length: float = field(init=False, repr=False)
 
     def __post_init__(self):
+        problem = name_problem(self.name)
+        if problem:
+            raise ValueError(f"invalid Scenario: {problem}")
         wp = np.array(self.waypoints, dtype=float)
         lm = np.array(self.landmarks, dtype=float).reshape(-1, 2) if np.size(self.landmarks) else np.zeros((0, 2))
         rad = np.array(self.landmark_radii, dtype=float).reshape(-1)
@@ -94,7 +125,9 @@ class Scenario:
         object.__setattr__(self, "seed", int(self.seed))
         clutter = np.zeros((0, 6)) if self.clutter is None or np.size(self.clutter) == 0 \
             else np.array(self.clutter, dtype=float)
-        problem = clutter_problem(clutter)
+        problem = clutter_problem(clutter) or (
+            f"clutter has {clutter.shape[0]} objects, more than MAX_CLUTTER = {MAX_CLUTTER}"
+            if clutter.shape[0] > MAX_CLUTTER else None)
         if problem:
             raise ValueError(f"invalid Scenario {self.name!r}: {problem}")
         for name, value in (("waypoints", wp), ("landmarks", lm), ("landmark_radii", rad),
@@ -136,6 +169,9 @@ class Scenario:
 def _problem(wp, lm, rad, start) -> str | None:
     if wp.ndim != 2 or wp.shape[1] != 2 or wp.shape[0] < 2:
         return f"waypoints must be an (N, 2) array with N >= 2, got shape {wp.shape}"
+    for name, a, cap in (("waypoints", wp, MAX_WAYPOINTS), ("landmarks", lm, MAX_LANDMARKS)):
+        if a.shape[0] > cap:
+            return f"{name} has {a.shape[0]} rows, more than MAX_{name.upper()} = {cap}"
     if lm.ndim != 2 or lm.shape[1] != 2:
         return f"landmarks must be an (L, 2) array, got shape {lm.shape}"
     if rad.shape != (lm.shape[0],):
@@ -198,8 +234,11 @@ def load_scenario(name) -> Scenario:
 def load_scenario_file(path) -> Scenario:
     path = os.fspath(path)
     try:
-        with open(path) as f:
-            data = json.load(f)
+        with open(path, "rb") as f:
+            raw = f.read(MAX_FILE_BYTES + 1)
+        if len(raw) > MAX_FILE_BYTES:
+            raise ScenarioFormatError(f"{path}: larger than MAX_FILE_BYTES = {MAX_FILE_BYTES} bytes")
+        data = json.loads(raw.decode("utf-8"))
     except json.JSONDecodeError as exc:
         raise ScenarioFormatError(f"{path}: not valid JSON ({exc})") from exc
     except UnicodeDecodeError as exc:
@@ -221,9 +260,11 @@ def load_scenario_file(path) -> Scenario:
     if problem:
         raise ScenarioFormatError(f"{path}: {problem}")
     name = data.get("name", os.path.splitext(os.path.basename(path))[0])
-    for key, value in (("name", name), ("description", data.get("description", ""))):
-        if not isinstance(value, str):
-            raise ScenarioFormatError(f"{path}: {key} must be a string, got {value!r}")
+    problem = name_problem(name)
+    if problem:
+        raise ScenarioFormatError(f"{path}: {problem}")
+    if not isinstance(data.get("description", ""), str):
+        raise ScenarioFormatError(f"{path}: description must be a string, got {data['description']!r}")
     clutter = None
     if data.get("clutter") is not None:
         try:
@@ -231,6 +272,8 @@ def load_scenario_file(path) -> Scenario:
         except (TypeError, ValueError) as exc:
             raise ScenarioFormatError(f"{path}: clutter must be a list of [kind, x, y, yaw, a, b] rows ({exc})") from exc
         problem = clutter_problem(clutter) if clutter is not None else None
+        if problem is None and clutter is not None and clutter.shape[0] > MAX_CLUTTER:
+            problem = f"clutter has {clutter.shape[0]} objects, more than MAX_CLUTTER = {MAX_CLUTTER}"
         if problem:
             raise ScenarioFormatError(f"{path}: {problem}")
     return Scenario(name=name, description=data.get("description", ""), seed=_seed_of(path, data),

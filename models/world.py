@@ -16,8 +16,8 @@ import math
 import mujoco
 import numpy as np
 
-from lmkf_gym.models.car import TIMESTEP_S, TREE_GROUP, CarParams, car_actuators_xml, car_body_xml
-from lmkf_gym.models.clutter import BOX, BUSH, CLUTTER_SHAPES, clutter_xml
+from lmkf_gym.models.car import TIMESTEP_S, TREE_GROUP, CarParams, car_actuators_xml, car_body_xml, mjcf_float
+from lmkf_gym.models.clutter import BOX, BUSH, CLUTTER_RGBA, CLUTTER_SHAPES
 
 TREE_HEIGHT_M = 4.0
 #: radius of the decorative canopy (group 2, no contacts, above the ray height)
@@ -33,10 +33,43 @@ def rear_axle_from_reference(pose, wheelbase_m: float):
     return x - wheelbase_m * math.cos(th), y - wheelbase_m * math.sin(th)
 
 
-def world_xml(scenario, params: CarParams | None = None, *, render_width: int = 640,
-              render_height: int = 480, timestep_s: float = TIMESTEP_S, tree_slots: int | None = None,
-              extent_m: float | None = None, clutter_slots: int | None = None) -> str:
-    """MJCF string of the scenario's world with the car at the scenario's start pose.
+#: the world's fixed settings; everything that depends on the scenario is set through
+#: ``mujoco.MjSpec`` (:func:`world_spec`), never written into this text
+_WORLD_MJCF = """<mujoco>
+  <compiler angle="radian" autolimits="true"/>
+  <option integrator="implicitfast" magnetic="0.25 0 0"/>
+  <visual>
+    <quality offsamples="0"/>
+    <map znear="0.01"/>
+    <headlight ambient="0.5 0.5 0.5" diffuse="0.5 0.5 0.5"/>
+  </visual>
+  <asset>
+    <texture name="grid" type="2d" builtin="checker" rgb1="0.62 0.66 0.55" rgb2="0.56 0.6 0.5"
+             width="256" height="256"/>
+    <material name="grid" texture="grid"/>
+  </asset>
+  <worldbody>%s</worldbody>%s
+</mujoco>"""
+TRUNK_RGBA = (0.35, 0.25, 0.12, 1.0)
+CANOPY_RGBA = (0.2, 0.5, 0.15, 0.9)
+GROUND_FRICTION = (1.2, 0.005, 0.0001)
+
+
+def _dec(x: float, digits: int) -> float:
+    """``x`` rounded to ``digits`` decimals as a decimal string would be (the precision the
+    world's MJCF text had; kept so the compiled models are unchanged)."""
+    return float(f"{x:.{digits}f}")
+
+
+def world_spec(scenario, params: CarParams | None = None, *, render_width: int = 640,
+               render_height: int = 480, timestep_s: float = TIMESTEP_S, tree_slots: int | None = None,
+               extent_m: float | None = None, clutter_slots: int | None = None) -> mujoco.MjSpec:
+    """The scenario's world with the car at the scenario's start pose, as a ``mujoco.MjSpec``.
+
+    Nothing from the scenario is written into MJCF text: its name, trees, clutter and start pose
+    are set through the spec's attributes (a name cannot add elements, a number cannot be a
+    string). The car's body and actuators are :mod:`models.car`'s MJCF (numbers of the validated
+    :class:`~models.car.CarParams` only).
 
     ``tree_slots`` (>= the scenario's landmarks) makes a pool of that many tree geoms, the
     unused ones hidden (:data:`HIDDEN_TREE_Z`), so that :func:`set_trees` can put another
@@ -44,7 +77,7 @@ def world_xml(scenario, params: CarParams | None = None, *, render_width: int = 
     side around the origin, for any world of that pool. A pool's model has MuJoCo's collision
     mid-phase off (its bounding-volume hierarchy of the world body is static; measured: without
     this the chassis drove through a moved tree). ``clutter_slots`` (with ``tree_slots``) makes
-    two pools of that many hidden clutter geoms, boxes and bushes (:func:`clutter_pool_xml`),
+    two pools of that many hidden clutter geoms, boxes and bushes (:func:`add_clutter_pool`),
     instead of the scenario's own clutter, for :func:`set_clutter`.
     """
     p = params or CarParams()
@@ -61,55 +94,76 @@ def world_xml(scenario, params: CarParams | None = None, *, render_width: int = 
     z_trunk = np.r_[np.full(n, TREE_HEIGHT_M / 2), np.full(slots - n, HIDDEN_TREE_Z)]
     cx, cy = 0.5 * (xmin + xmax), 0.5 * (ymin + ymax)
     hx, hy = 0.5 * (xmax - xmin), 0.5 * (ymax - ymin)
-    trees = "\n".join(
-        f'    <geom name="tree_{i}" type="cylinder" pos="{x:.6f} {y:.6f} {z:.6f}" '
-        f'size="{r:.6f} {TREE_HEIGHT_M / 2}" group="{TREE_GROUP}" contype="2" conaffinity="2" '
-        f'rgba="0.35 0.25 0.12 1"/>'
-        f'<geom name="canopy_{i}" type="sphere" pos="{x:.6f} {y:.6f} {z + TREE_HEIGHT_M / 2:.6f}" '
-        f'size="{CANOPY_RADIUS_M}" group="2" contype="0" conaffinity="0" rgba="0.2 0.5 0.15 0.9"/>'
-        for i, ((x, y), r, z) in enumerate(zip(lm, rad, z_trunk)))
-    rx, ry = rear_axle_from_reference(scenario.start_pose, p.wheelbase_m)
-    car = car_body_xml(p, pos=(rx, ry, None), yaw=float(scenario.start_pose[2]))
     extent = max(hx, hy)
-    # the mid-phase BVH of the world body is built at compile time: trees moved later would
-    # be outside it and the chassis would drive through them, so a pool does without it
-    midphase = '<flag midphase="disable"/>' if tree_slots is not None else ""
-    return f"""<mujoco model="lmkf_world_{scenario.name}">
-  <compiler angle="radian" autolimits="true"/>
-  <option timestep="{timestep_s}" integrator="implicitfast" magnetic="0.25 0 0">{midphase}</option>
-  <statistic center="{cx:.3f} {cy:.3f} 0" extent="{extent:.3f}"/>
-  <visual>
-    <global offwidth="{int(render_width)}" offheight="{int(render_height)}"/>
-    <quality offsamples="0"/>
-    <map znear="0.01" zfar="{4 * extent + 100:.1f}"/>
-    <headlight ambient="0.5 0.5 0.5" diffuse="0.5 0.5 0.5"/>
-  </visual>
-  <asset>
-    <texture name="grid" type="2d" builtin="checker" rgb1="0.62 0.66 0.55" rgb2="0.56 0.6 0.5"
-             width="256" height="256"/>
-    <material name="grid" texture="grid" texrepeat="{hx / 5:.1f} {hy / 5:.1f}"/>
-  </asset>
-  <worldbody>
-    <geom name="ground" type="plane" pos="{cx:.3f} {cy:.3f} 0" size="{hx:.3f} {hy:.3f} 0.1"
-          contype="1" conaffinity="1" friction="1.2 0.005 0.0001" material="grid"/>
-{trees}
-{clutter_xml(getattr(scenario, "clutter", np.zeros((0, 6))), TREE_GROUP) if clutter_slots is None
- else clutter_pool_xml(int(clutter_slots), TREE_GROUP)}
-{car}
-  </worldbody>
-{car_actuators_xml(p)}
-</mujoco>"""
+
+    spec = mujoco.MjSpec.from_string(_WORLD_MJCF % (car_body_xml(p), car_actuators_xml(p)))
+    spec.modelname = f"lmkf_world_{scenario.name}"
+    spec.option.timestep = float(timestep_s)
+    if tree_slots is not None:
+        # the mid-phase BVH of the world body is built at compile time: trees moved later would
+        # be outside it and the chassis would drive through them, so a pool does without it
+        spec.option.disableflags |= mujoco.mjtDisableBit.mjDSBL_MIDPHASE
+    spec.stat.center = [_dec(cx, 3), _dec(cy, 3), 0.0]
+    spec.stat.extent = _dec(extent, 3)
+    spec.visual.global_.offwidth = int(render_width)
+    spec.visual.global_.offheight = int(render_height)
+    spec.visual.map.zfar = _dec(4 * extent + 100, 1)
+    spec.material("grid").texrepeat = [_dec(hx / 5, 1), _dec(hy / 5, 1)]
+
+    world = spec.worldbody
+    world.add_geom(name="ground", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[_dec(cx, 3), _dec(cy, 3), 0.0],
+                   size=[_dec(hx, 3), _dec(hy, 3), 0.1], contype=1, conaffinity=1,
+                   friction=list(GROUND_FRICTION), material="grid")
+    for i, ((x, y), r, z) in enumerate(zip(lm, rad, z_trunk)):
+        x, y = _dec(x, 6), _dec(y, 6)
+        world.add_geom(name=f"tree_{i}", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[x, y, _dec(z, 6)],
+                       size=[_dec(r, 6), TREE_HEIGHT_M / 2, 0.0], group=TREE_GROUP, contype=2,
+                       conaffinity=2, rgba=list(TRUNK_RGBA))
+        world.add_geom(name=f"canopy_{i}", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                       pos=[x, y, _dec(z + TREE_HEIGHT_M / 2, 6)], size=[CANOPY_RADIUS_M, 0.0, 0.0],
+                       group=2, contype=0, conaffinity=0, rgba=list(CANOPY_RGBA))
+    if clutter_slots is None:
+        add_clutter(world, getattr(scenario, "clutter", np.zeros((0, 6))), TREE_GROUP)
+    else:
+        add_clutter_pool(world, int(clutter_slots), TREE_GROUP)
+
+    rx, ry = rear_axle_from_reference(scenario.start_pose, p.wheelbase_m)
+    yaw = float(scenario.start_pose[2])
+    chassis = spec.body("chassis")
+    chassis.pos = [mjcf_float(rx), mjcf_float(ry), chassis.pos[2]]
+    chassis.quat = [mjcf_float(math.cos(yaw / 2)), 0.0, 0.0, mjcf_float(math.sin(yaw / 2))]
+    return spec
 
 
-def clutter_pool_xml(slots: int, group: int) -> str:
-    """MJCF of two pools of ``slots`` clutter geoms each, hidden at :data:`HIDDEN_TREE_Z`:
+def world_xml(scenario, params: CarParams | None = None, **kw) -> str:
+    """MJCF text of :func:`world_spec` (MuJoCo's own writer: names and values escaped)."""
+    return world_spec(scenario, params, **kw).to_xml()
+
+
+def add_clutter(body, clutter, group: int, *, names=None, z=None) -> None:
+    """Add the clutter rows (:mod:`models.clutter`) to ``body`` (an ``MjsBody``) as geoms named
+    ``clutter_<i>`` (or ``names``); ``z`` puts every geom's centre at that height instead of its
+    kind's (a hidden pool)."""
+    for i, (kind, x, y, yaw, a, b) in enumerate(np.asarray(clutter, dtype=float).reshape(-1, 6)):
+        k = BOX if int(kind) == BOX else BUSH
+        shape, zc, hz = CLUTTER_SHAPES[k]
+        body.add_geom(name=f"clutter_{i}" if names is None else names[i],
+                      type=mujoco.mjtGeom.mjGEOM_BOX if shape == "box" else mujoco.mjtGeom.mjGEOM_ELLIPSOID,
+                      pos=[_dec(x, 6), _dec(y, 6), zc if z is None else float(z)],
+                      size=[_dec(a, 6), _dec(b, 6), hz], rgba=list(CLUTTER_RGBA[k]),
+                      quat=[_dec(math.cos(yaw / 2), 9), 0.0, 0.0, _dec(math.sin(yaw / 2), 9)],
+                      group=group, contype=2, conaffinity=2)
+
+
+def add_clutter_pool(body, slots: int, group: int) -> None:
+    """Add two pools of ``slots`` clutter geoms each to ``body``, hidden at :data:`HIDDEN_TREE_Z`:
     boxes ``clutter_box_<i>`` and ellipsoid bushes ``clutter_bush_<i>`` (the kinds of
     :mod:`models.clutter`, with its colours and contacts); :func:`set_clutter` places them."""
     # compiled turned (yaw 1 rad): MuJoCo marks a geom compiled in its body's orientation as such
     # (geom_sameframe) and then ignores a geom_quat written later
     rows = np.array([[kind, 0.0, 0.0, 1.0, 0.5, 0.5] for kind in (BOX, BUSH) for _ in range(slots)])
     names = [f"clutter_{label}_{i}" for label in ("box", "bush") for i in range(slots)]
-    return clutter_xml(rows.reshape(-1, 6), group, names=names, z=HIDDEN_TREE_Z)
+    add_clutter(body, rows.reshape(-1, 6), group, names=names, z=HIDDEN_TREE_Z)
 
 
 def clutter_geom_ids(model: mujoco.MjModel, slots: int) -> tuple[np.ndarray, np.ndarray]:
@@ -143,8 +197,8 @@ def set_clutter(model: mujoco.MjModel, box_ids, bush_ids, clutter) -> None:
 
 
 def build_model(scenario, params: CarParams | None = None, **kw) -> mujoco.MjModel:
-    """Compile :func:`world_xml` into an ``MjModel``."""
-    return mujoco.MjModel.from_xml_string(world_xml(scenario, params, **kw))
+    """Compile :func:`world_spec` into an ``MjModel``."""
+    return world_spec(scenario, params, **kw).compile()
 
 
 def _geom_ids(model: mujoco.MjModel, prefix: str, n: int) -> np.ndarray:
