@@ -5,6 +5,8 @@ Importing this package registers (idempotently) the Gymnasium ids below, so
 ``gym.make("envs:LMKF/CarSensors-v0", ...)`` works without a prior import.
 """
 
+import lmkf_gym.models.gl_backend  # noqa: F401  # isort: skip  (first: MUJOCO_GL before mujoco)
+
 import gymnasium as gym
 
 from lmkf_gym.envs.car_sensors import CarSensorsEnv, SensorReadings

@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 
 from lmkf_gym.envs.physics import CarPhysics
-from lmkf_gym.envs.render import CAR_RGBA, Overlay, draw_car, draw_legend, marker_scale
+from lmkf_gym.envs.render import CAR_RGBA, Overlay, draw_car, draw_legend, marker_scale, open_renderer
 from lmkf_gym.envs.sensors import LandmarkSensor, Lidar, LidarTreeDetector
 from lmkf_gym.envs.worlds import WorldSampler
 from lmkf_gym.lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
@@ -470,8 +470,7 @@ class CarSensorsEnv(gym.Env):
         if self.render_mode != "rgb_array":
             return None
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.physics.model, self.render_height, self.render_width,
-                                             max_geom=10000)
+            self._renderer = open_renderer(self.physics.model, self.render_height, self.render_width)
             self._camera = mujoco.MjvCamera()
             self._camera.type = mujoco.mjtCamera.mjCAMERA_FREE
             self._camera.elevation = -90.0

@@ -15,11 +15,24 @@ import math
 import mujoco
 import numpy as np
 
+from lmkf_gym.models import gl_backend
+
 _EYE = np.eye(3).reshape(-1)
 
 #: default height of overlay markers: above the tree canopies (top at 5.2 m), so a top-down
 #: camera always sees them
 OVERLAY_Z = 5.5
+
+
+def open_renderer(model, height: int, width: int, max_geom: int = 10000) -> mujoco.Renderer:
+    """A ``mujoco.Renderer`` on the backend of :mod:`models.gl_backend`; raises
+    :class:`~models.gl_backend.RenderingUnavailable` (naming the packages to install) when no
+    OpenGL backend works, instead of MuJoCo's FatalError or an aborted interpreter."""
+    gl_backend.require()
+    try:
+        return mujoco.Renderer(model, height, width, max_geom=max_geom)
+    except (ImportError, RuntimeError, mujoco.FatalError) as exc:
+        raise gl_backend.unavailable(exc) from exc
 
 
 def _next_geom(scene):

@@ -21,6 +21,7 @@ from __future__ import annotations
 import json
 import time
 
+import lmkf_gym.models.gl_backend  # noqa: F401  # isort: skip  (MUJOCO_GL before mujoco)
 import mujoco
 import numpy as np
 
