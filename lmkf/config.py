@@ -13,7 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lmkf_gym.lmkf.validation import real_number, real_vector
+from lmkf_gym.lmkf.validation import DEFAULT_MAX_RANGE_M, MAX_RANGE_LIMIT_M, real_number, real_vector
+
+
+#: :meth:`FilterConfig.matching` accepts detections up to this many times the sensor's range
+RANGE_MARGIN = 10.0
 
 
 @dataclass(frozen=True)
@@ -33,6 +37,12 @@ class FilterConfig:
         or for detections with id -1, gated nearest neighbour on the NIS is used.
     gate_reject, gate_augment : NIS gates (Bailey): match below ``gate_reject``, new landmark
         above ``gate_augment``, drop in between.
+    max_range_m : the farthest detection the filter accepts (m). A farther one is an
+        implausible input: ``update`` raises a ValueError naming ``det_range`` and leaves the
+        state as it was (:func:`lmkf.validation.check_ranges`). Default
+        :data:`lmkf.validation.DEFAULT_MAX_RANGE_M` (10 km); :meth:`matching` raises it to
+        ``RANGE_MARGIN`` (10) times the sensor's ``NoiseConfig.max_range_m`` when that is
+        larger; at most :data:`lmkf.validation.MAX_RANGE_LIMIT_M` (1e6 m).
     """
 
     sigma_v_mps: float = 0.1
@@ -46,15 +56,18 @@ class FilterConfig:
     known_association: bool = True
     gate_reject: float = 4.0
     gate_augment: float = 25.0
+    max_range_m: float = DEFAULT_MAX_RANGE_M
 
     def __post_init__(self):
         cls = type(self).__name__
         for name in ("sigma_v_mps", "sigma_G_rad", "sigma_theta_rad", "sigma_r_m", "sigma_phi_rad",
-                     "wheelbase_m", "gate_reject", "gate_augment"):
+                     "wheelbase_m", "gate_reject", "gate_augment", "max_range_m"):
             value = real_number(cls, name, getattr(self, name))   # numpy scalars ok, bools not
             if value <= 0:
                 raise ValueError(f"{cls}.{name} must be > 0, got {value!r}")
             object.__setattr__(self, name, value)
+        if self.max_range_m > MAX_RANGE_LIMIT_M:
+            raise ValueError(f"{cls}.max_range_m must be at most {MAX_RANGE_LIMIT_M:g} m, got {self.max_range_m!r}")
         if self.gate_augment < self.gate_reject:
             raise ValueError(f"{cls}.gate_augment ({self.gate_augment}) must be >= gate_reject "
                              f"({self.gate_reject})")
@@ -93,6 +106,8 @@ class FilterConfig:
         values = dict(sigma_v_mps=max(sv, floor), sigma_G_rad=max(sg, floor),
                       sigma_theta_rad=max(noise.sigma_theta_rad, floor),
                       sigma_r_m=max(noise.sigma_r_m, floor), sigma_phi_rad=max(noise.sigma_phi_rad, floor))
+        if RANGE_MARGIN * noise.max_range_m > DEFAULT_MAX_RANGE_M:
+            values["max_range_m"] = min(RANGE_MARGIN * noise.max_range_m, MAX_RANGE_LIMIT_M)
         values.update(overrides)
         return cls.from_kwargs(**values)
 

@@ -258,13 +258,19 @@ class EKFCompass(EKF):
         super().__init__(config)
         self._var_theta = self.config.sigma_theta_rad ** 2
         self._heading_fused = False          # this step's reading already fused (by update)
+        self._epoch_heading = math.nan       # the reading of the epoch being updated
 
     def update(self, detections: Detections) -> None:
-        h = heading_reading(detections.heading_rad, "Detections.heading_rad")
+        self._epoch_heading = heading_reading(detections.heading_rad, "Detections.heading_rad")
+        super().update(detections)
+
+    def _begin_epoch(self, detections: Detections) -> None:
+        """Fuse the epoch's compass reading (once per step) after the detections were checked
+        (a refused epoch leaves the state as it was) and before they are used."""
+        h = self._epoch_heading
         if not self._heading_fused and math.isfinite(h):
             self._fuse_heading(float(h))
             self._heading_fused = True
-        super().update(detections)
 
     def predict(self, control: Control, dt: float) -> None:
         v, G = checked_control(control, dt)

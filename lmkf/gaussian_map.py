@@ -510,8 +510,13 @@ class GaussianSLAMBase(Estimator):
         raise NotImplementedError
 
     # -- the update flow ----------------------------------------------------------------
+    def _begin_epoch(self, detections: Detections) -> None:
+        """Called after the detections were checked, before they are used (EKF+compass fuses
+        the epoch's heading here); the default does nothing."""
+
     def update(self, detections: Detections) -> None:
         r, b, ids = begin_update(self, detections)
+        self._begin_epoch(detections)
         if r.shape[0] == 0:
             return
         dec, new_ids = self._associate(r, b, ids)

@@ -20,7 +20,8 @@ mapped landmark l_j (a 2-D point). Factors, each with the noise the filters assu
   none);
 * a bearing-range factor per detection (sigma_phi, sigma_r), from the pose of the sensor:
   with a lever arm o (Victoria Park) an auxiliary sensor pose s_k = x_k * (o, 0) is tied to
-  x_k by a between-factor of standard deviation ``lever_arm_sigma``.
+  x_k by a between-factor of standard deviation ``lever_arm_sigma`` (once: a second epoch at
+  the same step, i.e. two updates without a predict between them, reuses s_k).
 
 iSAM2 (Kaess et al., "iSAM2: Incremental smoothing and mapping using the Bayes tree", IJRR
 2012) is updated once at every observation epoch with the factors gathered since the last one.
@@ -320,9 +321,10 @@ class ISAM2SLAM(Estimator):
             key = _X(k)
             if self._has_offset:
                 key = _S(k)
-                o = gtsam.Pose2(self.offset[0], self.offset[1], 0.0)
-                epoch.append(gtsam.BetweenFactorPose2(_X(k), key, o, self._arm))
-                epoch_values.append((key, gtsam.Pose2(*self._x).compose(o)))
+                if not self._initial.exists(key):     # a second epoch at step k reuses s_k
+                    o = gtsam.Pose2(self.offset[0], self.offset[1], 0.0)
+                    epoch.append(gtsam.BetweenFactorPose2(_X(k), key, o, self._arm))
+                    epoch_values.append((key, gtsam.Pose2(*self._x).compose(o)))
             for rr, bb, d, nid in zip(r.tolist(), b.tolist(), dec.tolist(), new_ids.tolist()):
                 if d == DROP:
                     continue

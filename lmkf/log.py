@@ -22,12 +22,12 @@ format_version     ()           integer, currently 1 (floats, strings, bools ref
 t                  (K,)         time of each step (s)
 dt                 (K,)         control period of each step (s)
 true_pose          (K, 3)       reference-point pose (m, m, rad); NaN rows where unknown (real data)
-speed              (K,)         noise-free odometry speed of the reference point over step k (m/s)
-steering           (K,)         noise-free mean steering angle G over step k (rad)
+speed              (K,)         noise-free odometry speed of the reference point over step k (m/s, within +-100)
+steering           (K,)         noise-free mean steering angle G over step k (rad, within +-pi/2)
 heading            (K,)         noise-free compass heading (rad); NaN where there is none (no inf)
 obs_steps          (E,)         indices of the observation epochs, increasing
 det_step           (M,)         step of each detection (one of obs_steps)
-det_range          (M,)         noise-free range to the landmark centre (m)
+det_range          (M,)         noise-free range to the landmark centre (m, 0 to 1e6)
 det_bearing        (M,)         noise-free bearing (rad, 0 = forward, positive left)
 det_id             (M,)         true landmark id, -1 where unknown (whole numbers >= -1)
 landmarks          (L, 2)       true landmark positions, row = id (may be empty)
@@ -36,6 +36,11 @@ ref_xy             (N, 2)       that reference position (m)
 meta               ()           JSON object (a string): scenario, wheelbase_m, sensor_offset_m, noise
                                 already in the data ("recorded_noise"), sensing limits, ...
 =================  ===========  ==============================================================
+
+Implausible values are refused like malformed ones (:class:`LogFormatError` naming the field;
+the bounds are :mod:`lmkf.validation`'s): ``meta.wheelbase_m`` must be a number in (0, 100] m
+and ``meta.sensor_offset_m`` two numbers within +-100 m (either key may be absent: 1 m and
+(0, 0)); a wheelbase of 1e308 used to turn the EKF's RMSE from 0.18 m into 27.6 m.
 """
 
 from __future__ import annotations
@@ -49,7 +54,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lmkf_gym.lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
-from lmkf_gym.lmkf.validation import check_seed
+from lmkf_gym.lmkf.validation import (MAX_RANGE_LIMIT_M, MAX_SENSOR_OFFSET_M, MAX_SPEED_MPS, MAX_STEERING_RAD,
+                                      MAX_WHEELBASE_M, check_seed, real_number, real_vector)
 
 FORMAT_VERSION = 1
 
@@ -107,6 +113,9 @@ class SensorLog:
 
     # -- validation -------------------------------------------------------------------
     def _problem(self) -> str | None:
+        problem = self._meta_problem()
+        if problem:
+            return problem
         if self.t.ndim != 1:
             return f"t has shape {self.t.shape}, expected (K,)"
         K = self.t.shape[0]
@@ -125,6 +134,12 @@ class SensorLog:
                 return f"{name} contains inf (NaN marks an unknown value; inf is invalid)"
         if np.any(self.dt <= 0):
             return "dt must be > 0 at every step"
+        if np.any(np.abs(self.speed) > MAX_SPEED_MPS):
+            return (f"speed must lie within +-{MAX_SPEED_MPS:g} m/s (an implausible vehicle speed), got "
+                    f"{float(self.speed[np.argmax(np.abs(self.speed))])!r}")
+        if np.any(np.abs(self.steering) > MAX_STEERING_RAD):
+            return (f"steering must lie within +-pi/2 rad (a steering angle G), got "
+                    f"{float(self.steering[np.argmax(np.abs(self.steering))])!r}")
         if np.any(np.diff(self.t) <= 0):
             return "t must increase strictly"
         M = self.det_step.shape[0]
@@ -135,6 +150,9 @@ class SensorLog:
             return "det_range or det_bearing contains NaN or inf"
         if M and np.any(self.det_range < 0):
             return "det_range must be >= 0"
+        if M and np.any(self.det_range > MAX_RANGE_LIMIT_M):
+            return (f"det_range must be at most {MAX_RANGE_LIMIT_M:g} m (an implausible range), got "
+                    f"{float(self.det_range.max())!r}")
         if M and np.any(self.det_id < -1):
             return f"det_id must be -1 (unknown) or a landmark id >= 0, got {int(self.det_id.min())}"
         if self.obs_steps.ndim != 1 or np.any(np.diff(self.obs_steps) <= 0):
@@ -157,6 +175,24 @@ class SensorLog:
             return f"ref_step must lie in [0, {K})"
         if not np.all(np.isfinite(self.ref_xy)):
             return "ref_xy contains NaN or inf"
+        return None
+
+    def _meta_problem(self) -> str | None:
+        """The vehicle geometry in ``meta`` (optional keys): ``wheelbase_m`` a real number in
+        (0, MAX_WHEELBASE_M], ``sensor_offset_m`` two real numbers within +-MAX_SENSOR_OFFSET_M
+        (:mod:`lmkf.validation`); a value out of range, null, a string or a bool is refused."""
+        try:
+            if "wheelbase_m" in self.meta:
+                D = real_number("meta", "wheelbase_m", self.meta["wheelbase_m"])
+                if not 0.0 < D <= MAX_WHEELBASE_M:
+                    return f"meta.wheelbase_m must be in (0, {MAX_WHEELBASE_M:g}] m, got {D!r}"
+            if "sensor_offset_m" in self.meta:
+                o = real_vector("meta", "sensor_offset_m", self.meta["sensor_offset_m"], 2)
+                if max(abs(o[0]), abs(o[1])) > MAX_SENSOR_OFFSET_M:
+                    return (f"meta.sensor_offset_m must lie within +-{MAX_SENSOR_OFFSET_M:g} m per axis, "
+                            f"got {list(o)!r}")
+        except ValueError as exc:
+            return str(exc)
         return None
 
     # -- views ------------------------------------------------------------------------

@@ -5,6 +5,13 @@ non-positive range, NaN/inf bearing or one outside [-pi, pi]) or rejected with a
 that names the field and what is valid (a config value that is not a real number, an id other
 than -1 or a landmark index, a complex control, a seed that is not a non-negative integer).
 
+An *implausible* input is refused, not dropped: a detection farther than the filter's
+``max_range_m`` (:class:`lmkf.config.FilterConfig`; default :data:`DEFAULT_MAX_RANGE_M`) raises
+a ValueError naming ``det_range`` before the estimator changes anything (a range of 1e200 used
+to overflow every filter's covariance: issue 22 sec. 4). The same bounds guard the log's
+metadata and controls (:data:`MAX_WHEELBASE_M`, :data:`MAX_SENSOR_OFFSET_M`,
+:data:`MAX_STEERING_RAD`, :func:`lmkf.log.SensorLog`).
+
 A zero range is dropped like a negative one: a range-bearing sensor cannot see a landmark
 at its own position, and such a detection carries no bearing information (the landmark
 initialisation r [cos, sin](theta + phi) puts it on the vehicle whatever phi is).
@@ -147,12 +154,47 @@ def check_step_length(speed_mps: float, dt: float) -> None:
                          f"would overflow)")
 
 
+#: the default farthest detection an estimator accepts (m): 10 km, far beyond a range-bearing
+#: sensor (the simulated one stops at 25 m, Victoria Park's laser at 80 m) and far below a range
+#: whose square overflows a covariance (r^2 sigma_phi^2 is inf for r ~ 1e154)
+DEFAULT_MAX_RANGE_M = 1e4
+
+#: the largest ``max_range_m`` a config may set (m): ranges up to it keep r^2 sigma^2 finite
+#: for any sigma up to 1e100 and the landmark initialisation within the filters' state limits
+MAX_RANGE_LIMIT_M = 1e6
+
+#: a plausible vehicle (a log's metadata and controls, :class:`lmkf.log.SensorLog`): wheelbase in (0, 100] m, sensor lever arm within 100 m
+#: of the reference point per axis, steering angle G within [-pi/2, pi/2] (a wheel turned
+#: beyond 90 deg is not a steering angle; the Ackermann car turns at most ~0.6 rad)
+MAX_WHEELBASE_M = 100.0
+MAX_SENSOR_OFFSET_M = 100.0
+MAX_STEERING_RAD = math.pi / 2
+#: a plausible speed in a log (m/s): 360 km/h, beyond any vehicle SLAM is run on here
+MAX_SPEED_MPS = 100.0
+
+
+def check_ranges(ranges: np.ndarray, max_range_m: float) -> None:
+    """Raise ValueError naming ``det_range`` when a finite range exceeds ``max_range_m``
+    (an implausible input, refused: module docstring). NaN/inf and non-positive ranges are not
+    checked here: :func:`clean_detections` drops them."""
+    if ranges.size and not float(ranges.max()) <= max_range_m:
+        finite = ranges[np.isfinite(ranges)]
+        if finite.size and float(finite.max()) > max_range_m:
+            raise ValueError(f"Detections.ranges (det_range) must be at most max_range_m = {max_range_m:g} m, "
+                             f"got {float(finite.max())!r}; the update is refused and the state left unchanged "
+                             f"(raise FilterConfig.max_range_m, at most {MAX_RANGE_LIMIT_M:g} m, for a "
+                             f"longer-range sensor)")
+
+
 def begin_update(estimator, detections: Detections):
-    """The start every estimator's ``update`` shares: reset its innovation record, drop the
-    unusable detections (:func:`clean_detections`, counted in ``stats.detections_dropped``) and
-    count the update. Returns (ranges, bearings, ids) of the usable ones."""
-    estimator._begin_innovations()
+    """The start every estimator's ``update`` shares: refuse an implausible range
+    (:func:`check_ranges` against ``estimator.config.max_range_m``, before anything changes),
+    reset the innovation record, drop the unusable detections (:func:`clean_detections`,
+    counted in ``stats.detections_dropped``) and count the update. Returns (ranges, bearings,
+    ids) of the usable ones."""
     r, b, ids, n_bad = clean_detections(detections)
+    check_ranges(r, estimator.config.max_range_m)
+    estimator._begin_innovations()
     estimator.stats.detections_dropped += n_bad
     estimator.stats.updates += 1
     return r, b, ids

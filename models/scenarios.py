@@ -190,6 +190,19 @@ def _problem(wp, lm, rad, start) -> str | None:
     return None
 
 
+def _non_numbers(value) -> list:
+    """The first leaf (in a list, else empty) of a nested JSON list that is not a number (a
+    string, a bool, null, an object); numpy would coerce "1" and true to 1.0 silently."""
+    stack = [value]
+    while stack:
+        v = stack.pop()
+        if isinstance(v, list):
+            stack.extend(reversed(v))
+        elif isinstance(v, bool) or not isinstance(v, (int, float)):
+            return [v]
+    return []
+
+
 def _seed_of(path: str, data: dict) -> int:
     seed = data.get("seed", -1)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < -1:
@@ -248,6 +261,10 @@ def load_scenario_file(path) -> Scenario:
     missing = [k for k in ("waypoints", "landmarks", "landmark_radii", "start_pose") if k not in data]
     if missing:
         raise ScenarioFormatError(f"{path}: missing keys {missing}")
+    for key in ("waypoints", "landmarks", "landmark_radii", "start_pose", "clutter"):
+        for bad in _non_numbers(data.get(key) or []):
+            raise ScenarioFormatError(f"{path}: {key} must hold JSON numbers only, got {bad!r} of type "
+                                      f"{type(bad).__name__} (strings and booleans are not coerced)")
     try:
         arrays = {k: np.array(data[k], dtype=float) for k in
                   ("waypoints", "landmarks", "landmark_radii", "start_pose")}

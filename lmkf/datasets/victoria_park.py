@@ -78,6 +78,14 @@ ENCODER_OFFSET_M = 0.76       # H, rear-axle centre to the rear-left encoder (la
 LASER_OFFSET_M = (0.95, 0.50)  # laser (forward, left) of the front-axle centre
 ODOMETRY_PERIOD_S = 0.025
 
+#: plausibility bounds of the files (:func:`read` refuses a value beyond them, naming the file,
+#: row and column): the ute's encoder speed reaches 6.6 m/s in the data, its steering 0.59 rad,
+#: the laser's ranges 1.48-75.3 m (an 80 m sensor). One speed of 500 m/s used to be accepted
+#: (LMKF's error 1.92 -> 5.57 m).
+MAX_ENCODER_SPEED_MPS = 15.0
+MAX_STEERING_RAD = 1.0
+MAX_LASER_RANGE_M = 100.0
+
 #: Candidate GPS antenna positions (forward, left) relative to the FRONT-axle centre. The
 #: antenna position is not documented; :func:`gps_point_fit` compares them.
 GPS_POINTS = {"rear_axle": (-WHEELBASE_M, 0.0), "front_axle": (0.0, 0.0), "laser": LASER_OFFSET_M}
@@ -164,6 +172,17 @@ def read(data_dir=None) -> VictoriaParkData:
     odo = _read_table(path / "inputs.dat", 3, N_ODOMETRY)
     det = _read_table(path / "measurements.dat", 4, N_DETECTIONS)
     gps = _read_table(path / "gps.dat", 3, N_GPS)
+    for name, table, col, what, ok in (
+            ("inputs.dat", odo, 1, f"encoder speed (m/s), plausible within +-{MAX_ENCODER_SPEED_MPS:g}",
+             np.abs(odo[:, 1]) <= MAX_ENCODER_SPEED_MPS),
+            ("inputs.dat", odo, 2, f"steering (rad), plausible within +-{MAX_STEERING_RAD:g}",
+             np.abs(odo[:, 2]) <= MAX_STEERING_RAD),
+            ("measurements.dat", det, 1, f"range (m), plausible in (0, {MAX_LASER_RANGE_M:g}]",
+             (det[:, 1] > 0.0) & (det[:, 1] <= MAX_LASER_RANGE_M))):
+        if not ok.all():
+            i = int(np.argmin(ok))
+            raise ValueError(f"{path / name}: row {i + 1}, column {col + 1} is {float(table[i, col])!r}: not a "
+                             f"plausible {what} ({int((~ok).sum())} such row(s))")
     for name, t in (("inputs.dat", odo[:, 0]), ("gps.dat", gps[:, 0])):
         if np.any(np.diff(t) <= 0):
             raise ValueError(f"{path / name}: times must increase strictly")

@@ -156,3 +156,44 @@ def test_integer_fields_accept_numpy_integers():
 def test_truncated_needs_an_integer(n):
     with pytest.raises(ValueError, match=r"n_steps must be an integer"):
         square_log(60).truncated(n)
+
+
+def _snapshot(est):
+    return (est.pose, est.pose_cov, est.landmark_ids, est.landmark_means, est.landmark_covs,
+            est.innovation, est.stats.as_dict())
+
+
+@pytest.mark.parametrize("r_bad", [1e200, 1e100, 1e4 + 1.0])
+@pytest.mark.parametrize("name", sorted(lmkf.ESTIMATORS))
+def test_an_implausible_range_is_refused_naming_det_range_and_the_state_is_kept(name, r_bad):
+    """Issue 22 sec. 4: a range of 1e200 used to brick every estimator (covariance 2.5e193, NaN
+    landmark covariances, a pose at 6e79). Now the update raises before it changes anything,
+    and the estimator goes on as if the call had not been made."""
+    ref, est = lmkf.make_estimator(name), lmkf.make_estimator(name)
+    for e in (ref, est):
+        e.update(Detections(np.array([10.0, 7.0]), np.array([0.3, -0.4]), np.array([0, 1]), 0.1))
+        e.predict(Control(1.0, 0.05, 0.1), 0.1)
+    before = _snapshot(est)
+    with pytest.raises(ValueError, match=r"det_range.*max_range_m = 10000"):
+        est.update(Detections(np.array([9.9, r_bad]), np.array([0.31, 0.0]), np.array([0, 2]), 0.11))
+    for a, b in zip(before, _snapshot(est)):
+        np.testing.assert_array_equal(a, b) if not isinstance(a, dict) else (a == b or pytest.fail(f"{a} != {b}"))
+    for e in (ref, est):     # then exactly as an estimator that never saw the refused call
+        e.update(Detections(np.array([9.9]), np.array([0.31]), np.array([0]), 0.11))
+        e.predict(Control(1.0, 0.05, 0.12), 0.1)
+    for a, b in zip(_snapshot(ref), _snapshot(est)):
+        np.testing.assert_array_equal(a, b) if not isinstance(a, dict) else (a == b or pytest.fail(f"{a} != {b}"))
+
+
+def test_the_range_bound_is_the_configs_and_follows_a_longer_range_sensor():
+    assert FilterConfig().max_range_m == 1e4
+    est = lmkf.make_estimator("ekf", max_range_m=50.0)
+    with pytest.raises(ValueError, match=r"det_range.*max_range_m = 50 m, got 50.5"):
+        est.update(Detections(np.array([50.5]), np.array([0.0]), np.array([0])))
+    est.update(Detections(np.array([50.0]), np.array([0.0]), np.array([0])))
+    assert est.n_landmarks == 1
+    assert FilterConfig.matching(NoiseConfig()).max_range_m == 1e4           # 25 m sensor: default
+    assert FilterConfig.matching(NoiseConfig(max_range_m=5e3)).max_range_m == 5e4
+    for bad in (0.0, -1.0, 2e6, math.inf, "100"):
+        with pytest.raises(ValueError, match=r"FilterConfig\.max_range_m must be"):
+            FilterConfig(max_range_m=bad)

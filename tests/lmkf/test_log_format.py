@@ -99,3 +99,41 @@ def test_the_constructor_refuses_the_same_values():
         SensorLog(**{**{k: getattr(log, k) for k in _ARRAYS}, "det_id": log.det_id + 0.5})
     with pytest.raises(LogFormatError, match="meta must be a dict"):
         SensorLog(**{k: getattr(log, k) for k in _ARRAYS}, meta=None)
+
+
+@pytest.mark.parametrize("key, value, match", [
+    ("wheelbase_m", 1e308, r"meta\.wheelbase_m must be in \(0, 100\] m, got 1e\+308"),
+    ("wheelbase_m", 0.0, r"meta\.wheelbase_m must be in"),
+    ("wheelbase_m", "2.5", r"meta\.wheelbase_m must be a real number"),
+    ("wheelbase_m", True, r"meta\.wheelbase_m must be a real number"),
+    ("wheelbase_m", None, r"meta\.wheelbase_m must be a real number"),
+    ("sensor_offset_m", None, r"meta\.sensor_offset_m must be a sequence of 2"),
+    ("sensor_offset_m", [0.1], r"meta\.sensor_offset_m must have 2 numbers"),
+    ("sensor_offset_m", [1e300, 0.0], r"meta\.sensor_offset_m must lie within \+-100 m"),
+    ("sensor_offset_m", ["a", 0.0], r"meta\.sensor_offset_m\[0\] must be a real number")])
+def test_implausible_vehicle_metadata_is_refused_at_load_naming_the_key(tmp_path, key, value, match):
+    """Issue 22 sec. 4: ``wheelbase_m: 1e308`` was accepted (EKF RMSE 0.18 -> 27.6 m) and
+    ``sensor_offset_m: null`` ended in a TypeError inside a filter."""
+    meta = dict(square_log(120).meta, **{key: value})
+    with pytest.raises(LogFormatError, match=r"bad\.npz: invalid SensorLog: " + match):
+        SensorLog.load(_write(tmp_path, meta=np.array(json.dumps(meta))))
+
+
+@pytest.mark.parametrize("field, value, match", [
+    ("steering", 100.0, r"steering must lie within \+-pi/2 rad .*got 100\.0"),
+    ("speed", 500.0, r"speed must lie within \+-100 m/s .*got 500\.0"),
+    ("det_range", 1e200, r"det_range must be at most 1e\+06 m .*got 1e\+200")])
+def test_implausible_controls_and_ranges_are_refused_at_load(tmp_path, field, value, match):
+    _, a = _field_case(field)
+    a[a.size // 2] = value
+    with pytest.raises(LogFormatError, match=r"bad\.npz: invalid SensorLog: " + match):
+        SensorLog.load(_write(tmp_path, **{field: a}))
+
+
+def test_plausible_metadata_loads_and_absent_keys_take_the_defaults(tmp_path):
+    meta = dict(square_log(120).meta, wheelbase_m=2.83, sensor_offset_m=[0.95, 0.5])
+    log = SensorLog.load(_write(tmp_path, meta=np.array(json.dumps(meta))))
+    assert log.wheelbase_m == 2.83 and log.sensor_offset_m == (0.95, 0.5)
+    meta.pop("wheelbase_m"), meta.pop("sensor_offset_m")
+    log = SensorLog.load(_write(tmp_path, meta=np.array(json.dumps(meta))))
+    assert log.wheelbase_m == 1.0 and log.sensor_offset_m == (0.0, 0.0)

@@ -162,3 +162,20 @@ def test_max_scans_truncates_at_that_scan(dataset):
     assert log.t[-1] == pytest.approx(dataset.data.scan_times[619], abs=5e-4)
     with pytest.raises(ValueError, match="max_scans"):
         vp.load(max_scans=0)
+
+
+@pytest.mark.parametrize("name, col, value, match", [
+    ("inputs.dat", 1, 500.0, r"inputs\.dat: row 101, column 2 is 500\.0: not a plausible encoder speed"),
+    ("inputs.dat", 2, 100.0, r"inputs\.dat: row 101, column 3 is 100\.0: not a plausible steering"),
+    ("measurements.dat", 1, 1e200, r"measurements\.dat: row 101, column 2 is 1e\+200: not a plausible range")])
+def test_an_implausible_value_in_the_files_is_refused_naming_file_row_and_column(tmp_path, name, col, value, match):
+    """Issue 22 sec. 4: one speed of 500 m/s used to be accepted (LMKF 1.92 -> 5.57 m)."""
+    import shutil
+    src = vp.resolve_data_dir()
+    for n in ("inputs.dat", "measurements.dat", "gps.dat"):
+        shutil.copy(src / n, tmp_path / n)
+    table = np.loadtxt(src / name, ndmin=2)
+    table[100, col] = value
+    np.savetxt(tmp_path / name, table)
+    with pytest.raises(ValueError, match=match):
+        vp.read(tmp_path)

@@ -59,3 +59,15 @@ def test_a_missing_scenario_file_is_named(tmp_path):
     missing = str(tmp_path / "nowhere.json")
     with pytest.raises(ScenarioFormatError, match=rf"scenario file {missing} does not exist"):
         load_scenario(missing)
+
+
+@pytest.mark.parametrize("field, value, bad", [
+    ("waypoints", [[0, 0], ["30", 0]], "'30'"), ("waypoints", [[0, 0], [30, True]], "True"),
+    ("landmarks", [[10, "5"]], "'5'"), ("landmark_radii", [True], "True"),
+    ("start_pose", [0, 0, "0"], "'0'"), ("start_pose", [0, None, 0], "None"),
+    ("clutter", [[0, 1, 2, 0, False, 0.5]], "False")])
+def test_numbers_given_as_strings_or_booleans_are_refused_not_coerced(tmp_path, field, value, bad):
+    """Issue 22 sec. 4: ``"1"`` and ``true`` used to become 1.0 silently."""
+    path = _file(tmp_path, **{field: value})
+    with pytest.raises(ScenarioFormatError, match=rf"{path}: {field} must hold JSON numbers only, got {bad}"):
+        load_scenario(path)

@@ -77,7 +77,7 @@ def test_unknown_scenario_lists_the_valid_names():
     (json.dumps({"waypoints": [[0, 0]], "landmarks": [[5, 5]], "landmark_radii": [0.3],
                  "start_pose": [0, 0, 0]}), "N >= 2"),
     (json.dumps({"waypoints": [[0, 0], [1, "x"]], "landmarks": [[5, 5]], "landmark_radii": [0.3],
-                 "start_pose": [0, 0, 0]}), "not a numeric array"),
+                 "start_pose": [0, 0, 0]}), "waypoints must hold JSON numbers only, got 'x'"),
 ])
 def test_malformed_scenario_file_error_names_the_file_and_the_problem(tmp_path, content, problem):
     path = tmp_path / "bad.json"
