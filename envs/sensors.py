@@ -13,7 +13,9 @@ Landmark detection (noise-free)
         range   = ray hit distance + trunk radius      (= distance to the centre, exactly)
         bearing = atan2(l_y - s_y, l_x - s_x) - theta   (0 = forward, positive to the left)
 
-    with theta the vehicle heading (true yaw). Detections are sorted by range.
+    with theta the vehicle heading (true yaw). Detections are sorted by range. The bearing's
+    atan2 is the C library's (``math.atan2``), so a recorded log is the same bit for bit on
+    every x86-64 CPU (numpy's vectorised ``arctan2`` takes another kernel on AVX-512 CPUs).
 
 Lidar
     ``n_beams`` rays evenly spread over ``fov_rad`` centred on the heading (default 361 beams
@@ -74,8 +76,13 @@ class LandmarkSensor:
         dx = self.landmarks[:, 0] - origin[0]
         dy = self.landmarks[:, 1] - origin[1]
         r_c = np.hypot(dx, dy)
-        b = np.mod(np.arctan2(dy, dx) - theta + math.pi, 2.0 * math.pi) - math.pi
-        cand = np.flatnonzero((r_c <= self.max_range_m) & (np.abs(b) <= self.half_fov) & (r_c > 0))
+        near = np.flatnonzero((r_c <= self.max_range_m) & (r_c > 0))
+        # the C library's atan2, not np.arctan2: numpy's AVX-512 kernel rounds differently (up to
+        # 4 ulp), which made a log recorded on such a CPU differ from one recorded elsewhere
+        b = np.zeros(r_c.shape)
+        b[near] = [math.atan2(y, x) for y, x in zip(dy[near].tolist(), dx[near].tolist())]
+        b = np.mod(b - theta + math.pi, 2.0 * math.pi) - math.pi
+        cand = near[np.abs(b[near]) <= self.half_fov]
         n = cand.size
         if n == 0:
             return np.zeros(0), np.zeros(0), np.zeros(0, dtype=np.int64)

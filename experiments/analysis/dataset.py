@@ -375,8 +375,9 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
                 scenario=None) -> dict:
     """Rebuild a results database from a row export (:func:`export_rows`, CSV, gzipped or not).
 
-    The configurations are those of the presets, on the physics logs of ``log_dir`` (recorded
-    if missing, reused if present: ``--pin-logs``); a row is imported when its configuration
+    The configurations are those of the presets, on every physics log of ``log_dir``
+    (:func:`experiments.sweeps.logs.cached_logs`; recorded if there is none, e.g. the committed
+    ``docs/results/logs/`` holds the logs of every committed export); a row is imported when its configuration
     hash is one of them, so a row of another recording or noise model is never mixed in (it is
     counted). ``perception`` and ``scenario`` are the sweep's overrides
     (:func:`experiments.sweeps.engine.sweep_cells`): give those the sweep was run with (e.g. the
@@ -419,10 +420,12 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
                 configs[config_hash(rec)] = (rec, route)
             continue
         if key not in logs:
-            _, lg, _ = logs_mod.get_log(key, log_dir, pin=True)
-            logs[key] = (logs_mod.log_digest(lg), lg.n_steps)
-        rec = with_perception_mode(config_record(key, *logs[key], c.noise), *mode)
-        configs[config_hash(rec)] = (rec, None)
+            found = [logs_mod.load_cached(p) for p in logs_mod.cached_logs(key, log_dir)]
+            logs[key] = [(logs_mod.log_digest(lg), lg.n_steps)
+                         for lg in found or [logs_mod.get_log(key, log_dir)[1]]]
+        for digest, n_steps in logs[key]:
+            rec = with_perception_mode(config_record(key, digest, n_steps, c.noise), *mode)
+            configs[config_hash(rec)] = (rec, None)
     counts = dict(imported=0, already_present=0, unmatched=0, other_logs={})
     known_digests = {rec["log_digest"] for rec, _ in configs.values()}
     out = []

@@ -161,6 +161,14 @@ def newest_cached(key: LogKey, log_dir) -> Path | None:
     return files[-1] if files else None
 
 
+def cached_logs(key: LogKey, log_dir) -> list[Path]:
+    """Every cached log of ``key`` in ``log_dir``, of any code version or recording (by file name).
+
+    A study's log directory may hold several recordings of one path and speed (e.g. the
+    committed ``docs/results/logs/``: the logs each committed row export was made on)."""
+    return sorted(Path(log_dir).glob(f"{_stem(key)}-*.npz"))
+
+
 def check_scenario(source: str, scenario: str) -> None:
     """ValueError if ``scenario`` is not available for ``source`` (before any work starts)."""
     if source == "tiny":

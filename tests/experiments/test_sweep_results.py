@@ -270,14 +270,48 @@ def test_the_committed_cluttered_nav_export_rebuilds_its_database(tmp_path, caps
     assert "| 2 | 5 | 82 / 0.45 / 101 |" in table
 
 
-@pytest.mark.slow
 def test_the_committed_perception_export_rebuilds_its_database(tmp_path, capsys, monkeypatch):
     """docs/results/perception_rows.csv.gz (10,800 replays) imports with --preset perception on
-    logs recorded afresh (the physics reproduces the study's log digests)."""
+    the committed physics logs it was made on (docs/results/logs/)."""
     import pathlib
 
     from lmkf_gym.experiments import cli
     monkeypatch.chdir(pathlib.Path(__file__).resolve().parents[2])
     assert cli.main(["results", "import", "--csv", "docs/results/perception_rows.csv.gz", "--db",
-                     str(tmp_path / "p.db"), "--log-dir", str(tmp_path / "logs"), "--preset", "perception"]) == 0
+                     str(tmp_path / "p.db"), "--log-dir", "docs/results/logs", "--preset", "perception"]) == 0
     assert "10800 rows imported, 0 already present, 0 of other configurations left out" in capsys.readouterr().out
+
+
+def test_the_committed_study_export_rebuilds_its_whole_database(tmp_path, capsys, monkeypatch):
+    """docs/results/sweep_rows.csv.gz (figs. 3-7, compass bias: 28,000 replays; nav: 3,600
+    episodes) imports whole on the committed logs of docs/results/logs/ (which also hold the
+    perception and smoother studies' recordings of the same paths: every log of a path is tried)."""
+    import pathlib
+
+    from lmkf_gym.experiments import cli
+    monkeypatch.chdir(pathlib.Path(__file__).resolve().parents[2])
+    assert cli.main(["results", "import", "--csv", "docs/results/sweep_rows.csv.gz", "--db",
+                     str(tmp_path / "s.db"), "--log-dir", "docs/results/logs"]) == 0
+    assert "31600 rows imported, 0 already present, 0 of other configurations left out" in capsys.readouterr().out
+
+
+def _export_digests(name):
+    import gzip
+    import pathlib
+    path = pathlib.Path(__file__).resolve().parents[2] / "docs/results" / name
+    with gzip.open(path, "rt") as f:
+        return {(r["scenario"], float(r["speed_mps"])): r["log_digest"] for r in csv.DictReader(f)
+                if r["log_source"] == "mujoco"}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario,speed", [("closed_loop", 1.0), ("closed_loop", 3.0), ("open_loop", 1.0),
+                                            ("open_loop", 3.0)])
+def test_a_log_recorded_now_has_the_digest_the_perception_and_smoother_exports_name(scenario, speed):
+    """The physics log of each path and speed of the perception / smoother studies, recorded
+    again here, is bit for bit the one their exports were made on (on any x86-64 CPU: the
+    bearings use the C library's atan2, not numpy's AVX-512 kernel, envs/sensors.py)."""
+    from lmkf_gym.experiments.sweeps import logs
+    digest = logs.log_digest(logs.record(logs.LogKey("mujoco", scenario, speed)))
+    assert digest == _export_digests("perception_rows.csv.gz")[(scenario, speed)]
+    assert digest == _export_digests("smoother_rows.csv.gz")[(scenario, speed)]
