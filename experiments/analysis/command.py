@@ -22,7 +22,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from lmkf_gym.experiments.analysis.dataset import Dataset, base_source, export_rows, load
 from lmkf_gym.experiments.cli.args import add_perception_arguments, perception_options, scenario_arg
 from lmkf_gym.experiments.sweeps.presets import PRESETS
 from lmkf_gym.experiments.sweeps.store import StoreError, check_store, salvage_store
@@ -82,7 +81,11 @@ def add_parser(sub) -> None:
     c.set_defaults(func=_check)
 
 
-def _open(db) -> Dataset:
+# This module builds the `results` parser, which `lmkf-gym --help` and every argument error
+# build too: the dataset (scipy, the estimator registry) is imported by the actions that use it.
+
+def _open(db):
+    from lmkf_gym.experiments.analysis.dataset import load  # deferred: parser module (see above)
     if not Path(db).exists():
         raise ValueError(f"results database {db} does not exist (run lmkf-gym sweep first)")
     try:
@@ -105,6 +108,7 @@ def _nav(args) -> int:
     """RESULTS.md's nav table for each perception mode of the database's nav episodes (the report
     itself shows only the paper's mode; e.g. ``sweep --preset nav --landmarks lidar``)."""
     from lmkf_gym.experiments.analysis import report
+    from lmkf_gym.experiments.analysis.dataset import Dataset, base_source  # deferred: parser module
     ds = _open(args.db)
     nav = [r for r in ds.rows if base_source(r) == "nav"]
     modes = Dataset(nav, 0, ds.db).modes()   # the paper's first
@@ -134,6 +138,7 @@ def _nav(args) -> int:
 
 
 def _export(args) -> int:
+    from lmkf_gym.experiments.analysis.dataset import export_rows  # deferred: parser module
     text = export_rows(_open(args.db), args.format)
     if args.out == "-":
         sys.stdout.write(text)

@@ -11,6 +11,8 @@ import argparse
 import importlib
 import sys
 
+from lmkf_gym.experiments.cli.parser import Parser
+
 # the command modules, in the order of ``lmkf-gym --help``; each adds its own parser
 SUBCOMMANDS = (
     "lmkf_gym.experiments.navigation.demo",
@@ -28,7 +30,7 @@ SUBCOMMANDS = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="lmkf-gym", description=__doc__.splitlines()[0])
+    parser = Parser(prog="lmkf-gym", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in SUBCOMMANDS:

@@ -12,7 +12,7 @@ def estimator_list(text: str) -> list[str]:
     try:
         return list(check_names(text, field="--estimators"))
     except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
+        raise argparse.ArgumentTypeError(str(exc).removeprefix("--estimators: ")) from None
 
 
 def default_estimators() -> list[str]:
