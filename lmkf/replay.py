@@ -24,6 +24,7 @@ from lmkf_gym.lmkf import metrics as M
 from lmkf_gym.lmkf.estimator import Control, Detections, Estimator
 from lmkf_gym.lmkf.log import SensorLog
 from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.lmkf.progress import progress_bar
 from lmkf_gym.lmkf.registry import build, estimator_class
 from lmkf_gym.lmkf.validation import check_seed
 
@@ -206,8 +207,7 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
     det_r, det_b, det_i = log.det_range, log.det_bearing, log.det_id
     steps = range(K)
     if progress:
-        from tqdm import tqdm
-        steps = tqdm(steps, desc=f"replay {name}", unit="step", leave=False)
+        steps = progress_bar(steps, desc=f"replay {name}", unit="step", leave=False)
     update, predict = est.update, est.predict
     row = getattr(est, "estimate_row", None)       # optional allocation-free recording
     rows = []

@@ -30,7 +30,6 @@ import argparse
 import json
 import math
 import os
-import sys
 import time
 
 import numpy as np
@@ -38,6 +37,7 @@ import numpy as np
 from lmkf_gym.experiments.cli.args import (add_perception_arguments, default_estimators, estimator_list, nonnegative_float,
                                   nonnegative_int, perception_options, positive_float, positive_int, scenario_arg)
 from lmkf_gym.experiments.navigation.episode import episode_metrics, run_episode  # noqa: F401  (run_episode: public here too)
+from lmkf_gym.lmkf.progress import progress_bar
 
 #: keys of each entry of ``results`` in the ``--json`` output
 JSON_KEYS = ("estimator", "success_rate", "rmse_position_m", "max_position_error_m", "rmse_landmarks_m",
@@ -255,8 +255,6 @@ def figure_errors(results: dict):
 
 # -- main ------------------------------------------------------------------------------------
 def main(args) -> int:
-    from tqdm import tqdm
-
     noise = noise_from_args(args)
     estimators = (default_estimators() if args.estimators is None else
                   args.estimators if isinstance(args.estimators, list) else estimator_list(args.estimators))
@@ -268,7 +266,7 @@ def main(args) -> int:
     est_config = {"known_association": False} if args.unknown_association else {}  # lidar: the wrapper's default
     t0 = time.perf_counter()
     tasks = [(i, name) for i in range(args.runs) for name in estimators]
-    bar = tqdm(tasks, desc="compare", unit="run", file=sys.stderr, disable=args.no_progress)
+    bar = progress_bar(tasks, desc="compare", unit="run", disable=args.no_progress)
     for i, name in bar:
         bar.set_postfix_str(f"{name} run {i}")
         results[name].append(run_episode(name, args.scenario, noise, args.seed + i, args.speed,

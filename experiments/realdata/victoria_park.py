@@ -25,7 +25,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -317,16 +316,7 @@ def run(args) -> tuple[object, list[RunOutput], list[dict]]:
     if args.gate_augment < args.gate_reject:
         raise ValueError(f"--gate-augment ({args.gate_augment}) must be >= --gate-reject ({args.gate_reject})")
     progress = not getattr(args, "no_progress", False)
-    # a log file (not a terminal) gets a progress line every 10 s, not every 0.1 s: tqdm's default
-    # interval through its environment variable, for this command only (lmkf.replay draws the bar)
-    slow_bar = progress and not sys.stderr.isatty() and "TQDM_MININTERVAL" not in os.environ
-    if slow_bar:
-        os.environ["TQDM_MININTERVAL"] = "10"
-    try:
-        outputs, rows = _run_all(args, log, names, kw, progress)
-    finally:
-        if slow_bar:
-            del os.environ["TQDM_MININTERVAL"]
+    outputs, rows = _run_all(args, log, names, kw, progress)   # lmkf.progress: lines on a log file
     return log, outputs, rows
 
 
