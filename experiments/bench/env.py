@@ -297,7 +297,7 @@ def measure_ppo(difficulty=1, steps=8192, n_envs=2) -> dict | None:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         done = train("lmkf", timesteps=steps, n_envs=n_envs, seed=0, out=tmp, difficulty=difficulty,
-                     checkpoint_every=10 ** 9, verbose=False)
+                     checkpoint_every=10 ** 9, vec="subproc", verbose=False)
         wall = time.perf_counter() - t0
     return dict(envs=n_envs, timesteps=done["timesteps"], wall_s=wall, steps_per_s=done["timesteps"] / wall,
                 steps_per_cpu_s=done["timesteps"] / done["cpu_seconds"],

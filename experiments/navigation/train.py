@@ -1,10 +1,13 @@
 """``lmkf-gym train``: train a PPO navigation policy on a SLAM estimate, resumably.
 
 stable-baselines3 PPO (``MultiInputPolicy``, 128x128 tanh MLP for the policy and the value
-function) over ``--envs`` :class:`~stable_baselines3.common.vec_env.SubprocVecEnv` workers of
-:class:`experiments.navigation.worlds.PolicyNavEnv` (a new random world of the chosen difficulty
-at every reset, train split), observations normalised on line (``VecNormalize``, observations
-only, clipped at 10 sigma), actions in [-1, 1]. Progress is printed at every rollout.
+function) over ``--envs`` sub-envs of :class:`experiments.navigation.worlds.PolicyNavEnv` (a new
+random world of the chosen difficulty at every reset, train split), observations normalised on
+line (``VecNormalize``, observations only, clipped at 10 sigma), actions in [-1, 1]. Progress is
+printed at every rollout. ``--vec`` chooses how the sub-envs run (:func:`make_vec_env`):
+``batched`` (the default: all in this process, one batch a step, through
+:class:`experiments.navigation.sb3_vec_env.SB3VecEnv`), ``subproc`` (SB3 ``SubprocVecEnv``, a
+process each: the recipe before the batched env) or ``dummy`` (SB3 ``DummyVecEnv``).
 
 Output directory (``--out``, default ``runs/ppo/<estimator>_d<L>_seed<S>``)::
 
@@ -20,10 +23,11 @@ Output directory (``--out``, default ``runs/ppo/<estimator>_d<L>_seed<S>``)::
                          not retrained
 
 Reproducibility: ``--seed S`` seeds Python, numpy and torch (``stable_baselines3.common.utils.
-set_random_seed``), the action space and worker i's first reset with S + i (later worlds are drawn
-from each worker's own generator); every process uses one torch thread
-(``torch.set_num_threads(1)``) and the workers' results are gathered in worker order, so the same
-command on the same machine gives the same curve (tested). A *resumed* run continues from the last
+set_random_seed``), the action space and sub-env i's first reset with S + i (later worlds are drawn
+from each sub-env's own generator); every process uses one torch thread
+(``torch.set_num_threads(1)``) and the sub-envs' results are gathered in sub-env order, so the same
+command on the same machine gives the same curve, and ``batched``, ``subproc`` and ``dummy`` give
+the same weights (tested). A *resumed* run continues from the last
 checkpoint's weights and statistics with fresh worlds, so it is not bit-identical to an
 uninterrupted one.
 """
@@ -48,6 +52,11 @@ from lmkf_gym.experiments.navigation.env_options import add_env_arguments, env_k
 ROLLOUT_STEPS = 2048
 PPO_DEFAULTS = dict(n_steps=None, batch_size=256, n_epochs=10, learning_rate=3e-4, learning_rate_final=None, gamma=0.99,
                     gae_lambda=0.95, clip_range=0.2, ent_coef=0.0, net_arch=(128, 128))
+#: ``--envs`` by default: sub-envs of the batched env, SubprocVecEnv workers (one per core)
+BATCHED_ENVS, SUBPROC_ENVS = 16, 2
+#: ``--vec``: one process (the default), SB3 worker processes, or SB3's in-process loop
+VEC_KINDS = ("batched", "subproc", "dummy")
+INFO_KEYWORDS = ("goal_reached", "collision")  # copied into each episode's statistics
 CURVE_FIELDS = ("timesteps", "wall_s", "cpu_s", "episodes", "mean_return", "success_rate", "collision_rate", "rollout_episodes")
 
 
@@ -79,20 +88,42 @@ def _worker_factory(estimator, difficulty, rank, seed, env_kwargs=None):
 
         torch.set_num_threads(1)
         env = Monitor(PolicyNavEnv(estimator, difficulty, "train", **(env_kwargs or {})),
-                      info_keywords=("goal_reached", "collision"))
+                      info_keywords=INFO_KEYWORDS)
         env.action_space.seed(seed + rank)
         return env
     return make
 
 
-def make_vec_env(estimator: str, difficulty: int, n_envs: int, seed: int, subprocess: bool = True, env_kwargs=None):
-    """``n_envs`` train-split workers (SubprocVecEnv, or DummyVecEnv for ``subprocess=False``)."""
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+def make_vec_env(estimator: str, difficulty: int, n_envs: int, seed: int, vec: str = "batched", env_kwargs=None):
+    """``n_envs`` train-split sub-envs as an SB3 vector env (module docstring, ``--vec``):
+    ``batched`` (one process: :func:`experiments.navigation.batched.make_policy_vector`, the
+    native batched env when registered, else gymnasium's SyncVectorEnv, through
+    :class:`~experiments.navigation.sb3_vec_env.SB3VecEnv` and SB3's ``VecMonitor``),
+    ``subproc`` (SB3 SubprocVecEnv workers, one process each) or ``dummy`` (SB3 DummyVecEnv)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
+    if vec not in VEC_KINDS:
+        raise ValueError(f"vec must be one of {list(VEC_KINDS)}, got {vec!r}")
+    if vec == "batched":
+        from lmkf_gym.experiments.navigation.batched import make_policy_vector
+        from lmkf_gym.experiments.navigation.sb3_vec_env import SB3VecEnv
+
+        venv = make_policy_vector(estimator, difficulty, n_envs, "train", mode=batched_mode(estimator),
+                                  **(env_kwargs or {}))
+        return VecMonitor(SB3VecEnv(venv), info_keywords=INFO_KEYWORDS)
     fns = [_worker_factory(estimator, difficulty, i, seed, env_kwargs) for i in range(n_envs)]
-    if subprocess and n_envs > 1:
+    if vec == "subproc" and n_envs > 1:
         return SubprocVecEnv(fns, start_method="forkserver")
     return DummyVecEnv(fns)
+
+
+def batched_mode(estimator: str) -> str:
+    """The way ``--vec batched`` builds its sub-envs: ``"native"`` when the batched env is
+    registered (and the estimator is not the truth), else ``"sync"``."""
+    from lmkf_gym.experiments.navigation.batched import native_available
+    from lmkf_gym.experiments.navigation.worlds import TRUTH
+
+    return "native" if estimator != TRUTH and native_available() else "sync"
 
 
 def _own_cpu_seconds() -> float:
@@ -142,7 +173,7 @@ def _latest_checkpoint(ckdir):
 
 
 def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, difficulty=0,
-          checkpoint_every=100_000, init_policy=None, init_log_std=None, subprocess=True, verbose=True,
+          checkpoint_every=100_000, init_policy=None, init_log_std=None, vec="batched", verbose=True,
           env_kwargs=None, **ppo_overrides) -> dict:
     """Train (or resume, or skip if finished) one PPO run; returns ``done.json``'s content."""
     import torch
@@ -155,6 +186,8 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
     from lmkf_gym.models.scenarios import DIFFICULTY_LEVELS
 
     PolicyNavEnv(estimator, difficulty, **(env_kwargs or {})).close()  # validates the names before any process starts
+    if vec not in VEC_KINDS:
+        raise ValueError(f"vec must be one of {list(VEC_KINDS)}, got {vec!r}")
     if int(timesteps) < 1 or int(n_envs) < 1 or int(checkpoint_every) < 1:
         raise ValueError(f"timesteps, envs and checkpoint_every must be >= 1, got {timesteps}, {n_envs}, "
                          f"{checkpoint_every}")
@@ -175,13 +208,14 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
             print(f"{tag} already finished ({done['timesteps']} steps): {out}", flush=True)
         return done
     config = dict(estimator=estimator, difficulty=difficulty, timesteps=int(timesteps), envs=int(n_envs), seed=int(seed),
+                  vec=vec, vector_mode=batched_mode(estimator) if vec == "batched" else None,
                   init_policy=init_policy, init_log_std=init_log_std, env_kwargs=env_kwargs, ppo={k: (list(v) if isinstance(v, tuple) else v) for k, v in hp.items()},
                   level=DIFFICULTY_LEVELS.get(difficulty), torch_threads=1, torch_version=torch.__version__)
     _atomic_write(os.path.join(out, "config.json"), json.dumps(config, indent=1, default=str))
 
     torch.set_num_threads(1)
     set_random_seed(seed)
-    venv = make_vec_env(estimator, difficulty, n_envs, seed, subprocess=subprocess, env_kwargs=env_kwargs)
+    venv = make_vec_env(estimator, difficulty, n_envs, seed, vec=vec, env_kwargs=env_kwargs)
     ckdir = os.path.join(out, "checkpoints")
     resume = _latest_checkpoint(ckdir)
     curve_path = os.path.join(out, "curve.csv")
@@ -326,7 +360,13 @@ def add_parser(sub) -> None:
     p.add_argument("--estimator", default="lmkf", help="a name of lmkf.ESTIMATORS, or 'truth' (the upper bound)")
     p.add_argument("--difficulty", type=int, default=0, help="world level 0, 1 or 2")
     p.add_argument("--timesteps", type=int, default=1_500_000)
-    p.add_argument("--envs", type=int, default=2, help="SubprocVecEnv workers")
+    p.add_argument("--envs", type=int, default=None,
+                   help=f"sub-envs (default {BATCHED_ENVS} with --vec batched: all in this process; "
+                        f"{SUBPROC_ENVS} with subproc or dummy)")
+    p.add_argument("--vec", choices=VEC_KINDS, default="batched",
+                   help="batched: every sub-env in this process, one batch a step (the native batched env when "
+                        "registered, else gymnasium's SyncVectorEnv); subproc: SB3 SubprocVecEnv, one process a "
+                        "sub-env; dummy: SB3 DummyVecEnv")
     p.add_argument("--n-steps", type=int, default=None,
                    help=f"PPO rollout steps per worker (default {ROLLOUT_STEPS} / envs: {ROLLOUT_STEPS} samples a rollout)")
     p.add_argument("--seed", type=int, default=0)
@@ -364,7 +404,8 @@ def run(args) -> int:
     except ImportError:
         print("lmkf-gym train needs the rl extra: pip install -e '.[rl]'", file=sys.stderr)
         return 2
-    train(args.estimator, timesteps=args.timesteps, n_envs=args.envs, seed=args.seed, out=args.out,
+    n_envs = args.envs if args.envs is not None else (BATCHED_ENVS if args.vec == "batched" else SUBPROC_ENVS)
+    train(args.estimator, timesteps=args.timesteps, n_envs=n_envs, seed=args.seed, out=args.out, vec=args.vec,
           difficulty=args.difficulty, checkpoint_every=args.checkpoint_every, init_policy=args.init_policy,
           init_log_std=args.init_log_std,
           verbose=not args.quiet, n_steps=args.n_steps, learning_rate=args.lr, learning_rate_final=args.lr_final,

@@ -48,6 +48,59 @@ TRUTH = "truth"
 OBS_KEYS = ("waypoints", "goal", "landmarks", "landmarks_mask", "position_cov", "heading_var", "speed", "steering")
 
 
+def policy_spaces() -> tuple[gym.spaces.Dict, gym.spaces.Box]:
+    """The policy's observation space (:data:`OBS_KEYS`, flat float64 boxes) and action space
+    ([-1, 1]^2, float32), for one env."""
+    k, inf = K_LANDMARKS, np.inf
+    box = lambda n, lo=-inf, hi=inf: gym.spaces.Box(lo, hi, shape=(n,), dtype=np.float64)  # noqa: E731
+    obs = gym.spaces.Dict({
+        "waypoints": box(2 * N_WAYPOINTS), "goal": box(2), "landmarks": box(2 * k),
+        "landmarks_mask": box(k, 0.0, 1.0), "position_cov": box(4), "heading_var": box(1, 0.0, inf),
+        "speed": box(1), "steering": box(1),
+    })
+    return obs, gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+
+def env_action(a, v_max: float, g_max: float) -> np.ndarray:
+    """The env actions [speed, steering] of policy actions ``a`` in [-1, 1]^2 (shape (..., 2):
+    one action or a batch): speed = (s + 1) / 2 * v_max, steering = g * G_max, with s and g
+    clipped to [-1, 1] (a NaN stays NaN and the env rejects it)."""
+    a = np.clip(np.asarray(a, dtype=np.float64), -1.0, 1.0)
+    return np.stack([0.5 * (a[..., 0] + 1.0) * v_max, a[..., 1] * g_max], axis=-1)
+
+
+def policy_observation(obs: dict) -> dict:
+    """The policy layout (:data:`OBS_KEYS`) of a CarSlamNav observation built with
+    ``k_landmarks=K_LANDMARKS``, one or a batch (leading axes kept): the waypoints flattened
+    row-major, every key a new float64 array (the policy's arrays never alias the env's)."""
+    lead = np.shape(obs["goal"])[:-1]
+    out = {key: np.array(obs[key], dtype=np.float64) for key in OBS_KEYS}
+    out["waypoints"] = out["waypoints"].reshape(*lead, 2 * N_WAYPOINTS)
+    return out
+
+
+def inner_env_kwargs(estimator: str = "lmkf", difficulty: int = 0, world_split: str = "train",
+                     noise: NoiseConfig | None = None, render_mode: str | None = None, scenario: str = "random",
+                     route_length_m: float | None = None, **env_kwargs) -> dict:
+    """The keywords of the env under :class:`PolicyNavEnv` (``CarSlamNavEnv(estimator, **kw)``,
+    or ``CarNavEnv(**kw)`` for the truth), for the same arguments; ValueError naming a bad
+    estimator or split and the valid ones."""
+    import lmkf_gym.lmkf as lmkf
+
+    if estimator != TRUTH and estimator not in lmkf.ESTIMATORS:
+        raise ValueError(f"estimator must be one of {', '.join(lmkf.ESTIMATORS)}, {TRUTH}; got {estimator!r}")
+    if world_split not in WORLD_SPLITS:
+        raise ValueError(f"world_split must be one of {list(WORLD_SPLITS)}, got {world_split!r}")
+    if scenario == "random":
+        kw = dict(scenario="random", difficulty=difficulty, world_split=world_split)
+    else:
+        kw = dict(scenario=scenario, route_length_m=route_length_m)
+    kw.update(noise=noise, render_mode=render_mode, **env_kwargs)
+    if estimator != TRUTH:
+        kw["k_landmarks"] = K_LANDMARKS
+    return kw
+
+
 class PolicyNavEnv(gym.Env):
     """A new random world at every reset, observed in the policy layout (module docstring).
 
@@ -68,37 +121,19 @@ class PolicyNavEnv(gym.Env):
     def __init__(self, estimator: str = "lmkf", difficulty: int = 0, world_split: str = "train",
                  noise: NoiseConfig | None = None, render_mode: str | None = None, scenario: str = "random",
                  route_length_m: float | None = None, **env_kwargs):
-        import lmkf_gym.lmkf as lmkf
         from lmkf_gym.envs.car_nav import CarNavEnv, CarSlamNavEnv
 
-        if estimator != TRUTH and estimator not in lmkf.ESTIMATORS:
-            raise ValueError(f"estimator must be one of {', '.join(lmkf.ESTIMATORS)}, {TRUTH}; got {estimator!r}")
-        if world_split not in WORLD_SPLITS:
-            raise ValueError(f"world_split must be one of {list(WORLD_SPLITS)}, got {world_split!r}")
-        if scenario == "random":
-            kw = dict(scenario="random", difficulty=difficulty, world_split=world_split)
-        else:
-            kw = dict(scenario=scenario, route_length_m=route_length_m)
-        kw.update(noise=noise, render_mode=render_mode, **env_kwargs)
+        kw = inner_env_kwargs(estimator, difficulty, world_split, noise, render_mode, scenario, route_length_m,
+                              **env_kwargs)
         self.estimator_name = estimator
         self.difficulty = difficulty
         self.world_split = world_split
-        if estimator == TRUTH:
-            self.env = CarNavEnv(**kw)
-        else:
-            self.env = CarSlamNavEnv(estimator, k_landmarks=K_LANDMARKS, **kw)
+        self.env = CarNavEnv(**kw) if estimator == TRUTH else CarSlamNavEnv(estimator, **kw)
         self.v_max = float(self.env.action_space.high[0])
         self.g_max = float(self.env.action_space.high[1])
         self.render_mode = render_mode
         self.inner_obs = None
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        k, inf = K_LANDMARKS, np.inf
-        box = lambda n, lo=-inf, hi=inf: gym.spaces.Box(lo, hi, shape=(n,), dtype=np.float64)  # noqa: E731
-        self.observation_space = gym.spaces.Dict({
-            "waypoints": box(2 * N_WAYPOINTS), "goal": box(2), "landmarks": box(2 * k),
-            "landmarks_mask": box(k, 0.0, 1.0), "position_cov": box(4), "heading_var": box(1, 0.0, inf),
-            "speed": box(1), "steering": box(1),
-        })
+        self.observation_space, self.action_space = policy_spaces()
 
     @property
     def dt(self) -> float:
@@ -116,9 +151,7 @@ class PolicyNavEnv(gym.Env):
 
     def action(self, a) -> np.ndarray:
         """The env action [speed, steering] of a policy action in [-1, 1]^2."""
-        s, g = np.asarray(a, dtype=np.float64).reshape(2).tolist()
-        s, g = min(max(s, -1.0), 1.0), min(max(g, -1.0), 1.0)  # np.clip's values (NaN stays NaN)
-        return np.array([0.5 * (s + 1.0) * self.v_max, g * self.g_max])
+        return env_action(np.asarray(a).reshape(2), self.v_max, self.g_max)
 
     def step(self, action):
         obs, reward, term, trunc, info = self.env.step(self.action(action))
@@ -142,12 +175,5 @@ class PolicyNavEnv(gym.Env):
             lm[:2 * len(near)] = (d[near] @ np.array([[c, -s], [s, c]])).ravel()  # rows R^T (l - p)
             mask[:len(near)] = 1.0
             pcov, hvar = np.zeros(4), np.zeros(1)
-        else:
-            lm, mask = obs["landmarks"].copy(), obs["landmarks_mask"].copy()
-            pcov, hvar = obs["position_cov"].copy(), obs["heading_var"].copy()
-        # copies (np.array copies), so that the policy's arrays and inner_obs never alias
-        return {"waypoints": np.array(obs["waypoints"], dtype=np.float64).reshape(-1),
-                "goal": np.array(obs["goal"], dtype=np.float64), "landmarks": lm, "landmarks_mask": mask,
-                "position_cov": pcov, "heading_var": hvar,
-                "speed": np.array(obs["speed"], dtype=np.float64),
-                "steering": np.array(obs["steering"], dtype=np.float64)}
+            obs = dict(obs, landmarks=lm, landmarks_mask=mask, position_cov=pcov, heading_var=hvar)
+        return policy_observation(obs)

@@ -36,10 +36,10 @@ def test_train_writes_the_run_and_skips_a_finished_one(tmp_path, capsys):
 
 def test_an_interrupted_run_resumes_from_its_last_checkpoint(tmp_path):
     out = tmp_path / "run"
-    train("lmkf", timesteps=128, n_envs=1, out=str(out), subprocess=False, **TINY)
+    train("lmkf", timesteps=128, n_envs=1, out=str(out), vec="dummy", **TINY)
     (out / "done.json").unlink()  # as if killed after the checkpoint at 128 steps
     (out / "policy.zip").unlink()
-    done = train("lmkf", timesteps=256, n_envs=1, out=str(out), subprocess=False, **TINY)
+    done = train("lmkf", timesteps=256, n_envs=1, out=str(out), vec="dummy", **TINY)
     assert done["resumed_from"] == 128 and done["timesteps"] == 256
     curve = read_curve(out / "curve.csv")
     assert list(curve["timesteps"]) == [64, 128, 192, 256]
@@ -54,20 +54,29 @@ def _params(run):
 
 @pytest.mark.slow
 def test_same_seed_gives_the_same_curve_and_weights_in_and_out_of_subprocesses(tmp_path):
-    """Two SubprocVecEnv runs and one DummyVecEnv run of seed 3 agree exactly (the workers'
-    results are gathered in worker order, one torch thread); seed 4 differs."""
+    """Two SubprocVecEnv runs, one DummyVecEnv run and one batched run (the sub-envs in this
+    process through experiments.navigation.sb3_vec_env) of seed 3 agree exactly (the workers'
+    results are gathered in worker order, one torch thread); seed 4 differs. The batched run's
+    episode returns are summed in float32 by SB3's VecMonitor (Monitor sums float64), so its
+    curve's mean return agrees to float32 rounding."""
     kw = dict(timesteps=256, n_envs=2, env_kwargs=dict(EASY, route_length_m=6.0, time_limit_s=8.0), **TINY)
     runs = {}
-    for name, seed, sub in (("a", 3, True), ("b", 3, True), ("dummy", 3, False), ("other", 4, False)):
-        train("lmkf", seed=seed, out=str(tmp_path / name), subprocess=sub, **kw)
+    for name, seed, vec in (("a", 3, "subproc"), ("b", 3, "subproc"), ("dummy", 3, "dummy"), ("batched", 3, "batched"),
+                            ("other", 4, "dummy")):
+        train("lmkf", seed=seed, out=str(tmp_path / name), vec=vec, **kw)
         runs[name] = (read_curve(tmp_path / name / "curve.csv"), _params(tmp_path / name))
     assert np.nansum(runs["a"][0]["rollout_episodes"]) > 0  # episodes did finish: the curve says something
-    for name in ("b", "dummy"):
-        for key in ("mean_return", "episodes", "success_rate"):
+    for name in ("b", "dummy", "batched"):
+        for key in ("episodes", "success_rate", "collision_rate"):
             np.testing.assert_array_equal(runs["a"][0][key], runs[name][0][key])
+        if name == "batched":
+            np.testing.assert_allclose(runs["a"][0]["mean_return"], runs[name][0]["mean_return"], rtol=1e-6)
+        else:
+            np.testing.assert_array_equal(runs["a"][0]["mean_return"], runs[name][0]["mean_return"])
         for p, q in zip(runs["a"][1], runs[name][1]):
             np.testing.assert_array_equal(p, q)
     assert any(not np.array_equal(p, q) for p, q in zip(runs["a"][1], runs["other"][1]))
+    assert json.loads((tmp_path / "batched" / "config.json").read_text())["vec"] == "batched"
 
 
 def test_bad_arguments_are_clear_errors(tmp_path):
@@ -86,7 +95,7 @@ def test_evaluate_json_has_the_documented_keys_and_pairs_worlds(tmp_path, capsys
     from lmkf_gym.experiments.cli import main
 
     run = tmp_path / "run"
-    train("lmkf", timesteps=64, n_envs=1, out=str(run), subprocess=False, **TINY)
+    train("lmkf", timesteps=64, n_envs=1, out=str(run), vec="dummy", **TINY)
     assert main(["evaluate", "--policy", str(run), "--estimator", "lmkf", "--world-split", "test",
                  "--difficulty", "0", "--episodes", "2", "--json",
                  "--episodes-csv", str(tmp_path / "eps.csv")]) == 0
@@ -123,11 +132,14 @@ def test_evaluate_rejects_a_directory_without_a_policy(tmp_path):
 
 @pytest.mark.slow
 def test_a_short_training_on_an_easy_world_raises_the_return(tmp_path):
-    """4096 steps on the first 15 m of open_loop, 17.5 s to drive them (about 20 CPU s): the
-    first rollouts never reach the goal (+100), the last ones mostly do."""
+    """4096 steps through the default batched env (2 sub-envs in one process, the SB3 adapter,
+    VecNormalize) on the first 15 m of open_loop, 17.5 s to drive them (about 15 CPU s): in the
+    first 8 rollouts half the episodes reach the goal (+100), in the last 8 all do (seed 0; seeds
+    2 and 3 pass the same bounds, seed 1 raises the return by 35 but not the success rate; with
+    one DummyVecEnv env, the test before the batched env, seed 0 goes from 0 % to 64 %)."""
     out = tmp_path / "learn"
-    train("lmkf", timesteps=4096, n_envs=1, seed=0, out=str(out), subprocess=False, checkpoint_every=10 ** 9,
-          verbose=False, env_kwargs=dict(EASY, route_length_m=15.0, time_limit_s=17.5), n_steps=128, batch_size=64)
+    train("lmkf", timesteps=4096, n_envs=2, seed=0, out=str(out), vec="batched", checkpoint_every=10 ** 9,
+          verbose=False, env_kwargs=dict(EASY, route_length_m=15.0, time_limit_s=17.5), n_steps=64, batch_size=64)
     c = read_curve(out / "curve.csv")
     first, last = c["mean_return"][:8], c["mean_return"][-8:]
     assert np.nanmean(last) > np.nanmean(first) + 30.0, (first, last)
@@ -177,7 +189,7 @@ def test_a_runs_cpu_time_does_not_include_what_its_process_spent_before(tmp_path
     t0 = time.process_time()
     while time.process_time() - t0 < 4.0:  # a process that has already worked (policy-study trains several runs)
         pass
-    done = train("lmkf", timesteps=64, n_envs=1, out=str(tmp_path / "run"), subprocess=False, **TINY)
+    done = train("lmkf", timesteps=64, n_envs=1, out=str(tmp_path / "run"), vec="dummy", **TINY)
     assert 0.0 < done["cpu_seconds"] < 3.5, done
 
 
@@ -285,12 +297,12 @@ def test_sigterm_stops_a_run_with_its_policy_and_a_rerun_resumes(tmp_path):
 
     tr._write_curve = write_and_kill
     try:
-        res = train("lmkf", timesteps=64 * 8, n_envs=1, out=str(out), subprocess=False, **TINY)
+        res = train("lmkf", timesteps=64 * 8, n_envs=1, out=str(out), vec="dummy", **TINY)
     finally:
         tr._write_curve = original
     assert res["stopped"] and res["timesteps"] < 64 * 8
     assert (out / "policy.zip").exists() and not (out / "done.json").exists()
-    done = train("lmkf", timesteps=64 * 8, n_envs=1, out=str(out), subprocess=False, **TINY)
+    done = train("lmkf", timesteps=64 * 8, n_envs=1, out=str(out), vec="dummy", **TINY)
     assert done["resumed_from"] == res["timesteps"] and done["timesteps"] >= 64 * 8
 
 
@@ -323,7 +335,7 @@ def test_linear_learning_rate_reaches_its_final_value_and_survives_a_resume(tmp_
     assert rate(1.0) == pytest.approx(3e-4) and rate(0.0) == pytest.approx(1e-5)
     assert rate(0.5) == pytest.approx(0.5 * (3e-4 + 1e-5))
     out = tmp_path / "run"
-    kw = dict(n_envs=1, out=str(out), subprocess=False, learning_rate=3e-4, learning_rate_final=1e-5, **TINY)
+    kw = dict(n_envs=1, out=str(out), vec="dummy", learning_rate=3e-4, learning_rate_final=1e-5, **TINY)
     train("lmkf", timesteps=128, **kw)  # "interrupted" at 128: resumed below to 512
     (out / "done.json").unlink()
     train("lmkf", timesteps=512, **kw)
@@ -342,7 +354,7 @@ def test_select_checkpoint_evaluates_every_checkpoint_on_validation_worlds_and_c
     from lmkf_gym.experiments.navigation.evaluate import evaluate
 
     out = tmp_path / "run"
-    train("lmkf", timesteps=128, n_envs=1, out=str(out), subprocess=False, **TINY)  # ckpt_64, ckpt_128 + final
+    train("lmkf", timesteps=128, n_envs=1, out=str(out), vec="dummy", **TINY)  # ckpt_64, ckpt_128 + final
     assert main(["select-checkpoint", str(out), "--episodes", "2"]) == 0
     printed = capsys.readouterr().out
     assert printed.count("validation worlds") == 2 and "best:" in printed  # final == ckpt_128: evaluated once
@@ -370,7 +382,7 @@ def test_init_log_std_sets_the_starting_action_spread(tmp_path):
     from stable_baselines3 import PPO
 
     out = tmp_path / "run"
-    train("lmkf", timesteps=64, n_envs=1, out=str(out), subprocess=False, init_log_std=-1.5,
+    train("lmkf", timesteps=64, n_envs=1, out=str(out), vec="dummy", init_log_std=-1.5,
           **dict(TINY, n_epochs=1, learning_rate=1e-12))  # a vanishing step: log std stays where it was set
     model = PPO.load(str(out / "policy.zip"), device="cpu")
     assert model.policy.log_std.detach().numpy() == pytest.approx([-1.5, -1.5], abs=1e-6)
@@ -395,7 +407,7 @@ def test_imitate_fits_the_follower_and_gives_a_policy_train_can_start_from(tmp_p
     imitate(str(out), "lmkf", 0, episodes=1, epochs=2, verbose=False)
     assert (out / "done.json").exists() and PPOPolicy.load(str(out)).act(
         {k: v[0] for k, v in obs.items()}).shape == (2,)
-    done = train("lmkf", timesteps=64, n_envs=1, out=str(tmp_path / "ft"), subprocess=False, init_policy=str(out),
+    done = train("lmkf", timesteps=64, n_envs=1, out=str(tmp_path / "ft"), vec="dummy", init_policy=str(out),
                  **TINY)
     assert done["timesteps"] == 64
 
