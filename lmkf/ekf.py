@@ -207,6 +207,9 @@ class EKF(GaussianSLAMBase):
         s11 = sum(a * b for a, b in zip(h[1], w1)) + self._rp
         s01 = 0.5 * (sum(a * b for a, b in zip(h[0], w1)) + sum(a * b for a, b in zip(h[1], w0)))
         det = s00 * s11 - s01 * s01
+        gain = max(s00 / self._rr, s11 / self._rp)               # S_ii / R_ii (GAIN_RATIO)
+        if gain > self._epoch_gain:
+            self._epoch_gain = gain
         if not (s00 > 0.0 and det > 0.0 and math.isfinite(det)):   # P lost PSD: repair, retry
             m.check_and_repair(floor=0.0)
             self.stats.covariance_repairs += 1

@@ -60,6 +60,16 @@ POSE_DIM = 3
 _IDENTITY3 = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
 
 
+GAIN_RATIO = 1e6
+"""An epoch in which one detection's innovation variance exceeded its measurement variance by
+more than this factor (S_ii / R_ii: the detection shrank the prior along its direction by that
+much) gets its whole spectrum checked too (:meth:`GaussianMap.check_and_repair`, step 2): the
+gain's round-off then scales with that ratio, not with the largest variance, and a collapse of
+the pose block (1.6e4 m^2 to 2e-9 m^2 by a sigma_phi = 1e-6 rad bearing) under a landmark block
+that stays the largest left the covariance at -1.1e-9 of its scale, unchecked by
+:data:`CANCELLATION_RATIO` (tests/lmkf/test_fuzz_estimators.py). Estimators that compute S_ii
+report the epoch's largest ratio in ``_epoch_gain``; never reached on the closed-loop replays."""
+
 CANCELLATION_RATIO = 1e4
 """An epoch whose largest variance fell by more than this factor gets its whole spectrum checked
 (:meth:`GaussianMap.check_and_repair`, step 2): the round-off it may have left is eps times the
@@ -333,7 +343,8 @@ class GaussianMap:
 
         1. A non-finite mean or diagonal, or a negative variance: non-finite entries are zeroed
            and the eigenvalues of the symmetrised P clipped to ``floor`` (O(n^3), rare).
-        2. ``prior_scale`` (the largest variance before the epoch) more than
+        2. ``prior_scale`` (the largest variance before the epoch; inf when a detection's
+           S_ii / R_ii exceeded :data:`GAIN_RATIO`) more than
            ``CANCELLATION_RATIO`` (1e4) times the largest variance now: the epoch removed all
            but 1e-4 of the variance, so the round-off of the covariance form (eps times the
            prior scale) may exceed 1e-10 of the posterior's; the full spectrum is checked (O(n^3), only after such extreme updates)
@@ -495,6 +506,7 @@ class GaussianSLAMBase(Estimator):
         self.R = np.diag([config.sigma_r_m ** 2, config.sigma_phi_rad ** 2])
         self.Q = np.diag([config.sigma_v_mps ** 2, config.sigma_G_rad ** 2])
         self.offset = tuple(config.sensor_offset_m)
+        self._epoch_gain = 0.0        # the epoch's largest S_ii / R_ii (GAIN_RATIO)
 
     # -- to implement ------------------------------------------------------------------
     def _candidate_innovations(self, r, b):  # pragma: no cover - abstract
@@ -524,6 +536,7 @@ class GaussianSLAMBase(Estimator):
         new = dec == NEW
         dropped = 0
         prior_scale = self.map.variance_scale()
+        self._epoch_gain = 0.0
         self.map.sync(check=False)            # checked after the epoch
         with single_threaded():   # low-rank BLAS downdates: a thread pool only slows them down
             if matched.any():
@@ -541,6 +554,8 @@ class GaussianSLAMBase(Estimator):
         P = self.map.P
         if not np.array_equal(P[:3], P[:, :3].T):
             self.map.symmetrise()
+        if self._epoch_gain > GAIN_RATIO:
+            prior_scale = math.inf            # the whole spectrum is checked
         if self.map.check_and_repair(prior_scale=prior_scale):
             self.stats.covariance_repairs += 1
 

@@ -56,7 +56,8 @@ def _log_uniform(lo_exp, hi_exp):
 sigmas = st.one_of(st.sampled_from([1e-6, 10.0]), _log_uniform(-6, 1))
 headings = st.one_of(st.sampled_from([PI, -PI, 0.0]), st.floats(-PI, PI))
 bearings = st.one_of(st.sampled_from([PI, -PI, 0.0]), st.floats(-PI, PI))
-ranges = st.one_of(st.sampled_from([0.0, 1e-12, 1e4]), st.floats(0.0, 100.0), st.floats(0.0, 1e4))
+ranges = st.one_of(st.sampled_from([0.0, 1e-12, 1e4]), st.floats(0.0, 100.0), st.floats(100.0, 200.0),
+                   st.floats(0.0, 1e4))
 speeds = st.one_of(st.sampled_from([0.0, 50.0, -50.0]), st.floats(-50.0, 50.0))
 steerings = st.one_of(st.sampled_from([0.0, 1.5, -1.5]), st.floats(-1.5, 1.5))
 dts = st.one_of(st.sampled_from([1e-9, 100.0]), _log_uniform(-9, 2))
@@ -69,7 +70,8 @@ def configs(draw, name):
     fields = set(cls.field_names())
     cfg = dict(sigma_v_mps=draw(sigmas), sigma_G_rad=draw(sigmas), sigma_theta_rad=draw(sigmas),
                sigma_r_m=draw(sigmas), sigma_phi_rad=draw(sigmas),
-               wheelbase_m=draw(st.floats(0.3, 5.0)), known_association=draw(st.booleans()))
+               wheelbase_m=draw(st.floats(0.3, 5.0)), known_association=draw(st.booleans()),
+               sensor_offset_m=draw(st.sampled_from([(0.0, 0.0), (0.95, 0.5)])))
     if "initial_position_std_m" in fields:
         cfg["initial_position_std_m"] = draw(st.sampled_from([0.0, 1.0, 100.0]))
     if "n_particles" in fields:
@@ -106,6 +108,32 @@ def large_epochs(draw):
     m = draw(st.sampled_from([40, 300]))
     seed = draw(st.integers(0, 2 ** 16))
     return seeded_epoch(seed, m, draw(headings))
+
+
+def revisit_sequence(seed, unknown=True):
+    """(config, calls) drawn from ``seed``: a world of 6 landmarks within 160 m seen from the
+    true pose at 8 epochs, between them a drive of up to 50 m/s for up to 40 s; sigma_phi =
+    1e-6 rad, the other sigmas log-uniform in [1e-6, 10], unknown association. The shape of
+    issue 22's non-PSD EKF cases: a pose variance of ~1e4 m^2 collapsed by precise bearings
+    of far landmarks that are already mapped."""
+    rng = np.random.default_rng(seed)
+    sig = lambda: float(10.0 ** rng.uniform(-6, 1))  # noqa: E731
+    cfg = dict(sigma_v_mps=sig(), sigma_G_rad=sig(), sigma_theta_rad=sig(), sigma_r_m=sig(), sigma_phi_rad=1e-6,
+               wheelbase_m=float(rng.uniform(0.3, 5)), known_association=not unknown)
+    lm = rng.uniform(-160, 160, (6, 2))
+    pose = np.zeros(3)
+    ops = []
+    for _ in range(8):
+        d = lm - pose[:2]
+        b = (np.arctan2(d[:, 1], d[:, 0]) - pose[2] + PI) % (2 * PI) - PI
+        r = np.hypot(d[:, 0], d[:, 1]) + rng.normal(0, 1, 6) * cfg["sigma_r_m"]
+        ops.append(("update", dict(r=r.tolist(), b=b.tolist(), ids=[-1] * 6, h=float(pose[2]))))
+        v, G, dt = float(rng.uniform(-50, 50)), float(rng.uniform(-1.5, 1.5)), float(10 ** rng.uniform(-2, 1.6))
+        ops.append(("predict", dict(v=v, G=G, h=float(pose[2]), dt=dt)))
+        pose = pose + np.array([v * dt * np.cos(pose[2] + G), v * dt * np.sin(pose[2] + G),
+                                v * dt * np.sin(G) / cfg["wheelbase_m"]])
+        pose[2] = (pose[2] + PI) % (2 * PI) - PI
+    return cfg, ops
 
 
 predicts = st.builds(lambda v, g, h, dt: ("predict", dict(v=v, G=g, h=h, dt=dt)),
@@ -199,6 +227,21 @@ def test_valid_input_keeps_every_estimator_valid(name, same_examples_in_any_sess
     prop()
 
 
+@pytest.mark.parametrize("name", [_param(n) for n in lmkf.ESTIMATORS])
+def test_revisiting_far_landmarks_keeps_every_estimator_valid(name, same_examples_in_any_session):
+    """The same invariants on :func:`revisit_sequence` worlds (a seed per example)."""
+    where = dict(derandomize=True, database=None) if SEED is None else {}
+    @settings(max_examples=max(EXAMPLES // 4, 1), deadline=None, phases=PHASES, **where,
+              suppress_health_check=[HealthCheck.too_slow])
+    @given(world=st.integers(0, 2 ** 16), unknown=st.booleans())
+    def prop(world, unknown):
+        run_sequence(name, *revisit_sequence(world, unknown))
+
+    if SEED is not None:
+        prop = seed(int(SEED))(prop)
+    prop()
+
+
 # -- regression cases (found by this harness; each failed before the fix it names) ------------
 REGRESSIONS = {
     # sigma_r = 1e-6 with sigma_phi = 10 rad at 1e4 m: a conditioning of 1e22 in S R S^T; the
@@ -285,32 +328,41 @@ def test_cancellation_of_a_huge_prior_variance_is_checked_and_repaired(monkeypat
 _STEP0 = ("predict", dict(v=0.0, G=0.0, h=PI, dt=1e-9))
 #: the harness's shrunk cases of that kind (1000 examples, hypothesis seed 3 for lmkf, 300 and
 #: seed 0 for ekf_compass; epochs of 40 detections from seeded_epoch): estimator, config, calls,
-#: and the safeguard (module, attribute, its value before the fix) without which they fail
+#: and the safeguards (module, attribute, its value before the fix) without which they fail
 SHRUNK_CANCELLATIONS = {
     # full covariance at -9.9e-7
     "lmkf": (dict(sigma_v_mps=1e-6, sigma_G_rad=10.0, sigma_theta_rad=1e-6, sigma_r_m=1.0, sigma_phi_rad=1e-6,
                   wheelbase_m=1.0, known_association=True, initial_position_std_m=0.0),
              [_STEP0, _STEP0, seeded_epoch(1, 40, PI), ("predict", dict(v=50.0, G=1.5, h=PI, dt=100.0)),
               seeded_epoch(0, 40, PI)],
-             ("lmkf_gym.lmkf.lmkf_filter", "CANCELLATION_RATIO", math.inf)),
+             [("lmkf_gym.lmkf.lmkf_filter", "CANCELLATION_RATIO", math.inf)]),
     # sigma_v = 10 m/s standing still for 100 s (position variance 1e6), then sigma_r = 1e-6
     # detections: the largest variance fell by 4.1e4, under the old 1e6 threshold of the
-    # spectrum check; full covariance at -4.2e-9 (lmkf.gaussian_map.CANCELLATION_RATIO)
+    # spectrum check; full covariance at -4.2e-9 (lmkf.gaussian_map.CANCELLATION_RATIO; its
+    # S_ii / R_ii of 3e17 trips GAIN_RATIO too)
     "ekf_compass": (dict(sigma_v_mps=10.0, sigma_G_rad=1e-6, sigma_theta_rad=1.0, sigma_r_m=1e-6, sigma_phi_rad=0.1,
                          wheelbase_m=1.0, known_association=True),
                     [_STEP0, _STEP0, ("predict", dict(v=0.0, G=1.5, h=PI, dt=100.0)), seeded_epoch(9, 40, PI),
                      _STEP0, ("predict", dict(v=0.0, G=0.0, h=PI, dt=100.0)), seeded_epoch(0, 40, PI)],
-                    ("lmkf_gym.lmkf.gaussian_map", "CANCELLATION_RATIO", 1e6)),
+                    [("lmkf_gym.lmkf.gaussian_map", "CANCELLATION_RATIO", 1e6),
+                     ("lmkf_gym.lmkf.gaussian_map", "GAIN_RATIO", math.inf)]),
+    # issue 22: a pose variance of 1.6e4 m^2 collapsed to 2e-9 m^2 by sigma_phi = 1e-6 rad
+    # bearings of landmarks ~160 m away, under a landmark block (sigma_r = 7 m) that stays the
+    # largest variance: the epoch's variance ratio (658) is under CANCELLATION_RATIO, the full
+    # covariance was left at -1.1e-9 of its scale; a detection's S_ii / R_ii of ~1e16 now
+    # triggers the check (lmkf.gaussian_map.GAIN_RATIO)
+    "ekf": (*revisit_sequence(126), [("lmkf_gym.lmkf.gaussian_map", "GAIN_RATIO", math.inf)]),
 }
 
 
 @pytest.mark.parametrize("name", sorted(SHRUNK_CANCELLATIONS))
 def test_shrunk_cancellation_cases_stay_valid_and_failed_without_their_safeguard(name, monkeypatch):
     import importlib
-    cfg, ops, (module, attr, before) = SHRUNK_CANCELLATIONS[name]
+    cfg, ops, safeguards = SHRUNK_CANCELLATIONS[name]
     est = run_sequence(name, cfg, ops)
     assert est.stats.covariance_repairs > 0
-    monkeypatch.setattr(importlib.import_module(module), attr, before)
+    for module, attr, before in safeguards:
+        monkeypatch.setattr(importlib.import_module(module), attr, before)
     with pytest.raises(AssertionError, match="covariance not PSD"):
         run_sequence(name, cfg, ops)
 
