@@ -27,6 +27,7 @@ import sys
 
 import numpy as np
 
+from lmkf_gym.experiments.cli.args import positive_int
 from lmkf_gym.experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
 
 EPISODE_FIELDS = ("episode", "world_seed", "success", "collision", "timeout", "estimator_failed", "time_s",
@@ -73,7 +74,7 @@ def run_episode(env, act, seed: int, episode: int = 0) -> dict:
 
 
 def _episodes_chunk(args):
-    policy, estimator, difficulty, split, seeds, follower_speed, video, env_kwargs = args
+    policy, estimator, difficulty, split, seeds, follower_speed, video, env_kwargs = args  # video: (dir, speedup)
     from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     if policy != "follower":  # the follower needs no torch (the core install has none)
@@ -90,10 +91,10 @@ def _episodes_chunk(args):
     rows = []
     rec = None
     if video:
-        from gymnasium.wrappers import RecordVideo
+        from lmkf_gym.experiments.navigation.video import TimeLapseVideo  # deferred: parser module (gymnasium)
 
-        rec = RecordVideo(env, video, episode_trigger=lambda _i: True, name_prefix=f"{estimator}_d{difficulty}",
-                          disable_logger=True)
+        rec = TimeLapseVideo(env, video[0], speedup=video[1], episode_trigger=lambda _i: True,
+                             name_prefix=f"{estimator}_d{difficulty}", disable_logger=True)
     for seed, ep in seeds:
         rows.append(run_episode(rec if rec is not None else env, act, seed, ep))
     if rec is not None:
@@ -104,9 +105,11 @@ def _episodes_chunk(args):
 
 def evaluate(policy: str, estimator: str, *, difficulty: int = 0, world_split: str = "test", episodes: int = 100,
              seed0: int = 0, workers: int = 1, follower_speed: float = 2.0, video: str | None = None,
-             video_episodes: int = 3, env_kwargs: dict | None = None) -> list[dict]:
+             video_episodes: int = 3, video_speedup: int = 5, env_kwargs: dict | None = None) -> list[dict]:
     """Run the episodes (in ``workers`` processes) and return their rows, in episode order.
-    ``env_kwargs`` go to the env (e.g. ``landmark_source="lidar"``, ``world_kwargs={...}``)."""
+    ``env_kwargs`` go to the env (e.g. ``landmark_source="lidar"``, ``world_kwargs={...}``).
+    ``video``: a directory for the first ``video_episodes`` episodes' videos, one frame every
+    ``video_speedup`` control steps (:class:`~experiments.navigation.video.TimeLapseVideo`)."""
     from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     env_kwargs = dict(env_kwargs or {})
@@ -121,10 +124,9 @@ def evaluate(policy: str, estimator: str, *, difficulty: int = 0, world_split: s
         raise ValueError(f"episodes and workers must be >= 1, got {episodes}, {workers}")
     jobs = [(seed0 + i, i) for i in range(int(episodes))]
     rows = []
-    if video:
-        os.makedirs(video, exist_ok=True)
+    if video:   # RecordVideo creates the directory (made here, it warned "Overwriting existing videos")
         rows += _episodes_chunk((policy, estimator, difficulty, world_split, jobs[:video_episodes], follower_speed,
-                                 video, env_kwargs))
+                                 (video, video_speedup), env_kwargs))
         jobs = jobs[video_episodes:]
     if not jobs:
         return rows
@@ -163,7 +165,10 @@ def add_parser(sub) -> None:
                    help="m/s, for --policy follower (capped at the level's speed limit)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--episodes-csv", default=None, help="write one row per episode here")
-    p.add_argument("--video", default=None, help="record the first 3 episodes into this directory")
+    p.add_argument("--video", default=None, metavar="DIR", help="record the first 3 episodes into this directory")
+    p.add_argument("--video-speedup", type=positive_int, default=5, metavar="S",
+                   help="--video: one frame every S control steps, played at 10 fps: S times faster than "
+                        "the simulation and S times fewer renders (about 67 ms of CPU each; 1: every step)")
     add_env_arguments(p)
     p.add_argument("--paired-with", default=None, metavar="EPISODES_CSV",
                    help="an --episodes-csv of another agent on the same episodes: print the paired "
@@ -190,7 +195,8 @@ def run(args) -> int:
     env_kwargs = env_kwargs_from_args(args)
     rows = evaluate(args.policy, args.estimator, difficulty=args.difficulty, world_split=args.world_split,
                     episodes=args.episodes, seed0=args.seed0, workers=args.workers,
-                    follower_speed=args.follower_speed, video=args.video, env_kwargs=env_kwargs)
+                    follower_speed=args.follower_speed, video=args.video,
+                    video_speedup=args.video_speedup, env_kwargs=env_kwargs)
     if args.episodes_csv:
         write_episodes(args.episodes_csv, rows)
     s = summarise(rows)
