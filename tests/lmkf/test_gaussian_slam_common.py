@@ -9,6 +9,7 @@ import math
 import numpy as np
 import pytest
 
+import legacy_oracles
 from gaussian_slam_helpers import is_symmetric_psd, loop_log, run, state_violation, wrap
 from lmkf_gym.lmkf.estimator import Control, Detections, StateOverflowError
 from lmkf_gym.lmkf.registry import make_estimator
@@ -52,33 +53,38 @@ def test_unknown_association_maps_as_many_landmarks_as_known(name):
 
 
 # -- the lazy-prediction rewrite against the step-by-step implementation it replaced --------
-def _legacy(name, **cfg):
-    from legacy_gaussian.cubature import CKF, ICKF, CKFConfig, ICKFConfig
-    from legacy_gaussian.ekf import EKF, EKFConfig
-    cls, config = {"ekf": (EKF, EKFConfig), "ckf": (CKF, CKFConfig), "ickf": (ICKF, ICKFConfig)}[name]
-    return cls(config(**cfg))
+@pytest.fixture(scope="module")
+def legacy_ref():
+    with np.load(legacy_oracles.GAUSSIAN_FILE, allow_pickle=False) as f:
+        return {k: f[k] for k in f.files}
 
 
-@pytest.mark.parametrize("name", ["ekf", "ckf", "ickf"])
-@pytest.mark.parametrize("cfg", [{}, {"known_association": False, "sensor_offset_m": (0.5, -0.2)}])
-def test_replay_equals_the_previous_implementation_to_round_off(name, cfg):
-    # Round-off only: EKF agrees to ~1e-14. The cubature filters agree to ~1e-12 m, and their
-    # position covariance to ~2e-9 of its scale: after the first prediction P_vv is singular
-    # up to round-off, so which square root the rule uses (Cholesky or eigen) turns on the
-    # sign of a 1e-21 pivot, and the cubature rule depends on the square root at third order.
+@pytest.mark.parametrize("name, case", sorted(legacy_oracles.GAUSSIAN_CASES))
+def test_replay_equals_the_previous_implementation_to_round_off(legacy_ref, name, case):
+    # Against the old implementation's replays (tests/lmkf/data/legacy_gaussian.npz, recorded
+    # from the tag oracle-legacy-v1 by tests/lmkf/legacy_oracles.py). Round-off only: EKF agrees
+    # to ~1e-14. The cubature filters agree to ~1e-12 m, and their position covariance to ~2e-9
+    # of its scale: after the first prediction P_vv is singular up to round-off, so which
+    # square root the rule uses (Cholesky or eigen) turns on the sign of a 1e-21 pivot, and the
+    # cubature rule depends on the square root at third order.
+    import json
+
     from lmkf_gym.lmkf.replay import replay
-    log = loop_log(n_landmarks=15, n_steps=1500, seed=21)
-    new = replay(log, make_estimator(name, capacity_landmarks=4, **cfg))
-    old = replay(log, _legacy(name, capacity_landmarks=4, **cfg))
-    assert new.stats == old.stats
-    d = new.pose - old.pose
+    log = legacy_oracles.gaussian_log()
+    assert str(legacy_ref["log_digest"]) == legacy_oracles.log_digest(log), \
+        "the log differs from the one the reference was recorded on (regenerate: legacy_oracles.py)"
+    new = replay(log, make_estimator(name, capacity_landmarks=4, **legacy_oracles.GAUSSIAN_CASES[name, case]))
+    old = {k.split("/")[-1]: v for k, v in legacy_ref.items() if k.startswith(f"{name}/{case}/")}
+    assert new.stats == json.loads(str(old["stats"]))
+    d = new.pose - old["pose"]
     d[:, 2] = wrap(d[:, 2])
     assert np.abs(d).max() < 1e-10
-    scale = np.abs(old.position_cov).max(axis=(1, 2))
-    assert np.all(np.abs(new.position_cov - old.position_cov).max(axis=(1, 2)) <= 1e-8 * scale)
-    np.testing.assert_array_equal(new.map_ids, old.map_ids)
-    np.testing.assert_allclose(new.map_means, old.map_means, rtol=0, atol=1e-10)
-    np.testing.assert_allclose(new.map_covs, old.map_covs, rtol=1e-9, atol=1e-12)
+    scale = np.abs(old["position_cov"]).max(axis=(1, 2))
+    assert np.all(np.abs(new.position_cov - old["position_cov"]).max(axis=(1, 2)) <= 1e-8 * scale)
+    np.testing.assert_array_equal(new.map_ids, old["map_ids"])
+    np.testing.assert_allclose(new.map_means, old["map_means"], rtol=0, atol=1e-10)
+    np.testing.assert_allclose(new.map_covs, old["map_covs"], rtol=1e-9, atol=1e-12)
+    assert new.map_ids.shape[0] == 15 and new.stats["updates"] == 30     # the whole map, every epoch
 
 
 # -- numerically valid under extreme valid input (issue 12), the minimal failing cases -------
