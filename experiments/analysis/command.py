@@ -24,7 +24,7 @@ from pathlib import Path
 
 from lmkf_gym.experiments.cli.args import add_perception_arguments, perception_options, scenario_arg
 from lmkf_gym.experiments.sweeps.presets import PRESETS
-from lmkf_gym.experiments.sweeps.store import StoreError, check_store, salvage_store
+from lmkf_gym.experiments.sweeps.store import StoreError, check_store, open_store, salvage_store
 
 
 def add_parser(sub) -> None:
@@ -84,11 +84,18 @@ def add_parser(sub) -> None:
 # This module builds the `results` parser, which `lmkf-gym --help` and every argument error
 # build too: the dataset (scipy, the estimator registry) is imported by the actions that use it.
 
-def _open(db):
+def _open(db, *, real: bool = False):
+    """The rows of ``db``; ``real``: refuse a database of the test suite's synthetic rows (their
+    metrics are invented), for the commands whose output presents results (report, export)."""
     from lmkf_gym.experiments.analysis.dataset import load  # deferred: parser module (see above)
     if not Path(db).exists():
         raise ValueError(f"results database {db} does not exist (run lmkf-gym sweep first)")
     try:
+        if real:
+            with open_store(db, readonly=True) as st:
+                if st.content() == "synthetic":
+                    raise ValueError(f"results database {db} holds the test suite's synthetic rows (invented "
+                                     "metrics, not results): no report or export is written from it")
         return load(db)
     except StoreError as exc:
         raise ValueError(str(exc)) from None
@@ -139,7 +146,7 @@ def _nav(args) -> int:
 
 def _export(args) -> int:
     from lmkf_gym.experiments.analysis.dataset import export_rows  # deferred: parser module
-    text = export_rows(_open(args.db), args.format)
+    text = export_rows(_open(args.db, real=True), args.format)
     if args.out == "-":
         sys.stdout.write(text)
     else:
@@ -173,7 +180,7 @@ def _import(args) -> int:
 
 def _report(args) -> int:
     from lmkf_gym.experiments.analysis import report
-    ds = _open(args.db)
+    ds = _open(args.db, real=True)
     report.write_report(ds, db=args.db, out=args.out, figures_dir=args.figures, csv_path=args.csv, notes=args.notes,
                         force=args.force)
     print(f"wrote {args.out}, figures in {args.figures}, rows in {args.csv}")

@@ -903,7 +903,7 @@ def stale_check(ds, per_estimator: int = 2) -> str:
         except Exception:  # noqa: BLE001
             continue
         path = None
-        for d in ("out/study-logs", "out/logs"):
+        for d in ("out/study-logs", "out/logs", "docs/results/study_logs", "docs/results/logs"):
             p = newest_cached(LogKey(r["log_source"], r["scenario"], r["speed_mps"], r["wheelbase_m"]), d)
             if p is not None:
                 lg = SensorLog.load(p)

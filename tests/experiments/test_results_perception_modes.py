@@ -163,11 +163,12 @@ def test_the_exports_list_every_mode_with_its_name(dbs):
     assert {r["perception_mode"] for r in csv.DictReader(io.StringIO(export_rows(load(oracle), "csv")))} == {"oracle"}
 
 
-def test_the_export_command_shows_the_mode_column(dbs, capsys):
+def test_the_export_shows_the_mode_column_and_the_command_refuses_synthetic_rows(dbs, capsys):
     _, _, mixed = dbs
-    assert cli.main(["results", "export", "--db", str(mixed), "--format", "markdown"]) == 0
-    out = capsys.readouterr().out
-    assert "| lidar-unknown-ids | lmkf_nosteer |" in out
+    assert "| lidar-unknown-ids | lmkf_nosteer |" in export_rows(load(mixed), "markdown")
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["results", "export", "--db", str(mixed), "--format", "markdown"])
+    assert exit_.value.code == 2 and "synthetic rows" in capsys.readouterr().err
 
 
 def test_the_perception_summary_keeps_its_three_modes_and_leaves_other_sweeps_rows_out(tmp_path):

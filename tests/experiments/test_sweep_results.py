@@ -284,14 +284,13 @@ def test_the_committed_perception_export_rebuilds_its_database(tmp_path, capsys,
 
 def test_the_committed_study_export_rebuilds_its_whole_database(tmp_path, capsys, monkeypatch):
     """docs/results/sweep_rows.csv.gz (figs. 3-7, compass bias: 28,000 replays; nav: 3,600
-    episodes) imports whole on the committed logs of docs/results/logs/ (which also hold the
-    perception and smoother studies' recordings of the same paths: every log of a path is tried)."""
+    episodes) imports whole on the committed logs it was made on (docs/results/study_logs/)."""
     import pathlib
 
     from lmkf_gym.experiments import cli
     monkeypatch.chdir(pathlib.Path(__file__).resolve().parents[2])
     assert cli.main(["results", "import", "--csv", "docs/results/sweep_rows.csv.gz", "--db",
-                     str(tmp_path / "s.db"), "--log-dir", "docs/results/logs"]) == 0
+                     str(tmp_path / "s.db"), "--log-dir", "docs/results/study_logs"]) == 0
     assert "31600 rows imported, 0 already present, 0 of other configurations left out" in capsys.readouterr().out
 
 
@@ -315,3 +314,24 @@ def test_a_log_recorded_now_has_the_digest_the_perception_and_smoother_exports_n
     digest = logs.log_digest(logs.record(logs.LogKey("mujoco", scenario, speed)))
     assert digest == _export_digests("perception_rows.csv.gz")[(scenario, speed)]
     assert digest == _export_digests("smoother_rows.csv.gz")[(scenario, speed)]
+
+
+def test_report_and_export_refuse_a_database_of_synthetic_rows(tmp_path, capsys):
+    """A two-replay sweep of the synthetic stand-in task (invented metrics) yields no RESULTS.md
+    that calls its rows finished replays, and no export: both commands stop, naming why."""
+    db = tmp_path / "syn.db"
+    assert run_sweep(["--preset", "fig3", "--runs", "1", "--estimators", "lmkf", "--log-source", "tiny",
+                      "--log-dir", str(tmp_path / "logs"), "--out", str(tmp_path / "o"), "--no-progress",
+                      "--no-figures", "--workers", "1", "--db", str(db)], task="synthetic") == 0
+    out = tmp_path / "RESULTS.md"
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["results", "report", "--db", str(db), "--out", str(out), "--figures", str(tmp_path / "f"),
+                  "--csv", str(tmp_path / "rows.csv.gz")])
+    assert exit_.value.code == 2 and "holds the test suite's synthetic rows" in capsys.readouterr().err
+    assert not out.exists() and not (tmp_path / "rows.csv.gz").exists()
+    for fmt in ("csv", "markdown"):
+        with pytest.raises(SystemExit) as exit_:
+            cli.main(["results", "export", "--db", str(db), "--format", fmt])
+        captured = capsys.readouterr()
+        assert exit_.value.code == 2
+        assert "synthetic rows" in captured.err and captured.out == ""

@@ -1,0 +1,27 @@
+#!/usr/bin/env bash
+# Rebuild the study database of RESULTS.md from the repository (docs/report.md, "Rebuilding the
+# database"): import the committed rows on the committed physics logs, replay the per-step curves
+# the export does not hold (fig. 3's error over time, the per-step NEES of the fig. 4 / fig. 5
+# cells; the rows themselves are kept), then write the report. Resumable: rerunning a stage skips
+# what the database already holds. Usage: bash docs/results/rebuild/commands.sh [DB] [stage...]
+#   stages: import fig3 fig5 fig4 ekf_compass report (default: all of them, in this order)
+set -euo pipefail
+DB=${1:-out/sweeps.db}; shift || true
+STAGES=${*:-import fig3 fig5 fig4 ekf_compass report}
+LOGS=docs/results/study_logs
+CLI=(nice -n 15 lmkf-gym)
+COMMON=(--runs 50 --workers 2 --db "$DB" --log-dir "$LOGS" --pin-logs --out out/sweeps --no-figures --no-progress)
+CURVES=lmkf,lmkf_corr,lmkf_nosteer,ekf,unfs,ckf,ickf      # ekf_compass: its own stage below
+for stage in $STAGES; do
+  echo "== $stage $(date -u +%H:%M:%S)"
+  case $stage in
+    import) "${CLI[@]}" results import --csv docs/results/sweep_rows.csv.gz --db "$DB" --log-dir "$LOGS" ;;
+    fig3|fig4|fig5) "${CLI[@]}" sweep --preset "$stage" --estimators "$CURVES" "${COMMON[@]}" ;;
+    # ekf_compass records each step's estimate after that step's compass (issue 23 sec. 5): its
+    # rows of every preset are rerun with the current code (row and curves replaced together)
+    ekf_compass) "${CLI[@]}" sweep --preset all --estimators ekf_compass --rerun-stale "${COMMON[@]}" ;;
+    report) "${CLI[@]}" results report --db "$DB" ;;
+    *) echo "unknown stage $stage (valid: import fig3 fig5 fig4 ekf_compass report)" >&2; exit 2 ;;
+  esac
+done
+echo "== done $(date -u +%H:%M:%S)"
