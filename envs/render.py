@@ -71,6 +71,26 @@ def add_ellipse(scene, xy, cov, nsigma=2.0, rgba=(0.1, 0.3, 1.0, 0.35), z=OVERLA
                         np.array([xy[0], xy[1], z], dtype=float), mat, np.asarray(rgba, dtype=np.float32))
 
 
+#: the rim drawn around the estimate's markers, so they read on the car, a canopy or the ground
+RIM_RGBA = (1.0, 1.0, 1.0, 1.0)
+
+
+def add_disc(scene, xy, radius, rgba, z=OVERLAY_Z, rim=0.0, rim_rgba=RIM_RGBA) -> None:
+    """A flat disc (seen from above: a dot of one colour); ``rim`` > 0 (metres) draws a ring of
+    ``rim_rgba`` around it (a wider disc just below)."""
+    if rim > 0:
+        _flat_disc(scene, xy, radius + rim, rim_rgba, z - 0.02)
+    _flat_disc(scene, xy, radius, rgba, z)
+
+
+def _flat_disc(scene, xy, radius, rgba, z) -> None:
+    g = _next_geom(scene)
+    if g is None:
+        return
+    mujoco.mjv_initGeom(g, mujoco.mjtGeom.mjGEOM_ELLIPSOID, np.array([radius, radius, 0.01]),
+                        np.array([xy[0], xy[1], z], dtype=float), _EYE, np.asarray(rgba, dtype=np.float32))
+
+
 def add_segment(scene, a, b, width=0.15, rgba=(1.0, 1.0, 1.0, 1.0), z=OVERLAY_Z) -> None:
     """A capsule from (a_x, a_y) to (b_x, b_y) at height z."""
     g = _next_geom(scene)
@@ -166,8 +186,8 @@ def draw_navigation(scene, env) -> None:
         add_sphere(scene, route.goal, max(0.4, 0.03 * scale), (0.0, 0.6, 0.0, 1.0), OVERLAY_Z)
     guide = getattr(env, "guide", None)
     if guide is not None and guide.last_points is not None:
-        for p in guide.last_points:
-            add_sphere(scene, p, max(0.25, 0.03 * scale), LOOKAHEAD_RGBA, OVERLAY_Z + 0.05)
+        for p in guide.last_points:   # above a SLAM estimate's markers (which end below OVERLAY_Z + 1.5)
+            add_disc(scene, p, max(0.25, 0.03 * scale), LOOKAHEAD_RGBA, OVERLAY_Z + 1.5)
     legend = getattr(env, "legend", None)
     if legend is not None:
         legend.update({"car (true)": CAR_RGBA, "route": ROUTE_RGBA, "goal": GOAL_RGBA[:3] + (1.0,),

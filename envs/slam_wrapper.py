@@ -46,10 +46,10 @@ _PARTITION_FROM = 400
 #: fewer numpy calls, each of which costs more inside the env loop than its own arithmetic
 _PLAIN_UP_TO = 16
 
-OVERLAY_POSE_RGBA = (0.1, 0.3, 1.0, 1.0)
-OVERLAY_ELLIPSE_RGBA = (0.1, 0.3, 1.0, 0.35)
+OVERLAY_POSE_RGBA = (0.0, 0.12, 0.75, 1.0)
+OVERLAY_ELLIPSE_RGBA = (0.1, 0.3, 1.0, 0.4)
 OVERLAY_MAP_RGBA = (0.9, 0.1, 0.1, 1.0)
-OVERLAY_MAP_ELLIPSE_RGBA = (0.9, 0.1, 0.1, 0.3)
+OVERLAY_MAP_ELLIPSE_RGBA = (0.9, 0.1, 0.1, 0.5)
 
 #: the observation keys of :class:`SlamEstimate` (the estimate; the route keys come from
 #: :class:`envs.route.RouteGuide`)
@@ -267,15 +267,24 @@ class SlamEstimate:
         if self.estimator is None or self._last_obs is None:
             return
         z = overlay_height_m()
-        scale = draw.marker_scale(_env) if _env is not None else 10.0
+        px = (draw.marker_scale(_env) if _env is not None else 10.0) / 100.0   # metres per pixel
         pose = self._last_obs["pose"]
+        # sizes in pixels at least (default 60 m view, 480 px: 8 px a metre): a landmark dot of
+        # radius 3.5 px with a 1 px white rim, ellipses no thinner than 2 px
         for m, c in zip(self._map_means, self._map_covs):
-            draw.add_ellipse(scene, m, c, rgba=OVERLAY_MAP_ELLIPSE_RGBA, z=z)
-            draw.add_sphere(scene, m, max(0.3, 0.015 * scale), OVERLAY_MAP_RGBA, z=z + 0.1)
+            draw.add_ellipse(scene, m, c, rgba=OVERLAY_MAP_ELLIPSE_RGBA, z=z, min_axis=2.0 * px)
+            draw.add_disc(scene, m, max(0.3, 3.5 * px), OVERLAY_MAP_RGBA, z=z + 0.1, rim=1.0 * px)
+        # the estimated pose above the true car (its box and nose reach z + 0.83), so it shows on
+        # it, in flat layers (the camera looks straight down): its 2-sigma ellipse, a 14 px
+        # heading bar, a 5 px dot with a 1.5 px white rim; all below z + 1.5 (lookahead points)
+        z_pose = z + 0.9
         draw.add_ellipse(scene, pose[:2], self._last_obs["position_cov"].reshape(2, 2),
-                         rgba=OVERLAY_ELLIPSE_RGBA, z=z)
-        draw.add_pose(scene, pose, length=max(1.5, 0.1 * scale), radius=max(0.35, 0.025 * scale),
-                      rgba=OVERLAY_POSE_RGBA, z=z + 0.2)
+                         rgba=OVERLAY_ELLIPSE_RGBA, z=z_pose, min_axis=2.0 * px)
+        x, y, th = (float(v) for v in pose[:3])
+        r, half = max(0.35, 5.0 * px), 0.5 * max(1.5, 14.0 * px)
+        draw.add_box(scene, (x + half * math.cos(th), y + half * math.sin(th)), th, half, 0.35 * r,
+                     OVERLAY_POSE_RGBA, z_pose + 0.2, half_height=0.01)
+        draw.add_disc(scene, (x, y), r, OVERLAY_POSE_RGBA, z=z_pose + 0.5, rim=1.5 * px)
         legend = getattr(_env, "legend", None)
         if legend is not None:
             legend.update({"estimate + 2-sigma": OVERLAY_POSE_RGBA, "map + 2-sigma": OVERLAY_MAP_RGBA})

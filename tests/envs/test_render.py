@@ -72,3 +72,26 @@ def test_record_video_of_a_random_world_slam_episode(tmp_path):
     env.close()
     videos = [f for f in os.listdir(tmp_path) if f.endswith(".mp4")]
     assert videos and os.path.getsize(tmp_path / videos[0]) > 1000
+
+
+def test_the_estimate_and_the_map_read_beside_the_car_at_the_default_scale():
+    """The estimated pose is drawn over the true car (a 5 px dot with a white rim and a heading
+    line: before, a 2-3 px sphere under the car's box), each mapped landmark as a ~38 px dot."""
+    from scipy import ndimage
+
+    from lmkf_gym.agents.waypoint_follower import WaypointFollower
+
+    env = gym.make("LMKF/CarSlamNav-v0", estimator="ekf", scenario="closed_loop", render_mode="rgb_array")
+    _, info = env.reset(seed=0)
+    follower = WaypointFollower(env.unwrapped.scenario.waypoints, 3.0)
+    for _ in range(200):
+        _, _, _, _, info = env.step(follower(np.asarray(info["true_pose"])))
+    frame = env.render().astype(int)
+    env.close()
+    centre = frame[200:280, 200:280]   # the follow camera keeps the car at the centre
+    estimate = (centre[..., 2] > 230) & (centre[..., 0] < 110) & (centre[..., 1] < 160)
+    assert estimate.sum() >= 80
+    red = (frame[90:, :, 0] > 230) & (frame[90:, :, 1] < 110) & (frame[90:, :, 2] < 110)
+    labels, n = ndimage.label(red)
+    dots = np.bincount(labels.ravel())[1:]
+    assert (dots >= 30).sum() >= 5
