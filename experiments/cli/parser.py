@@ -10,17 +10,19 @@ from __future__ import annotations
 import argparse
 import re
 
-# :role:`~a.b.c` -> c, :role:`text <target>` -> text, :role:`a.b` -> a.b, ``x`` -> x, **x** -> x
+# :role:`~a.b.c` -> c, :role:`text <target>` -> text, :role:`a.b` -> a.b, ``x`` -> x, `x` -> x,
+# **x** -> x
 _ROLE_TILDE = re.compile(r":[a-z]+:`~(?:[\w.]+\.)?([\w]+)`")
 _ROLE_TITLED = re.compile(r":[a-z]+:`([^`<]+?)\s*<[^`>]+>`")
 _ROLE = re.compile(r":[a-z]+:`([^`]+)`")
 _LITERAL = re.compile(r"``([^`]+)``")
+_INTERPRETED = re.compile(r"`([^`]+)`")
 _STRONG = re.compile(r"\*\*([^*]+)\*\*")
 
 
 def plain(text: str) -> str:
     """``text`` without the reStructuredText markup the docstrings use (roles, literals, bold)."""
-    for pattern in (_ROLE_TILDE, _ROLE_TITLED, _ROLE, _LITERAL, _STRONG):
+    for pattern in (_ROLE_TILDE, _ROLE_TITLED, _ROLE, _LITERAL, _INTERPRETED, _STRONG):
         text = pattern.sub(r"\1", text)
     return text
 

@@ -41,7 +41,7 @@ def test_every_help_text_is_plain_and_shows_defaults():
     assert len(parsers) > 20
     for prog, parser in parsers.items():
         text = parser.format_help()
-        for markup in ("``", ":mod:`", ":func:`", ":class:`", ":data:`", ":meth:`"):
+        for markup in ("`", "**", ":mod:", ":func:", ":class:", ":data:", ":meth:"):
             assert markup not in text, (prog, markup)
     compare = parsers["lmkf-gym compare"].format_help()
     assert "(default: 5)" in compare and "(default: closed_loop)" in compare

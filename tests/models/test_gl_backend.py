@@ -54,8 +54,9 @@ def test_unset_mujoco_gl_renders_and_passes_check_env():
         import gymnasium as gym
         from gymnasium.utils.env_checker import check_env
         import lmkf_gym.envs
+        for env_id in lmkf_gym.envs.ENV_IDS:   # each renders once in check_env
+            check_env(gym.make(env_id, render_mode="rgb_array").unwrapped)
         env = gym.make("LMKF/CarSensors-v0", render_mode="rgb_array")
-        check_env(env.unwrapped)
         env.reset(seed=0)
         frame = env.render()
         print(os.environ["MUJOCO_GL"], os.environ["PYOPENGL_PLATFORM"], frame.shape, float(frame.std()))
