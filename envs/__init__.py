@@ -20,6 +20,7 @@ ENV_IDS = {
     "LMKF/CarSensors-v0": "lmkf_gym.envs.car_sensors:CarSensorsEnv",
     "LMKF/CarNav-v0": "lmkf_gym.envs.car_nav:CarNavEnv",
     "LMKF/CarSlamNav-v0": "lmkf_gym.envs.car_nav:CarSlamNavEnv",
+    "LMKF/PolicyNav-v0": "lmkf_gym.envs.policy_nav:PolicyNavEnv",
 }
 
 
@@ -36,7 +37,7 @@ __all__ = ["CarPhysics", "CarSensorsEnv", "ENV_IDS", "LandmarkSensor", "Lidar", 
 
 
 def __getattr__(name):  # lazy: the SLAM wrapper pulls in the estimators
-    if name == "SlamObservation":
-        from lmkf_gym.envs.slam_wrapper import SlamObservation
-        return SlamObservation
+    if name in ("SlamObservation", "SlamObserver"):
+        from lmkf_gym.envs import slam_wrapper
+        return getattr(slam_wrapper, name)
     raise AttributeError(f"module 'envs' has no attribute {name!r}")

@@ -1,20 +1,22 @@
 """``LMKF/CarNav-v0`` and ``LMKF/CarSlamNav-v0``: drive a route to its goal among trees.
 
-:class:`CarNavEnv` is ``LMKF/CarSensors-v0`` (its subclass: same car, world, sensors, noise,
-rendering) with a task: follow the route to its goal without touching a tree, observing the raw
-sensors and the route in the *true* vehicle frame. :class:`CarSlamNavEnv` (its subclass) runs a
-SLAM estimator on the raw sensors (:class:`envs.slam_wrapper.SlamEstimate`) and observes only
+Composed the dm_control way: ``LMKF/CarSensors-v0`` (the car's physics, :class:`envs.physics.
+CarPhysics`, and its raw sensors; :class:`CarNavEnv` is its subclass) + the navigation task
+(:class:`envs.task.NavigationTask`: route, reward terms, termination, truncation, time limit) +
+an observer (:mod:`envs.observers`). :class:`CarNavEnv` observes the raw sensors and the route
+in the *true* vehicle frame (:class:`envs.observers.TruthObserver`); :class:`CarSlamNavEnv`
+composes the SLAM observer instead (:class:`envs.slam_observer.SlamObserver`) and observes only
 the estimate and the route in the *estimated* vehicle frame: a learned policy or the waypoint
-follower then drives on what the filter believes.
+follower then drives on what the filter believes. The batched env drives the same task and
+observer classes.
 
 The reward is always computed from the *true* state: the estimate may lie, the score does not.
 """
 
 from __future__ import annotations
 
-import math
+import dataclasses
 
-import numpy as np
 from gymnasium import spaces
 
 import lmkf_gym.models as models
@@ -22,10 +24,10 @@ from lmkf_gym.lmkf.noise import NoiseConfig
 
 from lmkf_gym.envs.car_sensors import CarSensorsEnv
 from lmkf_gym.envs.render import draw_navigation
-from lmkf_gym.envs.route import Route, RouteGuide, RouteTracker
-from lmkf_gym.envs.slam_wrapper import SlamEstimate
-
-SENSORS_ID = "LMKF/CarSensors-v0"
+from lmkf_gym.envs.observers import Observer, TruthObserver
+from lmkf_gym.envs.route import Route
+from lmkf_gym.envs.slam_observer import SlamObserver
+from lmkf_gym.envs.task import RANDOM_WORLD_PACE, STORED_ROUTE_PACE, NavigationTask
 
 #: the route keys of both navigation envs (:class:`envs.route.RouteGuide`)
 ROUTE_KEYS = ("waypoint", "waypoints", "goal", "route_done")
@@ -161,8 +163,11 @@ class CarNavEnv(CarSensorsEnv):
     time_limit_s         float, None     None         simulated-time limit; None: 2 L / (1 m/s)
                                                       + 60 s for a stored route of length L,
                                                       1.5 L / v_max + 20 s for a random world
+                                                      (:func:`envs.task.route_time_limit_s`)
     at_waypoint_m        float           1.0          Bailey's waypoint switching distance
     at_goal_m            float, None     None         the same for the last waypoint
+    observer             Observer, None  None         what is observed (None: the truth,
+                                                      :class:`envs.observers.TruthObserver`)
     **sensor_kwargs                                   ``LMKF/CarSensors-v0``'s arguments
     ===================  ==============  ===========  ==========================================
 
@@ -175,18 +180,9 @@ class CarNavEnv(CarSensorsEnv):
                  route_length_m: float | None = None, max_waypoints: int | None = None,
                  goal_radius_m: float = 2.0, goal_bonus: float = 100.0,
                  collision_penalty: float = 100.0, progress_weight: float = 1.0,
-                 cross_track_weight: float = 0.0, cross_track_cap_m: float = 2.0, time_limit_s: float | None = None, at_waypoint_m: float = 1.0,
-                 at_goal_m: float | None = None, **sensor_kwargs):
-        for name, value in (("goal_radius_m", goal_radius_m), ("goal_bonus", goal_bonus),
-                            ("collision_penalty", collision_penalty), ("progress_weight", progress_weight),
-                            ("cross_track_weight", cross_track_weight), ("cross_track_cap_m", cross_track_cap_m)):
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                    math.isfinite(value) and value >= 0) or (name == "goal_radius_m" and value <= 0):
-                raise ValueError(f"CarNavEnv.{name} must be a finite number "
-                                 f"{'> 0' if name == 'goal_radius_m' else '>= 0'}, got {value!r}")
-        if time_limit_s is not None and not (isinstance(time_limit_s, (int, float)) and
-                                             math.isfinite(time_limit_s) and time_limit_s > 0):
-            raise ValueError(f"CarNavEnv.time_limit_s must be a finite number > 0 or None, got {time_limit_s!r}")
+                 cross_track_weight: float = 0.0, cross_track_cap_m: float = 2.0,
+                 time_limit_s: float | None = None, at_waypoint_m: float = 1.0,
+                 at_goal_m: float | None = None, observer: Observer | None = None, **sensor_kwargs):
         random_worlds = isinstance(scenario, str) and scenario == "random"
         if random_worlds:
             if route_length_m is not None or max_waypoints is not None:
@@ -195,86 +191,52 @@ class CarNavEnv(CarSensorsEnv):
         else:
             scenario = shortened_scenario(scenario, route_length_m, max_waypoints)
         super().__init__(scenario, noise, **sensor_kwargs)
-        self.goal_radius_m = float(goal_radius_m)
-        self.goal_bonus = float(goal_bonus)
-        self.collision_penalty = float(collision_penalty)
-        self.progress_weight = float(progress_weight)
-        self.cross_track_weight = float(cross_track_weight)
-        self.cross_track_cap_m = float(cross_track_cap_m)
-        self._time_limit_arg = None if time_limit_s is None else float(time_limit_s)
-        self.route = Route(self.scenario.waypoints)
-        self.tracker = RouteTracker(self.route)
-        self.guide = RouteGuide(self.route, at_waypoint_m, at_goal_m)
-        self._share_tracker()
-        self._set_limits()
-        self.observation_space = spaces.Dict({**self.observation_space.spaces, **RouteGuide.spaces()})
-        self._steps = 0
+        pace = STORED_ROUTE_PACE if self.worlds is None else (RANDOM_WORLD_PACE[0], self.max_speed_mps,
+                                                               RANDOM_WORLD_PACE[1])
+        self.task = NavigationTask(self.dt, goal_radius_m=goal_radius_m, goal_bonus=goal_bonus,
+                                   collision_penalty=collision_penalty, progress_weight=progress_weight,
+                                   cross_track_weight=cross_track_weight, cross_track_cap_m=cross_track_cap_m,
+                                   time_limit_s=time_limit_s, pace=pace)
+        self.task.set_route(Route(self.scenario.waypoints))
+        self.observer = TruthObserver(at_waypoint_m, at_goal_m) if observer is None else observer
+        spaces_ = dict(self.observation_space.spaces) if self.observer.keeps_raw else {}
+        self.observation_space = spaces.Dict({**spaces_, **self.observer.spaces})
         self.render_callbacks.append(draw_navigation)
 
-    def _set_limits(self) -> None:
-        L = self.route.length
-        if self._time_limit_arg is not None:
-            self.time_limit_s = self._time_limit_arg
-        elif self.worlds is not None:
-            self.time_limit_s = 1.5 * L / self.max_speed_mps + 20.0
-        else:
-            self.time_limit_s = 2.0 * L / 1.0 + 60.0
-        self.max_steps = int(math.ceil(self.time_limit_s / self.dt - 1e-9))
-        self._goal = tuple(float(v) for v in self.route.goal)
-        self._goal_progress = L - self.goal_radius_m
+    # the task's values under the names the env always had
+    route = property(lambda self: self.task.route, doc="the route of the episode (envs.route.Route)")
+    tracker = property(lambda self: self.task.tracker, doc="the task's tracker of the true position")
+    time_limit_s = property(lambda self: self.task.time_limit_s)
+    max_steps = property(lambda self: self.task.max_steps)
+    goal_radius_m = property(lambda self: self.task.goal_radius_m)
+    goal_bonus = property(lambda self: self.task.goal_bonus)
+    collision_penalty = property(lambda self: self.task.collision_penalty)
+    progress_weight = property(lambda self: self.task.progress_weight)
+    cross_track_weight = property(lambda self: self.task.cross_track_weight)
+    cross_track_cap_m = property(lambda self: self.task.cross_track_cap_m)
+    at_waypoint_m = property(lambda self: self.observer.at_waypoint_m)
+    at_goal_m = property(lambda self: self.observer.at_goal_m)
+    guide = property(lambda self: self.observer.guide, doc="the observer's route guide")
+
+    def episode_setup(self, route=None):
+        setup = super().episode_setup(self.task.route if route is None else route)
+        return dataclasses.replace(setup, route_tracker=self.task.tracker)
 
     # -- gymnasium API ------------------------------------------------------------------
     def reset(self, *, seed=None, options=None):
         raw, info = super().reset(seed=seed, options=options)
         if self.worlds is not None:  # a new world: its route
-            self.route = Route(self.scenario.waypoints)
-            self.tracker = RouteTracker(self.route)
-            self._share_tracker()
-            self._set_limits()
-        self.guide.reset()
-        self.tracker.reset(np.asarray(info["true_pose"])[:2])
-        self._steps = 0
-        obs, info = self._navigate(raw, info, seed=seed)
-        return obs, self._info(info, goal=False, terms=(0.0, 0.0, 0.0, 0.0), time_limit=False)
+            self.task.set_route(Route(self.scenario.waypoints))
+        info = self.task.reset(info["true_pose"], info)
+        obs, info = self.observer.reset(self.episode_setup(), raw, info)
+        return obs, info
 
     def step(self, action):
         raw, _, _, unstable, info = super().step(action)
-        self._steps += 1
-        before = self.tracker.progress_m
-        x, y, _ = info["true_pose"].tolist()
-        progress, _ = self.tracker.update((x, y))
-        r_progress = self.progress_weight * (progress - before)
-        goal = bool(progress >= self._goal_progress
-                    and math.hypot(x - self._goal[0], y - self._goal[1]) <= self.goal_radius_m)
-        collision = bool(info["collision"])
-        r_goal = self.goal_bonus if goal else 0.0
-        r_collision = -self.collision_penalty if collision else 0.0
-        r_cross = -self.cross_track_weight * min(abs(self.tracker.cross_track_m), self.cross_track_cap_m) * self.dt
-        obs, info = self._navigate(raw, info)
-        terminated = goal or collision
-        time_limit = self._steps >= self.max_steps
-        truncated = bool(unstable or time_limit or info.get("estimator_failed", False)) and not terminated
-        info = self._info(info, goal, (r_progress, r_goal, r_collision, r_cross), time_limit)
-        return obs, float(r_progress + r_goal + r_collision + r_cross), terminated, truncated, info
-
-    def _share_tracker(self) -> None:
-        """The guide reads the reward's tracker: both follow the true position here."""
-        self.guide.set_route(self.route, tracker=self.tracker)
-
-    # -- the observation (CarSlamNavEnv observes an estimate instead) --------------------
-    def _navigate(self, raw, info, seed=None):
-        """The observation from the step's raw one: the raw keys and the route on the truth."""
-        x, y, th = info["true_pose"].tolist()
-        raw.update(self.guide.observe(x, y, th))
-        return raw, info
-
-    def _info(self, info, goal, terms, time_limit):
-        info.update(progress_m=float(self.tracker.progress_m), cross_track_m=float(self.tracker.cross_track_m),
-                    route_length_m=self.route.length, goal_reached=bool(goal), time_s=self._steps * self.dt,
-                    time_limit=bool(time_limit), reward_progress=float(terms[0]),
-                    reward_goal=float(terms[1]), reward_collision=float(terms[2]),
-                    reward_cross_track=float(terms[3]), waypoint_index=self.guide.index)
-        return info
+        task = self.task
+        reward, terminated, truncated, info = task.step(info["true_pose"], info["collision"], unstable, info)
+        obs, info = self.observer.step(raw, info)
+        return obs, reward, terminated, task.truncated(terminated, truncated, self.observer.failed), info
 
 
 class CarSlamNavEnv(CarNavEnv):
@@ -285,7 +247,7 @@ class CarSlamNavEnv(CarNavEnv):
     The navigation task of :class:`CarNavEnv` (this class is its subclass: same car, worlds,
     route, reward and episode end, all from the true state), but the agent observes only what a
     SLAM estimator (LMKF or a baseline, run live on the noisy sensors by
-    :class:`envs.slam_wrapper.SlamEstimate`) believes: its pose estimate and covariance, the route
+    :class:`envs.slam_observer.SlamObserver`) believes: its pose estimate and covariance, the route
     and the nearest mapped landmarks in the estimated vehicle frame. A worse estimator makes a
     car that drifts off its route, hits trees or misses its goal.
 
@@ -341,7 +303,7 @@ class CarSlamNavEnv(CarNavEnv):
 
     ## Info
 
-    ``LMKF/CarNav-v0``'s and :class:`envs.slam_wrapper.SlamEstimate`'s: ``position_error_m``,
+    ``LMKF/CarNav-v0``'s and :class:`envs.slam_observer.SlamObserver`'s: ``position_error_m``,
     ``landmark_rmse_m``, ``landmarks_mapped``, ``nees``, ``estimator_ms`` (0.0 unless
     ``timing_info=True``), ``estimator_failed``, ``estimator_failure``.
 
@@ -372,27 +334,19 @@ class CarSlamNavEnv(CarNavEnv):
 
     def __init__(self, estimator="lmkf", scenario="closed_loop", noise: NoiseConfig | None = None, *,
                  k_landmarks: int = 8, estimator_config: dict | None = None,
-                 timing_info: bool = False, max_position_var_m2: float = 1e6, **nav_kwargs):
-        super().__init__(scenario, noise, **nav_kwargs)
-        self.slam = SlamEstimate(self, estimator, k_landmarks=k_landmarks, timing_info=timing_info,
-                                 max_position_var_m2=max_position_var_m2, **(estimator_config or {}))
-        self.observation_space = spaces.Dict({**self.slam.spaces, **RouteGuide.spaces()})
-        self.render_callbacks.append(self.slam.draw)
+                 timing_info: bool = False, max_position_var_m2: float = 1e6,
+                 at_waypoint_m: float = 1.0, at_goal_m: float | None = None, **nav_kwargs):
+        slam = SlamObserver(estimator, k_landmarks=k_landmarks, at_waypoint_m=at_waypoint_m,
+                            at_goal_m=at_goal_m, timing_info=timing_info,
+                            max_position_var_m2=max_position_var_m2, **(estimator_config or {}))
+        super().__init__(scenario, noise, observer=slam, **nav_kwargs)
+        slam.check(self.episode_setup())  # bad config keywords: ValueError now
+        self.slam = slam
+        self.render_callbacks.append(slam.draw)
 
     estimator = property(lambda self: self.slam.estimator, doc="the live estimator")
     estimator_name = property(lambda self: self.slam.estimator_name)
     k_landmarks = property(lambda self: self.slam.k_landmarks)
-
-    def _share_tracker(self) -> None:
-        self.guide.set_route(self.route)  # the guide follows the estimate: a tracker of its own
-
-    def _navigate(self, raw, info, seed=None):
-        if self._steps == 0:
-            obs, info = self.slam.start(raw, info, seed)
-        else:
-            obs, info = self.slam.advance(raw, info)
-        obs.update(self.guide.observe(*self.slam.observed_pose))  # obs["pose"] as floats
-        return obs, info
 
 
 __all__ = ["CarNavEnv", "CarSlamNavEnv", "ROUTE_KEYS", "shortened_scenario"]

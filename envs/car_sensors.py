@@ -9,8 +9,11 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
+from lmkf_gym.envs.observers import EpisodeSetup
 from lmkf_gym.envs.physics import CarPhysics
+from lmkf_gym.envs.route import Route
 from lmkf_gym.envs.render import CAR_RGBA, Overlay, draw_car, draw_legend, marker_scale, open_renderer
+from lmkf_gym.envs.seeding import EpisodeSeeds
 from lmkf_gym.envs.sensors import LandmarkSensor, Lidar, LidarTreeDetector
 from lmkf_gym.envs.worlds import WorldSampler
 from lmkf_gym.lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
@@ -291,6 +294,7 @@ class CarSensorsEnv(gym.Env):
         self._minus_one = np.full(M, -1, dtype=np.int64)
         self._zeros_i8 = np.zeros(M, dtype=np.int8)
         self._epoch_flag = (np.zeros(1, dtype=np.int8), np.ones(1, dtype=np.int8))
+        self.seeds = EpisodeSeeds()
         self._renderer = None
         self._camera = None
         self._scene_option = None
@@ -300,9 +304,21 @@ class CarSensorsEnv(gym.Env):
         self.legend = {}
         self.view_height_m = self.render_distance_m
 
+    #: the keys ``reset(options=...)`` accepts
+    RESET_OPTIONS = ("start_pose", "world_seed")
+
     # -- gymnasium API ------------------------------------------------------------------
     def reset(self, *, seed=None, options=None):
+        if options is not None:
+            if not isinstance(options, dict):
+                raise ValueError(f"reset(options=...) must be a dict with keys among "
+                                 f"{list(self.RESET_OPTIONS)} or None, got {type(options).__name__}: {options!r}")
+            unknown = [k for k in options if k not in self.RESET_OPTIONS]
+            if unknown:
+                raise ValueError(f"reset(options=...): unknown key(s) {', '.join(map(repr, unknown))}; "
+                                 f"valid keys: {list(self.RESET_OPTIONS)}")
         super().reset(seed=seed)
+        self.seeds.reset(self.np_random_seed, seed is not None)
         if self.worlds is not None:  # a new world, drawn first so that the seed fixes it
             if options and options.get("world_seed") is not None:
                 self.world_seed = self.worlds.check_seed(options["world_seed"])
@@ -317,6 +333,10 @@ class CarSensorsEnv(gym.Env):
             if pose.shape != (3,) or not np.all(np.isfinite(pose)):
                 raise ValueError(f"options['start_pose'] must be 3 finite numbers, got {options['start_pose']!r}")
         self.physics.reset(pose)
+        if self.physics.collision():
+            where = "options['start_pose']" if pose is not None else "the scenario's start pose"
+            raise ValueError(f"{where} {np.asarray(self.physics.reference_pose()).round(3).tolist()} "
+                             f"puts the car inside a tree (the chassis touches one); choose a free pose")
         self._odometry_start = None
         self._k = 0
         self._G_cmd = 0.0
@@ -367,7 +387,7 @@ class CarSensorsEnv(gym.Env):
                 and math.isfinite(G)):
             unstable = True
             speed, G, heading, v_rear, pose = 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0)
-        rng = self.np_random
+        rng = self.seeds.noise_rng
         noise = self.noise
         m_v, m_G, m_h = noisy_controls(speed, G, heading, noise, rng)
         epoch = self._k % self.steps_per_observation == 0
@@ -436,6 +456,18 @@ class CarSensorsEnv(gym.Env):
             "detections_dropped": dropped,
         }
         return obs, info
+
+    def episode_setup(self, route=None) -> EpisodeSetup:
+        """What an observer needs of this episode, as a value (:class:`EpisodeSetup`): the
+        world, the noise, the car and the seeds; read after :meth:`reset`. ``route``: the
+        route observed (default: the scenario's waypoints)."""
+        return EpisodeSetup(
+            landmarks=np.asarray(self.scenario.landmarks, dtype=float).reshape(-1, 2),
+            start_pose=tuple(float(v) for v in self.physics.reference_pose()),
+            noise=self.noise, wheelbase_m=self.wheelbase_m, dt=self.dt,
+            landmark_source=self.landmark_source,
+            route=Route(self.scenario.waypoints) if route is None else route,
+            estimator_seq=self.seeds.estimator_seq)
 
     @property
     def clean_readings(self) -> SensorReadings | None:

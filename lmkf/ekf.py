@@ -57,11 +57,13 @@ multiplication and Pmm <- Pmm - m m^T / S (m = Pvm[2]) a deferred rank-1 downdat
 
 Timing of the heading fusion (Bailey's order: predict, heading, landmarks): the compass
 reading of step k is fused *before* the landmark update of step k, so that the estimate
-:func:`lmkf.replay` records at step k holds every datum of step k. On an epoch it comes with
-the detections (``Detections.heading_rad``, fused at the start of :meth:`EKFCompass.update`);
-on a step without one it is fused at the start of :meth:`EKFCompass.predict`, before
-propagating to k + 1. Each step's reading is fused once: ``update`` marks the step's heading as
-fused, ``predict`` skips it then and ends the step. A non-finite reading is skipped.
+recorded at step k holds every datum of step k. The feeding loop (:class:`lmkf.feeding.Feeder`,
+used by :func:`lmkf.replay` and the env's SLAM observer) hands it over first, through
+:meth:`EKFCompass.compass`, on every step, with or without detections. A caller that does not
+call ``compass`` still gets it fused once: at the start of :meth:`EKFCompass.update` on an epoch
+(``Detections.heading_rad``), else at the start of :meth:`EKFCompass.predict`, before
+propagating to k + 1. ``compass`` and ``update`` mark the step's heading as fused, ``predict``
+skips it then and ends the step. A non-finite reading is skipped.
 
 References
 ----------
@@ -262,6 +264,13 @@ class EKFCompass(EKF):
         self._var_theta = self.config.sigma_theta_rad ** 2
         self._heading_fused = False          # this step's reading already fused (by update)
         self._epoch_heading = math.nan       # the reading of the epoch being updated
+
+    def compass(self, heading_rad: float) -> None:
+        """Fuse this step's compass reading now (once per step; module docstring)."""
+        h = heading_reading(heading_rad, "heading_rad")
+        if not self._heading_fused and math.isfinite(h):
+            self._fuse_heading(float(h))
+            self._heading_fused = True
 
     def update(self, detections: Detections) -> None:
         self._epoch_heading = heading_reading(detections.heading_rad, "Detections.heading_rad")

@@ -1,14 +1,18 @@
 """The one interface every SLAM estimator implements, and the data it consumes.
 
-Order of calls per control step k (Algorithm 1 of the paper: data update, then prediction)::
+Order of calls per control step k (Algorithm 1 of the paper: the step's data, then the
+prediction; :class:`lmkf.feeding.Feeder` is the one implementation every caller uses)::
 
+    estimator.compass(compass_k)            # a heading measurement (compass_is_measurement)
     if k is an observation epoch:
         estimator.update(Detections(ranges, bearings, ids, heading_rad=compass_k))
+    record estimator.pose, ...              # the estimate of step k: all of step k's data
     estimator.predict(Control(speed_k, steering_k, compass_k), dt_k)
 
-The compass reading of step k is passed to both calls (the same value), since LMKF uses
+The compass reading of step k is passed to every call (the same value), since LMKF uses
 theta_k both to convert the epoch's observations (eq. 14) and in the motion model (eq. 5).
-Estimators that do not use a compass ignore it.
+Estimators that do not use a compass ignore it; :meth:`Estimator.compass` does nothing except
+for a filter that fuses the compass as a measurement of its heading state (``ekf_compass``).
 """
 
 from __future__ import annotations
@@ -180,6 +184,14 @@ class Estimator(abc.ABC):
     @abc.abstractmethod
     def update(self, detections: Detections) -> None:
         """Fuse one epoch of range-bearing detections (known or unknown association)."""
+
+    def compass(self, heading_rad: float) -> None:
+        """Fuse the compass reading of this step as a measurement, before its detections.
+
+        Only an estimator with ``compass_is_measurement`` does anything here (it fuses each
+        step's reading once, whichever of ``compass``, ``update`` or ``predict`` sees it
+        first); the others take the heading as an input of ``update`` and ``predict``.
+        """
 
     @property
     @abc.abstractmethod

@@ -252,6 +252,7 @@ class ISAM2SLAM(Estimator):
         self._add(gtsam.PriorFactorPose2(_X(0), gtsam.Pose2(*self._x), self._tight))
         self._insert(_X(0), gtsam.Pose2(*self._x))
         self._solved = False
+        self._heading_fused = False                       # this step's compass prior added
         self.solve_time_s = 0.0                           # time spent inside iSAM2 updates
 
     # -- graph bookkeeping ----------------------------------------------------------------
@@ -268,11 +269,10 @@ class ISAM2SLAM(Estimator):
         check_control(control, dt)
         cfg = self.config
         v, G, dt = float(control.speed_mps), float(control.steering_rad), float(dt)
-        heading = float(control.heading_rad)
         k = self._k
-        if math.isfinite(heading):
-            self._add(gtsam.PoseRotationPrior2D(_X(k), gtsam.Rot2(heading), self._compass_noise))
-            self._fuse_heading(heading)
+        if not self._heading_fused:
+            self.compass(float(control.heading_rad))
+        self._heading_fused = False
         D = cfg.wheelbase_m
         dth = v * dt * math.sin(G) / D
         u = gtsam.Pose2(v * dt * math.cos(G), v * dt * math.sin(G), dth)
@@ -292,6 +292,17 @@ class ISAM2SLAM(Estimator):
         self._k = k + 1
         self._insert(_X(k + 1), gtsam.Pose2(*self._x))
         self.stats.predictions += 1
+
+    def compass(self, heading_rad: float) -> None:
+        """This step's compass reading: a rotation prior on the pose x_k and the same scalar
+        update of the causal marginal, once per step (before the step's detections when the
+        feeding loop calls it; else at the next :meth:`predict`). NaN: no reading."""
+        heading = float(heading_rad)
+        if self._heading_fused or not math.isfinite(heading):
+            return
+        self._add(gtsam.PoseRotationPrior2D(_X(self._k), gtsam.Rot2(heading), self._compass_noise))
+        self._fuse_heading(heading)
+        self._heading_fused = True
 
     def _fuse_heading(self, heading: float) -> None:
         """Scalar compass update of the 3x3 pose marginal (as EKF+compass does on its pose)."""

@@ -1,11 +1,12 @@
 """Replay a :class:`~lmkf.log.SensorLog` through an estimator: ``lmkf.replay(log, est, ...)``.
 
-Per control step k (the order of :mod:`lmkf.estimator`)::
+Per control step k, through the one feeding loop :class:`lmkf.feeding.Feeder` (the order of
+:mod:`lmkf.estimator`)::
 
-    if k is an observation epoch: est.update(Detections(r, b, ids, heading_rad=heading[k]))
-    record est.pose, est.position_cov          # the estimate at t[k], data up to step k
+    feeder.data(heading[k], Detections(r, b, ids, heading_rad=heading[k]) on an epoch, else None)
+    record est.pose, est.position_cov          # the estimate at t[k]: every datum of step k
                                                # (or est.estimate_row(), if it has one)
-    est.predict(Control(speed[k], steering[k], heading[k]), dt[k])
+    feeder.motion(speed[k], steering[k], heading[k], dt[k])
 
 The recorded estimate of step k is compared with ``log.true_pose[k]``. Noise is drawn from
 ``seed`` by :meth:`SensorLog.with_noise` when ``noise`` is given, so the same (log, noise,
@@ -21,7 +22,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lmkf_gym.lmkf import metrics as M
-from lmkf_gym.lmkf.estimator import Control, Detections, Estimator
+from lmkf_gym.lmkf.estimator import Detections, Estimator
+from lmkf_gym.lmkf.feeding import Feeder
 from lmkf_gym.lmkf.log import SensorLog
 from lmkf_gym.lmkf.noise import NoiseConfig
 from lmkf_gym.lmkf.progress import progress_bar
@@ -208,7 +210,8 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
     steps = range(K)
     if progress:
         steps = progress_bar(steps, desc=f"replay {name}", unit="step", leave=False)
-    update, predict = est.update, est.predict
+    feeder = Feeder(est)
+    data, motion = feeder.data, feeder.motion
     row = getattr(est, "estimate_row", None)       # optional allocation-free recording
     rows = []
     record = rows.append
@@ -220,13 +223,15 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
             j = epoch_of[k]
             if j >= 0:
                 a, b = slices[j]
-                update(Detections(det_r[a:b], det_b[a:b], det_i[a:b], head[k]))
+                data(head[k], Detections(det_r[a:b], det_b[a:b], det_i[a:b], head[k]))
+            else:
+                data(head[k])
             if row is not None:
                 record(row())
             else:
                 pose[k] = est.pose
                 cov[k] = est.position_cov
-            predict(Control(speed[k], steer[k], head[k]), dts[k])
+            motion(speed[k], steer[k], head[k], dts[k])
     except Exception as exc:  # noqa: BLE001 - re-raised with the step
         _reraise_with_step(exc, k, ts[k], name)
     if row is not None:

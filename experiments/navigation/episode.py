@@ -8,8 +8,9 @@ rows). Not a command: the sweep tasks and ``compare`` both import it.
 
 from __future__ import annotations
 
-
 import numpy as np
+
+from lmkf_gym.envs.task import CLOSED_LOOP_MARGIN_S, route_time_limit_s
 
 
 def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
@@ -29,7 +30,8 @@ def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
 
     scenario = shortened_scenario(scenario, route_length_m)
     length = scenario.path_length
-    time_limit_s = float(max_time_s) if max_time_s else 1.5 * length / speed_mps + 60.0
+    time_limit_s = (float(max_time_s) if max_time_s else
+                    route_time_limit_s(length, speed_mps, margin_s=CLOSED_LOOP_MARGIN_S))
     env = CarSlamNavEnv(estimator, scenario, noise, estimator_config=estimator_config,
                         at_waypoint_m=at_waypoint_m, at_goal_m=at_goal_m, time_limit_s=time_limit_s,
                         timing_info=True, **(sensor_kwargs or {}))  # e.g. landmark_source="lidar"

@@ -15,8 +15,8 @@ import pytest
 from lmkf_gym.agents import EstimateFollower
 from lmkf_gym.envs.car_nav import CarSlamNavEnv
 from lmkf_gym.envs.route import Route, RouteGuide, RouteTracker
-from lmkf_gym.envs import slam_wrapper
-from lmkf_gym.envs.slam_wrapper import SlamEstimate
+from lmkf_gym.envs import slam_observer
+from lmkf_gym.envs.slam_observer import SlamObserver
 
 
 def _reference_landmarks(est, pose, k):
@@ -75,7 +75,7 @@ def test_slam_nav_keys_equal_the_plain_formulas(kw, monkeypatch):
     """Every step: the landmark keys, the lookahead points and both route trackers. The
     closed-loop run with the argpartition cut from 24 landmarks on (monkeypatched: the stored
     worlds have fewer than the default 400) exercises the cut."""
-    monkeypatch.setattr(slam_wrapper, "_PARTITION_FROM", 24)
+    monkeypatch.setattr(slam_observer, "_PARTITION_FROM", 24)
     env = CarSlamNavEnv("lmkf", **kw)
     k = env.k_landmarks
     f = EstimateFollower(2.0)
@@ -158,18 +158,18 @@ def test_nearest_is_the_stable_argsort_with_ties():
     for n in (1, 3, 8, 9, 70, 500):
         for k in (1, 3, 8):
             dist2 = rng.integers(0, 6, size=n).astype(float)  # many ties
-            np.testing.assert_array_equal(SlamEstimate._nearest(dist2, k),
+            np.testing.assert_array_equal(SlamObserver._nearest(dist2, k),
                                           np.argsort(dist2, kind="stable")[:k])
 
 
 def test_plain_nearest_of_a_small_map_is_the_numpy_search():
-    """SlamEstimate._nearest_plain (maps of up to _PLAIN_UP_TO landmarks, Python floats): the
+    """SlamObserver._nearest_plain (maps of up to _PLAIN_UP_TO landmarks, Python floats): the
     indices of the stable argsort of einsum's squared distances, and offsets equal to d[near]
     (also with ties: repeated landmarks, integer coordinates); None when a distance is NaN."""
     rng = np.random.default_rng(3)
-    est = SlamEstimate.__new__(SlamEstimate)
+    est = SlamObserver.__new__(SlamObserver)
     for trial in range(3000):
-        n = int(rng.integers(1, slam_wrapper._PLAIN_UP_TO + 1))
+        n = int(rng.integers(1, slam_observer._PLAIN_UP_TO + 1))
         k = int(rng.integers(1, 10))
         scale = 10.0 ** rng.uniform(-2, 3)
         means = rng.normal(size=(n, 2)) * scale

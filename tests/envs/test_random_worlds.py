@@ -214,7 +214,7 @@ def test_observation_keys_are_the_documented_ones():
 
     slam = CarSlamNavEnv("lmkf", "random")
     assert set(slam.observation_space.spaces) == set(ESTIMATE_KEYS) | set(ROUTE_KEYS)
-    assert set(slam.slam.spaces) == set(ESTIMATE_KEYS)
+    assert set(slam.slam.spaces) == set(ESTIMATE_KEYS) | set(ROUTE_KEYS)
     nav = CarNavEnv("random")
     assert set(ROUTE_KEYS) <= set(nav.observation_space.spaces)
     obs, _ = slam.reset(seed=0)

@@ -98,7 +98,8 @@ def test_lmkf_heading_is_the_current_compass_reading():
 
 def test_estimator_is_fed_in_the_documented_order():
     """A shadow estimator fed by hand (predict with the odometry that arrives with o_k and the
-    compass of o_{k-1}, then update on epochs) ends bit-identical to the wrapper's."""
+    compass of o_{k-1}, then the compass of o_k, then update on epochs: lmkf.feeding's order)
+    ends bit-identical to the wrapper's."""
     nav = _nav()
     rec = _Recorder(nav)
     env = SlamObservation(nav, "ekf_compass")
@@ -109,6 +110,7 @@ def test_estimator_is_fed_in_the_documented_order():
         if k:
             prev = rec.raw[k - 1]
             shadow.predict(Control(raw["speed"][0], raw["steering"][0], prev["heading"][0]), nav.dt)
+        shadow.compass(raw["heading"][0])
         if raw["epoch"][0]:
             m = raw["det_mask"] == 1
             shadow.update(Detections(raw["det_range"][m], raw["det_bearing"][m], raw["det_id"][m],
