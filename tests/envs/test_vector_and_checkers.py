@@ -42,7 +42,7 @@ def test_check_env_passes_on_random_worlds_with_default_kwargs(env_id):
         env.close()
 
 
-@pytest.mark.parametrize("env_id", ["LMKF/CarNav-v0", "LMKF/CarSlamNav-v0"])
+@pytest.mark.parametrize("env_id", ["LMKF/CarNav-v0", "LMKF/CarSlamNav-v0", "LMKF/PolicyNav-v0"])
 def test_stable_baselines3_checker_passes_on_random_worlds(env_id):
     sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
     env = gym.wrappers.RescaleAction(gym.make(env_id, scenario="random").unwrapped, -1.0, 1.0)
