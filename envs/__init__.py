@@ -22,17 +22,25 @@ ENV_IDS = {
     "LMKF/CarSlamNav-v0": "lmkf_gym.envs.car_nav:CarSlamNavEnv",
     "LMKF/PolicyNav-v0": "lmkf_gym.envs.policy_nav:PolicyNavEnv",
 }
+#: id -> the batched env (envs.vector): gym.make_vec(id, num_envs=N,
+#: vectorization_mode="vector_entry_point", **kwargs); also make_vec's default mode for these ids
+VECTOR_ENTRY_POINTS = {
+    "LMKF/CarSensors-v0": "lmkf_gym.envs.vector:car_sensors",
+    "LMKF/CarNav-v0": "lmkf_gym.envs.vector:car_nav",
+    "LMKF/CarSlamNav-v0": "lmkf_gym.envs.vector:car_slam_nav",
+    "LMKF/PolicyNav-v0": "lmkf_gym.envs.vector:policy_nav",
+}
 
 
 def _register() -> None:
     for env_id, entry_point in ENV_IDS.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry_point)
+            gym.register(id=env_id, entry_point=entry_point, vector_entry_point=VECTOR_ENTRY_POINTS[env_id])
 
 
 _register()
 
-__all__ = ["CarPhysics", "CarSensorsEnv", "ENV_IDS", "LandmarkSensor", "Lidar", "NoiseConfig",
+__all__ = ["CarPhysics", "CarSensorsEnv", "ENV_IDS", "VECTOR_ENTRY_POINTS", "LandmarkSensor", "Lidar", "NoiseConfig",
            "SensorReadings", "record_log"]
 
 

@@ -231,8 +231,8 @@ class CarNavEnv(CarSensorsEnv):
         obs, info = self.observer.reset(self.episode_setup(), raw, info)
         return obs, info
 
-    def step(self, action):
-        raw, _, _, unstable, info = super().step(action)
+    def step_end(self, physics_ok: bool):
+        raw, _, _, unstable, info = super().step_end(physics_ok)
         task = self.task
         reward, terminated, truncated, info = task.step(info["true_pose"], info["collision"], unstable, info)
         obs, info = self.observer.step(raw, info)

@@ -344,14 +344,27 @@ class CarSensorsEnv(gym.Env):
         return self._observe(False)
 
     def step(self, action):
+        self.step_begin(action)
+        return self.step_end(self.step_physics())
+
+    # A step in three phases, so that a batched driver (envs.vector) can step the physics of
+    # many envs at once between the two halves that stay per env.
+    def step_begin(self, action) -> None:
+        """Check the action, limit the steering rate, set the controls."""
         v, G = self._check_action(action)
         lim = self._rate_step
         G = min(max(G, self._G_cmd - lim), self._G_cmd + lim)
         self._G_cmd = G
         self.physics.set_controls(v * math.cos(G), G)
-        ok = self.physics.step(self._substeps)
+
+    def step_physics(self) -> bool:
+        """The control period's MuJoCo steps (releases the GIL); False if MuJoCo was unstable."""
+        return self.physics.step(self._substeps)
+
+    def step_end(self, physics_ok: bool):
+        """The step's readings after the physics: (obs, reward, terminated, truncated, info)."""
         self._k += 1
-        obs, info = self._observe(not ok)
+        obs, info = self._observe(not physics_ok)
         return obs, 0.0, False, info["sim_unstable"], info
 
     def _check_action(self, action):

@@ -26,12 +26,14 @@ def test_compare_runs_1_json_on_a_short_route(tmp_path, capsys):
     for r, d in zip(res["results"], res["config"]["details"]):
         assert set(r) == KEYS  # exactly the keys
         assert r["success_rate"] == 1.0  # 35 m with the paper's noise: both reach the goal
-        # seed 0 measures RMSE 0.121 m (LMKF), 0.122 m (EKF+compass), maximum 0.19 m, mean NEES 4.0
-        # and 4.2 (overconfident at 3 m/s, see RESULTS.md): an estimate twice as far off fails
-        # the RMSE bound, a covariance wrong by a factor of two (NEES 2 or 8) the NEES bounds
-        assert 0.05 < r["rmse_position_m"] < 0.18 and r["rmse_position_m"] <= r["max_position_error_m"] < 0.3
-        assert 0.05 < r["rmse_landmarks_m"] < 0.25
-        assert 2.5 < r["nees_mean"] < 6.5
+        # seed 0 (the env's seed streams of 2026-12-25, envs.seeding) measures RMSE 0.058 m (LMKF),
+        # 0.054 m (EKF+compass), maximum 0.12 m, landmark RMSE 0.23 / 0.16 m, mean NEES 0.98 and
+        # 1.16 (one 35 m run: over seeds 0-7 the mean NEES spreads 1.0-5.3): an estimate twice
+        # as far off fails the RMSE bound, a covariance wrong by a factor of two (NEES 0.5 or 2)
+        # the NEES bounds
+        assert 0.03 < r["rmse_position_m"] < 0.1 and r["rmse_position_m"] <= r["max_position_error_m"] < 0.2
+        assert 0.05 < r["rmse_landmarks_m"] < 0.3
+        assert 0.6 < r["nees_mean"] < 1.9
         assert r["ms_per_step"] > 0
         assert d["estimator"] == r["estimator"] and d["collisions"] == 0
         lo, hi = d["nees_bounds_95"]

@@ -1,0 +1,144 @@
+"""The batched env (envs.vector, issue 21 sec. 2): gym.make_vec(..., "vector_entry_point") gives
+the same episodes, bit for bit, as gym.make per sub-env; both autoreset modes; vector wrappers."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import lmkf_gym.envs  # noqa: F401  (registers the ids)
+from lmkf_gym.envs import ENV_IDS
+from lmkf_gym.envs.vector import BatchedEnv
+
+
+def _same(a, b, where):
+    if isinstance(a, dict):
+        assert set(a) == set(b), (where, set(a) ^ set(b))
+        for k in a:
+            _same(a[k], b[k], f"{where}.{k}")
+        return
+    if isinstance(a, tuple):
+        assert len(a) == len(b), where
+        for j, (x, y) in enumerate(zip(a, b)):
+            _same(x, y, f"{where}[{j}]")
+        return
+    a, b = np.asarray(a), np.asarray(b)
+    if a.dtype == object:
+        assert a.shape == b.shape, where
+        for j, (x, y) in enumerate(zip(a.ravel(), b.ravel())):
+            if x is None or y is None:
+                assert x is None and y is None, where
+            else:
+                _same(x, y, f"{where}[{j}]")
+        return
+    assert a.dtype == b.dtype and a.shape == b.shape, (where, a.dtype, b.dtype, a.shape, b.shape)
+    assert np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"), (where, a, b)
+
+
+def _actions(space, rng, n):
+    """Mostly forward, steering at random: the cars make progress, hit trees, reach goals."""
+    lo, hi = space.low.astype(float), space.high.astype(float)
+    a = rng.uniform(lo, hi, size=(n,) + lo.shape)
+    a[:, 0] = lo[0] + (hi[0] - lo[0]) * rng.uniform(0.55, 1.0, size=n)
+    return a.astype(space.dtype)
+
+
+CASES = [  # (id, kwargs, autoreset mode): each axis at least once, sparingly
+    ("LMKF/CarSlamNav-v0", dict(estimator="lmkf", scenario="random", difficulty=0, time_limit_s=12.0),
+     AutoresetMode.NEXT_STEP),
+    ("LMKF/CarSlamNav-v0", dict(estimator="ekf_compass", scenario="random", difficulty=1, time_limit_s=15.0,
+                                landmark_source="lidar"), AutoresetMode.SAME_STEP),
+    ("LMKF/CarSlamNav-v0", dict(estimator="unfs", scenario="random", difficulty=2, time_limit_s=10.0,
+                                estimator_config={"n_particles": 5}), AutoresetMode.NEXT_STEP),
+    ("LMKF/CarSlamNav-v0", dict(estimator="lmkf", scenario="closed_loop", route_length_m=40.0, time_limit_s=14.0,
+                                landmark_source="lidar"), AutoresetMode.SAME_STEP),
+    ("LMKF/CarNav-v0", dict(scenario="random", difficulty=1, time_limit_s=13.0), AutoresetMode.SAME_STEP),
+    ("LMKF/PolicyNav-v0", dict(estimator="lmkf", difficulty=1, time_limit_s=11.0), AutoresetMode.NEXT_STEP),
+]
+
+
+@pytest.mark.parametrize("env_id,kwargs,mode", CASES, ids=[f"{c[0][5:]}-{c[1].get('estimator', 'truth')}-"
+                                                            f"{c[1].get('difficulty', c[1].get('scenario'))}-"
+                                                            f"{c[1].get('landmark_source', 'oracle')}-{c[2].value}"
+                                                            for c in CASES])
+def test_sub_env_i_equals_gym_make_reset_with_seed_i_bit_for_bit(env_id, kwargs, mode):
+    """600 steps with several autoresets: observations, rewards, terminations, truncations and
+    every info entry equal (np.array_equal, NaN = NaN) to a SyncVectorEnv of gym.make envs,
+    i.e. to gym.make(id, **kwargs) with reset(seed=s + i) driven with the same actions."""
+    n = 2
+    batched = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point",
+                           autoreset_mode=mode, **kwargs)
+    assert isinstance(batched, BatchedEnv) and batched.metadata["autoreset_mode"] == mode
+    ref = gym.vector.SyncVectorEnv([lambda: gym.make(env_id, **kwargs)] * n, autoreset_mode=mode)
+    assert batched.single_observation_space == ref.single_observation_space
+    assert batched.single_action_space == ref.single_action_space
+    try:
+        _same(batched.reset(seed=7), ref.reset(seed=7), "reset")
+        rng = np.random.default_rng(0)
+        ends = 0
+        for k in range(600):
+            a = _actions(batched.single_action_space, rng, n)
+            got, want = batched.step(a), ref.step(a)
+            _same(got, want, f"step {k}")
+            assert batched.observation_space.contains(got[0])
+            ends += int(np.sum(got[2] | got[3]))
+        assert ends >= 2 * n, ends                 # autoresets happened
+    finally:
+        batched.close()
+        ref.close()
+
+
+@pytest.mark.parametrize("env_id", sorted(ENV_IDS))
+def test_make_vec_with_defaults_gives_the_batched_env(env_id):
+    venv = gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point")
+    single = gym.make(env_id)
+    try:
+        assert venv.single_observation_space == single.observation_space
+        assert venv.single_action_space == single.action_space
+        assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+        obs, info = venv.reset(seed=0)
+        assert venv.observation_space.contains(obs)
+        for _ in range(3):
+            obs, r, term, trunc, info = venv.step(venv.action_space.sample())
+        assert r.shape == (3,) and term.dtype == np.bool_ and venv.observation_space.contains(obs)
+    finally:
+        venv.close()
+        single.close()
+
+
+def test_gymnasiums_vector_wrappers_work_on_the_batched_env():
+    from gymnasium.wrappers.vector import FlattenObservation, NormalizeObservation, RecordEpisodeStatistics
+
+    venv = gym.make_vec("LMKF/CarNav-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                        scenario="random", time_limit_s=3.0)
+    venv = NormalizeObservation(FlattenObservation(RecordEpisodeStatistics(venv)))
+    obs, _ = venv.reset(seed=0)
+    finished = []
+    for _ in range(70):
+        obs, r, term, trunc, info = venv.step(np.tile([1.5, 0.0], (2, 1)))
+        assert np.all(np.isfinite(obs))
+        if "episode" in info:
+            finished += list(info["episode"]["l"][info["_episode"]])
+    assert finished and all(length == 30 for length in finished)
+    venv.close()
+
+
+def test_same_step_autoreset_puts_the_final_observation_in_info():
+    venv = gym.make_vec("LMKF/CarNav-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                        autoreset_mode="SameStep", time_limit_s=0.5)
+    venv.reset(seed=1)
+    for k in range(5):
+        obs, _, term, trunc, info = venv.step(np.tile([1.0, 0.0], (2, 1)))
+    assert np.all(trunc) and info["_final_obs"].all()
+    assert info["final_info"]["time_s"].tolist() == [0.5, 0.5] and np.all(info["time_s"] == 0.0)
+    assert not np.array_equal(info["final_obs"][0]["speed"], obs["speed"][0])
+    venv.close()
+
+
+def test_bad_batched_arguments_are_refused():
+    with pytest.raises(ValueError, match="num_envs"):
+        gym.make_vec("LMKF/CarNav-v0", num_envs=0, vectorization_mode="vector_entry_point")
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        gym.make_vec("LMKF/CarNav-v0", num_envs=1, vectorization_mode="vector_entry_point", autoreset_mode="x")
+    with pytest.raises(ValueError, match="physics_threads"):
+        gym.make_vec("LMKF/CarNav-v0", num_envs=1, vectorization_mode="vector_entry_point", physics_threads=0)
