@@ -10,8 +10,6 @@ TEST_EXTRAS ?= test,dist,gtsam,video
 # the rl extra's torch: 2.13.0 is the CPU build these machines hold on disk; a plain range would
 # pull several GB of CUDA wheels from the registry
 TORCH_CPU := torch==2.13.0
-export MUJOCO_GL ?= egl
-export PYOPENGL_PLATFORM ?= egl
 
 .PHONY: demo test venv bench clean
 
