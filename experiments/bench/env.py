@@ -47,6 +47,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ppo-steps", type=nonnegative_int, default=8192,
                         help="--random-worlds: also time a PPO training of this many env steps (collection and "
                              "updates, 2 workers; 0: skip; needs the rl extra)")
+    parser.add_argument("--batched", action="store_true",
+                        help="instead: the batched env at N = 1, 4, 16, 64 against one env (lmkf, level 1), the "
+                             "physics ceiling (mujoco.rollout), PPO end to end with today's recipe and batched, RSS "
+                             "at N = 64, and the ratios against issue 21's targets (experiments.bench.batched_env; "
+                             "--steps, --repeats and --ppo-steps apply)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -279,12 +284,13 @@ def _async_ceiling(step_s, kw, steps, repeats) -> dict:
         env.close()
 
 
-def measure_ppo(difficulty=1, steps=8192, n_envs=2) -> dict | None:
+def measure_ppo(difficulty=1, steps=8192, n_envs=2, vec="subproc") -> dict | None:
     """PPO end to end (collection and updates) on the random-world policy env with lmkf:
     :func:`experiments.navigation.train.train` with the default recipe for ``steps`` env steps
-    (whole rollouts of 2048) over ``n_envs`` SubprocVecEnv workers, in a temporary directory;
-    env steps per wall second and per CPU second (main process and workers). None without the
-    rl extra."""
+    (whole rollouts) over ``n_envs`` sub-envs run the ``vec`` way (``subproc``: SubprocVecEnv
+    workers, today's recipe; ``batched``: in this process), seed 0, in a temporary directory;
+    env steps per wall second and per CPU second (main process and workers), and the seconds
+    spent collecting rollouts and updating. None without the rl extra."""
     try:
         import stable_baselines3  # noqa: F401
         import torch  # noqa: F401
@@ -292,16 +298,18 @@ def measure_ppo(difficulty=1, steps=8192, n_envs=2) -> dict | None:
         return None
     import tempfile
 
-    from lmkf_gym.experiments.navigation.train import train
+    from lmkf_gym.experiments.navigation.train import batched_mode, train
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         done = train("lmkf", timesteps=steps, n_envs=n_envs, seed=0, out=tmp, difficulty=difficulty,
-                     checkpoint_every=10 ** 9, vec="subproc", verbose=False)
+                     checkpoint_every=10 ** 9, vec=vec, verbose=False)
         wall = time.perf_counter() - t0
-    return dict(envs=n_envs, timesteps=done["timesteps"], wall_s=wall, steps_per_s=done["timesteps"] / wall,
-                steps_per_cpu_s=done["timesteps"] / done["cpu_seconds"],
-                note="includes the workers' start-up (about 1 s)")
+    return dict(envs=n_envs, vec=vec, vector_mode=batched_mode("lmkf") if vec == "batched" else None,
+                timesteps=done["timesteps"], wall_s=wall, steps_per_s=done["timesteps"] / wall,
+                steps_per_cpu_s=done["timesteps"] / done["cpu_seconds"], train_s=done["train_seconds"],
+                collect_s=done["collect_seconds"], update_s=done["train_seconds"] - done["collect_seconds"],
+                note="wall_s includes the start-up (workers: about 1 s)")
 
 
 def _main_random_worlds(args) -> int:
@@ -348,6 +356,10 @@ def _main_random_worlds(args) -> int:
 
 
 def main(args) -> int:
+    if getattr(args, "batched", False):
+        from lmkf_gym.experiments.bench import batched_env
+
+        return batched_env.main(args)
     if getattr(args, "random_worlds", False):
         return _main_random_worlds(args)
     estimators = args.estimators if isinstance(args.estimators, list) else args.estimators.split(",")

@@ -19,7 +19,8 @@ Output directory (``--out``, default ``runs/ppo/<estimator>_d<L>_seed<S>``)::
     policy.zip           the final policy, and vecnormalize.pkl its observation statistics (also
                          written when the run is stopped with SIGTERM: it ends the rollout, saves a
                          checkpoint and the policy, and writes no done.json, so a rerun resumes)
-    done.json            the finished-run marker (timesteps, training seconds); a run with it is
+    done.json            the finished-run marker (timesteps, training seconds, of which collecting rollouts:
+                         collect_seconds; the rest is the PPO update); a run with it is
                          not retrained
 
 Reproducibility: ``--seed S`` seeds Python, numpy and torch (``stable_baselines3.common.utils.
@@ -251,7 +252,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
     venv.seed(seed if resume is None else seed + 7919 * (resume // max(1, checkpoint_every)))
 
     t_start = time.perf_counter()
-    state = dict(last_ckpt=resume or 0, n_eps=int(rows[-1]["episodes"]) if rows else 0, stop=False)
+    state = dict(last_ckpt=resume or 0, n_eps=int(rows[-1]["episodes"]) if rows else 0, stop=False, collect_s=0.0)
 
     def _stop(_signum, _frame):  # SIGTERM: end the rollout, save, no done.json (a rerun resumes)
         state["stop"] = True
@@ -262,6 +263,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
     class Progress(BaseCallback):
         def _on_rollout_start(self) -> None:
             self._eps = []
+            self._t_rollout = time.perf_counter()
 
         def _on_step(self) -> bool:
             for info in self.locals["infos"]:
@@ -271,6 +273,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
             return not state["stop"]
 
         def _on_rollout_end(self) -> None:
+            state["collect_s"] += time.perf_counter() - self._t_rollout  # the rest of the loop is the update
             eps = self._eps
             state["n_eps"] += len(eps)
             wall = wall0 + time.perf_counter() - t_start
@@ -317,7 +320,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
     cpu_s = cpu0 + _cpu_seconds(venv, own_cpu0)
     venv.close()
     done = dict(timesteps=int(model.num_timesteps), train_seconds=round(train_s, 1), cpu_seconds=round(cpu_s, 1),
-                resumed_from=resume,
+                collect_seconds=round(state["collect_s"], 2), resumed_from=resume,
                 cpu_count=os.cpu_count(), load_avg_at_end=os.getloadavg()[0])
     _atomic_write(done_path, json.dumps(done, indent=1))
     if verbose:

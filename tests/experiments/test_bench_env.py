@@ -76,3 +76,29 @@ def test_bench_env_ppo_row_counts_whole_rollouts_and_its_rates_agree():
     assert ppo["timesteps"] == 2048 and ppo["envs"] == 2  # one rollout of 2 x 1024
     assert ppo["steps_per_s"] == pytest.approx(ppo["timesteps"] / ppo["wall_s"])
     assert ppo["steps_per_s"] > 0 and ppo["steps_per_cpu_s"] > 0
+
+
+def test_bench_env_batched_reports_every_row_and_says_when_the_batched_env_is_missing(monkeypatch):
+    """A tiny run (N = 1, 2; no PPO): the one-env, SyncVectorEnv and ceiling rows are measured;
+    without a registered vector_entry_point the batched rows, ratios and RSS are absent and the
+    report says so instead of filling them; the ceiling's rollout does the same physics as a
+    mj_step loop (the cars moved, and both end at the same place)."""
+    from lmkf_gym.experiments.bench import batched_env
+
+    monkeypatch.setattr(batched_env, "native_available", lambda: False)
+    res = batched_env.measure(steps=8, repeats=1, ns=(1, 2), ppo_steps=0)
+    assert res["single_steps_per_s"] > 0 and set(res["ceiling_steps_per_s"]) == {1, 2}
+    assert all(v > 0 for v in res["sync_vector_steps_per_s"].values())
+    assert res["batched_steps_per_s"] is None and res["rss_mib"] is None and "batched16_over_single" not in res
+    text = batched_env.report(res)
+    assert "NOT AVAILABLE" in text and "n/a" in text
+    c = batched_env.ceiling_rates(2, 40)
+    assert c["moved_m"] > 0.5 and c["rollout_vs_loop_m"] < 1e-9
+
+
+def test_bench_env_batched_verdicts_compare_with_the_targets():
+    from lmkf_gym.experiments.bench.batched_env import _verdict
+
+    assert _verdict(2.9, 3.0, 4.0) == "MISSES the 3x target"
+    assert _verdict(3.5, 3.0, 4.0) == "meets the 3x target"
+    assert _verdict(4.2, 3.0, 4.0) == "meets the stretch 4x"
