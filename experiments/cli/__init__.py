@@ -30,7 +30,9 @@ SUBCOMMANDS = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = Parser(prog="lmkf-gym", description=__doc__.splitlines()[0])
+    parser = Parser(prog="lmkf-gym", description="SLAM estimators driving a MuJoCo car: closed-loop navigation, "
+                    "the paper's Monte-Carlo study, the Victoria Park data, navigation policies, benchmarks.",
+                    epilog="'lmkf-gym COMMAND --help' lists a command's options and their defaults.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in SUBCOMMANDS:

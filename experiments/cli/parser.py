@@ -27,16 +27,23 @@ def plain(text: str) -> str:
     return text
 
 
+def _shows_default(action) -> bool:
+    """Whether ``(default: X)`` tells the reader something: not for None, a flag's False/True,
+    SUPPRESS, or a positional argument."""
+    default = action.default
+    return not (default is None or default is argparse.SUPPRESS or isinstance(default, bool)
+                or not (action.option_strings or action.nargs in ("?", "*")))
+
+
 class _Defaults:
     """Appends ``(default: X)`` to an option's help unless the help already says its default
-    or the default says nothing (None, a flag's False/True, SUPPRESS)."""
+    or the default says nothing (:func:`_shows_default`)."""
 
     def _get_help_string(self, action):
-        help_text = plain(action.help or "")
-        default = action.default
-        if ("default" in help_text or default is None or default is argparse.SUPPRESS
-                or isinstance(default, bool) or not (action.option_strings or action.nargs in ("?", "*"))):
+        help_text = plain(action.help or "").strip()
+        if "default" in help_text or not _shows_default(action):
             return help_text
+        default = action.default
         shown = ",".join(map(str, default)) if isinstance(default, (list, tuple)) else default
         return f"{help_text} (default: {shown})".lstrip()
 
@@ -63,6 +70,12 @@ class Parser(argparse.ArgumentParser):
         elif formatter_class is argparse.HelpFormatter:
             formatter_class = HelpFormatter
         super().__init__(*args, formatter_class=formatter_class, **kwargs)
+
+    def format_help(self):
+        for action in self._actions:   # an option without help still shows its default
+            if action.help is None and _shows_default(action):
+                action.help = "(default: %(default)s)"
+        return super().format_help()
 
     def error(self, message):
         self.exit(2, f"{self.prog}: error: {message}\n(see '{self.prog} --help')\n")

@@ -46,6 +46,8 @@ def test_every_help_text_is_plain_and_shows_defaults():
     compare = parsers["lmkf-gym compare"].format_help()
     assert "(default: 5)" in compare and "(default: closed_loop)" in compare
     assert "(default: None)" not in compare and "(default: False)" not in compare
+    evaluate = " ".join(parsers["lmkf-gym evaluate"].format_help().split())
+    assert "--episodes EPISODES (default: 100)" in evaluate   # an option without help text
 
 
 @pytest.mark.parametrize("argv, message", [
