@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from lmkf_gym.envs.task import CLOSED_LOOP_MARGIN_S, route_time_limit_s
-
 
 def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
                 route_length_m=None, max_time_s=None, estimator_config=None,
@@ -26,7 +24,9 @@ def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
     (``map_ids``, ``map_means``, ``map_covs``) and ``landmark_rmse_m``.
     """
     from lmkf_gym.agents.estimate_follower import EstimateFollower
+    # deferred: compare's parser module imports this one (lmkf-gym --help imports no MuJoCo)
     from lmkf_gym.envs.car_nav import CarSlamNavEnv, shortened_scenario
+    from lmkf_gym.envs.task import CLOSED_LOOP_MARGIN_S, route_time_limit_s
 
     scenario = shortened_scenario(scenario, route_length_m)
     length = scenario.path_length
