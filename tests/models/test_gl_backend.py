@@ -113,9 +113,14 @@ def test_mujoco_imported_first_without_display_says_so():
 
 
 def _imports(path: pathlib.Path) -> set:
+    """The modules ``path`` imports at its top level (a function's imports run later, when the
+    package that called it has chosen the backend)."""
     tree = ast.parse(path.read_text())
-    names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
-    return names | {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+    top = [n for n in tree.body if isinstance(n, (ast.Import, ast.ImportFrom))]
+    top += [n for block in tree.body if isinstance(block, (ast.If, ast.Try))
+            for n in ast.walk(block) if isinstance(n, (ast.Import, ast.ImportFrom))]
+    names = {a.name for n in top if isinstance(n, ast.Import) for a in n.names}
+    return names | {n.module for n in top if isinstance(n, ast.ImportFrom) and n.module}
 
 
 def _first_imports_of_mujoco():
