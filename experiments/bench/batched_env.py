@@ -260,15 +260,13 @@ def report(res: dict) -> str:
                 lines.append(f"  PPO {key}: skipped (needs the rl extra)")
                 continue
             how = "2 SubprocVecEnv workers (today's recipe)" if key == "subproc" else \
-                f"{p['envs']} sub-envs in one process ({p['vector_mode']})"
+                f"{p['envs']} sub-envs in one process (the batched env)"
             lines.append(f"  PPO end to end, {how}: {p['steps_per_s']:.0f} env steps/s "
                          f"({p['timesteps']} steps in {p['wall_s']:.1f} s: collecting {p['collect_s']:.1f} s, "
                          f"updates {p['update_s']:.1f} s)")
         if res.get("ppo_speedup") is not None:
-            note = "" if ppo["batched"]["vector_mode"] == "native" else \
-                " (through SyncVectorEnv: the native batched env is not available)"
             lines.append(f"  PPO batched / today's recipe: {res['ppo_speedup']:.2f}x "
-                         f"({_verdict(res['ppo_speedup'], 6.0, 8.0)}){note}")
+                         f"({_verdict(res['ppo_speedup'], 6.0, 8.0)})")
     return "\n".join(lines)
 
 

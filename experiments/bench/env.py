@@ -298,14 +298,14 @@ def measure_ppo(difficulty=1, steps=8192, n_envs=2, vec="subproc") -> dict | Non
         return None
     import tempfile
 
-    from lmkf_gym.experiments.navigation.train import batched_mode, train
+    from lmkf_gym.experiments.navigation.train import train
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         done = train("lmkf", timesteps=steps, n_envs=n_envs, seed=0, out=tmp, difficulty=difficulty,
                      checkpoint_every=10 ** 9, vec=vec, verbose=False)
         wall = time.perf_counter() - t0
-    return dict(envs=n_envs, vec=vec, vector_mode=batched_mode("lmkf") if vec == "batched" else None,
+    return dict(envs=n_envs, vec=vec,
                 timesteps=done["timesteps"], wall_s=wall, steps_per_s=done["timesteps"] / wall,
                 steps_per_cpu_s=done["timesteps"] / done["cpu_seconds"], train_s=done["train_seconds"],
                 collect_s=done["collect_seconds"], update_s=done["train_seconds"] - done["collect_seconds"],

@@ -20,8 +20,9 @@ returned for it is the first of the next episode (Gymnasium's ``SAME_STEP`` auto
   rewards are float32 and dones bool, as ``DummyVecEnv`` returns them, so a run through
   ``SB3VecEnv(SyncVectorEnv(envs))`` equals one through ``DummyVecEnv(envs)`` step for step.
 * ``get_attr`` / ``set_attr`` / ``env_method`` reach the sub-envs of Gymnasium's
-  ``SyncVectorEnv``; on another vector env they read the vector env's own attribute (the same
-  for every sub-env). ``env_is_wrapped`` is False (there are no per-env wrappers to find).
+  ``SyncVectorEnv`` and of the batched env (:class:`envs.vector.BatchedEnv`); on another vector
+  env they use the vector env's own attribute or method, once, for every sub-env.
+  ``env_is_wrapped`` is False (there are no per-env wrappers to find).
 
 Episode statistics: wrap in SB3's ``VecMonitor``; observation normalisation: ``VecNormalize``.
 
@@ -140,8 +141,10 @@ class SB3VecEnv(VecEnv):
 
     # -- attributes ----------------------------------------------------------------------
     def _sub_envs(self):
+        from lmkf_gym.envs.vector import BatchedEnv
+
         base = self.vector_env.unwrapped
-        return base.envs if isinstance(base, gym.vector.SyncVectorEnv) else None
+        return base.envs if isinstance(base, (gym.vector.SyncVectorEnv, BatchedEnv)) else None
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
         envs = self._sub_envs()

@@ -97,8 +97,8 @@ def _worker_factory(estimator, difficulty, rank, seed, env_kwargs=None):
 
 def make_vec_env(estimator: str, difficulty: int, n_envs: int, seed: int, vec: str = "batched", env_kwargs=None):
     """``n_envs`` train-split sub-envs as an SB3 vector env (module docstring, ``--vec``):
-    ``batched`` (one process: :func:`experiments.navigation.batched.make_policy_vector`, the
-    native batched env when registered, else gymnasium's SyncVectorEnv, through
+    ``batched`` (one process: the native batched env of ``LMKF/PolicyNav-v0``,
+    :func:`experiments.navigation.batched.make_policy_vector`, through
     :class:`~experiments.navigation.sb3_vec_env.SB3VecEnv` and SB3's ``VecMonitor``),
     ``subproc`` (SB3 SubprocVecEnv workers, one process each) or ``dummy`` (SB3 DummyVecEnv)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
@@ -109,22 +109,12 @@ def make_vec_env(estimator: str, difficulty: int, n_envs: int, seed: int, vec: s
         from lmkf_gym.experiments.navigation.batched import make_policy_vector
         from lmkf_gym.experiments.navigation.sb3_vec_env import SB3VecEnv
 
-        venv = make_policy_vector(estimator, difficulty, n_envs, "train", mode=batched_mode(estimator),
-                                  **(env_kwargs or {}))
+        venv = make_policy_vector(estimator, difficulty, n_envs, "train", **(env_kwargs or {}))
         return VecMonitor(SB3VecEnv(venv), info_keywords=INFO_KEYWORDS)
     fns = [_worker_factory(estimator, difficulty, i, seed, env_kwargs) for i in range(n_envs)]
     if vec == "subproc" and n_envs > 1:
         return SubprocVecEnv(fns, start_method="forkserver")
     return DummyVecEnv(fns)
-
-
-def batched_mode(estimator: str) -> str:
-    """The way ``--vec batched`` builds its sub-envs: ``"native"`` when the batched env is
-    registered (and the estimator is not the truth), else ``"sync"``."""
-    from lmkf_gym.experiments.navigation.batched import native_available
-    from lmkf_gym.experiments.navigation.worlds import TRUTH
-
-    return "native" if estimator != TRUTH and native_available() else "sync"
 
 
 def _own_cpu_seconds() -> float:
@@ -209,7 +199,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
             print(f"{tag} already finished ({done['timesteps']} steps): {out}", flush=True)
         return done
     config = dict(estimator=estimator, difficulty=difficulty, timesteps=int(timesteps), envs=int(n_envs), seed=int(seed),
-                  vec=vec, vector_mode=batched_mode(estimator) if vec == "batched" else None,
+                  vec=vec,
                   init_policy=init_policy, init_log_std=init_log_std, env_kwargs=env_kwargs, ppo={k: (list(v) if isinstance(v, tuple) else v) for k, v in hp.items()},
                   level=DIFFICULTY_LEVELS.get(difficulty), torch_threads=1, torch_version=torch.__version__)
     _atomic_write(os.path.join(out, "config.json"), json.dumps(config, indent=1, default=str))
@@ -367,9 +357,8 @@ def add_parser(sub) -> None:
                    help=f"sub-envs (default {BATCHED_ENVS} with --vec batched: all in this process; "
                         f"{SUBPROC_ENVS} with subproc or dummy)")
     p.add_argument("--vec", choices=VEC_KINDS, default="batched",
-                   help="batched: every sub-env in this process, one batch a step (the native batched env when "
-                        "registered, else gymnasium's SyncVectorEnv); subproc: SB3 SubprocVecEnv, one process a "
-                        "sub-env; dummy: SB3 DummyVecEnv")
+                   help="batched: every sub-env in this process, one batch a step (the native batched env, "
+                        "envs.vector); subproc: SB3 SubprocVecEnv, one process a sub-env; dummy: SB3 DummyVecEnv")
     p.add_argument("--n-steps", type=int, default=None,
                    help=f"PPO rollout steps per worker (default {ROLLOUT_STEPS} / envs: {ROLLOUT_STEPS} samples a rollout)")
     p.add_argument("--seed", type=int, default=0)

@@ -1,5 +1,5 @@
-"""experiments.navigation.sb3_vec_env / batched: a Gymnasium vector env as SB3's VecEnv, and the
-policy layout over a vector env of CarSlamNav, each against the reference it replaces."""
+"""experiments.navigation.sb3_vec_env / batched: a Gymnasium vector env (gymnasium's SyncVectorEnv
+or the native batched env) as SB3's VecEnv, against SB3's own DummyVecEnv."""
 
 import gymnasium as gym
 import numpy as np
@@ -10,9 +10,9 @@ pytest.importorskip("stable_baselines3")
 
 from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize  # noqa: E402
 
-from lmkf_gym.experiments.navigation.batched import PolicyNavVector, make_policy_vector  # noqa: E402
+from lmkf_gym.experiments.navigation.batched import make_policy_vector  # noqa: E402
 from lmkf_gym.experiments.navigation.sb3_vec_env import SB3VecEnv  # noqa: E402
-from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv, inner_env_kwargs  # noqa: E402
+from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv  # noqa: E402
 
 #: episodes of ~40-80 steps: the first 6 m of open_loop in 8 s; crashes, goals and time limits all occur
 SHORT = dict(scenario="open_loop", route_length_m=6.0, time_limit_s=8.0, max_speed_mps=3.0)
@@ -44,15 +44,17 @@ def _run(venv, actions):
     return obs, out
 
 
-@pytest.mark.parametrize("autoreset", [AutoresetMode.SAME_STEP, AutoresetMode.DISABLED])
-def test_the_adapter_over_a_sync_vector_env_steps_as_sb3s_dummy_vec_env(autoreset):
+@pytest.mark.parametrize("mode,autoreset", [("sync", AutoresetMode.SAME_STEP), ("sync", AutoresetMode.DISABLED),
+                                           ("native", AutoresetMode.SAME_STEP)])
+def test_the_adapter_over_a_vector_env_steps_as_sb3s_dummy_vec_env(mode, autoreset):
     """Observations, rewards, dones, the final observation and TimeLimit.truncated of finished
     episodes, and the env's info, equal DummyVecEnv's over several autoresets, through VecNormalize
-    (also its normalised terminal_observation)."""
+    (also its normalised terminal_observation): over gymnasium's SyncVectorEnv (both autoreset
+    modes the adapter takes) and over the native batched env."""
     actions = _actions()
     make = lambda: PolicyNavEnv("lmkf", 0, **SHORT)  # noqa: E731
     ref = VecNormalize(DummyVecEnv([make] * N), norm_obs=True, norm_reward=False)
-    ours = VecNormalize(SB3VecEnv(gym.vector.SyncVectorEnv([make] * N, autoreset_mode=autoreset)),
+    ours = VecNormalize(SB3VecEnv(make_policy_vector("lmkf", 0, N, mode=mode, autoreset_mode=autoreset, **SHORT)),
                         norm_obs=True, norm_reward=False)
     (obs_a, out_a), (obs_b, out_b) = _run(ref, actions), _run(ours, actions)
     for oa, ob in zip(obs_a, obs_b):
@@ -81,8 +83,9 @@ def test_the_adapter_refuses_next_step_autoreset_naming_the_modes():
     venv.close()
 
 
-def test_the_adapter_reaches_the_sub_envs_attributes_and_reset_infos():
-    venv = SB3VecEnv(make_policy_vector("lmkf", 0, 2, **SHORT))
+@pytest.mark.parametrize("mode", ["native", "sync"])
+def test_the_adapter_reaches_the_sub_envs_attributes_and_reset_infos(mode):
+    venv = SB3VecEnv(make_policy_vector("lmkf", 0, 2, mode=mode, **SHORT))
     assert venv.get_attr("v_max") == [3.0, 3.0] and venv.get_attr("estimator_name", indices=[1]) == ["lmkf"]
     assert venv.render_mode is None and venv.env_is_wrapped(gym.Wrapper) == [False, False]
     venv.seed(11)
@@ -93,34 +96,6 @@ def test_the_adapter_reaches_the_sub_envs_attributes_and_reset_infos():
     venv.close()
 
 
-def test_the_policy_layout_over_a_vector_of_carslamnav_equals_the_single_policy_env():
-    """PolicyNavVector on SyncVectorEnv(CarSlamNavEnv) (what wraps the native batched env) gives
-    PolicyNavEnv's observations, rewards, ends and final observations, bit for bit."""
-    from lmkf_gym.envs.car_nav import CarSlamNavEnv
-
-    kw = inner_env_kwargs("lmkf", 0, **SHORT)
-    inner = gym.vector.SyncVectorEnv([lambda: CarSlamNavEnv("lmkf", **kw)] * N, autoreset_mode=AutoresetMode.SAME_STEP)
-    ours, ref = PolicyNavVector(inner), make_policy_vector("lmkf", 0, N, **SHORT)
-    assert ours.single_observation_space == ref.single_observation_space
-    assert ours.single_action_space == ref.single_action_space
-    oa, _ = ours.reset(seed=[1, 2, 3])
-    ob, _ = ref.reset(seed=[1, 2, 3])
-    _assert_obs_equal(oa, ob)
-    finals = 0
-    for a in _actions(1):
-        oa, ra, ta, ua, ia = ours.step(a)
-        ob, rb, tb, ub, ib = ref.step(a)
-        _assert_obs_equal(oa, ob)
-        np.testing.assert_array_equal(ra, rb)
-        np.testing.assert_array_equal(ta | ua, tb | ub)
-        for i in np.flatnonzero(ta | ua):
-            _assert_obs_equal(ia["final_obs"][i], ib["final_obs"][i])
-            finals += 1
-    assert finals >= N
-    ours.close()
-    ref.close()
-
-
 def test_make_policy_vector_rejects_bad_arguments_clearly():
     with pytest.raises(ValueError, match="mode must be one of"):
         make_policy_vector("lmkf", 0, 2, mode="threads")
@@ -128,8 +103,6 @@ def test_make_policy_vector_rejects_bad_arguments_clearly():
         make_policy_vector("lmkf", 0, 0)
     with pytest.raises(ValueError, match="estimator must be one of"):
         make_policy_vector("kalman", 0, 2)
-    with pytest.raises(ValueError, match="truth"):
-        make_policy_vector("truth", 0, 2, mode="native")
 
 
 def test_vec_monitor_over_the_adapter_counts_episodes_with_the_task_outcome():
