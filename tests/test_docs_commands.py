@@ -1,5 +1,6 @@
 """Every ``lmkf-gym`` command the docs show is one the parser accepts, so a renamed flag or
-command fails here; and every ``agents.X`` / ``envs.X`` / ``lmkf.X`` name they mention exists.
+command fails here; and every class they name under agents, envs, lmkf, models or experiments
+exists (``agents.PPOPolicy``, ``experiments.navigation.video.TimeLapseVideo``).
 
 A command in a fenced block of README.md or docs/**/*.md (or in the Makefile) is either
 concrete (``lmkf-gym compare --runs 10 --speed 3``: parsed whole, values included, by the real
@@ -110,7 +111,7 @@ def test_a_documented_command_parses(where, text, parser):
             pytest.fail(f"{where}: the parser refuses it (exit {exc.code})")
 
 
-_NAME = re.compile(r"(?<![\w./])(agents|envs|lmkf|models)((?:\.[a-z_]\w*)*)\.([A-Z]\w*)")
+_NAME = re.compile(r"(?<![\w./])(agents|envs|lmkf|models|experiments)((?:\.[a-z_]\w*)*)\.([A-Z]\w*)")
 
 
 def test_every_documented_class_name_exists():
