@@ -22,7 +22,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from lmkf_gym.experiments.cli.args import add_perception_arguments, perception_options, scenario_arg
+from lmkf_gym.experiments.cli.args import add_perception_arguments, output_dir, output_file, perception_options, scenario_arg
 from lmkf_gym.experiments.sweeps.presets import PRESETS
 from lmkf_gym.experiments.sweeps.store import StoreError, check_store, open_store, salvage_store
 
@@ -35,7 +35,7 @@ def add_parser(sub) -> None:
     e = rs.add_parser("export", help="rows as CSV or a markdown summary table")
     e.add_argument("--db", default="out/sweeps.db")
     e.add_argument("--format", choices=("csv", "markdown"), default="csv")
-    e.add_argument("--out", default="-", help="output file (default: stdout)")
+    e.add_argument("--out", type=output_file, default="-", help="output file (default: stdout)")
     e.set_defaults(func=_export)
     from lmkf_gym.experiments.analysis import model_error
     model_error.add_parser(rs)
@@ -53,8 +53,8 @@ def add_parser(sub) -> None:
     i.set_defaults(func=_import)
     r = rs.add_parser("report", help="write RESULTS.md and its figures from the database")
     r.add_argument("--db", default="out/sweeps.db")
-    r.add_argument("--out", default="RESULTS.md")
-    r.add_argument("--figures", default="docs/figures", help="directory of the PNG figures")
+    r.add_argument("--out", type=output_file, default="RESULTS.md")
+    r.add_argument("--figures", type=output_dir, default="docs/figures", help="directory of the PNG figures")
     r.add_argument("--csv", default="docs/results/sweep_rows.csv.gz",
                    help="CSV export of the rows used (gzipped if the name ends in .gz) and sweep_summary.md "
                         "beside it; an existing file listing runs that --db does not hold (e.g. the committed "

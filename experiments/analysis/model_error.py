@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lmkf_gym.experiments.cli.args import output_file
+
 PATHS = ("closed_loop", "open_loop")
 SPEEDS = (1.0, 2.0, 3.0)
 
@@ -112,7 +114,7 @@ def add_parser(rs) -> None:
     p.add_argument("--runs", type=int, default=20, help="seeds per cell (default 20)")
     p.add_argument("--sigmas", default="1,3", help="sigma_G = sigma_theta values in deg (default 1,3)")
     p.add_argument("--estimators", default="lmkf,lmkf_corr,ekf_compass,ekf")
-    p.add_argument("--out", default=None, help="also write the markdown to this file")
+    p.add_argument("--out", type=output_file, default=None, help="also write the markdown to this file")
     p.set_defaults(func=main)
 
 

@@ -2,7 +2,8 @@
 
 Each command module defines ``add_parser(subparsers)`` (which registers its parser and sets
 ``func``) and is listed in :data:`SUBCOMMANDS`. Errors in arguments are argparse errors
-(exit status 2, no traceback); a ``ValueError`` raised by the work is printed the same way.
+(exit status 2, no traceback); a ``ValueError`` raised by the work is printed the same way, and
+so is an ``OSError`` (a full disk: ``lmkf-gym CMD: error: PATH: No space left on device``).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ SUBCOMMANDS = (
     "lmkf_gym.experiments.navigation.evaluate",
     "lmkf_gym.experiments.navigation.select",
     "lmkf_gym.experiments.navigation.imitate",
+    "lmkf_gym.experiments.navigation.convert",
     "lmkf_gym.experiments.navigation.study",
     "lmkf_gym.experiments.sweeps.engine",
     "lmkf_gym.experiments.analysis.command",
@@ -55,6 +57,9 @@ def main(argv=None) -> int:
         return int(args.func(args) or 0)
     except ValueError as exc:
         parser.exit(2, f"{parser.prog} {args.command}: error: {exc}\n")
+    except OSError as exc:  # a full disk, or a place made unwritable after the arguments were checked
+        where = f"{exc.filename}: " if exc.filename else ""
+        parser.exit(2, f"{parser.prog} {args.command}: error: {where}{exc.strerror or exc}\n")
     except KeyboardInterrupt:
         print("\ninterrupted", file=sys.stderr)
         return 130

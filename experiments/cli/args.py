@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import tempfile
 
 
 def estimator_list(text: str) -> list[str]:
@@ -121,3 +123,62 @@ def scenario_arg(text: str) -> str:
             raise argparse.ArgumentTypeError(f"{text}: {exc}")
         return text
     raise argparse.ArgumentTypeError(f"unknown scenario {text!r}; valid: {', '.join(SCENARIO_NAMES)} or a .json path")
+
+
+#: how to install the ``rl`` extra with torch's CPU build (every "needs the rl extra" message says it)
+RL_INSTALL_HINT = ("make rl (torch's CPU build from PyTorch's index, a 190 MB download, about 1 GB installed, "
+                   "then stable-baselines3; by hand: pip install torch --index-url https://download.pytorch.org/whl/cpu "
+                   "&& pip install -e '.[rl]'; a plain pip install -e '.[rl]' pulls torch's CUDA build, several GB)")
+
+
+# -- output paths (checked when the arguments are parsed, before any work) ----------------------
+def _nearest_existing(path: str) -> str:
+    """``path`` itself if it exists, else its nearest existing ancestor."""
+    current = os.path.abspath(path)
+    while not os.path.lexists(current):
+        parent = os.path.dirname(current)
+        if parent == current:
+            break
+        current = parent
+    return current
+
+
+def _check_can_create_in(text: str, where: str) -> None:
+    """ArgumentTypeError unless a file can be created in the directory ``where`` (tried with a
+    temporary file: permission bits say nothing for root, nor for a read-only mount)."""
+    if not os.path.isdir(where):
+        inside = "" if where == os.path.abspath(text) else f" (inside the file {where!r})"
+        raise argparse.ArgumentTypeError(f"{text!r} is a file, not a directory{inside}")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".lmkf-gym-write-check-", dir=where)
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(f"{text!r} is not writable ({where}: {exc.strerror or exc})") from None
+    os.close(fd)
+    os.remove(probe)
+
+
+def output_dir(text: str) -> str:
+    """An argparse ``type`` for a directory the command writes into: an existing directory or one
+    that can be created; a path that is a file, or a place where nothing can be written, is
+    refused (``argument --out: 'x.png' is a file, not a directory``)."""
+    if not text:
+        raise argparse.ArgumentTypeError("expected a directory path, got ''")
+    _check_can_create_in(text, _nearest_existing(text))
+    return text
+
+
+def output_file(text: str) -> str:
+    """An argparse ``type`` for a file the command writes (replacing it if it exists): refused when
+    it is a directory or when its directory cannot be written into. ``-`` (stdout) passes."""
+    if text == "-":
+        return text
+    if not text:
+        raise argparse.ArgumentTypeError("expected a file path, got ''")
+    if os.path.isdir(text):
+        raise argparse.ArgumentTypeError(f"{text!r} is a directory; give a file path")
+    if os.path.exists(text):
+        if not os.access(text, os.W_OK):
+            raise argparse.ArgumentTypeError(f"{text!r} is not writable")
+        return text
+    _check_can_create_in(text, _nearest_existing(os.path.dirname(os.path.abspath(text))))
+    return text

@@ -35,9 +35,17 @@ import time
 import numpy as np
 
 from lmkf_gym.experiments.cli.args import (add_perception_arguments, default_estimators, estimator_list, nonnegative_float,
+                                         output_dir,
                                   nonnegative_int, perception_options, positive_float, positive_int, scenario_arg)
 from lmkf_gym.experiments.navigation.episode import episode_metrics, run_episode  # noqa: F401  (run_episode: public here too)
 from lmkf_gym.lmkf.progress import progress_bar
+
+#: the follower's default switching distance on the estimate (m): with Bailey's 1 m the steering loop
+#: is marginally stable at 3 m/s on 2 m-spaced waypoints and the heading corrections of the filters
+#: without a compass start a weave that ends in a tree (measured: ekf, unfs, ckf, ickf 0 of 2 runs;
+#: docs/navigation.md, "The follower matters"); 5 m of lookahead removes it, so the table compares
+#: the estimators rather than the controller's stability margin (the goal keeps --at-goal 1 m)
+AT_WAYPOINT_M = 5.0
 
 #: keys of each entry of ``results`` in the ``--json`` output
 JSON_KEYS = ("estimator", "success_rate", "rmse_position_m", "max_position_error_m", "rmse_landmarks_m",
@@ -61,9 +69,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="drive only the first M metres of the route (quick runs)")
     p.add_argument("--max-time", type=positive_float, default=None, metavar="S",
                    help="time limit per run in simulated seconds (default 1.5 L / speed + 60 s)")
-    p.add_argument("--at-waypoint", type=positive_float, default=1.0, metavar="M",
-                   help="waypoint switching distance of the follower on the estimate (Bailey's "
-                        "AT_WAYPOINT: 1 m; larger values act as a lookahead)")
+    p.add_argument("--at-waypoint", type=positive_float, default=AT_WAYPOINT_M, metavar="M",
+                   help="waypoint switching distance of the follower on the estimate, a lookahead (default "
+                        f"{AT_WAYPOINT_M:g} m; Bailey's AT_WAYPOINT 1 m leaves the follower's steering loop "
+                        "marginally stable on these 2 m-spaced waypoints, so the estimators without a compass "
+                        "crash for a controller reason: docs/navigation.md)")
     p.add_argument("--at-goal", type=positive_float, default=1.0, metavar="M",
                    help="switching distance for the last waypoint: the follower stops there (1 m)")
     p.add_argument("--sigma-v", type=nonnegative_float, default=0.1, help="speed noise (m/s)")
@@ -71,7 +81,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sigma-theta-deg", type=nonnegative_float, default=1.0, help="compass noise (deg)")
     p.add_argument("--sigma-r", type=nonnegative_float, default=0.1, help="range noise (m)")
     p.add_argument("--sigma-phi-deg", type=nonnegative_float, default=1.0, help="bearing noise (deg)")
-    p.add_argument("--out", default=os.path.join("out", "compare"), help="directory for the PNGs")
+    p.add_argument("--out", type=output_dir, default=os.path.join("out", "compare"), help="directory for the PNGs")
     p.add_argument("--no-figures", action="store_true", help="do not write the PNGs")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")

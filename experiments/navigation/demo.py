@@ -14,6 +14,8 @@ import time
 
 import numpy as np
 
+from lmkf_gym.experiments.cli.args import output_dir
+
 
 def add_parser(subparsers) -> None:
     p = subparsers.add_parser("demo", help="drive a scenario on ground truth, summary + PNG",
@@ -23,7 +25,7 @@ def add_parser(subparsers) -> None:
     p.add_argument("--wheelbase", type=float, default=1.0, help="wheelbase D, m (default 1)")
     p.add_argument("--seed", type=int, default=0, help="noise seed (default 0)")
     p.add_argument("--max-steps", type=int, default=None, help="stop after this many control steps")
-    p.add_argument("--out", default=os.path.join("out", "demo"), help="output directory (default out/demo)")
+    p.add_argument("--out", type=output_dir, default=os.path.join("out", "demo"), help="output directory (default out/demo)")
     p.set_defaults(func=run)
 
 

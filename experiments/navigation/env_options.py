@@ -29,6 +29,9 @@ def env_kwargs_from_args(args) -> dict:
         except json.JSONDecodeError as exc:
             raise ValueError(f"--world-kwargs must be a JSON object, e.g. '{{\"clutter_per_100m\": 10}}': {exc}") \
                 from None
+        except RecursionError:  # json's decoder recurses once per nesting level
+            raise ValueError("--world-kwargs is nested too deeply to be a world's settings (a JSON object of "
+                             "names and numbers, e.g. '{\"clutter_per_100m\": 10}')") from None
         if not isinstance(world, dict):
             raise ValueError(f"--world-kwargs must be a JSON object, got {args.world_kwargs!r}")
         kw["world_kwargs"] = world

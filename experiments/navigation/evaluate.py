@@ -6,7 +6,10 @@ draws the world (from the split's seed range, :mod:`envs.worlds`) and then the s
 same arguments therefore give every policy and every estimator the same worlds and the same noise
 (paired comparisons); ``world_seed`` is in the episode rows.
 
-``--policy DIR`` is a run directory of ``lmkf-gym train`` or ``agents/policies/<estimator>_seed<S>``;
+``--policy DIR`` is a policy directory (``lmkf-gym train``'s run, one of its checkpoints
+``checkpoints/ckpt_<t>``, or ``agents/policies/<name>``), stored as data only
+(:mod:`agents.policy_files`); stable-baselines3's pickled ``policy.zip`` / ``ckpt_<t>.zip`` load only
+with ``--trust-pickle``, since unpickling runs whatever code the file holds;
 ``--policy follower`` is Bailey's waypoint follower (:class:`agents.EstimateFollower`) driving on
 the same estimate at ``--follower-speed``. The policy may be evaluated under an estimator other
 than the one it was trained on (``--estimator``).
@@ -27,7 +30,7 @@ import sys
 
 import numpy as np
 
-from lmkf_gym.experiments.cli.args import positive_int
+from lmkf_gym.experiments.cli.args import RL_INSTALL_HINT, output_dir, output_file, positive_int
 from lmkf_gym.experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
 
 EPISODE_FIELDS = ("episode", "world_seed", "success", "collision", "timeout", "estimator_failed", "time_s",
@@ -74,7 +77,7 @@ def run_episode(env, act, seed: int, episode: int = 0) -> dict:
 
 
 def _episodes_chunk(args):
-    policy, estimator, difficulty, split, seeds, follower_speed, video, env_kwargs = args  # video: (dir, speedup)
+    policy, estimator, difficulty, split, seeds, follower_speed, video, env_kwargs, trust_pickle = args  # video: (dir, speedup)
     from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     if policy != "follower":  # the follower needs no torch (the core install has none)
@@ -87,7 +90,7 @@ def _episodes_chunk(args):
     else:
         from lmkf_gym.agents.ppo_policy import PPOPolicy
 
-        act = PPOPolicy.load(policy).act
+        act = PPOPolicy.load(policy, trust_pickle=trust_pickle).act
     rows = []
     rec = None
     if video:
@@ -105,56 +108,63 @@ def _episodes_chunk(args):
 
 def evaluate(policy: str, estimator: str, *, difficulty: int = 0, world_split: str = "test", episodes: int = 100,
              seed0: int = 0, workers: int = 1, follower_speed: float = 2.0, video: str | None = None,
-             video_episodes: int = 3, video_speedup: int = 5, env_kwargs: dict | None = None) -> list[dict]:
+             video_episodes: int = 3, video_speedup: int = 5, env_kwargs: dict | None = None,
+             trust_pickle: bool = False) -> list[dict]:
     """Run the episodes (in ``workers`` processes) and return their rows, in episode order.
     ``env_kwargs`` go to the env (e.g. ``landmark_source="lidar"``, ``world_kwargs={...}``).
     ``video``: a directory for the first ``video_episodes`` episodes' videos, one frame every
-    ``video_speedup`` control steps (:class:`~experiments.navigation.video.TimeLapseVideo`)."""
+    ``video_speedup`` control steps (:class:`~experiments.navigation.video.TimeLapseVideo`).
+    ``trust_pickle`` lets a pickled SB3 policy load (it runs the file's code)."""
     from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     env_kwargs = dict(env_kwargs or {})
     PolicyNavEnv(estimator, difficulty, world_split, **env_kwargs).close()  # validate the names and values
     if policy != "follower":
-        from lmkf_gym.agents.ppo_policy import PPOPolicy
+        from lmkf_gym.agents import policy_files
 
-        if not os.path.exists(PPOPolicy.files(policy)[0]):
-            raise ValueError(f"--policy must be a directory with policy.zip, a checkpoint ckpt_<t>.zip or "
-                             f"'follower', got {policy!r}")
+        policy_files.check(policy, trust_pickle=trust_pickle)  # the files, before any episode runs
     if int(episodes) < 1 or int(workers) < 1:
         raise ValueError(f"episodes and workers must be >= 1, got {episodes}, {workers}")
     jobs = [(seed0 + i, i) for i in range(int(episodes))]
     rows = []
     if video:   # RecordVideo creates the directory (made here, it warned "Overwriting existing videos")
         rows += _episodes_chunk((policy, estimator, difficulty, world_split, jobs[:video_episodes], follower_speed,
-                                 (video, video_speedup), env_kwargs))
+                                 (video, video_speedup), env_kwargs, trust_pickle))
         jobs = jobs[video_episodes:]
     if not jobs:
         return rows
     if workers == 1:
-        rows += _episodes_chunk((policy, estimator, difficulty, world_split, jobs, follower_speed, None, env_kwargs))
+        rows += _episodes_chunk((policy, estimator, difficulty, world_split, jobs, follower_speed, None, env_kwargs,
+                                 trust_pickle))
     else:
         import multiprocessing as mp
 
         chunks = [jobs[i::workers] for i in range(workers)]
         with mp.get_context("forkserver").Pool(workers) as pool:
             for part in pool.map(_episodes_chunk, [(policy, estimator, difficulty, world_split, c, follower_speed, None,
-                                                    env_kwargs) for c in chunks if c]):
+                                                    env_kwargs, trust_pickle) for c in chunks if c]):
                 rows += part
     return sorted(rows, key=lambda r: r["episode"])
 
 
 def write_episodes(path, rows) -> None:
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=EPISODE_FIELDS)
-        w.writeheader()
-        w.writerows(rows)
+    try:
+        with open(path, "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=EPISODE_FIELDS)
+            w.writeheader()
+            w.writerows(rows)
+    except OSError as exc:  # a full disk fails in write or close, whose error names no file
+        raise OSError(exc.errno, exc.strerror, path) from None
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("evaluate", help="evaluate a navigation policy or the follower on held-out worlds",
                        description=__doc__.splitlines()[0])
-    p.add_argument("--policy", required=True, help="a run / policy directory, or 'follower'")
+    p.add_argument("--policy", required=True, help="a run / policy / checkpoint directory, or 'follower'")
+    p.add_argument("--trust-pickle", action="store_true",
+                   help="let a policy in stable-baselines3's pickled format (policy.zip + vecnormalize.pkl) load: "
+                        "unpickling runs any code its author put in it; convert it once with convert-policy instead")
     p.add_argument("--estimator", default="lmkf", help="a name of lmkf.ESTIMATORS, or 'truth'")
     p.add_argument("--world-split", choices=("train", "test", "validation"), default="test")
     p.add_argument("--difficulty", type=int, default=0)
@@ -164,8 +174,9 @@ def add_parser(sub) -> None:
     p.add_argument("--follower-speed", type=float, default=2.0,
                    help="m/s, for --policy follower (capped at the level's speed limit)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
-    p.add_argument("--episodes-csv", default=None, help="write one row per episode here")
-    p.add_argument("--video", default=None, metavar="DIR", help="record the first 3 episodes into this directory")
+    p.add_argument("--episodes-csv", type=output_file, default=None, help="write one row per episode here")
+    p.add_argument("--video", type=output_dir, default=None, metavar="DIR",
+                   help="record the first 3 episodes into this directory")
     p.add_argument("--video-speedup", type=positive_int, default=5, metavar="S",
                    help="--video: one frame every S control steps, played at 10 fps: S times faster than "
                         "the simulation and S times fewer renders (about 67 ms of CPU each; 1: every step)")
@@ -181,7 +192,7 @@ def run(args) -> int:
         try:
             import stable_baselines3  # noqa: F401
         except ImportError:
-            print("lmkf-gym evaluate --policy DIR needs the rl extra: pip install -e '.[rl]'", file=sys.stderr)
+            print(f"lmkf-gym evaluate --policy DIR needs the rl extra: {RL_INSTALL_HINT}", file=sys.stderr)
             return 2
     from lmkf_gym.experiments.navigation.stats import paired, summarise
 
@@ -196,7 +207,7 @@ def run(args) -> int:
     rows = evaluate(args.policy, args.estimator, difficulty=args.difficulty, world_split=args.world_split,
                     episodes=args.episodes, seed0=args.seed0, workers=args.workers,
                     follower_speed=args.follower_speed, video=args.video,
-                    video_speedup=args.video_speedup, env_kwargs=env_kwargs)
+                    video_speedup=args.video_speedup, env_kwargs=env_kwargs, trust_pickle=args.trust_pickle)
     if args.episodes_csv:
         write_episodes(args.episodes_csv, rows)
     s = summarise(rows)

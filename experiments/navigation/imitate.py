@@ -14,7 +14,7 @@ complex dexterous manipulation with deep RL and demonstrations").
   follower's clean action (DART, Laskey et al. 2017: the data then hold the states just off the
   follower's path and the way back, which plain cloning never sees).
 * **Observation statistics.** The mean and variance of every observation key over the data, stored
-  as the ``VecNormalize`` statistics PPO continues with (``vecnormalize.pkl``).
+  as the ``VecNormalize`` statistics PPO continues with (in ``arrays.npz``).
 * **Actor.** The Gaussian's mean is fitted to the labels by least squares (Adam, ``--epochs``
   passes, batches of 256); its log standard deviation is set to ``--log-std``.
 * **Critic.** The value network is fitted to the discounted returns-to-go (gamma 0.99, the env's
@@ -25,7 +25,8 @@ complex dexterous manipulation with deep RL and demonstrations").
 ``evaluate`` (:mod:`experiments.navigation.env_options`), so a policy for lidar landmarks or
 cluttered worlds starts from demonstrations made there.
 
-Writes ``DIR/policy.zip``, ``vecnormalize.pkl``, ``config.json`` (the arguments, the fit's final
+Writes the policy as data only into ``DIR`` (:mod:`agents.policy_files`: ``policy.json``,
+``weights.pt``, ``optimizer.pt``, ``arrays.npz``), ``config.json`` (the arguments, the fit's final
 losses) and ``done.json``; a directory with ``done.json`` is not rebuilt.
 """
 
@@ -38,6 +39,7 @@ import time
 
 import numpy as np
 
+from lmkf_gym.experiments.cli.args import RL_INSTALL_HINT
 from lmkf_gym.experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
 
 
@@ -141,6 +143,7 @@ def fit(obs, actions, returns, estimator, difficulty, *, epochs=30, log_std=-1.6
 
 def imitate(out, estimator="lmkf", difficulty=1, *, episodes=40, seed=0, noise=0.1, epochs=30, log_std=-1.6,
             cross_track_weight=0.0, follower_speed=2.0, env_kwargs=None, verbose=True) -> dict:
+    from lmkf_gym.agents import policy_files  # after parsing: lmkf_gym.agents imports the envs (mujoco)
     done_path = os.path.join(out, "done.json")
     if os.path.exists(done_path):
         with open(done_path) as f:
@@ -157,8 +160,7 @@ def imitate(out, estimator="lmkf", difficulty=1, *, episodes=40, seed=0, noise=0
     model, venv, losses = fit(obs, actions, returns, estimator, difficulty, epochs=epochs, log_std=log_std,
                               seed=seed, env_kwargs=env_kwargs, verbose=verbose)
     os.makedirs(out, exist_ok=True)
-    model.save(os.path.join(out, "policy.zip"))
-    venv.save(os.path.join(out, "vecnormalize.pkl"))
+    policy_files.save(out, model, venv)
     venv.close()
     config = dict(estimator=estimator, difficulty=difficulty, teacher="follower", follower_speed=follower_speed,
                   episodes=int(episodes), seed=int(seed), noise=float(noise), epochs=int(epochs),
@@ -175,7 +177,7 @@ def imitate(out, estimator="lmkf", difficulty=1, *, episodes=40, seed=0, noise=0
 
 
 def add_parser(sub) -> None:
-    from lmkf_gym.experiments.cli.args import nonnegative_float, positive_float, positive_int
+    from lmkf_gym.experiments.cli.args import nonnegative_float, output_dir, positive_float, positive_int
 
     p = sub.add_parser("imitate", help="a PPO-shaped policy fitted to the waypoint follower (behaviour cloning), "
                                        "to start `train --init-policy` from (needs the rl extra)",
@@ -192,17 +194,17 @@ def add_parser(sub) -> None:
     p.add_argument("--cross-track-weight", type=nonnegative_float, default=0.0,
                    help="the reward the critic is fitted on (use the fine-tuning's)")
     add_env_arguments(p)
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", type=output_dir, required=True)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    env_kwargs = env_kwargs_from_args(args)   # a bad --world-kwargs: ValueError, reported by the CLI
     try:
         import stable_baselines3  # noqa: F401
     except ImportError:
-        print("lmkf-gym imitate needs the rl extra: pip install -e '.[rl]'", file=sys.stderr)
+        print(f"lmkf-gym imitate needs the rl extra: {RL_INSTALL_HINT}", file=sys.stderr)
         return 2
-    env_kwargs = env_kwargs_from_args(args)   # a bad --world-kwargs: ValueError, reported by the CLI
     imitate(args.out, args.estimator, args.difficulty, episodes=args.episodes, seed=args.seed, noise=args.noise,
             epochs=args.epochs, log_std=args.log_std, cross_track_weight=args.cross_track_weight,
             follower_speed=args.follower_speed, env_kwargs=env_kwargs)

@@ -2,12 +2,13 @@
 
 PPO with one seed does not improve monotonically: a run's success rate can fall by ten points
 between two checkpoints (``docs/results/policy_results.md``: 94 % at 301k steps, 85 % at 877k).
-This command evaluates every checkpoint ``<run>/checkpoints/ckpt_<t>.zip`` of a run (and its
-final ``policy.zip``) with the deterministic policy on ``--episodes`` worlds of the
+This command evaluates every checkpoint ``<run>/checkpoints/ckpt_<t>/`` of a run (and its
+final policy) with the deterministic policy on ``--episodes`` worlds of the
 ``validation`` split (:data:`envs.worlds.WORLD_SPLITS`: seeds beyond both the training and the
 test range, so the choice never sees a test world), on the run's own estimator and difficulty
-unless given, and copies the best into ``<run>/best/`` (``policy.zip``, ``vecnormalize.pkl``,
-``config.json``, and ``selection.json`` saying which checkpoint it is and why).
+unless given, and copies the best into ``<run>/best/`` (its data-only policy files,
+:mod:`agents.policy_files`, ``config.json``, and ``selection.json`` saying which checkpoint it is
+and why).
 
 Best = the highest success rate; ties go to fewer collisions, then to the shorter mean time to
 goal (the task's second measure: at 100 % success on every late checkpoint, it is what still
@@ -30,12 +31,13 @@ SELECTION_FIELDS = ("checkpoint", "timesteps", "episodes", "success_rate", "coll
 
 def checkpoints(run: str) -> list[tuple[int, str]]:
     """(timesteps, path) of the run's checkpoints with their statistics, and of its final policy."""
+    from lmkf_gym.agents import policy_files  # after parsing: lmkf_gym.agents imports the envs (mujoco)
     from lmkf_gym.experiments.navigation.train import checkpoint_steps
 
     ckdir = os.path.join(run, "checkpoints")
-    out = [(t, os.path.join(ckdir, f"ckpt_{t}.zip")) for t in checkpoint_steps(ckdir)]
+    out = [(t, os.path.join(ckdir, f"ckpt_{t}")) for t in checkpoint_steps(ckdir)]
     done = os.path.join(run, "done.json")
-    if os.path.exists(os.path.join(run, "policy.zip")) and os.path.exists(done):
+    if policy_files.is_saved(run) and os.path.exists(done):
         with open(done) as f:
             steps = int(json.load(f)["timesteps"])
         if steps not in {t for t, _ in out}:
@@ -52,6 +54,7 @@ def _key(row) -> tuple:
 def select(run: str, *, episodes: int = 50, estimator: str | None = None, difficulty: int | None = None,
            workers: int = 1, verbose: bool = True) -> dict:
     """Evaluate the run's checkpoints on validation worlds and copy the best to ``<run>/best``."""
+    from lmkf_gym.agents import policy_files  # after parsing: lmkf_gym.agents imports the envs (mujoco)
     from lmkf_gym.experiments.navigation.evaluate import evaluate
     from lmkf_gym.experiments.navigation.train import write_csv
 
@@ -64,7 +67,8 @@ def select(run: str, *, episodes: int = 50, estimator: str | None = None, diffic
     difficulty = int(config["difficulty"] if difficulty is None else difficulty)
     found = checkpoints(run)
     if not found:
-        raise ValueError(f"run {run!r} has no checkpoints (checkpoints/ckpt_<t>.zip) and no finished policy.zip")
+        raise ValueError(f"run {run!r} has no checkpoints (checkpoints/ckpt_<t>/) and no finished policy "
+                         f"({policy_files.SPEC_FILE})")
     if int(episodes) < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     table = os.path.join(run, "selection.csv")
@@ -93,13 +97,8 @@ def select(run: str, *, episodes: int = 50, estimator: str | None = None, diffic
     rows = [r for r in rows if int(r["timesteps"]) in {t for t, _ in found}]
     best = min(rows, key=_key)
     src = dict((t, p) for t, p in found)[int(best["timesteps"])]
-    from lmkf_gym.agents.ppo_policy import PPOPolicy
-
-    model, stats, _ = PPOPolicy.files(src)
     dest = os.path.join(run, "best")
-    os.makedirs(dest, exist_ok=True)
-    shutil.copyfile(model, os.path.join(dest, "policy.zip"))
-    shutil.copyfile(stats, os.path.join(dest, "vecnormalize.pkl"))
+    policy_files.copy(src, dest)
     shutil.copyfile(cfg_path, os.path.join(dest, "config.json"))
     chosen = dict(checkpoint=best["checkpoint"], timesteps=int(best["timesteps"]), estimator=estimator,
                   difficulty=difficulty, world_split="validation", episodes=int(best["episodes"]),

@@ -291,12 +291,12 @@ def markdown(summary, runs) -> str:
 
 
 def add_parser(sub) -> None:
-    from lmkf_gym.experiments.cli.args import nonnegative_int, positive_int
+    from lmkf_gym.experiments.cli.args import nonnegative_int, output_dir, positive_int
 
     p = sub.add_parser("policy-study", help="PPO policies per estimator, evaluated on paired held-out worlds "
                                             "(resumable; needs the rl extra)",
                        description=__doc__.splitlines()[0])
-    p.add_argument("--out", default=os.path.join("runs", "policy_study"))
+    p.add_argument("--out", type=output_dir, default=os.path.join("runs", "policy_study"))
     p.add_argument("--estimators", nargs="+", default=list(DEFAULT_ESTIMATORS))
     p.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     p.add_argument("--timesteps", type=int, default=1_500_000, help="per training run (in all, with --curriculum)")

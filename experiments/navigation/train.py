@@ -14,11 +14,13 @@ Output directory (``--out``, default ``runs/ppo/<estimator>_d<L>_seed<S>``)::
     config.json          the command's arguments and the PPO hyperparameters
     curve.csv            one row a rollout: timesteps, wall seconds, episodes so far, mean return,
                          success and collision rates of the episodes finished in that rollout
-    checkpoints/         ckpt_<timesteps>.zip + ckpt_<timesteps>_vecnormalize.pkl every
-                         --checkpoint-every steps (the last one is where a resumed run continues)
-    policy.zip           the final policy, and vecnormalize.pkl its observation statistics (also
-                         written when the run is stopped with SIGTERM: it ends the rollout, saves a
-                         checkpoint and the policy, and writes no done.json, so a rerun resumes)
+    checkpoints/         ckpt_<timesteps>/ every --checkpoint-every steps, each a policy directory
+                         (the last one is where a resumed run continues)
+    policy.json, weights.pt, optimizer.pt, arrays.npz
+                         the final policy and its observation statistics, as data only
+                         (:mod:`agents.policy_files`; also written when the run is stopped with
+                         SIGTERM: it ends the rollout, saves a checkpoint and the policy, and writes
+                         no done.json, so a rerun resumes)
     done.json            the finished-run marker (timesteps, training seconds, of which collecting rollouts:
                          collect_seconds; the rest is the PPO update); a run with it is
                          not retrained
@@ -28,9 +30,9 @@ set_random_seed``), the action space and sub-env i's first reset with S + i (lat
 from each sub-env's own generator); every process uses one torch thread
 (``torch.set_num_threads(1)``) and the sub-envs' results are gathered in sub-env order, so the same
 command on the same machine gives the same curve, and ``batched``, ``subproc`` and ``dummy`` give
-the same weights (tested). A *resumed* run continues from the last
-checkpoint's weights and statistics with fresh worlds, so it is not bit-identical to an
-uninterrupted one.
+the same weights (tested). A *resumed* run continues from the last checkpoint's weights, Adam state
+and statistics with fresh worlds and the command's hyperparameters, so it is not bit-identical to
+an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ import time
 
 import numpy as np
 
+from lmkf_gym.experiments.cli.args import RL_INSTALL_HINT, output_dir
 from lmkf_gym.experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
 
 #: the rollout is ROLLOUT_STEPS samples in all: n_steps = ROLLOUT_STEPS // envs per worker unless given
@@ -149,13 +152,20 @@ def _atomic_write(path, text):
 
 
 def checkpoint_steps(ckdir) -> list[int]:
-    """Timesteps of the complete checkpoints in ``ckdir`` (``ckpt_<t>.zip`` with its
-    ``ckpt_<t>_vecnormalize.pkl``), in increasing order."""
+    """Timesteps of the complete checkpoints in ``ckdir`` (directories ``ckpt_<t>`` with their
+    ``policy.json``, written last), in increasing order. A run whose checkpoints are only in
+    stable-baselines3's pickled format (``ckpt_<t>.zip``) is refused with a ValueError."""
+    from lmkf_gym.agents import policy_files  # after parsing: lmkf_gym.agents imports the envs (mujoco)
     if not os.path.isdir(ckdir):
         return []
-    return sorted(int(name[5:-4]) for name in os.listdir(ckdir)
-                  if name.startswith("ckpt_") and name.endswith(".zip") and name[5:-4].isdigit()
-                  and os.path.exists(os.path.join(ckdir, f"{name[:-4]}_vecnormalize.pkl")))
+    names = os.listdir(ckdir)
+    steps = sorted(int(name[5:]) for name in names if name.startswith("ckpt_") and name[5:].isdigit()
+                   and policy_files.is_saved(os.path.join(ckdir, name)))
+    if not steps and any(name.startswith("ckpt_") and name.endswith(".zip") for name in names):
+        raise ValueError(f"{ckdir}: the checkpoints are pickled ckpt_<t>.zip files ({policy_files.PICKLE_WARNING}); "
+                         "convert the ones you trust: lmkf-gym convert-policy CKPT.zip --out "
+                         f"{os.path.join(ckdir, 'ckpt_<t>')} --trust-pickle")
+    return steps
 
 
 def _latest_checkpoint(ckdir):
@@ -167,6 +177,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
           checkpoint_every=100_000, init_policy=None, init_log_std=None, vec="batched", verbose=True,
           env_kwargs=None, **ppo_overrides) -> dict:
     """Train (or resume, or skip if finished) one PPO run; returns ``done.json``'s content."""
+    from lmkf_gym.agents import policy_files  # after parsing: lmkf_gym.agents imports the envs (mujoco)
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
@@ -179,6 +190,8 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
     PolicyNavEnv(estimator, difficulty, **(env_kwargs or {})).close()  # validates the names before any process starts
     if vec not in VEC_KINDS:
         raise ValueError(f"vec must be one of {list(VEC_KINDS)}, got {vec!r}")
+    if init_policy:
+        policy_files.check(init_policy)  # data-only format, before any process starts
     if int(timesteps) < 1 or int(n_envs) < 1 or int(checkpoint_every) < 1:
         raise ValueError(f"timesteps, envs and checkpoint_every must be >= 1, got {timesteps}, {n_envs}, "
                          f"{checkpoint_every}")
@@ -206,39 +219,36 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
 
     torch.set_num_threads(1)
     set_random_seed(seed)
-    venv = make_vec_env(estimator, difficulty, n_envs, seed, vec=vec, env_kwargs=env_kwargs)
     ckdir = os.path.join(out, "checkpoints")
     resume = _latest_checkpoint(ckdir)
+    venv = make_vec_env(estimator, difficulty, n_envs, seed, vec=vec, env_kwargs=env_kwargs)
     curve_path = os.path.join(out, "curve.csv")
     rows = []
     wall0 = cpu0 = 0.0
     own_cpu0 = _own_cpu_seconds()
+    start = os.path.join(ckdir, f"ckpt_{resume}") if resume is not None else init_policy
+    if start:
+        venv = policy_files.restore_vecnormalize(venv, start, training=True)
+    else:
+        venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0)
+    policy_kwargs = dict(net_arch=dict(pi=list(hp["net_arch"]), vf=list(hp["net_arch"])))
+    ppo_kw = {k: v for k, v in hp.items() if k not in ("net_arch", "learning_rate_final")}
+    if hp["learning_rate_final"] is not None:
+        ppo_kw["learning_rate"] = LinearRate(hp["learning_rate"], hp["learning_rate_final"])
+    model = PPO("MultiInputPolicy", venv, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs, **ppo_kw)
+    if start:
+        policy_files.load_weights_into(model, start)
     if resume is not None:
-        venv = VecNormalize.load(os.path.join(ckdir, f"ckpt_{resume}_vecnormalize.pkl"), venv)
-        venv.training = True
-        model = PPO.load(os.path.join(ckdir, f"ckpt_{resume}.zip"), env=venv, device="cpu")
+        model.num_timesteps = resume
         with open(curve_path) as f:
             rows = [r for r in csv.DictReader(f) if int(r["timesteps"]) <= resume]
         wall0 = float(rows[-1]["wall_s"]) if rows else 0.0
         cpu0 = float(rows[-1]["cpu_s"]) if rows else 0.0
         if verbose:
             print(f"{tag} resuming from the checkpoint at {resume} steps", flush=True)
-    else:
-        if init_policy:
-            venv = VecNormalize.load(os.path.join(init_policy, "vecnormalize.pkl"), venv)
-            venv.training = True
-        else:
-            venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0)
-        policy_kwargs = dict(net_arch=dict(pi=list(hp["net_arch"]), vf=list(hp["net_arch"])))
-        ppo_kw = {k: v for k, v in hp.items() if k not in ("net_arch", "learning_rate_final")}
-        if hp["learning_rate_final"] is not None:
-            ppo_kw["learning_rate"] = LinearRate(hp["learning_rate"], hp["learning_rate_final"])
-        model = PPO("MultiInputPolicy", venv, seed=seed, device="cpu", verbose=0, policy_kwargs=policy_kwargs, **ppo_kw)
-        if init_policy:
-            model.set_parameters(os.path.join(init_policy, "policy.zip"), device="cpu")
-        if init_log_std is not None:  # the Gaussian's spread at the start (SB3 starts at log std 0: std 1 of [-1, 1])
-            with torch.no_grad():
-                model.policy.log_std.fill_(float(init_log_std))
+    elif init_log_std is not None:  # the Gaussian's spread at the start (SB3 starts at log std 0: std 1 of [-1, 1])
+        with torch.no_grad():
+            model.policy.log_std.fill_(float(init_log_std))
     venv.seed(seed if resume is None else seed + 7919 * (resume // max(1, checkpoint_every)))
 
     t_start = time.perf_counter()
@@ -283,9 +293,8 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
                       f"collisions {100 * row['collision_rate']:5.1f}%  ({len(eps)} episodes)  "
                       f"{_hms(wall)} wall, {_hms(row['cpu_s'])} CPU", flush=True)
             if self.num_timesteps - state["last_ckpt"] >= checkpoint_every:
-                base = os.path.join(ckdir, f"ckpt_{self.num_timesteps}")
-                self.model.save(base + ".zip")
-                self.model.get_vec_normalize_env().save(base + "_vecnormalize.pkl")
+                policy_files.save(os.path.join(ckdir, f"ckpt_{self.num_timesteps}"), self.model,
+                                  self.model.get_vec_normalize_env())
                 state["last_ckpt"] = self.num_timesteps
 
     remaining = int(timesteps) - int(model.num_timesteps)
@@ -295,18 +304,14 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
         signal.signal(signal.SIGTERM, previous_handler)
     train_s = wall0 + time.perf_counter() - t_start
     if state["stop"]:
-        base = os.path.join(ckdir, f"ckpt_{model.num_timesteps}")
-        model.save(base + ".zip")
-        venv.save(base + "_vecnormalize.pkl")
-        model.save(os.path.join(out, "policy.zip"))
-        venv.save(os.path.join(out, "vecnormalize.pkl"))
+        policy_files.save(os.path.join(ckdir, f"ckpt_{model.num_timesteps}"), model, venv)
+        policy_files.save(out, model, venv)
         venv.close()
         if verbose:
-            print(f"{tag} stopped (SIGTERM) at {model.num_timesteps} steps after {_hms(train_s)}: policy.zip is "
+            print(f"{tag} stopped (SIGTERM) at {model.num_timesteps} steps after {_hms(train_s)}: {out} holds "
                   f"that policy; the same command resumes", flush=True)
         return dict(timesteps=int(model.num_timesteps), train_seconds=round(train_s, 1), stopped=True)
-    model.save(os.path.join(out, "policy.zip"))
-    venv.save(os.path.join(out, "vecnormalize.pkl"))
+    policy_files.save(out, model, venv)
     cpu_s = cpu0 + _cpu_seconds(venv, own_cpu0)
     venv.close()
     done = dict(timesteps=int(model.num_timesteps), train_seconds=round(train_s, 1), cpu_seconds=round(cpu_s, 1),
@@ -362,7 +367,7 @@ def add_parser(sub) -> None:
     p.add_argument("--n-steps", type=int, default=None,
                    help=f"PPO rollout steps per worker (default {ROLLOUT_STEPS} / envs: {ROLLOUT_STEPS} samples a rollout)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default=None, help="run directory (default runs/ppo/<estimator>_d<L>_seed<S>)")
+    p.add_argument("--out", type=output_dir, default=None, help="run directory (default runs/ppo/<estimator>_d<L>_seed<S>)")
     p.add_argument("--checkpoint-every", type=int, default=100_000, help="timesteps between checkpoints")
     p.add_argument("--init-policy", default=None, help="start from this run's policy (curriculum)")
     p.add_argument("--init-log-std", type=float, default=None,
@@ -390,11 +395,12 @@ def _env_kwargs(args) -> dict | None:
 
 
 def run(args) -> int:
+    env_kwargs = _env_kwargs(args)  # a bad --world-kwargs: ValueError before torch is imported
     try:
         import stable_baselines3  # noqa: F401
         import torch  # noqa: F401
     except ImportError:
-        print("lmkf-gym train needs the rl extra: pip install -e '.[rl]'", file=sys.stderr)
+        print(f"lmkf-gym train needs the rl extra: {RL_INSTALL_HINT}", file=sys.stderr)
         return 2
     n_envs = args.envs if args.envs is not None else (BATCHED_ENVS if args.vec == "batched" else SUBPROC_ENVS)
     train(args.estimator, timesteps=args.timesteps, n_envs=n_envs, seed=args.seed, out=args.out, vec=args.vec,
@@ -402,5 +408,5 @@ def run(args) -> int:
           init_log_std=args.init_log_std,
           verbose=not args.quiet, n_steps=args.n_steps, learning_rate=args.lr, learning_rate_final=args.lr_final,
           ent_coef=args.ent_coef,
-          env_kwargs=_env_kwargs(args))
+          env_kwargs=env_kwargs)
     return 0

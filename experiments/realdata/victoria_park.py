@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lmkf_gym.experiments.cli.args import positive_float, positive_int
+from lmkf_gym.experiments.cli.args import output_dir, positive_float, positive_int
 
 # the paper's Table 2 (a part of the run, 620 scans; MATLAB): RMSE m, MAE m, time s
 PAPER_TABLE2 = {
@@ -264,7 +264,7 @@ def add_parser(sub) -> None:
     p.add_argument("--data", default=None, help="dataset folder (else $LMKF_VICTORIA_PARK, else "
                    "../shared/data/victoria_park beside the checkout)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
-    p.add_argument("--out", default="out/victoria_park", help="folder for the PNG (default: %(default)s)")
+    p.add_argument("--out", type=output_dir, default="out/victoria_park", help="folder for the PNG (default: %(default)s)")
     p.add_argument("--no-plot", action="store_true", help="do not write the PNG")
     p.add_argument("--no-progress", action="store_true",
                    help="no progress bar and per-estimator lines on stderr (stdout is the table or JSON either way)")

@@ -39,7 +39,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from lmkf_gym.experiments.cli.args import add_perception_arguments, perception_options, scenario_arg
+from lmkf_gym.experiments.cli.args import add_perception_arguments, output_dir, perception_options, scenario_arg
 from lmkf_gym.experiments.sweeps import logs as logs_mod
 from lmkf_gym.experiments.sweeps.presets import PRESETS, preset_cells, with_perception, with_scenario
 from lmkf_gym.experiments.sweeps.store import StoreError, open_store
@@ -498,6 +498,10 @@ def execute(plan: Plan, store, *, workers=1, client=None, kind="replay", options
 
 
 # -- CLI -----------------------------------------------------------------------------------
+#: the seeds of a sweep are below this: the store keeps them as SQLite INTEGERs (signed 64 bit)
+SEED_LIMIT = 2 ** 63
+
+
 def add_parser(sub) -> None:
     p = sub.add_parser("sweep", help="Monte-Carlo sweeps of the paper's simulation study (figs. 3-7)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -510,8 +514,8 @@ def add_parser(sub) -> None:
     g.add_argument("--workers", type=int, default=None, help="local worker processes (default: cores)")
     g.add_argument("--scheduler", default=None, help="dask.distributed scheduler address tcp://HOST:PORT")
     p.add_argument("--db", default="out/sweeps.db", help="SQLite results database (default out/sweeps.db)")
-    p.add_argument("--out", default="out/sweeps", help="directory for figures (default out/sweeps)")
-    p.add_argument("--log-dir", default="out/logs", help="cache of recorded physics logs (default out/logs)")
+    p.add_argument("--out", type=output_dir, default="out/sweeps", help="directory for figures (default out/sweeps)")
+    p.add_argument("--log-dir", type=output_dir, default="out/logs", help="cache of recorded physics logs (default out/logs)")
     p.add_argument("--log-source", default="mujoco", choices=logs_mod.SOURCES,
                    help="physics of the logs: mujoco (default), kinematic (Bailey's eq. 1 simulator), "
                         "tiny (a small kinematic test loop)")
@@ -550,6 +554,9 @@ def main(args, *, task: str = "replay", claim_ttl_s: float = CLAIM_TTL_S) -> int
         raise ValueError(f"--runs must be >= 1, got {args.runs}")
     if args.first_seed < 0:
         raise ValueError(f"--first-seed must be >= 0, got {args.first_seed}")
+    if args.first_seed + args.runs > SEED_LIMIT:
+        raise ValueError(f"--first-seed {args.first_seed} with --runs {args.runs}: every run's seed must be below "
+                         f"2**63 (the store keeps seeds as SQLite integers); valid: 0 .. {SEED_LIMIT - args.runs}")
     estimators = check_estimators(args.estimators.split(",") if args.estimators else all_estimators())
     kind, options = parse_task_kind(task)
     if getattr(args, "trajectories", None):

@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lmkf_gym.experiments.cli.args import output_dir
+
 _SCANS: dict[str, tuple] = {}
 
 
@@ -340,7 +342,7 @@ def main(argv=None) -> int:
 
     p = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
     p.add_argument("--db", required=True)
-    p.add_argument("--out", required=True, help="directory for perception_rmse.png, perception_summary.md/.json")
+    p.add_argument("--out", type=output_dir, required=True, help="directory for perception_rmse.png, perception_summary.md/.json")
     p.add_argument("--figure-name", default="perception_rmse.png")
     args = p.parse_args(argv)
     rows = summary(load_rows(args.db))

@@ -166,3 +166,18 @@ def test_the_table_marks_undefined_values_with_a_dash_not_nan():
     unfs, lmkf = table.splitlines()[2:]
     assert "nan" not in table and unfs.split()[4] == "-" and "inf [0.24, 5.57]" in unfs
     assert lmkf.split()[4] == "444.6" and "2.88 [0.24, 5.57]" in lmkf
+
+
+def test_compare_defaults_to_the_lookahead_that_measures_the_estimator_and_make_demo_uses_it():
+    """Issue 26: with Bailey's 1 m the compass-free filters crash for a controller reason, and
+    `make demo` quietly added --at-waypoint 5; now the default is the demo's, and the demo adds nothing."""
+    import pathlib
+
+    from lmkf_gym.experiments.cli import build_parser
+    from lmkf_gym.experiments.navigation.compare import AT_WAYPOINT_M
+
+    args = build_parser().parse_args(["compare", "--runs", "10", "--speed", "3"])  # the README's example
+    assert args.at_waypoint == AT_WAYPOINT_M == 5.0
+    makefile = (pathlib.Path(__file__).resolve().parents[2] / "Makefile").read_text()
+    demo = next(line for line in makefile.splitlines() if "lmkf-gym compare" in line)
+    assert "--at-waypoint" not in demo

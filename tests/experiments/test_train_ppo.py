@@ -25,8 +25,8 @@ def test_train_writes_the_run_and_skips_a_finished_one(tmp_path, capsys):
                  "--n-steps", "256", "--checkpoint-every", "64", "--out", str(out)]) == 0
     printed = capsys.readouterr().out
     assert "steps/s" in printed and "finished" in printed  # progress by default
-    for name in ("policy.zip", "vecnormalize.pkl", "curve.csv", "config.json", "done.json",
-                 "checkpoints/ckpt_256.zip", "checkpoints/ckpt_256_vecnormalize.pkl"):
+    for name in ("policy.json", "weights.pt", "optimizer.pt", "arrays.npz", "curve.csv", "config.json", "done.json",
+                 "checkpoints/ckpt_256/policy.json", "checkpoints/ckpt_256/weights.pt"):
         assert (out / name).stat().st_size > 0, name
     done = json.loads((out / "done.json").read_text())
     assert done["timesteps"] == 256  # whole rollouts: one of 256 steps x 1 env
@@ -38,7 +38,7 @@ def test_an_interrupted_run_resumes_from_its_last_checkpoint(tmp_path):
     out = tmp_path / "run"
     train("lmkf", timesteps=128, n_envs=1, out=str(out), vec="dummy", **TINY)
     (out / "done.json").unlink()  # as if killed after the checkpoint at 128 steps
-    (out / "policy.zip").unlink()
+    (out / "policy.json").unlink()
     done = train("lmkf", timesteps=256, n_envs=1, out=str(out), vec="dummy", **TINY)
     assert done["resumed_from"] == 128 and done["timesteps"] == 256
     curve = read_curve(out / "curve.csv")
@@ -47,9 +47,9 @@ def test_an_interrupted_run_resumes_from_its_last_checkpoint(tmp_path):
 
 
 def _params(run):
-    from stable_baselines3 import PPO
+    import torch
 
-    return [p.detach().numpy().copy() for p in PPO.load(run / "policy.zip", device="cpu").policy.parameters()]
+    return [p.numpy().copy() for p in torch.load(run / "weights.pt", weights_only=True).values()]
 
 
 @pytest.mark.slow
@@ -126,7 +126,7 @@ def test_evaluate_json_has_the_documented_keys_and_pairs_worlds(tmp_path, capsys
 def test_evaluate_rejects_a_directory_without_a_policy(tmp_path):
     from lmkf_gym.experiments.navigation.evaluate import evaluate
 
-    with pytest.raises(ValueError, match="policy.zip"):
+    with pytest.raises(ValueError, match="no policy.json"):
         evaluate(str(tmp_path), "lmkf", episodes=1)
 
 
@@ -301,7 +301,7 @@ def test_sigterm_stops_a_run_with_its_policy_and_a_rerun_resumes(tmp_path):
     finally:
         tr._write_curve = original
     assert res["stopped"] and res["timesteps"] < 64 * 8
-    assert (out / "policy.zip").exists() and not (out / "done.json").exists()
+    assert (out / "policy.json").exists() and not (out / "done.json").exists()
     done = train("lmkf", timesteps=64 * 8, n_envs=1, out=str(out), vec="dummy", **TINY)
     assert done["resumed_from"] == res["timesteps"] and done["timesteps"] >= 64 * 8
 
@@ -339,10 +339,11 @@ def test_linear_learning_rate_reaches_its_final_value_and_survives_a_resume(tmp_
     train("lmkf", timesteps=128, **kw)  # "interrupted" at 128: resumed below to 512
     (out / "done.json").unlink()
     train("lmkf", timesteps=512, **kw)
-    model = PPO.load(str(out / "policy.zip"), device="cpu")
+    import torch
+
+    adam = torch.load(out / "optimizer.pt", weights_only=True)
     # the last update runs after the last rollout, with nothing left: the final rate
-    assert model.policy.optimizer.param_groups[0]["lr"] == pytest.approx(1e-5, rel=1e-9)
-    assert model.lr_schedule(0.5) == pytest.approx(0.5 * (3e-4 + 1e-5))  # the schedule is saved with it
+    assert adam["param_groups"][0]["lr"] == pytest.approx(1e-5, rel=1e-9)
     assert json.loads((out / "config.json").read_text())["ppo"]["learning_rate_final"] == 1e-5
 
 
@@ -367,7 +368,8 @@ def test_select_checkpoint_evaluates_every_checkpoint_on_validation_worlds_and_c
     lo, hi = WORLD_SPLITS["validation"]
     assert all(lo <= e["world_seed"] < hi for e in again)
     assert all(not (WORLD_SPLITS["test"][0] <= e["world_seed"] < WORLD_SPLITS["test"][1]) for e in again)
-    assert PPOPolicy.load(str(out / "checkpoints" / "ckpt_64.zip")).vecnormalize is not None
+    assert PPOPolicy.load(str(out / "checkpoints" / "ckpt_64")).obs_stats.keys() == {
+        "goal", "heading_var", "landmarks", "landmarks_mask", "position_cov", "speed", "steering", "waypoints"}
     assert len(rows) == 2
     # a rerun evaluates nothing again
     assert main(["select-checkpoint", str(out), "--episodes", "2"]) == 0
@@ -379,13 +381,13 @@ def test_select_checkpoint_evaluates_every_checkpoint_on_validation_worlds_and_c
 
 
 def test_init_log_std_sets_the_starting_action_spread(tmp_path):
-    from stable_baselines3 import PPO
+    import torch
 
     out = tmp_path / "run"
     train("lmkf", timesteps=64, n_envs=1, out=str(out), vec="dummy", init_log_std=-1.5,
           **dict(TINY, n_epochs=1, learning_rate=1e-12))  # a vanishing step: log std stays where it was set
-    model = PPO.load(str(out / "policy.zip"), device="cpu")
-    assert model.policy.log_std.detach().numpy() == pytest.approx([-1.5, -1.5], abs=1e-6)
+    log_std = torch.load(out / "weights.pt", weights_only=True)["log_std"]
+    assert log_std.numpy() == pytest.approx([-1.5, -1.5], abs=1e-6)
     assert json.loads((out / "config.json").read_text())["init_log_std"] == -1.5
 
 
