@@ -54,6 +54,14 @@ from lmkf_gym.experiments.navigation.env_options import add_env_arguments, env_k
 
 #: the rollout is ROLLOUT_STEPS samples in all: n_steps = ROLLOUT_STEPS // envs per worker unless given
 ROLLOUT_STEPS = 2048
+#: the batched recipe (``--vec batched``): rollouts of BATCHED_ROLLOUT_STEPS samples (16 sub-envs x
+#: 256 steps), minibatches of 1024, 5 epochs. With all sub-envs in one process the PPO update is
+#: the learner's cost: on this machine it took 845 ms of CPU for 4096 samples at minibatch 256 x
+#: 10 epochs (206 us a sample, more than half an env step), 629 ms at 1024 x 10 and 240 ms at
+#: 1024 x 5 (59 us a sample; one torch thread; 2 threads cost 6-20x the CPU on the loaded machine)
+#: (docs/navigation.md, "The batched recipe")
+BATCHED_ROLLOUT_STEPS = 4096
+BATCHED_PPO = dict(batch_size=1024, n_epochs=5)
 PPO_DEFAULTS = dict(n_steps=None, batch_size=256, n_epochs=10, learning_rate=3e-4, learning_rate_final=None, gamma=0.99,
                     gae_lambda=0.95, clip_range=0.2, ent_coef=0.0, net_arch=(128, 128))
 #: ``--envs`` by default: sub-envs of the batched env, SubprocVecEnv workers (one per core)
@@ -195,9 +203,11 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
     if int(timesteps) < 1 or int(n_envs) < 1 or int(checkpoint_every) < 1:
         raise ValueError(f"timesteps, envs and checkpoint_every must be >= 1, got {timesteps}, {n_envs}, "
                          f"{checkpoint_every}")
-    hp = dict(PPO_DEFAULTS, **ppo_overrides)
+    hp = dict(PPO_DEFAULTS, **(BATCHED_PPO if vec == "batched" else {}))
+    hp.update({k: v for k, v in ppo_overrides.items() if v is not None})  # None: the default
     if hp["n_steps"] is None:
-        hp["n_steps"] = max(1, ROLLOUT_STEPS // max(1, int(n_envs)))
+        rollout = BATCHED_ROLLOUT_STEPS if vec == "batched" else ROLLOUT_STEPS
+        hp["n_steps"] = max(1, rollout // max(1, int(n_envs)))
     unknown = set(hp) - set(PPO_DEFAULTS)
     if unknown:
         raise ValueError(f"unknown PPO settings {sorted(unknown)}; valid: {sorted(PPO_DEFAULTS)}")
@@ -365,7 +375,14 @@ def add_parser(sub) -> None:
                    help="batched: every sub-env in this process, one batch a step (the native batched env, "
                         "envs.vector); subproc: SB3 SubprocVecEnv, one process a sub-env; dummy: SB3 DummyVecEnv")
     p.add_argument("--n-steps", type=int, default=None,
-                   help=f"PPO rollout steps per worker (default {ROLLOUT_STEPS} / envs: {ROLLOUT_STEPS} samples a rollout)")
+                   help=f"PPO rollout steps per sub-env (default {BATCHED_ROLLOUT_STEPS} / envs with --vec batched, "
+                        f"{ROLLOUT_STEPS} / envs otherwise)")
+    p.add_argument("--batch-size", type=int, default=None,
+                   help=f"PPO minibatch (default {BATCHED_PPO['batch_size']} with --vec batched, "
+                        f"{PPO_DEFAULTS['batch_size']} otherwise)")
+    p.add_argument("--epochs", type=int, default=None,
+                   help=f"PPO epochs a rollout (default {BATCHED_PPO['n_epochs']} with --vec batched, "
+                        f"{PPO_DEFAULTS['n_epochs']} otherwise)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=output_dir, default=None, help="run directory (default runs/ppo/<estimator>_d<L>_seed<S>)")
     p.add_argument("--checkpoint-every", type=int, default=100_000, help="timesteps between checkpoints")
@@ -406,7 +423,8 @@ def run(args) -> int:
     train(args.estimator, timesteps=args.timesteps, n_envs=n_envs, seed=args.seed, out=args.out, vec=args.vec,
           difficulty=args.difficulty, checkpoint_every=args.checkpoint_every, init_policy=args.init_policy,
           init_log_std=args.init_log_std,
-          verbose=not args.quiet, n_steps=args.n_steps, learning_rate=args.lr, learning_rate_final=args.lr_final,
+          verbose=not args.quiet, n_steps=args.n_steps, batch_size=args.batch_size, n_epochs=args.epochs,
+          learning_rate=args.lr, learning_rate_final=args.lr_final,
           ent_coef=args.ent_coef,
           env_kwargs=env_kwargs)
     return 0
