@@ -189,6 +189,8 @@ def read_spec(directory: str) -> dict:
         raise (_refuse_pickled(directory) if is_pickled(directory) else _missing(directory)) from None
     except (OSError, ValueError) as exc:
         raise PolicyFormatError(f"{path}: not readable JSON ({exc})") from None
+    except RecursionError:  # json's decoder recurses once per nesting level
+        raise PolicyFormatError(f"{path}: nested too deeply to be a policy description") from None
     _check_type(spec, dict, "(top level)", path)
     if spec.get("format") != FORMAT or spec.get("version") != VERSION:
         raise PolicyFormatError(f"{path}: format {spec.get('format')!r} version {spec.get('version')!r}; "

@@ -316,6 +316,8 @@ class SensorLog:
             meta = json.loads(str(raw_meta))
         except json.JSONDecodeError as exc:
             raise LogFormatError(f"{path}: meta is not valid JSON ({exc})") from exc
+        except RecursionError:  # json's decoder recurses once per nesting level
+            raise LogFormatError(f"{path}: meta is nested too deeply to be a log's metadata") from None
         if not isinstance(meta, dict):
             raise LogFormatError(f"{path}: meta must be a JSON object, got {type(meta).__name__} "
                                  f"({str(raw_meta)[:40]!r})")

@@ -256,6 +256,8 @@ def load_scenario_file(path) -> Scenario:
         raise ScenarioFormatError(f"{path}: not valid JSON ({exc})") from exc
     except UnicodeDecodeError as exc:
         raise ScenarioFormatError(f"{path}: not a text file ({exc})") from exc
+    except RecursionError:  # json's decoder recurses once per nesting level
+        raise ScenarioFormatError(f"{path}: nested too deeply to be a scenario") from None
     if not isinstance(data, dict):
         raise ScenarioFormatError(f"{path}: expected a JSON object, got {type(data).__name__}")
     missing = [k for k in ("waypoints", "landmarks", "landmark_radii", "start_pose") if k not in data]

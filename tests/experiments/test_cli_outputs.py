@@ -85,3 +85,38 @@ def test_world_kwargs_nested_50000_deep_is_one_line(tmp_path, capsys, command):
     first = _fails(capsys, argv + ["--world-kwargs", "[" * 50_000 + "]" * 50_000])
     assert first.startswith(f"lmkf-gym {command}: error: --world-kwargs is nested too deeply")
     assert not (tmp_path / "r").exists()
+
+
+DEEP = "[" * 50_000 + "]" * 50_000
+
+
+def test_files_nested_50000_deep_are_format_errors_not_recursion_errors(tmp_path, capsys):
+    """A scenario file, a sensor log's meta and a policy.json nested 50,000 deep (was: a raw
+    RecursionError from json's decoder)."""
+    import pathlib
+    import shutil
+
+    import numpy as np
+
+    from lmkf_gym.agents import policy_files
+    from lmkf_gym.lmkf.log import LogFormatError, SensorLog
+
+    scenario = tmp_path / "deep.json"
+    scenario.write_text(DEEP)
+    first = _fails(capsys, ["compare", "--scenario", str(scenario), "--runs", "1"])
+    assert "nested too deeply to be a scenario" in first
+
+    repo = pathlib.Path(__file__).resolve().parents[2]
+    log = next((repo / "docs" / "results" / "logs").glob("*.npz"))
+    with np.load(log, allow_pickle=False) as z:
+        fields = {k: z[k] for k in z.files}
+    fields["meta"] = np.array(DEEP)
+    np.savez(tmp_path / "deep_log.npz", **fields)
+    with pytest.raises(LogFormatError, match="meta is nested too deeply"):
+        SensorLog.load(tmp_path / "deep_log.npz")
+
+    policy = tmp_path / "policy"
+    shutil.copytree(repo / "agents" / "policies" / "lmkf_d1_seed0", policy)
+    (policy / "policy.json").write_text(DEEP)
+    with pytest.raises(policy_files.PolicyFormatError, match="nested too deeply"):
+        policy_files.check(str(policy))
