@@ -1,4 +1,5 @@
-"""Soak (issue 12 sec. 4): a long CarSlamNav episode and many resets stay within a memory bound.
+"""Soak (issue 12 sec. 4; issue 21 sec. 4 for the batched env): a long CarSlamNav episode, many
+resets, and the batched env stepping through autoresets stay within a memory bound.
 
 CI size by default (a few thousand steps, a few hundred resets); the longer profile of
 docs/reliability.md is the same code with ``LMKF_SOAK_STEPS=100000 LMKF_SOAK_RESETS=2000``.
@@ -97,3 +98,49 @@ def test_many_resets_keep_memory_flat():
     print(f"soak: {RESETS} resets, RSS {before:.1f} -> {after:.1f} MiB "
           f"({(after - before) * 1024 / RESETS:.2f} KiB per reset)")
     assert after - before < MIB_FOR_RESETS
+
+
+BATCH = 4
+
+
+@pytest.mark.slow
+def test_the_batched_env_keeps_memory_flat_through_steps_and_autoresets():
+    """The native batched env (envs.vector.BatchedEnv, 4 CarSlamNav sub-envs on level-0 random
+    worlds: episodes of 500-750 steps, so the window holds several autoresets into new worlds),
+    one follower per sub-env, after a warm-up in which every sub-env finished an episode: the
+    RSS slope per 1,000 env steps is within the single env's bound."""
+    venv = gym.make_vec("LMKF/CarSlamNav-v0", num_envs=BATCH, vectorization_mode="vector_entry_point",
+                        scenario="random", difficulty=0)
+    followers = [EstimateFollower(2.0) for _ in range(BATCH)]
+    obs, _ = venv.reset(seed=0)
+
+    def step(obs):
+        a = np.stack([f.act({"waypoint": obs["waypoint"][i], "route_done": obs["route_done"][i]})
+                      for i, f in enumerate(followers)])
+        obs, _, term, trunc, info = venv.step(a)
+        assert np.all(np.isfinite(info["true_pose"]))
+        done = term | trunc
+        for i in np.flatnonzero(done):
+            followers[i].reset()
+        return obs, done
+
+    ended = np.zeros(BATCH, dtype=bool)
+    for _ in range(5000):                                   # warm-up: every sub-env ends once
+        obs, done = step(obs)
+        ended |= done
+        if ended.all():
+            break
+    assert ended.all(), "a warm-up episode did not end in 5,000 steps"
+    samples, n_ended = [], 0
+    for _ in range(max(2, STEPS // 1000)):
+        samples.append(rss_mib())
+        for _ in range(1000 // BATCH):
+            obs, done = step(obs)
+            n_ended += int(done.sum())
+    samples.append(rss_mib())
+    venv.close()
+    slope = np.polyfit(np.arange(len(samples)), samples, 1)[0]  # MiB per 1,000 env steps
+    assert n_ended >= 2                    # the window spans autoresets
+    print(f"soak (batched, {BATCH} sub-envs): {STEPS} env steps ({n_ended} episode ends) after warm-up, RSS "
+          f"{samples[0]:.1f} -> {samples[-1]:.1f} MiB, {slope * 1024:.1f} KiB per 1,000 env steps")
+    assert slope < MIB_PER_1000_STEPS, samples
