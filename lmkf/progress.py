@@ -32,13 +32,27 @@ class _Lines:
         self.stream.flush()
 
 
+class _LogBar(tqdm):
+    """On a log, a new postfix or description waits for the next update's line (on a terminal
+    tqdm redraws at once; on a log that would write a second line per update)."""
+
+    def set_postfix_str(self, s="", refresh=True):
+        super().set_postfix_str(s, refresh=False)
+
+    def set_postfix(self, ordered_dict=None, refresh=True, **kwargs):
+        super().set_postfix(ordered_dict, refresh=False, **kwargs)
+
+    def set_description(self, desc=None, refresh=True):
+        super().set_description(desc, refresh=False)
+
+
 def progress_bar(iterable=None, *, file=None, disable: bool = False, **kwargs) -> tqdm:
     """``tqdm(iterable, **kwargs)`` on ``file`` (default stderr): a bar on a terminal, else a
     line per update every :data:`LOG_INTERVAL_S` s."""
     stream = sys.stderr if file is None else file
-    if not disable and not (getattr(stream, "isatty", None) and stream.isatty()):
-        stream = _Lines(stream)
-        kwargs.pop("dynamic_ncols", None)
-        if "TQDM_MININTERVAL" not in os.environ:
-            kwargs.setdefault("mininterval", LOG_INTERVAL_S)
-    return tqdm(iterable, file=stream, disable=disable, **kwargs)
+    if disable or (getattr(stream, "isatty", None) and stream.isatty()):
+        return tqdm(iterable, file=stream, disable=disable, **kwargs)
+    kwargs.pop("dynamic_ncols", None)
+    if "TQDM_MININTERVAL" not in os.environ:
+        kwargs.setdefault("mininterval", LOG_INTERVAL_S)
+    return _LogBar(iterable, file=_Lines(stream), **kwargs)

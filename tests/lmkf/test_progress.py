@@ -39,3 +39,13 @@ def test_disabled_writes_nothing():
     for _ in progress_bar(range(3), file=out, disable=True):
         pass
     assert out.getvalue() == ""
+
+
+def test_a_postfix_on_a_log_file_waits_for_the_next_line():
+    out = io.StringIO()
+    bar = progress_bar(range(3), file=out, desc="compare", mininterval=0, miniters=1)
+    for i in bar:
+        bar.set_postfix_str(f"run {i}")
+    bar.close()
+    lines = out.getvalue().splitlines()
+    assert len(lines) <= 5 and "run 2" in lines[-1]   # start, three updates, close
