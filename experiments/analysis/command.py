@@ -204,6 +204,21 @@ def _check(args) -> int:
         print(f"  {table}: {n} readable row(s){lost}")
     for (est, status), n in sorted(rep["runs"].items()):
         print(f"    runs {est} {status}: {n}")
+    n_bad = 0
+    for table, c in rep["checksums"].items():
+        n_bad += len(c["bad"])
+        line = f"  {table} checksums: {c['verified']} verified"
+        if c["unverified"]:
+            line += f", {c['unverified']} unverified (written before row checksums)"
+        if c["bad"]:
+            line += f", {len(c['bad'])} FAIL (changed after they were written)"
+        print(line)
+        for key in c["bad"][:20]:
+            print(f"    checksum fails: {table} {key}")
+        if len(c["bad"]) > 20:
+            print(f"    ... and {len(c['bad']) - 20} more")
+    if n_bad and not problems:
+        print(f"{args.db}: DAMAGED, {n_bad} row(s) fail their checksum; --salvage NEW.db copies the rest")
     if args.salvage:
         try:
             copied = salvage_store(args.db, args.salvage)
@@ -211,7 +226,7 @@ def _check(args) -> int:
             raise ValueError(str(exc)) from None
         print(f"salvaged into {args.salvage}: " + ", ".join(f"{t} {n}" for t, n in copied.items())
               + "; rerun the sweep with --db " + args.salvage + " to redo the lost rows")
-    return 1 if problems else 0
+    return 1 if problems or n_bad else 0
 
 
 def _ranges(ids) -> str:

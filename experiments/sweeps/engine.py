@@ -125,6 +125,23 @@ class Plan:
     versions: dict | None = None
 
 
+#: the most tasks one sweep plans (cells x runs x estimators): a planned task holds ~440 bytes
+#: (measured: 200,000 tasks of fig3 raised the peak RSS by 84 MiB), so a million is ~0.5 GB;
+#: a larger study runs in parts with --first-seed, each resumable on the same database
+MAX_PLANNED_TASKS = 1_000_000
+
+
+def check_plan_size(n_cells: int, runs: int, n_estimators: int) -> None:
+    """ValueError when a sweep would plan more than :data:`MAX_PLANNED_TASKS` tasks."""
+    n = int(n_cells) * int(runs) * int(n_estimators)
+    if n > MAX_PLANNED_TASKS:
+        part = max(1, MAX_PLANNED_TASKS // max(1, int(n_cells) * int(n_estimators)))
+        raise ValueError(f"--runs {runs}: the sweep would plan {n:,} tasks ({n_cells} cells x {runs} runs x "
+                         f"{n_estimators} estimators), more than {MAX_PLANNED_TASKS:,} (about 440 bytes each "
+                         f"while planning); run it in parts of at most {part} runs: --runs {part} --first-seed 0, "
+                         f"then --first-seed {part}, ... (each part resumes on the same --db)")
+
+
 def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mujoco", wheelbase_m=1.0,
                first_seed=0, retry_failed=False, rerun_stale=False, record_fn=logs_mod.record, pin_logs=False,
                nav_route_m=None, perception=None, scenario=None, log=print) -> Plan:
@@ -136,6 +153,7 @@ def plan_sweep(preset: str, runs: int, estimators, *, store, log_dir, source="mu
     ``scenario``: every cell on this path (its configuration's ``scenario``; the log's digest
     covers the world's contents)."""
     all_cells = sweep_cells(preset, perception, scenario)
+    check_plan_size(len(all_cells), runs, len(estimators))
     check_log_source(all_cells, source)   # before any log is recorded
     cells = [c for c in all_cells if c.kind == "replay"]
     nav_cells = [c for c in all_cells if c.kind == "nav"]
@@ -300,32 +318,78 @@ class ClaimedChunks:
     """The plan's chunks handed out one at a time, each cut down to the tasks this sweep
     claimed in the store (:meth:`~experiments.sweeps.store.ResultsStore.claim`), so that two
     sweeps on one database share the work instead of both doing it. Only a window of chunks
-    is claimed ahead of the workers; a killed sweep's claims expire after ``ttl_s``.
+    is claimed ahead of the workers; a killed sweep's claims expire after ``ttl_s`` (at once
+    when it ran on this host).
+
+    Tasks another sweep had claimed are passed and looked at again once this sweep's own
+    queue is empty: every ``poll_s`` the passed tasks are claimed anew, so a task whose owner
+    died (its claim expired or its process is gone) is taken over, until each is stored or
+    ``ttl_s`` has passed with the queue empty (by then a dead owner's claims have expired;
+    what is still claimed belongs to a sweep that renews its claims, that is, one that runs).
     """
 
     def __init__(self, chunks, store, *, ttl_s: float = CLAIM_TTL_S, owner: str | None = None,
-                 versions: dict | None = None):
+                 versions: dict | None = None, poll_s: float | None = None):
         self.pending = list(chunks)
         self.store = store
         self.versions = versions   # Plan.versions: stale rows are claimable (--rerun-stale)
         self.ttl_s = float(ttl_s)
+        self.poll_s = float(poll_s) if poll_s is not None else min(2.0, self.ttl_s / 10)
         self.owner = owner or f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
         self.passed: list[tuple[str, str, int]] = []   # tasks another sweep had claimed or done
+        self._passed_chunks: list = []                 # (path, tasks) of those, to look at again
         self._renewed = time.monotonic()
+        self._deadline = None     # when the queue ran out: stop looking at passed tasks after it
+        self._next_poll = 0.0
+
+    def _claim(self, path, tasks):
+        keys = [(t.config_hash, t.estimator, int(t.seed)) for t in tasks]
+        need = {k: ("runs",) + (("curves",) if getattr(t, "curve", False) else ())
+                + (("nees_curves",) if getattr(t, "nees_curve", False) else ()) for t, k in zip(tasks, keys)}
+        got = set(self.store.claim(keys, self.owner, self.ttl_s, need=need, versions=self.versions))
+        return [t for t, k in zip(tasks, keys) if k in got], [t for t, k in zip(tasks, keys) if k not in got]
 
     def next(self):
-        """(log path, claimed tasks) of the next chunk with a task left to this sweep, or None."""
+        """(log path, claimed tasks) of the next chunk with a task left to this sweep, or None
+        (for now: see :attr:`waiting`)."""
         while self.pending:
             path, tasks = self.pending.pop(0)
-            keys = [(t.config_hash, t.estimator, int(t.seed)) for t in tasks]
-            need = {k: ("runs",) + (("curves",) if getattr(t, "curve", False) else ())
-                    + (("nees_curves",) if getattr(t, "nees_curve", False) else ()) for t, k in zip(tasks, keys)}
-            got = set(self.store.claim(keys, self.owner, self.ttl_s, need=need, versions=self.versions))
-            mine = [t for t, k in zip(tasks, keys) if k in got]
-            self.passed += [k for k in keys if k not in got]
+            mine, others = self._claim(path, tasks)
+            self.passed += [t.key for t in others]
+            if others:
+                self._passed_chunks.append((path, others))
             if mine:
                 return path, mine
-        return None
+        if not self._passed_chunks:
+            return None
+        now = time.monotonic()
+        if self._deadline is None:
+            self._deadline = now + self.ttl_s
+        if now < self._next_poll:
+            return None
+        self._next_poll = now + self.poll_s
+        done = self.store.finished_keys()
+        if self.versions is not None:   # a stale row still stored is not done
+            done -= self.store.stale_keys({t.config_hash for _, ts in self._passed_chunks for t in ts},
+                                          self.versions)
+        out, left = None, []
+        for path, tasks in self._passed_chunks:
+            tasks = [t for t in tasks if t.key not in done]
+            if tasks and out is None:
+                mine, tasks = self._claim(path, tasks)
+                if mine:                 # taken over from a sweep that is gone
+                    taken = {t.key for t in mine}
+                    self.passed = [k for k in self.passed if k not in taken]
+                    out = (path, mine)
+            if tasks:
+                left.append((path, tasks))
+        self._passed_chunks = left
+        return out
+
+    @property
+    def waiting(self) -> bool:
+        """True while passed tasks are neither stored nor past the wait (more may be taken over)."""
+        return bool(self._passed_chunks) and (self._deadline is None or time.monotonic() < self._deadline)
 
     def heartbeat(self) -> None:
         """Renew this sweep's claims once a third of their lifetime has passed."""
@@ -357,17 +421,23 @@ def run_local(feeder: ClaimedChunks, workers: int, on_rows, *, kind="replay", op
                                   code_version))
     try:
         fill()
-        while pending and not stop.is_set():
-            done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+        while (pending or feeder.waiting) and not stop.is_set():
+            if pending:
+                done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            else:           # only tasks claimed by another sweep are left: look again
+                done = ()
+                time.sleep(min(0.5, feeder.poll_s))
             for fut in done:
                 on_rows(fut.result())
             feeder.heartbeat()
             fill()
         if stop.is_set():
-            for p in list((getattr(ex, "_processes", None) or {}).values()):
-                p.terminate()
-            ex.shutdown(wait=False, cancel_futures=True)
             raise SweepInterrupted()
+    except BaseException:   # interrupted, or the store failed (a full disk): stop the workers now
+        for p in list((getattr(ex, "_processes", None) or {}).values()):
+            p.terminate()
+        ex.shutdown(wait=False, cancel_futures=True)
+        raise
     finally:
         restore()
     ex.shutdown(wait=True)
@@ -400,10 +470,14 @@ def run_dask(feeder: ClaimedChunks, client, on_rows, *, kind="replay", options=N
 
     first = [f for f in (submit() for _ in range(window)) if f is not None]
     ac = dask_completed(first)
-    while not ac.is_empty() and not stop.is_set():
-        batch = ac.next_batch(block=False)
+    while (not ac.is_empty() or feeder.waiting) and not stop.is_set():
+        batch = ac.next_batch(block=False) if not ac.is_empty() else []
         if not batch:
             time.sleep(0.2)
+            if ac.is_empty():     # only tasks claimed by another sweep are left: look again
+                nxt = submit()
+                if nxt is not None:
+                    ac.add(nxt)
         for fut in batch:
             on_rows(fut.result())
             nxt = submit()
@@ -486,7 +560,10 @@ def execute(plan: Plan, store, *, workers=1, client=None, kind="replay", options
         summary.interrupted = True
     finally:
         bar.close()
-        feeder.release()
+        try:
+            feeder.release()
+        except StoreError:   # a full disk: the claims expire after their lease
+            pass
         if feeder.passed:
             done = store.finished_keys()
             if plan.versions is not None:   # a stale row still stored is not done
@@ -577,6 +654,7 @@ def main(args, *, task: str = "replay", claim_ttl_s: float = CLAIM_TTL_S) -> int
     if on_scenario is not None and args.log_source == "tiny":
         raise ValueError("--scenario: --log-source tiny drives its own fixed test loop; use mujoco or kinematic")
     cells = sweep_cells(args.preset, perception, on_scenario)
+    check_plan_size(len(cells), args.runs, len(estimators))
     overridden = cells != preset_cells(args.preset)
     check_log_source(cells, args.log_source)   # before the database is opened
     for scenario in sorted({c.scenario for c in cells}):

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from lmkf_gym.experiments.cli.args import output_dir
+from lmkf_gym.experiments.sweeps.store import open_store
 
 _SCANS: dict[str, tuple] = {}
 
@@ -161,6 +162,8 @@ def load_rows(db_path, preset_cells=None) -> list[dict]:
 
     from lmkf_gym.experiments.sweeps.presets import preset_cells as cells_of
     wanted = _cell_keys(cells_of("perception") if preset_cells is None else preset_cells)
+    with open_store(db_path, readonly=True) as st:   # the rows' checksums (ChecksumError names a changed row)
+        st.verify(("configs", "runs"))
     con = sqlite3.connect(f"file:{os.fspath(db_path)}?mode=ro", uri=True)
     q = (f"SELECT r.estimator, r.seed, r.status, r.metrics_json, {', '.join('c.' + k for k in _CELL_COLUMNS)}, "
          "c.config_json FROM runs r JOIN configs c USING (config_hash) "

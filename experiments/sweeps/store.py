@@ -24,6 +24,19 @@ Tables
     tasks a running sweep has taken (``owner``, ``expires_at``): two sweeps on one database
     share the work; a live sweep renews its claims, a killed one's expire after ``ttl_s``.
 
+Row checksums: every row of ``configs``, ``runs``, ``curves`` and ``nees_curves`` carries a
+``checksum``, the SHA-256 (32 hex digits) of its table, column names and stored values (the
+rowid and the checksum itself left out; :func:`row_checksum`), written in the transaction that
+inserts the row. SQLite checks its pages' structure, not their contents: bytes changed inside
+a row's payload pass ``PRAGMA quick_check`` but not the checksum. Every read that feeds a report,
+figure or export (:meth:`ResultsStore.rows`, :meth:`~ResultsStore.configs`,
+:meth:`~ResultsStore.curves`, :meth:`~ResultsStore.nees_curves`) verifies the rows it reads and
+raises :class:`ChecksumError` naming the rows that fail; ``results check`` lists them and its
+salvage leaves only them out. Rows of a database written before the checksums (the column is
+added, empty, when such a file is opened for writing) are *unverified*: read as before and
+counted as such by ``results check``; ``results import`` of a CSV export writes them anew with
+checksums.
+
 Integrity: opening runs ``PRAGMA quick_check``; a damaged file raises
 :class:`DamagedStoreError` (nothing is written), and :func:`check_store` /
 :func:`salvage_store` (``lmkf-gym results check --db PATH [--salvage NEW.db]``) list and copy
@@ -38,6 +51,7 @@ atomic commit). Only the sweep's main process writes; workers return rows to it.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import random
@@ -73,7 +87,8 @@ CREATE TABLE IF NOT EXISTS configs (
     sigma_r_m REAL NOT NULL, sigma_phi_deg REAL NOT NULL, compass_bias_deg REAL NOT NULL,
     hard_iron_x REAL NOT NULL, hard_iron_y REAL NOT NULL, p_miss REAL NOT NULL,
     clutter_per_epoch REAL NOT NULL,
-    config_json TEXT NOT NULL
+    config_json TEXT NOT NULL,
+    checksum TEXT
 );
 CREATE TABLE IF NOT EXISTS runs (
     config_hash TEXT NOT NULL REFERENCES configs(config_hash),
@@ -88,6 +103,7 @@ CREATE TABLE IF NOT EXISTS runs (
     estimator_version TEXT NOT NULL,
     host TEXT NOT NULL,
     finished_at REAL NOT NULL,
+    checksum TEXT,
     UNIQUE (config_hash, estimator, seed)
 );
 CREATE TABLE IF NOT EXISTS curves (
@@ -97,6 +113,7 @@ CREATE TABLE IF NOT EXISTS curves (
     dt_s REAL NOT NULL,
     n INTEGER NOT NULL,
     errors BLOB NOT NULL,
+    checksum TEXT,
     UNIQUE (config_hash, estimator, seed)
 );
 CREATE TABLE IF NOT EXISTS nees_curves (
@@ -105,6 +122,7 @@ CREATE TABLE IF NOT EXISTS nees_curves (
     seed INTEGER NOT NULL,
     n INTEGER NOT NULL,
     nees BLOB NOT NULL,
+    checksum TEXT,
     UNIQUE (config_hash, estimator, seed)
 );
 CREATE TABLE IF NOT EXISTS sweeps (
@@ -135,6 +153,43 @@ class DamagedStoreError(StoreError):
     """The results database fails ``PRAGMA quick_check``; the message says how to recover."""
 
 
+class ChecksumError(DamagedStoreError):
+    """Rows whose stored values no longer match their checksum; the message names them."""
+
+
+#: tables whose rows carry a checksum, and the columns that name a row in messages
+CHECKSUM_TABLES = {"configs": ("config_hash",), "runs": ("config_hash", "estimator", "seed"),
+                   "curves": ("config_hash", "estimator", "seed"),
+                   "nees_curves": ("config_hash", "estimator", "seed")}
+
+
+def row_checksum(table: str, names, values) -> str:
+    """SHA-256 (32 hex digits) of a row: the table, then each column's name, type and value as
+    SQLite returns it (floats by their exact hex form), the ``checksum`` column left out."""
+    h = hashlib.sha256(table.encode() + b"\0")
+    for name, v in zip(names, values):
+        if name == "checksum":
+            continue
+        if v is None:
+            b = b"N"
+        elif isinstance(v, int):
+            b = b"I" + str(v).encode()
+        elif isinstance(v, float):
+            b = b"F" + v.hex().encode()
+        elif isinstance(v, str):
+            b = b"S" + v.encode("utf-8", "surrogatepass")
+        else:
+            b = b"B" + bytes(v)
+        h.update(name.encode() + b"\0" + str(len(b)).encode() + b":" + b)
+    return h.hexdigest()[:32]
+
+
+def _bad_rows_message(path, table: str, bad: list, n_checked: int) -> str:
+    shown = "; ".join(str(tuple(k)) for k in bad[:5]) + (" ..." if len(bad) > 5 else "")
+    return (f"results database {path}: {len(bad)} of {n_checked} {table} row(s) fail their checksum (their "
+            f"stored values were changed after they were written): {shown}. {_recovery_hint(path)}")
+
+
 def open_store(path, *, readonly: bool = False, check: bool = True) -> "ResultsStore":
     """Open the results database at ``path`` (created if needed unless ``readonly``).
 
@@ -145,9 +200,28 @@ def open_store(path, *, readonly: bool = False, check: bool = True) -> "ResultsS
 
 
 def _connect(path: Path, readonly: bool, timeout: float = 30.0):
+    """A connection to ``path``: read-only (``mode=ro``) if asked, and then ``immutable=1`` in a
+    directory this process cannot write (a WAL database needs its ``-shm`` file beside it
+    otherwise, and SQLite says "unable to open database file"); nobody can be writing it there,
+    unless a write-ahead log was left beside it, which cannot be read without write access
+    (StoreError saying so). For writing, a read-only file or directory is a StoreError too."""
+    path = Path(path)
+    where = path.resolve().parent
     if readonly:
-        uri = "file:" + urllib.parse.quote(os.fspath(path.resolve())) + "?mode=ro"
+        query = "?mode=ro"
+        if not os.access(where, os.W_OK):
+            wal = path.with_name(path.name + "-wal")
+            if wal.exists() and wal.stat().st_size > 0:
+                raise StoreError(f"results database {path} is not writable here (directory {where} is read-only) "
+                                 f"and has an unmerged write-ahead log ({wal.name}) that SQLite cannot read "
+                                 "without write access: copy the directory somewhere writable and read it there")
+            query += "&immutable=1"
+        uri = "file:" + urllib.parse.quote(os.fspath(path.resolve())) + query
         return sqlite3.connect(uri, uri=True, timeout=timeout, isolation_level=None)
+    if not os.access(where, os.W_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        what = "file" if os.access(where, os.W_OK) else f"directory {where}"
+        raise StoreError(f"results database {path} is not writable (read-only {what}); read commands "
+                         "(results report/export/check) open it read-only")
     return sqlite3.connect(os.fspath(path), timeout=timeout, isolation_level=None)
 
 
@@ -224,6 +298,7 @@ class ResultsStore:
                 self.conn.execute("PRAGMA synchronous=NORMAL")
                 self.conn.execute("PRAGMA foreign_keys=ON")
                 self.conn.executescript(_SCHEMA)
+                self._add_checksum_columns()
                 with self.transaction():
                     self.conn.execute("INSERT OR IGNORE INTO meta VALUES ('schema_version', ?)",
                                       (str(SCHEMA_VERSION),))
@@ -242,6 +317,48 @@ class ResultsStore:
                              f"{version and version[0]}, expected {SCHEMA_VERSION}")
         self.conn.row_factory = sqlite3.Row
 
+    def _add_checksum_columns(self) -> None:
+        """A database written before the row checksums gets the (empty) column: its old rows
+        stay unverified, new rows are checksummed."""
+        for table in CHECKSUM_TABLES:
+            cols = [r[1] for r in self.conn.execute(f"PRAGMA table_info({table})")]
+            if "checksum" not in cols:
+                self.conn.execute(f"ALTER TABLE {table} ADD COLUMN checksum TEXT")
+
+    def _seal(self, table: str, rowid: int) -> None:
+        """Write the checksum of the row just inserted (inside the caller's transaction), from
+        the values as SQLite stored them."""
+        cur = self.conn.execute(f"SELECT * FROM {table} WHERE rowid=?", (rowid,))
+        names = [d[0] for d in cur.description]
+        self.conn.execute(f"UPDATE {table} SET checksum=? WHERE rowid=?",
+                          (row_checksum(table, names, cur.fetchone()), rowid))
+
+    def _verified(self, table: str, cursor) -> list:
+        """The rows of ``cursor`` (a ``SELECT *``-style query of ``table``'s own columns, plus
+        any joined columns after them), each checked against its checksum; ChecksumError
+        naming the rows that fail. Rows without a checksum (written before them) pass."""
+        names = [d[0] for d in cursor.description]
+        own = self._columns(table)
+        n = len(own)
+        if names[:n] != own:
+            raise RuntimeError(f"query of {table} does not start with its columns")  # a caller's bug
+        rows = cursor.fetchall()
+        if "checksum" not in own:
+            return rows
+        ic = own.index("checksum")
+        key_idx = [own.index(k) for k in CHECKSUM_TABLES[table]]
+        bad = [tuple(r[i] for i in key_idx) for r in rows
+               if r[ic] is not None and r[ic] != row_checksum(table, own, tuple(r)[:n])]
+        if bad:
+            raise ChecksumError(_bad_rows_message(self.path, table, bad, len(rows)))
+        return rows
+
+    def _columns(self, table: str) -> list[str]:
+        cache = self.__dict__.setdefault("_column_cache", {})
+        if table not in cache:
+            cache[table] = [r[1] for r in self.conn.execute(f"PRAGMA table_info({table})")]
+        return cache[table]
+
     def _close_quietly(self) -> None:
         conn = getattr(self, "conn", None)
         if conn is not None:
@@ -249,7 +366,7 @@ class ResultsStore:
 
     # -- plumbing -----------------------------------------------------------------------
     def transaction(self):
-        return _Transaction(self.conn)
+        return _Transaction(self.conn, self.path)
 
     def close(self) -> None:
         self.conn.close()
@@ -265,10 +382,12 @@ class ResultsStore:
         """Register configurations ``{config_hash: record}`` (records from tasks.config_record)."""
         with self.transaction():
             for h, rec in configs.items():
-                self.conn.execute(
+                cur = self.conn.execute(
                     f"INSERT OR IGNORE INTO configs (config_hash, {', '.join(CONFIG_COLUMNS)}, config_json) "
                     f"VALUES (?, {', '.join('?' * len(CONFIG_COLUMNS))}, ?)",
                     (h, *[rec[c] for c in CONFIG_COLUMNS], json.dumps(rec, sort_keys=True)))
+                if cur.rowcount:
+                    self._seal("configs", cur.lastrowid)
 
     def add_rows(self, rows, *, replace_stale: bool = False) -> int:
         """Insert finished rows in one transaction; rows already present are ignored.
@@ -311,23 +430,29 @@ class ResultsStore:
                      json.dumps(_jsonable(metrics), sort_keys=True), r.get("code_version", "unknown"),
                      r.get("estimator_version", "unknown"), r.get("host", host), now))
                 inserted += cur.rowcount
+                if cur.rowcount:
+                    self._seal("runs", cur.lastrowid)
                 self.conn.execute("DELETE FROM claims WHERE config_hash=? AND estimator=? AND seed=?",
                                   (r["config_hash"], r["estimator"], int(r["seed"])))
                 curve = r.get("curve")
                 if curve is not None and r["status"] == "ok":
                     arr = np.ascontiguousarray(curve, dtype="<f4")
-                    self.conn.execute(
-                        "INSERT INTO curves VALUES (?, ?, ?, ?, ?, ?) "
-                        "ON CONFLICT (config_hash, estimator, seed) DO NOTHING",
+                    cur = self.conn.execute(
+                        "INSERT INTO curves (config_hash, estimator, seed, dt_s, n, errors) VALUES "
+                        "(?, ?, ?, ?, ?, ?) ON CONFLICT (config_hash, estimator, seed) DO NOTHING",
                         (r["config_hash"], r["estimator"], int(r["seed"]), float(r["curve_dt_s"]),
                          int(arr.size), arr.tobytes()))
+                    if cur.rowcount:
+                        self._seal("curves", cur.lastrowid)
                 nees = r.get("nees_curve")
                 if nees is not None and r["status"] == "ok":
                     arr = np.ascontiguousarray(nees, dtype="<f4")
-                    self.conn.execute(
-                        "INSERT INTO nees_curves VALUES (?, ?, ?, ?, ?) "
+                    cur = self.conn.execute(
+                        "INSERT INTO nees_curves (config_hash, estimator, seed, n, nees) VALUES (?, ?, ?, ?, ?) "
                         "ON CONFLICT (config_hash, estimator, seed) DO NOTHING",
                         (r["config_hash"], r["estimator"], int(r["seed"]), int(arr.size), arr.tobytes()))
+                    if cur.rowcount:
+                        self._seal("nees_curves", cur.lastrowid)
         return inserted
 
     # -- what the database holds ----------------------------------------------------------
@@ -476,20 +601,21 @@ class ResultsStore:
 
     def rows(self, where: str = "", params=()) -> list[dict]:
         """Runs joined with their configuration, as dicts (``where`` is an SQL condition)."""
-        q = (f"SELECT r.*, {', '.join('c.' + c for c in CONFIG_COLUMNS)} FROM runs r "
+        self.configs()      # verifies the configurations the rows are joined with
+        q = (f"SELECT r.*, {', '.join('c.' + c + ' AS ' + c for c in CONFIG_COLUMNS)} FROM runs r "
              f"JOIN configs c USING (config_hash)")
         if where:
             q += f" WHERE {where}"
         q += " ORDER BY c.scenario, c.speed_mps, c.sigma_v_mps, c.sigma_theta_deg, r.estimator, r.seed"
         from lmkf_gym.lmkf.metrics import upgrade_keys
 
-        return [upgrade_keys(dict(row)) for row in self.conn.execute(q, params)]
+        return [upgrade_keys(_without_checksum(row)) for row in self._verified("runs", self.conn.execute(q, params))]
 
     def curves(self, config_hash: str) -> dict[str, dict[int, np.ndarray]]:
         """{estimator: {seed: per-step error array}} of one configuration; also returns dt."""
         out: dict[str, dict[int, np.ndarray]] = {}
-        for row in self.conn.execute("SELECT estimator, seed, dt_s, n, errors FROM curves "
-                                     "WHERE config_hash=?", (config_hash,)):
+        for row in self._verified("curves", self.conn.execute("SELECT * FROM curves WHERE config_hash=?",
+                                                               (config_hash,))):
             out.setdefault(row["estimator"], {})[int(row["seed"])] = np.frombuffer(
                 row["errors"], dtype="<f4", count=row["n"]).astype(float)
         return out
@@ -497,22 +623,33 @@ class ResultsStore:
     def nees_curves(self, config_hash: str, estimator: str) -> dict[int, np.ndarray]:
         """{seed: per-step NEES} of one configuration and estimator (empty if none stored)."""
         return {int(row["seed"]): np.frombuffer(row["nees"], dtype="<f4", count=row["n"]).astype(float)
-                for row in self.conn.execute("SELECT seed, n, nees FROM nees_curves WHERE config_hash=? AND "
-                                             "estimator=?", (config_hash, estimator))}
+                for row in self._verified("nees_curves", self.conn.execute(
+                    "SELECT * FROM nees_curves WHERE config_hash=? AND estimator=?", (config_hash, estimator)))}
 
     def curve_dt(self, config_hash: str) -> float | None:
-        row = self.conn.execute("SELECT dt_s FROM curves WHERE config_hash=? LIMIT 1",
-                                (config_hash,)).fetchone()
-        return None if row is None else float(row[0])
+        rows = self._verified("curves", self.conn.execute("SELECT * FROM curves WHERE config_hash=? LIMIT 1",
+                                                          (config_hash,)))
+        return None if not rows else float(rows[0]["dt_s"])
 
     def configs(self, where: str = "", params=()) -> list[dict]:
         q = "SELECT * FROM configs" + (f" WHERE {where}" if where else "")
         from lmkf_gym.lmkf.metrics import upgrade_keys
 
-        return [upgrade_keys(dict(row)) for row in self.conn.execute(q, params)]
+        return [upgrade_keys(_without_checksum(row)) for row in self._verified("configs", self.conn.execute(q, params))]
+
+    def verify(self, tables=tuple(CHECKSUM_TABLES)) -> None:
+        """Check every row of ``tables`` against its checksum (ChecksumError naming those that fail)."""
+        for table in tables:
+            self._verified(table, self.conn.execute(f"SELECT * FROM {table}"))
 
     def count(self) -> dict[str, int]:
         return {s: n for s, n in self.conn.execute("SELECT status, COUNT(*) FROM runs GROUP BY status")}
+
+
+def _without_checksum(row) -> dict:
+    d = dict(row)
+    d.pop("checksum", None)
+    return d
 
 
 def _owner_is_dead(owner: str) -> bool:
@@ -570,7 +707,9 @@ def check_store(path) -> dict:
     """What of the database at ``path`` is readable (read-only; works on a damaged file).
 
     Returns ``{"problems": [quick_check messages], "tables": {table: (readable, unreadable
-    rowids)}, "runs": {(estimator, status): readable rows}}``.
+    rowids)}, "runs": {(estimator, status): readable rows}, "checksums": {table: {"verified": n,
+    "unverified": n, "bad": [row keys whose checksum fails]}}}`` (unverified: rows written before
+    the checksums).
     """
     path = Path(path)
     if not path.is_file():
@@ -584,7 +723,7 @@ def check_store(path) -> dict:
         if problems == ["file is not a database"]:
             raise StoreError(f"{path} is not an SQLite database, or its first page is damaged: nothing "
                              "in it can be read")
-        tables, runs = {}, {}
+        tables, runs, sums = {}, {}, {}
         try:
             present = {r[0] for r in conn.execute("SELECT name FROM sqlite_master WHERE type='table'")}
         except sqlite3.DatabaseError as exc:
@@ -594,25 +733,53 @@ def check_store(path) -> dict:
                 continue
             rows, bad = _readable_rows(conn, table)
             tables[table] = (len(rows), bad)
+            if table in CHECKSUM_TABLES:
+                names = [d[0] for d in conn.execute(f"SELECT rowid, * FROM {table} LIMIT 0").description]
+                sums[table] = _checksum_report(table, names, rows)
             if table == "runs":
                 names = [d[0] for d in conn.execute("SELECT * FROM runs LIMIT 0").description]
                 ie, ist = names.index("estimator") + 1, names.index("status") + 1
                 for row in rows:
                     runs[(row[ie], row[ist])] = runs.get((row[ie], row[ist]), 0) + 1
-        return {"problems": problems, "tables": tables, "runs": runs}
+        return {"problems": problems, "tables": tables, "runs": runs, "checksums": sums}
     finally:
         conn.close()
+
+
+def _checksum_status(table: str, names, row) -> str:
+    """'verified', 'unverified' (no checksum stored) or 'bad' for a row read as ``rowid, *``."""
+    if "checksum" not in names:
+        return "unverified"
+    stored = row[names.index("checksum")]
+    if stored is None:
+        return "unverified"
+    return "verified" if stored == row_checksum(table, names[1:], tuple(row)[1:]) else "bad"
+
+
+def _checksum_report(table: str, names, rows) -> dict:
+    out = {"verified": 0, "unverified": 0, "bad": []}
+    key_idx = [names.index(k) for k in CHECKSUM_TABLES[table]]
+    for row in rows:
+        status = _checksum_status(table, names, row)
+        if status == "bad":
+            out["bad"].append(tuple(row[i] for i in key_idx))
+        else:
+            out[status] += 1
+    return out
 
 
 def salvage_store(path, new_path) -> dict[str, int]:
     """Copy every readable row of the database at ``path`` into a new database ``new_path``.
 
     Returns rows copied per table. ``new_path`` must not exist. The damaged file is only read.
+    Rows that fail their checksum are left out (and so are the curves of a run left out); rows
+    without one (written before the checksums) are copied as they are, still unverified.
     """
     path, new_path = Path(path), Path(new_path)
     if new_path.exists():
         raise StoreError(f"{new_path} exists; salvage writes into a new file")
     report = check_store(path)
+    dropped = set(report["checksums"].get("runs", {}).get("bad", []))   # their curves go too
     src = _connect(path, readonly=True)
     copied = {}
     try:
@@ -623,11 +790,17 @@ def salvage_store(path, new_path) -> dict[str, int]:
                     if table not in report["tables"]:
                         continue
                     rows, _ = _readable_rows(src, table)
-                    cols = [d[0] for d in src.execute(f"SELECT * FROM {table} LIMIT 0").description]
+                    names = [d[0] for d in src.execute(f"SELECT rowid, * FROM {table} LIMIT 0").description]
+                    cols = names[1:]
                     q = (f"INSERT OR IGNORE INTO {table} ({', '.join(cols)}) "
                          f"VALUES ({', '.join('?' * len(cols))})")
                     n = 0
                     for row in rows:
+                        if table in CHECKSUM_TABLES and _checksum_status(table, names, row) == "bad":
+                            continue
+                        if table in ("curves", "nees_curves") and tuple(row[names.index(c)] for c in
+                                                                        CHECKSUM_TABLES[table]) in dropped:
+                            continue
                         n += dst.conn.execute(q, tuple(row[1:])).rowcount
                     copied[table] = n
     finally:
@@ -636,21 +809,50 @@ def salvage_store(path, new_path) -> dict[str, int]:
 
 
 class _Transaction:
-    """``BEGIN IMMEDIATE`` ... ``COMMIT`` (``ROLLBACK`` on error) on an autocommit connection."""
+    """``BEGIN IMMEDIATE`` ... ``COMMIT`` (``ROLLBACK`` on error) on an autocommit connection.
+    A full disk (SQLITE_FULL) becomes a one-line StoreError; the transaction is rolled back and
+    every row committed before it stays."""
 
-    def __init__(self, conn):
+    def __init__(self, conn, path=None):
         self.conn = conn
+        self.path = path
 
     def __enter__(self):
-        self.conn.execute("BEGIN IMMEDIATE")
+        try:
+            self.conn.execute("BEGIN IMMEDIATE")
+        except sqlite3.OperationalError as exc:
+            raise _disk_full(self.path, exc) or exc
         return self.conn
 
     def __exit__(self, exc_type, exc, tb):
         if exc_type is None:
-            self.conn.execute("COMMIT")
-        else:
-            self.conn.execute("ROLLBACK")
+            try:
+                self.conn.execute("COMMIT")
+                return False
+            except sqlite3.OperationalError as err:
+                exc = err
+        self._rollback()
+        full = _disk_full(self.path, exc) if isinstance(exc, sqlite3.OperationalError) else None
+        if full is not None:
+            raise full from exc
+        if exc_type is None:
+            raise exc
         return False
+
+    def _rollback(self):
+        if self.conn.in_transaction:
+            try:
+                self.conn.execute("ROLLBACK")
+            except sqlite3.Error:
+                pass
+
+
+def _disk_full(path, exc) -> StoreError | None:
+    """The StoreError of a full disk, or None for another error."""
+    if "full" not in str(exc):
+        return None
+    return StoreError(f"results database {path}: the disk is full ({exc}); the rows committed before "
+                      "stay, nothing partial was written: free space and rerun the same command to resume")
 
 
 def _column_value(metrics: dict, column: str):

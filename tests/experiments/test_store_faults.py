@@ -184,7 +184,8 @@ def test_a_live_claim_is_respected_and_an_expired_one_is_taken_over(tmp_path, ca
     assert len(live) == len(dead) == 1
     time.sleep(0.3)
     capsys.readouterr()
-    assert run_sweep(argv, task="synthetic") == 0
+    # with its own queue empty the sweep looks at the passed task for one claim lifetime (1 s)
+    assert run_sweep(argv, task="synthetic", claim_ttl_s=1.0) == 0
     out = capsys.readouterr().out
     assert "1 ran ok" in out and "1 still claimed by one" in out
     with open_store(tmp_path / "c.db") as s:
