@@ -49,6 +49,13 @@ ACTIVATIONS = ("Tanh", "ReLU", "ELU", "LeakyReLU", "GELU", "SiLU")
 POLICY_CLASSES = ("MultiInputActorCriticPolicy",)
 #: the only optimizer setting besides the learning rate that PPO's policy passes to Adam
 OPTIMIZER_KEYS = ("eps", "weight_decay", "betas", "amsgrad")
+#: the dtypes an observation or action space may have
+SPACE_DTYPES = ("float32", "float64")
+#: the largest file, and the most bytes a zip-based file (weights.pt, arrays.npz) may inflate to:
+#: a crafted file must not exhaust memory (the committed policies' largest file is 0.4 MB)
+MAX_FILE_BYTES = 256 * 2 ** 20
+#: the most numbers an observation key or the action may hold
+MAX_SPACE_SIZE = 100_000
 
 PICKLE_WARNING = ("stable-baselines3's policy.zip and vecnormalize.pkl are pickles: loading them runs any code "
                   "their author put in them")
@@ -178,11 +185,42 @@ def _check_type(value, kind, field, path):
     return value
 
 
+def _check_size(path: str) -> None:
+    """PolicyFormatError if ``path`` is larger than :data:`MAX_FILE_BYTES`, or is a zip whose
+    members inflate to more (a zip bomb: weights.pt and .npz files are zips)."""
+    import zipfile
+
+    size = os.path.getsize(path)
+    inflated = 0
+    if zipfile.is_zipfile(path):
+        try:
+            with zipfile.ZipFile(path) as z:
+                inflated = sum(info.file_size for info in z.infolist())
+        except (zipfile.BadZipFile, OSError, ValueError) as exc:
+            raise PolicyFormatError(f"{path}: not a readable zip ({exc})") from None
+    if max(size, inflated) > MAX_FILE_BYTES:
+        raise PolicyFormatError(f"{path}: {max(size, inflated) / 2 ** 20:.0f} MiB (inflated); at most "
+                                f"MAX_FILE_BYTES = {MAX_FILE_BYTES // 2 ** 20} MiB")
+
+
+def check_observation_space(directory: str, space) -> None:
+    """PolicyFormatError naming the key when the policy's stored observation keys and shapes
+    differ from ``space`` (a gymnasium Dict: the env it is about to drive)."""
+    stored = {k: tuple(s["shape"]) for k, s in read_spec(directory)["observation_space"].items()}
+    given = {k: tuple(s.shape) for k, s in space.spaces.items()}
+    if stored != given:
+        diff = sorted(k for k in set(stored) | set(given) if stored.get(k) != given.get(k))
+        raise PolicyFormatError(f"policy {directory!r} observes {', '.join(f'{k} {stored.get(k)}' for k in diff)}; "
+                                f"this env gives {', '.join(f'{k} {given.get(k)}' for k in diff)}")
+
+
 def read_spec(directory: str) -> dict:
     """``policy.json``, checked: format, version, class, activation, spaces, normalisation, and
     the SHA-256 of every file it lists (a file changed or missing is named)."""
     path = os.path.join(directory, SPEC_FILE)
     try:
+        if os.path.getsize(path) > 1 << 20:
+            raise PolicyFormatError(f"{path}: larger than 1 MiB; a policy description is a few KiB")
         with open(path) as f:
             spec = json.load(f)
     except FileNotFoundError:
@@ -209,9 +247,17 @@ def read_spec(directory: str) -> dict:
         raise PolicyFormatError(f"{path}: optimizer_kwargs {sorted(set(opt) - set(OPTIMIZER_KEYS))}; "
                                 f"valid: {', '.join(OPTIMIZER_KEYS)}")
     obs = _check_type(spec.get("observation_space"), dict, "observation_space", path)
-    for key, sub in obs.items():
-        _check_type(sub, dict, f"observation_space.{key}", path)
-        _check_type(sub.get("shape"), list, f"observation_space.{key}.shape", path)
+    spaces_ = {f"observation_space.{key}": sub for key, sub in obs.items()}
+    spaces_["action_space"] = spec.get("action_space")
+    for field, sub in spaces_.items():
+        _check_type(sub, dict, field, path)
+        shape = _check_type(sub.get("shape"), list, f"{field}.shape", path)
+        if not (all(isinstance(n, int) and not isinstance(n, bool) and n >= 1 for n in shape)
+                and int(np.prod(shape)) <= MAX_SPACE_SIZE):
+            raise PolicyFormatError(f"{path}: {field}.shape must be sizes >= 1 with at most {MAX_SPACE_SIZE} numbers "
+                                    f"in all, got {shape!r}")
+        if sub.get("dtype") not in SPACE_DTYPES:
+            raise PolicyFormatError(f"{path}: {field}.dtype {sub.get('dtype')!r}; valid: {', '.join(SPACE_DTYPES)}")
     norm = spec.get("normalisation")
     if norm is not None:
         _check_type(norm, dict, "normalisation", path)
@@ -231,6 +277,7 @@ def read_spec(directory: str) -> dict:
         file = os.path.join(directory, name)
         if not os.path.isfile(file):
             raise PolicyFormatError(f"policy {directory!r}: {name} is missing (listed in {SPEC_FILE})")
+        _check_size(file)
         if _sha256(file) != digest:
             raise PolicyFormatError(f"policy {directory!r}: {name} does not match the SHA-256 in {SPEC_FILE} "
                                     "(changed or from another policy)")

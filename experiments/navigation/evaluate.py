@@ -118,11 +118,13 @@ def evaluate(policy: str, estimator: str, *, difficulty: int = 0, world_split: s
     from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     env_kwargs = dict(env_kwargs or {})
-    PolicyNavEnv(estimator, difficulty, world_split, **env_kwargs).close()  # validate the names and values
+    probe = PolicyNavEnv(estimator, difficulty, world_split, **env_kwargs)  # validate the names and values
+    probe.close()
     if policy != "follower":
         from lmkf_gym.agents import policy_files
 
-        policy_files.check(policy, trust_pickle=trust_pickle)  # the files, before any episode runs
+        if policy_files.check(policy, trust_pickle=trust_pickle) == "data":  # the files, before any episode runs
+            policy_files.check_observation_space(policy, probe.observation_space)
     if int(episodes) < 1 or int(workers) < 1:
         raise ValueError(f"episodes and workers must be >= 1, got {episodes}, {workers}")
     jobs = [(seed0 + i, i) for i in range(int(episodes))]

@@ -215,3 +215,43 @@ def test_training_refuses_pickled_starts_and_checkpoints_before_any_work(tmp_pat
 def test_a_file_inside_a_policy_directory_names_the_directory():
     with pytest.raises(policy_files.PolicyFormatError, match="give the directory"):
         PPOPolicy.load(str(POLICIES / "lmkf_d1_seed0" / "policy.json"))
+
+
+def test_oversized_and_inflating_files_are_refused_before_loading(tmp_path, monkeypatch):
+    """A zip bomb in arrays.npz (tiny on disk, large inflated) and an oversized weights file are
+    refused from their sizes; the cap is lowered here so the test stays small."""
+    monkeypatch.setattr(policy_files, "MAX_FILE_BYTES", 1 << 20)
+    d = _copy_policy(tmp_path)
+    with np.load(d / policy_files.ARRAYS_FILE) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["padding"] = np.zeros(200_000)  # 1.6 MB inflated, a few KB compressed
+    np.savez_compressed(d / policy_files.ARRAYS_FILE, **arrays)
+    _rehash(d)
+    assert (d / policy_files.ARRAYS_FILE).stat().st_size < 100_000
+    with pytest.raises(policy_files.PolicyFormatError, match=r"arrays.npz: 2 MiB \(inflated\)"):
+        policy_files.check(str(d))
+    monkeypatch.setattr(policy_files, "MAX_FILE_BYTES", 100_000)
+    d2 = tmp_path / "p2"
+    shutil.copytree(POLICIES / "lmkf_d1_seed0", d2)
+    with pytest.raises(policy_files.PolicyFormatError, match="weights.pt: 0 MiB"):
+        policy_files.check(str(d2))
+
+
+def test_a_policy_for_another_observation_is_refused_naming_the_key(tmp_path):
+    from gymnasium import spaces
+
+    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+
+    env = PolicyNavEnv("lmkf", 0, "test")
+    space = env.observation_space
+    env.close()
+    policy_files.check_observation_space(str(POLICIES / "lmkf_d1_seed0"), space)  # the env it was trained on
+    other = spaces.Dict({**space.spaces, "landmarks": spaces.Box(-np.inf, np.inf, (18,))})
+    with pytest.raises(policy_files.PolicyFormatError, match=r"observes landmarks \(16,\); this env gives landmarks \(18,\)"):
+        policy_files.check_observation_space(str(POLICIES / "lmkf_d1_seed0"), other)
+    d = _copy_policy(tmp_path)
+    spec = json.loads((d / policy_files.SPEC_FILE).read_text())
+    spec["observation_space"]["landmarks"]["dtype"] = "object"
+    (d / policy_files.SPEC_FILE).write_text(json.dumps(spec))
+    with pytest.raises(policy_files.PolicyFormatError, match="dtype 'object'; valid: float32, float64"):
+        policy_files.check(str(d))
