@@ -36,6 +36,7 @@ import gymnasium as gym
 import numpy as np
 
 import lmkf_gym.lmkf as lmkf
+from lmkf_gym.envs import render as _render
 from lmkf_gym.envs.observers import EpisodeSetup, Observer
 from lmkf_gym.envs.route import Route, RouteGuide
 from lmkf_gym.envs.seeding import estimator_seed
@@ -43,6 +44,7 @@ from lmkf_gym.lmkf.estimator import Detections, Estimator
 from lmkf_gym.lmkf.feeding import Feeder
 from lmkf_gym.lmkf.metrics import landmark_errors, landmark_rmse_by_id, nees_2d
 from lmkf_gym.lmkf.perception import lidar_detection_sigmas
+from lmkf_gym.models.world import CANOPY_RADIUS_M, TREE_HEIGHT_M
 
 #: maps of more landmarks than this are cut by np.argpartition before the sort (below, one
 #: stable argsort is faster: 2 us at 100 landmarks, 11 us at 500, against 7 us cut first)
@@ -70,9 +72,7 @@ RAW_KEYS = ("speed", "steering", "heading", "det_range", "det_bearing", "det_id"
 
 def overlay_height_m() -> float:
     """Height of the estimate markers: above the tree tops (trunk and canopy of models.world)."""
-    from lmkf_gym.models import world
-
-    return float(world.TREE_HEIGHT_M + world.CANOPY_RADIUS_M + 0.3)
+    return float(TREE_HEIGHT_M + CANOPY_RADIUS_M + 0.3)
 
 
 class EstimatorFailure(RuntimeError):
@@ -299,32 +299,29 @@ class SlamObserver(Observer):
         """The estimate in a scene (a render callback): the estimated pose (blue) with its
         2-sigma position ellipse and the estimated map (red points with their 2-sigma
         ellipses), above the tree tops so the top-down view shows them."""
-        from lmkf_gym.envs import render as draw
-
         if self.estimator is None or self._last_obs is None:
             return
         z = overlay_height_m()
-        px = (draw.marker_scale(_env) if _env is not None else 10.0) / 100.0   # metres per pixel
+        px = (_render.marker_scale(_env) if _env is not None else 10.0) / 100.0   # metres per pixel
         pose = self._last_obs["pose"]
         # sizes in pixels at least (default 60 m view, 480 px: 8 px a metre): a landmark dot of
         # radius 3.5 px with a 1 px white rim, ellipses no thinner than 2 px
         for m, c in zip(self._map_means, self._map_covs):
-            draw.add_ellipse(scene, m, c, rgba=OVERLAY_MAP_ELLIPSE_RGBA, z=z, min_axis=2.0 * px)
-            draw.add_disc(scene, m, max(0.3, 3.5 * px), OVERLAY_MAP_RGBA, z=z + 0.1, rim=1.0 * px)
+            _render.add_ellipse(scene, m, c, rgba=OVERLAY_MAP_ELLIPSE_RGBA, z=z, min_axis=2.0 * px)
+            _render.add_disc(scene, m, max(0.3, 3.5 * px), OVERLAY_MAP_RGBA, z=z + 0.1, rim=1.0 * px)
         # the estimated pose above the true car (its box and nose reach z + 0.83), so it shows on
         # it, in flat layers (the camera looks straight down): its 2-sigma ellipse, a 14 px
         # heading bar, a 5 px dot with a 1.5 px white rim; all below z + 1.5 (lookahead points)
         z_pose = z + 0.9
-        draw.add_ellipse(scene, pose[:2], self._last_obs["position_cov"].reshape(2, 2),
+        _render.add_ellipse(scene, pose[:2], self._last_obs["position_cov"].reshape(2, 2),
                          rgba=OVERLAY_ELLIPSE_RGBA, z=z_pose, min_axis=2.0 * px)
         x, y, th = (float(v) for v in pose[:3])
         r, half = max(0.35, 5.0 * px), 0.5 * max(1.5, 14.0 * px)
-        draw.add_box(scene, (x + half * math.cos(th), y + half * math.sin(th)), th, half, 0.35 * r,
+        _render.add_box(scene, (x + half * math.cos(th), y + half * math.sin(th)), th, half, 0.35 * r,
                      OVERLAY_POSE_RGBA, z_pose + 0.2, half_height=0.01)
-        draw.add_disc(scene, (x, y), r, OVERLAY_POSE_RGBA, z=z_pose + 0.5, rim=1.5 * px)
-        legend = getattr(_env, "legend", None)
-        if legend is not None:
-            legend.update({"estimate + 2-sigma": OVERLAY_POSE_RGBA, "map + 2-sigma": OVERLAY_MAP_RGBA})
+        _render.add_disc(scene, (x, y), r, OVERLAY_POSE_RGBA, z=z_pose + 0.5, rim=1.5 * px)
+        if _env is not None:  # a CarSensorsEnv's frame: its legend
+            _env.legend.update({"estimate + 2-sigma": OVERLAY_POSE_RGBA, "map + 2-sigma": OVERLAY_MAP_RGBA})
 
     # -- internals ---------------------------------------------------------------------------
     def _mark_seen(self, info) -> None:

@@ -36,6 +36,7 @@ from __future__ import annotations
 from concurrent.futures import ThreadPoolExecutor
 from copy import deepcopy
 
+import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space, concatenate, create_empty_array, iterate
@@ -85,14 +86,14 @@ class BatchedEnv(VectorEnv):
         self.single_action_space = first.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.metadata = {**dict(getattr(first, "metadata", {})), "autoreset_mode": mode}
-        self.render_mode = getattr(first, "render_mode", None)
+        self.metadata = {**first.metadata, "autoreset_mode": mode}
+        self.render_mode = first.render_mode
         self.autoreset_mode = mode
         self.copy = bool(copy)
         self.max_episode_steps = max_episode_steps
         n_threads = min(physics_threads, self.num_envs)
         self._pool = ThreadPoolExecutor(n_threads) if n_threads > 1 else None
-        self._shares = [self.envs[t::n_threads] for t in range(n_threads)]
+        self._n_threads = n_threads
         self._ok = np.ones(self.num_envs, dtype=bool)
         self._observations = create_empty_array(self.single_observation_space, n=self.num_envs)
         self._env_obs = [None] * self.num_envs
@@ -114,12 +115,55 @@ class BatchedEnv(VectorEnv):
             for i in np.flatnonzero(stepping).tolist():
                 ok[i] = self.envs[i].step_physics()
             return ok
-        n = len(self._shares)
+        n = self._n_threads
         idx = np.flatnonzero(stepping)
         shares = [[self.envs[i] for i in idx[t::n]] for t in range(n)]
         for t, res in enumerate(self._pool.map(self._step_share, shares)):
             ok[idx[t::n]] = res
         return ok
+
+    # -- batching the sub-envs' outputs ----------------------------------------------------------
+    def _batched_obs(self):
+        """The sub-envs' observations as one batch of fresh arrays: what ``concatenate`` into
+        the batch space gives (same values and dtypes), stacked key by key without the
+        deep copy."""
+        space = self.single_observation_space
+        obs = self._env_obs
+        if isinstance(space, gym.spaces.Dict) and all(isinstance(s, gym.spaces.Box) for s in space.values()):
+            out = {}
+            for key, sub in space.items():
+                a = np.stack([o[key] for o in obs])
+                out[key] = a if a.dtype == sub.dtype else a.astype(sub.dtype)
+            return out
+        self._observations = concatenate(space, obs, self._observations)
+        return deepcopy(self._observations) if self.copy else self._observations
+
+    def _batched_infos(self, infos: dict, env_infos: list) -> dict:
+        """``env_infos`` (one dict per sub-env) added to ``infos`` as ``VectorEnv._add_info``
+        adds them one by one (the same arrays, dtypes and ``_key`` masks), key by key over the
+        batch when every sub-env has the same flat keys (the envs here always do)."""
+        keys = env_infos[0].keys()
+        if any(info.keys() != keys for info in env_infos) or any(
+                isinstance(v, dict) or k == "final_obs" for k, v in env_infos[0].items()):
+            for i, info in enumerate(env_infos):
+                infos = self._add_info(infos, info, i)
+            return infos
+        n = self.num_envs
+        for key in keys:
+            values = [info[key] for info in env_infos]
+            v0 = values[0]
+            if type(v0) in (int, float, bool) or isinstance(v0, np.number):
+                array = np.array(values, dtype=type(v0))
+            elif isinstance(v0, np.ndarray):
+                array = np.stack(values)
+                if array.dtype != v0.dtype:
+                    array = array.astype(v0.dtype)
+            else:
+                array = np.empty(n, dtype=object)
+                for i, v in enumerate(values):
+                    array[i] = v
+            infos[key], infos[f"_{key}"] = array, np.ones(n, dtype=np.bool_)
+        return infos
 
     # -- the VectorEnv API ---------------------------------------------------------------------
     def reset(self, *, seed=None, options=None):
@@ -134,46 +178,54 @@ class BatchedEnv(VectorEnv):
         self._truncations[:] = False
         self._autoreset_envs[:] = False
         self._elapsed[:] = 0
-        infos = {}
+        env_infos = []
         for i, (env, s) in enumerate(zip(self.envs, seed)):
             self._env_obs[i], info = env.reset(seed=s, options=options)
-            infos = self._add_info(infos, info, i)
-        self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
-        return (deepcopy(self._observations) if self.copy else self._observations), infos
+            env_infos.append(info)
+        return self._batched_obs(), self._batched_infos({}, env_infos)
 
     def step(self, actions):
-        actions = list(iterate(self.action_space, actions))
+        if isinstance(self.single_action_space, gym.spaces.Box):
+            actions = np.asarray(actions)          # rows: what iterate() yields for a Box
+        else:
+            actions = list(iterate(self.action_space, actions))
         mode = self.autoreset_mode
-        resetting = self._autoreset_envs if mode == AutoresetMode.NEXT_STEP else np.zeros(self.num_envs, bool)
-        stepping = ~resetting
+        n = self.num_envs
+        resetting = (self._autoreset_envs.tolist() if mode == AutoresetMode.NEXT_STEP else [False] * n)
         envs = self.envs
-        for i in np.flatnonzero(stepping).tolist():
-            envs[i].step_begin(actions[i])
-        ok = self._physics(stepping)
+        for i, env in enumerate(envs):
+            if not resetting[i]:
+                env.step_begin(actions[i])
+        ok = self._physics(~np.array(resetting, dtype=bool)).tolist()
         infos = {}
+        env_obs = self._env_obs
+        env_infos = [None] * n
+        rewards, terms, truncs = [0.0] * n, [False] * n, [False] * n
+        elapsed = self._elapsed
         limit = self.max_episode_steps
+        same_step = mode == AutoresetMode.SAME_STEP
         for i, env in enumerate(envs):
             if resetting[i]:
-                self._env_obs[i], info = env.reset()
-                self._rewards[i] = 0.0
-                self._terminations[i] = self._truncations[i] = False
-                self._elapsed[i] = 0
+                env_obs[i], info = env.reset()
+                elapsed[i] = 0
             else:
-                obs, r, term, trunc, info = env.step_end(bool(ok[i]))
-                self._elapsed[i] += 1
-                if limit is not None and self._elapsed[i] >= limit:
+                obs, r, term, trunc, info = env.step_end(ok[i])
+                elapsed[i] += 1
+                if limit is not None and elapsed[i] >= limit:
                     trunc = True
-                self._env_obs[i], self._rewards[i] = obs, r
-                self._terminations[i], self._truncations[i] = term, trunc
-                if mode == AutoresetMode.SAME_STEP and (term or trunc):
+                env_obs[i], rewards[i], terms[i], truncs[i] = obs, r, term, trunc
+                if same_step and (term or trunc):
                     infos = self._add_info(infos, {"final_obs": obs, "final_info": info}, i)
-                    self._env_obs[i], info = env.reset()
-                    self._elapsed[i] = 0
-            infos = self._add_info(infos, info, i)
-        self._observations = concatenate(self.single_observation_space, self._env_obs, self._observations)
-        self._autoreset_envs = np.logical_or(self._terminations, self._truncations)
-        return ((deepcopy(self._observations) if self.copy else self._observations), np.copy(self._rewards),
-                np.copy(self._terminations), np.copy(self._truncations), infos)
+                    env_obs[i], info = env.reset()
+                    elapsed[i] = 0
+            env_infos[i] = info
+        infos = self._batched_infos(infos, env_infos)
+        self._rewards = np.array(rewards, dtype=np.float64)
+        self._terminations = np.array(terms, dtype=np.bool_)
+        self._truncations = np.array(truncs, dtype=np.bool_)
+        self._autoreset_envs = self._terminations | self._truncations
+        return (self._batched_obs(), self._rewards.copy(), self._terminations.copy(),
+                self._truncations.copy(), infos)
 
     def render(self):
         return tuple(env.render() for env in self.envs)

@@ -1,15 +1,19 @@
 """Per-part cost of the batched env per env-step, and the physics of N cars three ways.
 
 Run from a checkout:  PYTHONPATH=tests/checkout python docs/results/batched_env/profile_parts.py
-(commands.sh). Everything is measured side by side in one process; the machine is shared, so
-read the ratios, not the absolute numbers.
+(commands.sh). Everything is measured side by side in one process. The machine is shared (load
+10-16 on 2 cores while these were taken), so the parts are CPU time, not wall time: the main
+thread's ``time.thread_time`` for the per-env parts, the process's ``time.process_time`` (both
+pool threads) for the physics; wall time is printed too. On a free 2-core machine the wall time
+of a step is about the serial parts plus the physics CPU over 2.
 
 Parts (wall time per env-step, us): ``begin`` (action check, steering rate, controls),
 ``physics`` (the control period's mj_step of every car, on the 2-thread pool), ``sensors``
 (odometry, compass and detection noise, ray casts), ``task`` (reward, termination),
 ``estimator`` (the feeding loop: predict + compass + update), ``keys`` (the rest of the SLAM
-observer: checks, nearest landmarks, route keys, info), ``vector`` (the rest: batching the
-observations and infos, autoresets).
+observer: checks, nearest landmarks, route keys, info), ``reset`` (the autoresets: a new random
+world, the estimator rebuilt), ``vector`` (the rest: batching the observations and infos, the
+pool's hand-off).
 
 Physics of N cars (the "ceiling": fixed controls, no sensors, no estimator): a Python loop of
 ``mj_step(m, d, nstep=10)``, the same split over the 2-thread pool of envs.vector, and
@@ -17,6 +21,7 @@ Physics of N cars (the "ceiling": fixed controls, no sensors, no estimator): a P
 state back each control period).
 """
 
+import functools
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -36,38 +41,80 @@ STEPS = 300
 acc = {}
 
 
-def timed(cls, name, part):
+def timed(cls, name, part, clock=time.thread_time):
     fn = getattr(cls, name)
 
+    @functools.wraps(fn)
     def wrapper(*a, **k):
-        t = time.perf_counter()
+        t = clock()
         try:
             return fn(*a, **k)
         finally:
-            acc[part] = acc.get(part, 0.0) + time.perf_counter() - t
+            acc[part] = acc.get(part, 0.0) + clock() - t
     setattr(cls, name, wrapper)
     return fn
 
 
+def rss_mb() -> float:
+    with open("/proc/self/status") as f:
+        return next(int(line.split()[1]) for line in f if line.startswith("VmRSS")) / 1024.0
+
+
 def profile(n):
+    before = rss_mb()
     venv = gym.make_vec("LMKF/CarSlamNav-v0", num_envs=n, vectorization_mode="vector_entry_point",
                         estimator="lmkf", scenario="random", difficulty=1)
     rng = np.random.default_rng(0)
     venv.reset(seed=0)
+    built = rss_mb()
     acts = [np.column_stack([rng.uniform(1.0, 2.0, n), rng.uniform(-0.2, 0.2, n)]) for _ in range(STEPS)]
     for a in acts[:30]:
         venv.step(a)
     acc.clear()
-    t = time.perf_counter()
+    t, c, m = time.perf_counter(), time.process_time(), time.thread_time()
     for a in acts:
         venv.step(a)
     total = time.perf_counter() - t
+    cpu = time.process_time() - c
+    main_cpu = time.thread_time() - m
+    threads = venv.unwrapped._n_threads
+    after = rss_mb()
     venv.close()
     per = {k: 1e6 * v / (STEPS * n) for k, v in acc.items()}
+    per.setdefault("reset", 0.0)
     per["keys"] = per.pop("observer") - per["estimator"]
-    per["vector"] = 1e6 * total / (STEPS * n) - sum(per.values())
+    serial = 1e6 * main_cpu / (STEPS * n)          # the main thread's CPU
+    if threads == 1:                                # the physics ran in the main thread
+        serial -= per["physics"]
+    per["vector"] = serial - sum(v for k, v in per.items() if k != "physics")
+    per["cpu"] = 1e6 * cpu / (STEPS * n)
+    per["free"] = serial + per["physics"] / threads   # the wall time on a free 2-core machine
     per["total"] = 1e6 * total / (STEPS * n)
+    per["rss"] = (built - before, after - built)
     return per
+
+
+def plain_loop(n):
+    """CPU per env-step of a Python loop over n gym.make envs (the same work, no batching)."""
+    envs = [gym.make("LMKF/CarSlamNav-v0", estimator="lmkf", scenario="random", difficulty=1) for _ in range(n)]
+    for i, e in enumerate(envs):
+        e.reset(seed=i)
+    rng = np.random.default_rng(0)
+    acts = [np.column_stack([rng.uniform(1.0, 2.0, n), rng.uniform(-0.2, 0.2, n)]) for _ in range(STEPS + 30)]
+
+    def run(aa):
+        for a in aa:
+            for e, x in zip(envs, a):
+                *_, term, trunc, _ = e.step(x)
+                if term or trunc:
+                    e.reset()
+    run(acts[:30])
+    c = time.process_time()
+    run(acts[30:])
+    cpu = 1e6 * (time.process_time() - c) / (STEPS * n)
+    for e in envs:
+        e.close()
+    return cpu
 
 
 def physics(n, reps=100):
@@ -83,16 +130,16 @@ def physics(n, reps=100):
         for i in idx:
             mujoco.mj_step(ms[i], ds[i], nstep=sub)
     out = {}
-    t = time.perf_counter()
+    t = time.process_time()
     for _ in range(reps):
         loop(range(n))
-    out["loop"] = time.perf_counter() - t
+    out["loop"] = time.process_time() - t
     pool = ThreadPoolExecutor(2)
     shares = [range(0, n, 2), range(1, n, 2)]
-    t = time.perf_counter()
+    t = time.process_time()
     for _ in range(reps):
         list(pool.map(loop, shares))
-    out["pool2"] = time.perf_counter() - t
+    out["pool2"] = time.process_time() - t
     pool.shutdown()
     spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
     state = np.empty((n, mujoco.mj_stateSize(ms[0], spec)))
@@ -101,30 +148,33 @@ def physics(n, reps=100):
     ctrl = np.tile(ds[0].ctrl, (n, sub, 1))
     ro = rollout.Rollout(nthread=2)
     scratch = [mujoco.MjData(ms[0]) for _ in range(2)]
-    t = time.perf_counter()
+    t = time.process_time()
     for _ in range(reps):
         st, _ = ro.rollout(ms, scratch, state, ctrl, nstep=sub)
         state = st[:, -1]
-    out["rollout2"] = time.perf_counter() - t
+    out["rollout2"] = time.process_time() - t
     ro.close()
-    # MuJoCo's own timers of one car's step
-    d = ds[0]
-    mujoco.mj_resetData(ms[0], d)
-    envs[0].reset(seed=0)
-    envs[0].physics.set_controls(1.5, 0.1)
-    for t_ in d.timer:
-        t_.duration, t_.number = 0.0, 0
-    ms[0].opt.enableflags |= 0  # timers are on by default
-    mujoco.mj_step(ms[0], d, nstep=1000)
+    # MuJoCo's own timers of one car's step: the least of 6 runs of 1000 steps (preemption only adds)
     T = mujoco.mjtTimer
-    timer = {name: d.timer[getattr(T, f"mjTIMER_{name}")].duration / max(1, d.timer[getattr(T, f"mjTIMER_{name}")].number)
-             for name in ("STEP", "POS_COLLISION", "POS_MAKE", "CONSTRAINT", "POS_KINEMATICS")}
+    timer = {}
+    m0, d = ms[0], ds[0]
+    for _ in range(6):
+        envs[0].physics.reset()
+        envs[0].physics.set_controls(1.5, 0.1)
+        for t_ in d.timer:
+            t_.duration, t_.number = 0.0, 0
+        mujoco.mj_step(m0, d, nstep=1000)
+        for name in ("STEP", "POS_COLLISION", "POS_KINEMATICS", "CONSTRAINT", "POS_MAKE", "ADVANCE"):
+            t_ = d.timer[getattr(T, f"mjTIMER_{name}")]
+            timer[name] = min(timer.get(name, 1e9), 1e6 * t_.duration / 1000)
     for e in envs:
         e.close()
     return {k: 1e6 * v / (reps * n) for k, v in out.items()}, timer
 
 
 if __name__ == "__main__":
+    from lmkf_gym.envs import car_nav
+    timed(car_nav.CarNavEnv, "reset", "reset")
     timed(car_sensors.CarSensorsEnv, "step_begin", "begin")
     timed(car_sensors.CarSensorsEnv, "_observe", "sensors")
     timed(task.NavigationTask, "step", "task")
@@ -132,25 +182,30 @@ if __name__ == "__main__":
     timed(feeding.Feeder, "data", "estimator")
     timed(feeding.Feeder, "motion", "estimator")
     from lmkf_gym.envs import vector
-    timed(vector.BatchedEnv, "_physics", "physics")
+    timed(vector.BatchedEnv, "_physics", "physics", clock=time.process_time)
     single = gym.make("LMKF/CarSlamNav-v0", estimator="lmkf", scenario="random", difficulty=1)
     single.reset(seed=0)
     rng = np.random.default_rng(0)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     for _ in range(STEPS):
         *_, term, trunc, _ = single.step(np.array([rng.uniform(1.0, 2.0), rng.uniform(-0.2, 0.2)]))
         if term or trunc:
             single.reset()
-    one = 1e6 * (time.perf_counter() - t) / STEPS
-    print(f"one CarSlamNav env (gym.make, lmkf, level 1): {one:.0f} us/step")
-    cols = ["begin", "physics", "sensors", "task", "estimator", "keys", "vector", "total"]
-    print("batched env, us per env-step: N  " + "  ".join(f"{c:>9}" for c in cols) + "  speed-up vs one env")
+    one_wall = 1e6 * (time.perf_counter() - t) / STEPS
+    one = 1e6 * (time.process_time() - c) / STEPS
+    print(f"one CarSlamNav env (gym.make, lmkf, level 1): {one:.0f} us CPU per step ({one_wall:.0f} us wall)")
+    cols = ["begin", "physics", "sensors", "task", "estimator", "keys", "reset", "vector", "cpu", "free", "total"]
+    print("batched env, us per env-step (CPU; free = serial + physics / threads; total = wall): N  "
+          + "  ".join(f"{c:>9}" for c in cols) + "  one env CPU / free")
     for n in NS:
         p = profile(n)
-        print(f"{n:>31}  " + "  ".join(f"{p[c]:9.1f}" for c in cols) + f"  {one / p['total']:.2f}x")
-    print("physics of N cars, us per car-step (10 substeps, fixed controls): N  loop  pool(2)  Rollout(2)")
+        print(f"{n:>31}  " + "  ".join(f"{p[c]:9.1f}" for c in cols) + f"  {one / p['free']:.2f}x"
+              f"   RSS +{p['rss'][0]:.0f} MB built, +{p['rss'][1]:.1f} MB over {STEPS} steps")
+    print("a Python loop over N gym.make envs (no batching), us CPU per env-step: " +
+          ", ".join(f"N={n}: {plain_loop(n):.0f}" for n in NS))
+    print("physics of N cars, us CPU per car-step (10 substeps, fixed controls): N  loop  pool(2)  Rollout(2)")
     for n in NS:
         ph, timer = physics(n)
         print(f"{n:>62}  {ph['loop']:6.1f}  {ph['pool2']:7.1f}  {ph['rollout2']:9.1f}")
-    print("MuJoCo timers of one level-1 car, us per mj_step: " +
-          ", ".join(f"{k.lower()} {1e6 * v:.1f}" if v < 1 else f"{k.lower()} {v:.1f}" for k, v in timer.items()))
+    print("MuJoCo timers of one level-1 car (126 tree slots), us per mj_step, least of 6 x 1000 steps: " +
+          ", ".join(f"{k.lower()} {v:.1f}" for k, v in timer.items()))

@@ -1,0 +1,5 @@
+#!/bin/sh
+# The batched env's per-part costs and the physics of N cars (docs/envs.md, "The batched env").
+# From the repository root; output in profile.txt (a shared 2-core machine: read the ratios).
+PYTHONPATH=tests/checkout MUJOCO_GL=egl nice -n 10 python docs/results/batched_env/profile_parts.py 1 16 64 \
+    > docs/results/batched_env/profile.txt 2>&1
