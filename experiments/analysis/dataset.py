@@ -385,8 +385,8 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
     rebuild its configurations. Metrics outside the export (counters, per-step curves) are not restored; rows
     keep their estimator code version, so a later ``sweep --rerun-stale`` reruns the changed
     ones. Returns counts {imported, already_present, unmatched, other_logs}; ``other_logs``
-    counts, per (log source, path, speed, log digest), the unmatched rows made on a physics log
-    that ``log_dir`` does not hold (recorded by other simulator code or another MuJoCo release:
+    counts, per (log source, path, speed, log digest), the unmatched rows of a path and speed the
+    presets replay that were made on a physics log ``log_dir`` does not hold (recorded by other simulator code or another MuJoCo release:
     the same path then has another digest).
     """
     import gzip
@@ -428,12 +428,14 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
             configs[config_hash(rec)] = (rec, None)
     counts = dict(imported=0, already_present=0, unmatched=0, other_logs={})
     known_digests = {rec["log_digest"] for rec, _ in configs.values()}
+    used_paths = {(k.source, k.scenario, float(k.speed_mps)) for k in logs}   # the paths the presets replay
     out = []
     for r in rows:
         hit = configs.get(r["config_hash"])
         if hit is None:
             counts["unmatched"] += 1
-            if r["log_digest"] not in known_digests:  # made on a physics log that log_dir does not hold
+            path = (base_source(r), logs_mod.scenario_id(r.get("scenario", "")), float(r.get("speed_mps") or 0))
+            if path in used_paths and r["log_digest"] not in known_digests:  # a log that log_dir does not hold
                 key = (r.get("log_source", ""), r.get("scenario", ""), r.get("speed_mps", ""), r["log_digest"])
                 counts["other_logs"][key] = counts["other_logs"].get(key, 0) + 1
             continue

@@ -34,12 +34,14 @@ from __future__ import annotations
 import datetime as _dt
 import math
 import os
+import sys
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
 from lmkf_gym.experiments.sweeps.presets import COMPASS_BIAS_DEG, HARD_IRON, SIGMA_V_MPS, SIGMAS_DEG, SPEEDS_MPS
+from lmkf_gym.experiments.analysis import notes_check
 from lmkf_gym.experiments.analysis.dataset import LABELS, PAPER_MODE, Dataset, base_source, export_rows, markdown_summary, \
     order_key, paired_ratio, perception_mode, stat, stepwise_nees
 
@@ -416,7 +418,9 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
          "(per-cell summary)." if csv_path else "") + "\n")
     for section in extra_sections:
         w(section)
+    notes_at = None
     if notes and Path(notes).exists():
+        notes_at = len(L)
         w(Path(notes).read_text().rstrip() + "\n")
     L += other_results_section(Path(out).parent, exclude=(notes, csv_path, summary_path))
     L += status_section(ds, sweeps, db)
@@ -432,6 +436,13 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
     w("## Compute budget\n")
     L += timing_section(paper, sweeps, logs_info)
     w("")
+    if notes_at is not None:   # the summary's numbers against the sections and pages it cites
+        missing = notes_check.unsupported(L[notes_at], "\n".join(L[:notes_at] + L[notes_at + 1:]),
+                                          roots=(Path(out).parent, "."))
+        if missing:
+            L.insert(notes_at + 1, notes_check.warning(missing))
+            print(f"warning: {len(missing)} numbers of {notes} are not in the data they cite "
+                  f"(listed under the summary of {out})", file=sys.stderr)
     Path(out).write_text("\n".join(L) + "\n")
     return out
 

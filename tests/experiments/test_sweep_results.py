@@ -196,7 +196,10 @@ def test_a_row_export_imports_back_into_an_equal_database(tmp_path, capsys):
     assert cli.main(["results", "import", "--csv", str(tmp_path / "moved.csv"), "--db", str(tmp_path / "e.db"),
                      "--log-dir", str(tmp_path / "logs")]) == 0
     printed = capsys.readouterr().out
-    assert "8 of them were made on physics logs that" in printed and "log digest 0123456789abcdef" in printed
+    # the command's presets replay mujoco logs only: tiny rows are of other configurations, not
+    # rows of a path it replays made on another log
+    assert "0 rows imported, 0 already present, 8 of other configurations left out" in printed
+    assert "made on physics logs" not in printed
     # the smoother table of a database without isam2 rows: a clear error, not an empty table
     with pytest.raises(SystemExit) as exit_info:
         cli.main(["results", "smoother", "--db", str(tmp_path / "a.db")])
