@@ -18,8 +18,13 @@ for stage in $STAGES; do
     import) "${CLI[@]}" results import --csv docs/results/sweep_rows.csv.gz --db "$DB" --log-dir "$LOGS" ;;
     fig3|fig4|fig5) "${CLI[@]}" sweep --preset "$stage" --estimators "$CURVES" "${COMMON[@]}" ;;
     # ekf_compass records each step's estimate after that step's compass (issue 23 sec. 5): its
-    # rows of every preset are rerun with the current code (row and curves replaced together)
-    ekf_compass) "${CLI[@]}" sweep --preset all --estimators ekf_compass --rerun-stale "${COMMON[@]}" ;;
+    # replay rows are rerun with the current code (row and curves replaced together; fig6's cells
+    # are fig4's and fig5's). The nav rows stay as imported: an episode of today's env draws other
+    # noise (new seed streams, CHANGELOG 2026-12-25), so a nav rerun is a new recording of all
+    # 3,600 episodes, for a database of its own.
+    ekf_compass) for p in fig3 fig4 fig5 fig7 compass-bias; do
+                   "${CLI[@]}" sweep --preset "$p" --estimators ekf_compass --rerun-stale "${COMMON[@]}"
+                 done ;;
     report) "${CLI[@]}" results report --db "$DB" ;;
     *) echo "unknown stage $stage (valid: import fig3 fig5 fig4 ekf_compass report)" >&2; exit 2 ;;
   esac
