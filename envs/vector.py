@@ -25,9 +25,10 @@ its trajectories leave ``mj_step``'s (the bit-for-bit equivalence would be lost)
 these sizes.
 
 Autoreset: ``autoreset_mode`` NEXT_STEP (Gymnasium's default: the step after an episode's end
-resets that sub-env and returns its first observation, reward 0) or SAME_STEP (what
+resets that sub-env and returns its first observation, reward 0), SAME_STEP (what
 stable-baselines3 expects: the sub-env is reset in the step that ended it, whose observation
-and info are in ``info["final_obs"]`` / ``info["final_info"]``), exactly as
+and info are in ``info["final_obs"]`` / ``info["final_info"]``) or DISABLED (the caller resets
+the finished sub-envs with ``reset(options={"reset_mask": mask})``), exactly as
 ``gymnasium.vector.SyncVectorEnv`` does; ``metadata["autoreset_mode"]`` says which.
 """
 
@@ -55,8 +56,8 @@ class BatchedEnv(VectorEnv):
     ----------
     env_fns : N callables, each building one sub-env (a :class:`envs.car_sensors.CarSensorsEnv`
         or an env with its ``step_begin`` / ``step_physics`` / ``step_end`` phases).
-    autoreset_mode : ``gymnasium.vector.AutoresetMode`` NEXT_STEP (default) or SAME_STEP, or
-        its value as a string.
+    autoreset_mode : ``gymnasium.vector.AutoresetMode`` NEXT_STEP (default), SAME_STEP or
+        DISABLED, or its value as a string.
     physics_threads : threads stepping the physics (default 2, the machine's cores; 1 steps
         them in this thread). More threads than cars are not started.
     max_episode_steps : a step limit per episode (truncation, as ``gym.make``'s TimeLimit).
@@ -73,8 +74,6 @@ class BatchedEnv(VectorEnv):
         except ValueError:
             raise ValueError(f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, "
                              f"got {autoreset_mode!r}") from None
-        if mode == AutoresetMode.DISABLED:
-            raise ValueError("autoreset_mode must be 'NextStep' or 'SameStep' (DISABLED is not supported)")
         if isinstance(physics_threads, bool) or not isinstance(physics_threads, int) or physics_threads < 1:
             raise ValueError(f"physics_threads must be an integer >= 1, got {physics_threads!r}")
         if max_episode_steps is not None and (isinstance(max_episode_steps, bool) or
@@ -174,6 +173,23 @@ class BatchedEnv(VectorEnv):
         if len(seed) != self.num_envs:
             raise ValueError(f"If seeds are passed as a list the length must match num_envs={self.num_envs} "
                              f"but got length={len(seed)}.")
+        if options is not None and "reset_mask" in options:   # reset some sub-envs (as SyncVectorEnv)
+            options = dict(options)
+            mask = options.pop("reset_mask")
+            if not isinstance(mask, np.ndarray) or mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
+                raise ValueError(f"options['reset_mask'] must be a bool numpy array of shape ({self.num_envs},), "
+                                 f"got {mask!r}")
+            if not mask.any():
+                raise ValueError("options['reset_mask'] must contain at least one True value")
+            self._terminations[mask] = False
+            self._truncations[mask] = False
+            self._autoreset_envs[mask] = False
+            infos = {}
+            for i in np.flatnonzero(mask).tolist():
+                self._env_obs[i], info = self.envs[i].reset(seed=seed[i], options=options)
+                self._elapsed[i] = 0
+                infos = self._add_info(infos, info, i)
+            return self._batched_obs(), infos
         self._terminations[:] = False
         self._truncations[:] = False
         self._autoreset_envs[:] = False
@@ -191,6 +207,9 @@ class BatchedEnv(VectorEnv):
             actions = list(iterate(self.action_space, actions))
         mode = self.autoreset_mode
         n = self.num_envs
+        if mode == AutoresetMode.DISABLED and self._autoreset_envs.any():
+            raise ValueError(f"autoreset_mode DISABLED: sub-envs {np.flatnonzero(self._autoreset_envs).tolist()} "
+                             "ended; reset them first (reset(options={'reset_mask': mask}))")
         resetting = (self._autoreset_envs.tolist() if mode == AutoresetMode.NEXT_STEP else [False] * n)
         envs = self.envs
         for i, env in enumerate(envs):

@@ -142,3 +142,34 @@ def test_bad_batched_arguments_are_refused():
         gym.make_vec("LMKF/CarNav-v0", num_envs=1, vectorization_mode="vector_entry_point", autoreset_mode="x")
     with pytest.raises(ValueError, match="physics_threads"):
         gym.make_vec("LMKF/CarNav-v0", num_envs=1, vectorization_mode="vector_entry_point", physics_threads=0)
+
+
+def test_disabled_autoreset_with_a_reset_mask_equals_sync_vector_env():
+    """DISABLED autoreset: the caller resets the finished sub-envs with options['reset_mask'];
+    the same outputs as SyncVectorEnv of gym.make envs, and a step before the reset is refused."""
+    kw = dict(scenario="random", difficulty=0, time_limit_s=2.0)
+    n = 3
+    batched = gym.make_vec("LMKF/CarNav-v0", num_envs=n, vectorization_mode="vector_entry_point",
+                           autoreset_mode="Disabled", **kw)
+    ref = gym.vector.SyncVectorEnv([lambda: gym.make("LMKF/CarNav-v0", **kw)] * n,
+                                   autoreset_mode=AutoresetMode.DISABLED)
+    try:
+        _same(batched.reset(seed=3), ref.reset(seed=3), "reset")
+        rng = np.random.default_rng(1)
+        resets = 0
+        for k in range(60):
+            a = _actions(batched.single_action_space, rng, n)
+            got, want = batched.step(a), ref.step(a)
+            _same(got, want, f"step {k}")
+            done = got[2] | got[3]
+            if done.any():
+                if resets == 0:
+                    with pytest.raises(ValueError, match="reset them first"):
+                        batched.step(a)
+                _same(batched.reset(options={"reset_mask": done}), ref.reset(options={"reset_mask": done}),
+                      f"reset {k}")
+                resets += 1
+        assert resets >= 2
+    finally:
+        batched.close()
+        ref.close()
