@@ -4,6 +4,7 @@ database takes over the tasks the dead one had claimed, instead of ending "still
 from __future__ import annotations
 
 import os
+import re
 import signal
 import sqlite3
 import subprocess
@@ -61,7 +62,7 @@ def test_a_sweep_takes_over_the_tasks_of_a_sweep_killed_with_sigkill(tmp_path):
             if p is not None and p.poll() is None:
                 p.kill()
     assert b.returncode == 0, out
-    assert "still claimed" not in out, out
+    assert not re.search(r"[1-9]\d* still claimed", out), out     # the summary says "0 still claimed" or nothing
     n_tasks = 2 * 2 * 30      # fig3: 2 cells, 2 estimators, 30 seeds
     assert _count(db, "SELECT COUNT(*) FROM runs") == n_tasks, out
     assert _count(db, "SELECT COUNT(DISTINCT config_hash || estimator || seed) FROM runs") == n_tasks
