@@ -767,8 +767,11 @@ def random_world(seed: int, difficulty: int = 0, world_kwargs: dict | None = Non
         except ValueError:  # a corner too sharp for the arcs
             continue
         break
-    else:
-        raise RuntimeError(f"random_world(seed={seed}, difficulty={difficulty}) found no route")
+    else:  # the settings, not the seed: e.g. 40 m with level 0's 4 corners fails for 88 of 100 seeds
+        raise ValueError(f"random_world(seed={seed}, difficulty={difficulty}): no {cfg['kind']} route of "
+                         f"route_length_m {cfg['route_length_m']} with n_corners {cfg['n_corners']} in 50 draws "
+                         "(the corners' 10 m arcs do not fit); give world_kwargs a longer route_length_m or "
+                         "another n_corners")
     d0 = wp[1] - wp[0]
     theta0 = math.atan2(d0[1], d0[0])
     u = np.array([math.cos(theta0), math.sin(theta0)])

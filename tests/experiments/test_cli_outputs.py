@@ -120,3 +120,13 @@ def test_files_nested_50000_deep_are_format_errors_not_recursion_errors(tmp_path
     (policy / "policy.json").write_text(DEEP)
     with pytest.raises(policy_files.PolicyFormatError, match="nested too deeply"):
         policy_files.check(str(policy))
+
+
+def test_world_kwargs_whose_route_cannot_be_built_are_one_line(capsys):
+    """`--world-kwargs '{"route_length_m": 40}'` passes the range check (40-3000 m) but level 0's
+    4 corners with their 10 m arcs do not fit in 40 m: no route in 88 of 100 seeds, which was a raw
+    RuntimeError traceback in the middle of the run."""
+    first = _fails(capsys, ["evaluate", "--policy", "follower", "--episodes", "1", "--seed0", "2147483648",
+                            "--world-kwargs", '{"route_length_m": 40}'])
+    assert first.startswith("lmkf-gym evaluate: error: random_world(seed=2147483648, difficulty=0): no open route")
+    assert "route_length_m (40.0, 40.0) with n_corners 4" in first
