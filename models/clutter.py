@@ -20,6 +20,8 @@ import math
 
 import numpy as np
 
+from lmkf_gym.models.routes import densify, distance_to_polyline
+
 BOX, BUSH = 0, 1
 CLUTTER_KINDS = {BOX: "box", BUSH: "bush"}
 BOX_HEIGHT_M = 1.2
@@ -53,7 +55,6 @@ def place_clutter(waypoints, landmarks, radii, n: int, rng: np.random.Generator,
     length 2-6 m, 0.1 m thick), 40 % bushes (semi-axes 0.25-1.2 m, aspect up to 2), each with
     its bounding circle at least ``clearance_m`` from the route, at most ``max_offset_m`` from
     it, and ``tree_gap_m`` from every trunk and other clutter. Draws from ``rng`` only."""
-    from lmkf_gym.models.scenarios import densify, distance_to_polyline
 
     dense = densify(waypoints, 0.5)
     seg = np.hypot(*np.diff(dense, axis=0).T)

@@ -13,8 +13,9 @@ import sys
 
 import numpy as np
 
-from lmkf_gym.models.scenarios import (SCENARIO_NAMES, densify, distance_to_polyline, load_scenario_file,
-                              paper_scenario, scenario_path, visibility_fraction)
+from lmkf_gym.models.routes import densify, distance_to_polyline
+from lmkf_gym.models.scenarios import (SCENARIO_NAMES, load_scenario_file, paper_scenario, scenario_path,
+                                       visibility_fraction)
 
 SEEDS = {"closed_loop": 139, "open_loop": 63}
 

@@ -380,7 +380,7 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
     ``docs/results/logs/`` holds the logs of every committed export); a row is imported when its configuration
     hash is one of them, so a row of another recording or noise model is never mixed in (it is
     counted). ``perception`` and ``scenario`` are the sweep's overrides
-    (:func:`experiments.sweeps.engine.sweep_cells`): give those the sweep was run with (e.g. the
+    (:func:`experiments.sweeps.plan.sweep_cells`): give those the sweep was run with (e.g. the
     ``perception`` preset as is, or ``nav`` with ``landmarks="lidar"`` on a scenario file) to
     rebuild its configurations. Metrics outside the export (counters, per-step curves) are not restored; rows
     keep their estimator code version, so a later ``sweep --rerun-stale`` reruns the changed
@@ -394,7 +394,7 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
     import time
 
     from lmkf_gym.experiments.sweeps import logs as logs_mod
-    from lmkf_gym.experiments.sweeps.engine import sweep_cells
+    from lmkf_gym.experiments.sweeps.plan import sweep_cells
     from lmkf_gym.experiments.sweeps.store import METRICS
     from lmkf_gym.experiments.sweeps.tasks import config_hash, config_record, with_perception_mode
 

@@ -33,6 +33,8 @@ import time
 
 import numpy as np
 
+from lmkf_gym.experiments.bench.rates import follow_vector, measure_ppo, rate
+
 NS = (1, 4, 16, 64)
 DIFFICULTY = 1
 CEILING_CONTROLS = (2.0, 0.15)  # rear speed (m/s) and steering (rad) held by every car
@@ -55,10 +57,9 @@ def single_rate(steps: int) -> float:
     """Env steps/s of one CarSlamNav env (lmkf, level 1) driven by the follower."""
     from lmkf_gym.agents import EstimateFollower
     from lmkf_gym.envs.car_nav import CarSlamNavEnv
-    from lmkf_gym.experiments.bench.env import _rate
 
     f = EstimateFollower(2.0)
-    return _rate(lambda: CarSlamNavEnv("lmkf", **_kw()), lambda obs, info: f.act(obs, 0.1), steps, 50, f.reset)
+    return rate(lambda: CarSlamNavEnv("lmkf", **_kw()), lambda obs, info: f.act(obs, 0.1), steps, 50, f.reset)
 
 
 def native_available() -> bool:
@@ -85,10 +86,9 @@ def make_vector(n: int, mode: str):
 def vector_rate(venv, n: int, steps: int) -> float:
     """Env steps/s of a vector env driven by one follower per sub-env (``steps`` env steps in
     all, after one untimed step per sub-env)."""
-    from lmkf_gym.experiments.bench.env import _follow_vector
 
-    _follow_vector(venv, n, n)  # warm: the first step of each sub-env
-    return _follow_vector(venv, n, max(n, steps))
+    follow_vector(venv, n, n)  # warm: the first step of each sub-env
+    return follow_vector(venv, n, max(n, steps))
 
 
 def _ceiling_cars(n: int):
@@ -186,7 +186,6 @@ def measure(steps: int = 2000, repeats: int = 2, ns=NS, ppo_steps: int = 8192, r
         out["batched16_over_ceiling"] = batched[16] / ceiling[16]
     out["rss_mib"] = rss_at(64, rss_steps) if native else None
     if ppo_steps:
-        from lmkf_gym.experiments.bench.env import measure_ppo
         from lmkf_gym.experiments.navigation.train import BATCHED_ENVS  # train's default --envs
 
         out["ppo"] = {"subproc": measure_ppo(DIFFICULTY, ppo_steps, 2, "subproc"),

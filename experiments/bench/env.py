@@ -21,6 +21,8 @@ import time
 
 import numpy as np
 
+from lmkf_gym.experiments.bench.rates import follow_vector, measure_ppo, rate
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from lmkf_gym.experiments.cli.args import estimator_list, nonnegative_int, positive_int
@@ -55,25 +57,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
 
 
-def _rate(make_env, act, steps: int, warmup: int, reset_driver=lambda: None, clock=time.perf_counter) -> float:
-    """Steps/s of ``steps`` steps after ``warmup``; ``clock=time.process_time`` counts this
-    process's CPU time only (what a free core would give, on a loaded machine)."""
-    env = make_env()
-    try:
-        obs, info = env.reset(seed=0)
-        for _ in range(warmup):
-            obs, _, term, trunc, info = env.step(act(obs, info))
-        t0 = clock()
-        for _ in range(steps):
-            obs, _, term, trunc, info = env.step(act(obs, info))
-            if term or trunc:  # e.g. a crash: start again (the reset is timed too)
-                reset_driver()
-                obs, info = env.reset()
-        return steps / (clock() - t0)
-    finally:
-        env.close()
-
-
 def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=3, speed=3.0,
             clock=time.perf_counter) -> dict:
     """Best-of-``repeats`` steps/s of the raw env and of CarSlamNav per estimator (``clock``:
@@ -102,9 +85,9 @@ def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=
     for _ in range(repeats):
         for name in estimators:  # a raw round right before each estimator's round: a pair
             make, act, driver = raw()
-            r_raw = _rate(make, act, steps, warmup, driver.reset, clock=clock)
+            r_raw = rate(make, act, steps, warmup, driver.reset, clock=clock)
             make, act, driver = slam(name)
-            r_slam = _rate(make, act, steps, warmup, driver.reset, clock=clock)
+            r_slam = rate(make, act, steps, warmup, driver.reset, clock=clock)
             raw_best, best[name] = max(raw_best, r_raw), max(best[name], r_slam)
             pairs[name].append(r_slam / r_raw)
     out = {"raw_steps_per_s": raw_best, "slam_steps_per_s": best}
@@ -118,26 +101,6 @@ def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=
 
 
 # -- random worlds ---------------------------------------------------------------------------
-def _follow_vector(venv, n, steps, autoreset_next_step=True):
-    """Env steps/s of a vector env driven by one follower per sub-env on obs["waypoint"]."""
-    from lmkf_gym.agents import EstimateFollower
-
-    followers = [EstimateFollower(2.0) for _ in range(n)]
-    obs = venv.reset() if not autoreset_next_step else venv.reset(seed=0)[0]  # SB3: seeded by .seed()
-
-    def actions(o):
-        return np.stack([f.act({"waypoint": o["waypoint"][i], "route_done": o["route_done"][i]}, 0.1)
-                         for i, f in enumerate(followers)])
-
-    t0 = time.perf_counter()
-    for _ in range(max(1, steps // n)):
-        out = venv.step(actions(obs))
-        obs, done = out[0], (out[2] | out[3]) if autoreset_next_step else out[2]
-        for i in np.flatnonzero(done):
-            followers[i].reset()
-    return n * max(1, steps // n) / (time.perf_counter() - t0)
-
-
 def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> dict:
     """Steps/s of ``LMKF/CarSlamNav-v0`` (lmkf) on random worlds: one env next to the raw
     CarSensors env on the same worlds (paired rounds; also, in CPU time, the policy env
@@ -181,16 +144,16 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
             env = pol["env"]
             v, G = f.act(env.inner_obs, 0.1).tolist()
             return np.array([2.0 * v / env.v_max - 1.0, G / env.g_max])
-        return _rate(make, act, steps, 50, f.reset, clock=time.process_time)
+        return rate(make, act, steps, 50, f.reset, clock=time.process_time)
 
     out = {"difficulty": difficulty, "steps": steps, "repeats": repeats}
     pairs, cpu_pairs, policy_cpu_pairs, nav_cpu_pairs, raw_best, slam_best = [], [], [], [], 0.0, 0.0
     for _ in range(repeats):
         rates = {}
         for clock in (time.perf_counter, time.process_time):
-            r_raw = _rate(make_raw, raw_act, steps, 50, clock=clock)
+            r_raw = rate(make_raw, raw_act, steps, 50, clock=clock)
             f = EstimateFollower(2.0)
-            r_slam = _rate(lambda: CarSlamNavEnv("lmkf", **kw), lambda obs, info: f.act(obs, 0.1), steps, 50,
+            r_slam = rate(lambda: CarSlamNavEnv("lmkf", **kw), lambda obs, info: f.act(obs, 0.1), steps, 50,
                            f.reset, clock=clock)
             rates[clock] = (r_raw, r_slam)
         (r_raw, r_slam), (c_raw, c_slam) = rates[time.perf_counter], rates[time.process_time]
@@ -198,7 +161,7 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
         cpu_pairs.append(c_slam / c_raw)
         policy_cpu_pairs.append(policy_rate() / c_raw)  # against the raw round of the CPU-time pair
         f = EstimateFollower(2.0)  # the same task on the truth: what the estimator itself costs
-        c_nav = _rate(lambda: CarNavEnv(**kw), lambda obs, info: f.act(obs, 0.1), steps, 50, f.reset,
+        c_nav = rate(lambda: CarNavEnv(**kw), lambda obs, info: f.act(obs, 0.1), steps, 50, f.reset,
                       clock=time.process_time)
         nav_cpu_pairs.append(c_slam / c_nav)
         raw_best, slam_best = max(raw_best, r_raw), max(slam_best, r_slam)
@@ -216,7 +179,7 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
                 venv = gym.make_vec("LMKF/CarSlamNav-v0", num_envs=n, vectorization_mode=mode,
                                     vector_kwargs={"copy": False}, **kw)
                 try:
-                    best = max(best, _follow_vector(venv, n, steps))
+                    best = max(best, follow_vector(venv, n, steps))
                 finally:
                     venv.close()
             vec[f"{mode}_{n}"] = best
@@ -232,7 +195,7 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
                 venv = SubprocVecEnv([factory] * n)
                 venv.seed(0)
                 try:
-                    best = max(best, _follow_vector(venv, n, steps, autoreset_next_step=False))
+                    best = max(best, follow_vector(venv, n, steps, autoreset_next_step=False))
                 finally:
                     venv.close()
             vec[f"sb3_subproc_{n}"] = best
@@ -284,34 +247,6 @@ def _async_ceiling(step_s, kw, steps, repeats) -> dict:
         env.close()
 
 
-def measure_ppo(difficulty=1, steps=8192, n_envs=2, vec="subproc") -> dict | None:
-    """PPO end to end (collection and updates) on the random-world policy env with lmkf:
-    :func:`experiments.navigation.train.train` with the default recipe for ``steps`` env steps
-    (whole rollouts) over ``n_envs`` sub-envs run the ``vec`` way (``subproc``: SubprocVecEnv
-    workers, today's recipe; ``batched``: in this process), seed 0, in a temporary directory;
-    env steps per wall second and per CPU second (main process and workers), and the seconds
-    spent collecting rollouts and updating. None without the rl extra."""
-    try:
-        import stable_baselines3  # noqa: F401
-        import torch  # noqa: F401
-    except ImportError:
-        return None
-    import tempfile
-
-    from lmkf_gym.experiments.navigation.train import train
-
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        done = train("lmkf", timesteps=steps, n_envs=n_envs, seed=0, out=tmp, difficulty=difficulty,
-                     checkpoint_every=10 ** 9, vec=vec, verbose=False)
-        wall = time.perf_counter() - t0
-    return dict(envs=n_envs, vec=vec,
-                timesteps=done["timesteps"], wall_s=wall, steps_per_s=done["timesteps"] / wall,
-                steps_per_cpu_s=done["timesteps"] / done["cpu_seconds"], train_s=done["train_seconds"],
-                collect_s=done["collect_seconds"], update_s=done["train_seconds"] - done["collect_seconds"],
-                note="wall_s includes the start-up (workers: about 1 s)")
-
-
 def _main_random_worlds(args) -> int:
     res = measure_random_worlds(args.difficulty, args.steps, args.repeats)
     res["ppo"] = measure_ppo(args.difficulty, args.ppo_steps) if args.ppo_steps else None
@@ -330,8 +265,8 @@ def _main_random_worlds(args) -> int:
     print(f"  {'CarSlamNav vs CarNav on the truth':<34}{'':>10}{'':>10}   "
           f"{100 * res['slam_cpu_ratio_to_nav_truth']:.0f} % in CPU time (the same task and follower "
           f"without the estimator)")
-    for key, rate in res["vector_steps_per_s"].items():
-        print(f"  {key:<34}{rate:>10.0f}{rate / res['slam_steps_per_s']:>10.2f}")
+    for key, sps in res["vector_steps_per_s"].items():
+        print(f"  {key:<34}{sps:>10.0f}{sps / res['slam_steps_per_s']:>10.2f}")
     ok = "meets" if res["async_2_over_single"] >= 1.6 else "MISSES"
     print(f"  async vector env, 2 envs: {res['async_2_over_single']:.2f}x one env ({ok} the 1.6x target)")
     c = res["async_ceiling"]
@@ -373,9 +308,9 @@ def main(args) -> int:
           f"{'CPU' if res['config']['clock'] == 'cpu' else 'wall'} time")
     print(f"  {'env':<24}{'steps/s':>10}{'x real time':>13}{'vs raw':>9}  (paired ratios: median, range)")
     print(f"  {'CarSensors (raw)':<24}{res['raw_steps_per_s']:>10.0f}{res['raw_steps_per_s'] * dt:>13.0f}{1.0:>9.2f}")
-    for name, rate in res["slam_steps_per_s"].items():
+    for name, sps in res["slam_steps_per_s"].items():
         lo, hi = res["ratio_range"][name]
-        print(f"  {'CarSlamNav ' + name:<24}{rate:>10.0f}{rate * dt:>13.0f}{res['ratio_to_raw'][name]:>9.2f}"
+        print(f"  {'CarSlamNav ' + name:<24}{sps:>10.0f}{sps * dt:>13.0f}{res['ratio_to_raw'][name]:>9.2f}"
               f"  {lo:.2f}-{hi:.2f}")
     if res["lmkf_ratio_to_raw"] is not None:
         ok = "meets" if res["lmkf_ratio_to_raw"] >= 0.5 else "MISSES"

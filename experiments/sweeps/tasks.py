@@ -12,8 +12,7 @@ ignored, is a registered estimator); by default a sweep runs every estimator tha
 (``uses_rng``: UnFS) is seeded with the run's seed, so its draws vary with the run as the noise
 does.
 
-Workers run :func:`run_chunk` (several tasks on one log); exceptions become ``failed`` rows
-with the error's summary, so one crash never stops a sweep.
+Workers run several tasks on one log (:func:`experiments.sweeps.worker.run_chunk`).
 """
 
 from __future__ import annotations
@@ -24,7 +23,6 @@ import json
 import math
 import os
 import time
-import traceback
 from dataclasses import dataclass
 
 import numpy as np
@@ -262,56 +260,3 @@ def parse_task_kind(spec: str):
             raise ValueError(f"unknown option {k!r} for task kind {kind!r}")
         options["sleep_s" if k == "sleep" else "fail"] = float(v) if k == "sleep" else v
     return kind, options
-
-
-def error_summary(exc: BaseException) -> str:
-    """'Type: message (at file:line in function)' of an exception, at most 500 characters."""
-    tb = traceback.extract_tb(exc.__traceback__)
-    where = f" (at {os.path.basename(tb[-1].filename)}:{tb[-1].lineno} in {tb[-1].name})" if tb else ""
-    return f"{type(exc).__name__}: {exc}{where}"[:500]
-
-
-def _safe_version(name: str) -> str:
-    try:
-        return estimator_version(name)
-    except Exception:  # noqa: BLE001 - unknown in tests with synthetic estimators
-        return "unknown"
-
-
-def run_chunk(log_ref, tasks, kind: str = "replay", options=None, code_version: str = "unknown"):
-    """Worker entry: run ``tasks`` on one log (a path, loaded once per process, or a SensorLog).
-
-    Returns one row per task (dicts for :meth:`experiments.sweeps.store.ResultsStore.add_rows`).
-    """
-    from lmkf_gym.experiments.sweeps.logs import load_cached
-    from lmkf_gym.lmkf.log import SensorLog
-    options = options or {}
-    rows = []
-    try:
-        log = log_ref if (log_ref is None or isinstance(log_ref, SensorLog)) else load_cached(log_ref)
-        load_error = None
-    except Exception as exc:  # noqa: BLE001 - stored as failed rows
-        log, load_error = None, error_summary(exc)
-    for task in tasks:
-        base = dict(config_hash=task.config_hash, estimator=task.estimator, seed=int(task.seed),
-                    code_version=code_version, estimator_version=_safe_version(task.estimator))
-        t0 = time.perf_counter()
-        c0 = time.process_time()
-        if load_error is not None:
-            rows.append(dict(base, status="failed", error=load_error, runtime_s=0.0, metrics={}))
-            continue
-        fn = synthetic_task if kind == "synthetic" else nav_task if task.kind == "nav" else replay_task
-        try:
-            perceived = task.landmarks != "oracle" or not task.known_association
-            if kind != "synthetic" and task.kind != "nav" and perceived:
-                from lmkf_gym.experiments.sweeps.perception import perception_task
-                out = perception_task(log, task, log_ref, **options)
-            else:
-                out = fn(log, task, **options)
-            # CPU seconds of the task in this process: the compute budget without contention
-            out["metrics"]["task_cpu_s"] = time.process_time() - c0
-            rows.append(dict(base, status="ok", error=None, **out))
-        except Exception as exc:  # noqa: BLE001 - a crash is a failed row; the sweep goes on
-            rows.append(dict(base, status="failed", error=error_summary(exc),
-                             runtime_s=time.perf_counter() - t0, metrics={}))
-    return rows

@@ -15,7 +15,7 @@ from lmkf_gym.agents.waypoint_follower import WaypointFollower
 from lmkf_gym.envs import CarSensorsEnv, NoiseConfig
 from lmkf_gym.lmkf.log import LogFormatError, SensorLog
 from lmkf_gym.models import Scenario, load_scenario
-from lmkf_gym.models.scenarios import distance_to_polyline
+from lmkf_gym.models.routes import distance_to_polyline
 
 
 def test_gymnasium_check_env_passes():

@@ -85,7 +85,7 @@ def _chassis_clear_of_trees(env) -> bool:
 
 @pytest.mark.parametrize("difficulty", [0, 1, 2])
 def test_random_worlds_are_valid_route_clear_and_start_free(difficulty):
-    from lmkf_gym.models.scenarios import densify, distance_to_polyline
+    from lmkf_gym.models.routes import densify, distance_to_polyline
 
     env = CarNavEnv("random", NoiseConfig.noiseless(), difficulty=difficulty)
     for seed in range(8):

@@ -17,11 +17,11 @@ HELPER = os.path.abspath(__file__)
 
 def run_sweep(argv, task: str = "replay", **kwargs) -> int:
     from lmkf_gym.experiments import cli
-    from lmkf_gym.experiments.sweeps import engine
+    from lmkf_gym.experiments.sweeps import command
     parser = cli.build_parser()
     args = parser.parse_args(["sweep", *argv])
     try:
-        return engine.main(args, task=task, **kwargs)
+        return command.main(args, task=task, **kwargs)
     except ValueError as exc:
         print(f"lmkf-gym sweep: error: {exc}", file=sys.stderr)
         return 2

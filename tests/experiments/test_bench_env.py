@@ -25,8 +25,8 @@ def test_bench_env_cpu_time_mode_times_with_the_process_clock(capsys, monkeypatc
     from lmkf_gym.experiments.bench import env as bench_env
 
     clocks = []
-    real = bench_env._rate
-    monkeypatch.setattr(bench_env, "_rate", lambda *a, clock=None, **k: clocks.append(clock) or real(*a, clock=clock, **k))
+    real = bench_env.rate
+    monkeypatch.setattr(bench_env, "rate", lambda *a, clock=None, **k: clocks.append(clock) or real(*a, clock=clock, **k))
     assert main(["bench", "env", "--estimators", "lmkf", "--steps", "5", "--warmup", "1", "--repeats", "1",
                  "--cpu-time"]) == 0
     assert clocks == [time.process_time, time.process_time]  # the raw round and the lmkf round
@@ -41,7 +41,7 @@ def test_ratio_to_raw_is_the_median_of_paired_rounds(monkeypatch):
     rates = iter([100.0, 50.0,   # repeat 1: raw, lmkf
                   200.0, 60.0,   # repeat 2 (the machine got faster for raw)
                   100.0, 40.0])  # repeat 3
-    monkeypatch.setattr(bench_env, "_rate", lambda *a, **k: next(rates))
+    monkeypatch.setattr(bench_env, "rate", lambda *a, **k: next(rates))
     res = bench_env.measure(["lmkf"], steps=1, warmup=1, repeats=3)
     assert res["raw_steps_per_s"] == 200.0 and res["slam_steps_per_s"] == {"lmkf": 60.0}
     assert res["ratio_to_raw"] == {"lmkf": 0.4}            # median of 0.5, 0.3, 0.4

@@ -14,7 +14,7 @@ import pytest
 from lmkf_gym.experiments import cli
 from lmkf_gym.experiments.sweeps.presets import preset_cells
 from lmkf_gym.experiments.sweeps.store import open_store
-from lmkf_gym.experiments.sweeps.engine import check_scheduler_address
+from lmkf_gym.experiments.sweeps.command import check_scheduler_address
 from sweep_helpers import run_sweep, split_task
 
 

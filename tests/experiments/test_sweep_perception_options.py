@@ -18,7 +18,7 @@ from types import SimpleNamespace
 import pytest
 
 from lmkf_gym.experiments import cli
-from lmkf_gym.experiments.sweeps import engine, logs as logs_mod, perception
+from lmkf_gym.experiments.sweeps import command, logs as logs_mod, perception, plan, tasks
 from lmkf_gym.experiments.sweeps.presets import PRESETS, preset_cells, with_perception
 from lmkf_gym.experiments.sweeps.store import open_store
 from lmkf_gym.experiments.sweeps.tasks import config_hash, config_record, nav_task, with_perception_mode
@@ -56,7 +56,7 @@ def fake_logs(monkeypatch):
 
 def _fake_plan(tmp_path, preset, perception_opts=None, estimators=("lmkf",)):
     with open_store(tmp_path / f"{preset}-{len(list(tmp_path.iterdir()))}.db") as st:
-        return engine.plan_sweep(preset, 1, list(estimators), store=st, log_dir=tmp_path, source="mujoco",
+        return plan.plan_sweep(preset, 1, list(estimators), store=st, log_dir=tmp_path, source="mujoco",
                                  perception=perception_opts, log=lambda *a, **k: None)
 
 
@@ -221,7 +221,7 @@ def _short_mujoco_log(key):
 
 
 def test_a_lidar_sweep_records_scans_beside_its_logs_and_replays_extracted_trunks(tmp_path, capsys, monkeypatch):
-    monkeypatch.setattr(engine, "plan_sweep", functools.partial(engine.plan_sweep, record_fn=_short_mujoco_log))
+    monkeypatch.setattr(command, "plan_sweep", functools.partial(plan.plan_sweep, record_fn=_short_mujoco_log))
     argv = _argv(tmp_path, "--preset", "fig3", "--estimators", "lmkf", "--runs", "1", "--landmarks", "lidar",
                  source="mujoco")
     assert cli.main(["sweep", *argv]) == 0
