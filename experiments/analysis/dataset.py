@@ -331,8 +331,11 @@ def export_rows(ds: Dataset, fmt: str) -> str:
 
 
 def _fmt_csv(v):
+    """A float as 6 significant digits when that reads back as the same float (parameters such as
+    2 or 0.1), else in full (repr), so an imported export gives the report's numbers exactly."""
     if isinstance(v, float):
-        return f"{v:.6g}"
+        short = f"{v:.6g}"
+        return short if float(short) == v or v != v else repr(v)
     return "" if v is None else v
 
 

@@ -170,6 +170,11 @@ def test_a_row_export_imports_back_into_an_equal_database(tmp_path, capsys):
     assert cli.main(argv) == 0
     text = export_rows(load(tmp_path / "a.db"), "csv")
     (tmp_path / "rows.csv").write_text(text)
+    # every metric reads back as the stored float, bit for bit (a rebuilt report is the same)
+    stored = {(r["config_hash"], r["estimator"], r["seed"]): r for r in load(tmp_path / "a.db").rows}
+    for r in csv.DictReader(io.StringIO(text)):
+        s = stored[(r["config_hash"], r["estimator"], int(r["seed"]))]
+        assert float(r["rmse_position_m"]) == s["rmse_position_m"] and float(r["nees_mean"]) == s["nees_mean"]
     counts = import_rows(tmp_path / "rows.csv", tmp_path / "b.db", tmp_path / "logs", presets=("fig3",),
                          source="tiny")
     assert counts == dict(imported=8, already_present=0, unmatched=0, other_logs={})
