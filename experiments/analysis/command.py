@@ -42,8 +42,9 @@ def add_parser(sub) -> None:
     i = rs.add_parser("import", help="rebuild a database from a committed row export (CSV)")
     i.add_argument("--csv", default="docs/results/sweep_rows.csv.gz")
     i.add_argument("--db", default="out/sweeps.db")
-    i.add_argument("--log-dir", default="out/study-logs",
-                   help="physics logs of the configurations (recorded if missing, reused if present)")
+    i.add_argument("--log-dir", default="docs/results/study_logs",
+                   help="physics logs of the configurations: every log of a path in it is tried, a path with "
+                        "none is recorded into it (default: the committed logs of the study of figs. 3-7)")
     i.add_argument("--preset", default="all",
                    help=f"the sweep's preset whose configurations the rows are matched to (default all: every "
                         f"stored-name preset but perception); one of {', '.join(PRESETS)}")

@@ -297,8 +297,8 @@ def test_the_committed_study_export_rebuilds_its_whole_database(tmp_path, capsys
 
     from lmkf_gym.experiments import cli
     monkeypatch.chdir(pathlib.Path(__file__).resolve().parents[2])
-    assert cli.main(["results", "import", "--csv", "docs/results/sweep_rows.csv.gz", "--db",
-                     str(tmp_path / "s.db"), "--log-dir", "docs/results/study_logs"]) == 0
+    # the defaults: --csv docs/results/sweep_rows.csv.gz --log-dir docs/results/study_logs
+    assert cli.main(["results", "import", "--db", str(tmp_path / "s.db")]) == 0
     assert "31600 rows imported, 0 already present, 0 of other configurations left out" in capsys.readouterr().out
 
 
