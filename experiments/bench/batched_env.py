@@ -20,7 +20,11 @@ machine's load hits every row alike):
   ``--ppo-steps`` env steps) with today's recipe (``--vec subproc``, 2 workers, the default
   hyperparameters) and with the batched env (``--vec batched``, 16 sub-envs, the batched
   recipe), each split into collecting rollouts and the PPO update;
-* **RSS** of this process before and after building the batched env at N = 64 and stepping it;
+* **RSS** of a fresh process after the imports, after building the batched env at N = 64 and
+  after stepping it;
+* every rate also per CPU-second of this process (all its threads; PPO: with its workers): on
+  a shared machine the wall-clock rates follow the other jobs' load, CPU time says what a row
+  costs;
 * the **ratios** against the targets: batched N = 16 >= 3x one env (stretch 4x) and >= 60 % of
   the ceiling at N = 16; PPO batched >= 6x today's recipe (stretch 8x).
 """
@@ -33,7 +37,7 @@ import time
 
 import numpy as np
 
-from lmkf_gym.experiments.bench.rates import follow_vector, measure_ppo, rate
+from lmkf_gym.experiments.bench.rates import follow_vector, measure_ppo
 
 NS = (1, 4, 16, 64)
 DIFFICULTY = 1
@@ -53,13 +57,27 @@ def rss_mib() -> float:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
 
 
-def single_rate(steps: int) -> float:
-    """Env steps/s of one CarSlamNav env (lmkf, level 1) driven by the follower."""
+def single_rate(steps: int) -> tuple[float, float]:
+    """Env steps per wall second and per CPU second of this process of one CarSlamNav env (lmkf,
+    level 1) driven by the follower (after 50 untimed steps; a finished episode is reset, timed)."""
     from lmkf_gym.agents import EstimateFollower
     from lmkf_gym.envs.car_nav import CarSlamNavEnv
 
     f = EstimateFollower(2.0)
-    return rate(lambda: CarSlamNavEnv("lmkf", **_kw()), lambda obs, info: f.act(obs, 0.1), steps, 50, f.reset)
+    env = CarSlamNavEnv("lmkf", **_kw())
+    try:
+        obs, _ = env.reset(seed=0)
+        for _ in range(50):
+            obs, *_ = env.step(f.act(obs, 0.1))
+        t0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(steps):
+            obs, _, term, trunc, _ = env.step(f.act(obs, 0.1))
+            if term or trunc:
+                f.reset()
+                obs, _ = env.reset()
+        return steps / (time.perf_counter() - t0), steps / (time.process_time() - c0)
+    finally:
+        env.close()
 
 
 def native_available() -> bool:
@@ -83,12 +101,14 @@ def make_vector(n: int, mode: str):
                         estimator="lmkf", **_kw())
 
 
-def vector_rate(venv, n: int, steps: int) -> float:
-    """Env steps/s of a vector env driven by one follower per sub-env (``steps`` env steps in
-    all, after one untimed step per sub-env)."""
-
+def vector_rate(venv, n: int, steps: int) -> tuple[float, float]:
+    """Env steps per wall second and per CPU second of this process (all its threads) of a
+    vector env driven by one follower per sub-env (``steps`` env steps in all, after one untimed
+    step per sub-env)."""
     follow_vector(venv, n, n)  # warm: the first step of each sub-env
-    return follow_vector(venv, n, max(n, steps))
+    c0 = time.process_time()
+    wall = follow_vector(venv, n, max(n, steps))
+    return wall, n * max(1, max(n, steps) // n) / (time.process_time() - c0)
 
 
 def _ceiling_cars(n: int):
@@ -122,7 +142,7 @@ def ceiling_rates(n: int, steps: int, repeats: int = 1) -> dict:
         mujoco.mj_getState(m, d, state0[i], spec)
     control = np.repeat(np.stack([d.ctrl.copy() for d in datas])[:, None, :], sub, axis=1)
     periods = max(1, steps // n)
-    best_roll, best_loop = 0.0, 0.0
+    best_roll, best_loop, cpu_roll, cpu_loop = 0.0, 0.0, 0.0, 0.0
     root = int(models[0].jnt_qposadr[mujoco.mj_name2id(models[0], mujoco.mjtObj.mjOBJ_JOINT, "root")])
     xy = slice(1 + root, 3 + root)  # the car's x, y in a FULLPHYSICS state (time, qpos, qvel, ...)
     with rollout.Rollout(nthread=2) as r:
@@ -131,18 +151,20 @@ def ceiling_rates(n: int, steps: int, repeats: int = 1) -> dict:
         out_sensor = np.empty((n, sub, models[0].nsensordata))
         for _ in range(repeats):
             state = state0.copy()
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for _ in range(periods):
                 r.rollout(models, thread_data, state, control, nstep=sub, state=out_state, sensordata=out_sensor)
                 state[:] = out_state[:, -1]
             best_roll = max(best_roll, n * periods / (time.perf_counter() - t0))
+            cpu_roll = max(cpu_roll, n * periods / (time.process_time() - c0))
             for m, d, s in zip(models, datas, state0):
                 mujoco.mj_setState(m, d, s, spec)
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             for _ in range(periods):
                 for m, d in zip(models, datas):
                     mujoco.mj_step(m, d, nstep=sub)
             best_loop = max(best_loop, n * periods / (time.perf_counter() - t0))
+            cpu_loop = max(cpu_loop, n * periods / (time.process_time() - c0))
     # the same physical work both ways: how far the cars moved, and how far apart the two ends are
     xy_roll, xy0 = state[:, xy], state0[:, xy]
     xy_loop = np.stack([d.qpos[root:root + 2] for d in datas])
@@ -150,7 +172,8 @@ def ceiling_rates(n: int, steps: int, repeats: int = 1) -> dict:
     apart = float(np.max(np.linalg.norm(xy_roll - xy_loop, axis=1)))
     for e in envs:
         e.close()
-    return {"rollout": best_roll, "mj_step_loop": best_loop, "moved_m": moved, "rollout_vs_loop_m": apart}
+    return {"rollout": best_roll, "mj_step_loop": best_loop, "rollout_cpu": cpu_roll, "mj_step_loop_cpu": cpu_loop,
+            "moved_m": moved, "rollout_vs_loop_m": apart}
 
 
 def measure(steps: int = 2000, repeats: int = 2, ns=NS, ppo_steps: int = 8192, rss_steps: int = 2000) -> dict:
@@ -158,7 +181,14 @@ def measure(steps: int = 2000, repeats: int = 2, ns=NS, ppo_steps: int = 8192, r
     native = native_available()
     out = {"difficulty": DIFFICULTY, "steps": steps, "repeats": repeats, "native_available": native,
            "cpu_count": os.cpu_count(), "load_avg_start": os.getloadavg()[0]}
-    single, batched, sync, ceiling, loop = 0.0, {}, {}, {}, {}
+    rows = ("single", "batched", "sync", "ceiling", "loop")
+    wall = {r: {} for r in rows}  # row -> {N: best steps per wall second}
+    cpu = {r: {} for r in rows}   # row -> {N: best steps per CPU second of this process}
+
+    def keep(row, n, rates):
+        wall[row][n] = max(wall[row].get(n, 0.0), rates[0])
+        cpu[row][n] = max(cpu[row].get(n, 0.0), rates[1])
+
     vecs = {}
     try:
         for n in ns:
@@ -167,23 +197,29 @@ def measure(steps: int = 2000, repeats: int = 2, ns=NS, ppo_steps: int = 8192, r
             if n <= 16:
                 vecs[("sync", n)] = make_vector(n, "sync")
         for _ in range(repeats):  # interleaved rounds: every row sees the same machine
-            single = max(single, single_rate(steps))
+            keep("single", 1, single_rate(steps))
             for n in ns:
                 if native:
-                    batched[n] = max(batched.get(n, 0.0), vector_rate(vecs[("native", n)], n, steps))
+                    keep("batched", n, vector_rate(vecs[("native", n)], n, steps))
                 if ("sync", n) in vecs:
-                    sync[n] = max(sync.get(n, 0.0), vector_rate(vecs[("sync", n)], n, steps))
+                    keep("sync", n, vector_rate(vecs[("sync", n)], n, steps))
                 c = ceiling_rates(n, steps)
-                ceiling[n] = max(ceiling.get(n, 0.0), c["rollout"])
-                loop[n] = max(loop.get(n, 0.0), c["mj_step_loop"])
+                keep("ceiling", n, (c["rollout"], c["rollout_cpu"]))
+                keep("loop", n, (c["mj_step_loop"], c["mj_step_loop_cpu"]))
     finally:
         for v in vecs.values():
             v.close()
-    out.update(single_steps_per_s=single, batched_steps_per_s=batched if native else None,
-               sync_vector_steps_per_s=sync, ceiling_steps_per_s=ceiling, mj_step_loop_steps_per_s=loop)
-    if native and 16 in batched:
-        out["batched16_over_single"] = batched[16] / single
-        out["batched16_over_ceiling"] = batched[16] / ceiling[16]
+    single = wall["single"][1]
+    out.update(single_steps_per_s=single, batched_steps_per_s=wall["batched"] if native else None,
+               sync_vector_steps_per_s=wall["sync"], ceiling_steps_per_s=wall["ceiling"],
+               mj_step_loop_steps_per_s=wall["loop"],
+               cpu_steps_per_s={"single": cpu["single"][1], "batched": cpu["batched"] if native else None,
+                                "sync": cpu["sync"], "ceiling": cpu["ceiling"], "loop": cpu["loop"]})
+    if native and 16 in wall["batched"]:
+        out["batched16_over_single"] = wall["batched"][16] / single
+        out["batched16_over_ceiling"] = wall["batched"][16] / wall["ceiling"][16]
+        out["cpu_batched16_over_single"] = cpu["batched"][16] / cpu["single"][1]
+        out["cpu_batched16_over_ceiling"] = cpu["batched"][16] / cpu["ceiling"][16]
     out["rss_mib"] = rss_at(64, rss_steps) if native else None
     if ppo_steps:
         from lmkf_gym.experiments.navigation.train import BATCHED_ENVS  # train's default --envs
@@ -193,14 +229,29 @@ def measure(steps: int = 2000, repeats: int = 2, ns=NS, ppo_steps: int = 8192, r
         sub, bat = out["ppo"]["subproc"], out["ppo"]["batched"]
         if sub and bat:
             out["ppo_speedup"] = bat["steps_per_s"] / sub["steps_per_s"]
+            out["cpu_ppo_speedup"] = bat["steps_per_cpu_s"] / sub["steps_per_cpu_s"]
     out["load_avg_end"] = os.getloadavg()[0]
     out["targets"] = TARGETS
     return out
 
 
 def rss_at(n: int, steps: int) -> dict:
-    """RSS before building the native batched env of ``n`` sub-envs, after building it and after
-    ``steps`` env steps."""
+    """RSS (MiB) of a fresh Python process before building the
+    native batched env of ``n`` sub-envs (after importing the package), after building it, and
+    after ``steps`` env steps (:func:`_rss_child`)."""
+    import json
+    import subprocess
+    import sys
+
+    # the child inherits PYTHONPATH, so it imports the lmkf_gym this process runs
+    out = subprocess.run([sys.executable, "-m", "lmkf_gym.experiments.bench.batched_env", "rss", str(int(n)),
+                          str(int(steps))], capture_output=True, text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def _rss_child(n: int, steps: int) -> dict:
+    import lmkf_gym.envs  # noqa: F401
+
     before = rss_mib()
     venv = make_vector(n, "native")
     try:
@@ -247,10 +298,16 @@ def report(res: dict) -> str:
                      f"({_verdict(res['batched16_over_single'], 3.0, 4.0)}), "
                      f"{100 * res['batched16_over_ceiling']:.0f} % of the ceiling "
                      f"({'meets' if res['batched16_over_ceiling'] >= 0.6 else 'MISSES'} the 60 % target)")
+    if res.get("cpu_batched16_over_single") is not None:
+        c = res["cpu_steps_per_s"]
+        lines.append(f"  in CPU time of this process (what the run costs, whatever the load): one env "
+                     f"{c['single']:.0f}, batched N=16 {c['batched'][16]:.0f} ({res['cpu_batched16_over_single']:.2f}x), "
+                     f"ceiling N=16 {c['ceiling'][16]:.0f} steps per CPU-second "
+                     f"({100 * res['cpu_batched16_over_ceiling']:.0f} %)")
     if res.get("rss_mib"):
         r = res["rss_mib"]
-        lines.append(f"  RSS at N={r['n']}: {r['before']:.0f} MiB before, {r['built']:.0f} built, "
-                     f"{r['stepped']:.0f} after stepping")
+        lines.append(f"  RSS at N={r['n']} (a fresh process): {r['before']:.0f} MiB after the imports, "
+                     f"{r['built']:.0f} built, {r['stepped']:.0f} after stepping")
     ppo = res.get("ppo")
     if ppo:
         for key in ("subproc", "batched"):
@@ -265,7 +322,8 @@ def report(res: dict) -> str:
                          f"updates {p['update_s']:.1f} s)")
         if res.get("ppo_speedup") is not None:
             lines.append(f"  PPO batched / today's recipe: {res['ppo_speedup']:.2f}x "
-                         f"({_verdict(res['ppo_speedup'], 6.0, 8.0)})")
+                         f"({_verdict(res['ppo_speedup'], 6.0, 8.0)}); per CPU-second (workers included) "
+                         f"{res['cpu_ppo_speedup']:.2f}x")
     return "\n".join(lines)
 
 
@@ -275,3 +333,12 @@ def main(args) -> int:
     res = measure(args.steps, args.repeats, ppo_steps=args.ppo_steps)
     print(json.dumps(res) if args.json else report(res))
     return 0
+
+
+if __name__ == "__main__":  # python -m lmkf_gym.experiments.bench.batched_env rss N STEPS (rss_at's child)
+    import json
+    import sys
+
+    if len(sys.argv) != 4 or sys.argv[1] != "rss":
+        raise SystemExit("usage: python -m lmkf_gym.experiments.bench.batched_env rss N STEPS")
+    print(json.dumps(_rss_child(int(sys.argv[2]), int(sys.argv[3]))))
