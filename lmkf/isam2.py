@@ -1,7 +1,8 @@
 """A smoothing reference: planar SLAM as a factor graph solved by iSAM2 (GTSAM), on the same
 inputs as the filters. Registered as ``"isam2"`` when the optional ``gtsam`` extra is installed.
 
-Variables: the pose x_k = (x, y, theta) at every control step k (a ``gtsam.Pose2``) and every
+Variables: the pose x_k = (x, y, theta) (a ``gtsam.Pose2``) at every control step k that has a
+measurement (an observation epoch or a compass reading; see "Odometry between poses") and every
 mapped landmark l_j (a 2-D point). Factors, each with the noise the filters assume
 (:class:`lmkf.config.FilterConfig`):
 
@@ -23,6 +24,17 @@ mapped landmark l_j (a 2-D point). Factors, each with the noise the filters assu
   x_k by a between-factor of standard deviation ``lever_arm_sigma`` (once: a second epoch at
   the same step, i.e. two updates without a predict between them, reuses s_k).
 
+Odometry between poses: a step without a measurement gets no pose variable. The odometry from
+the newest pose variable x_a to the next measured step k enters the graph as one between-factor
+x_a -> x_k whose mean is the composition u_a ... u_{k-1} and whose covariance is propagated with
+right perturbations (u = u' u'', Sigma = Ad(u''^-1) Sigma' Ad(u''^-1)^T + Sigma''): the first-order
+marginal of the intermediate poses, which no factor constrains. With a compass reading at every
+step (the simulator's logs) every step keeps its variable and the graph is the one with a pose per
+step; on Victoria Park (compass and laser only at the 7,230 scans of 73,165 steps) it holds one
+pose per scan, as the issue 23 sec. 6 profile asked (the iSAM2 update and the landmark marginals
+grew with the 10x longer pose chain). :meth:`ISAM2SLAM.batch_solve` fills the steps between pose
+variables by composing their odometry onto the optimum of the variable before them.
+
 iSAM2 (Kaess et al., "iSAM2: Incremental smoothing and mapping using the Bayes tree", IJRR
 2012) is updated once at every observation epoch with the factors gathered since the last one.
 Between epochs the current pose and its covariance are predicted as a filter would (eq. (1)
@@ -37,7 +49,15 @@ Bailey's gated nearest neighbour (:mod:`lmkf.association`) with S = Hv P_x Hv^T 
 Hf P_l Hf^T + R built from the *marginals* of the current pose (the prediction above) and of
 each landmark (iSAM2's marginal covariance, in the world frame), without the pose-landmark
 cross-covariance that a smoother does not keep at hand; only landmarks within
-``candidate_range_m`` of the sensor are candidates. A known id seen twice in one epoch:
+``candidate_range_m`` of the sensor are candidates. iSAM2's marginals cost milliseconds each
+and grow with the Bayes tree (computing every candidate's at every epoch took 68 % of the
+Victoria Park run, 3.5 ms each at 100 landmarks), so each candidate's NIS is first computed
+with the last marginal computed for it: a marginal only shrinks as factors are added, so that
+NIS is a lower bound of the exact one, and a candidate whose bound exceeds ``gate_augment``
+for every detection cannot match, nor keep a detection from being new, with the exact marginal
+either. Only the others get this epoch's marginal (and their NIS again): the decisions are
+those of exact marginals for every candidate (up to relinearisation, which can move a marginal
+either way by round-off). A known id seen twice in one epoch:
 the first detection counts, the others are dropped (the one rule of :mod:`lmkf.association`).
 
 Covariances: GTSAM's Pose2 marginals are in the body frame (x * Exp(xi)); they are rotated to
@@ -235,7 +255,11 @@ class ISAM2SLAM(Estimator):
         self._isam = gtsam.ISAM2(params)
         self._graph = gtsam.NonlinearFactorGraph()        # every factor (for the batch solve)
         self._initial = gtsam.Values()                    # every initial value
-        self._odometry: dict[int, tuple] = {}             # graph index -> (k, u, cov) of each odometry factor
+        self._odometry: dict[int, tuple] = {}             # graph index -> (a, b, u, cov) of each odometry factor
+        self._steps: list[tuple] = []                     # (v dt cos G, v dt sin G, dtheta) of every step
+        self._anchor = 0                                  # the step of the newest pose variable
+        self._pending: tuple | None = None                # (u, cov) from the anchor to step k, not in the graph
+        self._n_poses = 1                                 # pose variables in the graph (x_0 ...)
         self._new_factors = gtsam.NonlinearFactorGraph()
         self._new_values = gtsam.Values()
         self._compass_noise = gtsam.noiseModel.Isotropic.Sigma(1, cfg.sigma_theta_rad)
@@ -248,7 +272,9 @@ class ISAM2SLAM(Estimator):
         self._ids: list[int] = []                         # landmark id of map index j
         self._index_of: dict[int, int] = {}
         self._lm = np.zeros((0, 2))                       # landmark means (latest estimate)
-        self._lm_cov: np.ndarray | None = None            # cached world-frame marginals
+        self._lm_cov = np.zeros((0, 2, 2))                # cached world-frame marginals
+        self._lm_cov_epoch = np.zeros(0, dtype=np.int64)  # the epoch each was computed in (-1: none)
+        self._epoch = 0                                   # epochs solved
         self._add(gtsam.PriorFactorPose2(_X(0), gtsam.Pose2(*self._x), self._tight))
         self._insert(_X(0), gtsam.Pose2(*self._x))
         self._solved = False
@@ -265,6 +291,22 @@ class ISAM2SLAM(Estimator):
         self._initial.insert(key, value)
 
     # -- prediction ---------------------------------------------------------------------------
+    def _pose_variable(self) -> int:
+        """The key of x_k, the pose of the current step, created if it does not exist yet: the
+        odometry since the newest pose variable x_a enters the graph as one between-factor
+        x_a -> x_k (module docstring, "Odometry between poses")."""
+        k = self._k
+        if self._pending is not None:
+            u, cov = self._pending
+            a = self._anchor
+            self._odometry[self._graph.size()] = (a, k, u, cov)
+            self._add(gtsam.BetweenFactorPose2(_X(a), _X(k), u, gtsam.noiseModel.Gaussian.Covariance(cov)))
+            self._insert(_X(k), gtsam.Pose2(*self._x))
+            self._pending = None
+            self._anchor = k
+            self._n_poses += 1
+        return _X(k)
+
     def predict(self, control: Control, dt: float) -> None:
         check_control(control, dt)
         cfg = self.config
@@ -283,14 +325,18 @@ class ISAM2SLAM(Estimator):
         c, s = math.cos(dth), math.sin(dth)
         J = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) @ Jw
         cov = J @ self.Q @ J.T + cfg.motion_floor_sigma ** 2 * np.eye(3)
-        self._odometry[self._graph.size()] = (k, u, cov)
-        self._add(gtsam.BetweenFactorPose2(_X(k), _X(k + 1), u, gtsam.noiseModel.Gaussian.Covariance(cov)))
+        if self._pending is None:
+            self._pending = (u, cov)
+        else:                      # compose: x_a^-1 x_k+1 = (x_a^-1 x_k) u, right perturbations
+            u0, cov0 = self._pending
+            A = u.inverse().AdjointMap()
+            self._pending = (u0.compose(u), A @ cov0 @ A.T + cov)
+        self._steps.append((u.x(), u.y(), u.theta()))
         # the causal prediction of the pose and its marginal (as a filter's predict)
         Gv, Gu = motion_jacobians(self._x[2], v, G, dt, D)
         self._P = Gv @ self._P @ Gv.T + Gu @ self.Q @ Gu.T
         self._x = motion(self._x, v, G, dt, D)
         self._k = k + 1
-        self._insert(_X(k + 1), gtsam.Pose2(*self._x))
         self.stats.predictions += 1
 
     def compass(self, heading_rad: float) -> None:
@@ -300,7 +346,7 @@ class ISAM2SLAM(Estimator):
         heading = float(heading_rad)
         if self._heading_fused or not math.isfinite(heading):
             return
-        self._add(gtsam.PoseRotationPrior2D(_X(self._k), gtsam.Rot2(heading), self._compass_noise))
+        self._add(gtsam.PoseRotationPrior2D(self._pose_variable(), gtsam.Rot2(heading), self._compass_noise))
         self._fuse_heading(heading)
         self._heading_fused = True
 
@@ -327,9 +373,9 @@ class ISAM2SLAM(Estimator):
         n0 = len(self._ids)
         epoch: list = []            # this epoch's landmark factors and the values they add
         epoch_values: list = []
+        key = self._pose_variable()  # the epoch's pose, read back after the solve
         if r.shape[0]:
             dec, new_ids = self._associate(r, b, ids)
-            key = _X(k)
             if self._has_offset:
                 key = _S(k)
                 if not self._initial.exists(key):     # a second epoch at step k reuses s_k
@@ -383,26 +429,46 @@ class ISAM2SLAM(Estimator):
         return np.flatnonzero((d <= self.config.candidate_range_m) & (d >= MIN_RANGE_M))
 
     def _nearest(self, r, b, cand):
+        """Gated nearest neighbour against the candidates (module docstring, "Association").
+        Each candidate's NIS is first computed with its last marginal (an upper bound of the
+        current one); only a candidate that some detection could then still match or that
+        could keep it from being new (NIS <= ``gate_augment``) gets this epoch's marginal, and
+        its NIS again: the others cannot take part in a decision with the exact marginal either."""
         lm = self._lm[cand]
         zhat, Hv, Hf = observe_jacobians(self._x, lm, self.offset)
-        Pl = np.stack([self._landmark_cov(int(j)) for j in cand])
-        S = Hv @ self._P @ np.swapaxes(Hv, 1, 2) + Hf @ Pl @ np.swapaxes(Hf, 1, 2) + self.R
+        HPH = Hv @ self._P @ np.swapaxes(Hv, 1, 2) + self.R
         nu = np.empty((r.shape[0], cand.shape[0], 2))
         nu[..., 0] = r[:, None] - zhat[None, :, 0]
         nu[..., 1] = wrap_angle(b[:, None] - zhat[None, :, 1])
-        nis, logdet = nis_and_logdet(nu, np.broadcast_to(S[None], nu.shape + (2,)))
+
+        def nis_of(Pl):
+            S = HPH + Hf @ Pl @ np.swapaxes(Hf, 1, 2)
+            return nis_and_logdet(nu, np.broadcast_to(S[None], nu.shape + (2,)))
+
+        Pl = np.stack([self._landmark_cov(int(j), fresh=False) for j in cand])
+        nis, logdet = nis_of(Pl)
+        stale = np.flatnonzero((nis.min(axis=0) <= self.config.gate_augment)
+                               & (self._lm_cov_epoch[cand] != self._epoch))
+        if stale.size:
+            for i in stale.tolist():
+                Pl[i] = self._landmark_cov(int(cand[i]), fresh=True)
+            nis, logdet = nis_of(Pl)
         local = associate_nearest(nis, logdet, self.config.gate_reject, self.config.gate_augment)
         return np.where(local >= 0, cand[np.maximum(local, 0)], local)
 
-    def _landmark_cov(self, j: int) -> np.ndarray:
-        if self._lm_cov is None:
-            self._lm_cov = np.full((self._lm.shape[0], 2, 2), np.nan)
-        if self._lm_cov.shape[0] < self._lm.shape[0]:
-            pad = np.full((self._lm.shape[0] - self._lm_cov.shape[0], 2, 2), np.nan)
-            self._lm_cov = np.concatenate([self._lm_cov, pad])
-        if not np.isfinite(self._lm_cov[j, 0, 0]):
+    def _landmark_cov(self, j: int, fresh: bool = True) -> np.ndarray:
+        """Landmark j's world-frame marginal covariance: this epoch's (computed by iSAM2 unless
+        already computed in this epoch), or with ``fresh=False`` the last one computed (the
+        current one the first time)."""
+        n = self._lm.shape[0]
+        if self._lm_cov.shape[0] < n:
+            k = n - self._lm_cov.shape[0]
+            self._lm_cov = np.concatenate([self._lm_cov, np.full((k, 2, 2), np.nan)])
+            self._lm_cov_epoch = np.concatenate([self._lm_cov_epoch, np.full(k, -1, dtype=np.int64)])
+        if self._lm_cov_epoch[j] < 0 or (fresh and self._lm_cov_epoch[j] != self._epoch):
             if self._isam.valueExists(_L(j)):
                 self._lm_cov[j] = self._isam.marginalCovariance(_L(j))
+                self._lm_cov_epoch[j] = self._epoch
             else:       # created in this epoch: its initialisation covariance is not needed
                 self._lm_cov[j] = np.eye(2) * 1e6
         return self._lm_cov[j]
@@ -422,12 +488,16 @@ class ISAM2SLAM(Estimator):
             state = self._read(self._isam, len(self._ids))
         except (RuntimeError, _Unusable):
             state = self._repair(epoch, epoch_values, n0)
+            rebuilt = True
         else:
             self._commit(epoch, epoch_values)
+            rebuilt = False
         self._new_factors = gtsam.NonlinearFactorGraph()
         self._new_values = gtsam.Values()
         self._x, self._P, self._lm = state
-        self._lm_cov = None
+        if rebuilt:               # landmarks may have been dropped and their indices reused
+            self._lm_cov_epoch[:] = -1
+        self._epoch += 1
         self._solved = True
         self.solve_time_s += time.perf_counter() - t0
 
@@ -518,14 +588,14 @@ class ISAM2SLAM(Estimator):
         """Replace (in the graph) each odometry factor whose covariance is conditioned worse than
         MAX_ODOMETRY_COND by one with (largest eigenvalue / MAX_ODOMETRY_COND) added on its
         diagonal."""
-        for index, (k, u, cov) in self._odometry.items():
+        for index, (a, b, u, cov) in self._odometry.items():
             w = np.linalg.eigvalsh(cov)
             if w[-1] <= MAX_ODOMETRY_COND * w[0]:
                 continue
             cov = cov + (w[-1] / MAX_ODOMETRY_COND) * np.eye(3)
-            self._odometry[index] = (k, u, cov)
+            self._odometry[index] = (a, b, u, cov)
             self._graph.replace(index, gtsam.BetweenFactorPose2(
-                _X(k), _X(k + 1), u, gtsam.noiseModel.Gaussian.Covariance(cov)))
+                _X(a), _X(b), u, gtsam.noiseModel.Gaussian.Covariance(cov)))
             self.stats.factors_floored += 1
 
     def _drop_epoch_landmarks(self, n0: int) -> None:
@@ -542,7 +612,9 @@ class ISAM2SLAM(Estimator):
     def batch_solve(self, max_iterations: int = 100):
         """Levenberg-Marquardt on the whole graph (every factor so far), from iSAM2's estimate
         (pending factors included). Returns (poses (k+1, 3) of x_0..x_k, landmark ids (n,),
-        landmark means (n, 2))."""
+        landmark means (n, 2)). A step without a pose variable (module docstring, "Odometry
+        between poses") gets the optimum of the variable before it composed with its odometry."""
+        self._pose_variable()
         values = gtsam.Values(self._isam.calculateEstimate()) if self._solved else gtsam.Values()
         for key in self._initial.keys():
             if not values.exists(key):
@@ -553,7 +625,14 @@ class ISAM2SLAM(Estimator):
         params.setRelativeErrorTol(1e-10)
         params.setAbsoluteErrorTol(1e-10)
         res = gtsam.LevenbergMarquardtOptimizer(self._graph, values, params).optimize()
-        poses = np.array([[q.x(), q.y(), q.theta()] for q in (res.atPose2(_X(i)) for i in range(self._k + 1))])
+        poses = np.empty((self._k + 1, 3))
+        q = res.atPose2(_X(0))
+        for i in range(self._k + 1):
+            if i and res.exists(_X(i)):
+                q = res.atPose2(_X(i))
+            elif i:
+                q = q.compose(gtsam.Pose2(*self._steps[i - 1]))
+            poses[i] = q.x(), q.y(), q.theta()
         n = len(self._ids)
         lm = np.array([res.atPoint2(_L(j)) for j in range(n)], dtype=float).reshape(n, 2)
         return poses, np.asarray(self._ids, dtype=np.int64), lm
@@ -582,4 +661,5 @@ class ISAM2SLAM(Estimator):
 
     @property
     def state_size(self) -> int:
-        return 3 * (self._k + 1) + 2 * len(self._ids)
+        """3 per pose variable (module docstring, "Odometry between poses") + 2 per landmark."""
+        return 3 * (self._n_poses + (self._pending is not None)) + 2 * len(self._ids)

@@ -19,7 +19,13 @@ TARGET_LMKF_REALTIME = 100.0
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     import lmkf_gym.lmkf as lmkf
-    parser.add_argument("--estimators", default=",".join(lmkf.ESTIMATORS))
+    # the opt-in map builders (isam2, minutes on the whole run) have their own benchmark; dead
+    # reckoning (opt-in, no map) stays: its row is the floor of the replay loop
+    default = [n for n in lmkf.ESTIMATORS
+               if not (lmkf.estimator_class(n).opt_in and lmkf.estimator_class(n).builds_map)]
+    parser.add_argument("--estimators", default=",".join(default),
+                        help="comma-separated (default: every estimator but the opt-in map builders; the "
+                             "isam2 smoother's whole run is `bench smoother-victoria-park`)")
     parser.add_argument("--max-scans", type=int, default=None)
     parser.add_argument("--data", default=None)
     parser.add_argument("--json", action="store_true")

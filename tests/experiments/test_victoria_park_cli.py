@@ -156,6 +156,60 @@ def test_bench_victoria_park_json_smoke(capsys):
     assert isinstance(out["lmkf_target_met"], bool)
 
 
+def test_bench_victoria_park_leaves_the_opt_in_smoother_to_its_own_benchmark(capsys):
+    """Issue 23 sec. 6: ``bench victoria-park`` (and so ``bench all``) ran isam2's whole run,
+    tens of minutes; its default is now every estimator that is not ``opt_in``, and
+    ``bench smoother-victoria-park`` runs isam2 beside LMKF with the time ratio and both errors."""
+    import argparse
+
+    import lmkf_gym.lmkf as lmkf
+    from lmkf_gym.experiments.bench import victoria_park as bvp
+    p = argparse.ArgumentParser()
+    bvp.add_arguments(p)
+    default = p.parse_args([]).estimators.split(",")
+    assert "isam2" not in default and "lmkf" in default and "dead_reckoning" in default
+    assert set(default) == {n for n in lmkf.ESTIMATORS
+                            if not (lmkf.estimator_class(n).opt_in and lmkf.estimator_class(n).builds_map)}
+    if "isam2" not in lmkf.ESTIMATORS:
+        pytest.skip("needs the gtsam extra")
+    assert main(["bench", "smoother-victoria-park", "--max-scans", "60", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["scans"] == 60 and out["lmkf"]["runtime_s"] > 0 and out["isam2"]["runtime_s"] > 0
+    assert out["isam2_over_lmkf"] == pytest.approx(out["isam2"]["runtime_s"] / out["lmkf"]["runtime_s"])
+    assert np.isfinite(out["isam2"]["rmse_position_m"]) and np.isfinite(out["isam2"]["batch_rmse_position_m"])
+    assert out["target_met"] == (out["isam2_over_lmkf"] <= 10.0)
+
+
+def test_bench_all_reports_its_total_time_against_the_budget(capsys, monkeypatch):
+    """``bench all`` runs the default benchmarks (not the opt-in ones) and ends with a
+    ``bench_all`` line: each one's seconds, the total and whether it met the budget."""
+    import types
+
+    import lmkf_gym.experiments.bench as bench
+    ran = []
+
+    def fake(name, seconds):
+        def main(args):
+            ran.append(name)
+            bench_clock[0] += seconds
+            print(json.dumps({name: True}))
+            return 0
+        return types.SimpleNamespace(main=main, add_arguments=lambda p: p.add_argument("--json", action="store_true"))
+
+    bench_clock = [0.0]
+    monkeypatch.setattr(bench.time, "perf_counter", lambda: bench_clock[0])
+    monkeypatch.setattr(bench, "_module", lambda name: fake(name, 100.0 if name == "victoria_park" else 10.0))
+    assert main(["bench", "all", "--json"]) == 0
+    lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
+    assert ran == list(bench.BENCHMARKS) and "smoother_victoria_park" not in ran
+    summary = lines[-1]["bench_all"]
+    assert summary["total_s"] == 140.0 and summary["seconds"]["victoria_park"] == 100.0
+    assert summary["budget_s"] == bench.BUDGET_S == 600.0 and summary["budget_met"] is True
+    monkeypatch.setattr(bench, "_module", lambda name: fake(name, 200.0))
+    assert main(["bench", "all"]) == 0
+    assert capsys.readouterr().out.splitlines()[-1].endswith("budget 600 s NOT met")
+
+
 def test_trajectories_load_in_evo_and_give_the_table_rmse(tmp_path, capsys):
     fi = pytest.importorskip("evo.tools.file_interface")
     from evo.core import metrics as em

@@ -59,7 +59,8 @@ def _hand_batch(log, cfg):
         for k in range(K):
             u, W = between[k]
             out.append(W @ _logmap(_compose_inv(u, _compose_inv(X[k], X[k + 1]))))
-            out.append([math.remainder(X[k, 2] - log.heading[k], 2 * math.pi) / cfg.sigma_theta_rad])
+            if np.isfinite(log.heading[k]):
+                out.append([math.remainder(X[k, 2] - log.heading[k], 2 * math.pi) / cfg.sigma_theta_rad])
         for k, r, b, i in zip(log.det_step, log.det_range, log.det_bearing, log.det_id):
             d = Lm[col[int(i)]] - X[k, :2]
             out.append([math.remainder(math.atan2(d[1], d[0]) - X[k, 2] - b, 2 * math.pi) / cfg.sigma_phi_rad,
@@ -85,6 +86,37 @@ def test_batch_solve_agrees_with_a_hand_built_batch_solve_on_a_tiny_scene():
     np.testing.assert_allclose(res.smoothed_map_means[order], lm, atol=1e-6)
     assert res.metrics["batch_rmse_position_m"] < res.metrics["rmse_position_m"]
 
+
+
+def test_steps_without_a_measurement_share_one_composed_odometry_factor():
+    """Compass and detections only at the epochs (every 20 steps, as on Victoria Park): one pose
+    variable per epoch, the odometry between them one factor (its covariance propagated to
+    first order). At the epochs the batch optimum equals the dense graph's (a pose per step,
+    the hand-built solve) to the first-order error of that marginal; between them the poses
+    are the odometry composed onto the epoch's optimum."""
+    import dataclasses
+    noise = lmkf.NoiseConfig.from_degrees(sigma_v_mps=0.2, sigma_G_deg=3.0, sigma_theta_deg=3.0)
+    log = square_log(1200).truncated(81).with_noise(noise, 5)
+    heading = np.full(log.n_steps, np.nan)
+    heading[log.obs_steps] = log.heading[log.obs_steps]
+    log = dataclasses.replace(log, heading=heading)
+    from lmkf_gym.lmkf.replay import build_estimator
+    est = build_estimator("isam2", log)
+    res = lmkf.replay(log, est)
+    assert est.state_size == 3 * (log.obs_steps.shape[0] + 1) + 2 * est.n_landmarks   # + the last step
+    poses, ids, lm = _hand_batch(log, est.config)
+    at = log.obs_steps
+    d = res.smoothed_pose[at] - poses[at]
+    assert np.abs(d).max() < 2e-3, np.abs(d).max()                  # measured: < 2e-3 (m, rad)
+    np.testing.assert_allclose(res.smoothed_map_means[np.argsort(res.map_ids)], lm, atol=5e-3)   # 2.5e-3 m
+    k = at[1] + 7                                  # between two epochs: composed odometry
+    p = res.smoothed_pose[at[1]].copy()
+    for i in range(at[1], k):
+        v, G, dt = log.speed[i], log.steering[i], log.dt[i]
+        u = np.array([v * dt * math.cos(G), v * dt * math.sin(G)])
+        c, s = math.cos(p[2]), math.sin(p[2])
+        p = np.array([p[0] + c * u[0] - s * u[1], p[1] + s * u[0] + c * u[1], p[2] + v * dt * math.sin(G) / est.config.wheelbase_m])
+    np.testing.assert_allclose(res.smoothed_pose[k, :2], p[:2], atol=1e-9)
 
 
 def test_isam2_estimate_equals_the_batch_optimum_of_the_same_graph():
@@ -119,6 +151,32 @@ def test_noise_free_log_reproduces_the_truth():
     assert res.metrics["batch_rmse_position_m"] < 1e-6
     assert np.all(np.abs(res.pose[:, 2] - log.true_pose[:, 2]) < 1e-6)
     assert res.metrics["landmarks"] == res.metrics["landmarks_matched"] > 40
+
+
+def test_association_computes_only_the_marginals_a_decision_needs(monkeypatch):
+    """Unknown ids: the candidates' NIS with their last marginals bounds the exact NIS from
+    below, so only the candidates some detection could still match (NIS <= gate_augment) get
+    this epoch's marginal. The same decisions, hence the same run, as computing every
+    candidate's marginal at every epoch, with a fraction of the marginals."""
+    from lmkf_gym.lmkf.isam2 import ISAM2SLAM
+    log = square_log(1200).with_noise(lmkf.NoiseConfig(), 3)
+    calls = []
+    real = gtsam.ISAM2.marginalCovariance
+
+    def counted(self, key):
+        calls.append(key)
+        return real(self, key)
+    monkeypatch.setattr(gtsam.ISAM2, "marginalCovariance", counted)
+    lean = lmkf.replay(log, "isam2", estimator_config=dict(known_association=False))
+    n_lean = len(calls)
+    original = ISAM2SLAM._landmark_cov
+    monkeypatch.setattr(ISAM2SLAM, "_landmark_cov", lambda self, j, fresh=True: original(self, j, fresh=True))
+    calls.clear()
+    every = lmkf.replay(log, "isam2", estimator_config=dict(known_association=False))
+    for key in ("pose", "position_cov", "smoothed_pose", "map_means", "map_covs"):
+        np.testing.assert_array_equal(getattr(lean, key), getattr(every, key))
+    assert lean.metrics["landmarks_spurious"] == 0 and lean.metrics["landmarks"] > 40
+    assert n_lean < 0.4 * len(calls), (n_lean, len(calls))          # measured: 503 of 1,981
 
 
 def test_recorded_estimate_is_causal():
