@@ -300,6 +300,10 @@ def test_the_committed_study_export_rebuilds_its_whole_database(tmp_path, capsys
     # the defaults: --csv docs/results/sweep_rows.csv.gz --log-dir docs/results/study_logs
     assert cli.main(["results", "import", "--db", str(tmp_path / "s.db")]) == 0
     assert "31600 rows imported, 0 already present, 0 of other configurations left out" in capsys.readouterr().out
+    # and its export is the committed file again, byte for byte
+    import gzip
+    assert cli.main(["results", "export", "--db", str(tmp_path / "s.db"), "--out", str(tmp_path / "re.csv")]) == 0
+    assert (tmp_path / "re.csv").read_bytes() == gzip.open("docs/results/sweep_rows.csv.gz").read()
 
 
 def _export_digests(name):
