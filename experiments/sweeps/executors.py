@@ -22,13 +22,12 @@ import uuid
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 
-from tqdm import tqdm
-
 from lmkf_gym.experiments.sweeps import logs as logs_mod
 from lmkf_gym.experiments.sweeps.plan import Plan
 from lmkf_gym.experiments.sweeps.store import StoreError
 from lmkf_gym.experiments.sweeps.worker import run_chunk
 from lmkf_gym.lmkf.log import SensorLog
+from lmkf_gym.lmkf.progress import progress_bar
 
 BLAS_ENV = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "BLIS_NUM_THREADS",
             "VECLIB_MAXIMUM_THREADS", "NUMEXPR_NUM_THREADS")
@@ -333,8 +332,8 @@ def execute(plan: Plan, store, *, workers=1, client=None, kind="replay", options
     code_version = code_version or git_version()
     summary = Summary(plan.n_total, plan.n_skipped, log_s=plan.log_seconds)
     n_pending = sum(len(t) for _, t in plan.chunks)
-    bar = tqdm(total=n_pending, unit="run", disable=not progress or n_pending == 0, dynamic_ncols=True,
-               mininterval=0.5 if sys.stderr.isatty() else 30.0, desc="sweep")
+    bar = progress_bar(total=n_pending, unit="run", disable=not progress or n_pending == 0, dynamic_ncols=True,
+                       mininterval=0.5 if sys.stderr.isatty() else 30.0, desc="sweep")   # a log: a line per 30 s
     t0 = time.perf_counter()
 
     def on_rows(rows):
