@@ -59,3 +59,19 @@ def test_speedup_must_be_a_positive_integer(tmp_path):
         with pytest.raises(ValueError, match="speedup must be an integer >= 1"):
             TimeLapseVideo(env, str(tmp_path / "v"), speedup=bad)
     env.close()
+
+
+def test_evaluate_video_writes_one_video_without_a_false_overwrite_warning(tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-m", "lmkf_gym.experiments.cli", "evaluate", "--policy", "follower", "--episodes", "1",
+         "--video", str(tmp_path / "videos"), "--world-kwargs", json.dumps({"route_length_m": 60, "n_corners": 3}),
+         "--json"], capture_output=True, text=True, timeout=300, env=dict(os.environ))
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "Overwriting" not in out.stderr
+    assert json.loads(out.stdout)["episodes"] == 1
+    assert [p.name for p in (tmp_path / "videos").iterdir()] == ["lmkf_d0-episode-0.mp4"]
