@@ -160,3 +160,17 @@ def test_every_module_that_imports_mujoco_chooses_the_backend_first():
         out, err = p.communicate(timeout=300)
         assert p.returncode == 0, (m, err[-2000:])
         assert out.strip() == f"MUJOCO_GL at import: {expected}", m
+
+
+def test_a_context_that_cannot_be_created_gives_the_same_clear_error(monkeypatch):
+    import mujoco
+
+    from lmkf_gym.envs import render
+    from lmkf_gym.models.gl_backend import RenderingUnavailable
+
+    def fail(*_a, **_k):   # what mujoco.egl raises with libEGL present but no EGL vendor
+        raise ImportError("Cannot initialize a EGL device display.")
+
+    monkeypatch.setattr(mujoco, "Renderer", fail)
+    with pytest.raises(RenderingUnavailable, match="Cannot initialize a EGL device display.*apt-get install libegl1"):
+        render.open_renderer(None, 64, 64)
