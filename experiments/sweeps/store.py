@@ -24,13 +24,14 @@ Tables
     tasks a running sweep has taken (``owner``, ``expires_at``): two sweeps on one database
     share the work; a live sweep renews its claims, a killed one's expire after ``ttl_s``.
 
-Row checksums: every row of ``configs``, ``runs``, ``curves`` and ``nees_curves`` carries a
+Row checksums: every row of ``configs``, ``runs``, ``curves``, ``nees_curves`` and ``sweeps`` carries a
 ``checksum``, the SHA-256 (32 hex digits) of its table, column names and stored values (the
 rowid and the checksum itself left out; :func:`row_checksum`), written in the transaction that
 inserts the row. SQLite checks its pages' structure, not their contents: bytes changed inside
 a row's payload pass ``PRAGMA quick_check`` but not the checksum. Every read that feeds a report,
 figure or export (:meth:`ResultsStore.rows`, :meth:`~ResultsStore.configs`,
-:meth:`~ResultsStore.curves`, :meth:`~ResultsStore.nees_curves`) verifies the rows it reads and
+:meth:`~ResultsStore.curves`, :meth:`~ResultsStore.nees_curves`, :meth:`~ResultsStore.sweeps`)
+verifies the rows it reads and
 raises :class:`ChecksumError` naming the rows that fail; ``results check`` lists them and its
 salvage leaves only them out. Rows of a database written before the checksums (the column is
 added, empty, when such a file is opened for writing) are *unverified*: read as before and
@@ -129,7 +130,7 @@ CREATE TABLE IF NOT EXISTS sweeps (
     started_at REAL NOT NULL, finished_at REAL NOT NULL, preset TEXT NOT NULL, argv TEXT NOT NULL,
     workers TEXT NOT NULL, n_planned INTEGER NOT NULL, n_skipped INTEGER NOT NULL, n_ok INTEGER NOT NULL,
     n_failed INTEGER NOT NULL, interrupted INTEGER NOT NULL, wall_s REAL NOT NULL, replay_s REAL NOT NULL,
-    log_s REAL NOT NULL, code_version TEXT NOT NULL
+    log_s REAL NOT NULL, code_version TEXT NOT NULL, checksum TEXT
 );
 CREATE TABLE IF NOT EXISTS claims (
     config_hash TEXT NOT NULL, estimator TEXT NOT NULL, seed INTEGER NOT NULL,
@@ -160,7 +161,7 @@ class ChecksumError(DamagedStoreError):
 #: tables whose rows carry a checksum, and the columns that name a row in messages
 CHECKSUM_TABLES = {"configs": ("config_hash",), "runs": ("config_hash", "estimator", "seed"),
                    "curves": ("config_hash", "estimator", "seed"),
-                   "nees_curves": ("config_hash", "estimator", "seed")}
+                   "nees_curves": ("config_hash", "estimator", "seed"), "sweeps": ("started_at", "preset")}
 
 
 def row_checksum(table: str, names, values) -> str:
@@ -546,11 +547,13 @@ class ResultsStore:
         cols = ("started_at", "finished_at", "preset", "argv", "workers", "n_planned", "n_skipped", "n_ok",
                 "n_failed", "interrupted", "wall_s", "replay_s", "log_s", "code_version")
         with self.transaction():
-            self.conn.execute(f"INSERT INTO sweeps ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})",
-                              tuple(rec[c] for c in cols))
+            cur = self.conn.execute(f"INSERT INTO sweeps ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})",
+                                    tuple(rec[c] for c in cols))
+            self._seal("sweeps", cur.lastrowid)
 
     def sweeps(self) -> list[dict]:
-        return [dict(r) for r in self.conn.execute("SELECT * FROM sweeps ORDER BY started_at")]
+        return [_without_checksum(r) for r in
+                self._verified("sweeps", self.conn.execute("SELECT * FROM sweeps ORDER BY started_at"))]
 
     def delete_failed(self, config_hashes=None) -> int:
         """Delete failed rows (of the given configurations, or all) so that they are retried."""

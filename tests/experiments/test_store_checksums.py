@@ -90,7 +90,7 @@ def test_a_database_written_before_the_checksums_reads_as_unverified(tmp_path, c
     db = tmp_path / "old.db"
     _fill(db, n=5)
     conn = sqlite3.connect(db)
-    for table in ("configs", "runs", "curves", "nees_curves"):   # the schema before the checksums
+    for table in ("configs", "runs", "curves", "nees_curves", "sweeps"):   # the schema before the checksums
         conn.execute(f"ALTER TABLE {table} DROP COLUMN checksum")
     conn.commit()
     conn.close()
@@ -110,3 +110,17 @@ def test_the_rows_a_report_reads_carry_no_checksum_column(tmp_path):
     _fill(db, n=2)
     with open_store(db, readonly=True) as s:
         assert all("checksum" not in r for r in s.rows() + s.configs())
+
+
+def test_a_changed_sweep_record_is_refused_by_the_report_s_read(tmp_path):
+    db = tmp_path / "r.db"
+    _fill(db, n=2)
+    rec = dict(started_at=1.0, finished_at=2.0, preset="fig4", argv="sweep --preset fig4", workers="1",
+               n_planned=2, n_skipped=0, n_ok=2, n_failed=0, interrupted=0, wall_s=1.0, replay_s=0.5,
+               log_s=0.0, code_version="abc")
+    with open_store(db) as s:
+        s.add_sweep(**rec)
+        assert s.sweeps()[0]["replay_s"] == 0.5 and "checksum" not in s.sweeps()[0]
+    _patch(db, b"sweep --preset fig4", b"sweep --preset fig7")
+    with open_store(db, readonly=True) as s, pytest.raises(ChecksumError, match=r"sweeps row\(s\) fail.*\(1.0, 'fig4'\)"):
+        s.sweeps()
