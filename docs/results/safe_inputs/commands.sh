@@ -13,3 +13,9 @@ PYTHONPATH=tests/checkout python docs/results/safe_inputs/log_digests.py
 # 3. the cost of the row checksums (old and new store alternated in one run)
 OLD_STORE=$OLD/experiments/sweeps/store.py python docs/results/safe_inputs/bench_store.py 4000
 #    measured: old add_rows 45 us/row, reads 21.5 us/row; new 98 and 42.8 (ratios 2.20, 1.99)
+# 4. CPU time of building world models, old (MJCF text) vs new (MjSpec), min of 3, two rounds
+python docs/results/safe_inputs/build_time.py $OLD/tests/checkout tests/checkout
+#    measured: old pool 52 ms, closed_loop 4 ms, 10000 trees 225 ms; new 101 ms, 5 ms, 863 ms
+#    (the largest procedural pool: 1890 trees + 2 x 630 clutter geoms). MjSpec's add_geom on the
+#    world body costs more the more geoms it holds once a child body (the car) exists: 17.6 us a
+#    geom at 10,000 against 12.2 us in a spec without a body (docs/results/safe_inputs/, ad hoc)
