@@ -136,7 +136,10 @@ def world_spec(scenario, params: CarParams | None = None, *, render_width: int =
 
 
 def world_xml(scenario, params: CarParams | None = None, **kw) -> str:
-    """MJCF text of :func:`world_spec` (MuJoCo's own writer: names and values escaped)."""
+    """MJCF text of :func:`world_spec`, for viewing and sharing (MuJoCo's own writer: names and
+    values escaped). The writer keeps 6 significant digits, so the text compiles to the same
+    world within 5e-5 m (closed_loop: tree positions) and 2e-7 in the clutter's quaternions;
+    :func:`build_model` compiles the spec itself, exactly."""
     return world_spec(scenario, params, **kw).to_xml()
 
 

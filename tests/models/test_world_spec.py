@@ -98,3 +98,12 @@ def test_scenario_sizes_are_capped_with_the_field_named(tmp_path, monkeypatch):
     monkeypatch.setattr(scn, "MAX_FILE_BYTES", 1000)
     with pytest.raises(ScenarioFormatError, match="larger than MAX_FILE_BYTES = 1000 bytes"):
         load_scenario(_write(tmp_path))
+
+
+def test_the_mjcf_text_compiles_to_the_same_world_within_its_printed_digits():
+    sc = load_scenario("closed_loop")
+    exact, text = build_model(sc), mujoco.MjModel.from_xml_string(world_xml(sc))
+    assert text.ngeom == exact.ngeom and text.nbody == exact.nbody
+    np.testing.assert_allclose(text.geom_pos, exact.geom_pos, rtol=0, atol=6e-5)
+    np.testing.assert_allclose(text.geom_size, exact.geom_size, rtol=0, atol=1e-9)
+    np.testing.assert_array_equal(text.opt.gravity, exact.opt.gravity)
