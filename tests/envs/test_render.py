@@ -63,15 +63,15 @@ def test_the_car_the_route_ahead_and_the_estimate_are_visible(camera):
 def test_record_video_of_a_random_world_slam_episode(tmp_path):
     pytest.importorskip("moviepy")
     env = gym.make("LMKF/CarSlamNav-v0", scenario="random", render_mode="rgb_array", max_episode_steps=15)
-    env = gym.wrappers.RecordVideo(env, str(tmp_path), episode_trigger=lambda i: True, disable_logger=True)
+    env = gym.wrappers.RecordVideo(env, str(tmp_path / "videos"), episode_trigger=lambda i: True, disable_logger=True)
     env.reset(seed=1)
     done = False
     while not done:
         *_, term, trunc, _ = env.step(np.array([1.0, 0.0]))
         done = term or trunc
     env.close()
-    videos = [f for f in os.listdir(tmp_path) if f.endswith(".mp4")]
-    assert videos and os.path.getsize(tmp_path / videos[0]) > 1000
+    videos = [f for f in os.listdir(tmp_path / "videos") if f.endswith(".mp4")]
+    assert videos and os.path.getsize(tmp_path / "videos" / videos[0]) > 1000
 
 
 def test_the_estimate_and_the_map_read_beside_the_car_at_the_default_scale():
