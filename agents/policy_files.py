@@ -35,8 +35,12 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import pickle
+import shutil
+import zipfile
 
 import numpy as np
+from gymnasium import spaces
 
 FORMAT = "lmkf-gym-ppo-policy"
 VERSION = 1
@@ -95,8 +99,6 @@ def is_pickled(path: str) -> bool:
 # -- writing ---------------------------------------------------------------------------------------
 def _space_spec(space) -> tuple[dict, dict]:
     """(JSON part, arrays) of a gymnasium Box or Dict of Boxes."""
-    from gymnasium import spaces
-
     def box(name, b):
         if not isinstance(b, spaces.Box):
             raise PolicyFormatError(f"space {name!r}: only Box spaces are stored, got {type(b).__name__}")
@@ -117,6 +119,7 @@ def save(directory: str, model, vecnormalize=None, *, optimizer: bool = True) ->
     """Write ``model`` (a ``stable_baselines3.PPO`` with a ``MultiInputPolicy``) and the
     observation statistics of ``vecnormalize`` (a ``VecNormalize``, or None for raw observations)
     into ``directory`` in this format; ``policy.json`` last. Returns the directory."""
+    # optional extra: torch (lmkf-gym[rl])
     import torch
 
     policy = model.policy
@@ -188,8 +191,6 @@ def _check_type(value, kind, field, path):
 def _check_size(path: str) -> None:
     """PolicyFormatError if ``path`` is larger than :data:`MAX_FILE_BYTES`, or is a zip whose
     members inflate to more (a zip bomb: weights.pt and .npz files are zips)."""
-    import zipfile
-
     size = os.path.getsize(path)
     inflated = 0
     if zipfile.is_zipfile(path):
@@ -334,8 +335,6 @@ def check(directory: str, *, trust_pickle: bool = False) -> str:
 
 def spaces_from(spec: dict, arrays: dict):
     """(observation Dict space, action Box) rebuilt from the spec and the stored bounds."""
-    from gymnasium import spaces
-
     obs = spaces.Dict({k: spaces.Box(arrays[f"obs.{k}.low"], arrays[f"obs.{k}.high"], dtype=np.dtype(s["dtype"]))
                        for k, s in spec["observation_space"].items()})
     action = spaces.Box(arrays["action.low"], arrays["action.high"], dtype=np.dtype(spec["action_space"]["dtype"]))
@@ -344,6 +343,7 @@ def spaces_from(spec: dict, arrays: dict):
 
 def policy_kwargs(spec: dict) -> dict:
     """The SB3 ``policy_kwargs`` of the stored network (``net_arch``, activation, optimizer settings)."""
+    # optional extra: torch (lmkf-gym[rl])
     import torch
 
     opt = {k: (tuple(v) if isinstance(v, list) else v) for k, v in spec.get("optimizer_kwargs", {}).items()}
@@ -353,8 +353,7 @@ def policy_kwargs(spec: dict) -> dict:
 
 
 def _torch_load(directory: str, name: str):
-    import pickle
-
+    # optional extra: torch (lmkf-gym[rl])
     import torch
 
     path = os.path.join(directory, name)
@@ -398,6 +397,7 @@ def obs_statistics(spec: dict, arrays: dict) -> dict:
 def restore_vecnormalize(venv, directory: str, *, training: bool = True):
     """``VecNormalize(venv)`` with ``directory``'s statistics and settings (train's resume and
     ``--init-policy``); the statistics keep updating when ``training``."""
+    # optional extra: stable_baselines3 (lmkf-gym[rl])
     from stable_baselines3.common.vec_env import VecNormalize
 
     spec = read_spec(directory)
@@ -415,6 +415,7 @@ def restore_vecnormalize(venv, directory: str, *, training: bool = True):
 
 def load(directory: str):
     """(SB3 policy in evaluation mode, spec, arrays) of a directory in this format."""
+    # optional extra: stable_baselines3 (lmkf-gym[rl])
     from stable_baselines3.common.policies import MultiInputActorCriticPolicy
 
     spec = read_spec(directory)
@@ -431,8 +432,8 @@ def load(directory: str):
 def load_pickled(path: str, *, trust_pickle: bool = False):
     """(PPO model, VecNormalize) from stable-baselines3's pickled files; refused unless
     ``trust_pickle`` (they run code), and refused when the statistics file is missing."""
-    import pickle
 
+    # optional extra: stable_baselines3 (lmkf-gym[rl])
     from stable_baselines3 import PPO
 
     check(path, trust_pickle=trust_pickle)
@@ -447,8 +448,6 @@ def load_pickled(path: str, *, trust_pickle: bool = False):
 def convert_pickled(src: str, dest: str, *, trust_pickle: bool = False) -> str:
     """Write the pickled policy ``src`` (trusted: ``trust_pickle``) into ``dest`` in this format,
     with its Adam state; copies ``src``'s JSON/CSV side files (config.json, curve.csv, ...)."""
-    import shutil
-
     model, vn = load_pickled(src, trust_pickle=trust_pickle)
     save(dest, model, vn)
     if os.path.isdir(src):
@@ -462,8 +461,6 @@ def convert_pickled(src: str, dest: str, *, trust_pickle: bool = False) -> str:
 
 def copy(src: str, dest: str) -> str:
     """Copy the policy files of ``src`` (checked) into ``dest``, ``policy.json`` last."""
-    import shutil
-
     spec = read_spec(src)
     os.makedirs(dest, exist_ok=True)
     for name in spec["sha256"]:

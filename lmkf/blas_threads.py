@@ -17,17 +17,15 @@ import ctypes
 import glob
 import os
 
+import scipy
+import scipy.linalg.blas  # noqa: F401  (loads the library)
+
 _UNSET = object()
 _setter = _UNSET
 
 
 def _find_setter():
     """``openblas_set_num_threads_local`` of scipy's OpenBLAS, or None."""
-    try:
-        import scipy
-        import scipy.linalg.blas  # noqa: F401  (loads the library)
-    except ImportError:
-        return None
     paths = []
     try:
         with open("/proc/self/maps") as maps:

@@ -161,6 +161,7 @@ class Estimator(abc.ABC):
         parts = getattr(self, "_innovations", None)
         if not parts:
             return np.zeros((0, 0))
+        # deferred: loads scipy, kept out of the command's parser
         from scipy.linalg import block_diag
         return block_diag(*[np.asarray(S, dtype=float) for _, S in parts])
 

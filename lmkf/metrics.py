@@ -28,9 +28,12 @@ NaN errors (steps without truth) are ignored by every average.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
+
+from lmkf_gym.lmkf.angles import wrap_angle
 
 
 def position_errors(estimated_xy, true_xy) -> np.ndarray:
@@ -415,8 +418,6 @@ def rpe(estimated, reference, delta: float = 10.0, unit: str = "m") -> tuple[Tra
     where either is not finite are dropped before the pairs are formed. With no pair (a path
     shorter than ``delta``) both RMSEs are NaN.
     """
-    from lmkf_gym.lmkf.angles import wrap_angle
-
     est, ref, ok = _finite_rows(estimated, reference)
     if est.shape[1] != 3:
         raise ValueError("RPE needs poses (K, 3) with headings")
@@ -473,7 +474,6 @@ class _quiet:
     """Silence numpy's 'mean of empty slice' warnings inside nan-reductions."""
 
     def __enter__(self):
-        import warnings
         self._w = warnings.catch_warnings()
         self._w.__enter__()
         warnings.simplefilter("ignore", RuntimeWarning)

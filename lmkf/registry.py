@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+import numbers
 
 # name -> (module, class). Imported lazily so that importing lmkf stays cheap.
 _REGISTRY: dict[str, tuple[str, str]] = {
@@ -109,7 +110,6 @@ def build(name: str, noise=None, *, wheelbase_m=None, sensor_offset_m=None, init
 
 
 def _seed(seed) -> int:
-    import numbers
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or int(seed) < 0:
         raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
     return int(seed)

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lmkf_gym.lmkf import metrics as M
+from lmkf_gym.lmkf import metrics as M, trajectory_io
 from lmkf_gym.lmkf.estimator import Detections, Estimator
 from lmkf_gym.lmkf.feeding import Feeder
 from lmkf_gym.lmkf.log import SensorLog
@@ -99,8 +99,6 @@ class RunResult:
         (:func:`lmkf.trajectory_io.write_run`) in ``directory`` (checked by
         :func:`lmkf.trajectory_io.prepare_directory`); ``stem`` defaults to
         ``{estimator}_seed{seed}``. Returns {"estimate" | "truth" | "map": path}."""
-        from lmkf_gym.lmkf import trajectory_io
-
         d = trajectory_io.prepare_directory(directory, "directory")
         stem = stem or f"{self.estimator}_seed{self.seed if self.seed is not None else 'none'}"
         t = self.t if self.t is not None else np.arange(self.n_steps, dtype=float)

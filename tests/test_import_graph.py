@@ -20,6 +20,7 @@ from __future__ import annotations
 import ast
 import functools
 import os
+import re
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 FOLDERS = ("models", "lmkf", "envs", "agents", "experiments")
@@ -50,8 +51,9 @@ MODULES = _modules()
 
 class Import:
     def __init__(self, module, line, targets, in_function, text):
-        self.module, self.line, self.targets, self.in_function, self.text = (
-            module, line, targets, in_function, text)
+        self.module, self.line, self.targets, self.text = module, line, targets, text
+        self.in_function = bool(in_function)
+        self.function = in_function or None   # the name of the outermost function around it
 
 
 def _project_module(name: str) -> str | None:
@@ -77,7 +79,8 @@ def _imports(module: str, path: str) -> list[Import]:
         return above
 
     def visit(node, in_function):
-        fn = in_function or isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
+        fn = in_function or (getattr(node, "name", "<lambda>")
+                             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)) else "")
         for name, value in ast.iter_fields(node):
             items = value if isinstance(value, list) else [value]
             prev, run = None, []
@@ -106,17 +109,39 @@ def _imports(module: str, path: str) -> list[Import]:
                     visit(child, fn)
                 prev = child
 
-    visit(tree, False)
+    visit(tree, "")
     return out
 
 
 IMPORTS = {m: _imports(m, p) for m, p in MODULES.items()}
 
 
+#: functions of lmkf.registry that import estimator modules by name (importlib)
+_REGISTRY_LOADERS = {"estimator_class", "slam_estimators", "build", "make_estimator"}
+
+
+def _dynamic(path: str) -> set[str]:
+    """The estimator modules a module imports at its top by calling the registry there (e.g.
+    ``LABELS = {n: estimator_class(n).label ...}``): the registry imports them by name."""
+    with open(path, encoding="utf-8") as f:
+        tree = ast.parse(f.read())
+    top = [n for n in tree.body if not isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
+    calls = {getattr(c.func, "id", getattr(c.func, "attr", None)) for n in top for c in ast.walk(n)
+             if isinstance(c, ast.Call)}
+    if not calls & _REGISTRY_LOADERS:
+        return set()
+    registry = ast.parse(open(MODULES[f"{PKG}.lmkf.registry"], encoding="utf-8").read())
+    return {n.value for n in ast.walk(registry) if isinstance(n, ast.Constant) and n.value in MODULES}
+
+
+DYNAMIC = {m: _dynamic(p) for m, p in MODULES.items()}
+
+
 def _edges(*, in_functions: bool, packages: bool = False) -> dict[str, set[str]]:
-    """Module -> the project modules it imports; with ``packages``, also the packages above
-    each (importing ``a.b.c`` runs ``a/__init__.py`` and ``a/b/__init__.py`` first)."""
-    edges = {m: set() for m in MODULES}
+    """Module -> the project modules it imports; with ``packages`` (what importing it may load),
+    also the packages above each (importing ``a.b.c`` runs ``a/__init__.py`` and
+    ``a/b/__init__.py`` first) and the estimator modules the registry imports for it (:func:`_dynamic`)."""
+    edges = {m: set(DYNAMIC[m]) if packages else set() for m in MODULES}
     for m, imps in IMPORTS.items():
         for imp in imps:
             if imp.in_function and not in_functions:
@@ -201,7 +226,13 @@ def _parser_modules() -> set[str]:
     # the benchmarks' modules are imported by name when the ``bench`` parser is built
     names |= {f"{PKG}.experiments.bench.{b}" for b in _tuple_of(f"{PKG}.experiments.bench", "BENCHMARKS")}
     top = _edges(in_functions=False, packages=True)
-    return set().union(*(_closure(n, top) for n in names if n in MODULES))
+    found, todo = set(), [n for n in names if n in MODULES]
+    while todo:   # and what their add_parser / add_arguments import while the parser is built
+        new = _closure(todo.pop(), top) - found
+        found |= new
+        todo += [t for m in new for i in IMPORTS[m] if i.function in ("add_parser", "add_arguments")
+                 for t in map(_project_module, i.targets) if t and t not in found]
+    return found
 
 
 def test_the_graph_is_read_from_every_module():
@@ -219,6 +250,31 @@ def test_no_import_circle_counting_imports_inside_functions():
 def test_a_cycle_is_found_when_there_is_one():
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": set()}) == ["a", "b", "c", "a"]
     assert _cycle({"a": {"b"}, "b": set()}) is None
+
+
+def test_imports_inside_functions_only_defer_an_optional_extra_or_a_heavy_package():
+    top = _edges(in_functions=False, packages=True)
+    parser_modules = _parser_modules()
+    bad = []
+    for m, imps in IMPORTS.items():
+        if MODULES[m].startswith(os.path.join(ROOT, "envs", "")):
+            continue   # envs/ is being rewritten into Task/Observer (issue 23): checked once that lands
+        for imp in (i for i in imps if i.in_function):
+            comment = " ".join(re.findall(r"#(.*)", imp.text))
+            names = {t.split(".")[0] for t in imp.targets if not t.startswith(PKG + ".")}
+            extras = {OPTIONAL_EXTRAS[n] for n in names if n in OPTIONAL_EXTRAS}
+            if extras and all(e in comment for e in extras):
+                continue
+            if m in parser_modules and comment:
+                loads = {t for t in imp.targets if not t.startswith(PKG + ".")}
+                for t in imp.targets:
+                    p = _project_module(t)
+                    if p is not None:
+                        loads |= _external(_closure(p, top))
+                if _heavy(loads) - _heavy(_external(_closure(m, top))):
+                    continue
+            bad.append(f"{os.path.relpath(MODULES[m], ROOT)}:{imp.line}: {imp.text.splitlines()[-1].strip()}")
+    assert not bad, f"{len(bad)} imports inside functions that belong at the top:\n" + "\n".join(bad)
 
 
 @functools.cache

@@ -22,7 +22,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from lmkf_gym.experiments.cli.args import add_perception_arguments, output_dir, output_file, perception_options, scenario_arg
+from lmkf_gym.experiments.analysis import model_error
+from lmkf_gym.experiments.cli.args import (add_perception_arguments, output_dir, output_file, perception_options,
+                                           scenario_arg)
 from lmkf_gym.experiments.sweeps.presets import PRESETS
 from lmkf_gym.experiments.sweeps.store import StoreError, check_store, open_store, salvage_store
 
@@ -37,7 +39,6 @@ def add_parser(sub) -> None:
     e.add_argument("--format", choices=("csv", "markdown"), default="csv")
     e.add_argument("--out", type=output_file, default="-", help="output file (default: stdout)")
     e.set_defaults(func=_export)
-    from lmkf_gym.experiments.analysis import model_error
     model_error.add_parser(rs)
     i = rs.add_parser("import", help="rebuild a database from a committed row export (CSV)")
     i.add_argument("--csv", default="docs/results/sweep_rows.csv.gz")
@@ -103,6 +104,7 @@ def _open(db, *, real: bool = False):
 
 
 def _smoother(args) -> int:
+    # deferred: loads matplotlib, scipy, kept out of the command's parser
     from lmkf_gym.experiments.analysis import report
     ds = _open(args.db)
     if "isam2" not in ds.estimators():
@@ -115,6 +117,7 @@ def _smoother(args) -> int:
 def _nav(args) -> int:
     """RESULTS.md's nav table for each perception mode of the database's nav episodes (the report
     itself shows only the paper's mode; e.g. ``sweep --preset nav --landmarks lidar``)."""
+    # deferred: loads matplotlib, scipy, kept out of the command's parser
     from lmkf_gym.experiments.analysis import report
     from lmkf_gym.experiments.analysis.dataset import Dataset, base_source  # deferred: parser module
     ds = _open(args.db)
@@ -158,6 +161,7 @@ def _export(args) -> int:
 
 
 def _import(args) -> int:
+    # deferred: loads scipy, kept out of the command's parser
     from lmkf_gym.experiments.analysis.dataset import import_rows
     if not Path(args.csv).exists():
         raise ValueError(f"row export {args.csv} does not exist")
@@ -180,6 +184,7 @@ def _import(args) -> int:
 
 
 def _report(args) -> int:
+    # deferred: loads matplotlib, scipy, kept out of the command's parser
     from lmkf_gym.experiments.analysis import report
     ds = _open(args.db, real=True)
     report.write_report(ds, db=args.db, out=args.out, figures_dir=args.figures, csv_path=args.csv, notes=args.notes,

@@ -31,18 +31,24 @@ figures use :meth:`Dataset.in_mode` of :data:`PAPER_MODE` only; the exports list
 from __future__ import annotations
 
 import csv
+import gzip
 import io
 import json
 import math
+import re
+import time
 from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from lmkf_gym.experiments.sweeps import logs as logs_mod
 from lmkf_gym.experiments.sweeps.logs import scenario_shown
-from lmkf_gym.experiments.sweeps.store import StoreError, open_store
-from lmkf_gym.lmkf.metrics import upgrade_keys
+from lmkf_gym.experiments.sweeps.plan import sweep_cells
+from lmkf_gym.experiments.sweeps.store import METRICS, StoreError, open_store
+from lmkf_gym.experiments.sweeps.tasks import config_hash, config_record, with_perception_mode
+from lmkf_gym.lmkf.metrics import nees_bounds, upgrade_keys
 from lmkf_gym.lmkf.registry import ESTIMATORS, estimator_class
 
 CELL_FIELDS = ("log_source", "scenario", "speed_mps", "wheelbase_m", "sigma_v_mps", "sigma_G_deg",
@@ -269,7 +275,6 @@ def paired_ratio(num: dict[int, float], den: dict[int, float], n_boot: int = 200
 
 
 def nees_band(n_runs: int) -> tuple[float, float]:
-    from lmkf_gym.lmkf.metrics import nees_bounds
     return nees_bounds(max(int(n_runs), 1), 2)
 
 
@@ -293,7 +298,6 @@ def stepwise_nees(curves: dict[int, np.ndarray], dim: int = 2, confidence: float
     as at the known start) is left out; an infinite NEES (singular covariance, non-zero error)
     is kept and lies above the band.
     """
-    from lmkf_gym.lmkf.metrics import nees_bounds
     if not curves:
         return None
     lengths = {len(c) for c in curves.values()}
@@ -392,15 +396,6 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
     presets replay that were made on a physics log ``log_dir`` does not hold (recorded by other simulator code or another MuJoCo release:
     the same path then has another digest).
     """
-    import gzip
-    import re
-    import time
-
-    from lmkf_gym.experiments.sweeps import logs as logs_mod
-    from lmkf_gym.experiments.sweeps.plan import sweep_cells
-    from lmkf_gym.experiments.sweeps.store import METRICS
-    from lmkf_gym.experiments.sweeps.tasks import config_hash, config_record, with_perception_mode
-
     opener = gzip.open if str(csv_path).endswith(".gz") else open
     with opener(csv_path, "rt", newline="") as f:
         rows = list(csv.DictReader(f))

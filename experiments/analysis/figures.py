@@ -18,8 +18,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from lmkf_gym.experiments.sweeps.presets import COMPASS_BIAS_DEG, HARD_IRON, SIGMA_V_MPS, SIGMAS_DEG, SPEEDS_MPS  # noqa: E402
-from lmkf_gym.experiments.analysis.dataset import LABELS, ORDER, order_key, stat  # noqa: E402
+from lmkf_gym.experiments.sweeps.presets import (COMPASS_BIAS_DEG, HARD_IRON, NAV_SIGMAS_DEG, NAV_SPEEDS_MPS,
+                                                 SIGMAS_DEG, SIGMA_V_MPS, SPEEDS_MPS)
+from lmkf_gym.experiments.analysis.dataset import Dataset, LABELS, ORDER, PAPER_MODE, load, order_key, stat
 
 #: a fixed colour and marker per estimator, by its place in the registry (lmkf.ESTIMATORS)
 _PALETTE = ("tab:blue", "tab:cyan", "tab:purple", "tab:red", "tab:orange", "tab:green", "tab:olive",
@@ -215,7 +216,6 @@ def fig_nav(ds, estimators):
     """Beyond the paper: closed-loop navigation on the estimate (the waypoint follower acts on
     each estimator's pose): success rate and mean true cross-track error against
     sigma_G = sigma_theta, a column per speed."""
-    from lmkf_gym.experiments.sweeps.presets import NAV_SIGMAS_DEG, NAV_SPEEDS_MPS
     fig, axes = plt.subplots(2, len(NAV_SPEEDS_MPS), figsize=(4.6 * len(NAV_SPEEDS_MPS), 6.4), squeeze=False,
                              sharex=True)
     for j, v in enumerate(NAV_SPEEDS_MPS):
@@ -272,7 +272,6 @@ def figures_for_preset(preset: str, store, estimators=None, ds=None):
     The figures are the paper's: only rows of its perception mode (oracle landmarks with ids, no
     clutter, no miss; :meth:`experiments.analysis.dataset.Dataset.in_mode`) are plotted, from
     ``ds`` (default: the store's rows), so rows of other modes in the same database never enter."""
-    from lmkf_gym.experiments.analysis.dataset import PAPER_MODE, Dataset, load
     if ds is None:
         ds = store if isinstance(store, Dataset) else load(store.path)
     ds = ds.in_mode(PAPER_MODE)

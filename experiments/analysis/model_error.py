@@ -28,6 +28,12 @@ from pathlib import Path
 import numpy as np
 
 from lmkf_gym.experiments.cli.args import output_file
+from lmkf_gym.experiments.sweeps.logs import LogKey, get_log
+from lmkf_gym.experiments.sweeps.presets import paper_noise
+from lmkf_gym.experiments.sweeps.tasks import check_estimators
+from lmkf_gym.lmkf.angles import wrap_angle
+from lmkf_gym.lmkf.model_error import measure_model_error, motion_residuals
+from lmkf_gym.lmkf.replay import replay
 
 PATHS = ("closed_loop", "open_loop")
 SPEEDS = (1.0, 2.0, 3.0)
@@ -35,9 +41,6 @@ SPEEDS = (1.0, 2.0, 3.0)
 
 def residual_rows(log_dir) -> list[dict]:
     """One dict per MuJoCo study log: residual statistics and the discretisation share."""
-    from lmkf_gym.experiments.sweeps.logs import LogKey, get_log
-    from lmkf_gym.lmkf.angles import wrap_angle
-    from lmkf_gym.lmkf.model_error import measure_model_error, motion_residuals
     out = []
     for scenario in PATHS:
         for v in SPEEDS:
@@ -55,11 +58,8 @@ def residual_rows(log_dir) -> list[dict]:
 
 def consistency_rows(log_dir, estimators, sigmas, runs, speed=3.0) -> list[dict]:
     """The step-by-step NEES test at ``speed`` with the switch off / on, and on the kinematic log."""
+    # deferred: loads scipy, kept out of the command's parser
     from lmkf_gym.experiments.analysis.dataset import stepwise_nees
-    from lmkf_gym.experiments.sweeps.logs import LogKey, get_log
-    from lmkf_gym.experiments.sweeps.presets import paper_noise
-    from lmkf_gym.lmkf.model_error import measure_model_error
-    from lmkf_gym.lmkf.replay import replay
     out = []
     for scenario in PATHS:
         _, mj, _ = get_log(LogKey("mujoco", scenario, speed, 1.0), log_dir, pin=True)
@@ -119,7 +119,6 @@ def add_parser(rs) -> None:
 
 
 def main(args) -> int:
-    from lmkf_gym.experiments.sweeps.tasks import check_estimators
     if args.runs < 2:
         raise ValueError(f"--runs must be >= 2, got {args.runs}")
     try:

@@ -31,7 +31,12 @@ reference of the column:
 
 from __future__ import annotations
 
+import csv
 import datetime as _dt
+import glob
+import gzip
+import io
+import json as _json
 import math
 import os
 import sys
@@ -40,10 +45,18 @@ from pathlib import Path
 
 import numpy as np
 
-from lmkf_gym.experiments.sweeps.presets import COMPASS_BIAS_DEG, HARD_IRON, SIGMA_V_MPS, SIGMAS_DEG, SPEEDS_MPS
-from lmkf_gym.experiments.analysis import notes_check
-from lmkf_gym.experiments.analysis.dataset import LABELS, PAPER_MODE, Dataset, base_source, export_rows, markdown_summary, \
-    order_key, paired_ratio, perception_mode, stat, stepwise_nees
+from lmkf_gym.experiments.analysis import figures, notes_check
+from lmkf_gym.experiments.analysis.dataset import (LABELS, PAPER_MODE, Dataset, base_source, export_rows,
+                                                   markdown_summary, order_key, paired_ratio, perception_mode, stat,
+                                                   stepwise_nees)
+from lmkf_gym.experiments.sweeps.logs import LogKey, log_digest, newest_cached
+from lmkf_gym.experiments.sweeps.presets import (COMPASS_BIAS_DEG, HARD_IRON, NAV_SIGMAS_DEG, NAV_SPEEDS_MPS, PRESETS,
+                                                 SIGMAS_DEG, SIGMA_V_MPS, SMOOTHER_SIGMAS_DEG, SMOOTHER_SPEEDS_MPS,
+                                                 SPEEDS_MPS, preset_cells)
+from lmkf_gym.experiments.sweeps.store import open_store
+from lmkf_gym.experiments.sweeps.tasks import Task, estimator_version, replay_task, with_perception_mode
+from lmkf_gym.lmkf.log import SensorLog
+from lmkf_gym.lmkf.noise import NoiseConfig
 
 FLAT = 1.5
 #: the paper's LMKF (the reference of every verdict) and ours with G (the "our improvement" column)
@@ -310,15 +323,12 @@ class CsvOverwriteError(ValueError):
 
 def _read_csv_text(path) -> str:
     if str(path).endswith(".gz"):
-        import gzip
         with gzip.open(path, "rt") as f:
             return f.read()
     return Path(path).read_text()
 
 
 def _run_keys(text: str) -> set:
-    import csv
-    import io
     reader = csv.DictReader(io.StringIO(text))
     fields = [f for f in RUN_KEY_FIELDS if f in (reader.fieldnames or ())]
     return {tuple(r[f] for f in fields) if fields else tuple(r.values()) for r in reader}
@@ -363,8 +373,6 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
     An existing ``csv_path`` holding runs that ``ds`` lacks is not overwritten unless ``force``
     (:func:`check_csv_overwrite`); that check runs before anything is written.
     """
-    from lmkf_gym.experiments.analysis import figures
-    from lmkf_gym.experiments.sweeps.store import open_store
     csv_text = None
     if csv_path:
         csv_text = export_rows(ds, "csv")
@@ -387,7 +395,6 @@ def write_report(ds: Dataset, *, db, out="RESULTS.md", figures_dir="docs/figures
         Path(csv_path).parent.mkdir(parents=True, exist_ok=True)
         text = csv_text
         if str(csv_path).endswith(".gz"):
-            import gzip
             with gzip.open(csv_path, "wt", compresslevel=9) as f:
                 f.write(text)
         else:
@@ -475,8 +482,6 @@ def other_results_section(root, exclude=()) -> list[str]:
 
 def _log_record_seconds(ds) -> dict:
     """Physics time of each log used, from the cached log files when present."""
-    import glob
-    import json as _json
     out = {}
     for path in glob.glob("out/study-logs/*.npz") + glob.glob("out/logs/*.npz"):
         try:
@@ -671,8 +676,6 @@ def _ratio_summary(ds, est, cells, ref=None, better="LMKF") -> str:
 def _smoother_cells(ds):
     """(path, v, sigma, conditions, isam2's causal position RMSE by seed) of every smoother
     preset cell that holds isam2 rows."""
-    from lmkf_gym.experiments.sweeps.presets import SMOOTHER_SIGMAS_DEG, SMOOTHER_SPEEDS_MPS
-
     for scenario in PATHS:
         for v in SMOOTHER_SPEEDS_MPS:
             for sig in SMOOTHER_SIGMAS_DEG:
@@ -822,7 +825,6 @@ def nav_section(ds, ests, nav_rows, log_source="nav", heading="## Beyond the pap
                 "(`nav`)") -> list[str]:
     """The nav table of the rows of ``log_source`` (the paper's mode: ``nav``; another perception
     mode: ``nav/lidar-unknown-ids`` and so on, as ``lmkf-gym results nav`` prints them)."""
-    from lmkf_gym.experiments.sweeps.presets import NAV_SIGMAS_DEG, NAV_SPEEDS_MPS
     route = sorted({r.get("route_length_m") for r in nav_rows if r.get("route_length_m")})
     paths = sorted({r["scenario"] for r in nav_rows})
     where = ("the closed-loop route" if paths in ([], ["closed_loop"])
@@ -855,7 +857,6 @@ def nav_section(ds, ests, nav_rows, log_source="nav", heading="## Beyond the pap
 
 
 def setup_section(ds) -> list[str]:
-    from lmkf_gym.experiments.sweeps.tasks import estimator_version
     logs = {}
     for r in ds.rows:
         if r["log_source"] != "nav":
@@ -896,12 +897,6 @@ def setup_section(ds) -> list[str]:
 
 def stale_check(ds, per_estimator: int = 2) -> str:
     """Rerun a few rows of earlier estimator code with the current code and compare (a sentence)."""
-    import json as _json
-
-    from lmkf_gym.experiments.sweeps.logs import LogKey, newest_cached
-    from lmkf_gym.experiments.sweeps.tasks import Task, estimator_version, replay_task
-    from lmkf_gym.lmkf.log import SensorLog
-    from lmkf_gym.lmkf.noise import NoiseConfig
     diffs, n = [], 0
     picked = defaultdict(int)
     for r in ds.select():
@@ -918,7 +913,6 @@ def stale_check(ds, per_estimator: int = 2) -> str:
             p = newest_cached(LogKey(r["log_source"], r["scenario"], r["speed_mps"], r["wheelbase_m"]), d)
             if p is not None:
                 lg = SensorLog.load(p)
-                from lmkf_gym.experiments.sweeps.logs import log_digest
                 if log_digest(lg) == r["log_digest"]:
                     path = p
                     break
@@ -943,7 +937,6 @@ def stale_check(ds, per_estimator: int = 2) -> str:
 
 
 def _config_json(ds, r) -> str:
-    from lmkf_gym.experiments.sweeps.store import open_store
     with open_store(ds.db, readonly=True, check=False) as st:   # checked by load()
         (c,) = st.configs("config_hash=?", (r["config_hash"],))
     return c["config_json"]
@@ -961,14 +954,12 @@ def cell_conditions(cell) -> dict:
                 compass_bias_deg=round(math.degrees(n.compass_bias_rad), 9), hard_iron_x=n.hard_iron[0],
                 hard_iron_y=n.hard_iron[1], perception_mode=mode)
     if cell.kind == "nav":   # nav, nav/lidar-unknown-ids, ...: as the sweep names it
-        from lmkf_gym.experiments.sweeps.tasks import with_perception_mode
         cond["log_source"] = with_perception_mode(dict(log_source="nav"), cell.landmarks,
                                                   cell.known_association)["log_source"]
     return cond
 
 
 def status_section(ds, sweeps, db) -> list[str]:
-    from lmkf_gym.experiments.sweeps.presets import PRESETS, preset_cells
     ests = ds.in_mode(PAPER_MODE).estimators() or ds.estimators()
     L = ["## Status: what finished\n",
          "Runs per cell (min-max over the cells of the preset and the estimators listed in the set-up); "

@@ -32,12 +32,14 @@ machine's load hits every row alike):
 from __future__ import annotations
 
 import gc
+import json
 import os
 import time
 
 import numpy as np
 
 from lmkf_gym.experiments.bench.rates import follow_vector, measure_ppo
+from lmkf_gym.experiments.navigation.train import BATCHED_ENVS
 
 NS = (1, 4, 16, 64)
 DIFFICULTY = 1
@@ -81,6 +83,7 @@ def single_rate(steps: int) -> tuple[float, float]:
 
 
 def native_available() -> bool:
+    # deferred: loads gymnasium, kept out of the command's parser
     import gymnasium as gym
 
     import lmkf_gym.envs  # noqa: F401  (registers the ids)
@@ -90,6 +93,7 @@ def native_available() -> bool:
 
 def make_vector(n: int, mode: str):
     """``n`` CarSlamNav (lmkf, level 1) sub-envs: the native batched env or SyncVectorEnv."""
+    # deferred: loads gymnasium, kept out of the command's parser
     import gymnasium as gym
 
     import lmkf_gym.envs  # noqa: F401
@@ -114,6 +118,7 @@ def vector_rate(venv, n: int, steps: int) -> tuple[float, float]:
 def _ceiling_cars(n: int):
     """``n`` cars in ``n`` level-1 worlds (train seeds 0..n-1): their pooled models, data and
     fixed controls."""
+    # deferred: loads gymnasium, mujoco, kept out of the command's parser
     from lmkf_gym.envs.car_sensors import CarSensorsEnv
 
     envs = []
@@ -128,6 +133,7 @@ def _ceiling_cars(n: int):
 def ceiling_rates(n: int, steps: int, repeats: int = 1) -> dict:
     """Control steps/s of ``n`` cars stepped by ``mujoco.rollout`` (the ceiling) and by a Python
     loop of ``mj_step`` (module docstring); ``steps`` control steps in all."""
+    # deferred: loads mujoco, kept out of the command's parser
     import mujoco
     from mujoco import rollout
 
@@ -222,10 +228,8 @@ def measure(steps: int = 2000, repeats: int = 2, ns=NS, ppo_steps: int = 8192, r
         out["cpu_batched16_over_ceiling"] = cpu["batched"][16] / cpu["ceiling"][16]
     out["rss_mib"] = rss_at(64, rss_steps) if native else None
     if ppo_steps:
-        from lmkf_gym.experiments.navigation.train import BATCHED_ENVS  # train's default --envs
-
         out["ppo"] = {"subproc": measure_ppo(DIFFICULTY, ppo_steps, 2, "subproc"),
-                      "batched": measure_ppo(DIFFICULTY, ppo_steps, BATCHED_ENVS, "batched")}
+                      "batched": measure_ppo(DIFFICULTY, ppo_steps, BATCHED_ENVS, "batched")}  # train's default
         sub, bat = out["ppo"]["subproc"], out["ppo"]["batched"]
         if sub and bat:
             out["ppo_speedup"] = bat["steps_per_s"] / sub["steps_per_s"]
@@ -328,8 +332,6 @@ def report(res: dict) -> str:
 
 
 def main(args) -> int:
-    import json
-
     res = measure(args.steps, args.repeats, ppo_steps=args.ppo_steps)
     print(json.dumps(res) if args.json else report(res))
     return 0

@@ -21,14 +21,14 @@ import time
 
 import numpy as np
 
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.experiments.bench import batched_env
 from lmkf_gym.experiments.bench.rates import follow_vector, measure_ppo, rate
+from lmkf_gym.experiments.cli.args import estimator_list, nonnegative_int, positive_int
+from lmkf_gym.lmkf.noise import NoiseConfig
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from lmkf_gym.experiments.cli.args import estimator_list, nonnegative_int, positive_int
-
-    import lmkf_gym.lmkf as lmkf
-
     parser.add_argument("--estimators", type=estimator_list, default=",".join(lmkf.slam_estimators()),
                         help="comma-separated names of lmkf.ESTIMATORS (default: every one that builds a map)")
     parser.add_argument("--scenario", choices=("closed_loop", "open_loop"), default="closed_loop")
@@ -61,11 +61,11 @@ def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=
             clock=time.perf_counter) -> dict:
     """Best-of-``repeats`` steps/s of the raw env and of CarSlamNav per estimator (``clock``:
     ``time.process_time`` for CPU time)."""
+    # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
     import lmkf_gym.models as models
     from lmkf_gym.agents import EstimateFollower, WaypointFollower
     from lmkf_gym.envs.car_nav import CarSlamNavEnv
     from lmkf_gym.envs.car_sensors import CarSensorsEnv
-    from lmkf_gym.lmkf.noise import NoiseConfig
 
     waypoints = models.load_scenario(scenario).waypoints
     noise = NoiseConfig()
@@ -109,8 +109,10 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
     gymnasium's sync and async vector envs
     (shared memory) and SB3's SubprocVecEnv with 1 and 2 envs; the reset cost into a new world
     (the tree pool moved) next to building the env for that world from XML."""
+    # deferred: loads gymnasium, kept out of the command's parser
     import gymnasium as gym
 
+    # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
     import lmkf_gym.envs as envs  # noqa: F401  (registers the ids)
     from lmkf_gym.agents import EstimateFollower, WaypointFollower
     from lmkf_gym.envs.car_nav import CarNavEnv, CarSlamNavEnv
@@ -184,6 +186,7 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
                     venv.close()
             vec[f"{mode}_{n}"] = best
     try:
+        # optional extra: stable_baselines3 (lmkf-gym[rl])
         from stable_baselines3.common.vec_env import SubprocVecEnv
 
         def factory():
@@ -235,6 +238,7 @@ def _async_ceiling(step_s, kw, steps, repeats) -> dict:
     """The async vector env on a stand-in env that spins for one SLAM env step's time
     (:mod:`experiments.bench.vector_ceiling`): alone (the protocol's ceiling) and returning
     a recorded observation and info of CarSlamNav (what the env's own I/O adds)."""
+    # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
     from lmkf_gym.envs.car_nav import CarSlamNavEnv
     from lmkf_gym.experiments.bench import vector_ceiling
 
@@ -292,8 +296,6 @@ def _main_random_worlds(args) -> int:
 
 def main(args) -> int:
     if getattr(args, "batched", False):
-        from lmkf_gym.experiments.bench import batched_env
-
         return batched_env.main(args)
     if getattr(args, "random_worlds", False):
         return _main_random_worlds(args)

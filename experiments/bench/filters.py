@@ -36,16 +36,23 @@ shared machine the wall time adds waits that have nothing to do with the filter)
 from __future__ import annotations
 
 import argparse
+import cProfile
 import json
 import math
 import os
+import pstats
 import statistics
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
+import lmkf_gym.lmkf as lmkf
 from lmkf_gym.experiments.cli.args import positive_int
+from lmkf_gym.experiments.sweeps.logs import LogKey, get_log
+from lmkf_gym.lmkf.estimator import Control, Detections
 
 SIZES = (50, 139, 500, 1000, 2000)
 QUICK_SIZES = (50, 139, 500)
@@ -68,7 +75,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _names():
-    import lmkf_gym.lmkf as lmkf
     return list(lmkf.slam_estimators())
 
 
@@ -102,14 +108,11 @@ def _best_time(fn, min_total=0.05, repeats=3, max_calls=100_000) -> float:
 
 
 def _map_detections(n, seed=0):
-    import numpy as np
     rng = np.random.default_rng(seed)
     return rng.uniform(3.0, 25.0, n), rng.uniform(-1.5, 1.5, n), np.arange(n)
 
 
 def _estimator_with_map(name, n):
-    import lmkf_gym.lmkf as lmkf
-    from lmkf_gym.lmkf.estimator import Detections
     est = lmkf.make_estimator(name)
     r, b, ids = _map_detections(n)
     est.update(Detections(r, b, ids, heading_rad=0.0))
@@ -120,8 +123,6 @@ def _estimator_with_map(name, n):
 
 def scaling(name, sizes, quick=False):
     """Predict and single-landmark update time (s) per map size, and the log-log exponents."""
-    import numpy as np
-    from lmkf_gym.lmkf.estimator import Control, Detections
     pred, upd = {}, {}
     for n in sizes:
         est = _estimator_with_map(name, n)
@@ -150,7 +151,7 @@ def dense_kf_update_time(n_landmarks=139):
 def dense_kf(n_landmarks=139):
     """(filterpy KalmanFilter, z, LMKF): LMKF's state and linear model for the first landmark's
     detection as a dense-H filterpy filter (the same update as ``est.update`` of that detection)."""
-    import numpy as np
+    # deferred: loads filterpy, kept out of the command's parser
     from filterpy.kalman import KalmanFilter
     est = _estimator_with_map("lmkf", n_landmarks)
     n = est.state_size
@@ -169,7 +170,6 @@ def dense_kf(n_landmarks=139):
 
 def closed_loop_log(source="auto", quick=False):
     """(log, description): the closed-loop scenario's log at 1 m/s (cached)."""
-    from lmkf_gym.experiments.sweeps.logs import LogKey, get_log
     log_dir = ROOT / "out" / "logs"
     errors = []
     for src in (("mujoco", "kinematic") if source == "auto" else (source,)):
@@ -187,7 +187,6 @@ def closed_loop_log(source="auto", quick=False):
 
 def replays(names, log, rounds):
     """Median wall and CPU time (s) of ``lmkf.replay`` per estimator, alternating rounds."""
-    import lmkf_gym.lmkf as lmkf
     noisy = log.with_noise(lmkf.NoiseConfig(), seed=0)
     wall = {n: [] for n in names}
     cpu = {n: [] for n in names}
@@ -209,10 +208,6 @@ def profile(name, log, top=8):
     Returns rows (function, cumulative share, own share, calls) of the ``lmkf`` functions
     (``replay`` itself excluded) with the largest cumulative time, shares of the whole replay.
     """
-    import cProfile
-    import pstats
-
-    import lmkf_gym.lmkf as lmkf
     noisy = log.with_noise(lmkf.NoiseConfig(), seed=0)
     prof = cProfile.Profile()
     prof.enable()
@@ -231,7 +226,6 @@ def profile(name, log, top=8):
 
 # -- report ---------------------------------------------------------------------------------
 def _run(args) -> int:
-    import lmkf_gym.lmkf as lmkf
     names = lmkf.check_names(args.estimators, field="--estimators")
     sizes = QUICK_SIZES if args.quick else SIZES
     out = {"scaling": {}, "replay": {}}

@@ -32,6 +32,8 @@ import time
 
 import numpy as np
 
+from lmkf_gym.lmkf.perception import model
+
 BINS_M = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0)
 TARGET_EXTRACT_US = 200.0
 TARGET_RATIO = 0.7
@@ -49,6 +51,7 @@ def add_arguments(parser) -> None:
 
 def cluttered_world(seed: int = 1, clutter_per_100m: float = 10.0):
     """The cluttered random world of this benchmark (and of the ``perception`` sweep)."""
+    # deferred: loads mujoco, kept out of the command's parser
     from lmkf_gym.models.scenarios import random_scenario
 
     return random_scenario(seed, kind="loop", size_m=150.0, landmarks_per_100m=10.0,
@@ -59,6 +62,7 @@ def cluttered_world(seed: int = 1, clutter_per_100m: float = 10.0):
 def measure(scenario, *, speed_mps: float = 3.0, noise=None, seed: int = 0, max_steps: int | None = None) -> dict:
     """Drive ``scenario`` once in lidar mode and compare detections with the truth (see the
     module docstring). Returns a dict of the statistics and the raw per-detection errors."""
+    # deferred: loads gymnasium, mujoco, kept out of the command's parser
     from lmkf_gym.agents.waypoint_follower import WaypointFollower
     from lmkf_gym.envs.car_sensors import CarSensorsEnv
 
@@ -149,6 +153,7 @@ def measure(scenario, *, speed_mps: float = 3.0, noise=None, seed: int = 0, max_
 def steps_per_second(scenario, *, rounds: int = 8, steps: int = 400, speed_mps: float = 3.0) -> dict:
     """Env steps/s with landmark_source "lidar" vs "oracle" (lidar off), alternating rounds on
     the same actions; the ratio is the median of the ratios of adjacent rounds."""
+    # deferred: loads gymnasium, mujoco, kept out of the command's parser
     from lmkf_gym.agents.waypoint_follower import WaypointFollower
     from lmkf_gym.envs.car_sensors import CarSensorsEnv
 
@@ -184,8 +189,6 @@ def steps_per_second(scenario, *, rounds: int = 8, steps: int = 400, speed_mps: 
 
 
 def run(args) -> dict:
-    from lmkf_gym.lmkf.perception import model
-
     worlds = ["closed_loop", cluttered_world(args.clutter_seed, args.clutter_per_100m)]
     out = {"load_average": list(os.getloadavg()), "speed_mps": args.speed, "worlds": []}
     for w in worlds:

@@ -4,9 +4,12 @@ a vector env driven by followers, and PPO end to end.
 
 from __future__ import annotations
 
+import tempfile
 import time
 
 import numpy as np
+
+from lmkf_gym.experiments.navigation.train import train
 
 
 def rate(make_env, act, steps: int, warmup: int, reset_driver=lambda: None, clock=time.perf_counter) -> float:
@@ -30,6 +33,7 @@ def rate(make_env, act, steps: int, warmup: int, reset_driver=lambda: None, cloc
 
 def follow_vector(venv, n, steps, autoreset_next_step=True):
     """Env steps/s of a vector env driven by one follower per sub-env on obs["waypoint"]."""
+    # deferred: loads gymnasium, mujoco, kept out of the command's parser
     from lmkf_gym.agents import EstimateFollower
 
     followers = [EstimateFollower(2.0) for _ in range(n)]
@@ -56,13 +60,11 @@ def measure_ppo(difficulty=1, steps=8192, n_envs=2, vec="subproc") -> dict | Non
     env steps per wall second and per CPU second (main process and workers), and the seconds
     spent collecting rollouts and updating. None without the rl extra."""
     try:
+        # optional extras: stable_baselines3, torch (lmkf-gym[rl])
         import stable_baselines3  # noqa: F401
         import torch  # noqa: F401
     except ImportError:
         return None
-    import tempfile
-
-    from lmkf_gym.experiments.navigation.train import train
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()

@@ -36,6 +36,7 @@ def add_arguments(parser) -> None:
 
 
 def _actions(env, n: int):
+    # deferred: loads gymnasium, kept out of the command's parser
     from lmkf_gym.agents.waypoint_follower import WaypointFollower
 
     sc = env.unwrapped.scenario
@@ -78,6 +79,7 @@ def _time_physics(env, actions) -> float:
 
 
 def run_bench_sim(steps: int = 500, rounds: int = 16):
+    # deferred: loads gymnasium, kept out of the command's parser
     import gymnasium as gym
 
     import lmkf_gym.envs as envs  # noqa: F401  (registers the ids)

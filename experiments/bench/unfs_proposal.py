@@ -17,21 +17,19 @@ import math
 import statistics
 import time
 
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.experiments.bench.filters import closed_loop_log
 from lmkf_gym.experiments.cli.args import positive_int
 
 
 def measure(runs: int, source: str = "auto") -> dict:
     """:func:`compare` on the closed-loop log of ``bench filters``."""
-    from lmkf_gym.experiments.bench.filters import closed_loop_log
-
     log, info = closed_loop_log(source)
     return compare(log, runs, info)
 
 
 def compare(log, runs: int, info=None) -> dict:
     """Paired replays of ``log`` through unfs with each proposal (seeds 0..runs-1)."""
-    import lmkf_gym.lmkf as lmkf
-
     noise = lmkf.NoiseConfig()
     out = {"log": info or {}, "runs": runs, "rmse": {}, "runtime_s": {}}
     rmse = {"sequential": [], "batch": []}

@@ -24,12 +24,12 @@ step of 2 envs takes at least T + C, so 2 envs give at most 2 T / (T + C) times 
 
 from __future__ import annotations
 
+import argparse
 import functools
 import time
 
-import numpy as np
-
 import gymnasium as gym
+import numpy as np
 from gymnasium import spaces
 
 
@@ -127,8 +127,6 @@ def measure(step_s: float, obs_space=None, obs=None, info=None, steps=2000, repe
 def main(argv=None) -> int:
     """``python -m experiments.bench.vector_ceiling [--step-us 100 400 1000 ...]``: the protocol's
     ceiling (2 async envs over one bare env) for stand-in envs of those step times."""
-    import argparse
-
     p = argparse.ArgumentParser(description=main.__doc__)
     p.add_argument("--step-us", type=float, nargs="+", default=[100.0, 200.0, 400.0, 1000.0, 3000.0])
     p.add_argument("--steps", type=int, default=2000)

@@ -14,11 +14,13 @@ import argparse
 import json
 import sys
 
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.experiments.realdata import victoria_park as vpc
+
 TARGET_LMKF_REALTIME = 100.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    import lmkf_gym.lmkf as lmkf
     # the opt-in map builders (isam2, minutes on the whole run) have their own benchmark; dead
     # reckoning (opt-in, no map) stays: its row is the floor of the replay loop
     default = [n for n in lmkf.ESTIMATORS
@@ -32,8 +34,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args) -> int:
-    from lmkf_gym.experiments.realdata import victoria_park as vpc
-
     cli = argparse.ArgumentParser()
     sub = cli.add_subparsers()
     vpc.add_parser(sub)

@@ -7,10 +7,11 @@ import math
 import os
 import tempfile
 
+from lmkf_gym.lmkf.registry import check_names, slam_estimators
+
 
 def estimator_list(text: str) -> list[str]:
     """``--estimators a,b,c``: registered names (:func:`lmkf.registry.check_names`)."""
-    from lmkf_gym.lmkf.registry import check_names
     try:
         return list(check_names(text, field="--estimators"))
     except ValueError as exc:
@@ -19,7 +20,6 @@ def estimator_list(text: str) -> list[str]:
 
 def default_estimators() -> list[str]:
     """What ``--estimators`` means when it is not given: every estimator that builds a map."""
-    from lmkf_gym.lmkf.registry import slam_estimators
     return list(slam_estimators())
 
 
@@ -113,6 +113,7 @@ def scenario_arg(text: str) -> str:
     """An argparse ``type`` for ``--scenario``: a stored scenario name (``models.SCENARIO_NAMES``)
     or the path of a scenario ``.json`` file, loaded now (:func:`models.scenarios.load_scenario`),
     so a missing or malformed file is an argparse error naming it."""
+    # deferred: loads mujoco, kept out of the command's parser
     from lmkf_gym.models.scenarios import SCENARIO_NAMES, load_scenario
     if text in SCENARIO_NAMES:
         return text

@@ -21,6 +21,7 @@ from __future__ import annotations
 import gymnasium as gym
 from gymnasium.vector import AutoresetMode
 
+import lmkf_gym.envs
 from lmkf_gym.envs.policy_nav import PolicyNavEnv, inner_env_kwargs
 
 POLICY_ID = "LMKF/PolicyNav-v0"
@@ -33,8 +34,6 @@ def make_policy_vector(estimator: str = "lmkf", difficulty: int = 0, num_envs: i
     """``num_envs`` sub-envs of ``PolicyNavEnv(estimator, difficulty, world_split, **policy_kwargs)``
     in one process (module docstring; ``physics_threads``: the native env's physics pool);
     ValueError naming a bad ``mode``, ``num_envs`` or env argument."""
-    import lmkf_gym.envs  # noqa: F401  (registers the ids)
-
     if mode not in VECTOR_MODES:
         raise ValueError(f"mode must be one of {list(VECTOR_MODES)}, got {mode!r}")
     if isinstance(num_envs, bool) or int(num_envs) != num_envs or int(num_envs) < 1:

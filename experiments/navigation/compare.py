@@ -31,14 +31,21 @@ import json
 import math
 import os
 import time
+from pathlib import Path
 
 import numpy as np
 
-from lmkf_gym.experiments.cli.args import (add_perception_arguments, default_estimators, estimator_list, nonnegative_float,
-                                         output_dir,
-                                  nonnegative_int, perception_options, positive_float, positive_int, scenario_arg)
-from lmkf_gym.experiments.navigation.episode import episode_metrics, run_episode  # noqa: F401  (run_episode: public here too)
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.experiments.cli.args import (add_perception_arguments, default_estimators, estimator_list,
+                                           nonnegative_float, nonnegative_int, output_dir, perception_options,
+                                           positive_float, positive_int, scenario_arg)
+from lmkf_gym.experiments.cli.jsonable import jsonable
+from lmkf_gym.experiments.navigation.episode import (episode_metrics, run_episode)  # noqa: F401  (run_episode: public here too)
+from lmkf_gym.lmkf import trajectory_io as T
+from lmkf_gym.lmkf.metrics import nees_bounds
+from lmkf_gym.lmkf.noise import NoiseConfig
 from lmkf_gym.lmkf.progress import progress_bar
+from lmkf_gym.lmkf.trajectory_io import prepare_directory
 
 #: the follower's default switching distance on the estimate (m): with Bailey's 1 m the steering loop
 #: is marginally stable at 3 m/s on 2 m-spaced waypoints and the heading corrections of the filters
@@ -100,8 +107,6 @@ def add_parser(sub) -> argparse.ArgumentParser:
 
 # -- one run ---------------------------------------------------------------------------------
 def noise_from_args(args):
-    from lmkf_gym.lmkf.noise import NoiseConfig
-
     opts = perception_options(args)   # clutter / p-miss with lidar: ValueError
     p_miss, clutter = opts["p_miss"] or 0.0, opts["clutter_per_epoch"] or 0.0
     return NoiseConfig.from_degrees(sigma_v_mps=args.sigma_v, sigma_G_deg=args.sigma_g_deg,
@@ -113,8 +118,6 @@ def noise_from_args(args):
 # -- summary ---------------------------------------------------------------------------------
 def summarise(runs: list[dict]) -> dict:
     """The table row of one estimator from its runs (see the module docstring)."""
-    from lmkf_gym.lmkf.metrics import nees_bounds
-
     n = len(runs)
     per_run = [episode_metrics(r) for r in runs]
     ok = [r for r in runs if r["success"]]
@@ -186,8 +189,10 @@ def _ellipse_xy(mean, cov, nsigma=2.0, n=40):
 def figure_paths(results: dict, run: int = 0):
     """True vs estimated paths of run ``run``, one panel per estimator, with the true and the
     estimated map and 2-sigma covariance ellipses (pose every ~20 s, landmarks at the end)."""
+    # deferred: loads matplotlib, kept out of the command's parser
     import matplotlib
     matplotlib.use("Agg")
+    # deferred: loads matplotlib, kept out of the command's parser
     import matplotlib.pyplot as plt
 
     names = list(results)
@@ -237,8 +242,10 @@ def figure_errors(results: dict):
     """Position error |p_hat - p| over time per estimator: each run thin, ending in a marker of
     how it ended (o goal, x crash, square otherwise), and the mean over all runs (thick) while
     all of them are still going (:func:`mean_while_all_run`)."""
+    # deferred: loads matplotlib, kept out of the command's parser
     import matplotlib
     matplotlib.use("Agg")
+    # deferred: loads matplotlib, kept out of the command's parser
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 4))
@@ -270,7 +277,6 @@ def main(args) -> int:
                   args.estimators if isinstance(args.estimators, list) else estimator_list(args.estimators))
     traj_dir = None
     if getattr(args, "trajectories", None):
-        from lmkf_gym.lmkf.trajectory_io import prepare_directory
         traj_dir = prepare_directory(args.trajectories)       # before any work
     results = {name: [] for name in estimators}
     est_config = {"known_association": False} if args.unknown_association else {}  # lidar: the wrapper's default
@@ -293,6 +299,7 @@ def main(args) -> int:
     figures = []
     if not args.no_figures:
         os.makedirs(args.out, exist_ok=True)
+        # deferred: loads matplotlib, kept out of the command's parser
         import matplotlib.pyplot as plt
         for fname, fig in (("compare_paths.png", figure_paths(results)), ("compare_errors.png", figure_errors(results))):
             path = os.path.join(args.out, fname)
@@ -312,7 +319,6 @@ def main(args) -> int:
         results_json = [{k: r[k] for k in JSON_KEYS} for r in rows]
         config["details"] = [{k: v for k, v in r.items() if k not in JSON_KEYS or k == "estimator"}
                              for r in rows]
-        from lmkf_gym.experiments.cli.jsonable import jsonable
         print(json.dumps(jsonable({"results": results_json, "config": config}), allow_nan=False))
     else:
         print(f"closed-loop navigation on the estimate: {args.scenario} "
@@ -330,11 +336,6 @@ def main(args) -> int:
 def write_trajectories(directory, results: dict) -> list:
     """Every run's files (:func:`lmkf.trajectory_io.write_run`): ``{estimator}_run{i}_seed{seed}``
     with ``_est.tum``, ``_gt.tum`` and ``_map.csv`` (and ``_smoothed.tum`` for a smoother)."""
-    from pathlib import Path
-
-    import lmkf_gym.lmkf as lmkf
-    from lmkf_gym.lmkf import trajectory_io as T
-
     paths = []
     for name, runs in results.items():
         heading_state = lmkf.estimator_class(name).has_heading_state

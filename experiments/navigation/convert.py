@@ -29,10 +29,12 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     try:
+        # optional extra: stable_baselines3 (lmkf-gym[rl])
         import stable_baselines3  # noqa: F401
     except ImportError:
         print(f"lmkf-gym convert-policy needs the rl extra: {RL_INSTALL_HINT}", file=sys.stderr)
         return 2
+    # deferred: loads gymnasium, mujoco, kept out of the command's parser
     from lmkf_gym.agents import policy_files
 
     if os.path.exists(args.out) and not os.path.isdir(args.out):

@@ -31,8 +31,10 @@ def add_parser(subparsers) -> None:
 
 def drive(scenario="closed_loop", speed=3.0, wheelbase=1.0, seed=0, max_steps=None):
     """Drive the route; returns a dict of arrays and counts (see :func:`run`)."""
+    # deferred: loads gymnasium, kept out of the command's parser
     import gymnasium as gym
 
+    # deferred: loads gymnasium, mujoco, kept out of the command's parser
     import lmkf_gym.envs as envs  # noqa: F401
     from lmkf_gym.agents.waypoint_follower import WaypointFollower
 
@@ -83,8 +85,10 @@ def drive(scenario="closed_loop", speed=3.0, wheelbase=1.0, seed=0, max_steps=No
 
 def plot(result):
     """Top-down figure: route, true path, landmarks (seen / never seen), detections."""
+    # deferred: loads matplotlib, kept out of the command's parser
     import matplotlib
     matplotlib.use("Agg")
+    # deferred: loads matplotlib, kept out of the command's parser
     import matplotlib.pyplot as plt
 
     sc = result["scenario"]

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from lmkf_gym.lmkf import metrics as M
+
 
 def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
                 route_length_m=None, max_time_s=None, estimator_config=None,
@@ -23,6 +25,7 @@ def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
     ``collision``, ``estimator_failed``, ``failure``, ``stopped_short``), the final map
     (``map_ids``, ``map_means``, ``map_covs``) and ``landmark_rmse_m``.
     """
+    # deferred: loads gymnasium, mujoco, kept out of the command's parser
     from lmkf_gym.agents.estimate_follower import EstimateFollower
     # deferred: compare's parser module imports this one (lmkf-gym --help imports no MuJoCo)
     from lmkf_gym.envs.car_nav import CarSlamNavEnv, shortened_scenario
@@ -95,8 +98,6 @@ def episode_metrics(ep: dict) -> dict:
     errors of :func:`lmkf.metrics.trajectory_metrics` (ATE without and with SE(2) alignment,
     RPE over 10 m and per frame). All from :mod:`lmkf.metrics`.
     """
-    from lmkf_gym.lmkf import metrics as M
-
     err = np.asarray(ep["error"], dtype=float)
     ct = np.abs(np.asarray(ep["cross_track"], dtype=float))
     nees = np.asarray(ep["nees"], dtype=float)[1:]

@@ -25,13 +25,16 @@ from __future__ import annotations
 import csv
 import json
 import math
+import multiprocessing as mp
 import os
 import sys
 
 import numpy as np
 
 from lmkf_gym.experiments.cli.args import RL_INSTALL_HINT, output_dir, output_file, positive_int
+from lmkf_gym.experiments.cli.jsonable import jsonable
 from lmkf_gym.experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
+from lmkf_gym.experiments.navigation.stats import paired, summarise
 
 EPISODE_FIELDS = ("episode", "world_seed", "success", "collision", "timeout", "estimator_failed", "time_s",
                   "mean_cross_track_m", "max_cross_track_m", "return", "steps", "route_length_m",
@@ -41,6 +44,7 @@ EPISODE_FIELDS = ("episode", "world_seed", "success", "collision", "timeout", "e
 def follower_agent(env, speed_mps: float = 2.0):
     """Bailey's follower (:class:`agents.EstimateFollower`) on the env's own ``waypoint``
     observation (on the estimate, or the truth), its action mapped into the policy box [-1, 1]^2."""
+    # deferred: loads gymnasium, mujoco, kept out of the command's parser
     from lmkf_gym.agents.estimate_follower import EstimateFollower
 
     follower = EstimateFollower(min(speed_mps, env.v_max))
@@ -78,9 +82,11 @@ def run_episode(env, act, seed: int, episode: int = 0) -> dict:
 
 def _episodes_chunk(args):
     policy, estimator, difficulty, split, seeds, follower_speed, video, env_kwargs, trust_pickle = args  # video: (dir, speedup)
+    # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
     from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     if policy != "follower":  # the follower needs no torch (the core install has none)
+        # optional extra: torch (lmkf-gym[rl])
         import torch
 
         torch.set_num_threads(1)
@@ -88,6 +94,7 @@ def _episodes_chunk(args):
     if policy == "follower":
         act = follower_agent(env, follower_speed)
     else:
+        # deferred: loads gymnasium, mujoco, kept out of the command's parser
         from lmkf_gym.agents.ppo_policy import PPOPolicy
 
         act = PPOPolicy.load(policy, trust_pickle=trust_pickle).act
@@ -115,12 +122,14 @@ def evaluate(policy: str, estimator: str, *, difficulty: int = 0, world_split: s
     ``video``: a directory for the first ``video_episodes`` episodes' videos, one frame every
     ``video_speedup`` control steps (:class:`~experiments.navigation.video.TimeLapseVideo`).
     ``trust_pickle`` lets a pickled SB3 policy load (it runs the file's code)."""
+    # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
     from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     env_kwargs = dict(env_kwargs or {})
     probe = PolicyNavEnv(estimator, difficulty, world_split, **env_kwargs)  # validate the names and values
     probe.close()
     if policy != "follower":
+        # deferred: loads gymnasium, mujoco, kept out of the command's parser
         from lmkf_gym.agents import policy_files
 
         if policy_files.check(policy, trust_pickle=trust_pickle) == "data":  # the files, before any episode runs
@@ -139,8 +148,6 @@ def evaluate(policy: str, estimator: str, *, difficulty: int = 0, world_split: s
         rows += _episodes_chunk((policy, estimator, difficulty, world_split, jobs, follower_speed, None, env_kwargs,
                                  trust_pickle))
     else:
-        import multiprocessing as mp
-
         chunks = [jobs[i::workers] for i in range(workers)]
         with mp.get_context("forkserver").Pool(workers) as pool:
             for part in pool.map(_episodes_chunk, [(policy, estimator, difficulty, world_split, c, follower_speed, None,
@@ -192,11 +199,11 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     if args.policy != "follower":
         try:
+            # optional extra: stable_baselines3 (lmkf-gym[rl])
             import stable_baselines3  # noqa: F401
         except ImportError:
             print(f"lmkf-gym evaluate --policy DIR needs the rl extra: {RL_INSTALL_HINT}", file=sys.stderr)
             return 2
-    from lmkf_gym.experiments.navigation.stats import paired, summarise
 
     reference = None
     if args.paired_with:
@@ -220,7 +227,6 @@ def run(args) -> int:
             print(f"--paired-with: {exc}", file=sys.stderr)
             return 2
     if args.json:  # NaN (no episode reached the goal) as null: strict JSON
-        from lmkf_gym.experiments.cli.jsonable import jsonable
         print(json.dumps(jsonable(s), allow_nan=False))
         return 0
     ci = s["ci95"]

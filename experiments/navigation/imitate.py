@@ -39,14 +39,16 @@ import time
 
 import numpy as np
 
-from lmkf_gym.experiments.cli.args import RL_INSTALL_HINT
+from lmkf_gym.experiments.cli.args import RL_INSTALL_HINT, nonnegative_float, output_dir, positive_float, positive_int
 from lmkf_gym.experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
+from lmkf_gym.experiments.navigation.evaluate import follower_agent
+from lmkf_gym.experiments.navigation.train import PPO_DEFAULTS
 
 
 def collect(estimator="lmkf", difficulty=1, episodes=40, seed=0, noise=0.1, follower_speed=2.0,
             env_kwargs=None, gamma=0.99, verbose=True):
     """Observations (dict of arrays), clean follower actions, returns-to-go, and episode rows."""
-    from lmkf_gym.experiments.navigation.evaluate import follower_agent
+    # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
     from lmkf_gym.experiments.navigation.worlds import OBS_KEYS, PolicyNavEnv
 
     env = PolicyNavEnv(estimator, difficulty, "train", **(env_kwargs or {}))
@@ -87,12 +89,13 @@ def collect(estimator="lmkf", difficulty=1, episodes=40, seed=0, noise=0.1, foll
 def fit(obs, actions, returns, estimator, difficulty, *, epochs=30, log_std=-1.6, seed=0, env_kwargs=None,
         lr=1e-3, verbose=True):
     """A PPO model (the train recipe's architecture) and its VecNormalize fitted to the data."""
+    # optional extras: stable_baselines3, torch (lmkf-gym[rl])
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    from lmkf_gym.experiments.navigation.train import PPO_DEFAULTS
+    # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
     from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
     torch.set_num_threads(1)
@@ -177,8 +180,6 @@ def imitate(out, estimator="lmkf", difficulty=1, *, episodes=40, seed=0, noise=0
 
 
 def add_parser(sub) -> None:
-    from lmkf_gym.experiments.cli.args import nonnegative_float, output_dir, positive_float, positive_int
-
     p = sub.add_parser("imitate", help="a PPO-shaped policy fitted to the waypoint follower (behaviour cloning), "
                                        "to start `train --init-policy` from (needs the rl extra)",
                        description=__doc__.splitlines()[0])
@@ -201,6 +202,7 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     env_kwargs = env_kwargs_from_args(args)   # a bad --world-kwargs: ValueError, reported by the CLI
     try:
+        # optional extra: stable_baselines3 (lmkf-gym[rl])
         import stable_baselines3  # noqa: F401
     except ImportError:
         print(f"lmkf-gym imitate needs the rl extra: {RL_INSTALL_HINT}", file=sys.stderr)

@@ -39,6 +39,8 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv  # rl extra (module docstring)
 
+from lmkf_gym.envs.vector import BatchedEnv
+
 SUPPORTED_AUTORESET = (AutoresetMode.SAME_STEP, AutoresetMode.DISABLED)
 
 
@@ -141,8 +143,6 @@ class SB3VecEnv(VecEnv):
 
     # -- attributes ----------------------------------------------------------------------
     def _sub_envs(self):
-        from lmkf_gym.envs.vector import BatchedEnv
-
         base = self.vector_env.unwrapped
         return base.envs if isinstance(base, (gym.vector.SyncVectorEnv, BatchedEnv)) else None
 

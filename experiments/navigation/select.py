@@ -25,6 +25,10 @@ import json
 import os
 import shutil
 
+from lmkf_gym.experiments.cli.args import positive_int
+from lmkf_gym.experiments.navigation.evaluate import evaluate
+from lmkf_gym.experiments.navigation.train import checkpoint_steps, write_csv
+
 SELECTION_FIELDS = ("checkpoint", "timesteps", "episodes", "success_rate", "collision_rate", "mean_time_to_goal_s",
                     "mean_cross_track_m")
 
@@ -32,7 +36,6 @@ SELECTION_FIELDS = ("checkpoint", "timesteps", "episodes", "success_rate", "coll
 def checkpoints(run: str) -> list[tuple[int, str]]:
     """(timesteps, path) of the run's checkpoints with their statistics, and of its final policy."""
     from lmkf_gym.agents import policy_files  # after parsing: lmkf_gym.agents imports the envs (mujoco)
-    from lmkf_gym.experiments.navigation.train import checkpoint_steps
 
     ckdir = os.path.join(run, "checkpoints")
     out = [(t, os.path.join(ckdir, f"ckpt_{t}")) for t in checkpoint_steps(ckdir)]
@@ -55,8 +58,6 @@ def select(run: str, *, episodes: int = 50, estimator: str | None = None, diffic
            workers: int = 1, verbose: bool = True) -> dict:
     """Evaluate the run's checkpoints on validation worlds and copy the best to ``<run>/best``."""
     from lmkf_gym.agents import policy_files  # after parsing: lmkf_gym.agents imports the envs (mujoco)
-    from lmkf_gym.experiments.navigation.evaluate import evaluate
-    from lmkf_gym.experiments.navigation.train import write_csv
 
     cfg_path = os.path.join(run, "config.json")
     if not os.path.exists(cfg_path):
@@ -116,8 +117,6 @@ def select(run: str, *, episodes: int = 50, estimator: str | None = None, diffic
 
 
 def add_parser(sub) -> None:
-    from lmkf_gym.experiments.cli.args import positive_int
-
     p = sub.add_parser("select-checkpoint", help="choose a training run's best checkpoint on validation worlds "
                                                  "(needs the rl extra)", description=__doc__.splitlines()[0])
     p.add_argument("run", help="a run directory of `lmkf-gym train`")

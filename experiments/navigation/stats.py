@@ -38,6 +38,7 @@ def bootstrap_ci(values, statistic=np.mean, *, n_boot: int = 2000, seed: int = 0
 
 def iqm(scores) -> float:
     """Interquartile mean of a (runs, tasks) score matrix (rliable's ``aggregate_iqm``)."""
+    # optional extra: rliable (lmkf-gym[rl])
     from rliable.metrics import aggregate_iqm
 
     s = np.asarray(scores, dtype=float)

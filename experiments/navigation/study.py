@@ -33,6 +33,7 @@ Layout of ``--out`` (default ``runs/policy_study``)::
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 import os
@@ -40,6 +41,14 @@ import time
 import warnings
 
 import numpy as np
+
+import lmkf_gym.lmkf as lmkf
+from lmkf_gym.experiments.cli.args import nonnegative_int, output_dir, positive_int
+from lmkf_gym.experiments.navigation.evaluate import evaluate, write_episodes
+from lmkf_gym.experiments.navigation.imitate import imitate
+from lmkf_gym.experiments.navigation.select import select
+from lmkf_gym.experiments.navigation.stats import iqm_ci, summarise
+from lmkf_gym.experiments.navigation.train import read_curve, train
 
 DEFAULT_ESTIMATORS = ("lmkf", "ekf_compass", "ekf")
 
@@ -57,7 +66,6 @@ def _chosen(run, select_episodes, verbose=True) -> str:
     ``select_episodes`` > 0 (:mod:`experiments.navigation.select`), else its final policy."""
     if not select_episodes or not os.path.exists(os.path.join(run, "done.json")):
         return run
-    from lmkf_gym.experiments.navigation.select import select
 
     select(run, episodes=select_episodes, verbose=verbose)
     return os.path.join(run, "best")
@@ -75,13 +83,9 @@ def train_one(out, estimator, seed, *, timesteps, train_difficulty, curriculum, 
     training on ``train_difficulty`` (with a curriculum, not its level-0 stage; with imitation,
     also the reward the imitation's critic is fitted to). ``imitate_episodes`` > 0: PPO starts
     from the follower imitated on that many training worlds of ``train_difficulty``."""
-    from lmkf_gym.experiments.navigation.train import train
-
     run = _run_dir(out, estimator, seed)
     shaped = dict(env_kwargs={"cross_track_weight": float(cross_track_weight)}) if cross_track_weight else {}
     if imitate_episodes:   # imitate and train each skip what they have finished (their done.json)
-        from lmkf_gym.experiments.navigation.imitate import imitate
-
         start = run + "_imitation"
         imitate(start, estimator, train_difficulty, episodes=imitate_episodes, seed=IMITATION_SEED_STRIDE * seed,
                 epochs=imitate_epochs, cross_track_weight=cross_track_weight, verbose=verbose)
@@ -102,10 +106,6 @@ def train_one(out, estimator, seed, *, timesteps, train_difficulty, curriculum, 
 
 def evaluate_one(out, run, policy_name, estimator, level, episodes, workers, verbose=True) -> list[dict]:
     """Evaluate (or read back) one policy under one estimator on one level's test worlds."""
-    import csv
-
-    from lmkf_gym.experiments.navigation.evaluate import evaluate, write_episodes
-
     path = _eval_path(out, policy_name, estimator, level)
     if os.path.exists(path):
         with open(path) as f:
@@ -147,8 +147,6 @@ def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(
     as it is trained. ``only_finished``: train nothing, evaluate only finished runs (for a report
     while runs go on).
     """
-    import lmkf_gym.lmkf as lmkf
-
     eval_estimators = tuple(eval_estimators or lmkf.ESTIMATORS)
     for field, names in (("estimators", estimators), ("eval_estimators", eval_estimators)):
         for e in names:
@@ -183,8 +181,6 @@ def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(
 
 def summarise_study(out, runs, evals, estimators, eval_levels) -> dict:
     """Per-run tables, IQM over seeds, learning curves; writes summary.json and policy_results.md."""
-    from lmkf_gym.experiments.navigation.stats import iqm_ci, summarise
-
     per_run = {f"{k[0]}|{k[1]}|{k[2]}": summarise(v) for k, v in evals.items()}
     iqm = {}
     for est in estimators:
@@ -222,11 +218,11 @@ def _smooth(x, w=10):
 def learning_curves_figure(runs):
     """Success rate and mean return against timesteps, one line per estimator (mean over seeds,
     shaded between the seeds' min and max), each smoothed over 10 rollouts."""
+    # deferred: loads matplotlib, kept out of the command's parser
     import matplotlib
     matplotlib.use("Agg")
+    # deferred: loads matplotlib, kept out of the command's parser
     import matplotlib.pyplot as plt
-
-    from lmkf_gym.experiments.navigation.train import read_curve
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     by_est = {}
@@ -245,6 +241,7 @@ def learning_curves_figure(runs):
                 ax.fill_between(t, low, high, color=line.get_color(), alpha=0.2)
     axes[0].set_ylabel("training episodes reaching the goal (%)")
     axes[1].set_ylabel("training episode return")
+    # deferred: loads matplotlib, kept out of the command's parser
     from matplotlib.ticker import FuncFormatter
 
     for ax in axes:
@@ -291,8 +288,6 @@ def markdown(summary, runs) -> str:
 
 
 def add_parser(sub) -> None:
-    from lmkf_gym.experiments.cli.args import nonnegative_int, output_dir, positive_int
-
     p = sub.add_parser("policy-study", help="PPO policies per estimator, evaluated on paired held-out worlds "
                                             "(resumable; needs the rl extra)",
                        description=__doc__.splitlines()[0])

@@ -93,9 +93,11 @@ def default_out(estimator: str, difficulty: int, seed: int) -> str:
 
 def _worker_factory(estimator, difficulty, rank, seed, env_kwargs=None):
     def make():
+        # optional extras: stable_baselines3, torch (lmkf-gym[rl])
         import torch
         from stable_baselines3.common.monitor import Monitor
 
+        # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
         from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
 
         torch.set_num_threads(1)
@@ -112,11 +114,13 @@ def make_vec_env(estimator: str, difficulty: int, n_envs: int, seed: int, vec: s
     :func:`experiments.navigation.batched.make_policy_vector`, through
     :class:`~experiments.navigation.sb3_vec_env.SB3VecEnv` and SB3's ``VecMonitor``),
     ``subproc`` (SB3 SubprocVecEnv workers, one process each) or ``dummy`` (SB3 DummyVecEnv)."""
+    # optional extra: stable_baselines3 (lmkf-gym[rl])
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
     if vec not in VEC_KINDS:
         raise ValueError(f"vec must be one of {list(VEC_KINDS)}, got {vec!r}")
     if vec == "batched":
+        # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
         from lmkf_gym.experiments.navigation.batched import make_policy_vector
         from lmkf_gym.experiments.navigation.sb3_vec_env import SB3VecEnv
 
@@ -185,6 +189,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
           checkpoint_every=100_000, init_policy=None, init_log_std=None, vec="batched", verbose=True,
           env_kwargs=None, **ppo_overrides) -> dict:
     """Train (or resume, or skip if finished) one PPO run; returns ``done.json``'s content."""
+    # optional extras: stable_baselines3, torch (lmkf-gym[rl])
     from lmkf_gym.agents import policy_files  # after parsing: lmkf_gym.agents imports the envs (mujoco)
     import torch
     from stable_baselines3 import PPO
@@ -192,6 +197,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import VecNormalize
 
+    # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
     from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
     from lmkf_gym.models.scenarios import DIFFICULTY_LEVELS
 
@@ -414,6 +420,7 @@ def _env_kwargs(args) -> dict | None:
 def run(args) -> int:
     env_kwargs = _env_kwargs(args)  # a bad --world-kwargs: ValueError before torch is imported
     try:
+        # optional extras: stable_baselines3, torch (lmkf-gym[rl])
         import stable_baselines3  # noqa: F401
         import torch  # noqa: F401
     except ImportError:

@@ -31,7 +31,13 @@ from pathlib import Path
 
 import numpy as np
 
+import lmkf_gym.lmkf as lmkf
 from lmkf_gym.experiments.cli.args import output_dir, positive_float, positive_int
+from lmkf_gym.lmkf import metrics as M, trajectory_io as T
+from lmkf_gym.lmkf.datasets import victoria_park as vp
+from lmkf_gym.lmkf.datasets.victoria_park import point_at
+from lmkf_gym.lmkf.metrics import ate, position_errors
+from lmkf_gym.lmkf.trajectory_io import prepare_directory
 
 # the paper's Table 2 (a part of the run, 620 scans; MATLAB): RMSE m, MAE m, time s
 PAPER_TABLE2 = {
@@ -71,8 +77,6 @@ class RunOutput:
 def make_estimator(name: str, log, *, sigma_v_mps, sigma_G_rad, sigma_r_m, sigma_phi_rad,
                    sigma_theta_rad, gate_reject, gate_augment):
     """Build estimator ``name`` for the Victoria Park log (unknown association, car geometry)."""
-    import lmkf_gym.lmkf as lmkf
-
     return lmkf.build(name, wheelbase_m=log.wheelbase_m, sensor_offset_m=tuple(log.sensor_offset_m),
                       initial_pose=tuple(log.meta["initial_pose"]), known_association=False,
                       sigma_v_mps=sigma_v_mps, sigma_G_rad=sigma_G_rad, sigma_r_m=sigma_r_m,
@@ -102,8 +106,6 @@ def run_estimator(log, estimator, *, max_range_m=30.0, name=None,
     A filter that raises on real data is reported in ``RunOutput.error`` (poses NaN), not
     hidden and not fatal for the other estimators.
     """
-    import lmkf_gym.lmkf as lmkf
-
     name = name or getattr(estimator, "name", "?")
     rlog = replay_log(log, max_range_m=max_range_m, heading_at_scans_only=heading_at_scans_only)
     try:
@@ -125,8 +127,6 @@ def run_estimator(log, estimator, *, max_range_m=30.0, name=None,
 
 def _gps_track(log, poses):
     """(estimated GPS point, GPS fix) at the unflagged fixes, (n, 2) each."""
-    from lmkf_gym.lmkf.datasets.victoria_park import point_at
-
     used = np.ones(log.ref_step.shape[0], dtype=bool)
     used[np.asarray(log.meta.get("ref_flagged", []), dtype=np.int64)] = False
     est = point_at(poses[log.ref_step], tuple(log.meta["gps_offset_m"]))
@@ -135,8 +135,6 @@ def _gps_track(log, poses):
 
 def gps_errors(log, poses) -> tuple[np.ndarray, np.ndarray]:
     """(errors at the unflagged GPS fixes (m), mask of the fixes used) for poses (K, 3)."""
-    from lmkf_gym.lmkf.metrics import position_errors
-
     est, gps, used = _gps_track(log, poses)
     return position_errors(est, gps), used
 
@@ -152,8 +150,6 @@ def aligned_errors(log, poses) -> np.ndarray:
     give 0.043-0.095 rad). Filters that fuse the absolute derived heading (LMKF, EKF+compass)
     do not depend on it.
     """
-    from lmkf_gym.lmkf.metrics import ate
-
     est, gps, _ = _gps_track(log, poses)
     if not np.all(np.isfinite(est)) or est.shape[0] < 3:
         return np.full(est.shape[0], np.nan)
@@ -161,8 +157,6 @@ def aligned_errors(log, poses) -> np.ndarray:
 
 
 def summarise(log, out: RunOutput) -> dict:
-    from lmkf_gym.lmkf import metrics as M
-
     e, _ = gps_errors(log, out.poses)
     finite = np.isfinite(e)
     ok = out.error is None and finite.all() and e.size > 0
@@ -218,10 +212,11 @@ def format_table(rows, log) -> str:
 
 def plot_paths(log, outputs, title="Victoria Park: GPS and estimated paths"):
     """Figure: GPS fixes (flagged jumps marked), the estimated GPS-point paths, the maps."""
+    # deferred: loads matplotlib, kept out of the command's parser
     import matplotlib
     matplotlib.use("Agg")
+    # deferred: loads matplotlib, kept out of the command's parser
     import matplotlib.pyplot as plt
-    from lmkf_gym.lmkf.datasets.victoria_park import point_at
 
     fig, ax = plt.subplots(figsize=(9, 9))
     flagged = np.zeros(log.ref_step.shape[0], dtype=bool)
@@ -253,8 +248,6 @@ def _sigma_theta(text):
 
 
 def add_parser(sub) -> None:
-    import lmkf_gym.lmkf as lmkf
-
     p = sub.add_parser("victoria-park", help="every estimator on the real Victoria Park data vs GPS "
                        "(the paper's Table 2)", description=__doc__.split("\n\n")[0])
     p.add_argument("--estimators", default=",".join(lmkf.ESTIMATORS),
@@ -294,14 +287,11 @@ def add_parser(sub) -> None:
 
 
 def _parse_estimators(text: str) -> list[str]:
-    import lmkf_gym.lmkf as lmkf
     return list(lmkf.check_names(text, field="--estimators"))
 
 
 def run(args) -> tuple[object, list[RunOutput], list[dict]]:
     """Load the data and run every estimator of ``args``; returns (log, outputs, rows)."""
-    from lmkf_gym.lmkf.datasets import victoria_park as vp
-
     names = _parse_estimators(args.estimators)
     try:
         vpd = vp.load_dataset(args.data, args.max_scans, gps_point=args.gps_point)
@@ -346,10 +336,6 @@ def write_trajectories(directory, log, outputs) -> list:
     ``victoria_park_{name}_est.tum`` (its GPS point at every step, with its heading) and
     ``victoria_park_{name}_map.csv``. evo's APE between the two at matching stamps is the
     ``rmse_position_m`` column. Returns the paths written."""
-    import lmkf_gym.lmkf as lmkf
-    from lmkf_gym.lmkf import trajectory_io as T
-    from lmkf_gym.lmkf.datasets.victoria_park import point_at
-
     d = Path(directory)
     used = np.ones(log.ref_step.shape[0], dtype=bool)
     used[np.asarray(log.meta.get("ref_flagged", []), dtype=np.int64)] = False
@@ -372,7 +358,6 @@ def write_trajectories(directory, log, outputs) -> list:
 def main(args) -> int:
     traj_dir = None
     if getattr(args, "trajectories", None):
-        from lmkf_gym.lmkf.trajectory_io import prepare_directory
         traj_dir = prepare_directory(args.trajectories)       # before any work
     log, outputs, rows = run(args)
     if traj_dir is not None:
@@ -384,6 +369,7 @@ def main(args) -> int:
         png = out_dir / "victoria_park_paths.png"
         fig = plot_paths(log, outputs)
         fig.savefig(png, dpi=130)
+        # deferred: loads matplotlib, kept out of the command's parser
         import matplotlib.pyplot as plt
         plt.close(fig)
     if args.json:

@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lmkf_gym.lmkf.kinematic import simulate_log
 from lmkf_gym.lmkf.log import SensorLog
 from lmkf_gym.lmkf.noise import NoiseConfig
 
@@ -173,6 +174,7 @@ def check_scenario(source: str, scenario: str) -> None:
     """ValueError if ``scenario`` is not available for ``source`` (before any work starts)."""
     if source == "tiny":
         return
+    # deferred: loads mujoco, kept out of the command's parser
     import lmkf_gym.models as models
     if str(scenario).endswith(".json"):
         models.load_scenario(scenario)   # ScenarioFormatError (a ValueError) naming the file
@@ -182,22 +184,23 @@ def check_scenario(source: str, scenario: str) -> None:
 
 def record(key: LogKey) -> SensorLog:
     """Record the noise-free log of ``key`` (physics once); see the module docstring."""
+    # deferred: loads gymnasium, mujoco, kept out of the command's parser
     from lmkf_gym.agents.waypoint_follower import WaypointFollower
     if key.source == "tiny":
-        from lmkf_gym.lmkf.kinematic import simulate_log
         driver = WaypointFollower(TINY_WAYPOINTS, key.speed_mps)
         n_max = int(3 * 120.0 / key.speed_mps / RECORD_NOISE.control_period_s)
         return simulate_log(TINY_LANDMARKS, driver, n_max, noise=RECORD_NOISE, wheelbase_m=key.wheelbase_m,
                             name="tiny")
+    # deferred: loads mujoco, kept out of the command's parser
     import lmkf_gym.models as models
     scn = models.load_scenario(key.scenario)
     driver = WaypointFollower(scn.waypoints, key.speed_mps)
     if key.source == "kinematic":
-        from lmkf_gym.lmkf.kinematic import simulate_log
         n_max = int(2 * scn.path_length / key.speed_mps / RECORD_NOISE.control_period_s) + 100
         log = simulate_log(scn.landmarks, driver, n_max, start_pose=scn.start_pose, noise=RECORD_NOISE,
                            wheelbase_m=key.wheelbase_m, name=key.scenario)
     else:
+        # deferred: loads gymnasium, mujoco, kept out of the command's parser
         import lmkf_gym.envs as envs
         log = envs.record_log(key.scenario, driver, speed_mps=key.speed_mps, noise=RECORD_NOISE,
                               wheelbase_m=key.wheelbase_m)

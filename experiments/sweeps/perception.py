@@ -23,15 +23,27 @@ paired with the oracle ones.
 
 from __future__ import annotations
 
+import argparse
+import json
 import math
 import os
+import sqlite3
 import time
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
 from lmkf_gym.experiments.cli.args import output_dir
+from lmkf_gym.experiments.cli.jsonable import jsonable
+from lmkf_gym.experiments.sweeps.logs import RECORD_NOISE, LogKey
+from lmkf_gym.experiments.sweeps.presets import preset_cells as cells_of
 from lmkf_gym.experiments.sweeps.store import open_store
+from lmkf_gym.experiments.sweeps.tasks import config_record, replay_row, run_spec, with_perception_mode
+from lmkf_gym.lmkf.perception import lidar_detection_sigmas
+from lmkf_gym.lmkf.perception.audit import AuditedEstimator
+from lmkf_gym.lmkf.perception.logs import lidar_log
+from lmkf_gym.lmkf.replay import build_estimator, replay
 
 _SCANS: dict[str, tuple] = {}
 
@@ -46,9 +58,9 @@ def record_scans(log, scenario: str, speed_mps: float, wheelbase_m: float = 1.0)
     """(scan_steps, scans): drive the log's route again (waypoint follower on the true pose, the
     recording of :func:`experiments.sweeps.logs.record`) with the lidar on, keep the clean scan
     of every observation epoch, and check the true poses against the log's."""
+    # deferred: loads gymnasium, mujoco, kept out of the command's parser
     from lmkf_gym.agents.waypoint_follower import WaypointFollower
     from lmkf_gym.envs.car_sensors import CarSensorsEnv
-    from lmkf_gym.experiments.sweeps.logs import RECORD_NOISE
     import lmkf_gym.models as models
 
     scn = models.load_scenario(scenario)
@@ -98,12 +110,6 @@ def load_scans(path):
 def perception_task(log, task, log_ref, *, trajectories=None, trajectory_seed_below=None) -> dict:
     """One run of a perception cell (see the module docstring): a row of metrics, with the
     curves and trajectories the task asks for (:func:`experiments.sweeps.tasks.replay_row`)."""
-    from lmkf_gym.experiments.sweeps.tasks import replay_row, run_spec
-    from lmkf_gym.lmkf.perception import lidar_detection_sigmas
-    from lmkf_gym.lmkf.perception.audit import AuditedEstimator
-    from lmkf_gym.lmkf.perception.logs import lidar_log
-    from lmkf_gym.lmkf.replay import build_estimator, replay
-
     base, overrides = run_spec(task)
     t0 = time.perf_counter()
     noisy = log.with_noise(task.noise, int(task.seed))
@@ -140,8 +146,6 @@ _CELL_COLUMNS = ("scenario", "speed_mps", "log_source", "sigma_v_mps", "sigma_G_
 
 def _cell_keys(cells) -> set:
     """The :data:`_CELL_COLUMNS` values a sweep stores for each of ``cells`` (mujoco logs)."""
-    from lmkf_gym.experiments.sweeps.logs import LogKey
-    from lmkf_gym.experiments.sweeps.tasks import config_record, with_perception_mode
     keys = set()
     for c in cells:
         rec = config_record(LogKey("mujoco", c.scenario, c.speed_mps, 1.0), "", 0, c.noise)
@@ -157,10 +161,6 @@ def load_rows(db_path, preset_cells=None) -> list[dict]:
     Only the configurations of ``preset_cells`` (default: the ``perception`` preset's) count, each
     in its own mode: rows of other sweeps in the same database (other noise, or ``sweep
     --unknown-association --clutter 1`` on the same cells) are left out, not pooled."""
-    import json
-    import sqlite3
-
-    from lmkf_gym.experiments.sweeps.presets import preset_cells as cells_of
     wanted = _cell_keys(cells_of("perception") if preset_cells is None else preset_cells)
     with open_store(db_path, readonly=True) as st:   # the rows' checksums (ChecksumError names a changed row)
         st.verify(("configs", "runs"))
@@ -184,8 +184,6 @@ def load_rows(db_path, preset_cells=None) -> list[dict]:
 def summary(rows) -> list[dict]:
     """Per cell and estimator: runs (paired seeds complete in all three modes only), and the
     median and mean of each metric of :data:`SUMMARY_KEYS`."""
-    from collections import defaultdict
-
     ok = [r for r in rows if r["status"] == "ok"]
     # paired: keep the seeds that finished in all three modes of the cell for this estimator
     modes = defaultdict(set)
@@ -210,8 +208,10 @@ def summary(rows) -> list[dict]:
 def figure_perception(summary_rows, metric: str = "rmse_position_m"):
     """Median ``metric`` per estimator in each perception mode, one panel per cell (path x
     speed x sigma); log scale. Returns a matplotlib Figure."""
+    # deferred: loads matplotlib, kept out of the command's parser
     import matplotlib
     matplotlib.use("Agg")
+    # deferred: loads matplotlib, kept out of the command's parser
     import matplotlib.pyplot as plt
 
     cells = sorted({(r["scenario"], r["speed_mps"], r["sigma_deg"]) for r in summary_rows})
@@ -340,9 +340,6 @@ def format_claims(rows) -> str:
 def main(argv=None) -> int:
     """``python -m experiments.sweeps.perception --db DB --out DIR``: the summary table
     (markdown) and the figure of the perception cells of a sweep database."""
-    import argparse
-    import json
-
     p = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
     p.add_argument("--db", required=True)
     p.add_argument("--out", type=output_dir, required=True, help="directory for perception_rmse.png, perception_summary.md/.json")
@@ -354,7 +351,6 @@ def main(argv=None) -> int:
     fig.savefig(Path(args.out) / args.figure_name, dpi=110)
     raw = load_rows(args.db)
     (Path(args.out) / "perception_summary.md").write_text(format_claims(raw) + "\n\n" + format_summary(rows) + "\n")
-    from lmkf_gym.experiments.cli.jsonable import jsonable
     # strict JSON: a metric a cell lacks is null, not NaN
     (Path(args.out) / "perception_summary.json").write_text(json.dumps(jsonable(rows), indent=0, allow_nan=False))
     print(f"{len(rows)} rows; {Path(args.out) / args.figure_name}")

@@ -46,6 +46,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from lmkf_gym.experiments.cli.args import LANDMARK_SOURCES, check_oracle_only
 from lmkf_gym.lmkf.noise import NoiseConfig
 
 SCENARIOS = ("closed_loop", "open_loop")
@@ -165,7 +166,6 @@ def with_perception(cells, *, landmarks=None, unknown_association=False, clutter
     option. Cells that become equal are kept once. With no option given the cells are returned
     unchanged (the same configurations and hashes as the preset's).
     """
-    from lmkf_gym.experiments.cli.args import LANDMARK_SOURCES, check_oracle_only
     if landmarks is not None and landmarks not in LANDMARK_SOURCES:
         raise ValueError(f"--landmarks: invalid choice {landmarks!r}; valid choices: {', '.join(LANDMARK_SOURCES)}")
     out = []

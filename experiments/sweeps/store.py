@@ -64,6 +64,8 @@ from pathlib import Path
 
 import numpy as np
 
+from lmkf_gym.lmkf.metrics import upgrade_keys
+
 SCHEMA_VERSION = 1
 
 # metric columns of ``runs`` (floats; NULL when the estimator does not report one). The maximum
@@ -610,7 +612,6 @@ class ResultsStore:
         if where:
             q += f" WHERE {where}"
         q += " ORDER BY c.scenario, c.speed_mps, c.sigma_v_mps, c.sigma_theta_deg, r.estimator, r.seed"
-        from lmkf_gym.lmkf.metrics import upgrade_keys
 
         return [upgrade_keys(_without_checksum(row)) for row in self._verified("runs", self.conn.execute(q, params))]
 
@@ -636,7 +637,6 @@ class ResultsStore:
 
     def configs(self, where: str = "", params=()) -> list[dict]:
         q = "SELECT * FROM configs" + (f" WHERE {where}" if where else "")
-        from lmkf_gym.lmkf.metrics import upgrade_keys
 
         return [upgrade_keys(_without_checksum(row)) for row in self._verified("configs", self.conn.execute(q, params))]
 

@@ -22,25 +22,30 @@ import hashlib
 import json
 import math
 import os
+import re
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from lmkf_gym.experiments.navigation.episode import episode_metrics, run_episode
+from lmkf_gym.lmkf import registry, trajectory_io as T
+from lmkf_gym.lmkf.kinematic import simulate_log
 from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.lmkf.registry import check_names, estimator_class, slam_estimators
+from lmkf_gym.lmkf.replay import replay
 
 TASK_KINDS = ("replay", "synthetic")
 
 
 def all_estimators() -> tuple[str, ...]:
     """The default estimators of a sweep: those that build a map."""
-    from lmkf_gym.lmkf.registry import slam_estimators
     return slam_estimators()
 
 
 def check_estimators(names) -> tuple[str, ...]:
     """Validate a list of estimator names (:func:`lmkf.registry.check_names`)."""
-    from lmkf_gym.lmkf.registry import check_names
     return check_names(names, field="--estimators")
 
 
@@ -124,10 +129,7 @@ def estimator_version(name: str) -> str:
     report can tell results of changed code from current ones."""
     if name in _VERSIONS:
         return _VERSIONS[name]
-    import re
-    from pathlib import Path
 
-    from lmkf_gym.lmkf import registry
     base = name
     pkg = Path(registry.__file__).resolve().parent
     todo = [registry._REGISTRY[base][0].split(".")[-1], "replay", "metrics"]
@@ -149,7 +151,6 @@ def estimator_version(name: str) -> str:
 def run_spec(task: "Task") -> tuple[str, dict]:
     """(registered estimator, config overrides) of one closed-loop run: the run's seed for an
     estimator with random draws of its own (``uses_rng``), so those draws vary with the run."""
-    from lmkf_gym.lmkf.registry import estimator_class
     if estimator_class(task.estimator).uses_rng:
         return task.estimator, {"seed": int(task.seed)}
     return task.estimator, {}
@@ -167,7 +168,6 @@ def replay_task(log, task: Task, *, trajectories=None, trajectory_seed_below=Non
     """Replay ``log`` through ``task.estimator`` with the task's noise and seed (a row); with
     ``trajectories`` (a directory) also write the run's TUM files and map
     (:meth:`lmkf.replay.RunResult.write_trajectories`) for seeds below ``trajectory_seed_below``."""
-    from lmkf_gym.lmkf.replay import replay
     t0 = time.perf_counter()
     # replay builds the filter with FilterConfig.matching(noise), the log's wheelbase and
     # sensor offset, the true initial pose and (uses_rng) the run's seed (lmkf.registry.build)
@@ -199,7 +199,6 @@ def nav_task(log, task: Task, *, trajectories=None, trajectory_seed_below=None) 
     outcome (success, collision, time to goal) and the errors measured in true coordinates.
     ``task.landmarks`` is the env's ``landmark_source``; ``task.known_association`` False makes
     the filter associate by gated nearest neighbour (as ``lmkf-gym compare``)."""
-    from lmkf_gym.experiments.navigation.episode import episode_metrics, run_episode
     base, overrides = run_spec(task)
     if not task.known_association:
         overrides = dict(overrides, known_association=False)
@@ -211,8 +210,6 @@ def nav_task(log, task: Task, *, trajectories=None, trajectory_seed_below=None) 
     runtime = time.perf_counter() - t0
     stem = _trajectory_stem(task, trajectories, trajectory_seed_below)
     if stem:
-        from lmkf_gym.lmkf import trajectory_io as T
-        from lmkf_gym.lmkf.registry import estimator_class
         T.write_run(trajectories, stem, t=ep["t"], pose=ep["est_pose"], true_pose=ep["true_pose"],
                     map_ids=ep["map_ids"], map_means=ep["map_means"], map_covs=ep["map_covs"],
                     estimator=task.estimator, has_heading_state=estimator_class(base).has_heading_state)
@@ -230,7 +227,6 @@ def synthetic_task(log, task: Task, *, sleep_s: float = 0.0, fail: str = "") -> 
     h = int(hashlib.sha256(f"{task.config_hash}/{task.estimator}".encode()).hexdigest()[:8], 16)
     rng = np.random.default_rng([h, int(task.seed)])
     if log is None:  # a navigation task has no log
-        from lmkf_gym.lmkf.kinematic import simulate_log
         log = simulate_log(np.zeros((0, 2)), lambda pose, dt: (1.0, 0.0), 50)
     noisy = log.with_noise(task.noise, int(task.seed))
     err = np.abs(noisy.speed - log.speed).mean() + rng.random()

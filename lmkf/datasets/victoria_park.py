@@ -63,6 +63,7 @@ import numpy as np
 from lmkf_gym.lmkf.angles import wrap_angle
 from lmkf_gym.lmkf.estimator import Detections
 from lmkf_gym.lmkf.log import SensorLog
+from lmkf_gym.lmkf.metrics import fit_similarity_2d
 from lmkf_gym.lmkf.vehicle import motion
 
 ENV_VAR = "LMKF_VICTORIA_PARK"
@@ -266,8 +267,6 @@ def point_at(poses, offset):
 def _rigid_fit(p, g):
     """(angle, translation c, rotation R) minimising sum |g - (R p + c)|^2:
     :func:`lmkf.metrics.fit_similarity_2d` without scale."""
-    from lmkf_gym.lmkf.metrics import fit_similarity_2d
-
     T = fit_similarity_2d(p, g)
     return T.angle_rad, T.translation, T.rotation
 

@@ -148,8 +148,7 @@ def test_nav_cells_carry_the_mode_to_the_episode(tmp_path, fake_logs, monkeypatc
         seen.update(kw)
         raise RuntimeError("stop here")
 
-    import lmkf_gym.experiments.navigation.episode as episode
-    monkeypatch.setattr(episode, "run_episode", fake_episode)
+    monkeypatch.setattr(tasks, "run_episode", fake_episode)
     with pytest.raises(RuntimeError, match="stop here"):
         nav_task(None, task)
     assert seen["sensor_kwargs"] == {"landmark_source": "lidar"}
