@@ -34,6 +34,8 @@ from __future__ import annotations
 import gc
 import json
 import os
+import subprocess
+import sys
 import time
 
 import numpy as np
@@ -62,6 +64,7 @@ def rss_mib() -> float:
 def single_rate(steps: int) -> tuple[float, float]:
     """Env steps per wall second and per CPU second of this process of one CarSlamNav env (lmkf,
     level 1) driven by the follower (after 50 untimed steps; a finished episode is reset, timed)."""
+    # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
     from lmkf_gym.agents import EstimateFollower
     from lmkf_gym.envs.car_nav import CarSlamNavEnv
 
@@ -243,10 +246,6 @@ def rss_at(n: int, steps: int) -> dict:
     """RSS (MiB) of a fresh Python process before building the
     native batched env of ``n`` sub-envs (after importing the package), after building it, and
     after ``steps`` env steps (:func:`_rss_child`)."""
-    import json
-    import subprocess
-    import sys
-
     # the child inherits PYTHONPATH, so it imports the lmkf_gym this process runs
     out = subprocess.run([sys.executable, "-m", "lmkf_gym.experiments.bench.batched_env", "rss", str(int(n)),
                           str(int(steps))], capture_output=True, text=True, check=True)

@@ -15,6 +15,8 @@ import argparse
 import json
 import sys
 
+from lmkf_gym.experiments.realdata import victoria_park as vpc
+
 TARGET_RATIO = 10.0
 
 
@@ -25,8 +27,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args) -> int:
-    from lmkf_gym.experiments.realdata import victoria_park as vpc
-
     cli = argparse.ArgumentParser()
     vpc.add_parser(cli.add_subparsers())
     argv = ["victoria-park", "--estimators", "lmkf,isam2", "--no-plot", "--json"]
