@@ -197,6 +197,8 @@ class SlamObserver(Observer):
         self._all_k = np.ones(self.k_landmarks)
         self._last_obs = None
         self._failure = ""
+        self._map_means = None
+        self._by_id = True
         k = self.k_landmarks
         inf = np.inf
         box = lambda shape, lo=-inf, hi=inf: gym.spaces.Box(lo, hi, shape=shape, dtype=np.float64)  # noqa: E731
@@ -217,6 +219,19 @@ class SlamObserver(Observer):
         return bool(self._failure)
 
     route = property(lambda self: self.guide.route, doc="the route observed")
+
+    @property
+    def map_estimate(self):
+        """The last checked map: (ids (n,), means (n, 2), covariances (n, 2, 2)) in the map frame
+        (empty before the first reset); the arrays are the observer's, do not modify them."""
+        if self._map_means is None:
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((0, 2, 2))
+        return self._map_ids, self._map_means, self._map_covs
+
+    @property
+    def by_id(self) -> bool:
+        """The estimator's map carries the true ids (known association), so its errors are by id."""
+        return self._by_id
 
     # -- estimator ---------------------------------------------------------------------------
     def _build(self, setup: EpisodeSetup, start_pose) -> Estimator:

@@ -7,7 +7,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import lmkf_gym.envs  # noqa: F401  (registers the ids)
-from lmkf_gym.envs import ENV_IDS
+from lmkf_gym.envs import VECTOR_ENTRY_POINTS
 from lmkf_gym.envs.vector import BatchedEnv
 
 
@@ -88,7 +88,7 @@ def test_sub_env_i_equals_gym_make_reset_with_seed_i_bit_for_bit(env_id, kwargs,
         ref.close()
 
 
-@pytest.mark.parametrize("env_id", sorted(ENV_IDS))
+@pytest.mark.parametrize("env_id", sorted(VECTOR_ENTRY_POINTS))
 def test_make_vec_with_defaults_gives_the_batched_env(env_id):
     venv = gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point")
     single = gym.make(env_id)
