@@ -246,3 +246,19 @@ def test_factorization_is_checked_and_cholesky_still_available():
     qr = lmkf.replay(log, "isam2")
     ch = lmkf.replay(log, "isam2", estimator_config=dict(factorization="CHOLESKY"))
     np.testing.assert_allclose(qr.pose, ch.pose, atol=1e-6)   # the same solution, another elimination
+
+
+def test_two_epochs_at_one_step_with_a_lever_arm_share_the_sensor_pose():
+    """Issue 22 sec. 4: a first call that is an update followed by another (two updates without
+    a predict) raised gtsam's raw 'key "s0" already exists' with a sensor lever arm (47 of 200
+    random valid sequences); the second epoch now reuses s_k."""
+    from lmkf_gym.lmkf.estimator import Control, Detections
+    est = lmkf.make_estimator("isam2", sensor_offset_m=(0.95, 0.5))
+    est.update(Detections(np.array([10.0, 7.0]), np.array([0.3, -0.4]), np.array([0, 1]), 0.0))
+    est.update(Detections(np.array([10.1]), np.array([0.31]), np.array([0]), 0.0))
+    est.predict(Control(1.0, 0.0, 0.0), 0.1)
+    est.update(Detections(np.array([9.9]), np.array([0.3]), np.array([0]), 0.0))
+    est.update(Detections(np.array([6.9]), np.array([-0.41]), np.array([1]), 0.0))
+    keys = [gtsam.DefaultKeyFormatter(k) for k in est._initial.keys()]
+    assert sorted(k for k in keys if k.startswith("s")) == ["s0", "s1"]
+    assert est.stats.detections_used == 5 and est.n_landmarks == 2 and est.stats.solver_retries == 0
