@@ -52,7 +52,7 @@ class Detections:
 
 #: the capability attributes of :class:`Estimator`
 CAPABILITIES = ("has_heading_state", "uses_compass", "compass_is_measurement", "map_fixed_in_predict",
-                "uses_rng", "builds_map", "opt_in")
+                "uses_rng", "builds_map", "opt_in", "has_estimate_row", "is_smoother")
 
 
 class StateOverflowError(ValueError):
@@ -116,6 +116,11 @@ class Estimator(abc.ABC):
     * ``builds_map``: estimates landmarks (False for dead reckoning).
     * ``opt_in``: run only when asked for by name, not in the default "all estimators" set
       (:func:`lmkf.registry.slam_estimators`): the costly smoothing reference ``isam2``.
+    * ``has_estimate_row``: has ``estimate_row()`` -> (x, y, theta, P_xx, P_xy, P_yy) as Python
+      floats, equal to :attr:`pose` and :attr:`position_cov`: the allocation-free path
+      :func:`lmkf.replay` and the SLAM observer record with.
+    * ``is_smoother``: has ``batch_solve()`` -> (poses, landmark ids, landmark means), the batch
+      optimum of everything seen so far, reported beside the online estimate (``isam2``).
     """
 
     name: str = "estimator"
@@ -131,6 +136,8 @@ class Estimator(abc.ABC):
     uses_rng: bool = False
     builds_map: bool = True
     opt_in: bool = False
+    has_estimate_row: bool = False
+    is_smoother: bool = False
 
     @classmethod
     def capabilities(cls) -> dict:

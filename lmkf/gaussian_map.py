@@ -498,6 +498,8 @@ class GaussianSLAMBase(Estimator):
     ``known_association=True``.
     """
 
+    has_estimate_row = True
+
     def __init__(self, config):
         super().__init__()
         self.config = config

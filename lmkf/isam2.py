@@ -237,6 +237,7 @@ class ISAM2SLAM(Estimator):
     opt_in = True                   # a costly reference: run when named
     map_fixed_in_predict = True
     uses_rng = False
+    is_smoother = True              # batch_solve(): the batch optimum of the whole graph
 
     def __init__(self, config: ISAM2Config | None = None):
         super().__init__()

@@ -177,6 +177,7 @@ class LMKF(Estimator):
     has_heading_state = False  # theta is the compass input (eq. 5), not a state
     uses_compass = True
     map_fixed_in_predict = True  # eq. (5) moves only (x, y)
+    has_estimate_row = True
 
     def __init__(self, config: LMKFConfig | None = None):
         super().__init__()

@@ -260,7 +260,7 @@ class SensorLog:
             ids.append(ii)
         cat = lambda xs, dtype: np.concatenate(xs) if xs else np.zeros(0, dtype=dtype)  # noqa: E731
         meta = dict(self.meta)
-        meta["noise"] = _noise_to_json(noise)
+        meta["noise"] = noise.to_dict()
         meta["noise_seed"] = int(seed)
         return dataclasses.replace(
             self, speed=speed, steering=steering, heading=heading, obs_steps=self.obs_steps[obs],
@@ -343,7 +343,3 @@ def _integer_problem(name: str, a: np.ndarray) -> str | None:
     if not np.all(whole):
         return f"{name} must hold whole numbers, got {a[~whole].reshape(-1)[0]!r}"
     return None
-
-
-def _noise_to_json(noise: NoiseConfig) -> dict:
-    return noise.to_dict()

@@ -39,18 +39,19 @@ for _name, (_module, _cls, _needs, _extra) in _OPTIONAL.items():
 ESTIMATORS: tuple[str, ...] = tuple(_REGISTRY)
 
 
-def check_names(names, *, field: str = "estimator") -> tuple[str, ...]:
-    """``names`` (a comma-separated string or a sequence) as a tuple of registered names.
+def check_names(names, *, field: str = "estimator", also: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """``names`` (a comma-separated string or a sequence) as a tuple of registered names, or of
+    the caller's own extra choices ``also`` (e.g. the ground-truth stand-in of a policy env).
 
     Empty, unknown or repeated names -> ValueError naming ``field`` and the valid choices.
     """
     if isinstance(names, str):
         names = [n.strip() for n in names.split(",") if n.strip()]
     names = tuple(names)
-    valid = ", ".join(ESTIMATORS)
+    valid = ", ".join(ESTIMATORS + tuple(also))
     if not names:
         raise ValueError(f"{field}: no estimator given; valid choices: {valid}")
-    bad = [n for n in names if n not in _REGISTRY]
+    bad = [n for n in names if n not in _REGISTRY and n not in also]
     if bad:
         raise ValueError(f"{field}: unknown estimator(s) {', '.join(map(repr, bad))}; valid choices: {valid}")
     dup = sorted({n for n in names if names.count(n) > 1})

@@ -210,7 +210,7 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
         steps = progress_bar(steps, desc=f"replay {name}", unit="step", leave=False)
     feeder = Feeder(est)
     data, motion = feeder.data, feeder.motion
-    row = getattr(est, "estimate_row", None)       # optional allocation-free recording
+    row = est.estimate_row if est.has_estimate_row else None   # allocation-free recording
     rows = []
     record = rows.append
     slices = slices.tolist()
@@ -266,10 +266,9 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
         metrics["rmse_ref_m"] = M.rmse(ref_err)
         metrics["max_ref_error_m"] = M.max_abs_error(ref_err)
     smoothed = smoothed_map = None
-    batch = getattr(est, "batch_solve", None)
-    if callable(batch):
+    if est.is_smoother:
         t1 = time.perf_counter()
-        smoothed, s_ids, smoothed_map = batch()
+        smoothed, s_ids, smoothed_map = est.batch_solve()
         smoothed = smoothed[:K]
         metrics["batch_runtime_s"] = time.perf_counter() - t1
         s_err = M.position_errors(smoothed, true_pose)

@@ -263,6 +263,7 @@ class UnscentedFastSLAM(Estimator):
     config_class = UnFSConfig
     uses_rng = True  # particle draws: UnFSConfig.seed
     map_fixed_in_predict = True  # resampling happens in update
+    has_estimate_row = True
 
     def __init__(self, config: UnFSConfig | None = None):
         super().__init__()

@@ -274,10 +274,6 @@ def paired_ratio(num: dict[int, float], den: dict[int, float], n_boot: int = 200
     return Ratio(n, float(r), float(lo), float(hi))
 
 
-def nees_band(n_runs: int) -> tuple[float, float]:
-    return nees_bounds(max(int(n_runs), 1), 2)
-
-
 @dataclass(frozen=True)
 class StepwiseNees:
     """The step-by-step NEES test of one cell and estimator (see the module docstring)."""

@@ -30,9 +30,9 @@ import numpy as np
 from lmkf_gym.experiments.cli.args import output_file
 from lmkf_gym.experiments.sweeps.logs import LogKey, get_log
 from lmkf_gym.experiments.sweeps.presets import paper_noise
-from lmkf_gym.experiments.sweeps.tasks import check_estimators
 from lmkf_gym.lmkf.angles import wrap_angle
 from lmkf_gym.lmkf.model_error import measure_model_error, motion_residuals
+from lmkf_gym.lmkf.registry import check_names
 from lmkf_gym.lmkf.replay import replay
 
 PATHS = ("closed_loop", "open_loop")
@@ -127,7 +127,7 @@ def main(args) -> int:
         raise ValueError(f"--sigmas must be comma-separated numbers in deg, got {args.sigmas!r}") from None
     if not all(math.isfinite(s) and s > 0 for s in sigmas):
         raise ValueError(f"--sigmas must be > 0, got {args.sigmas!r}")
-    estimators = check_estimators(args.estimators.split(","))
+    estimators = check_names(args.estimators, field="--estimators")
     argv = (f"results model-error --log-dir {args.log_dir} --runs {args.runs} --sigmas {args.sigmas} "
             f"--estimators {','.join(estimators)}")
     text = markdown(residual_rows(args.log_dir), consistency_rows(args.log_dir, estimators, sigmas, args.runs),

@@ -310,7 +310,7 @@ def main(args) -> int:
     config = {"scenario": args.scenario, "estimators": estimators, "runs": args.runs, "seed": args.seed,
               "speed_mps": args.speed, "at_waypoint_m": args.at_waypoint,
               "at_goal_m": args.at_goal, "route_length_m": results[estimators[0]][0]["route_length_m"],
-              "max_time_s": args.max_time, "noise": _noise_dict(noise), "figures": figures,
+              "max_time_s": args.max_time, "noise": noise.to_dict(), "figures": figures,
               "landmarks": args.landmarks,
               "known_association": not (args.unknown_association or args.landmarks == "lidar"),
               "wall_time_s": round(wall, 2)}
@@ -349,9 +349,5 @@ def write_trajectories(directory, results: dict) -> list:
                                               comments=(f"{name}: batch optimum after the last step",))
             paths += list(out.values())
     return paths
-
-
-def _noise_dict(noise) -> dict:
-    return noise.to_dict()
 
 

@@ -80,7 +80,7 @@ def run_episode(estimator: str, scenario, noise, seed: int, speed_mps: float, *,
             route_length_m=length)
         if out["estimator_failed"]:
             out["landmark_rmse_m"] = float("nan")
-        elif callable(getattr(est, "batch_solve", None)):   # a smoother (isam2): its batch optimum
+        elif est.is_smoother:   # (isam2): its batch optimum
             smoothed = est.batch_solve()[0]
             if smoothed.shape[0] >= a.shape[0]:
                 out["smoothed_pose"] = smoothed[:a.shape[0]]

@@ -149,9 +149,7 @@ def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(
     """
     eval_estimators = tuple(eval_estimators or lmkf.ESTIMATORS)
     for field, names in (("estimators", estimators), ("eval_estimators", eval_estimators)):
-        for e in names:
-            if e not in lmkf.ESTIMATORS:
-                raise ValueError(f"{field} must be names of lmkf.ESTIMATORS ({', '.join(lmkf.ESTIMATORS)}), got {e!r}")
+        lmkf.check_names(names, field=field)
     for lv in eval_levels:
         if lv not in (0, 1, 2):
             raise ValueError(f"eval_levels must be among 0, 1, 2, got {lv!r}")

@@ -286,13 +286,9 @@ def add_parser(sub) -> None:
     p.set_defaults(func=main)
 
 
-def _parse_estimators(text: str) -> list[str]:
-    return list(lmkf.check_names(text, field="--estimators"))
-
-
 def run(args) -> tuple[object, list[RunOutput], list[dict]]:
     """Load the data and run every estimator of ``args``; returns (log, outputs, rows)."""
-    names = _parse_estimators(args.estimators)
+    names = list(lmkf.check_names(args.estimators, field="--estimators"))
     try:
         vpd = vp.load_dataset(args.data, args.max_scans, gps_point=args.gps_point)
     except FileNotFoundError as exc:

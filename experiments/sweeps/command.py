@@ -37,7 +37,8 @@ from lmkf_gym.experiments.sweeps.executors import CLAIM_TTL_S, connect_scheduler
 from lmkf_gym.experiments.sweeps.plan import check_log_source, check_plan_size, plan_sweep, sweep_cells
 from lmkf_gym.experiments.sweeps.presets import PRESETS, preset_cells
 from lmkf_gym.experiments.sweeps.store import StoreError, open_store
-from lmkf_gym.experiments.sweeps.tasks import all_estimators, check_estimators, parse_task_kind
+from lmkf_gym.experiments.sweeps.tasks import parse_task_kind
+from lmkf_gym.lmkf.registry import check_names, slam_estimators
 from lmkf_gym.lmkf.trajectory_io import prepare_directory
 
 _ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ws|wss|ucx)://)?(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.\-]+):(\d{1,5})$")
@@ -111,7 +112,7 @@ def main(args, *, task: str = "replay", claim_ttl_s: float = CLAIM_TTL_S) -> int
     if args.first_seed + args.runs > SEED_LIMIT:
         raise ValueError(f"--first-seed {args.first_seed} with --runs {args.runs}: every run's seed must be below "
                          f"2**63 (the store keeps seeds as SQLite integers); valid: 0 .. {SEED_LIMIT - args.runs}")
-    estimators = check_estimators(args.estimators.split(",") if args.estimators else all_estimators())
+    estimators = check_names(args.estimators, field="--estimators") if args.estimators else slam_estimators()
     kind, options = parse_task_kind(task)
     if getattr(args, "trajectories", None):
         if args.trajectory_seeds < 1:

@@ -33,27 +33,13 @@ from lmkf_gym.experiments.navigation.episode import episode_metrics, run_episode
 from lmkf_gym.lmkf import registry, trajectory_io as T
 from lmkf_gym.lmkf.kinematic import simulate_log
 from lmkf_gym.lmkf.noise import NoiseConfig
-from lmkf_gym.lmkf.registry import check_names, estimator_class, slam_estimators
+from lmkf_gym.lmkf.registry import estimator_class
 from lmkf_gym.lmkf.replay import replay
 
 TASK_KINDS = ("replay", "synthetic")
 
 
-def all_estimators() -> tuple[str, ...]:
-    """The default estimators of a sweep: those that build a map."""
-    return slam_estimators()
-
-
-def check_estimators(names) -> tuple[str, ...]:
-    """Validate a list of estimator names (:func:`lmkf.registry.check_names`)."""
-    return check_names(names, field="--estimators")
-
-
 # -- configurations ------------------------------------------------------------------------
-def noise_record(noise: NoiseConfig) -> dict:
-    return noise.to_dict()
-
-
 def config_record(log_key, digest: str, n_steps: int, noise: NoiseConfig) -> dict:
     """The columns of the ``configs`` table (and what the configuration hash is taken of)."""
     return dict(
@@ -64,7 +50,7 @@ def config_record(log_key, digest: str, n_steps: int, noise: NoiseConfig) -> dic
         sigma_phi_deg=round(math.degrees(noise.sigma_phi_rad), 9),
         compass_bias_deg=round(math.degrees(noise.compass_bias_rad), 9),
         hard_iron_x=noise.hard_iron[0], hard_iron_y=noise.hard_iron[1], p_miss=noise.p_miss,
-        clutter_per_epoch=noise.clutter_per_epoch, noise=noise_record(noise))
+        clutter_per_epoch=noise.clutter_per_epoch, noise=noise.to_dict())
 
 
 def with_perception_mode(record: dict, landmarks: str = "oracle", known_association: bool = True) -> dict:
@@ -123,28 +109,35 @@ class Task:
 _VERSIONS: dict[str, str] = {}
 
 
-def estimator_version(name: str) -> str:
-    """Hash (12 hex digits) of the lmkf source files an estimator runs: its module, the lmkf
-    modules it imports (transitively) and the replay and metrics. Stored with every row, so a
-    report can tell results of changed code from current ones."""
-    if name in _VERSIONS:
-        return _VERSIONS[name]
-
-    base = name
+def estimator_sources(name: str) -> tuple[str, ...]:
+    """The lmkf modules (file stems, sorted) an estimator runs: its module, the lmkf modules they
+    import at their top (``from lmkf_gym.lmkf.X import`` or ``from lmkf_gym.lmkf import X``),
+    transitively, and the replay and metrics."""
     pkg = Path(registry.__file__).resolve().parent
-    todo = [registry._REGISTRY[base][0].split(".")[-1], "replay", "metrics"]
+    todo = [estimator_class(name).__module__.rsplit(".", 1)[-1], "replay", "metrics"]
     seen: set[str] = set()
-    h = hashlib.sha256()
     while todo:
         mod = todo.pop()
         f = pkg / f"{mod}.py"
         if mod in seen or not f.exists():
             continue
         seen.add(mod)
-        text = f.read_bytes()
-        h.update(mod.encode() + text)
-        todo += [m.decode() for m in re.findall(rb"^\s*from lmkf\.(\w+) import", text, flags=re.M)]
-    _VERSIONS[name] = h.hexdigest()[:12]
+        text = f.read_text()
+        todo += re.findall(r"^from lmkf_gym\.lmkf\.(\w+) import", text, flags=re.M)
+        for names in re.findall(r"^from lmkf_gym\.lmkf import ([\w, ]+)", text, flags=re.M):
+            todo += [n.split(" as ")[0].strip() for n in names.split(",")]
+    return tuple(sorted(seen))
+
+
+def estimator_version(name: str) -> str:
+    """Hash (12 hex digits) of the source of :func:`estimator_sources`. Stored with every row, so
+    a report can tell results of changed code from current ones."""
+    if name not in _VERSIONS:
+        pkg = Path(registry.__file__).resolve().parent
+        h = hashlib.sha256()
+        for mod in estimator_sources(name):
+            h.update(mod.encode() + (pkg / f"{mod}.py").read_bytes())
+        _VERSIONS[name] = h.hexdigest()[:12]
     return _VERSIONS[name]
 
 

@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from lmkf_gym.lmkf.estimator import Estimator
+from lmkf_gym.lmkf.estimator import CAPABILITIES, Estimator
 
 
 class AuditedEstimator(Estimator):
@@ -30,6 +30,8 @@ class AuditedEstimator(Estimator):
         self._identity: dict[int, int] = {}
         self.audit = dict(attributed=0, correct=0, misassociated=0, false_fused=0, unattributed=0)
         self.name = getattr(inner, "name", type(inner).__name__)
+        for cap in CAPABILITIES:   # the wrapped estimator's, not the defaults of Estimator
+            setattr(self, cap, getattr(inner, cap))
 
     def __getattr__(self, name):  # config, stats, estimate_row, batch_solve, ...
         if name == "inner":

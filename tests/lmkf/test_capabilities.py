@@ -35,6 +35,20 @@ def test_capabilities_are_booleans_on_the_class(name):
 
 
 @pytest.mark.parametrize("name", lmkf.ESTIMATORS)
+def test_has_estimate_row_and_is_smoother_say_which_methods_the_class_has(name):
+    cls = lmkf.estimator_class(name)
+    assert cls.has_estimate_row == callable(getattr(cls, "estimate_row", None))
+    assert cls.is_smoother == callable(getattr(cls, "batch_solve", None))
+    if cls.has_estimate_row:   # the row is the pose and the (x, y) covariance
+        est = _built(name)
+        est.update(_detections((0.0, 0.0, 0.0)))
+        est.predict(Control(1.0, 0.1, 0.05), 0.1)
+        row = est.estimate_row()
+        P = est.position_cov
+        np.testing.assert_allclose(row, [*est.pose, P[0, 0], P[0, 1], P[1, 1]], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("name", lmkf.ESTIMATORS)
 def test_has_heading_state_is_the_pose_covariance_shape(name):
     est = _built(name)
     est.update(_detections((0.0, 0.0, 0.0)))
