@@ -32,6 +32,10 @@ class Payload:
         return exec, (f"open({self.path!r}, 'w').close()",)
 
 
+#: policies written by `lmkf-gym train` in the data-only format after the conversion (never pickled)
+BORN_DATA_ONLY = {"lmkf_d1_batched_seed0"}
+
+
 def _policy_dirs():
     return sorted(str(p.parent.relative_to(POLICIES)) for p in POLICIES.rglob(policy_files.SPEC_FILE))
 
@@ -43,7 +47,9 @@ def test_the_committed_policies_act_as_the_pickled_originals_did():
     with np.load(EXPECTED, allow_pickle=False) as z:
         data = {k: z[k] for k in z.files}
     names = sorted({k.split("|")[0] for k in data})
-    assert names == _policy_dirs() and len(names) == 18  # every committed policy, none left out
+    # every converted policy, none left out
+    assert names == sorted(set(_policy_dirs()) - BORN_DATA_ONLY) and len(names) == 18
+    assert BORN_DATA_ONLY <= set(_policy_dirs())
     assert not list(POLICIES.rglob("*.pkl")) and not list(POLICIES.rglob("*.zip"))
     for name in names:
         policy = PPOPolicy.load(str(POLICIES / name))

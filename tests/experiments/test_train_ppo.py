@@ -480,3 +480,28 @@ def test_the_committed_lidar_policy_drives_a_held_out_forest_world_on_lidar_land
     assert ep["success"] and not ep["collision"], ep
     assert str(ep["world_seed"]) == row["world_seed"] and row["success"] == "True"
     assert ep["route_length_m"] >= 300.0 and ep["mean_cross_track_m"] < 0.5
+
+
+@pytest.mark.slow
+def test_the_committed_batched_level1_policy_drives_a_held_out_forest_world_to_the_goal():
+    """agents/policies/lmkf_d1_batched_seed0 (the level-1 recipe trained through the batched env,
+    docs/results/policy_batched) on test world 0 of level 1, as episode 0 of its evaluation CSV:
+    the same world and outcome, to the goal without a collision."""
+    import csv
+    import pathlib
+
+    from lmkf_gym.agents.ppo_policy import PPOPolicy
+    from lmkf_gym.experiments.navigation.evaluate import run_episode
+    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+
+    repo = pathlib.Path(__file__).resolve().parents[2]
+    policy = PPOPolicy.load(str(repo / "agents" / "policies" / "lmkf_d1_batched_seed0"))
+    assert policy.config["vec"] == "batched" and policy.config["envs"] == 16 and policy.config["difficulty"] == 1
+    with open(repo / "docs" / "results" / "policy_batched" / "lmkf_d1_batched_seed0__test.csv") as f:
+        row = next(csv.DictReader(f))
+    env = PolicyNavEnv("lmkf", 1, "test")
+    ep = run_episode(env, policy.act, seed=0)
+    env.close()
+    assert ep["success"] and not ep["collision"], ep
+    assert str(ep["world_seed"]) == row["world_seed"] and row["success"] == "True"
+    assert ep["route_length_m"] >= 300.0 and ep["mean_cross_track_m"] < 0.5

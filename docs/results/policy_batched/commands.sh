@@ -14,4 +14,4 @@ mkdir -p "$OUT"
     --out "$OUT/l1_batched_seed0" > "$OUT/train.log" 2> "$OUT/train.time"
 # 3. the final policy on the 100 held-out level-1 test worlds
 lmkf-gym evaluate --policy "$OUT/l1_batched_seed0" --estimator lmkf --world-split test --difficulty 1 \
-    --episodes 100 --workers 2 --json --episodes-csv "$OUT/l1_batched_seed0__test.csv" > "$OUT/evaluate.json"
+    --episodes 100 --workers 2 --json --episodes-csv "$OUT/lmkf_d1_batched_seed0__test.csv" > "$OUT/evaluate.json"
