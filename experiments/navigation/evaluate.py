@@ -34,6 +34,7 @@ import numpy as np
 from lmkf_gym.experiments.cli.args import RL_INSTALL_HINT, output_dir, output_file, positive_int
 from lmkf_gym.experiments.cli.jsonable import jsonable
 from lmkf_gym.experiments.navigation.env_options import add_env_arguments, env_kwargs_from_args
+from lmkf_gym.experiments.navigation.explore_eval import EXPLORE_FIELDS, evaluate_explore, summarise_explore
 from lmkf_gym.experiments.navigation.stats import paired, summarise
 
 EPISODE_FIELDS = ("episode", "world_seed", "success", "collision", "timeout", "estimator_failed", "time_s",
@@ -156,11 +157,11 @@ def evaluate(policy: str, estimator: str, *, difficulty: int = 0, world_split: s
     return sorted(rows, key=lambda r: r["episode"])
 
 
-def write_episodes(path, rows) -> None:
+def write_episodes(path, rows, fields=EPISODE_FIELDS) -> None:
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     try:
         with open(path, "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=EPISODE_FIELDS)
+            w = csv.DictWriter(f, fieldnames=fields)
             w.writeheader()
             w.writerows(rows)
     except OSError as exc:  # a full disk fails in write or close, whose error names no file
@@ -170,7 +171,14 @@ def write_episodes(path, rows) -> None:
 def add_parser(sub) -> None:
     p = sub.add_parser("evaluate", help="evaluate a navigation policy or the follower on held-out worlds",
                        description=__doc__.splitlines()[0])
-    p.add_argument("--policy", required=True, help="a run / policy / checkpoint directory, or 'follower'")
+    p.add_argument("--task", choices=("navigation", "explore"), default="navigation",
+                   help="navigation (LMKF/PolicyNav-v0) or explore (LMKF/CarExplore-v0: --policy random, "
+                        "frontier or info_greedy; experiments.navigation.explore_eval)")
+    p.add_argument("--time-limit", type=float, default=None, metavar="S",
+                   help="--task explore: the time budget (s); default the env's")
+    p.add_argument("--policy", required=True,
+                   help="a run / policy / checkpoint directory, or 'follower'; with --task explore: "
+                        "random, frontier or info_greedy")
     p.add_argument("--trust-pickle", action="store_true",
                    help="let a policy in stable-baselines3's pickled format (policy.zip + vecnormalize.pkl) load: "
                         "unpickling runs any code its author put in it; convert it once with convert-policy instead")
@@ -196,7 +204,31 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
+def run_explore(args) -> int:
+    """``--task explore`` (:mod:`experiments.navigation.explore_eval`)."""
+    env_kwargs = env_kwargs_from_args(args)
+    if args.time_limit is not None:
+        env_kwargs["time_limit_s"] = args.time_limit
+    rows = evaluate_explore(args.policy, args.estimator, difficulty=args.difficulty, world_split=args.world_split,
+                            episodes=args.episodes, seed0=args.seed0, workers=args.workers, env_kwargs=env_kwargs)
+    if args.episodes_csv:
+        write_episodes(args.episodes_csv, rows, EXPLORE_FIELDS)
+    s = summarise_explore(rows)
+    if args.json:
+        print(json.dumps(jsonable(s), allow_nan=False))
+        return 0
+    print(f"{args.policy} exploring on {args.estimator}, level {args.difficulty}, {args.world_split} worlds, "
+          f"{s['episodes']} episodes")
+    for key in ("trees_mapped", "trees_mapped_fraction", "map_rmse_m", "ate_m", "area_covered_m2", "collisions",
+                "final_nees", "return"):
+        lo, hi = s["ci95"][f"mean_{key}"]
+        print(f"  mean {key:<22}{s[f'mean_{key}']:.3f}  [{lo:.3f}, {hi:.3f}]")
+    return 0
+
+
 def run(args) -> int:
+    if args.task == "explore":
+        return run_explore(args)
     if args.policy != "follower":
         try:
             # optional extra: stable_baselines3 (lmkf-gym[rl])

@@ -1,0 +1,22 @@
+#!/bin/sh
+# Regenerates docs/results/active_slam/*.csv and *.json (issue 25): each agent on the held-out
+# test worlds of LMKF/CarExplore-v0, level 0, default 120 s budget; episode i = reset(seed=i),
+# so every agent and estimator sees the same worlds and noise. Run from the repository root.
+set -e
+# episode counts as run on 2026-12-25 (2 shared cores at load ~14: ~20-30 s wall an episode);
+# the issue's target asks for N_LMKF=100
+N_LMKF=${N_LMKF:-30}
+N_OTHER=${N_OTHER:-10}
+OUT=docs/results/active_slam
+CLI="python -m lmkf_gym.experiments.cli evaluate --task explore --difficulty 0 --world-split test"
+for agent in frontier info_greedy random; do
+  $CLI --policy $agent --estimator lmkf --episodes $N_LMKF --json \
+       --episodes-csv $OUT/${agent}_lmkf.csv > $OUT/${agent}_lmkf.json
+done
+for est in lmkf_corr ekf_compass ekf; do
+  for agent in frontier info_greedy; do
+    $CLI --policy $agent --estimator $est --episodes $N_OTHER --json \
+         --episodes-csv $OUT/${agent}_${est}.csv > $OUT/${agent}_${est}.json
+  done
+done
+python docs/results/active_slam/figures.py   # figure: one world's trajectories and map error vs time
