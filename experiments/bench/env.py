@@ -22,6 +22,7 @@ import time
 import numpy as np
 
 import lmkf_gym.lmkf as lmkf
+from lmkf_gym.experiments.bench.checks import Check
 from lmkf_gym.experiments.bench import batched_env
 from lmkf_gym.experiments.bench.rates import follow_vector, measure_ppo, rate
 from lmkf_gym.experiments.cli.args import estimator_list, nonnegative_int, positive_int
@@ -292,6 +293,11 @@ def _main_random_worlds(args) -> int:
           f"{r['raw_median']:.1f} ms; building the env from XML instead {r['rebuild_from_xml_median']:.1f} ms); "
           f"target <= 20 ms")
     return 0
+
+
+def checks(res: dict) -> list[Check]:
+    """The default run's target: CarSlamNav with LMKF against the raw CarSensors env."""
+    return [Check("env", "CarSlamNav with LMKF vs raw CarSensors, steps/s", res["lmkf_ratio_to_raw"], 0.5)]
 
 
 def main(args) -> int:

@@ -50,6 +50,7 @@ from pathlib import Path
 import numpy as np
 
 import lmkf_gym.lmkf as lmkf
+from lmkf_gym.experiments.bench.checks import Check
 from lmkf_gym.experiments.cli.args import positive_int
 from lmkf_gym.experiments.sweeps.logs import LogKey, get_log
 from lmkf_gym.lmkf.estimator import Control, Detections
@@ -222,6 +223,34 @@ def profile(name, log, top=8):
             rows.append((f"{Path(path).stem}.{fn}", cum / total, own / total, calls))
     rows.sort(key=lambda r: -r[1])
     return rows[:top]
+
+
+def checks(out: dict) -> list[Check]:
+    """The targets of this benchmark against ``out`` (its ``--json`` output): relative speeds by
+    CPU time of the same alternating rounds."""
+    rows = []
+    p = out["scaling"].get("lmkf", {}).get("predict_us")
+    if p:
+        sizes = sorted(p, key=int)
+        rows.append(Check("filters", f"LMKF predict, {sizes[-1]} over {sizes[0]} landmarks (flat: <= 2)",
+                          p[sizes[-1]] / p[sizes[0]], 2.0, op="<="))
+    rows.append(Check("filters", "LMKF update vs dense filterpy KF update, 139 landmarks",
+                      out["lmkf_update_speedup_vs_dense_kf"], 20.0, unit="x", digits=1))
+    rep = out["replay"]
+    if "lmkf" in rep and "ekf" in rep:
+        rows.append(Check("filters", "EKF over LMKF, whole closed-loop replay (CPU time)",
+                          rep["ekf"]["cpu_seconds"] / rep["lmkf"]["cpu_seconds"], 3.0, op="<=", unit="x"))
+    for other in ("unfs", "ickf"):
+        if other in rep and "ekf" in rep:
+            rows.append(Check("filters", f"{other} over EKF, whole replay (CPU time)",
+                              rep[other]["cpu_seconds"] / rep["ekf"]["cpu_seconds"], 3.0, op="<=", unit="x"))
+    if "lmkf" in rep:
+        rows.append(Check("filters", "LMKF replay real-time factor (wall)", rep["lmkf"]["realtime_factor"], 5000.0,
+                          unit="x", digits=0))
+    for name, r in rep.items():   # every other estimator's speed, for reading (no target)
+        if name not in ("lmkf", "ekf", "unfs", "ickf"):
+            rows.append(Check("filters", f"{name} over LMKF, whole replay (CPU time)", r["x_lmkf"], unit="x"))
+    return rows
 
 
 # -- report ---------------------------------------------------------------------------------

@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 
+from lmkf_gym.experiments.bench.checks import Check
 from lmkf_gym.lmkf.perception import model
 
 BINS_M = (0.0, 5.0, 10.0, 15.0, 20.0, 25.0)
@@ -201,6 +202,19 @@ def run(args) -> dict:
                                assumed_range_m=model.ASSUMED_SIGMA_R_M,
                                assumed_bearing_deg=math.degrees(model.ASSUMED_SIGMA_PHI_RAD))
     return out
+
+
+def checks(out: dict) -> list[Check]:
+    """Extraction time per scan in each world and the lidar / oracle env rate."""
+    rows = [Check("perception", f"tree extraction per 361-beam scan, {w['scenario']} (median, thread CPU)",
+                  w["extract_cpu_us_median"], TARGET_EXTRACT_US, op="<=", unit="us", digits=0)
+            for w in out["worlds"]]
+    e = out["env"]
+    rows += [Check("perception", "CarSensors lidar mode vs oracle mode, steps/s (thread CPU)",
+                   e["lidar_to_oracle_cpu"], TARGET_RATIO),
+             Check("perception", "CarSensors lidar mode vs oracle mode, steps/s (wall)", e["lidar_to_oracle"],
+                   TARGET_RATIO)]
+    return rows
 
 
 def main(args) -> int:

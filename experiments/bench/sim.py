@@ -25,6 +25,8 @@ import lmkf_gym.models.gl_backend  # noqa: F401  # isort: skip  (MUJOCO_GL befor
 import mujoco
 import numpy as np
 
+from lmkf_gym.experiments.bench.checks import Check
+
 TARGET_RATIO = 0.7
 TARGET_REALTIME = 300.0
 
@@ -114,6 +116,14 @@ def run_bench_sim(steps: int = 500, rounds: int = 16):
     env.close()
     lidar_env.close()
     return result, extra
+
+
+def checks(result: dict) -> list[Check]:
+    """The targets of this benchmark against ``result`` (its ``--json`` output)."""
+    return [Check("sim", "CarSensors env vs raw `mj_step` (10 substeps), paired rounds",
+                  result["ratio_to_physics_bound"], TARGET_RATIO),
+            Check("sim", "env real-time factor at 10 Hz control", result["realtime_factor"], TARGET_REALTIME,
+                  unit="x", digits=0)]
 
 
 def main(args) -> int:

@@ -15,6 +15,7 @@ import json
 import sys
 
 import lmkf_gym.lmkf as lmkf
+from lmkf_gym.experiments.bench.checks import Check
 from lmkf_gym.experiments.realdata import victoria_park as vpc
 
 TARGET_LMKF_REALTIME = 100.0
@@ -31,6 +32,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-scans", type=int, default=None)
     parser.add_argument("--data", default=None)
     parser.add_argument("--json", action="store_true")
+
+
+def checks(result: dict) -> list[Check]:
+    """LMKF's target, and every other estimator's real-time factor for reading."""
+    what = f"over the whole dataset ({result['span_s']:.0f} s of odometry), real-time factor"
+    return [Check("victoria-park", f"{name} {what}", r["realtime_factor"],
+                  TARGET_LMKF_REALTIME if name == "lmkf" else None, unit="x", digits=0)
+            for name, r in result["replay"].items()]
 
 
 def main(args) -> int:
