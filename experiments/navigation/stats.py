@@ -4,13 +4,18 @@
   successful episodes) and mean true cross-track error over N test episodes, each with a 95 %
   percentile bootstrap interval over episodes (:func:`bootstrap_ci`, 2,000 resamples).
 * Over training seeds (Agarwal et al. 2021, "Deep RL at the edge of the statistical precipice"):
-  the interquartile mean (IQM) of the per-run scores, computed by ``rliable.metrics.aggregate_iqm``
+  the interquartile mean (IQM) of the per-run scores (rliable's ``metrics.aggregate_iqm``)
   (the mean of the middle 50 % of the runs x tasks scores, ``scipy.stats.trim_mean(..., 0.25)``),
   with a 95 % stratified-bootstrap percentile interval (:func:`iqm_ci`): runs are resampled with
   replacement within each task (here: each world set), as ``rliable.library.
-  StratifiedBootstrap`` does. rliable's own ``library`` module does not import with arch 7.2 and
-  pandas 3 (``deprecate_kwarg`` changed signature), so the resampling is done here with numpy;
-  the statistic is rliable's.
+  StratifiedBootstrap`` does; performance profiles (:func:`performance_profile`) and the
+  probability of improvement (:func:`probability_of_improvement`) likewise.
+* Why not rliable itself: ``rliable.library`` (1.2.0) does not import with arch 7.2 under pandas 3
+  (``deprecate_kwarg`` changed signature), and arch 8 drops the ``random_state`` keyword rliable
+  passes; it imports and runs with pandas 2.3. These functions are the same statistics in numpy
+  (vectorised, no pandas); tests/experiments/test_policy_stats.py checks them against rliable's
+  own results on a committed fixture (tests/experiments/data/rliable_reference.json, written by
+  rliable 1.2.0 under pandas 2.3.3 with tests/experiments/data/make_rliable_reference.py).
 """
 
 from __future__ import annotations
@@ -36,33 +41,94 @@ def bootstrap_ci(values, statistic=np.mean, *, n_boot: int = 2000, seed: int = 0
     return (float(statistic(x)), float(lo), float(hi))
 
 
-def iqm(scores) -> float:
-    """Interquartile mean of a (runs, tasks) score matrix (rliable's ``aggregate_iqm``)."""
-    # optional extra: rliable (lmkf-gym[rl])
-    from rliable.metrics import aggregate_iqm
-
+def _matrix(scores, name="scores") -> np.ndarray:
+    """A (runs, tasks) float matrix (a 1-D input is one task); refuses NaN and empty input."""
     s = np.asarray(scores, dtype=float)
     if s.ndim == 1:
         s = s[:, None]
-    return float(aggregate_iqm(s))
+    if s.ndim != 2 or s.size == 0:
+        raise ValueError(f"{name} must be a non-empty (runs, tasks) matrix, got shape {s.shape}")
+    if not np.all(np.isfinite(s)):
+        raise ValueError(f"{name} holds NaN or inf: every (run, task) needs a finite score")
+    return s
+
+
+def iqm(scores) -> float:
+    """Interquartile mean of a (runs, tasks) score matrix: the mean of its middle 50 % of
+    scores, ``scipy.stats.trim_mean(scores, 0.25, axis=None)`` (rliable's ``aggregate_iqm``)."""
+    return float(_iqm_rows(_matrix(scores).reshape(1, -1))[0])
+
+
+def _iqm_rows(flat: np.ndarray) -> np.ndarray:
+    """The IQM of each row of a (B, N) array (trim_mean's rule: cut int(0.25 N) at each end)."""
+    n = flat.shape[1]
+    cut = int(0.25 * n)
+    return np.sort(flat, axis=1)[:, cut:n - cut].mean(axis=1)
+
+
+def stratified_resample(scores, n_boot: int, rng) -> np.ndarray:
+    """``n_boot`` stratified bootstrap resamples of a (runs, tasks) matrix, shape (n_boot, runs, tasks):
+    within each task (column) the runs are drawn with replacement, independently of the other
+    tasks (rliable's ``StratifiedBootstrap`` with ``task_bootstrap=False``)."""
+    s = _matrix(scores)
+    n_runs, n_tasks = s.shape
+    rows = rng.integers(0, n_runs, size=(int(n_boot), n_runs, n_tasks))
+    return s[rows, np.arange(n_tasks)[None, None, :]]
+
+
+def _percentile_interval(boots, alpha):
+    lo, hi = np.quantile(boots, [alpha / 2, 1 - alpha / 2], axis=0)
+    return lo, hi
 
 
 def iqm_ci(scores, *, n_boot: int = 2000, seed: int = 0, alpha: float = 0.05):
-    """(IQM, low, high) of a (runs, tasks) score matrix with a stratified bootstrap interval."""
-    s = np.asarray(scores, dtype=float)
-    if s.ndim == 1:
-        s = s[:, None]
-    if s.size == 0:
-        return (math.nan, math.nan, math.nan)
-    rng = np.random.default_rng(seed)
-    n_runs, n_tasks = s.shape
-    boots = np.empty(int(n_boot))
-    cols = np.arange(n_tasks)[None, :]
-    for b in range(int(n_boot)):
-        rows = rng.integers(0, n_runs, size=(n_runs, n_tasks))  # resample runs within each task
-        boots[b] = iqm(s[rows, cols])
-    lo, hi = np.quantile(boots, [alpha / 2, 1 - alpha / 2])
+    """(IQM, low, high) of a (runs, tasks) score matrix with a 95 % stratified-bootstrap
+    percentile interval (rliable's ``get_interval_estimates`` with ``aggregate_iqm``)."""
+    s = _matrix(scores)
+    boots = stratified_resample(s, n_boot, np.random.default_rng(seed))
+    lo, hi = _percentile_interval(_iqm_rows(boots.reshape(len(boots), -1)), alpha)
     return (iqm(s), float(lo), float(hi))
+
+
+def score_distribution(scores, taus) -> np.ndarray:
+    """The performance profile of a (runs, tasks) matrix: for each threshold tau, the fraction of
+    all (run, task) scores above tau, ``mean(scores > tau)`` (rliable's ``score_distributions``)."""
+    s = _matrix(scores)
+    t = np.asarray(taus, dtype=float)
+    return (s.reshape(1, -1) > t[:, None]).mean(axis=1)
+
+
+def performance_profile(scores, taus, *, n_boot: int = 2000, seed: int = 0, alpha: float = 0.05):
+    """(profile, low, high) at each tau, with stratified-bootstrap percentile intervals
+    (rliable's ``create_performance_profile``)."""
+    s = _matrix(scores)
+    t = np.asarray(taus, dtype=float)
+    boots = stratified_resample(s, n_boot, np.random.default_rng(seed)).reshape(int(n_boot), 1, -1)
+    lo, hi = _percentile_interval((boots > t[None, :, None]).mean(axis=2), alpha)
+    return score_distribution(s, t), lo, hi
+
+
+def _poi(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """P(X > Y) + P(X = Y) / 2 per task, averaged over tasks, of (..., runs_x, tasks) and
+    (..., runs_y, tasks) arrays: the Mann-Whitney U statistic over runs_x * runs_y."""
+    gt = (x[..., :, None, :] > y[..., None, :, :]).mean(axis=(-3, -2))
+    eq = (x[..., :, None, :] == y[..., None, :, :]).mean(axis=(-3, -2))
+    return (gt + 0.5 * eq).mean(axis=-1)
+
+
+def probability_of_improvement(scores_x, scores_y, *, n_boot: int = 2000, seed: int = 0, alpha: float = 0.05):
+    """(P(X > Y), low, high): the probability that a run of X scores above a run of Y on a task
+    (ties count 1/2), averaged over tasks (Agarwal et al. 2021, rliable's
+    ``probability_of_improvement``), with a percentile interval of a bootstrap that resamples the
+    runs of X and of Y independently within each task (rliable's ``StratifiedIndependentBootstrap``)."""
+    x, y = _matrix(scores_x, "scores_x"), _matrix(scores_y, "scores_y")
+    if x.shape[1] != y.shape[1]:
+        raise ValueError(f"scores_x and scores_y must have the same tasks (columns), got {x.shape[1]} "
+                         f"and {y.shape[1]}")
+    rng = np.random.default_rng(seed)
+    bx, by = stratified_resample(x, n_boot, rng), stratified_resample(y, n_boot, rng)
+    lo, hi = _percentile_interval(_poi(bx, by), alpha)
+    return (float(_poi(x, y)), float(lo), float(hi))
 
 
 def summarise(episodes: list[dict], *, n_boot: int = 2000, seed: int = 0) -> dict:

@@ -44,6 +44,7 @@ import numpy as np
 
 import lmkf_gym.lmkf as lmkf
 from lmkf_gym.experiments.cli.args import nonnegative_int, output_dir, positive_int
+from lmkf_gym.experiments.cli.jsonable import jsonable
 from lmkf_gym.experiments.navigation.evaluate import evaluate, write_episodes
 from lmkf_gym.experiments.navigation.imitate import imitate
 from lmkf_gym.experiments.navigation.select import select
@@ -180,26 +181,34 @@ def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(
 def summarise_study(out, runs, evals, estimators, eval_levels) -> dict:
     """Per-run tables, IQM over seeds, learning curves; writes summary.json and policy_results.md."""
     per_run = {f"{k[0]}|{k[1]}|{k[2]}": summarise(v) for k, v in evals.items()}
-    iqm = {}
-    for est in estimators:
-        seeds = sorted(s for (e, s) in runs if e == est)
-        if not seeds:
-            continue
-        for metric in ("success_rate", "collision_rate"):
-            for lv in eval_levels:  # one level is one task: a policy's rate there is one score per seed
-                m = np.array([[per_run[f"{est}_seed{s}|{est}|{lv}"][metric]] for s in seeds])
-                iqm[f"{est}|{metric}|{lv}"] = dict(zip(("iqm", "low", "high"), iqm_ci(m)), runs=len(seeds))
-    summary = dict(runs={f"{e}_seed{s}": r for (e, s), r in runs.items()}, per_run=per_run, iqm=iqm,
-                   eval_levels=list(eval_levels))
+    summary = dict(runs={f"{e}_seed{s}": r for (e, s), r in runs.items()}, per_run=per_run,
+                   iqm=seed_iqms(per_run, sorted(runs), estimators, eval_levels), eval_levels=list(eval_levels))
     os.makedirs(out, exist_ok=True)
-    with open(os.path.join(out, "summary.json"), "w") as f:
-        json.dump(summary, f, indent=1)
+    with open(os.path.join(out, "summary.json"), "w") as f:  # strict JSON: a metric without episodes is null
+        json.dump(jsonable(summary), f, indent=1, allow_nan=False)
     if runs:
         fig = learning_curves_figure(runs)
         fig.savefig(os.path.join(out, "learning_curves.png"), dpi=110)
     with open(os.path.join(out, "policy_results.md"), "w") as f:
         f.write(markdown(summary, runs))
     return summary
+
+
+def seed_iqms(per_run, runs, estimators, eval_levels) -> dict:
+    """``{"<est>|<metric>|<level>": {iqm, low, high, runs}}``: for each estimator, metric (success
+    and collision rate) and level, the IQM over the training seeds of ``runs`` ((estimator, seed)
+    pairs) of each policy's rate on its own estimator (``per_run["<est>_seed<S>|<est>|<level>"]``),
+    one level being one task, with its stratified-bootstrap interval (:func:`stats.iqm_ci`)."""
+    out = {}
+    for est in estimators:
+        seeds = sorted(s for (e, s) in runs if e == est)
+        if not seeds:
+            continue
+        for metric in ("success_rate", "collision_rate"):
+            for lv in eval_levels:
+                m = np.array([[per_run[f"{est}_seed{s}|{est}|{lv}"][metric]] for s in seeds])
+                out[f"{est}|{metric}|{lv}"] = dict(zip(("iqm", "low", "high"), iqm_ci(m)), runs=len(seeds))
+    return out
 
 
 def _smooth(x, w=10):

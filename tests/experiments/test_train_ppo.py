@@ -239,8 +239,10 @@ def test_the_committed_policy_study_tables_are_those_of_its_committed_episodes()
     assert len(seeds_of_episode) == 2  # every policy of a level drove the same 100 worlds
     for est in ("lmkf", "ekf_compass", "ekf"):
         for lv in (1, 2):
-            rates = [[summary["per_run"][f"{est}_seed{k}|{est}|{lv}"]["success_rate"]] for k in range(3)]
-            assert iqm_ci(rates)[0] == pytest.approx(summary["iqm"][f"{est}|success_rate|{lv}"]["iqm"])
+            for metric in ("success_rate", "collision_rate"):
+                rates = [[summary["per_run"][f"{est}_seed{k}|{est}|{lv}"][metric]] for k in range(3)]
+                assert iqm_ci(rates)[0] == pytest.approx(summary["iqm"][f"{est}|{metric}|{lv}"]["iqm"])
+    json.loads((root / "summary.json").read_text(), parse_constant=lambda c: pytest.fail(f"{c} in summary.json"))
 
 
 def test_paired_differences_match_a_direct_count_and_refuse_unpaired_episodes():
