@@ -25,19 +25,19 @@ ENV_IDS = {
 }
 #: id -> the batched env (envs.vector): gym.make_vec(id, num_envs=N,
 #: vectorization_mode="vector_entry_point", **kwargs); also make_vec's default mode for these ids
-#: (an id without one here, e.g. LMKF/CarExplore-v0, vectorizes with sync/async only)
 VECTOR_ENTRY_POINTS = {
     "LMKF/CarSensors-v0": "lmkf_gym.envs.vector:car_sensors",
     "LMKF/CarNav-v0": "lmkf_gym.envs.vector:car_nav",
     "LMKF/CarSlamNav-v0": "lmkf_gym.envs.vector:car_slam_nav",
     "LMKF/PolicyNav-v0": "lmkf_gym.envs.vector:policy_nav",
+    "LMKF/CarExplore-v0": "lmkf_gym.envs.explore:batched",
 }
 
 
 def _register() -> None:
     for env_id, entry_point in ENV_IDS.items():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=entry_point, vector_entry_point=VECTOR_ENTRY_POINTS.get(env_id))
+            gym.register(id=env_id, entry_point=entry_point, vector_entry_point=VECTOR_ENTRY_POINTS[env_id])
 
 
 _register()

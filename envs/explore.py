@@ -19,9 +19,10 @@ from lmkf_gym.envs.car_sensors import CarSensorsEnv
 from lmkf_gym.envs.explore_task import ExplorationTask, VisitedGrid, exploration_metrics, METRIC_KEYS
 from lmkf_gym.envs.route import Route, RouteGuide
 from lmkf_gym.envs.slam_observer import SlamObserver, overlay_height_m
+from lmkf_gym.envs.vector import BatchedEnv, make_batched
 from lmkf_gym.lmkf.noise import NoiseConfig
 
-__all__ = ["CarExploreEnv", "METRIC_KEYS"]
+__all__ = ["CarExploreEnv", "METRIC_KEYS", "batched"]
 
 #: the SLAM observer's route keys, which exploration (no route) leaves out
 _ROUTE_KEYS = tuple(RouteGuide.spaces())
@@ -267,3 +268,9 @@ class CarExploreEnv(CarSensorsEnv):
         if env is not None:
             env.legend.update({"tree mapped (0.5 m)": MAPPED_RGBA, "tree not mapped": UNMAPPED_RGBA,
                                "visited (estimate)": VISITED_RGBA[:3] + (1.0,)})
+
+
+def batched(num_envs: int = 1, **kwargs) -> BatchedEnv:
+    """N CarExploreEnvs in one process (:class:`envs.vector.BatchedEnv`): the vector entry point of
+    ``gym.make_vec("LMKF/CarExplore-v0", num_envs=N, vectorization_mode="vector_entry_point")``."""
+    return make_batched(CarExploreEnv, num_envs, **kwargs)

@@ -206,3 +206,32 @@ def test_record_video_shows_the_mapped_trees_and_the_visited_area(tmp_path):
     assert list(tmp_path.glob("*.mp4"))
     green = (frame[..., 1] > 180) & (frame[..., 0] < 80) & (frame[..., 2] < 110)
     assert green.sum() > 20  # trees mapped within 0.5 m are drawn green
+
+
+def test_batched_env_equals_sync_vector_env_bit_for_bit():
+    from lmkf_gym.envs.vector import BatchedEnv
+    kw = dict(time_limit_s=6.0)
+    batched = gym.make_vec("LMKF/CarExplore-v0", num_envs=2, vectorization_mode="vector_entry_point", **kw)
+    ref = gym.vector.SyncVectorEnv([lambda: gym.make("LMKF/CarExplore-v0", **kw)] * 2)
+    assert isinstance(batched, BatchedEnv)
+    try:
+        got, want = batched.reset(seed=3), ref.reset(seed=3)
+        rng = np.random.default_rng(0)
+        low, high = batched.single_action_space.low, batched.single_action_space.high
+        metrics_seen = False
+        for _ in range(130):   # two autoresets per car
+            a = rng.uniform(low, high, (2, 2))
+            got, want = batched.step(a), ref.step(a)
+            for g, w in zip(got[:4], want[:4]):
+                if isinstance(g, dict):
+                    assert all(np.array_equal(g[k], w[k]) for k in w)
+                else:
+                    assert np.array_equal(g, w)
+            gi, wi = got[4], want[4]
+            assert set(gi) == set(wi) and all(np.array_equal(gi[k], wi[k], equal_nan=gi[k].dtype.kind == "f")
+                                              for k in wi)
+            metrics_seen |= "trees_mapped" in gi
+        assert metrics_seen
+    finally:
+        batched.close()
+        ref.close()
