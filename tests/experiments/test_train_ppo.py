@@ -165,7 +165,7 @@ def test_policy_study_trains_evaluates_pairs_and_resumes(tmp_path):
     stamps = [p.stat().st_mtime_ns for p in csvs]
     assert run_study(str(out), **kw)["per_run"] == s["per_run"]  # nothing retrained or re-run
     assert [p.stat().st_mtime_ns for p in csvs] == stamps
-    with pytest.raises(ValueError, match="estimators must be names"):
+    with pytest.raises(ValueError, match="^estimators: unknown estimator"):
         run_study(str(out), **dict(kw, estimators=("nope",)))
 
 
@@ -209,7 +209,7 @@ def test_policy_study_imitation_start_is_per_seed_and_ppo_continues_from_it(tmp_
     assert set(s["per_run"]) == {"lmkf_seed1|lmkf|0"}
     with pytest.raises(ValueError, match="choose one"):
         run_study(str(tmp_path / "x"), **dict(kw, curriculum=True))
-    with pytest.raises(ValueError, match="eval_estimators must be names"):
+    with pytest.raises(ValueError, match="^eval_estimators: unknown estimator"):
         run_study(str(tmp_path / "x"), **dict(kw, eval_estimators=("nope",)))
 
 
