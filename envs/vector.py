@@ -36,6 +36,7 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from copy import deepcopy
+from operator import itemgetter
 
 import gymnasium as gym
 import numpy as np
@@ -95,6 +96,10 @@ class BatchedEnv(VectorEnv):
         self._n_threads = n_threads
         self._ok = np.ones(self.num_envs, dtype=bool)
         self._observations = create_empty_array(self.single_observation_space, n=self.num_envs)
+        space = self.single_observation_space
+        self._flat_keys = ([(key, sub.dtype) for key, sub in space.items()]
+                           if isinstance(space, gym.spaces.Dict)
+                           and all(isinstance(sub, gym.spaces.Box) for sub in space.values()) else None)
         self._env_obs = [None] * self.num_envs
         self._rewards = np.zeros(self.num_envs, dtype=np.float64)
         self._terminations = np.zeros(self.num_envs, dtype=np.bool_)
@@ -123,18 +128,18 @@ class BatchedEnv(VectorEnv):
 
     # -- batching the sub-envs' outputs ----------------------------------------------------------
     def _batched_obs(self):
-        """The sub-envs' observations as one batch of fresh arrays: what ``concatenate`` into
-        the batch space gives (same values and dtypes), stacked key by key without the
-        deep copy."""
-        space = self.single_observation_space
+        """The sub-envs' observations as one batch of fresh arrays (NOTES.md: reusing one batch
+        breaks SAME_STEP): what ``concatenate`` into the batch space gives (same values and
+        dtypes). For a flat Dict of Boxes (every env here) one ``np.array`` of the sub-envs'
+        rows per key: no deep copy, and a third of ``np.stack``'s cost at N = 16 (profile.txt)."""
         obs = self._env_obs
-        if isinstance(space, gym.spaces.Dict) and all(isinstance(s, gym.spaces.Box) for s in space.values()):
+        if self._flat_keys is not None:
             out = {}
-            for key, sub in space.items():
-                a = np.stack([o[key] for o in obs])
-                out[key] = a if a.dtype == sub.dtype else a.astype(sub.dtype)
+            for key, dtype in self._flat_keys:
+                a = np.array([o[key] for o in obs])
+                out[key] = a if a.dtype == dtype else a.astype(dtype)
             return out
-        self._observations = concatenate(space, obs, self._observations)
+        self._observations = concatenate(self.single_observation_space, obs, self._observations)
         return deepcopy(self._observations) if self.copy else self._observations
 
     def _batched_infos(self, infos: dict, env_infos: list) -> dict:
@@ -148,20 +153,27 @@ class BatchedEnv(VectorEnv):
                 infos = self._add_info(infos, info, i)
             return infos
         n = self.num_envs
-        for key in keys:
-            values = [info[key] for info in env_infos]
+        mask = np.ones(n, dtype=np.bool_)
+        keys = tuple(keys)
+        if not keys:
+            return infos
+        # the values key by key: one itemgetter per sub-env and a transpose, not N dict look-ups
+        # per key
+        columns = zip(*map(itemgetter(*keys), env_infos)) if len(keys) > 1 else \
+            ([info[keys[0]] for info in env_infos],)
+        for key, values in zip(keys, columns):
             v0 = values[0]
             if type(v0) in (int, float, bool) or isinstance(v0, np.number):
                 array = np.array(values, dtype=type(v0))
             elif isinstance(v0, np.ndarray):
-                array = np.stack(values)
+                array = np.array(values)
                 if array.dtype != v0.dtype:
                     array = array.astype(v0.dtype)
             else:
                 array = np.empty(n, dtype=object)
                 for i, v in enumerate(values):
                     array[i] = v
-            infos[key], infos[f"_{key}"] = array, np.ones(n, dtype=np.bool_)
+            infos[key], infos[f"_{key}"] = array, mask.copy()
         return infos
 
     # -- the VectorEnv API ---------------------------------------------------------------------

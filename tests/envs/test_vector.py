@@ -173,3 +173,23 @@ def test_disabled_autoreset_with_a_reset_mask_equals_sync_vector_env():
     finally:
         batched.close()
         ref.close()
+
+
+def test_each_step_returns_fresh_arrays_shared_with_no_sub_env_or_earlier_step():
+    """The batch is built anew each step (NOTES.md: a reused batch breaks SAME_STEP): no
+    observation key or info array shares memory with the step before, another key, or the
+    sub-envs' own observations, so a caller may keep or modify what a step returned."""
+    venv = gym.make_vec("LMKF/CarSlamNav-v0", num_envs=2, vectorization_mode="vector_entry_point",
+                        scenario="random", difficulty=0)
+    try:
+        prev, _ = venv.reset(seed=0)
+        for _ in range(3):
+            obs, _, _, _, info = venv.step(np.tile([1.5, 0.0], (2, 1)))
+            arrays = list(obs.values()) + [v for v in info.values() if isinstance(v, np.ndarray)]
+            arrays += list(prev.values()) + [v for o in venv.unwrapped._env_obs for v in o.values()]
+            for i, a in enumerate(arrays):
+                for b in arrays[i + 1:]:
+                    assert not np.shares_memory(a, b)
+            prev = obs
+    finally:
+        venv.close()

@@ -3,3 +3,8 @@
 # From the repository root; output in profile.txt (a shared 2-core machine: read the ratios).
 PYTHONPATH=tests/checkout MUJOCO_GL=egl nice -n 10 python docs/results/batched_env/profile_parts.py 1 16 64 \
     > docs/results/batched_env/profile.txt 2>&1
+# Before/after a change of envs/vector.py, side by side in one process (CPU and wall per env-step,
+# N = 16, physics loop and 2-thread pool), output in before_after.txt:
+#   git show <rev before>:envs/vector.py > /tmp/vector_before.py
+PYTHONPATH=tests/checkout MUJOCO_GL=egl nice -n 10 python docs/results/batched_env/before_after.py \
+    /tmp/vector_before.py 16 > docs/results/batched_env/before_after.txt 2>&1
