@@ -7,7 +7,7 @@
     lmkf-gym results check  --db out/sweeps.db [--salvage NEW.db]
     lmkf-gym results import --csv docs/results/sweep_rows.csv.gz --db out/sweeps.db
                            [--preset P] [--landmarks ...] [--scenario PATH]   (the sweep's options)
-    lmkf-gym results model-error [--runs 20]   (the car against eq. (1); experiments.analysis.model_error)
+    lmkf-gym results model-error [--runs 20]   (the car against eq. (1); experiments.analysis.model_error_study)
 
 Every action opens the database read-only (``check --salvage`` writes only NEW.db, ``import``
 only the database it builds).
@@ -22,7 +22,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from lmkf_gym.experiments.analysis import model_error
+from lmkf_gym.experiments.analysis import model_error_study
 from lmkf_gym.experiments.cli.args import (add_perception_arguments, output_dir, output_file, perception_options,
                                            scenario_arg)
 from lmkf_gym.experiments.sweeps.presets import PRESETS
@@ -39,7 +39,7 @@ def add_parser(sub) -> None:
     e.add_argument("--format", choices=("csv", "markdown"), default="csv")
     e.add_argument("--out", type=output_file, default="-", help="output file (default: stdout)")
     e.set_defaults(func=_export)
-    model_error.add_parser(rs)
+    model_error_study.add_parser(rs)
     i = rs.add_parser("import", help="rebuild a database from a committed row export (CSV)")
     i.add_argument("--csv", default="docs/results/sweep_rows.csv.gz")
     i.add_argument("--db", default="out/sweeps.db")
@@ -119,7 +119,7 @@ def _nav(args) -> int:
     itself shows only the paper's mode; e.g. ``sweep --preset nav --landmarks lidar``)."""
     # deferred: loads matplotlib, scipy, kept out of the command's parser
     from lmkf_gym.experiments.analysis import report
-    from lmkf_gym.experiments.analysis.dataset import Dataset, base_source  # deferred: parser module
+    from lmkf_gym.experiments.analysis.dataset import Dataset, base_source, order_key  # deferred: parser module
     ds = _open(args.db)
     nav = [r for r in ds.rows if base_source(r) == "nav"]
     modes = Dataset(nav, 0, ds.db).modes()   # the paper's first
@@ -133,7 +133,7 @@ def _nav(args) -> int:
     for mode in modes:
         rows = [r for r in nav if r["perception_mode"] == mode]
         sources = sorted({r["log_source"] for r in rows})
-        ests = sorted({r["estimator"] for r in rows}, key=report.order_key)
+        ests = sorted({r["estimator"] for r in rows}, key=order_key)
         paths = sorted({r["scenario"] for r in rows}, key=lambda p: (p.endswith(".json"), p))  # stored routes first
         for src in sources:
             for path in paths:  # one table a route: a table pools no two routes

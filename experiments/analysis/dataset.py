@@ -43,8 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lmkf_gym.experiments.sweeps import logs as logs_mod
-from lmkf_gym.experiments.sweeps.logs import scenario_shown
+from lmkf_gym.experiments.sweeps import log_cache as logs_mod
+from lmkf_gym.experiments.sweeps.log_cache import scenario_shown
 from lmkf_gym.experiments.sweeps.plan import sweep_cells
 from lmkf_gym.experiments.sweeps.store import METRICS, StoreError, open_store
 from lmkf_gym.experiments.sweeps.tasks import config_hash, config_record, with_perception_mode
@@ -379,7 +379,7 @@ def import_rows(csv_path, db, log_dir="out/study-logs", *, presets=("all",), sou
     """Rebuild a results database from a row export (:func:`export_rows`, CSV, gzipped or not).
 
     The configurations are those of the presets, on every physics log of ``log_dir``
-    (:func:`experiments.sweeps.logs.cached_logs`; recorded if there is none, e.g. the committed
+    (:func:`experiments.sweeps.log_cache.cached_logs`; recorded if there is none, e.g. the committed
     ``docs/results/logs/`` holds the logs of every committed export); a row is imported when its configuration
     hash is one of them, so a row of another recording or noise model is never mixed in (it is
     counted). ``perception`` and ``scenario`` are the sweep's overrides

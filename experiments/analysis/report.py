@@ -3,30 +3,9 @@
 Written by ``lmkf-gym results report``. Every table and figure is computed here from the stored
 rows, with the run count of each cell; the one hand-written part is the summary spliced in
 from ``docs/results/notes.md`` (marked as such in the report), which may quote only numbers
-that a table of the report shows or that a recorded command reproduces.
-
-Each claim of the paper is graded against the paper's LMKF, :data:`PAPER_LMKF`
-(``lmkf_nosteer``: G ignored in the motion model and its noise, the paper's Section 3
-setting); the same rule applied to our LMKF with G (``lmkf``) is a separate column ("our
-improvement"), not the verdict. Verdict rules (stated in the report too), with "LMKF" the
-reference of the column:
-
-* a ratio claim "X is a to b times LMKF's RMSE" is *confirmed* when the median over the cells
-  of the paired ratio lies in [a, b] and LMKF is better in every cell (bootstrap 95 % interval
-  above 1); *partly* when LMKF is significantly better in at least 80 % of the cells but the
-  median ratio is outside [a, b] (or inside but some cells are not significant); *not
-  confirmed* otherwise (:func:`ratio_verdict`);
-* "nearly flat" means: the largest mean RMSE along the varied parameter is at most
-  :data:`FLAT` times the smallest, at every value of the other parameters; *confirmed* when
-  LMKF is nearly flat everywhere and flatter than every paper baseline (EKF, UnFS, ICKF) in
-  every curve (the paper claims both: LMKF's changes are insignificant, the others' grow);
-  *partly* when only one half holds (nearly flat everywhere, or flatter than every baseline
-  in at least 80 % of the curves); *not confirmed* otherwise;
-* "lowest spread": LMKF's standard deviation of the RMSE over the runs is the lowest of the
-  paper's four methods in every cell (*confirmed*), in at least half of the cells (*partly*);
-* "the advantage is smaller in closed loop": for each baseline the closed-loop median ratio is
-  below the open-loop one and LMKF is significantly better in at least 80 % of the closed-loop
-  cells; *confirmed* when that holds for every baseline, *partly* for some.
+that a table of the report shows or that a recorded command reproduces. The claims and their
+verdict rules are :mod:`experiments.analysis.claims`; the row export refuses to overwrite a
+committed export with fewer runs (:func:`check_csv_overwrite`).
 """
 
 from __future__ import annotations
@@ -46,10 +25,14 @@ from pathlib import Path
 import numpy as np
 
 from lmkf_gym.experiments.analysis import figures, notes_check
+from lmkf_gym.experiments.analysis.claims import (FLAT, OPEN_LOOP_CLAIMS, OUR_LMKF, PAPER_BASELINES, PAPER_LMKF, PATHS,
+                                                  closed_loop_claim, conditions, flat_claim, grid_cells, ratio_cells,
+                                                  ratio_claim, runs_range, sigma_conditions, sigma_curves,
+                                                  sigma_v_curves, speed_curves, spread_claim)
 from lmkf_gym.experiments.analysis.dataset import (LABELS, PAPER_MODE, Dataset, base_source, export_rows,
                                                    markdown_summary, order_key, paired_ratio, perception_mode, stat,
                                                    stepwise_nees)
-from lmkf_gym.experiments.sweeps.logs import LogKey, log_digest, newest_cached
+from lmkf_gym.experiments.sweeps.log_cache import LogKey, log_digest, newest_cached
 from lmkf_gym.experiments.sweeps.presets import (COMPASS_BIAS_DEG, HARD_IRON, NAV_SIGMAS_DEG, NAV_SPEEDS_MPS, PRESETS,
                                                  SIGMAS_DEG, SIGMA_V_MPS, SMOOTHER_SIGMAS_DEG, SMOOTHER_SPEEDS_MPS,
                                                  SPEEDS_MPS, preset_cells)
@@ -57,158 +40,6 @@ from lmkf_gym.experiments.sweeps.store import open_store
 from lmkf_gym.experiments.sweeps.tasks import Task, estimator_version, replay_task, with_perception_mode
 from lmkf_gym.lmkf.log import SensorLog
 from lmkf_gym.lmkf.noise import NoiseConfig
-
-FLAT = 1.5
-#: the paper's LMKF (the reference of every verdict) and ours with G (the "our improvement" column)
-PAPER_LMKF = "lmkf_nosteer"
-OUR_LMKF = "lmkf"
-PAPER_BASELINES = ("ekf", "unfs", "ickf")
-OPEN_LOOP_CLAIMS = (("ekf", 6, 15), ("ickf", 5, 10), ("unfs", 3, 4))
-PATHS = ("closed_loop", "open_loop")
-
-
-def _sig(s):
-    return dict(sigma_theta_deg=s, sigma_G_deg=s)
-
-
-def _base(**kw):
-    d = dict(compass_bias_deg=0.0, hard_iron_x=0.0, hard_iron_y=0.0)
-    d.update(kw)
-    return d
-
-
-def grid_cells(scenario, sigma_v=0.1):
-    """Conditions of the fig4/fig5 cells of a path (speed x sigma)."""
-    return [(v, s, _base(scenario=scenario, speed_mps=v, sigma_v_mps=sigma_v, **_sig(s)))
-            for v in SPEEDS_MPS for s in SIGMAS_DEG]
-
-
-def ratio_cells(ds, estimator, cells, metric="rmse_position_m", ref=None):
-    ref = ref or PAPER_LMKF
-    out = []
-    for v, s, cond in cells:
-        num, den = ds.values(metric, estimator, **cond), ds.values(metric, ref, **cond)
-        r = paired_ratio(num, den)
-        if r.n:
-            out.append(((v, s), r))
-    return out
-
-
-def _n_range(ns) -> str:
-    ns = [n for n in ns if n]
-    if not ns:
-        return "0"
-    return f"{min(ns)}" if min(ns) == max(ns) else f"{min(ns)}-{max(ns)}"
-
-
-# -- claims ---------------------------------------------------------------------------------
-def ratio_verdict(ratios, significant, lo, hi) -> str:
-    """The ratio rule (module docstring) on per-cell ratios and per-cell significance flags."""
-    vals, sig = np.asarray(ratios, dtype=float), np.asarray(significant, dtype=bool)
-    med = float(np.median(vals))
-    if lo <= med <= hi and sig.all():
-        return "confirmed"
-    if sig.mean() >= 0.8:
-        return "partly"
-    return "not confirmed"
-
-
-def ratio_claim(ds, scenario, est, lo, hi, ref=PAPER_LMKF):
-    rs = ratio_cells(ds, est, grid_cells(scenario), ref=ref)
-    if not rs:
-        return None
-    vals = np.array([r.ratio for _, r in rs])
-    sig = np.array([r.lo > 1 for _, r in rs])
-    med = float(np.median(vals))
-    verdict = ratio_verdict(vals, sig, lo, hi)
-    per_speed = {v: float(np.median([r.ratio for (vv, _), r in rs if vv == v])) for v in SPEEDS_MPS
-                 if any(vv == v for (vv, _), _r in rs)}
-    return dict(verdict=verdict, median=med, min=float(vals.min()), max=float(vals.max()),
-                n_cells=len(rs), n_sig=int(sig.sum()), runs=_n_range([r.n for _, r in rs]), per_speed=per_speed)
-
-
-def flatness(ds, est, curves):
-    """[(label, max/min of the mean RMSE along one curve, n range)] for the given curves
-    (each a list of condition dicts along the varied parameter)."""
-    out = []
-    for label, conds in curves:
-        means, ns = [], []
-        for c in conds:
-            st = stat(ds.values("rmse_position_m", est, **c).values())
-            if st.n:
-                means.append(st.mean)
-                ns.append(st.n)
-        if len(means) == len(conds) and min(means) > 0:
-            out.append((label, max(means) / min(means), _n_range(ns)))
-    return out
-
-
-def flat_claim(ds, curves, ref=PAPER_LMKF):
-    lm = dict((lab, f) for lab, f, _ in flatness(ds, ref, curves))
-    if not lm:
-        return None
-    base = {b: dict((lab, f) for lab, f, _ in flatness(ds, b, curves)) for b in PAPER_BASELINES}
-    flatter = []
-    for lab, f in lm.items():
-        others = [base[b][lab] for b in PAPER_BASELINES if lab in base[b]]
-        flatter.append(bool(others) and all(f < o for o in others))
-    frac = float(np.mean(flatter))
-    verdict = flat_verdict(list(lm.values()), flatter)
-    worst_base = {b: (max(v.values()) if v else float("nan")) for b, v in base.items()}
-    return dict(verdict=verdict, lmkf_max=max(lm.values()), lmkf_min=min(lm.values()), frac_flatter=frac,
-                n_curves=len(lm), base_max=worst_base,
-                base_min={b: (min(v.values()) if v else float("nan")) for b, v in base.items()})
-
-
-def flat_verdict(lmkf_ratios, flatter) -> str:
-    """The flatness rule: LMKF's max/min per curve, and per curve whether it is flatter than
-    every baseline. Both halves: confirmed; one half (flat everywhere, or flatter in >= 80 %
-    of the curves): partly."""
-    nearly = all(f <= FLAT for f in lmkf_ratios)
-    frac = float(np.mean(np.asarray(flatter, dtype=bool)))
-    if nearly and all(flatter):
-        return "confirmed"
-    if nearly or frac >= 0.8:
-        return "partly"
-    return "not confirmed"
-
-
-def speed_curves(scenario):
-    return [(f"{scenario} sigma={s:g}", [_base(scenario=scenario, speed_mps=v, sigma_v_mps=0.1, **_sig(s))
-                                         for v in SPEEDS_MPS]) for s in SIGMAS_DEG]
-
-
-def sigma_curves(scenario):
-    return [(f"{scenario} v={v:g}", [_base(scenario=scenario, speed_mps=v, sigma_v_mps=0.1, **_sig(s))
-                                     for s in SIGMAS_DEG]) for v in SPEEDS_MPS]
-
-
-def sigma_v_curves(scenario):
-    return [(f"{scenario} sigma={s:g}", [_base(scenario=scenario, speed_mps=2.0, sigma_v_mps=sv, **_sig(s))
-                                         for sv in SIGMA_V_MPS]) for s in SIGMAS_DEG]
-
-
-def spread_verdict(wins: int, total: int) -> str:
-    return "confirmed" if wins == total else "partly" if wins >= total / 2 else "not confirmed"
-
-
-def spread_claim(ds, ref=PAPER_LMKF):
-    wins, total, ns, detail = 0, 0, [], []
-    for scenario in PATHS:
-        for v, s, cond in grid_cells(scenario):
-            stds = {e: stat(ds.values("rmse_position_m", e, **cond).values()) for e in (ref,) + PAPER_BASELINES}
-            if any(st.n < 2 for st in stds.values()):
-                continue
-            total += 1
-            ns += [st.n for st in stds.values()]
-            best = min(stds, key=lambda e: stds[e].std)
-            wins += best == ref
-            detail.append((scenario, v, s, stds))
-    if not total:
-        return None
-    verdict = spread_verdict(wins, total)
-    return dict(verdict=verdict, wins=wins, total=total, runs=_n_range(ns), detail=detail)
-
 
 # -- report ---------------------------------------------------------------------------------
 def _fmt(x, d=2):
@@ -230,7 +61,7 @@ def cell_table(ds, cells, estimators, metric="rmse_position_m", what="mean"):
             else:
                 vals.append(f"{st.std:.3f}")
         if any(ns):
-            lines.append(f"| {v:g} | {s:g} | " + " | ".join(vals) + f" | {_n_range(ns)} |")
+            lines.append(f"| {v:g} | {s:g} | " + " | ".join(vals) + f" | {runs_range(ns)} |")
     return "\n".join(lines)
 
 
@@ -246,7 +77,7 @@ def ratio_table(ds, cells, estimators, ref=None):
             cols.append(r.fmt())
             ns.append(r.n)
         if any(ns):
-            lines.append(f"| {v:g} | {s:g} | " + " | ".join(cols) + f" | {_n_range(ns)} |")
+            lines.append(f"| {v:g} | {s:g} | " + " | ".join(cols) + f" | {runs_range(ns)} |")
     return "\n".join(lines)
 
 
@@ -499,30 +330,6 @@ VERDICT_MARK = {"confirmed": "**confirmed**", "partly": "**partly**", "not confi
                 None: "not measured"}
 
 
-def closed_loop_claim(ds, ref=PAPER_LMKF):
-    """Closed loop: the advantage over each paper baseline is smaller than in open loop."""
-    parts, runs, holds = [], [], []
-    for est, _lo, _hi in OPEN_LOOP_CLAIMS:
-        co = ratio_claim(ds, "closed_loop", est, 1, float("inf"), ref=ref)
-        op = ratio_claim(ds, "open_loop", est, 1, float("inf"), ref=ref)
-        if co is None or op is None:
-            continue
-        runs.append(co["runs"])
-        parts.append(f"{LABELS[est]} {co['median']:.2f}x closed vs {op['median']:.2f}x open "
-                     f"(LMKF significantly better in {co['n_sig']}/{co['n_cells']} closed-loop cells)")
-        holds.append(co["median"] < op["median"] and co["n_sig"] >= 0.8 * co["n_cells"])
-    verdict = closed_loop_verdict(holds, len(OPEN_LOOP_CLAIMS))
-    return dict(verdict=verdict, text="; ".join(parts) or "no data", runs=", ".join(sorted(set(runs))) or "0")
-
-
-def closed_loop_verdict(holds, n_baselines) -> str | None:
-    if not holds:
-        return None
-    if all(holds) and len(holds) == n_baselines:
-        return "confirmed"
-    return "partly" if any(holds) else "not confirmed"
-
-
 def _claim_cells(ds, ref) -> list[tuple[str, str, str, str | None]]:
     """(claim, measured, runs per cell, verdict) of every claim, graded against ``ref``."""
     out = []
@@ -566,7 +373,7 @@ def claims_section(ds) -> list[str]:
          "and UnFS and sigma_theta affects on LMKF\"). The last two columns apply the same rule with **our LMKF "
          f"with G**, `{OUR_LMKF}`, as the reference: our improvement, not a verdict on the paper. "
          "Paired ratios are mean(RMSE of the baseline) / mean(RMSE of LMKF) over the seeds both ran in a cell, "
-         "with a 95 % bootstrap interval over seeds. Verdict rules: see the top of `experiments/analysis/report.py` "
+         "with a 95 % bootstrap interval over seeds. Verdict rules: see the top of `experiments/analysis/claims.py` "
          f"(ratio claims: median over cells inside the claimed range and LMKF better in every cell; "
          f"\"nearly flat\": largest/smallest mean RMSE along the curve <= {FLAT}, and flatter than the baselines).\n",
          f"| claim (paper) | measured, paper's LMKF (`{PAPER_LMKF}`) | runs per cell | verdict | "
@@ -586,7 +393,7 @@ def _runs_of(ds, curves, ref=PAPER_LMKF) -> str:
             n = len(ds.values("rmse_position_m", ref, **c))
             if n:
                 ns.append(n)
-    return _n_range(ns)
+    return runs_range(ns)
 
 
 def open_questions_section(ds) -> list[str]:
@@ -644,7 +451,7 @@ def stepwise_nees_table(ds, scenario, ests):
     if not used:
         return None, {}
     idx = [ests.index(e) for e in used]
-    head = ("| v (m/s) | sigma (deg) | " + " | ".join(f"{LABELS.get(e, e)} (N={_n_range(sorted(n_by_est[e]))})"
+    head = ("| v (m/s) | sigma (deg) | " + " | ".join(f"{LABELS.get(e, e)} (N={runs_range(sorted(n_by_est[e]))})"
                                                       for e in used) + " |")
     lines = [head, "|" + "---|" * (len(used) + 2)]
     for v, s, cells in rows:
@@ -668,7 +475,7 @@ def _ratio_summary(ds, est, cells, ref=None, better="LMKF") -> str:
         if sub:
             by_path.append(f"{scenario}: median {np.median([r.ratio for _, r in sub]):.2f} "
                            f"(range {min(r.ratio for _, r in sub):.2f}-{max(r.ratio for _, r in sub):.2f})")
-    return (f"over {len(rs)} cells (figs. 4 + 5 grids, {_n_range([r.n for _, r in rs])} paired runs each): "
+    return (f"over {len(rs)} cells (figs. 4 + 5 grids, {runs_range([r.n for _, r in rs])} paired runs each): "
             f"median {np.median(vals):.2f}, {'; '.join(by_path)}; {better} significantly better in {n_better}, "
             f"significantly worse in {worse}, not distinguishable in {len(rs) - n_better - worse} cells.")
 
@@ -679,7 +486,7 @@ def _smoother_cells(ds):
     for scenario in PATHS:
         for v in SMOOTHER_SPEEDS_MPS:
             for sig in SMOOTHER_SIGMAS_DEG:
-                cond = _base(scenario=scenario, speed_mps=v, sigma_v_mps=0.1, **_sig(sig))
+                cond = conditions(scenario=scenario, speed_mps=v, sigma_v_mps=0.1, **sigma_conditions(sig))
                 ref = ds.values("rmse_position_m", "isam2", **cond)
                 if ref:
                     yield scenario, v, sig, cond, ref
@@ -786,7 +593,7 @@ def figure_sections(ds, ests, fig_paths) -> list[str]:
     img("fig7_speed_noise", "fig7")
     for scenario in PATHS:
         for sv in SIGMA_V_MPS:
-            cells = [(2.0, s, _base(scenario=scenario, speed_mps=2.0, sigma_v_mps=sv, **_sig(s))) for s in SIGMAS_DEG]
+            cells = [(2.0, s, conditions(scenario=scenario, speed_mps=2.0, sigma_v_mps=sv, **sigma_conditions(s))) for s in SIGMAS_DEG]
             t = cell_table(ds, cells, ests)
             if t.count("\n") > 1:
                 L.append(f"{scenario}, sigma_v = {sv:g} m/s, robot RMSE (m):\n")
@@ -798,14 +605,14 @@ def figure_sections(ds, ests, fig_paths) -> list[str]:
     L.append("## Beyond the paper: compass bias and hard iron\n")
     img("compass_bias", "compass bias")
     for scenario in PATHS:
-        cells = [(2.0, 1.0, _base(scenario=scenario, speed_mps=2.0, sigma_v_mps=0.1, compass_bias_deg=b, **_sig(1.0)))
+        cells = [(2.0, 1.0, conditions(scenario=scenario, speed_mps=2.0, sigma_v_mps=0.1, compass_bias_deg=b, **sigma_conditions(1.0)))
                  for b in COMPASS_BIAS_DEG]
         t = cell_table(ds, cells, ests)
         if t.count("\n") > 1:
             L.append(f"{scenario}, constant compass bias 0/1/2/5 deg (rows in that order), robot RMSE (m):\n")
             L.append(t + "\n")
-        cells = [(2.0, 1.0, _base(scenario=scenario, speed_mps=2.0, sigma_v_mps=0.1, hard_iron_x=h[0],
-                                  hard_iron_y=h[1], **_sig(1.0))) for h in HARD_IRON]
+        cells = [(2.0, 1.0, conditions(scenario=scenario, speed_mps=2.0, sigma_v_mps=0.1, hard_iron_x=h[0],
+                                  hard_iron_y=h[1], **sigma_conditions(1.0))) for h in HARD_IRON]
         t = cell_table(ds, cells, ests)
         if t.count("\n") > 1:
             L.append(f"{scenario}, hard-iron offset {', '.join(str(h) for h in HARD_IRON)} (rows in that order), "
@@ -839,7 +646,7 @@ def nav_section(ds, ests, nav_rows, log_source="nav", heading="## Beyond the pap
          "|" + "---|" * (len(ests) + 3)]
     for v in NAV_SPEEDS_MPS:
         for sig in NAV_SIGMAS_DEG:
-            cond = dict(log_source=log_source, speed_mps=v, **_sig(sig))
+            cond = dict(log_source=log_source, speed_mps=v, **sigma_conditions(sig))
             cols, ns = [], []
             for e in ests:
                 succ = list(ds.values("success", e, **cond).values())
@@ -851,7 +658,7 @@ def nav_section(ds, ests, nav_rows, log_source="nav", heading="## Beyond the pap
                 tg = stat(v_ for v_ in ds.values("time_to_goal_s", e, **cond).values() if v_ is not None)
                 cols.append(f"{100 * np.mean(succ):.0f} / {ct.mean:.2f} / {_fmt(tg.mean, 0)}")
             if ns:
-                L.append(f"| {v:g} | {sig:g} | " + " | ".join(cols) + f" | {_n_range(ns)} |")
+                L.append(f"| {v:g} | {sig:g} | " + " | ".join(cols) + f" | {runs_range(ns)} |")
     L.append("")
     return L
 

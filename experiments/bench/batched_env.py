@@ -337,9 +337,6 @@ def main(args) -> int:
 
 
 if __name__ == "__main__":  # python -m lmkf_gym.experiments.bench.batched_env rss N STEPS (rss_at's child)
-    import json
-    import sys
-
     if len(sys.argv) != 4 or sys.argv[1] != "rss":
         raise SystemExit("usage: python -m lmkf_gym.experiments.bench.batched_env rss N STEPS")
     print(json.dumps(_rss_child(int(sys.argv[2]), int(sys.argv[3]))))

@@ -105,7 +105,7 @@ def measure(estimators, scenario="closed_loop", steps=2000, warmup=200, repeats=
 def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> dict:
     """Steps/s of ``LMKF/CarSlamNav-v0`` (lmkf) on random worlds: one env next to the raw
     CarSensors env on the same worlds (paired rounds; also, in CPU time, the policy env
-    :class:`experiments.navigation.worlds.PolicyNavEnv` with the same follower against that raw
+    :class:`envs.policy_nav.PolicyNavEnv` with the same follower against that raw
     round, and CarSlamNav against ``LMKF/CarNav-v0`` on the truth: the estimator's own cost),
     gymnasium's sync and async vector envs
     (shared memory) and SB3's SubprocVecEnv with 1 and 2 envs; the reset cost into a new world
@@ -118,7 +118,7 @@ def measure_random_worlds(difficulty=1, steps=2000, repeats=3, n_resets=40) -> d
     from lmkf_gym.agents import EstimateFollower, WaypointFollower
     from lmkf_gym.envs.car_nav import CarNavEnv, CarSlamNavEnv
     from lmkf_gym.envs.car_sensors import CarSensorsEnv
-    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.envs.policy_nav import PolicyNavEnv
 
     kw = dict(scenario="random", difficulty=difficulty)
     state = {}

@@ -52,7 +52,7 @@ import numpy as np
 import lmkf_gym.lmkf as lmkf
 from lmkf_gym.experiments.bench.checks import Check
 from lmkf_gym.experiments.cli.args import positive_int
-from lmkf_gym.experiments.sweeps.logs import LogKey, get_log
+from lmkf_gym.experiments.sweeps.log_cache import LogKey, get_log
 from lmkf_gym.lmkf.estimator import Control, Detections
 
 SIZES = (50, 139, 500, 1000, 2000)

@@ -15,7 +15,7 @@ import argparse
 import json
 import sys
 
-from lmkf_gym.experiments.realdata import victoria_park as vpc
+from lmkf_gym.experiments.realdata import command as vpc
 
 TARGET_RATIO = 10.0
 

@@ -16,7 +16,7 @@ import sys
 
 import lmkf_gym.lmkf as lmkf
 from lmkf_gym.experiments.bench.checks import Check
-from lmkf_gym.experiments.realdata import victoria_park as vpc
+from lmkf_gym.experiments.realdata import command as vpc
 
 TARGET_LMKF_REALTIME = 100.0
 

@@ -26,7 +26,7 @@ SUBCOMMANDS = (
     "lmkf_gym.experiments.navigation.study",
     "lmkf_gym.experiments.sweeps.command",
     "lmkf_gym.experiments.analysis.command",
-    "lmkf_gym.experiments.realdata.victoria_park",
+    "lmkf_gym.experiments.realdata.command",
     "lmkf_gym.experiments.bench",
 )
 

@@ -1,7 +1,7 @@
 """``lmkf-gym evaluate``: a navigation policy (or the waypoint follower) on held-out worlds.
 
 Episode i (i = 0 .. episodes-1) is ``reset(seed=seed0 + i)`` of
-:class:`experiments.navigation.worlds.PolicyNavEnv` with the chosen split and difficulty: the seed
+:class:`envs.policy_nav.PolicyNavEnv` with the chosen split and difficulty: the seed
 draws the world (from the split's seed range, :mod:`envs.worlds`) and then the sensor noise. The
 same arguments therefore give every policy and every estimator the same worlds and the same noise
 (paired comparisons); ``world_seed`` is in the episode rows.
@@ -84,7 +84,7 @@ def run_episode(env, act, seed: int, episode: int = 0) -> dict:
 def _episodes_chunk(args):
     policy, estimator, difficulty, split, seeds, follower_speed, video, env_kwargs, trust_pickle = args  # video: (dir, speedup)
     # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
-    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.envs.policy_nav import PolicyNavEnv
 
     if policy != "follower":  # the follower needs no torch (the core install has none)
         # optional extra: torch (lmkf-gym[rl])
@@ -124,7 +124,7 @@ def evaluate(policy: str, estimator: str, *, difficulty: int = 0, world_split: s
     ``video_speedup`` control steps (:class:`~experiments.navigation.video.TimeLapseVideo`).
     ``trust_pickle`` lets a pickled SB3 policy load (it runs the file's code)."""
     # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
-    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.envs.policy_nav import PolicyNavEnv
 
     env_kwargs = dict(env_kwargs or {})
     probe = PolicyNavEnv(estimator, difficulty, world_split, **env_kwargs)  # validate the names and values

@@ -49,7 +49,7 @@ def collect(estimator="lmkf", difficulty=1, episodes=40, seed=0, noise=0.1, foll
             env_kwargs=None, gamma=0.99, verbose=True):
     """Observations (dict of arrays), clean follower actions, returns-to-go, and episode rows."""
     # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
-    from lmkf_gym.experiments.navigation.worlds import OBS_KEYS, PolicyNavEnv
+    from lmkf_gym.envs.policy_nav import OBS_KEYS, PolicyNavEnv
 
     env = PolicyNavEnv(estimator, difficulty, "train", **(env_kwargs or {}))
     act = follower_agent(env, follower_speed)
@@ -96,7 +96,7 @@ def fit(obs, actions, returns, estimator, difficulty, *, epochs=30, log_std=-1.6
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
-    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.envs.policy_nav import PolicyNavEnv
 
     torch.set_num_threads(1)
     set_random_seed(seed)

@@ -1,7 +1,7 @@
 """``lmkf-gym train``: train a PPO navigation policy on a SLAM estimate, resumably.
 
 stable-baselines3 PPO (``MultiInputPolicy``, 128x128 tanh MLP for the policy and the value
-function) over ``--envs`` sub-envs of :class:`experiments.navigation.worlds.PolicyNavEnv` (a new
+function) over ``--envs`` sub-envs of :class:`envs.policy_nav.PolicyNavEnv` (a new
 random world of the chosen difficulty at every reset, train split), observations normalised on
 line (``VecNormalize``, observations only, clipped at 10 sigma), actions in [-1, 1]. Progress is
 printed at every rollout. ``--vec`` chooses how the sub-envs run (:func:`make_vec_env`):
@@ -98,7 +98,7 @@ def _worker_factory(estimator, difficulty, rank, seed, env_kwargs=None):
         from stable_baselines3.common.monitor import Monitor
 
         # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
-        from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+        from lmkf_gym.envs.policy_nav import PolicyNavEnv
 
         torch.set_num_threads(1)
         env = Monitor(PolicyNavEnv(estimator, difficulty, "train", **(env_kwargs or {})),
@@ -198,7 +198,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
     from stable_baselines3.common.vec_env import VecNormalize
 
     # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
-    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.envs.policy_nav import PolicyNavEnv
     from lmkf_gym.models.scenarios import DIFFICULTY_LEVELS
 
     PolicyNavEnv(estimator, difficulty, **(env_kwargs or {})).close()  # validates the names before any process starts

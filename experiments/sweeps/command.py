@@ -8,7 +8,7 @@
 Each preset (:mod:`experiments.sweeps.presets`) is a grid of cells (path, speed, noise); every
 estimator runs on every cell with the seeds 0..runs-1 (paired: the same seed is the same noise
 sequence for every estimator). A physics log is recorded once per path and speed
-(:mod:`experiments.sweeps.logs`) and replayed with the noise of each seed (:mod:`experiments.sweeps.tasks`).
+(:mod:`experiments.sweeps.log_cache`) and replayed with the noise of each seed (:mod:`experiments.sweeps.tasks`).
 
 Rows go to an SQLite store (:mod:`experiments.sweeps.store`) in one transaction per finished chunk,
 so a rerun of the same command skips the finished rows, Ctrl-C (or SIGTERM, or SIGKILL) keeps
@@ -32,7 +32,7 @@ import time
 from pathlib import Path
 
 from lmkf_gym.experiments.cli.args import add_perception_arguments, output_dir, perception_options, scenario_arg
-from lmkf_gym.experiments.sweeps import logs as logs_mod
+from lmkf_gym.experiments.sweeps import log_cache as logs_mod
 from lmkf_gym.experiments.sweeps.executors import CLAIM_TTL_S, connect_scheduler, execute, git_version
 from lmkf_gym.experiments.sweeps.plan import check_log_source, check_plan_size, plan_sweep, sweep_cells
 from lmkf_gym.experiments.sweeps.presets import PRESETS, preset_cells

@@ -22,7 +22,7 @@ import uuid
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 
-from lmkf_gym.experiments.sweeps import logs as logs_mod
+from lmkf_gym.experiments.sweeps import log_cache as logs_mod
 from lmkf_gym.experiments.sweeps.plan import Plan
 from lmkf_gym.experiments.sweeps.store import StoreError
 from lmkf_gym.experiments.sweeps.worker import run_chunk

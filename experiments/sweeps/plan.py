@@ -1,7 +1,7 @@
 """Planning a sweep: the cells of a preset, their logs and configurations, the pending tasks.
 
 :func:`plan_sweep` records or loads the physics log of each path and speed
-(:mod:`experiments.sweeps.logs`), registers each cell's configuration in the store
+(:mod:`experiments.sweeps.log_cache`), registers each cell's configuration in the store
 (:mod:`experiments.sweeps.store`) and lists the tasks not finished yet, in chunks of one
 configuration and one seed (:class:`Plan`); :mod:`experiments.sweeps.executors` runs them.
 """
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from lmkf_gym.experiments.sweeps import logs as logs_mod, perception as perception_cells
+from lmkf_gym.experiments.sweeps import log_cache as logs_mod, perception_cells
 from lmkf_gym.experiments.sweeps.presets import NAV_ROUTE_M, preset_cells, with_perception, with_scenario
 from lmkf_gym.experiments.sweeps.tasks import Task, config_hash, config_record, estimator_version, with_perception_mode
 

@@ -29,7 +29,7 @@ smoother       the smoothing reference: fig4 and fig5 cells at v in {1, 3} m/s a
 perception     beyond the paper: every estimator under (oracle, known ids), (oracle, unknown
                ids) and (lidar, unknown ids: trunks extracted from the noisy scan), v in {1, 3}
                m/s, sigma_G = sigma_theta in {1, 5} deg, both paths
-               (:mod:`experiments.sweeps.perception`); not part of ``all``; it may share a
+               (:mod:`experiments.sweeps.perception_cells`); not part of ``all``; it may share a
                database with the paper's sweeps: the paper's report and figures use the
                rows of the oracle with ids only (``experiments.analysis.dataset.perception_mode``)
 all            every cell above but perception (each configuration once)
@@ -67,7 +67,7 @@ class Cell:
     ``curve`` asks the task to store the per-step position error (fig3); ``nees_curve`` the per-step NEES (figs. 4, 5:
     the step-by-step consistency test of the report). ``landmarks``
     ("oracle" or "lidar") and ``known_association`` select the perception of the run
-    (:mod:`experiments.sweeps.perception`; the defaults are the oracle with true ids).
+    (:mod:`experiments.sweeps.perception_cells`; the defaults are the oracle with true ids).
     """
 
     scenario: str

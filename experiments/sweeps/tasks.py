@@ -97,7 +97,7 @@ class Task:
     scenario: str = ""  # nav only
     speed_mps: float = 0.0  # nav only
     route_length_m: float = 0.0  # nav only
-    landmarks: str = "oracle"  # or "lidar" (experiments.sweeps.perception)
+    landmarks: str = "oracle"  # or "lidar" (experiments.sweeps.perception_cells)
     known_association: bool = True
 
     @property

@@ -1,7 +1,7 @@
 """The worker's entry point: run a chunk of a sweep's tasks on one log.
 
 :func:`run_chunk` picks each task's function (a replay, :func:`experiments.sweeps.tasks.replay_task`;
-a perception cell, :func:`experiments.sweeps.perception.perception_task`; a closed-loop episode,
+a perception cell, :func:`experiments.sweeps.perception_cells.perception_task`; a closed-loop episode,
 :func:`experiments.sweeps.tasks.nav_task`); an exception becomes a ``failed`` row with the
 error's summary, so one crash never stops a sweep.
 """
@@ -12,8 +12,8 @@ import os
 import time
 import traceback
 
-from lmkf_gym.experiments.sweeps.logs import load_cached
-from lmkf_gym.experiments.sweeps.perception import perception_task
+from lmkf_gym.experiments.sweeps.log_cache import load_cached
+from lmkf_gym.experiments.sweeps.perception_cells import perception_task
 from lmkf_gym.experiments.sweeps.tasks import estimator_version, nav_task, replay_task, synthetic_task
 from lmkf_gym.lmkf.log import SensorLog
 

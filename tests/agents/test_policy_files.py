@@ -174,7 +174,7 @@ def test_a_pickled_policy_converts_and_acts_the_same(tmp_path, capsys):
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from lmkf_gym.experiments.cli import main
-    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.envs.policy_nav import PolicyNavEnv
 
     venv = VecNormalize(DummyVecEnv([lambda: PolicyNavEnv("truth", 0, "train")]), norm_obs=True, norm_reward=False)
     obs = venv.reset()
@@ -246,7 +246,7 @@ def test_oversized_and_inflating_files_are_refused_before_loading(tmp_path, monk
 def test_a_policy_for_another_observation_is_refused_naming_the_key(tmp_path):
     from gymnasium import spaces
 
-    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.envs.policy_nav import PolicyNavEnv
 
     env = PolicyNavEnv("lmkf", 0, "test")
     space = env.observation_space

@@ -1,10 +1,10 @@
-"""The verdict rules of the report (experiments/analysis/report.py) on small synthetic row sets
+"""The verdict rules of the report (experiments/analysis/claims.py) on small synthetic row sets
 whose answers are known by hand: ratio claims, the lowest-spread claim, the flatness rule, the
 closed-loop rule, and the reference (the paper's LMKF) every claim is graded against."""
 
 import pytest
 
-from lmkf_gym.experiments.analysis import report
+from lmkf_gym.experiments.analysis import claims
 from lmkf_gym.experiments.analysis.dataset import Dataset
 
 BASE = [1.0, 1.1, 0.9, 1.05, 0.95]  # LMKF's RMSE over five seeds
@@ -39,7 +39,7 @@ def _ratio_ds(factors, ref="lmkf_nosteer"):
     in reverse order (ratio 1, interval around 1: not distinguishable)."""
     cells = {}
     for i, f in enumerate(factors):
-        v, s = report.SPEEDS_MPS[i // 5], report.SIGMAS_DEG[i % 5]
+        v, s = claims.SPEEDS_MPS[i // 5], claims.SIGMAS_DEG[i % 5]
         cells[("open_loop", v, s)] = {ref: BASE, "ekf": BASE[::-1] if f is None else times(f)}
     return dataset(cells)
 
@@ -52,17 +52,17 @@ def _ratio_ds(factors, ref="lmkf_nosteer"):
     ([0.5, 0.5, 0.5], 6, 15, "not confirmed", 0.5, 0),           # LMKF worse everywhere
 ])
 def test_ratio_claim_verdicts(factors, lo, hi, verdict, median, n_sig):
-    c = report.ratio_claim(_ratio_ds(factors), "open_loop", "ekf", lo, hi)
+    c = claims.ratio_claim(_ratio_ds(factors), "open_loop", "ekf", lo, hi)
     assert c["verdict"] == verdict
     assert c["median"] == pytest.approx(median)
     assert c["n_sig"] == n_sig and c["n_cells"] == len(factors)
-    assert report.ratio_verdict([c["median"]] * 3, [True] * 3, lo, hi) in ("confirmed", "partly")
+    assert claims.ratio_verdict([c["median"]] * 3, [True] * 3, lo, hi) in ("confirmed", "partly")
 
 
 def test_ratio_claims_are_graded_against_the_papers_lmkf_not_ours():
     ds = dataset({("open_loop", 1.0, 1.0): {"lmkf_nosteer": BASE, "lmkf": times(0.1), "ekf": times(10)}})
-    paper = report.ratio_claim(ds, "open_loop", "ekf", 6, 15)
-    ours = report.ratio_claim(ds, "open_loop", "ekf", 6, 15, ref="lmkf")
+    paper = claims.ratio_claim(ds, "open_loop", "ekf", 6, 15)
+    ours = claims.ratio_claim(ds, "open_loop", "ekf", 6, 15, ref="lmkf")
     assert paper["median"] == pytest.approx(10.0) and paper["verdict"] == "confirmed"
     assert ours["median"] == pytest.approx(100.0) and ours["verdict"] == "partly"
 
@@ -72,12 +72,12 @@ def test_closed_loop_rule_needs_a_smaller_ratio_than_open_loop_for_every_baselin
     for est, closed, open_ in (("ekf", 4, 10), ("ickf", 4, 10), ("unfs", 12, 10)):
         for scenario, f in (("closed_loop", closed), ("open_loop", open_)):
             cells.setdefault((scenario, 1.0, 1.0), {"lmkf_nosteer": BASE})[est] = times(f)
-    c = report.closed_loop_claim(dataset(cells))
+    c = claims.closed_loop_claim(dataset(cells))
     assert c["verdict"] == "partly"  # UnFS's closed-loop ratio 12 is not below its open-loop 10
     assert "EKF 4.00x closed vs 10.00x open" in c["text"]
-    assert report.closed_loop_verdict([True, True, True], 3) == "confirmed"
-    assert report.closed_loop_verdict([False, False], 3) == "not confirmed"
-    assert report.closed_loop_verdict([], 3) is None
+    assert claims.closed_loop_verdict([True, True, True], 3) == "confirmed"
+    assert claims.closed_loop_verdict([False, False], 3) == "not confirmed"
+    assert claims.closed_loop_verdict([], 3) is None
 
 
 # -- lowest spread --------------------------------------------------------------------------
@@ -87,7 +87,7 @@ def _spread_ds(lmkf_wins):
     for i, win in enumerate(lmkf_wins):
         k = 0.1 if win else 10.0
         spread = [1 + k * (x - 1) for x in BASE]  # same mean, std scaled by k
-        cells[("closed_loop", 1.0, report.SIGMAS_DEG[i])] = {"lmkf_nosteer": spread, "ekf": BASE, "unfs": BASE,
+        cells[("closed_loop", 1.0, claims.SIGMAS_DEG[i])] = {"lmkf_nosteer": spread, "ekf": BASE, "unfs": BASE,
                                                              "ickf": BASE}
     return dataset(cells)
 
@@ -99,14 +99,14 @@ def _spread_ds(lmkf_wins):
     ([True, False], "partly"),   # half of the cells
 ])
 def test_spread_claim_verdicts(wins, verdict):
-    c = report.spread_claim(_spread_ds(wins))
+    c = claims.spread_claim(_spread_ds(wins))
     assert (c["wins"], c["total"], c["verdict"]) == (sum(wins), len(wins), verdict)
 
 
 def test_spread_claim_skips_cells_where_a_method_has_fewer_than_two_runs():
     ds = _spread_ds([True, True])
     ds.rows = [r for r in ds.rows if not (r["estimator"] == "unfs" and r["sigma_theta_deg"] == 1.0 and r["seed"])]
-    assert report.spread_claim(ds)["total"] == 1
+    assert claims.spread_claim(ds)["total"] == 1
 
 
 # -- flatness -------------------------------------------------------------------------------
@@ -115,7 +115,7 @@ def _flat_ds(lmkf_means, base_means):
     cells = {}
     for s, m, b in zip((1.0, 2.0, 3.0), lmkf_means, base_means):
         cells[("closed_loop", 2.0, s)] = {"lmkf_nosteer": [m], "ekf": [b], "unfs": [b], "ickf": [b]}
-    curve = [("curve", [report._base(scenario="closed_loop", speed_mps=2.0, sigma_v_mps=0.1, **report._sig(s))
+    curve = [("curve", [claims.conditions(scenario="closed_loop", speed_mps=2.0, sigma_v_mps=0.1, **claims.sigma_conditions(s))
                         for s in (1.0, 2.0, 3.0)])]
     return dataset(cells), curve
 
@@ -129,14 +129,14 @@ def _flat_ds(lmkf_means, base_means):
 ])
 def test_flat_claim_verdicts(lmkf, base, ratio, verdict):
     ds, curve = _flat_ds(lmkf, base)
-    c = report.flat_claim(ds, curve)
+    c = claims.flat_claim(ds, curve)
     assert c["lmkf_max"] == pytest.approx(ratio) and c["verdict"] == verdict
 
 
 def test_flatness_needs_every_point_of_a_curve():
     ds, curve = _flat_ds([1.0, 1.2, 1.4], [1.0, 2.0, 3.0])
     ds.rows = [r for r in ds.rows if not (r["estimator"] == "lmkf_nosteer" and r["sigma_theta_deg"] == 3.0)]
-    assert report.flat_claim(ds, curve) is None
+    assert claims.flat_claim(ds, curve) is None
 
 
 @pytest.mark.parametrize("ratios, flatter, verdict", [
@@ -146,4 +146,4 @@ def test_flatness_needs_every_point_of_a_curve():
     ([1.6, 1.7, 1.8, 1.9, 2.0], [True, True, True, False, False], "not confirmed"),
 ])
 def test_flat_verdict_rule(ratios, flatter, verdict):
-    assert report.flat_verdict(ratios, flatter) == verdict
+    assert claims.flat_verdict(ratios, flatter) == verdict

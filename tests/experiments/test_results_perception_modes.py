@@ -172,12 +172,12 @@ def test_the_export_shows_the_mode_column_and_the_command_refuses_synthetic_rows
 
 
 def test_the_perception_summary_keeps_its_three_modes_and_leaves_other_sweeps_rows_out(tmp_path):
-    """`python -m experiments.sweeps.perception` reads the perception preset's cells only: an
+    """`python -m experiments.sweeps.perception_cells` reads the perception preset's cells only: an
     unknown-id sweep with clutter on the same cell is not pooled into its unknown-id mode."""
     import dataclasses
 
-    from lmkf_gym.experiments.sweeps.logs import LogKey
-    from lmkf_gym.experiments.sweeps.perception import MODE_LABELS, load_rows, summary
+    from lmkf_gym.experiments.sweeps.log_cache import LogKey
+    from lmkf_gym.experiments.sweeps.perception_cells import MODE_LABELS, load_rows, summary
     from lmkf_gym.experiments.sweeps.presets import paper_noise
     from lmkf_gym.experiments.sweeps.tasks import config_record
 

@@ -12,7 +12,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormali
 
 from lmkf_gym.experiments.navigation.batched import make_policy_vector  # noqa: E402
 from lmkf_gym.experiments.navigation.sb3_vec_env import SB3VecEnv  # noqa: E402
-from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv  # noqa: E402
+from lmkf_gym.envs.policy_nav import PolicyNavEnv  # noqa: E402
 
 #: episodes of ~40-80 steps: the first 6 m of open_loop in 8 s; crashes, goals and time limits all occur
 SHORT = dict(scenario="open_loop", route_length_m=6.0, time_limit_s=8.0, max_speed_mps=3.0)

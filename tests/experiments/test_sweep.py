@@ -346,7 +346,7 @@ def test_the_log_code_version_is_that_of_the_simulator_files_not_of_the_checkout
     wrong root once made the list empty, so the version was HEAD and changed at every commit)."""
     import subprocess
 
-    from lmkf_gym.experiments.sweeps import logs
+    from lmkf_gym.experiments.sweeps import log_cache as logs
 
     for source, paths in logs._CODE.items():
         missing = [p for p in paths if not (logs.ROOT / p).exists()]

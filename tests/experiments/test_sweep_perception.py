@@ -1,9 +1,9 @@
-"""The perception cells of the sweeps (experiments.sweeps.perception) on a short MuJoCo log."""
+"""The perception cells of the sweeps (experiments.sweeps.perception_cells) on a short MuJoCo log."""
 
 import numpy as np
 import pytest
 
-from lmkf_gym.experiments.sweeps.perception import get_scans, perception_task, scans_path
+from lmkf_gym.experiments.sweeps.perception_cells import get_scans, perception_task, scans_path
 from lmkf_gym.experiments.sweeps.presets import PERCEPTION_MODES, preset_cells
 from lmkf_gym.experiments.sweeps.tasks import Task, replay_task
 from lmkf_gym.lmkf.noise import NoiseConfig
@@ -55,7 +55,7 @@ def test_perception_task_rows_for_unknown_ids_and_lidar(short_log):
 
 
 def _rows():
-    from lmkf_gym.experiments.sweeps.perception import MODE_LABELS
+    from lmkf_gym.experiments.sweeps.perception_cells import MODE_LABELS
     rows = []
     for seed in range(3):
         for mode in MODE_LABELS.values():
@@ -69,7 +69,7 @@ def _rows():
 
 
 def test_summary_claims_and_figure_from_rows():
-    from lmkf_gym.experiments.sweeps.perception import figure_perception, format_claims, format_summary, summary
+    from lmkf_gym.experiments.sweeps.perception_cells import figure_perception, format_claims, format_summary, summary
     rows = _rows()
     s = summary(rows)
     assert len(s) == 6 and all(r["runs"] == 3 for r in s)
@@ -84,7 +84,7 @@ def test_summary_claims_and_figure_from_rows():
 def test_claims_say_so_when_rows_lack_the_association_audit():
     """Rows rebuilt from a row export (results import) have no audit metrics: the claims table
     shows '-' and says why, not nan."""
-    from lmkf_gym.experiments.sweeps.perception import format_claims
+    from lmkf_gym.experiments.sweeps.perception_cells import format_claims
     rows = _rows()
     for r in rows:
         r["metrics"] = {k: v for k, v in r["metrics"].items() if k not in ("misassociation_rate", "map_to_true")}

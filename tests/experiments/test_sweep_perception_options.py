@@ -18,7 +18,7 @@ from types import SimpleNamespace
 import pytest
 
 from lmkf_gym.experiments import cli
-from lmkf_gym.experiments.sweeps import command, logs as logs_mod, perception, plan, tasks
+from lmkf_gym.experiments.sweeps import command, log_cache as logs_mod, perception_cells as perception, plan, tasks
 from lmkf_gym.experiments.sweeps.presets import PRESETS, preset_cells, with_perception
 from lmkf_gym.experiments.sweeps.store import open_store
 from lmkf_gym.experiments.sweeps.tasks import config_hash, config_record, nav_task, with_perception_mode

@@ -322,7 +322,7 @@ def test_a_log_recorded_now_has_the_digest_the_perception_and_smoother_exports_n
     """The physics log of each path and speed of the perception / smoother studies, recorded
     again here, is bit for bit the one their exports were made on (on any x86-64 CPU: the
     bearings use the C library's atan2, not numpy's AVX-512 kernel, envs/sensors.py)."""
-    from lmkf_gym.experiments.sweeps import logs
+    from lmkf_gym.experiments.sweeps import log_cache as logs
     digest = logs.log_digest(logs.record(logs.LogKey("mujoco", scenario, speed)))
     assert digest == _export_digests("perception_rows.csv.gz")[(scenario, speed)]
     assert digest == _export_digests("smoother_rows.csv.gz")[(scenario, speed)]

@@ -312,7 +312,7 @@ def test_the_committed_policies_load_and_act_on_the_policy_observation():
     import pathlib
 
     from lmkf_gym.agents.ppo_policy import PPOPolicy
-    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.envs.policy_nav import PolicyNavEnv
 
     root = pathlib.Path(__file__).resolve().parents[2] / "agents" / "policies"
     for name, estimator in (("lmkf_seed0", "lmkf"), ("truth_seed0", "truth")):
@@ -448,7 +448,7 @@ def test_the_committed_level1_policy_drives_a_held_out_forest_world_to_the_goal(
 
     from lmkf_gym.agents.ppo_policy import PPOPolicy
     from lmkf_gym.experiments.navigation.evaluate import run_episode
-    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.envs.policy_nav import PolicyNavEnv
 
     root = pathlib.Path(__file__).resolve().parents[2] / "agents" / "policies"
     policy = PPOPolicy.load(str(root / "lmkf_d1_seed0"))
@@ -469,7 +469,7 @@ def test_the_committed_lidar_policy_drives_a_held_out_forest_world_on_lidar_land
 
     from lmkf_gym.agents.ppo_policy import PPOPolicy
     from lmkf_gym.experiments.navigation.evaluate import run_episode
-    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.envs.policy_nav import PolicyNavEnv
 
     repo = pathlib.Path(__file__).resolve().parents[2]
     policy = PPOPolicy.load(str(repo / "agents" / "policies" / "lmkf_d1_lidar_seed0"))
@@ -494,7 +494,7 @@ def test_the_committed_batched_level1_policy_drives_a_held_out_forest_world_to_t
 
     from lmkf_gym.agents.ppo_policy import PPOPolicy
     from lmkf_gym.experiments.navigation.evaluate import run_episode
-    from lmkf_gym.experiments.navigation.worlds import PolicyNavEnv
+    from lmkf_gym.envs.policy_nav import PolicyNavEnv
 
     repo = pathlib.Path(__file__).resolve().parents[2]
     policy = PPOPolicy.load(str(repo / "agents" / "policies" / "lmkf_d1_batched_seed0"))

@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 
 from lmkf_gym.experiments.cli import main
-from lmkf_gym.experiments.realdata import victoria_park as cli_vp
+from lmkf_gym.experiments.realdata import command as cli_vp
 
 N_SCANS = 2500
 BOUND_M = 5.0

@@ -1,4 +1,4 @@
-"""Lidar logs (lmkf.perception.logs) and the association audit (lmkf.perception.audit)."""
+"""Lidar logs (lmkf.perception.lidar_log) and the association audit (lmkf.perception.audit)."""
 
 import math
 
@@ -10,7 +10,7 @@ from lmkf_gym.lmkf.kinematic import simulate_log
 from lmkf_gym.lmkf.estimator import Detections, Estimator
 from lmkf_gym.lmkf.noise import NoiseConfig
 from lmkf_gym.lmkf.perception.audit import AuditedEstimator
-from lmkf_gym.lmkf.perception.logs import lidar_log
+from lmkf_gym.lmkf.perception.lidar_log import lidar_log
 from lmkf_gym.lmkf.perception.synthetic import synthetic_scan
 from lmkf_gym.lmkf.replay import build_estimator
 

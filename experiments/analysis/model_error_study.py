@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from lmkf_gym.experiments.cli.args import output_file
-from lmkf_gym.experiments.sweeps.logs import LogKey, get_log
+from lmkf_gym.experiments.sweeps.log_cache import LogKey, get_log
 from lmkf_gym.experiments.sweeps.presets import paper_noise
 from lmkf_gym.lmkf.angles import wrap_angle
 from lmkf_gym.lmkf.model_error import measure_model_error, motion_residuals
@@ -78,7 +78,7 @@ def consistency_rows(log_dir, estimators, sigmas, runs, speed=3.0) -> list[dict]
 
 def markdown(res_rows, cons_rows, runs, argv) -> str:
     L = ["# The MuJoCo car against eq. (1), and the model-error switch\n",
-         f"Written by `lmkf-gym {argv}` (`experiments/analysis/model_error.py`).\n",
+         f"Written by `lmkf-gym {argv}` (`experiments/analysis/model_error_study.py`).\n",
          "## Residual of eq. (1) per step on the noise-free study logs\n",
          "Per control step (0.1 s): mean and rms of the residual along and across the direction of motion "
          "(mm), rms of the heading residual (deg); the equivalent process noise added by the switch "

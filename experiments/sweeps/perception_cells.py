@@ -10,7 +10,7 @@ and an association mode:
     (gated nearest neighbour on the NIS, Bailey's gates);
 ``lidar`` + unknown ids
     the same odometry and compass noise, the detections from the tree extractor on the noisy
-    recorded scans (:func:`lmkf.perception.logs.lidar_log`), the filter assuming the detection
+    recorded scans (:func:`lmkf.perception.lidar_log.lidar_log`), the filter assuming the detection
     noise measured for the extractor (:func:`lmkf.perception.lidar_detection_sigmas`).
 
 Every run is wrapped in :class:`lmkf.perception.audit.AuditedEstimator`; its row adds
@@ -36,13 +36,13 @@ import numpy as np
 
 from lmkf_gym.experiments.cli.args import output_dir
 from lmkf_gym.experiments.cli.jsonable import jsonable
-from lmkf_gym.experiments.sweeps.logs import RECORD_NOISE, LogKey
+from lmkf_gym.experiments.sweeps.log_cache import RECORD_NOISE, LogKey
 from lmkf_gym.experiments.sweeps.presets import preset_cells as cells_of
 from lmkf_gym.experiments.sweeps.store import open_store
 from lmkf_gym.experiments.sweeps.tasks import config_record, replay_row, run_spec, with_perception_mode
 from lmkf_gym.lmkf.perception import lidar_detection_sigmas
 from lmkf_gym.lmkf.perception.audit import AuditedEstimator
-from lmkf_gym.lmkf.perception.logs import lidar_log
+from lmkf_gym.lmkf.perception.lidar_log import lidar_log
 from lmkf_gym.lmkf.replay import build_estimator, replay
 
 _SCANS: dict[str, tuple] = {}
@@ -56,7 +56,7 @@ def scans_path(log_path) -> Path:
 
 def record_scans(log, scenario: str, speed_mps: float, wheelbase_m: float = 1.0):
     """(scan_steps, scans): drive the log's route again (waypoint follower on the true pose, the
-    recording of :func:`experiments.sweeps.logs.record`) with the lidar on, keep the clean scan
+    recording of :func:`experiments.sweeps.log_cache.record`) with the lidar on, keep the clean scan
     of every observation epoch, and check the true poses against the log's."""
     # deferred: loads gymnasium, mujoco, kept out of the command's parser
     from lmkf_gym.agents.waypoint_follower import WaypointFollower
@@ -338,7 +338,7 @@ def format_claims(rows) -> str:
 
 
 def main(argv=None) -> int:
-    """``python -m experiments.sweeps.perception --db DB --out DIR``: the summary table
+    """``python -m experiments.sweeps.perception_cells --db DB --out DIR``: the summary table
     (markdown) and the figure of the perception cells of a sweep database."""
     p = argparse.ArgumentParser(description=main.__doc__.splitlines()[0])
     p.add_argument("--db", required=True)

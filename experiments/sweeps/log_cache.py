@@ -43,7 +43,7 @@ from lmkf_gym.lmkf.log import SensorLog
 from lmkf_gym.lmkf.noise import NoiseConfig
 
 SOURCES = ("mujoco", "kinematic", "tiny")
-ROOT = Path(__file__).resolve().parents[2]  # the checkout (this file is experiments/sweeps/logs.py)
+ROOT = Path(__file__).resolve().parents[2]  # the checkout (this file is experiments/sweeps/log_cache.py)
 
 # files whose contents define each source's logs (the code version)
 _CODE = {
@@ -51,7 +51,7 @@ _CODE = {
     "kinematic": ("models", "agents/waypoint_follower.py", "lmkf/kinematic.py", "lmkf/vehicle.py",
                   "lmkf/log.py", "lmkf/noise.py"),
     "tiny": ("agents/waypoint_follower.py", "lmkf/kinematic.py", "lmkf/vehicle.py", "lmkf/log.py",
-             "lmkf/noise.py", "experiments/sweeps/logs.py"),
+             "lmkf/noise.py", "experiments/sweeps/log_cache.py"),
 }
 
 # the recorded geometry: noise-free, Table 1 sensing limits and timing
