@@ -64,7 +64,7 @@ class CarNavEnv(CarSensorsEnv):
     scenario's start pose, follow the route (the scenario's waypoints) to its last point, the
     goal, without touching a tree. With ``scenario="random"`` every reset draws a new world (a
     route and its forest) of the given ``difficulty`` from the seed (:mod:`envs.worlds`,
-    :func:`models.scenarios.random_world`).
+    :func:`models.random_worlds.random_world`).
 
     ## Action Space
 

@@ -158,7 +158,7 @@ class CarSensorsEnv(gym.Env):
     noise             NoiseConfig     NoiseConfig()   sensor noise, ranges, timing (Table 1); on
                                                       random worlds the level's sigmas
     difficulty        int|None        0               random worlds: level 0, 1 or 2
-                                                      (:func:`models.scenarios.random_world`)
+                                                      (:func:`models.random_worlds.random_world`)
     world_split       str|None        "train"         random worlds: "train", "test" or "validation" seeds
     world_kwargs      dict|None       None            random worlds: overrides of the level
     wheelbase_m       float           1.0             D (m), > 0

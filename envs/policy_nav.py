@@ -109,7 +109,7 @@ class PolicyNavEnv(gym.Env):
     Parameters
     ----------
     estimator : a name of ``lmkf.ESTIMATORS``, or ``"truth"``.
-    difficulty : 0, 1 or 2 (:data:`models.scenarios.DIFFICULTY_LEVELS`).
+    difficulty : 0, 1 or 2 (:data:`models.random_worlds.DIFFICULTY_LEVELS`).
     world_split : ``"train"``, ``"test"`` or ``"validation"`` (:data:`envs.worlds.WORLD_SPLITS`).
     noise : overrides the level's noise.
     scenario : ``"random"`` (default) or a stored scenario name (a fixed world: for tests).

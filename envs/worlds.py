@@ -2,7 +2,7 @@
 
 Every ``reset(seed=s)`` of an env built with ``scenario="random"`` draws a world seed from the
 env's ``np_random`` (so the seed fixes the world, and then the noise of the episode) and builds
-:func:`models.scenarios.random_world` of the env's difficulty from it. The two splits draw world
+:func:`models.random_worlds.random_world` of the env's difficulty from it. The two splits draw world
 seeds from disjoint ranges:
 
 =========== ============================ =====================================================
@@ -30,7 +30,7 @@ import math
 import numpy as np
 
 from lmkf_gym.lmkf.noise import NoiseConfig
-from lmkf_gym.models.scenarios import DIFFICULTY_LEVELS, max_clutter, max_trees, random_world, world_settings
+from lmkf_gym.models.random_worlds import DIFFICULTY_LEVELS, max_clutter, max_trees, random_world, world_settings
 
 #: world seeds of each split: [start, stop). ``validation`` (for choosing among a training run's
 #: checkpoints, ``lmkf-gym select-checkpoint``) lies beyond both, so that choosing a checkpoint
@@ -43,9 +43,9 @@ class WorldSampler:
 
     Parameters
     ----------
-    difficulty : a level of :data:`models.scenarios.DIFFICULTY_LEVELS` (0, 1, 2).
+    difficulty : a level of :data:`models.random_worlds.DIFFICULTY_LEVELS` (0, 1, 2).
     world_split : ``"train"``, ``"test"`` or ``"validation"`` (:data:`WORLD_SPLITS`).
-    world_kwargs : overrides of the level's world (:data:`models.scenarios.WORLD_KWARGS`).
+    world_kwargs : overrides of the level's world (:data:`models.random_worlds.WORLD_KWARGS`).
     """
 
     def __init__(self, difficulty: int = 0, world_split: str = "train", world_kwargs: dict | None = None):

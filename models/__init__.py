@@ -5,8 +5,8 @@ scenario, and the scenario data files. Imports only MuJoCo and numpy."""
 from lmkf_gym.models import gl_backend  # noqa: F401  # isort: skip
 from lmkf_gym.models.car import (TIMESTEP_S, TREE_GROUP, CarParams, ackermann_angles, bicycle_angle,
                         car_xml)
-from lmkf_gym.models.scenarios import (SCENARIO_NAMES, Scenario, ScenarioFormatError, load_scenario,
-                              random_scenario)
+from lmkf_gym.models.scenario_construction import random_scenario
+from lmkf_gym.models.scenarios import SCENARIO_NAMES, Scenario, ScenarioFormatError, load_scenario
 from lmkf_gym.models.world import build_model, tree_geom_ids, world_xml
 
 __all__ = [

@@ -1,7 +1,7 @@
 """Write the stored scenarios ``models/scenarios/{closed_loop,open_loop}.json``.
 
 Run ``python -m models.make_scenarios`` (add ``--check`` to only compare with the stored files).
-The construction is :func:`models.scenarios.paper_scenario` with the seeds below, so the files
+The construction is :func:`models.scenario_construction.paper_scenario` with the seeds below, so the files
 are reproducible. Prints each route's length, landmark count, the fraction of the route with at
 least two landmarks within 25 m in the forward 180 deg, and the smallest landmark clearance.
 """
@@ -14,8 +14,8 @@ import sys
 import numpy as np
 
 from lmkf_gym.models.routes import densify, distance_to_polyline
-from lmkf_gym.models.scenarios import (SCENARIO_NAMES, load_scenario_file, paper_scenario, scenario_path,
-                                       visibility_fraction)
+from lmkf_gym.models.scenario_construction import paper_scenario, visibility_fraction
+from lmkf_gym.models.scenarios import SCENARIO_NAMES, load_scenario_file, scenario_path
 
 SEEDS = {"closed_loop": 139, "open_loop": 63}
 

@@ -53,7 +53,7 @@ def add_arguments(parser) -> None:
 def cluttered_world(seed: int = 1, clutter_per_100m: float = 10.0):
     """The cluttered random world of this benchmark (and of the ``perception`` sweep)."""
     # deferred: loads mujoco, kept out of the command's parser
-    from lmkf_gym.models.scenarios import random_scenario
+    from lmkf_gym.models.scenario_construction import random_scenario
 
     return random_scenario(seed, kind="loop", size_m=150.0, landmarks_per_100m=10.0,
                            radius_range_m=(0.1, 0.5), clutter_per_100m=clutter_per_100m,

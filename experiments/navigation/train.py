@@ -199,7 +199,7 @@ def train(estimator="lmkf", *, timesteps=1_500_000, n_envs=2, seed=0, out=None, 
 
     # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
     from lmkf_gym.envs.policy_nav import PolicyNavEnv
-    from lmkf_gym.models.scenarios import DIFFICULTY_LEVELS
+    from lmkf_gym.models.random_worlds import DIFFICULTY_LEVELS
 
     PolicyNavEnv(estimator, difficulty, **(env_kwargs or {})).close()  # validates the names before any process starts
     if vec not in VEC_KINDS:

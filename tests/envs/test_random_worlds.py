@@ -12,7 +12,7 @@ import lmkf_gym.envs as envs  # noqa: F401  (registers the ids)
 from lmkf_gym.envs.car_nav import CarNavEnv, CarSlamNavEnv
 from lmkf_gym.envs.worlds import WORLD_SPLITS, WorldSampler
 from lmkf_gym.lmkf.noise import NoiseConfig
-from lmkf_gym.models.scenarios import random_world
+from lmkf_gym.models.random_worlds import random_world
 from lmkf_gym.models.world import build_model
 
 

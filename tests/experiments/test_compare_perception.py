@@ -8,7 +8,7 @@ from lmkf_gym.experiments.cli import main
 
 
 def test_compare_in_lidar_mode_on_a_scenario_json(tmp_path, capsys):
-    from lmkf_gym.models.scenarios import random_scenario
+    from lmkf_gym.models.scenario_construction import random_scenario
     path = tmp_path / "w.json"
     random_scenario(1, clutter_per_100m=5).save(path)
     assert main(["compare", "--scenario", str(path), "--landmarks", "lidar", "--estimators", "lmkf",

@@ -9,7 +9,8 @@ from lmkf_gym.envs import CarSensorsEnv, NoiseConfig
 from lmkf_gym.models import Scenario
 from lmkf_gym.models.clutter import BOX, BUSH
 from lmkf_gym.models.routes import distance_to_polyline
-from lmkf_gym.models.scenarios import load_scenario, random_scenario
+from lmkf_gym.models.scenario_construction import random_scenario
+from lmkf_gym.models.scenarios import load_scenario
 
 
 def test_clutter_is_additive_same_route_and_trees_for_a_seed():

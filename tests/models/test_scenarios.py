@@ -9,7 +9,7 @@ import pytest
 from lmkf_gym.models import SCENARIO_NAMES, ScenarioFormatError, load_scenario, random_scenario
 from lmkf_gym.models.make_scenarios import SEEDS
 from lmkf_gym.models.routes import densify, distance_to_polyline
-from lmkf_gym.models.scenarios import paper_scenario, visibility_fraction
+from lmkf_gym.models.scenario_construction import paper_scenario, visibility_fraction
 
 
 @pytest.mark.parametrize("name,length,count", [("closed_loop", 1350.0, 139), ("open_loop", 577.0, 63)])

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from lmkf_gym.models import scenarios as scn
-from lmkf_gym.models.scenarios import Scenario, ScenarioFormatError, load_scenario, random_world
+from lmkf_gym.models.random_worlds import random_world
+from lmkf_gym.models.scenarios import Scenario, ScenarioFormatError, load_scenario
 from lmkf_gym.models.world import build_model, world_xml
 
 CLUTTERED = Path(__file__).resolve().parents[2] / "docs" / "results" / "scenarios" / "cluttered_1.json"

@@ -2,7 +2,8 @@
 import subprocess, sys, json
 code = r'''
 import time, json, sys
-from lmkf_gym.models.scenarios import random_world, max_trees, max_clutter, load_scenario
+from lmkf_gym.models.random_worlds import max_clutter, max_trees, random_world
+from lmkf_gym.models.scenarios import load_scenario
 from lmkf_gym.models.world import build_model
 kw = {"route_length_m": 3000.0, "tree_density": 60.0, "clutter_per_100m": 20.0}
 sc = random_world(0, 1, {"clutter_per_100m": 5}); cl = load_scenario("closed_loop")

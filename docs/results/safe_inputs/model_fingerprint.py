@@ -1,7 +1,9 @@
 """Fingerprint of compiled world models: sha256 of every MjModel array and the names buffer."""
 import hashlib, json, sys
 import numpy as np, mujoco
-from lmkf_gym.models.scenarios import load_scenario, random_world, random_scenario
+from lmkf_gym.models.random_worlds import random_world
+from lmkf_gym.models.scenario_construction import random_scenario
+from lmkf_gym.models.scenarios import load_scenario
 from lmkf_gym.models.world import build_model
 from lmkf_gym.models.car import CarParams
 
