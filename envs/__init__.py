@@ -1,8 +1,9 @@
 """envs: the MuJoCo car simulation, its noisy sensors, Gymnasium envs and sensor-log recording.
 
 Importing this package registers (idempotently) the Gymnasium ids below, so
-``gym.make("LMKF/CarSensors-v0", ...)`` works after ``import envs`` and
-``gym.make("envs:LMKF/CarSensors-v0", ...)`` works without a prior import.
+``gym.make("LMKF/CarSensors-v0", ...)`` works after ``import lmkf_gym.envs`` and
+``gym.make("lmkf_gym.envs:LMKF/CarSensors-v0", ...)`` works without a prior import (Gymnasium
+imports the module before the ``:``; it reads no plug-in entry points: docs/envs.md).
 """
 
 import lmkf_gym.models.gl_backend  # noqa: F401  # isort: skip  (first: MUJOCO_GL before mujoco)
@@ -13,6 +14,7 @@ from lmkf_gym.envs.car_sensors import CarSensorsEnv, SensorReadings
 from lmkf_gym.envs.physics import CarPhysics
 from lmkf_gym.envs.record import record_log
 from lmkf_gym.envs.sensors import LandmarkSensor, Lidar
+from lmkf_gym.envs.slam_wrapper import SlamObservation, SlamObserver
 from lmkf_gym.lmkf.noise import NoiseConfig
 
 # id -> entry point. Other env modules add their line here.
@@ -43,11 +45,4 @@ def _register() -> None:
 _register()
 
 __all__ = ["CarPhysics", "CarSensorsEnv", "ENV_IDS", "VECTOR_ENTRY_POINTS", "LandmarkSensor", "Lidar", "NoiseConfig",
-           "SensorReadings", "record_log"]
-
-
-def __getattr__(name):  # lazy: the SLAM wrapper pulls in the estimators
-    if name in ("SlamObservation", "SlamObserver"):
-        from lmkf_gym.envs import slam_wrapper
-        return getattr(slam_wrapper, name)
-    raise AttributeError(f"module 'envs' has no attribute {name!r}")
+           "SensorReadings", "SlamObservation", "SlamObserver", "record_log"]

@@ -44,7 +44,7 @@ import numpy as np
 from lmkf_gym.envs.car_nav import CarNavEnv, CarSlamNavEnv
 from lmkf_gym.envs.worlds import WORLD_SPLITS
 from lmkf_gym.lmkf.noise import NoiseConfig
-from lmkf_gym.lmkf.registry import ESTIMATORS
+from lmkf_gym.lmkf.registry import ESTIMATORS, check_names
 
 K_LANDMARKS = 8
 N_WAYPOINTS = 10
@@ -89,8 +89,7 @@ def inner_env_kwargs(estimator: str = "lmkf", difficulty: int = 0, world_split: 
     """The keywords of the env under :class:`PolicyNavEnv` (``CarSlamNavEnv(estimator, **kw)``,
     or ``CarNavEnv(**kw)`` for the truth), for the same arguments; ValueError naming a bad
     estimator or split and the valid ones."""
-    if estimator != TRUTH and estimator not in ESTIMATORS:
-        raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)}, {TRUTH}; got {estimator!r}")
+    check_names([estimator], field="estimator", also=(TRUTH,))
     if world_split not in WORLD_SPLITS:
         raise ValueError(f"world_split must be one of {list(WORLD_SPLITS)}, got {world_split!r}")
     if scenario == "random":

@@ -20,10 +20,6 @@ from lmkf_gym.lmkf.log import SensorLog
 from lmkf_gym.lmkf.noise import NoiseConfig
 
 
-def _noise_json(noise: NoiseConfig) -> dict:
-    return noise.to_dict()
-
-
 def record_log(scenario, driver, *, speed_mps: float | None = None, noise: NoiseConfig | None = None,
                seed: int = 0, max_steps: int | None = None, wheelbase_m: float = 1.0,
                stop_on_collision: bool = False, **env_kwargs) -> SensorLog:

@@ -14,6 +14,7 @@ import math
 
 import mujoco
 import numpy as np
+from PIL import Image, ImageDraw
 
 from lmkf_gym.models import gl_backend
 
@@ -198,7 +199,6 @@ def draw_legend(frame: np.ndarray, entries: dict) -> np.ndarray:
     """A small legend (colour swatch and label per entry) in the frame's top-left corner."""
     if not entries:
         return frame
-    from PIL import Image, ImageDraw
 
     img = Image.fromarray(frame)
     d = ImageDraw.Draw(img)

@@ -13,6 +13,7 @@ import bisect
 import math
 
 import numpy as np
+from gymnasium.spaces import Box
 
 from lmkf_gym.lmkf.angles import wrap_scalar
 
@@ -248,8 +249,6 @@ class RouteGuide:
     @staticmethod
     def spaces(n_lookahead: int = len(LOOKAHEAD_M)) -> dict:
         """The Boxes of the guide's keys (float64)."""
-        from gymnasium.spaces import Box
-
         inf = np.inf
         return {"waypoint": Box(np.array([0.0, -np.pi]), np.array([inf, np.pi]), dtype=np.float64),
                 "waypoints": Box(-inf, inf, (n_lookahead, 2), np.float64),

@@ -273,7 +273,7 @@ class SlamObserver(Observer):
         cls = type(est)
         # what the estimator is read by, fixed for the episode: (x, y) covariance from
         # estimate_row() when it has one and no heading state (LMKF), and the heading variance
-        self._row = None if cls.has_heading_state else getattr(est, "estimate_row", None)
+        self._row = None if cls.has_heading_state or not cls.has_estimate_row else est.estimate_row
         self._heading_state = bool(cls.has_heading_state)
         self._by_id = bool(getattr(getattr(est, "config", None), "known_association", True))
         self._heading_var_cfg = self.heading_var_assumed

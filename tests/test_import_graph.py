@@ -257,8 +257,6 @@ def test_imports_inside_functions_only_defer_an_optional_extra_or_a_heavy_packag
     parser_modules = _parser_modules()
     bad = []
     for m, imps in IMPORTS.items():
-        if MODULES[m].startswith(os.path.join(ROOT, "envs", "")):
-            continue   # envs/ is being rewritten into Task/Observer (issue 23): checked once that lands
         for imp in (i for i in imps if i.in_function):
             comment = " ".join(re.findall(r"#(.*)", imp.text))
             names = {t.split(".")[0] for t in imp.targets if not t.startswith(PKG + ".")}

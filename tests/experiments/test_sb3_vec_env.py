@@ -101,7 +101,7 @@ def test_make_policy_vector_rejects_bad_arguments_clearly():
         make_policy_vector("lmkf", 0, 2, mode="threads")
     with pytest.raises(ValueError, match="num_envs"):
         make_policy_vector("lmkf", 0, 0)
-    with pytest.raises(ValueError, match="estimator must be one of"):
+    with pytest.raises(ValueError, match=r"estimator: unknown estimator\(s\) 'kalman'; valid choices: lmkf, .*truth"):
         make_policy_vector("kalman", 0, 2)
 
 

@@ -80,7 +80,7 @@ def test_same_seed_gives_the_same_curve_and_weights_in_and_out_of_subprocesses(t
 
 
 def test_bad_arguments_are_clear_errors(tmp_path):
-    with pytest.raises(ValueError, match="estimator must be one of"):
+    with pytest.raises(ValueError, match=r"estimator: unknown estimator\(s\) 'kalman'; valid choices: lmkf, .*truth"):
         train("kalman", timesteps=64, out=str(tmp_path / "a"), verbose=False)
     with pytest.raises(ValueError, match="difficulty must be one of"):
         train("lmkf", timesteps=64, difficulty=7, out=str(tmp_path / "b"), verbose=False)
