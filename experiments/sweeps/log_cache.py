@@ -15,7 +15,7 @@ Sources
     the MuJoCo car (``envs.record_log``): wheel-encoder speed, steering-joint angle, magnetometer
     heading, ray-cast detections (occlusion included).
 ``kinematic``
-    Bailey's kinematic simulator (``lmkf.kinematic.simulate_log``, eq. 1 exactly, no occlusion)
+    Bailey's kinematic simulator (``envs.kinematic.simulate_log``, eq. 1 exactly, no occlusion)
     on the same scenario: the paper's own simulation setting.
 ``tiny``
     a 30 m x 20 m loop with 12 landmarks on the kinematic simulator, for fast tests.
@@ -38,7 +38,6 @@ from pathlib import Path
 
 import numpy as np
 
-from lmkf_gym.lmkf.kinematic import simulate_log
 from lmkf_gym.lmkf.log import SensorLog
 from lmkf_gym.lmkf.noise import NoiseConfig
 
@@ -48,9 +47,9 @@ ROOT = Path(__file__).resolve().parents[2]  # the checkout (this file is experim
 # files whose contents define each source's logs (the code version)
 _CODE = {
     "mujoco": ("envs", "models", "agents/waypoint_follower.py", "lmkf/log.py", "lmkf/noise.py"),
-    "kinematic": ("models", "agents/waypoint_follower.py", "lmkf/kinematic.py", "lmkf/vehicle.py",
+    "kinematic": ("models", "agents/waypoint_follower.py", "envs/kinematic.py", "lmkf/vehicle.py",
                   "lmkf/log.py", "lmkf/noise.py"),
-    "tiny": ("agents/waypoint_follower.py", "lmkf/kinematic.py", "lmkf/vehicle.py", "lmkf/log.py",
+    "tiny": ("agents/waypoint_follower.py", "envs/kinematic.py", "lmkf/vehicle.py", "lmkf/log.py",
              "lmkf/noise.py", "experiments/sweeps/log_cache.py"),
 }
 
@@ -186,6 +185,7 @@ def record(key: LogKey) -> SensorLog:
     """Record the noise-free log of ``key`` (physics once); see the module docstring."""
     # deferred: loads gymnasium, mujoco, kept out of the command's parser
     from lmkf_gym.agents.waypoint_follower import WaypointFollower
+    from lmkf_gym.envs.kinematic import simulate_log
     if key.source == "tiny":
         driver = WaypointFollower(TINY_WAYPOINTS, key.speed_mps)
         n_max = int(3 * 120.0 / key.speed_mps / RECORD_NOISE.control_period_s)

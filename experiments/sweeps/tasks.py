@@ -31,7 +31,6 @@ import numpy as np
 
 from lmkf_gym.experiments.navigation.episode import episode_metrics, run_episode
 from lmkf_gym.lmkf import registry, trajectory_io as T
-from lmkf_gym.lmkf.kinematic import simulate_log
 from lmkf_gym.lmkf.noise import NoiseConfig
 from lmkf_gym.lmkf.registry import estimator_class
 from lmkf_gym.lmkf.replay import replay
@@ -220,6 +219,8 @@ def synthetic_task(log, task: Task, *, sleep_s: float = 0.0, fail: str = "") -> 
     h = int(hashlib.sha256(f"{task.config_hash}/{task.estimator}".encode()).hexdigest()[:8], 16)
     rng = np.random.default_rng([h, int(task.seed)])
     if log is None:  # a navigation task has no log
+        # deferred: the envs package loads gymnasium and mujoco, kept out of the command's parser
+        from lmkf_gym.envs.kinematic import simulate_log
         log = simulate_log(np.zeros((0, 2)), lambda pose, dt: (1.0, 0.0), 50)
     noisy = log.with_noise(task.noise, int(task.seed))
     err = np.abs(noisy.speed - log.speed).mean() + rng.random()

@@ -263,7 +263,7 @@ def test_replay_task_seeds_unfs_with_the_run_seed(monkeypatch):
     import sys
 
     from lmkf_gym.experiments.sweeps.tasks import Task, replay_task
-    from lmkf_gym.lmkf.kinematic import simulate_log
+    from lmkf_gym.envs.kinematic import simulate_log
     from lmkf_gym.lmkf.noise import NoiseConfig
 
     replay_mod = sys.modules["lmkf_gym.lmkf.replay"]

@@ -1,6 +1,6 @@
 """Helpers for the dense Gaussian SLAM filter tests (EKF, EKF+compass, CKF, ICKF).
 
-A small kinematic world (lmkf.kinematic + Bailey's waypoint follower), a plain replay loop
+A small kinematic world (envs.kinematic + Bailey's waypoint follower), a plain replay loop
 (the call order of lmkf.estimator: update on epochs, then predict), and independent dense
 versions of the vehicle and observation models written from the equations (not imported from
 lmkf.vehicle), so that the reference filters in the tests share no code with the filters
@@ -15,7 +15,7 @@ import numpy as np
 
 from lmkf_gym.agents import WaypointFollower
 from lmkf_gym.lmkf.estimator import Control, Detections
-from lmkf_gym.lmkf.kinematic import simulate_log
+from lmkf_gym.envs.kinematic import simulate_log
 from lmkf_gym.lmkf.noise import NoiseConfig
 
 # A counter-clockwise square: heading 0, pi/2, +-pi (the west leg), -pi/2.

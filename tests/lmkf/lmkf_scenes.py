@@ -1,6 +1,6 @@
 """Small kinematic worlds for the LMKF, replay, metrics and interface tests.
 
-Logs come from :func:`lmkf.kinematic.simulate_log` (eq. 1, no physics) driven by Bailey's
+Logs come from :func:`envs.kinematic.simulate_log` (eq. 1, no physics) driven by Bailey's
 waypoint follower; noise is drawn at replay time from a seed.
 """
 
@@ -11,7 +11,7 @@ import functools
 import numpy as np
 
 from lmkf_gym.agents.waypoint_follower import WaypointFollower
-from lmkf_gym.lmkf.kinematic import simulate_log
+from lmkf_gym.envs.kinematic import simulate_log
 
 # Counter-clockwise square: headings 0, pi/2, +-pi (west leg), -pi/2, so every loop crosses +-pi.
 SQUARE = np.array([[60.0, 0.0], [60.0, 60.0], [0.0, 60.0], [0.0, 0.0]])

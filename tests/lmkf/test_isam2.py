@@ -213,7 +213,7 @@ def test_unknown_association_finds_the_same_map_as_known_ids():
 
 
 def test_lever_arm_uses_the_sensor_pose():
-    from lmkf_gym.lmkf.kinematic import simulate_log
+    from lmkf_gym.envs.kinematic import simulate_log
     from lmkf_gym.lmkf.vehicle import observe
     log = square_log(400)
     off = (0.8, 0.4)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from lmkf_gym.lmkf.config import FilterConfig
-from lmkf_gym.lmkf.kinematic import simulate_log
+from lmkf_gym.envs.kinematic import simulate_log
 from lmkf_gym.lmkf.model_error import ModelError, measure_model_error, motion_residuals
 from lmkf_gym.lmkf.noise import NoiseConfig
 from lmkf_gym.lmkf.replay import replay

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from lmkf_gym.lmkf import replay
-from lmkf_gym.lmkf.kinematic import simulate_log
+from lmkf_gym.envs.kinematic import simulate_log
 from lmkf_gym.lmkf.estimator import Detections, Estimator
 from lmkf_gym.lmkf.noise import NoiseConfig
 from lmkf_gym.lmkf.perception.audit import AuditedEstimator

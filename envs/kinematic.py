@@ -3,8 +3,10 @@
 Bailey's simulator, which the paper used: the reference point (front axle) moves exactly by
 eq. (1) under the commanded (speed, steering); landmarks inside ``max_range_m`` and the field
 of view are detected every ``steps_per_observation`` steps (no occlusion). It is the
-independent, physics-free counterpart of the MuJoCo logs (``envs.record_log``), used by the
-estimator tests and quick experiments.
+independent, physics-free counterpart of the MuJoCo logs (``envs.record_log``), beside it here
+because both simulate (``lmkf`` keeps only what runs on recorded data); used by the estimator
+tests, the sweeps' ``kinematic`` and ``tiny`` log sources and quick experiments. The logs it makes
+keep ``meta["source"] = "lmkf.kinematic"`` (the name they were recorded under).
 """
 
 from __future__ import annotations
