@@ -6,12 +6,16 @@ Run from a checkout:  PYTHONPATH=tests/checkout python docs/results/batched_env/
     CarSlamNav sub-envs (lmkf, level 1, random worlds, reset(seed=0)) with the same actions,
     in alternating rounds of 50 steps (the shared machine's load falls on both alike); the
     table has CPU (process_time: both physics threads) and wall per env-step, and checks that
-    both give the same observations and rewards (np.array_equal).
+    both give the same observations and rewards (np.array_equal). Rounds of the same code
+    differ by up to ~10 % on the loaded machine (the threads=1 row of an unchanged physics
+    path showed 1.09x), so the batching itself is also timed alone: both implementations'
+    ``_batched_obs`` + ``_batched_infos`` on the same sub-env outputs (the least of 5 x 200).
 """
 
 import importlib.util
 import sys
 import time
+import timeit
 
 import gymnasium as gym
 import numpy as np
@@ -52,19 +56,28 @@ def run(n, before, threads):
             outs[name] = out
         for (ob, rb, *_), (oa, ra, *_) in zip(outs["before"], outs["after"]):
             same &= np.array_equal(rb, ra) and all(np.array_equal(ob[k], oa[k]) for k in ob)
+    batching = {}   # the batching alone, on one step's sub-env outputs (the same for both)
+    for name, e in envs.items():
+        outs = [sub.step(a) for sub, a in zip(e.envs, acts[0])]
+        e._env_obs = [o[0] for o in outs]
+        env_infos = [o[4] for o in outs]
+        batching[name] = min(timeit.repeat(lambda: (e._batched_obs(), e._batched_infos({}, env_infos)),
+                                           number=200, repeat=5)) / 200 * 1e6 / n
     for e in envs.values():
         e.close()
     per = 1e6 / (ROUNDS * STEPS * n)
-    return {k: (cpu[k] * per, wall[k] * per) for k in envs}, same
+    return {k: (cpu[k] * per, wall[k] * per, batching[k]) for k in envs}, same
 
 
 if __name__ == "__main__":
     before = load(sys.argv[1])
     ns = [int(a) for a in sys.argv[2:]] or [1, 16, 64]
-    print("us per env-step (CPU, wall), before -> after, same actions, alternating rounds")
+    print("us per env-step (CPU, wall), before -> after, same actions, alternating rounds; "
+          "batching alone: _batched_obs + _batched_infos wall, least of 5 x 200")
     for threads in (1, 2):
         for n in ns:
             res, same = run(n, before, threads)
-            (cb, wb), (ca, wa) = res["before"], res["after"]
+            (cb, wb, bb), (ca, wa, ba) = res["before"], res["after"]
             print(f"N={n:>3} threads={threads}: CPU {cb:6.1f} -> {ca:6.1f} ({cb / ca:.2f}x)   "
-                  f"wall {wb:7.1f} -> {wa:7.1f} ({wb / wa:.2f}x)   same outputs: {same}")
+                  f"wall {wb:7.1f} -> {wa:7.1f} ({wb / wa:.2f}x)   batching alone {bb:5.1f} -> {ba:5.1f}"
+                  f"   same outputs: {same}")

@@ -7,4 +7,7 @@ PYTHONPATH=tests/checkout MUJOCO_GL=egl nice -n 10 python docs/results/batched_e
 # N = 16, physics loop and 2-thread pool), output in before_after.txt:
 #   git show <rev before>:envs/vector.py > /tmp/vector_before.py
 PYTHONPATH=tests/checkout MUJOCO_GL=egl nice -n 10 python docs/results/batched_env/before_after.py \
-    /tmp/vector_before.py 16 > docs/results/batched_env/before_after.txt 2>&1
+    /tmp/vector_before.py 1 16 64 > docs/results/batched_env/before_after.txt 2>&1
+# The physics on this thread (physics_threads=1) against the 2-thread pool, side by side:
+PYTHONPATH=tests/checkout MUJOCO_GL=egl nice -n 10 python docs/results/batched_env/threads.py 16 64 \
+    > docs/results/batched_env/threads.txt 2>&1
