@@ -38,6 +38,7 @@ import json
 import math
 import os
 import time
+import uuid
 import warnings
 
 import numpy as np
@@ -50,6 +51,7 @@ from lmkf_gym.experiments.navigation.imitate import imitate
 from lmkf_gym.experiments.navigation.select import select
 from lmkf_gym.experiments.navigation.stats import iqm_ci, summarise
 from lmkf_gym.experiments.navigation.train import read_curve, train
+from lmkf_gym.experiments.sweeps.command import check_scheduler_address, connect_scheduler
 
 DEFAULT_ESTIMATORS = ("lmkf", "ekf_compass", "ekf")
 
@@ -140,13 +142,15 @@ def _typed(r):
 def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(0, 1, 2), timesteps=1_500_000,
               train_difficulty=0, curriculum=False, curriculum_timesteps=1_000_000, eval_levels=(1, 2),
               episodes=100, n_envs=2, workers=1, eval_estimators=None, only_finished=False, verbose=True,
-              select_episodes=0, cross_track_weight=0.0, imitate_episodes=0, imitate_epochs=30,
+              select_episodes=0, cross_track_weight=0.0, imitate_episodes=0, imitate_epochs=30, client=None,
               **ppo_overrides) -> dict:
     """Train what is missing, evaluate what is missing, and summarise everything finished.
 
     Seed by seed, estimator by estimator: a run is evaluated (and the summary rewritten) as soon
     as it is trained. ``only_finished``: train nothing, evaluate only finished runs (for a report
-    while runs go on).
+    while runs go on). ``client``: a dask.distributed Client; each (estimator, seed) run, its
+    training and its evaluations, is one task (:func:`run_one`) on its cluster, whose workers
+    must see ``out`` (a shared filesystem), and the summary is rewritten as each task finishes.
     """
     eval_estimators = tuple(eval_estimators or lmkf.ESTIMATORS)
     for field, names in (("estimators", estimators), ("eval_estimators", eval_estimators)):
@@ -158,24 +162,61 @@ def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(
         raise ValueError("imitate_episodes and curriculum are two different starts for PPO; choose one")
     if imitate_episodes < 0:
         raise ValueError(f"imitate_episodes must be >= 0, got {imitate_episodes}")
+    train_kw = dict(timesteps=timesteps, train_difficulty=train_difficulty, curriculum=curriculum,
+                    curriculum_timesteps=curriculum_timesteps, n_envs=n_envs, verbose=verbose,
+                    select_episodes=select_episodes, cross_track_weight=cross_track_weight,
+                    imitate_episodes=imitate_episodes, imitate_epochs=imitate_epochs, **ppo_overrides)
+    eval_kw = dict(eval_estimators=eval_estimators, eval_levels=tuple(eval_levels), episodes=episodes,
+                   eval_workers=workers, select_episodes=select_episodes, verbose=verbose)
+    jobs = [(est, seed) for seed in seeds for est in estimators]
     runs, evals, summary = {}, {}, None
-    for seed in seeds:
-        for est in estimators:
-            run = _run_dir(out, est, seed)
-            if not only_finished:
-                train_one(out, est, seed, timesteps=timesteps, train_difficulty=train_difficulty, curriculum=curriculum,
-                          curriculum_timesteps=curriculum_timesteps, n_envs=n_envs, verbose=verbose,
-                          select_episodes=select_episodes, cross_track_weight=cross_track_weight,
-                          imitate_episodes=imitate_episodes, imitate_epochs=imitate_epochs, **ppo_overrides)
-            if not os.path.exists(os.path.join(run, "done.json")):
-                continue
-            runs[(est, seed)] = run
-            policy, name = _chosen(run, select_episodes, verbose), f"{est}_seed{seed}"
-            for target in (eval_estimators if est == "lmkf" else (est,)):
-                for lv in eval_levels:
-                    evals[(name, target, lv)] = evaluate_one(out, policy, name, target, lv, episodes, workers, verbose)
-            summary = summarise_study(out, runs, evals, estimators, eval_levels)
+
+    def absorb(done):
+        nonlocal summary
+        if done is None:  # not finished (only_finished)
+            return
+        (est, seed), run, run_evals = done
+        runs[(est, seed)] = run
+        evals.update(run_evals)
+        summary = summarise_study(out, dict(sorted(runs.items())), dict(sorted(evals.items())), estimators,
+                                  eval_levels)
+
+    if client is None:
+        for est, seed in jobs:
+            absorb(run_one(out, est, seed, train_kw=None if only_finished else train_kw, **eval_kw))
+    else:
+        # optional extra: dask (lmkf-gym[dist])
+        from distributed import as_completed
+
+        futures = [client.submit(run_one, out, est, seed, train_kw=None if only_finished else train_kw, **eval_kw,
+                                 key=f"policy-study-{est}-seed{seed}-{uuid.uuid4().hex[:8]}", pure=False)
+                   for est, seed in jobs]
+        for fut in as_completed(futures):
+            absorb(fut.result())
     return summary if summary is not None else summarise_study(out, runs, evals, estimators, eval_levels)
+
+
+def run_one(out, est, seed, *, train_kw, eval_estimators, eval_levels, episodes, eval_workers, select_episodes,
+            verbose=True):
+    """One (estimator, seed) run: train it (``train_kw`` None: train nothing), then evaluate it on
+    its own estimator (an ``lmkf`` policy under every estimator of ``eval_estimators``) on every
+    level (``eval_workers`` processes; not ``workers``, which dask's ``submit`` takes). Each piece
+    skips what is stored (a finished run's done.json, a finished evaluation's CSV), so a rerun
+    resumes; one task of ``--scheduler``'s cluster.
+
+    Returns ``((est, seed), run_dir, {(policy_name, estimator, level): rows})``, or None if the
+    run is not finished."""
+    if train_kw is not None:
+        train_one(out, est, seed, **train_kw)
+    run = _run_dir(out, est, seed)
+    if not os.path.exists(os.path.join(run, "done.json")):
+        return None
+    policy, name = _chosen(run, select_episodes, verbose), f"{est}_seed{seed}"
+    evals = {}
+    for target in (eval_estimators if est == "lmkf" else (est,)):
+        for lv in eval_levels:
+            evals[(name, target, lv)] = evaluate_one(out, policy, name, target, lv, episodes, eval_workers, verbose)
+    return (est, seed), run, evals
 
 
 def summarise_study(out, runs, evals, estimators, eval_levels) -> dict:
@@ -323,10 +364,16 @@ def add_parser(sub) -> None:
                    help="start PPO from the follower imitated on this many training worlds (lmkf-gym imitate); "
                         "0: from scratch")
     p.add_argument("--imitate-epochs", type=positive_int, default=30)
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="dask.distributed scheduler tcp://HOST:PORT: each (estimator, seed) run and its evaluations "
+                        "is one task on its cluster (the workers must see --out); absent: one run after another here")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    client = connect_scheduler(check_scheduler_address(args.scheduler)) if args.scheduler else None
+    if client is not None:
+        print(f"[policy-study] dask at {client.scheduler.address}: {len(client.nthreads())} workers", flush=True)
     s = run_study(args.out, estimators=tuple(args.estimators), seeds=tuple(args.seeds), timesteps=args.timesteps,
                   train_difficulty=args.train_difficulty, curriculum=args.curriculum,
                   curriculum_timesteps=args.curriculum_timesteps, eval_levels=tuple(args.eval_levels),
@@ -334,7 +381,9 @@ def run(args) -> int:
                   eval_estimators=args.eval_estimators, only_finished=args.only_finished,
                   select_episodes=args.select_episodes, cross_track_weight=args.cross_track_weight,
                   imitate_episodes=args.imitate_episodes, imitate_epochs=args.imitate_epochs,
-                  learning_rate=args.lr, checkpoint_every=args.checkpoint_every)
+                  learning_rate=args.lr, checkpoint_every=args.checkpoint_every, client=client)
+    if client is not None:
+        client.close()
     with open(os.path.join(args.out, "policy_results.md")) as f:
         print(f.read())
     print(f"written {args.out}/ (summary.json, policy_results.md, learning_curves.png, eval/*.csv); "
