@@ -23,4 +23,6 @@ for est in lmkf_corr ekf_compass ekf; do
   done
 done
 python docs/results/active_slam/ppo_smoke.py 8192 > $OUT/ppo_smoke.txt
+# one PPO seed on lmkf, 61,440 steps, its episodes on the first 10 test worlds -> ppo0_lmkf.csv
+python docs/results/active_slam/ppo_train.py lmkf 0 61440 10 > $OUT/ppo_train_lmkf_seed0.txt
 python docs/results/active_slam/figures.py   # the figure (one world) and the tables of active_slam.md
