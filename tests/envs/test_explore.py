@@ -195,7 +195,7 @@ def test_sb3_checker_passes_on_defaults():
 def test_record_video_shows_the_mapped_trees_and_the_visited_area(tmp_path):
     pytest.importorskip("moviepy")
     env = gym.make("LMKF/CarExplore-v0", render_mode="rgb_array", time_limit_s=4.0, render_camera="map")
-    env = gym.wrappers.RecordVideo(env, str(tmp_path), episode_trigger=lambda e: True, disable_logger=True)
+    env = gym.wrappers.RecordVideo(env, str(tmp_path / "video"), episode_trigger=lambda e: True, disable_logger=True)
     env.reset(seed=0)
     done = False
     while not done:
@@ -203,7 +203,7 @@ def test_record_video_shows_the_mapped_trees_and_the_visited_area(tmp_path):
         done = term or trunc
     frame = env.unwrapped.render()
     env.close()
-    assert list(tmp_path.glob("*.mp4"))
+    assert list((tmp_path / "video").glob("*.mp4"))
     green = (frame[..., 1] > 180) & (frame[..., 0] < 80) & (frame[..., 2] < 110)
     assert green.sum() > 20  # trees mapped within 0.5 m are drawn green
 
