@@ -8,8 +8,8 @@ current code against (``test_unfs_equals_previous.py``, ``test_gaussian_slam_com
 
 Regenerating the files (the old code lives only in the tag's tree)::
 
-    python tests/lmkf/legacy_oracles.py            # from the tag oracle-legacy-v1 (annotated;
-                                                  # it must be pushed with main)
+    python tests/lmkf/legacy_oracles.py            # from the tag oracle-legacy-v1 (annotated),
+                                                  # or its commit 3306da9 where a clone lacks it
 
 checks the tag out into a temporary git worktree, runs this file there (``--record DIR``) with
 the tag's ``lmkf_gym`` and its frozen copies ``tests/lmkf/legacy_unfs.py`` and
@@ -32,6 +32,8 @@ import tempfile
 import numpy as np
 
 TAG = "oracle-legacy-v1"
+#: the commit the tag names (on main's history): used where a clone lacks the tag
+TAG_COMMIT = "3306da9590c2f332e409d33d600c868af20a6e1e"
 DATA_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
 UNFS_FILE = os.path.join(DATA_DIR, "legacy_unfs.npz")
 GAUSSIAN_FILE = os.path.join(DATA_DIR, "legacy_gaussian.npz")
@@ -228,6 +230,10 @@ def regenerate(tag: str = TAG, out_dir: str = DATA_DIR) -> None:
                           check=True, capture_output=True, text=True).stdout.strip()
     with tempfile.TemporaryDirectory() as tmp:
         tree = os.path.join(tmp, "tree")
+        known = subprocess.run(["git", "-C", repo, "rev-parse", "--verify", "--quiet", f"{tag}^{{commit}}"],
+                               capture_output=True).returncode == 0
+        if not known and tag == TAG:
+            tag = TAG_COMMIT  # a clone without tags: the same tree by its commit
         subprocess.run(["git", "-C", repo, "worktree", "add", "--detach", tree, tag], check=True)
         try:
             # run a copy from outside any checkout: a script's own folder comes first on sys.path,
