@@ -33,7 +33,7 @@ class Payload:
 
 
 #: policies written by `lmkf-gym train` in the data-only format after the conversion (never pickled)
-BORN_DATA_ONLY = {"lmkf_d1_batched_seed0"}
+BORN_DATA_ONLY = {"lmkf_d1_batched_seed0", "study_d2/lmkf_seed0", "study_d2/ekf_compass_seed0"}
 
 
 def _policy_dirs():
