@@ -31,7 +31,8 @@ class Feeder:
 
     def __init__(self, estimator: Estimator):
         self.estimator = estimator
-        self._compass = estimator.compass if type(estimator).compass_is_measurement else None
+        # the instance's capability: a wrapper (lmkf.perception.audit) copies its inner estimator's
+        self._compass = estimator.compass if estimator.compass_is_measurement else None
         self._update = estimator.update
         self._predict = estimator.predict
 

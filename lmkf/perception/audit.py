@@ -38,6 +38,9 @@ class AuditedEstimator(Estimator):
             raise AttributeError(name)
         return getattr(self.inner, name)
 
+    def compass(self, heading_rad):
+        self.inner.compass(heading_rad)
+
     def predict(self, control, dt):
         self.inner.predict(control, dt)
 

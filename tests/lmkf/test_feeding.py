@@ -132,3 +132,15 @@ def test_the_feeder_fuses_the_compass_before_the_detections_only_for_a_heading_m
     f.data(0.2)
     f.motion(1.0, 0.0, 0.2, 0.1)
     assert calls == ["compass", "update", "compass", "predict"]
+
+
+def test_a_wrapped_ekf_compass_records_what_the_bare_one_records():
+    """The perception sweeps wrap estimators (lmkf.perception.audit.AuditedEstimator): the
+    wrapper's copied capability must reach the feeder, so the wrapped ekf_compass also fuses
+    each step's compass before recording (it used to fall back to fusing it in predict)."""
+    from lmkf_gym.lmkf.perception.audit import AuditedEstimator
+    log = H.loop_log(n_landmarks=15, n_steps=300, seed=2)
+    bare = lmkf.replay(log, "ekf_compass")
+    wrapped = lmkf.replay(log, AuditedEstimator(build_estimator("ekf_compass", log)))
+    np.testing.assert_array_equal(wrapped.pose, bare.pose)
+    np.testing.assert_array_equal(wrapped.position_cov, bare.position_cov)
