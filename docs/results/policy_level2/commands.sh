@@ -14,7 +14,7 @@ mkdir -p "$OUT"
     --cross-track-weight 1.0 --lr 1e-4 --init-policy "agents/policies/study_d1/${EST}_seed${SEED}" \
     --checkpoint-every 40960 --out "$OUT/${EST}_seed${SEED}" > "$OUT/${EST}_seed${SEED}.log" 2> "$OUT/${EST}_seed${SEED}.time"
 # the final policy on the same 100 held-out test worlds of level 2 (the follower on the same
-# estimate and worlds: follower.sh); level 1 likewise (--difficulty 1) was started, then stopped
-# for lack of time on 2026-12-25 (level 2 first)
+# estimate and worlds: follower.sh); level 1 likewise (--difficulty 1, run after level 2 with
+# --policy agents/policies/study_d2/${EST}_seed${SEED}, the same files)
 lmkf-gym evaluate --policy "$OUT/${EST}_seed${SEED}" --estimator "$EST" --world-split test --difficulty 2 \
     --episodes 100 --workers 1 --json --episodes-csv "$OUT/${EST}_seed${SEED}__${EST}__d2.csv" > "$OUT/${EST}_seed${SEED}__d2.json"
