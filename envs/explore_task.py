@@ -47,6 +47,7 @@ import numpy as np
 
 from lmkf_gym.lmkf.metrics import ate, landmark_errors
 from lmkf_gym.envs.slam_observer import position_nees
+from lmkf_gym.envs.task import checked_number
 
 __all__ = ["ExplorationTask", "LOG_2PIE", "VisitedGrid", "entropy_2d", "exploration_metrics",
            "mapped_within", "posterior_entropy", "METRIC_KEYS"]
@@ -152,11 +153,8 @@ class VisitedGrid:
 
 
 def _number(name, value, positive=False):
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) or not (
-            math.isfinite(value) and (value > 0 if positive else value >= 0)):
-        raise ValueError(f"CarExploreEnv.{name} must be a finite number {'> 0' if positive else '>= 0'}, "
-                         f"got {value!r}")
-    return float(value)
+    return checked_number("CarExploreEnv", name, value, positive,
+                          types=(int, float, np.floating, np.integer))
 
 
 class ExplorationTask:

@@ -286,12 +286,7 @@ class SlamObserver(Observer):
         self._seen = np.zeros(len(self._true_landmarks), dtype=bool)
         self._mark_seen(info)
         readings = self._readings(raw)
-        t0 = time.perf_counter()
-        try:
-            self._fuse(raw, readings, predict=False)
-        except EstimatorFailure as exc:
-            self._failure = str(exc)
-        ms = 1e3 * (time.perf_counter() - t0)
+        ms = self._timed_fuse(raw, readings, predict=False)
         self._pending = readings
         return self._observe(readings, info, ms)
 
@@ -299,16 +294,18 @@ class SlamObserver(Observer):
         """One step: predict with the interval's odometry, then the step's data: (obs, info)."""
         self._mark_seen(info)
         readings = self._readings(raw)
-        ms = 0.0
-        if not self._failure:
-            t0 = time.perf_counter()
-            try:
-                self._fuse(raw, readings, predict=True)
-            except EstimatorFailure as exc:
-                self._failure = str(exc)
-            ms = 1e3 * (time.perf_counter() - t0)
+        ms = 0.0 if self._failure else self._timed_fuse(raw, readings, predict=True)
         self._pending = readings
         return self._observe(readings, info, ms)
+
+    def _timed_fuse(self, raw, readings, *, predict: bool) -> float:
+        """:meth:`_fuse`, a failure kept as the reason; returns the estimator's time (ms)."""
+        t0 = time.perf_counter()
+        try:
+            self._fuse(raw, readings, predict=predict)
+        except EstimatorFailure as exc:
+            self._failure = str(exc)
+        return 1e3 * (time.perf_counter() - t0)
 
     def draw(self, scene, _env=None) -> None:
         """The estimate in a scene (a render callback): the estimated pose (blue) with its

@@ -49,12 +49,19 @@ def route_time_limit_s(route_length_m: float, speed_mps: float, *, slack: float 
     return slack * float(route_length_m) / float(speed_mps) + margin_s
 
 
-def _weight(name: str, value, positive: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+def checked_number(owner: str, name: str, value, positive: bool = False, *,
+                   types: tuple = (int, float)) -> float:
+    """``value`` as a float when it is a finite number of ``types`` (not a bool), >= 0 or, with
+    ``positive``, > 0; else a ValueError naming ``owner.name``. The tasks' one parameter check."""
+    if isinstance(value, bool) or not isinstance(value, types) or not (
             math.isfinite(value) and (value > 0 if positive else value >= 0)):
-        raise ValueError(f"CarNavEnv.{name} must be a finite number {'> 0' if positive else '>= 0'}, "
+        raise ValueError(f"{owner}.{name} must be a finite number {'> 0' if positive else '>= 0'}, "
                          f"got {value!r}")
     return float(value)
+
+
+def _weight(name: str, value, positive: bool = False) -> float:
+    return checked_number("CarNavEnv", name, value, positive)
 
 
 class NavigationTask:
