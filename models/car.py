@@ -87,6 +87,24 @@ class CarParams:
         if self.track_m / 2 * math.tan(self.max_steer_rad) >= self.wheelbase_m:
             raise ValueError("CarParams: track_m / 2 * tan(max_steer_rad) must be < wheelbase_m")
 
+    @property
+    def chassis_half_length_m(self) -> float:
+        """Half length of the chassis box, centred between the axles: it covers both axles plus
+        the wheels (the box that touches trees)."""
+        return self.wheelbase_m / 2 + 0.6 * self.wheel_radius_m
+
+    @property
+    def chassis_half_width_m(self) -> float:
+        """Half width of the chassis box (inside the wheels)."""
+        return self.track_m / 2 - 0.25 * self.wheel_radius_m
+
+    def chassis_footprint(self) -> tuple[float, float, float]:
+        """(back_m, front_m, half_width_m) of the chassis box from the reference point (the
+        front-axle centre), along and across the heading: the box spans x in [-back, front],
+        y in [-half_width, half_width] of the vehicle frame at the reference point."""
+        h, d = self.chassis_half_length_m, self.wheelbase_m / 2
+        return d + h, h - d, self.chassis_half_width_m
+
 
 def ackermann_angles(G, wheelbase_m: float, track_m: float):
     """Left and right front-wheel angles for the bicycle steering angle G (Ackermann geometry).
@@ -142,8 +160,7 @@ def car_body_xml(p: CarParams, pos=(0.0, 0.0, None), yaw: float = 0.0) -> str:
     """
     D, W, r = p.wheelbase_m, p.track_m, p.wheel_radius_m
     z = r if pos[2] is None else pos[2]
-    half_len = D / 2 + 0.6 * r           # chassis box covers both axles plus the wheels
-    half_wid = W / 2 - 0.25 * r          # inside the wheels
+    half_len, half_wid = p.chassis_half_length_m, p.chassis_half_width_m
     half_hgt = 0.12
     cz = 0.05 + half_hgt                 # chassis centre above the axle line
     qw, qz = math.cos(yaw / 2), math.sin(yaw / 2)
