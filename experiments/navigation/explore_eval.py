@@ -3,15 +3,19 @@
 Episode i is ``reset(seed=seed0 + i)`` of the env with the chosen estimator, split and
 difficulty (the seed draws the world, then the noise: every agent and estimator gets the same
 worlds, paired). ``--policy`` is ``random`` (:class:`agents.RandomAgent`, seeded with the
-episode's seed), ``frontier`` (:class:`agents.FrontierExplorer`) or ``info_greedy``
-(:class:`agents.InfoGreedyExplorer`). Each episode's row holds the env's metrics from the truth
+episode's seed), ``frontier`` (:class:`agents.FrontierExplorer`), ``info_greedy``
+(:class:`agents.InfoGreedyExplorer`) or a policy directory (a learned explorer,
+:mod:`experiments.navigation.explore_train`; :class:`agents.PPOPolicy`, its [-1, 1] actions scaled
+to the env's box). Each episode's row holds the env's metrics from the truth
 (:data:`envs.explore_task.METRIC_KEYS`) with its return; the summary holds their means with 95 %
 bootstrap intervals over episodes (:func:`experiments.navigation.stats.bootstrap_ci`).
 """
 
 from __future__ import annotations
 
+import functools
 import multiprocessing as mp
+import os
 
 import numpy as np
 
@@ -25,8 +29,25 @@ METRICS = ("trees_total", "trees_mapped", "trees_mapped_fraction", "map_rmse_m",
 EXPLORE_FIELDS = ("episode", "world_seed", *METRICS, "return", "info_gain", "steps", "estimator_failed")
 
 
+def check_agent(name: str) -> None:
+    """ValueError naming the choices unless ``name`` is a baseline or a directory."""
+    if name not in AGENTS and not os.path.isdir(name):
+        raise ValueError(f"--policy for --task explore must be one of {list(AGENTS)} or a policy directory, "
+                         f"got {name!r}")
+
+
+@functools.lru_cache(maxsize=4)
+def _policy(path: str):
+    # deferred: loads gymnasium, mujoco, kept out of the command's parser (PPOPolicy loads torch
+    # and stable_baselines3 itself when a policy is read)
+    from lmkf_gym.agents import PPOPolicy
+
+    return PPOPolicy.load(path)
+
+
 def make_agent(name: str, env, seed: int):
-    """``act(obs)`` of agent ``name`` on the (unwrapped) exploration env."""
+    """``act(obs)`` of agent ``name`` (a baseline or a policy directory) on the (unwrapped)
+    exploration env."""
     # deferred: loads gymnasium, mujoco, kept out of the command's parser
     from lmkf_gym.agents import FrontierExplorer, InfoGreedyExplorer, RandomAgent
 
@@ -42,7 +63,13 @@ def make_agent(name: str, env, seed: int):
                                    grid_size=env.grid_size, grid_cell_m=env.grid_cell_m,
                                    visit_radius_m=env.visit_radius_m)
         return lambda obs: agent.act(obs, env.dt, estimator=env.estimator)
-    raise ValueError(f"--policy for --task explore must be one of {list(AGENTS)}, got {name!r}")
+    check_agent(name)
+    # deferred: loads gymnasium, mujoco, kept out of the command's parser
+    from lmkf_gym.agents import policy_files
+
+    policy_files.check_observation_space(name, env.observation_space)
+    policy, high = _policy(os.path.abspath(name)), env.action_space.high
+    return lambda obs: policy.act(obs) * high
 
 
 def run_episode(env, agent: str, seed: int, episode: int = 0, trace: list | None = None) -> dict:
@@ -82,8 +109,7 @@ def _chunk(args):
 def evaluate_explore(agent: str, estimator: str, *, difficulty: int = 0, world_split: str = "test",
                      episodes: int = 100, seed0: int = 0, workers: int = 1, env_kwargs: dict | None = None) -> list:
     """The episode rows in episode order (``workers`` processes)."""
-    if agent not in AGENTS:
-        raise ValueError(f"--policy for --task explore must be one of {list(AGENTS)}, got {agent!r}")
+    check_agent(agent)
     if int(episodes) < 1 or int(workers) < 1:
         raise ValueError(f"episodes and workers must be >= 1, got {episodes}, {workers}")
     env_kwargs = dict(env_kwargs or {})

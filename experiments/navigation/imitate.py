@@ -86,33 +86,25 @@ def collect(estimator="lmkf", difficulty=1, episodes=40, seed=0, noise=0.1, foll
             np.concatenate(returns), episodes_out)
 
 
-def fit(obs, actions, returns, estimator, difficulty, *, epochs=30, log_std=-1.6, seed=0, env_kwargs=None,
-        lr=1e-3, verbose=True):
-    """A PPO model (the train recipe's architecture) and its VecNormalize fitted to the data."""
-    # optional extras: stable_baselines3, torch (lmkf-gym[rl])
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.utils import set_random_seed
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
-
-    # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
-    from lmkf_gym.envs.policy_nav import PolicyNavEnv
-
-    torch.set_num_threads(1)
-    set_random_seed(seed)
-    venv = VecNormalize(DummyVecEnv([lambda: PolicyNavEnv(estimator, difficulty, "train", **(env_kwargs or {}))]),
-                        norm_obs=True, norm_reward=False, clip_obs=10.0)
+def set_obs_statistics(venv, obs: dict) -> None:
+    """``venv``'s (a ``VecNormalize``) observation statistics set to the mean and variance of the
+    demonstrations ``obs`` (a dict of (n, ...) arrays), which PPO then continues to update."""
     for k, x in obs.items():
         venv.obs_rms[k].mean = x.mean(axis=0)
         venv.obs_rms[k].var = x.var(axis=0)
         venv.obs_rms[k].count = float(len(x))
-    arch = list(PPO_DEFAULTS["net_arch"])
-    hp = {k: v for k, v in PPO_DEFAULTS.items() if k not in ("net_arch", "learning_rate_final", "n_steps")}
-    model = PPO("MultiInputPolicy", venv, seed=seed, device="cpu", verbose=0, n_steps=1024,
-                policy_kwargs=dict(net_arch=dict(pi=arch, vf=arch)), **hp)
-    policy = model.policy
-    norm = venv.normalize_obs(obs)
-    x = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in norm.items()}
+
+
+def clone(policy, norm_obs: dict, actions, returns, *, epochs=30, lr=1e-3, seed=0, log_std=-1.6, verbose=True) -> dict:
+    """Fit a PPO policy to demonstrations (module docstring): the Gaussian's mean to ``actions`` (in
+    the policy's [-1, 1] box) and the value network to the discounted ``returns`` (learned as
+    returns / scale, scale = mean |return|, mapped back), Adam over ``epochs`` shuffled passes of
+    batches of 256 on the normalised observations ``norm_obs``; then log std = ``log_std``.
+    Returns the last pass's losses."""
+    # optional extra: torch (lmkf-gym[rl])
+    import torch
+
+    x = {k: torch.as_tensor(v, dtype=torch.float32) for k, v in norm_obs.items()}
     y = torch.as_tensor(actions, dtype=torch.float32)
     ret = torch.as_tensor(returns, dtype=torch.float32)[:, None]
     scale = float(ret.abs().mean().clamp(min=1.0))  # the critic learns returns / scale, mapped back below
@@ -141,7 +133,33 @@ def fit(obs, actions, returns, estimator, difficulty, *, epochs=30, log_std=-1.6
                   flush=True)
     with torch.no_grad():
         policy.log_std.fill_(float(log_std))
-    return model, venv, dict(action_mse=la / n, value_mse_scaled=lv / n, return_scale=scale)
+    return dict(action_mse=la / n, value_mse_scaled=lv / n, return_scale=scale)
+
+
+def fit(obs, actions, returns, estimator, difficulty, *, epochs=30, log_std=-1.6, seed=0, env_kwargs=None,
+        lr=1e-3, verbose=True):
+    """A PPO model (the train recipe's architecture) and its VecNormalize fitted to the data."""
+    # optional extras: stable_baselines3, torch (lmkf-gym[rl])
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import set_random_seed
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    # deferred: loads gymnasium, mujoco, scipy, kept out of the command's parser
+    from lmkf_gym.envs.policy_nav import PolicyNavEnv
+
+    torch.set_num_threads(1)
+    set_random_seed(seed)
+    venv = VecNormalize(DummyVecEnv([lambda: PolicyNavEnv(estimator, difficulty, "train", **(env_kwargs or {}))]),
+                        norm_obs=True, norm_reward=False, clip_obs=10.0)
+    set_obs_statistics(venv, obs)
+    arch = list(PPO_DEFAULTS["net_arch"])
+    hp = {k: v for k, v in PPO_DEFAULTS.items() if k not in ("net_arch", "learning_rate_final", "n_steps")}
+    model = PPO("MultiInputPolicy", venv, seed=seed, device="cpu", verbose=0, n_steps=1024,
+                policy_kwargs=dict(net_arch=dict(pi=arch, vf=arch)), **hp)
+    losses = clone(model.policy, venv.normalize_obs(obs), actions, returns, epochs=epochs, lr=lr, seed=seed,
+                   log_std=log_std, verbose=verbose)
+    return model, venv, losses
 
 
 def imitate(out, estimator="lmkf", difficulty=1, *, episodes=40, seed=0, noise=0.1, epochs=30, log_std=-1.6,
