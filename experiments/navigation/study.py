@@ -39,7 +39,6 @@ import math
 import os
 import time
 import uuid
-import warnings
 
 import numpy as np
 
@@ -50,7 +49,9 @@ from lmkf_gym.experiments.navigation.evaluate import evaluate, write_episodes
 from lmkf_gym.experiments.navigation.imitate import imitate
 from lmkf_gym.experiments.navigation.select import select
 from lmkf_gym.experiments.navigation.stats import iqm_ci, summarise
-from lmkf_gym.experiments.navigation.train import read_curve, train
+from lmkf_gym.experiments.navigation.study_report import learning_curves_figure, read_evals, write_report
+from lmkf_gym.experiments.navigation.study_report import typed_row as _typed
+from lmkf_gym.experiments.navigation.train import train
 from lmkf_gym.experiments.sweeps.command import check_scheduler_address, connect_scheduler
 
 DEFAULT_ESTIMATORS = ("lmkf", "ekf_compass", "ekf")
@@ -80,15 +81,27 @@ IMITATION_SEED_STRIDE = 100_000
 
 def train_one(out, estimator, seed, *, timesteps, train_difficulty, curriculum, curriculum_timesteps, n_envs,
               verbose=True, select_episodes=0, cross_track_weight=0.0, imitate_episodes=0, imitate_epochs=30,
-              **ppo_overrides) -> str:
+              collision_penalty=None, init_from=None, **ppo_overrides) -> str:
     """Train (or resume, or skip) one run; returns the policy directory to evaluate (the run's,
-    or its ``best`` checkpoint with ``select_episodes`` > 0). ``cross_track_weight`` shapes the
-    training on ``train_difficulty`` (with a curriculum, not its level-0 stage; with imitation,
-    also the reward the imitation's critic is fitted to). ``imitate_episodes`` > 0: PPO starts
-    from the follower imitated on that many training worlds of ``train_difficulty``."""
+    or its ``best`` checkpoint with ``select_episodes`` > 0). ``cross_track_weight`` and
+    ``collision_penalty`` (None: the env's) shape the training on ``train_difficulty`` (with a
+    curriculum, not its level-0 stage; with imitation, the cross-track weight is also the reward
+    the imitation's critic is fitted to). ``imitate_episodes`` > 0: PPO starts from the follower
+    imitated on that many training worlds of ``train_difficulty``. ``init_from``: PPO starts from
+    ``<init_from>/<estimator>_seed<seed>``, the same seed's policy of an earlier stage (a
+    curriculum stage by stage: each stage one study, its ``train/`` the next one's ``init_from``)."""
     run = _run_dir(out, estimator, seed)
-    shaped = dict(env_kwargs={"cross_track_weight": float(cross_track_weight)}) if cross_track_weight else {}
-    if imitate_episodes:   # imitate and train each skip what they have finished (their done.json)
+    shaping = {}
+    if cross_track_weight:
+        shaping["cross_track_weight"] = float(cross_track_weight)
+    if collision_penalty is not None:
+        shaping["collision_penalty"] = float(collision_penalty)
+    shaped = dict(env_kwargs=shaping) if shaping else {}
+    if init_from:
+        start = os.path.join(init_from, f"{estimator}_seed{seed}")
+        train(estimator, timesteps=timesteps, n_envs=n_envs, seed=seed, out=run, difficulty=train_difficulty,
+              init_policy=start, verbose=verbose, **shaped, **ppo_overrides)
+    elif imitate_episodes:   # imitate and train each skip what they have finished (their done.json)
         start = run + "_imitation"
         imitate(start, estimator, train_difficulty, episodes=imitate_episodes, seed=IMITATION_SEED_STRIDE * seed,
                 epochs=imitate_epochs, cross_track_weight=cross_track_weight, verbose=verbose)
@@ -126,29 +139,17 @@ def evaluate_one(out, run, policy_name, estimator, level, episodes, workers, ver
     return rows
 
 
-def _typed(r):
-    out = {}
-    for k, v in r.items():
-        if v in ("True", "False"):
-            out[k] = v == "True"
-        else:
-            try:
-                out[k] = float(v)
-            except ValueError:
-                out[k] = v
-    return out
-
-
 def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(0, 1, 2), timesteps=1_500_000,
               train_difficulty=0, curriculum=False, curriculum_timesteps=1_000_000, eval_levels=(1, 2),
               episodes=100, n_envs=2, workers=1, eval_estimators=None, only_finished=False, verbose=True,
               select_episodes=0, cross_track_weight=0.0, imitate_episodes=0, imitate_epochs=30, client=None,
-              **ppo_overrides) -> dict:
+              collision_penalty=None, init_from=None, **ppo_overrides) -> dict:
     """Train what is missing, evaluate what is missing, and summarise everything finished.
 
     Seed by seed, estimator by estimator: a run is evaluated (and the summary rewritten) as soon
     as it is trained. ``only_finished``: train nothing, evaluate only finished runs (for a report
-    while runs go on). ``client``: a dask.distributed Client; each (estimator, seed) run, its
+    while runs go on). ``eval_levels`` empty: train only (a curriculum's earlier stage, ``init_from``
+    of the next). ``client``: a dask.distributed Client; each (estimator, seed) run, its
     training and its evaluations, is one task (:func:`run_one`) on its cluster, whose workers
     must see ``out`` (a shared filesystem), and the summary is rewritten as each task finishes.
     """
@@ -158,14 +159,21 @@ def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(
     for lv in eval_levels:
         if lv not in (0, 1, 2):
             raise ValueError(f"eval_levels must be among 0, 1, 2, got {lv!r}")
-    if imitate_episodes and curriculum:
-        raise ValueError("imitate_episodes and curriculum are two different starts for PPO; choose one")
+    if sum(map(bool, (imitate_episodes, curriculum, init_from))) > 1:
+        raise ValueError("imitate_episodes, curriculum and init_from are different starts for PPO; choose one")
+    if init_from and not only_finished:
+        missing = [f"{e}_seed{s}" for s in seeds for e in estimators
+                   if not os.path.exists(os.path.join(init_from, f"{e}_seed{s}", "done.json"))]
+        if missing:
+            raise ValueError(f"init_from {init_from!r} has no finished run {', '.join(missing)} "
+                             f"(<init_from>/<estimator>_seed<S>/done.json)")
     if imitate_episodes < 0:
         raise ValueError(f"imitate_episodes must be >= 0, got {imitate_episodes}")
     train_kw = dict(timesteps=timesteps, train_difficulty=train_difficulty, curriculum=curriculum,
                     curriculum_timesteps=curriculum_timesteps, n_envs=n_envs, verbose=verbose,
                     select_episodes=select_episodes, cross_track_weight=cross_track_weight,
-                    imitate_episodes=imitate_episodes, imitate_epochs=imitate_epochs, **ppo_overrides)
+                    imitate_episodes=imitate_episodes, imitate_epochs=imitate_epochs,
+                    collision_penalty=collision_penalty, init_from=init_from, **ppo_overrides)
     eval_kw = dict(eval_estimators=eval_estimators, eval_levels=tuple(eval_levels), episodes=episodes,
                    eval_workers=workers, select_episodes=select_episodes, verbose=verbose)
     jobs = [(est, seed) for seed in seeds for est in estimators]
@@ -252,55 +260,6 @@ def seed_iqms(per_run, runs, estimators, eval_levels) -> dict:
     return out
 
 
-def _smooth(x, w=10):
-    x = np.asarray(x, dtype=float)
-    out = np.full_like(x, np.nan)
-    for i in range(len(x)):
-        seg = x[max(0, i - w + 1): i + 1]
-        seg = seg[np.isfinite(seg)]
-        if seg.size:
-            out[i] = seg.mean()
-    return out
-
-
-def learning_curves_figure(runs):
-    """Success rate and mean return against timesteps, one line per estimator (mean over seeds,
-    shaded between the seeds' min and max), each smoothed over 10 rollouts."""
-    # deferred: loads matplotlib, kept out of the command's parser
-    import matplotlib
-    matplotlib.use("Agg")
-    # deferred: loads matplotlib, kept out of the command's parser
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
-    by_est = {}
-    for (est, seed), run in sorted(runs.items()):
-        by_est.setdefault(est, []).append(read_curve(os.path.join(run, "curve.csv")))
-    for est, curves in by_est.items():
-        n = min(len(c["timesteps"]) for c in curves)
-        t = curves[0]["timesteps"][:n]
-        for ax, key, scale in ((axes[0], "success_rate", 100.0), (axes[1], "mean_return", 1.0)):
-            ys = np.array([_smooth(c[key][:n]) * scale for c in curves])
-            with warnings.catch_warnings():  # a rollout in which no seed finished an episode: NaN, a gap
-                warnings.simplefilter("ignore", RuntimeWarning)
-                mean, low, high = np.nanmean(ys, axis=0), np.nanmin(ys, axis=0), np.nanmax(ys, axis=0)
-            line, = ax.plot(t, mean, label=f"{est} ({len(curves)} seed{'s' if len(curves) > 1 else ''})")
-            if len(curves) > 1:
-                ax.fill_between(t, low, high, color=line.get_color(), alpha=0.2)
-    axes[0].set_ylabel("training episodes reaching the goal (%)")
-    axes[1].set_ylabel("training episode return")
-    # deferred: loads matplotlib, kept out of the command's parser
-    from matplotlib.ticker import FuncFormatter
-
-    for ax in axes:
-        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _pos: f"{x / 1e3:g}k" if x else "0"))
-        ax.set_xlabel("timesteps")
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
-    fig.tight_layout()
-    return fig
-
-
 def _fmt(s, key, scale=1.0, digits=1):
     v = s[key]
     lo, hi = s["ci95"][key]
@@ -346,7 +305,8 @@ def add_parser(sub) -> None:
     p.add_argument("--train-difficulty", type=int, default=0)
     p.add_argument("--curriculum", action="store_true", help="level 0 first, then --train-difficulty")
     p.add_argument("--curriculum-timesteps", type=int, default=1_000_000)
-    p.add_argument("--eval-levels", nargs="+", type=int, default=[1, 2])
+    p.add_argument("--eval-levels", nargs="*", type=int, default=[1, 2],
+                   help="test-world levels to evaluate each run on (none: train only)")
     p.add_argument("--eval-estimators", nargs="+", default=None,
                    help="estimators the lmkf policies are evaluated under (default: all of lmkf.ESTIMATORS)")
     p.add_argument("--episodes", type=int, default=100)
@@ -364,13 +324,55 @@ def add_parser(sub) -> None:
                    help="start PPO from the follower imitated on this many training worlds (lmkf-gym imitate); "
                         "0: from scratch")
     p.add_argument("--imitate-epochs", type=positive_int, default=30)
+    p.add_argument("--init-from", default=None, metavar="DIR",
+                   help="start PPO from DIR/<estimator>_seed<S> (an earlier curriculum stage's train/ or "
+                        "committed policies)")
+    p.add_argument("--collision-penalty", type=float, default=None,
+                   help="reward subtracted on hitting a tree in training on --train-difficulty (default: the env's, "
+                        "100)")
+    p.add_argument("--n-steps", type=positive_int, default=None, help="PPO rollout steps per sub-env (lmkf-gym train)")
+    p.add_argument("--batch-size", type=positive_int, default=None, help="PPO minibatch (lmkf-gym train)")
+    p.add_argument("--epochs", type=positive_int, default=None, help="PPO epochs a rollout (lmkf-gym train)")
+    p.add_argument("--report", action="store_true",
+                   help="train and evaluate nothing: the statistics over seeds (IQM, performance profiles, "
+                        "probability of improvement over --baseline, each run against the follower) of the CSVs "
+                        "in <out>/eval, whatever seeds exist, written to <out>/report/")
+    p.add_argument("--baseline", default="ekf_compass", help="--report: the estimator the others are compared with")
+    p.add_argument("--policies", default=None, metavar="DIR",
+                   help="--report: the runs' directories <DIR>/<estimator>_seed<S> for the learning curves "
+                        "(default <out>/train)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="dask.distributed scheduler tcp://HOST:PORT: each (estimator, seed) run and its evaluations "
                         "is one task on its cluster (the workers must see --out); absent: one run after another here")
     p.set_defaults(func=run)
 
 
+def report(out, *, levels=(1, 2), baseline="ekf_compass", policies=None) -> dict:
+    """``--report``: :func:`study_report.write_report` of ``<out>/eval`` into ``<out>/report``,
+    with the learning curves of the runs in ``policies`` (default ``<out>/train``) that have one."""
+    eval_dir = os.path.join(out, "eval")
+    if not os.path.isdir(eval_dir):
+        raise ValueError(f"--out {out!r} has no eval/ directory of per-episode CSVs to report on")
+    lmkf.check_names((baseline,), field="baseline")
+    policies = policies or os.path.join(out, "train")
+    curves = {}
+    for (est, seed) in sorted({(e, s) for (e, s, _lv) in read_evals(eval_dir)}):
+        run = os.path.join(policies, f"{est}_seed{seed}")
+        if os.path.exists(os.path.join(run, "curve.csv")):
+            curves[(est, seed)] = run
+    return write_report(eval_dir, os.path.join(out, "report"), levels=tuple(levels), baseline=baseline,
+                        curves=curves)
+
+
 def run(args) -> int:
+    if args.report:
+        r = report(args.out, levels=args.eval_levels, baseline=args.baseline, policies=args.policies)
+        with open(os.path.join(args.out, "report", "report.md")) as f:
+            print(f.read())
+        counts = ", ".join(f"{e}: {v['success_rate']['runs']}" for e, v in sorted(r["estimators"].items()))
+        print(f"written {args.out}/report/ (report.json, report.md, rliable.png, learning_curves.png); "
+              f"seeds with every level evaluated: {counts or 'none'}")
+        return 0
     client = connect_scheduler(check_scheduler_address(args.scheduler)) if args.scheduler else None
     if client is not None:
         print(f"[policy-study] dask at {client.scheduler.address}: {len(client.nthreads())} workers", flush=True)
@@ -381,6 +383,8 @@ def run(args) -> int:
                   eval_estimators=args.eval_estimators, only_finished=args.only_finished,
                   select_episodes=args.select_episodes, cross_track_weight=args.cross_track_weight,
                   imitate_episodes=args.imitate_episodes, imitate_epochs=args.imitate_epochs,
+                  collision_penalty=args.collision_penalty, init_from=args.init_from, n_steps=args.n_steps,
+                  batch_size=args.batch_size, n_epochs=args.epochs,
                   learning_rate=args.lr, checkpoint_every=args.checkpoint_every, client=client)
     if client is not None:
         client.close()

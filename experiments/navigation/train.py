@@ -405,6 +405,9 @@ def add_parser(sub) -> None:
                    help="reward shaping: subtract this times the true cross-track error (m, capped at "
                         "CarNavEnv.cross_track_cap_m = 2) per second (CarNavEnv.cross_track_weight; default 0, "
                         "the env's reward)")
+    p.add_argument("--collision-penalty", type=float, default=None,
+                   help="reward subtracted on hitting a tree (CarNavEnv.collision_penalty; default: the env's, "
+                        "100)")
     add_env_arguments(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
@@ -414,6 +417,8 @@ def _env_kwargs(args) -> dict | None:
     kw = env_kwargs_from_args(args)
     if args.cross_track_weight:
         kw["cross_track_weight"] = args.cross_track_weight
+    if args.collision_penalty is not None:
+        kw["collision_penalty"] = args.collision_penalty
     return kw or None
 
 

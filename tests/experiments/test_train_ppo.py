@@ -507,3 +507,21 @@ def test_the_committed_batched_level1_policy_drives_a_held_out_forest_world_to_t
     assert ep["success"] and not ep["collision"], ep
     assert str(ep["world_seed"]) == row["world_seed"] and row["success"] == "True"
     assert ep["route_length_m"] >= 300.0 and ep["mean_cross_track_m"] < 0.5
+
+
+@pytest.mark.slow
+def test_policy_study_stage_by_stage_starts_each_seed_from_its_earlier_stage_and_shapes_it(tmp_path):
+    from lmkf_gym.experiments.navigation.study import run_study
+
+    tiny = dict(estimators=("lmkf",), seeds=(1,), timesteps=64, n_envs=1, verbose=False, n_steps=64, batch_size=32,
+                n_epochs=1)
+    first = run_study(str(tmp_path / "s1"), eval_levels=(), train_difficulty=1, **tiny)
+    assert set(first["runs"]) == {"lmkf_seed1"} and first["per_run"] == {}  # trained, not evaluated
+    second = run_study(str(tmp_path / "s2"), init_from=str(tmp_path / "s1" / "train"), train_difficulty=2,
+                       collision_penalty=300.0, cross_track_weight=1.0, eval_levels=(2,), episodes=1,
+                       eval_estimators=("lmkf",), **tiny)
+    config = json.loads((tmp_path / "s2" / "train" / "lmkf_seed1" / "config.json").read_text())
+    assert config["init_policy"] == str(tmp_path / "s1" / "train" / "lmkf_seed1")
+    assert config["difficulty"] == 2
+    assert config["env_kwargs"] == {"cross_track_weight": 1.0, "collision_penalty": 300.0}
+    assert set(second["per_run"]) == {"lmkf_seed1|lmkf|2"}
