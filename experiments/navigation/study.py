@@ -207,7 +207,7 @@ def run_study(out="runs/policy_study", *, estimators=DEFAULT_ESTIMATORS, seeds=(
 def run_one(out, est, seed, *, train_kw, eval_estimators, eval_levels, episodes, eval_workers, select_episodes,
             verbose=True):
     """One (estimator, seed) run: train it (``train_kw`` None: train nothing), then evaluate it on
-    its own estimator (an ``lmkf`` policy under every estimator of ``eval_estimators``) on every
+    its own estimator (an ``lmkf`` policy also under every estimator of ``eval_estimators``) on every
     level (``eval_workers`` processes; not ``workers``, which dask's ``submit`` takes). Each piece
     skips what is stored (a finished run's done.json, a finished evaluation's CSV), so a rerun
     resumes; one task of ``--scheduler``'s cluster.
@@ -221,7 +221,9 @@ def run_one(out, est, seed, *, train_kw, eval_estimators, eval_levels, episodes,
         return None
     policy, name = _chosen(run, select_episodes, verbose), f"{est}_seed{seed}"
     evals = {}
-    for target in (eval_estimators if est == "lmkf" else (est,)):
+    # its own estimator always (the statistics over seeds read only those), an lmkf policy also
+    # under every other estimator of eval_estimators (the policy fixed, the estimate varied)
+    for target in dict.fromkeys((est,) + (tuple(eval_estimators) if est == "lmkf" else ())):
         for lv in eval_levels:
             evals[(name, target, lv)] = evaluate_one(out, policy, name, target, lv, episodes, eval_workers, verbose)
     return (est, seed), run, evals
@@ -308,7 +310,8 @@ def add_parser(sub) -> None:
     p.add_argument("--eval-levels", nargs="*", type=int, default=[1, 2],
                    help="test-world levels to evaluate each run on (none: train only)")
     p.add_argument("--eval-estimators", nargs="+", default=None,
-                   help="estimators the lmkf policies are evaluated under (default: all of lmkf.ESTIMATORS)")
+                   help="estimators the lmkf policies are evaluated under besides lmkf (default: all of "
+                        "lmkf.ESTIMATORS); every policy is evaluated on its own estimator")
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--envs", type=int, default=2)
     p.add_argument("--workers", type=int, default=1, help="evaluation processes")

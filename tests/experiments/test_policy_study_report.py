@@ -121,3 +121,23 @@ def test_the_committed_level2_report_is_that_of_its_committed_episodes():
         assert run["success_rate"] == summarise(rows)["success_rate"]
         assert run["paired_with_follower"]["success_rate_diff"] == pytest.approx(
             paired(rows, follower)["success_rate_diff"])
+
+
+def test_every_policy_is_evaluated_on_its_own_estimator_whatever_eval_estimators_says(tmp_path, monkeypatch):
+    """run_one: an ekf_compass policy on ekf_compass only, an lmkf policy on lmkf and on the other
+    estimators asked for; the stored CSVs are read back, nothing is evaluated again."""
+    import lmkf_gym.experiments.navigation.study as study
+
+    monkeypatch.setattr(study, "evaluate", lambda *a, **k: pytest.fail(f"evaluated again: {a}"))
+    for est in ("lmkf", "ekf_compass"):
+        run = tmp_path / "train" / f"{est}_seed0"
+        run.mkdir(parents=True)
+        (run / "done.json").write_text("{}")
+    (tmp_path / "eval").mkdir()
+    for name in ("lmkf_seed0__lmkf", "lmkf_seed0__ekf_compass", "ekf_compass_seed0__ekf_compass"):
+        _write(tmp_path / "eval" / f"{name}__d2.csv", "gc")
+    kw = dict(train_kw=None, eval_levels=(2,), episodes=2, eval_workers=1, select_episodes=0, verbose=False)
+    _, _, ev = study.run_one(str(tmp_path), "ekf_compass", 0, eval_estimators=("lmkf",), **kw)
+    assert list(ev) == [("ekf_compass_seed0", "ekf_compass", 2)]
+    _, _, ev = study.run_one(str(tmp_path), "lmkf", 0, eval_estimators=("ekf_compass",), **kw)
+    assert list(ev) == [("lmkf_seed0", "lmkf", 2), ("lmkf_seed0", "ekf_compass", 2)]

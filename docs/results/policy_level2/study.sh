@@ -10,10 +10,15 @@
 #   stage 2 (level 2): PPO from stage 1 through the batched env (16 sub-envs, rollouts 4096,
 #     minibatch 1024, 5 epochs), 151,552 steps, lr 1e-4, cross-track 1.0, collision penalty
 #     $PENALTY; then the final policy on the same 100 held-out test worlds of level 2 and of level 1
-#     (episode i = reset(seed=i) of the test split), its per-episode CSVs copied to eval/.
+#     (episode i = reset(seed=i) of the test split), each policy on its own estimator (policy-study
+#     always evaluates a policy on its own; --eval-estimators lmkf only keeps the lmkf policies
+#     from being evaluated under every other estimator too), its per-episode CSVs copied to eval/,
+#     its log to time/ (the wall seconds of each evaluation).
 # Usage (from the repository root, PYTHONPATH=tests/checkout or an installed lmkf-gym):
-#   JOBS="lmkf:1 ekf_compass:1 lmkf:2 ..." nice -n 19 sh docs/results/policy_level2/study.sh
+#   JOBS="lmkf:1 ekf_compass:1 lmkf:2 ..." nice -n 10 sh docs/results/policy_level2/study.sh
+# (STAGES=1: stage 1 only.)
 set -e
+STAGES=${STAGES:-12}
 OUT=${OUT:-runs/level2_study}
 PENALTY=${PENALTY:-100}
 DOCS=docs/results/policy_level2
@@ -32,6 +37,7 @@ for job in $JOBS; do
     cp "$OUT/stage1/train/${EST}_seed${S}_imitation/config.json" "$D1/${EST}_seed$S.tmp/imitation_config.json"
     mv "$D1/${EST}_seed$S.tmp" "$D1/${EST}_seed$S"
   fi
+  [ "$STAGES" = 1 ] && continue
   /usr/bin/time -v lmkf-gym policy-study --out "$OUT/stage2" --estimators "$EST" --seeds "$S" --train-difficulty 2 \
       --init-from "$D1" --timesteps 151552 --envs 16 --lr 1e-4 --cross-track-weight 1.0 --collision-penalty "$PENALTY" \
       --checkpoint-every 40960 --eval-levels 2 1 --eval-estimators lmkf --episodes 100 --workers 1 \
@@ -41,5 +47,6 @@ for job in $JOBS; do
     cp "$OUT/stage2/train/${EST}_seed$S"/*.* "$D2/${EST}_seed$S.tmp/"
     mv "$D2/${EST}_seed$S.tmp" "$D2/${EST}_seed$S"
   fi
+  grep -v ' steps/s ' "$OUT/stage2_${EST}_seed$S.log" > "$DOCS/time/stage2_${EST}_seed$S.log" || true
   cp "$OUT/stage2/eval/${EST}_seed${S}__${EST}__d2.csv" "$OUT/stage2/eval/${EST}_seed${S}__${EST}__d1.csv" "$DOCS/eval/"
 done
