@@ -16,7 +16,11 @@ episodes; the runs x tasks matrix of an estimator gives:
   stratified-bootstrap bands;
 * the probability of improvement P(X > Y) of each estimator X over ``baseline`` (ties 1/2,
   averaged over tasks) with its interval (runs of X and Y resampled independently);
-* per run, the paired difference with the follower on the same estimate and episodes.
+* per run, the paired difference with the follower on the same estimate and episodes, and per
+  estimator and level the target check of issue 24 sec. 1 (a run's success at least the
+  follower's on the same worlds): how many runs meet it, how many are shown below it (the upper
+  end of the paired 95 % interval < 0), and the IQM over runs of the paired difference with its
+  bootstrap interval over runs.
 """
 
 from __future__ import annotations
@@ -107,6 +111,8 @@ def study_report(eval_dir, *, levels=(1, 2), baseline="ekf_compass", n_boot=2000
         if os.path.exists(ref):
             run["paired_with_follower"] = paired(rows, read_rows(ref), n_boot=n_boot, seed=seed)
         report["per_run"][f"{est}_seed{s}|{est}|{lv}"] = run
+    report["vs_follower"] = follower_target(evals, report["per_run"], eval_dir, estimators, levels,
+                                            n_boot=n_boot, seed=seed)
     for est in estimators:
         if est == baseline or (est, "success_rate") not in matrices or (baseline, "success_rate") not in matrices:
             continue
@@ -121,6 +127,31 @@ def study_report(eval_dir, *, levels=(1, 2), baseline="ekf_compass", n_boot=2000
                           for (est, metric), m in matrices.items() if metric == "success_rate"}
     report["taus"] = TAUS.tolist()
     return report
+
+
+def follower_target(evals, per_run, eval_dir, estimators, levels, *, n_boot=2000, seed=0) -> dict:
+    """``{"<est>|<level>": ...}``: the runs of ``est`` at ``level`` against the follower's CSV on
+    the same estimate and episodes (``per_run[...]["paired_with_follower"]``, :func:`stats.paired`):
+    the follower's success rate, the runs whose success is at least the follower's (paired
+    difference >= 0), those shown below / above it (the paired 95 % interval entirely < 0 / > 0),
+    and the IQM over runs of the paired success difference with its bootstrap interval over runs.
+    Levels without a follower CSV are left out."""
+    out = {}
+    for est in estimators:
+        for lv in levels:
+            ref = os.path.join(eval_dir, f"follower__{est}__d{lv}.csv")
+            seeds = sorted(s for (e, s, level) in evals if e == est and level == lv)
+            if not seeds or not os.path.exists(ref):
+                continue
+            pairs = [per_run[f"{est}_seed{s}|{est}|{lv}"]["paired_with_follower"] for s in seeds]
+            d = np.array([p["success_rate_diff"] for p in pairs])
+            out[f"{est}|{lv}"] = dict(
+                follower_success_rate=float(np.mean([float(r["success"]) for r in read_rows(ref)])),
+                seeds=seeds, runs=len(seeds), at_least_follower=int(np.sum(d >= -1e-12)),
+                shown_below=sum(p["success_rate_diff_ci95"][1] < 0 for p in pairs),
+                shown_above=sum(p["success_rate_diff_ci95"][0] > 0 for p in pairs),
+                diff_iqm=dict(zip(("iqm", "low", "high"), iqm_ci(d[:, None], n_boot=n_boot, seed=seed))))
+    return out
 
 
 def _smooth(x, w=10):
@@ -192,6 +223,19 @@ def report_figure(report):
         rows.append((f"{est} (levels {'+'.join(map(str, report['levels']))}, {s['runs']} seeds)", s["iqm"]))
         for lv, v in s["iqm_by_level"].items():
             rows.append((f"{est}, level {lv}", v))
+    follower = report.get("vs_follower", {})
+    for est in ests:
+        s = report["estimators"][est].get("success_rate")
+        if s is None:
+            continue
+        for lv in s["iqm_by_level"]:
+            f = follower.get(f"{est}|{lv}")
+            if f is not None:
+                i = [r[0] for r in rows].index(f"{est}, level {lv}")
+                ax.plot([100 * f["follower_success_rate"]], [i], "x", color="C3",
+                        label="follower (2 m/s), same worlds" if not ax.get_legend_handles_labels()[0] else None)
+    if follower:
+        ax.legend(fontsize=7, loc="lower center", bbox_to_anchor=(0.5, 1.0), frameon=False)
     for i, (label, v) in enumerate(rows):
         ax.errorbar([100 * v["iqm"]], [i], xerr=[[100 * (v["iqm"] - v["low"])], [100 * (v["high"] - v["iqm"])]],
                     fmt="o", capsize=3, color="C0" if "levels" in label else "0.4")
@@ -220,6 +264,7 @@ def report_figure(report):
                         capsize=3, color=f"C{j}", label=("success" if j == 0 else "fewer collisions") if i == 0 else None)
     ax.axvline(0.5, color="0.5", ls="--", lw=1)
     ax.set_yticks(range(len(pois)), [k.replace(">", " > ") for k, _ in pois], fontsize=8)
+    ax.set_ylim(len(pois) - 0.5, -0.5)
     ax.set_xlim(0, 1)
     ax.set_xlabel(f"probability of improvement over {report['baseline']}")
     if pois:
@@ -252,6 +297,17 @@ def markdown(report) -> str:
         for k, v in sorted(report["poi"].items()):
             lines.append(f"| {k.split('>')[0]} | " + " | ".join(
                 f"{v[m]['p']:.2f} [{v[m]['low']:.2f}, {v[m]['high']:.2f}]" for m in METRICS) + " |")
+    if report.get("vs_follower"):
+        lines += ["", "Target: each run's success at least the follower's (2 m/s) on the same estimate and worlds "
+                  "(paired; shown below / above: the run's paired 95 % interval entirely < 0 / > 0):", "",
+                  "| estimator | level | follower success % | runs >= follower | shown below | shown above | "
+                  "IQM over runs of run - follower, pts [95 %] |", "|---|---|---|---|---|---|---|"]
+        for k, v in sorted(report["vs_follower"].items(), key=lambda kv: (kv[0].split("|")[1], kv[0])):
+            est, level = k.split("|")
+            d = v["diff_iqm"]
+            lines.append(f"| {est} | {level} | {100 * v['follower_success_rate']:.0f} | {v['at_least_follower']} of "
+                         f"{v['runs']} | {v['shown_below']} | {v['shown_above']} | {100 * d['iqm']:+.1f} "
+                         f"[{100 * d['low']:+.1f}, {100 * d['high']:+.1f}] |")
     lines += ["", "Each run against the follower (2 m/s) on the same estimate and worlds, paired:", "",
               "| run | level | success % | collisions % | follower success % | run - follower, pts [95 %] |",
               "|---|---|---|---|---|---|"]

@@ -141,3 +141,16 @@ def test_every_policy_is_evaluated_on_its_own_estimator_whatever_eval_estimators
     assert list(ev) == [("ekf_compass_seed0", "ekf_compass", 2)]
     _, _, ev = study.run_one(str(tmp_path), "lmkf", 0, eval_estimators=("ekf_compass",), **kw)
     assert list(ev) == [("lmkf_seed0", "lmkf", 2), ("lmkf_seed0", "ekf_compass", 2)]
+
+
+def test_the_follower_target_counts_runs_against_the_follower_on_the_same_worlds(tmp_path):
+    ev, _ = _fixture(tmp_path)
+    r = study_report(ev, n_boot=500)
+    # follower on lmkf, level 2: 3 goals of 10; the runs' goals 2, 1, 5 and (seed 3, level 2 only) 10
+    t = r["vs_follower"]["lmkf|2"]
+    assert t["follower_success_rate"] == pytest.approx(0.3) and t["seeds"] == [0, 1, 2, 3]
+    assert t["at_least_follower"] == 2 and t["runs"] == 4
+    assert t["diff_iqm"]["iqm"] == pytest.approx(np.mean([-0.1, 0.2]))  # the middle two of -0.2, -0.1, 0.2, 0.7
+    assert t["diff_iqm"]["low"] < t["diff_iqm"]["iqm"] < t["diff_iqm"]["high"]
+    assert t["shown_above"] == 1 and t["shown_below"] == 0  # only seed 3's +70 pts is outside its interval
+    assert set(r["vs_follower"]) == {"lmkf|2"}  # no follower CSV at level 1, none for ekf_compass
