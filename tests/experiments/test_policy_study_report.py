@@ -8,6 +8,7 @@ import pathlib
 import numpy as np
 import pytest
 
+from lmkf_gym.experiments.cli.jsonable import jsonable
 from lmkf_gym.experiments.navigation.stats import iqm_ci, paired, probability_of_improvement, summarise
 from lmkf_gym.experiments.navigation.study_report import read_rows, study_report
 
@@ -108,19 +109,26 @@ def test_a_stage_started_from_missing_runs_is_refused_before_training(tmp_path):
     assert not (tmp_path / "s" / "train").exists()
 
 
-def test_the_committed_level2_report_is_that_of_its_committed_episodes():
-    report = json.loads((ROOT / "report" / "report.json").read_text(),
+@pytest.mark.parametrize("study", ["policy_level2", "policy_study"])
+def test_the_committed_report_is_that_of_its_committed_episodes(study):
+    """docs/results/<study>/report/report.json (the level-2 study; the level-1 study of 2026-12-16)
+    is what study_report computes from the committed CSVs of <study>/eval."""
+    root = ROOT.parent / study
+    report = json.loads((root / "report" / "report.json").read_text(),
                         parse_constant=lambda c: pytest.fail(f"{c} in report.json"))
-    again = study_report(ROOT / "eval")
-    assert report == json.loads(json.dumps(again))  # every statistic, from the CSVs alone
+    again = study_report(root / "eval")
+    assert report == json.loads(json.dumps(jsonable(again), allow_nan=False))  # every statistic, from the CSVs
+    # alone (a metric without episodes, e.g. the time to goal of a run that reached none, is null)
     for key, run in report["per_run"].items():
         name, est, lv = key.split("|")
-        rows = read_rows(ROOT / "eval" / f"{name}__{est}__d{lv}.csv")
-        follower = read_rows(ROOT / "eval" / f"follower__{est}__d{lv}.csv")
-        assert len(rows) == 100 and [r["world_seed"] for r in rows] == [r["world_seed"] for r in follower]
-        assert run["success_rate"] == summarise(rows)["success_rate"]
-        assert run["paired_with_follower"]["success_rate_diff"] == pytest.approx(
-            paired(rows, follower)["success_rate_diff"])
+        rows = read_rows(root / "eval" / f"{name}__{est}__d{lv}.csv")
+        assert len(rows) == 100 and run["success_rate"] == summarise(rows)["success_rate"]
+        ref = root / "eval" / f"follower__{est}__d{lv}.csv"
+        if study == "policy_level2" or ref.exists():  # the level-2 study pairs every run with the follower
+            follower = read_rows(ref)
+            assert [r["world_seed"] for r in rows] == [r["world_seed"] for r in follower]
+            assert run["paired_with_follower"]["success_rate_diff"] == pytest.approx(
+                paired(rows, follower)["success_rate_diff"])
 
 
 def test_every_policy_is_evaluated_on_its_own_estimator_whatever_eval_estimators_says(tmp_path, monkeypatch):
