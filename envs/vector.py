@@ -4,19 +4,48 @@
 **kwargs)`` (also ``LMKF/CarNav-v0``, ``LMKF/PolicyNav-v0``, ``LMKF/CarSensors-v0``) builds a
 :class:`BatchedEnv` of N sub-envs made with the same kwargs as ``gym.make``. It drives the
 sub-envs' own code (the same :class:`envs.task.NavigationTask` and observers as the single env:
-no second copy of reward, observation or termination logic); what it batches is the physics.
-Each step::
+no second copy of reward, observation or termination logic). Each step, every sub-env i runs its
+step::
 
-    for every car:   env.step_begin(action_i)        # action check, steering rate, controls
-    all cars at once: env.step_physics()             # MuJoCo's mj_step, the control period's
-                                                     # substeps, on a pool of ``physics_threads``
-                                                     # threads (mj_step releases the GIL)
-    for every car:   env.step_end(ok_i)              # sensors, task, observer (the estimator)
+    for every car, in this thread:  env.step_begin(action_i)   # action check, steering rate, controls
+    then for every car, threaded:   ok = env.step_physics()    # the control period's mj_step
+                                                                # (releases the GIL)
+                                    env.step_end(ok)           # sensors, task, observer (estimator)
+                                    + its autoreset (SAME_STEP / NEXT_STEP) and the step limit
 
-so sub-env i reset with seed s_i and driven with the same actions gives, bit for bit, what
-``gym.make(id, **kwargs)`` with ``reset(seed=s_i)`` gives (tested, :mod:`tests.envs.test_vector`):
-the physics is the same ``mj_step`` on the same ``MjData``, and every other number comes from
-the same code on the same values.
+the threaded part on ``physics_threads`` threads (this one and a pool's workers; 1: all in this thread), each
+taking the next sub-env from one shared counter when it is free (``dynamic_shares``; False:
+thread t takes sub-envs t, t + k, ...). While one thread runs a car's Python (GIL held), the
+other runs another car's ``mj_step`` (GIL released): what the threads gain is the physics hidden
+behind the Python of other cars; the Python itself runs one thread at a time. Sub-env i writes
+its observation into row i of this step's freshly allocated batch arrays (one ``np.empty`` per
+key: a reused batch breaks SAME_STEP, NOTES.md) and its info into slot i; the infos are batched
+after the join, in index order. So sub-env i reset with seed s_i and driven with the same
+actions gives, bit for bit, what ``gym.make(id, **kwargs)`` with ``reset(seed=s_i)`` gives, with
+any number of threads and whatever their timing (tested, :mod:`tests.envs.test_vector`): each
+number comes from the same code on the same values of one sub-env. A bad action is refused by its
+sub-env's ``step_begin`` before any car has stepped (the lowest index's, as SyncVectorEnv; the
+sub-envs before it have taken their steering command). An exception in the threaded part (a bug:
+the envs raise none on valid actions) does not stop the other sub-envs; the lowest index's is
+raised once all have run, whatever the threads' timing, and the batch must then be reset.
+``info["estimator_ms"]`` (``timing_info=True``) is wall time, so with threads it includes the
+waits for the GIL held by another sub-env's Python.
+
+Thread safety (checked 2026-12-25 on models, lmkf, envs, agents): the sub-envs share no mutable
+state. Each has its own ``MjModel`` and ``MjData`` (:class:`envs.physics.CarPhysics` compiles its
+own; a new world moves that model's tree geoms), world sampler, random generators (its
+``np_random`` and :mod:`envs.seeding` streams), estimator and renderer (``render`` is called
+only from the caller's thread, never during a step). No module keeps a cache or mutable global
+(no ``lru_cache``/``functools.cache``, no module-level dict or list written at run time, no class
+attribute assigned at run time); the one lazily set global, ``lmkf.blas_threads._setter``, gets
+the same value from any thread. ``numpy.errstate`` is per thread (a context variable in numpy
+2.x: checked); ``warnings.catch_warnings`` is process-wide and not thread safe, and only
+``lmkf.metrics.rmse_per_step`` (offline, never in a step) uses it.
+:func:`lmkf.blas_threads.single_threaded` limits OpenBLAS per calling thread
+(``openblas_set_num_threads_local``). In the batched env itself, sub-env i writes only slot i
+of the step's arrays and lists (``dict`` and ``list`` item writes are atomic under the GIL).
+A change to those modules that adds shared state breaks this (the threaded equivalence tests
+would then fail only by chance: keep them free of it).
 
 ``mujoco.rollout.Rollout(nthread=2)`` (one pooled model per world) was measured as the other way
 to step all cars in one GIL-releasing call (docs/envs.md, "The batched env"): it restarts every
@@ -59,11 +88,16 @@ class BatchedEnv(VectorEnv):
         or an env with its ``step_begin`` / ``step_physics`` / ``step_end`` phases).
     autoreset_mode : ``gymnasium.vector.AutoresetMode`` NEXT_STEP (default), SAME_STEP or
         DISABLED, or its value as a string.
-    physics_threads : threads stepping the physics (default 2, the machine's cores; 1 steps
-        them in this thread). More threads than cars are not started.
+    physics_threads : threads stepping the sub-envs, this one included (default 2, the
+        machine's cores; 1 steps them all in this thread). More threads than sub-envs are not
+        started.
     max_episode_steps : a step limit per episode (truncation, as ``gym.make``'s TimeLimit).
     copy : return copies of the batched observation (as SyncVectorEnv's ``copy``).
     """
+
+    #: how the sub-envs are shared among the threads: True, each thread takes the next sub-env
+    #: from one counter when it is free; False, thread t steps sub-envs t, t + k, t + 2k, ...
+    dynamic_shares = True
 
     def __init__(self, env_fns, *, autoreset_mode=AutoresetMode.NEXT_STEP, physics_threads: int = 2,
                  max_episode_steps: int | None = None, copy: bool = True):
@@ -92,41 +126,63 @@ class BatchedEnv(VectorEnv):
         self.copy = bool(copy)
         self.max_episode_steps = max_episode_steps
         n_threads = min(physics_threads, self.num_envs)
-        self._pool = ThreadPoolExecutor(n_threads) if n_threads > 1 else None
+        # this thread runs one share itself: the pool has the other n_threads - 1 workers
+        self._pool = ThreadPoolExecutor(n_threads - 1) if n_threads > 1 else None
         self._n_threads = n_threads
-        self._ok = np.ones(self.num_envs, dtype=bool)
         self._observations = create_empty_array(self.single_observation_space, n=self.num_envs)
         space = self.single_observation_space
-        self._flat_keys = ([(key, sub.dtype) for key, sub in space.items()]
+        self._flat_keys = ([(key, sub.shape, sub.dtype) for key, sub in space.items()]
                            if isinstance(space, gym.spaces.Dict)
                            and all(isinstance(sub, gym.spaces.Box) for sub in space.values()) else None)
         self._env_obs = [None] * self.num_envs
-        self._rewards = np.zeros(self.num_envs, dtype=np.float64)
-        self._terminations = np.zeros(self.num_envs, dtype=np.bool_)
-        self._truncations = np.zeros(self.num_envs, dtype=np.bool_)
         self._autoreset_envs = np.zeros(self.num_envs, dtype=np.bool_)
         self._elapsed = np.zeros(self.num_envs, dtype=np.int64)
 
-    # -- the physics of every car ---------------------------------------------------------------
-    @staticmethod
-    def _step_share(envs) -> list:
-        return [env.step_physics() for env in envs]
+    # -- stepping the sub-envs ------------------------------------------------------------------
+    def _run(self, fn) -> None:
+        """``fn(i)`` for every sub-env i: in this thread, or on this thread and the pool's
+        workers (module docstring). An exception of a sub-env does not stop the others: the
+        one of the lowest index is raised once all have run, whatever the threads' timing."""
+        n = self.num_envs
+        errors = {}
 
-    def _physics(self, stepping) -> np.ndarray:
-        """Step the physics of the sub-envs marked in ``stepping``; their ok flags."""
-        ok = self._ok
+        def guarded(i):
+            try:
+                fn(i)
+            except Exception as e:   # noqa: BLE001  (raised below, after the join)
+                errors[i] = e
         if self._pool is None:
-            for i in np.flatnonzero(stepping).tolist():
-                ok[i] = self.envs[i].step_physics()
-            return ok
-        n = self._n_threads
-        idx = np.flatnonzero(stepping)
-        shares = [[self.envs[i] for i in idx[t::n]] for t in range(n)]
-        for t, res in enumerate(self._pool.map(self._step_share, shares)):
-            ok[idx[t::n]] = res
-        return ok
+            for i in range(n):
+                guarded(i)
+        else:
+            if self.dynamic_shares:
+                order = iter(range(n))          # next() on it is atomic under the GIL
+
+                def share(_):
+                    for i in order:
+                        guarded(i)
+            else:
+                k = self._n_threads
+
+                def share(t):
+                    for i in range(t, n, k):
+                        guarded(i)
+            futures = [self._pool.submit(share, t) for t in range(1, self._n_threads)]
+            share(0)
+            for f in futures:
+                f.result()
+        if errors:
+            raise errors[min(errors)]
 
     # -- batching the sub-envs' outputs ----------------------------------------------------------
+    def _fresh_rows(self) -> list:
+        """(key, np.empty((N,) + shape, dtype)) per key of a flat Dict-of-Boxes observation
+        space (every env here), the rows filled by the sub-envs; [] for other spaces."""
+        if self._flat_keys is None:
+            return []
+        n = self.num_envs
+        return [(key, np.empty((n,) + shape, dtype)) for key, shape, dtype in self._flat_keys]
+
     def _batched_obs(self):
         """The sub-envs' observations as one batch of fresh arrays (NOTES.md: reusing one batch
         breaks SAME_STEP): what ``concatenate`` into the batch space gives (same values and
@@ -135,7 +191,7 @@ class BatchedEnv(VectorEnv):
         obs = self._env_obs
         if self._flat_keys is not None:
             out = {}
-            for key, dtype in self._flat_keys:
+            for key, _, dtype in self._flat_keys:
                 a = np.array([o[key] for o in obs])
                 out[key] = a if a.dtype == dtype else a.astype(dtype)
             return out
@@ -193,8 +249,6 @@ class BatchedEnv(VectorEnv):
                                  f"got {mask!r}")
             if not mask.any():
                 raise ValueError("options['reset_mask'] must contain at least one True value")
-            self._terminations[mask] = False
-            self._truncations[mask] = False
             self._autoreset_envs[mask] = False
             infos = {}
             for i in np.flatnonzero(mask).tolist():
@@ -202,8 +256,6 @@ class BatchedEnv(VectorEnv):
                 self._elapsed[i] = 0
                 infos = self._add_info(infos, info, i)
             return self._batched_obs(), infos
-        self._terminations[:] = False
-        self._truncations[:] = False
         self._autoreset_envs[:] = False
         self._elapsed[:] = 0
         env_infos = []
@@ -223,40 +275,53 @@ class BatchedEnv(VectorEnv):
             raise ValueError(f"autoreset_mode DISABLED: sub-envs {np.flatnonzero(self._autoreset_envs).tolist()} "
                              "ended; reset them first (reset(options={'reset_mask': mask}))")
         resetting = (self._autoreset_envs.tolist() if mode == AutoresetMode.NEXT_STEP else [False] * n)
-        envs = self.envs
-        for i, env in enumerate(envs):
-            if not resetting[i]:
-                env.step_begin(actions[i])
-        ok = self._physics(~np.array(resetting, dtype=bool)).tolist()
-        infos = {}
-        env_obs = self._env_obs
-        env_infos = [None] * n
-        rewards, terms, truncs = [0.0] * n, [False] * n, [False] * n
-        elapsed = self._elapsed
+        envs, env_obs, elapsed = self.envs, self._env_obs, self._elapsed
         limit = self.max_episode_steps
         same_step = mode == AutoresetMode.SAME_STEP
-        for i, env in enumerate(envs):
+        # this step's outputs, fresh (NOTES.md: a reused batch breaks SAME_STEP); sub-env i
+        # writes only its own slot i, so no two threads write the same memory
+        rows = self._fresh_rows()
+        rewards = np.zeros(n, dtype=np.float64)
+        terms = np.zeros(n, dtype=np.bool_)
+        truncs = np.zeros(n, dtype=np.bool_)
+        env_infos = [None] * n
+        finals = [None] * n
+
+        # the actions first, on this thread, in index order: a bad one is refused (by its
+        # sub-env's own check) before any sub-env has stepped
+        for i in range(n):
+            if not resetting[i]:
+                envs[i].step_begin(actions[i])
+
+        def step_one(i):
+            env = envs[i]
             if resetting[i]:
-                env_obs[i], info = env.reset()
+                obs, info = env.reset()
                 elapsed[i] = 0
             else:
-                obs, r, term, trunc, info = env.step_end(ok[i])
+                obs, r, term, trunc, info = env.step_end(env.step_physics())
                 elapsed[i] += 1
                 if limit is not None and elapsed[i] >= limit:
                     trunc = True
-                env_obs[i], rewards[i], terms[i], truncs[i] = obs, r, term, trunc
+                rewards[i], terms[i], truncs[i] = r, term, trunc
                 if same_step and (term or trunc):
-                    infos = self._add_info(infos, {"final_obs": obs, "final_info": info}, i)
-                    env_obs[i], info = env.reset()
+                    finals[i] = {"final_obs": obs, "final_info": info}
+                    obs, info = env.reset()
                     elapsed[i] = 0
+            env_obs[i] = obs
             env_infos[i] = info
+            for key, batch in rows:
+                batch[i] = obs[key]
+
+        self._run(step_one)
+        infos = {}
+        for i, final in enumerate(finals):
+            if final is not None:
+                infos = self._add_info(infos, final, i)
         infos = self._batched_infos(infos, env_infos)
-        self._rewards = np.array(rewards, dtype=np.float64)
-        self._terminations = np.array(terms, dtype=np.bool_)
-        self._truncations = np.array(truncs, dtype=np.bool_)
-        self._autoreset_envs = self._terminations | self._truncations
-        return (self._batched_obs(), self._rewards.copy(), self._terminations.copy(),
-                self._truncations.copy(), infos)
+        self._autoreset_envs = terms | truncs
+        obs = dict(rows) if self._flat_keys is not None else self._batched_obs()
+        return obs, rewards, terms, truncs, infos
 
     def render(self):
         return tuple(env.render() for env in self.envs)

@@ -9,8 +9,9 @@ machine's load hits every row alike):
 * **batched env** at N = 1, 4, 16, 64: ``gym.make_vec("LMKF/CarSlamNav-v0", num_envs=N,
   vectorization_mode="vector_entry_point", ...)`` with the same kwargs, one follower per sub-env;
   printed as *not available* while that id registers no ``vector_entry_point`` (nothing else is
-  put in its place). Beside it, for reference, gymnasium's ``SyncVectorEnv`` of N single envs
-  (a Python loop: what batching has to beat);
+  put in its place). Beside it the same batched env with ``physics_threads=1`` (every sub-env
+  stepped in this thread: what the two threads gain) and, for reference, gymnasium's
+  ``SyncVectorEnv`` of N single envs (a Python loop: what batching has to beat);
 * **physics ceiling** at the same N: the N cars of N level-1 worlds (the same pooled models the
   envs step) advanced by ``mujoco.rollout.Rollout(nthread=2)`` one control period (10 MuJoCo
   steps) per call with fixed controls (2 m/s, 0.15 rad: circles of about 17 m radius, inside the
@@ -95,15 +96,19 @@ def native_available() -> bool:
 
 
 def make_vector(n: int, mode: str):
-    """``n`` CarSlamNav (lmkf, level 1) sub-envs: the native batched env or SyncVectorEnv."""
+    """``n`` CarSlamNav (lmkf, level 1) sub-envs: the native batched env (``native``: its default
+    2 threads; ``native1``: ``physics_threads=1``) or SyncVectorEnv (``sync``)."""
     # deferred: loads gymnasium, kept out of the command's parser
     import gymnasium as gym
 
     import lmkf_gym.envs  # noqa: F401
 
-    if mode == "native":
+    if mode in ("native", "native1"):
+        threads = {"physics_threads": 1} if mode == "native1" else {}
         return gym.make_vec("LMKF/CarSlamNav-v0", num_envs=n, vectorization_mode="vector_entry_point",
-                            estimator="lmkf", **_kw())
+                            estimator="lmkf", **threads, **_kw())
+    if mode != "sync":
+        raise ValueError(f"mode must be 'native', 'native1' or 'sync', got {mode!r}")
     return gym.make_vec("LMKF/CarSlamNav-v0", num_envs=n, vectorization_mode="sync", vector_kwargs={"copy": False},
                         estimator="lmkf", **_kw())
 
@@ -185,12 +190,13 @@ def ceiling_rates(n: int, steps: int, repeats: int = 1) -> dict:
             "moved_m": moved, "rollout_vs_loop_m": apart}
 
 
-def measure(steps: int = 2000, repeats: int = 2, ns=NS, ppo_steps: int = 8192, rss_steps: int = 2000) -> dict:
-    """Every row of the module docstring (``ppo_steps=0`` skips PPO)."""
+def measure(steps: int = 2000, repeats: int = 2, ns=NS, ppo_steps: int = 8192, rss_steps: int = 2000,
+            rss_n: int = 64) -> dict:
+    """Every row of the module docstring (``ppo_steps=0`` skips PPO; RSS at ``rss_n`` sub-envs)."""
     native = native_available()
     out = {"difficulty": DIFFICULTY, "steps": steps, "repeats": repeats, "native_available": native,
            "cpu_count": os.cpu_count(), "load_avg_start": os.getloadavg()[0]}
-    rows = ("single", "batched", "sync", "ceiling", "loop")
+    rows = ("single", "batched", "serial", "sync", "ceiling", "loop")
     wall = {r: {} for r in rows}  # row -> {N: best steps per wall second}
     cpu = {r: {} for r in rows}   # row -> {N: best steps per CPU second of this process}
 
@@ -203,6 +209,7 @@ def measure(steps: int = 2000, repeats: int = 2, ns=NS, ppo_steps: int = 8192, r
         for n in ns:
             if native:
                 vecs[("native", n)] = make_vector(n, "native")
+                vecs[("native1", n)] = make_vector(n, "native1")
             if n <= 16:
                 vecs[("sync", n)] = make_vector(n, "sync")
         for _ in range(repeats):  # interleaved rounds: every row sees the same machine
@@ -210,6 +217,7 @@ def measure(steps: int = 2000, repeats: int = 2, ns=NS, ppo_steps: int = 8192, r
             for n in ns:
                 if native:
                     keep("batched", n, vector_rate(vecs[("native", n)], n, steps))
+                    keep("serial", n, vector_rate(vecs[("native1", n)], n, steps))
                 if ("sync", n) in vecs:
                     keep("sync", n, vector_rate(vecs[("sync", n)], n, steps))
                 c = ceiling_rates(n, steps)
@@ -220,16 +228,19 @@ def measure(steps: int = 2000, repeats: int = 2, ns=NS, ppo_steps: int = 8192, r
             v.close()
     single = wall["single"][1]
     out.update(single_steps_per_s=single, batched_steps_per_s=wall["batched"] if native else None,
+               batched_1thread_steps_per_s=wall["serial"] if native else None,
                sync_vector_steps_per_s=wall["sync"], ceiling_steps_per_s=wall["ceiling"],
                mj_step_loop_steps_per_s=wall["loop"],
                cpu_steps_per_s={"single": cpu["single"][1], "batched": cpu["batched"] if native else None,
+                                "batched_1thread": cpu["serial"] if native else None,
                                 "sync": cpu["sync"], "ceiling": cpu["ceiling"], "loop": cpu["loop"]})
     if native and 16 in wall["batched"]:
         out["batched16_over_single"] = wall["batched"][16] / single
         out["batched16_over_ceiling"] = wall["batched"][16] / wall["ceiling"][16]
         out["cpu_batched16_over_single"] = cpu["batched"][16] / cpu["single"][1]
         out["cpu_batched16_over_ceiling"] = cpu["batched"][16] / cpu["ceiling"][16]
-    out["rss_mib"] = rss_at(64, rss_steps) if native else None
+        out["batched16_over_1thread"] = wall["batched"][16] / wall["serial"][16]
+    out["rss_mib"] = rss_at(rss_n, rss_steps) if native else None
     if ppo_steps:
         out["ppo"] = {"subproc": measure_ppo(DIFFICULTY, ppo_steps, 2, "subproc"),
                       "batched": measure_ppo(DIFFICULTY, ppo_steps, BATCHED_ENVS, "batched")}  # train's default
@@ -285,26 +296,31 @@ def report(res: dict) -> str:
     if not res["native_available"]:
         lines.append("  batched env: NOT AVAILABLE (LMKF/CarSlamNav-v0 registers no vector_entry_point in this "
                      "checkout); no batched row, ratio or RSS is reported")
-    lines.append(f"  {'N':>4}  {'batched':>10}{'vs one':>8}{'vs ceil':>9}  {'SyncVectorEnv':>14}{'vs one':>8}"
-                 f"  {'ceiling':>10}  {'mj_step loop':>13}")
+    lines.append(f"  {'N':>4}  {'batched':>10}{'vs one':>8}{'vs ceil':>9}  {'1 thread':>9}{'gain':>6}"
+                 f"  {'SyncVectorEnv':>14}{'vs one':>8}  {'ceiling':>10}  {'mj_step loop':>13}")
     for n in sorted(res["ceiling_steps_per_s"]):
         b = (res["batched_steps_per_s"] or {}).get(n)
+        b1 = (res.get("batched_1thread_steps_per_s") or {}).get(n)
         s = res["sync_vector_steps_per_s"].get(n)
         c, lp = res["ceiling_steps_per_s"][n], res["mj_step_loop_steps_per_s"][n]
         bcol = f"{b:>10.0f}{b / single:>8.2f}{b / c:>9.2f}" if b else f"{'n/a':>10}{'':>8}{'':>9}"
+        tcol = f"{b1:>9.0f}{b / b1:>6.2f}" if b and b1 else f"{'n/a':>9}{'':>6}"
         scol = f"{s:>14.0f}{s / single:>8.2f}" if s else f"{'-':>14}{'':>8}"
-        lines.append(f"  {n:>4}  {bcol}  {scol}  {c:>10.0f}  {lp:>13.0f}")
-    lines.append("  (steps/s = env steps, or car control steps for the ceiling, per wall second; ceiling: "
+        lines.append(f"  {n:>4}  {bcol}  {tcol}  {scol}  {c:>10.0f}  {lp:>13.0f}")
+    lines.append("  (steps/s = env steps, or car control steps for the ceiling, per wall second; batched: its "
+                 "default 2 threads; 1 thread: physics_threads=1, gain = batched over it; ceiling: "
                  "mujoco.rollout, 2 threads, fixed controls, no sensors or estimator)")
     if res.get("batched16_over_single") is not None:
         lines.append(f"  batched N=16: {res['batched16_over_single']:.2f}x one env "
                      f"({_verdict(res['batched16_over_single'], 3.0, 4.0)}), "
                      f"{100 * res['batched16_over_ceiling']:.0f} % of the ceiling "
-                     f"({'meets' if res['batched16_over_ceiling'] >= 0.6 else 'MISSES'} the 60 % target)")
+                     f"({'meets' if res['batched16_over_ceiling'] >= 0.6 else 'MISSES'} the 60 % target); "
+                     f"the 2 threads gain {res['batched16_over_1thread']:.2f}x over 1")
     if res.get("cpu_batched16_over_single") is not None:
         c = res["cpu_steps_per_s"]
         lines.append(f"  in CPU time of this process (what the run costs, whatever the load): one env "
-                     f"{c['single']:.0f}, batched N=16 {c['batched'][16]:.0f} ({res['cpu_batched16_over_single']:.2f}x), "
+                     f"{c['single']:.0f}, batched N=16 {c['batched'][16]:.0f} ({res['cpu_batched16_over_single']:.2f}x; "
+                     f"1 thread {c['batched_1thread'][16]:.0f}), "
                      f"ceiling N=16 {c['ceiling'][16]:.0f} steps per CPU-second "
                      f"({100 * res['cpu_batched16_over_ceiling']:.0f} %)")
     if res.get("rss_mib"):

@@ -107,10 +107,12 @@ BATCH = 4
 def test_the_batched_env_keeps_memory_flat_through_steps_and_autoresets():
     """The native batched env (envs.vector.BatchedEnv, 4 CarSlamNav sub-envs on level-0 random
     worlds: episodes of 500-750 steps, so the window holds several autoresets into new worlds),
-    one follower per sub-env, after a warm-up in which every sub-env finished an episode: the
-    RSS slope per 1,000 env steps is within the single env's bound."""
+    on its threaded path (physics_threads=2: two threads each running whole sub-env steps and
+    their autoresets), one follower per sub-env, after a warm-up in which every sub-env
+    finished an episode: the RSS slope per 1,000 env steps is within the single env's bound."""
     venv = gym.make_vec("LMKF/CarSlamNav-v0", num_envs=BATCH, vectorization_mode="vector_entry_point",
-                        scenario="random", difficulty=0)
+                        scenario="random", difficulty=0, physics_threads=2)
+    assert venv.unwrapped._n_threads == 2
     followers = [EstimateFollower(2.0) for _ in range(BATCH)]
     obs, _ = venv.reset(seed=0)
 

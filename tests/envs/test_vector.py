@@ -8,6 +8,7 @@ from gymnasium.vector import AutoresetMode
 
 import lmkf_gym.envs  # noqa: F401  (registers the ids)
 from lmkf_gym.envs import VECTOR_ENTRY_POINTS
+from lmkf_gym.envs.car_nav import CarSlamNavEnv
 from lmkf_gym.envs.vector import BatchedEnv
 
 
@@ -191,5 +192,80 @@ def test_each_step_returns_fresh_arrays_shared_with_no_sub_env_or_earlier_step()
                 for b in arrays[i + 1:]:
                     assert not np.shares_memory(a, b)
             prev = obs
+    finally:
+        venv.close()
+
+
+class _Interleaved(BatchedEnv):
+    dynamic_shares = False
+
+
+def _row(x, i):
+    """Sub-env i's part of a vector env's output (obs, rewards, ..., infos) as a batch of one:
+    arrays sliced to [i:i+1], info keys whose ``_key`` mask is False at i dropped."""
+    if isinstance(x, tuple):
+        return tuple(_row(v, i) for v in x)
+    if isinstance(x, dict):
+        out = {}
+        for k, v in x.items():
+            if k.startswith("_") and k[1:] in x:
+                continue
+            mask = x.get(f"_{k}")
+            if mask is not None:
+                if not mask[i]:
+                    continue
+                out[f"_{k}"] = mask[i:i + 1]
+            out[k] = _row(v, i)
+        return out
+    return x[i:i + 1]
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP], ids=lambda m: m.value)
+@pytest.mark.parametrize("cls", [BatchedEnv, _Interleaved], ids=["dynamic", "interleaved"])
+def test_two_threads_step_whole_sub_envs_each_as_if_alone(cls, mode):
+    """physics_threads=2 at N = 5 (two threads each running whole sub-env steps, resets
+    included), 70 steps with autoresets: sub-env i's row of every output equals, bit for bit,
+    what gym.make with reset(seed=11 + i) gives when run ALONE, all its steps before the next
+    sub-env's first: so no two sub-envs share state that changes a number, and every thread
+    writes its sub-env's row and no other, whatever the threads' timing."""
+    env_id, n, steps = "LMKF/CarSlamNav-v0", 5, 70
+    kw = dict(estimator="lmkf", scenario="random", difficulty=0, time_limit_s=3.0)
+    rng = np.random.default_rng(3)
+    venv = cls([lambda: CarSlamNavEnv(**kw)] * n, autoreset_mode=mode, physics_threads=2)
+    assert venv._n_threads == 2
+    acts = [_actions(venv.single_action_space, rng, n) for _ in range(steps)]
+    alone = []
+    for i in range(n):                   # sub-env i alone: a vector env of one gym.make env
+        ref = gym.vector.SyncVectorEnv([lambda: gym.make(env_id, **kw)], autoreset_mode=mode)
+        alone.append([_row(ref.reset(seed=11 + i), 0)] + [_row(ref.step(a[i:i + 1]), 0) for a in acts])
+        ref.close()
+    try:
+        outs = [venv.reset(seed=11)] + [venv.step(a) for a in acts]
+        ends = 0
+        for k, out in enumerate(outs):
+            for i in range(n):
+                _same(_row(out, i), alone[i][k], f"step {k - 1} sub-env {i}")
+            if k:
+                ends += int(np.sum(out[2] | out[3]))
+        assert ends >= 2 * n, ends
+    finally:
+        venv.close()
+
+
+def test_a_bad_action_is_refused_before_any_sub_env_steps():
+    """Bad actions of sub-envs 2 (speed NaN) and 3 (steering inf), two threads: sub-env 2's
+    error every time, no sub-env advanced; the next step with good actions goes on."""
+    venv = gym.make_vec("LMKF/CarNav-v0", num_envs=4, vectorization_mode="vector_entry_point", physics_threads=2)
+    try:
+        venv.reset(seed=0)
+        good = np.tile([1.0, 0.0], (4, 1))
+        bad = good.copy()
+        bad[2, 0], bad[3, 1] = np.nan, np.inf
+        for _ in range(5):
+            with pytest.raises(ValueError, match=r"action\[0\] \(speed\) must be finite"):
+                venv.step(bad)
+            assert venv.unwrapped._elapsed.tolist() == [0, 0, 0, 0]
+        _, _, _, _, info = venv.step(good)
+        assert venv.unwrapped._elapsed.tolist() == [1, 1, 1, 1] and np.all(info["time_s"] > 0)
     finally:
         venv.close()

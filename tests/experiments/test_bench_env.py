@@ -96,6 +96,22 @@ def test_bench_env_batched_reports_every_row_and_says_when_the_batched_env_is_mi
     assert c["moved_m"] > 0.5 and c["rollout_vs_loop_m"] < 1e-9
 
 
+def test_bench_env_batched_reports_the_batched_rows_beside_one_thread():
+    """A tiny run with the batched env (N = 1, 2; no PPO; RSS at N = 2): the batched row at its
+    2 threads and at 1 thread for every N, the gain column and RSS in the report."""
+    from lmkf_gym.experiments.bench import batched_env
+
+    res = batched_env.measure(steps=8, repeats=1, ns=(1, 2), ppo_steps=0, rss_steps=4, rss_n=2)
+    assert set(res["batched_steps_per_s"]) == set(res["batched_1thread_steps_per_s"]) == {1, 2}
+    assert all(v > 0 for v in res["batched_1thread_steps_per_s"].values())
+    assert res["cpu_steps_per_s"]["batched_1thread"][2] > 0
+    assert res["rss_mib"]["n"] == 2 and res["rss_mib"]["stepped"] > res["rss_mib"]["before"] > 0
+    text = batched_env.report(res)
+    assert "1 thread" in text and "gain" in text and "RSS at N=2" in text and "n/a" not in text
+    with pytest.raises(ValueError, match="mode must be"):
+        batched_env.make_vector(1, "threads")
+
+
 def test_bench_env_batched_verdicts_compare_with_the_targets():
     from lmkf_gym.experiments.bench.batched_env import _verdict
 
