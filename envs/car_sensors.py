@@ -16,7 +16,7 @@ from lmkf_gym.envs.render import CAR_RGBA, Overlay, draw_car, draw_legend, marke
 from lmkf_gym.envs.seeding import EpisodeSeeds
 from lmkf_gym.envs.sensors import LandmarkSensor, Lidar, LidarTreeDetector
 from lmkf_gym.envs.worlds import WorldSampler
-from lmkf_gym.lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
+from lmkf_gym.lmkf.noise import NoiseConfig, noisy_control_floats, noisy_detections
 from lmkf_gym.models.car import CarParams
 from lmkf_gym.lmkf.validation import real_number
 from lmkf_gym.models.scenarios import load_scenario
@@ -68,7 +68,7 @@ class CarSensorsEnv(gym.Env):
     landmark). Each control step (``noise.control_period_s``, 0.1 s by default) the action is
     applied and the physics advances ``control_period_s / timestep_s`` MuJoCo steps
     (10 at the defaults). The observation holds the readings of the step, with noise drawn from
-    ``self.np_random`` by :func:`lmkf.noise.noisy_controls` / :func:`lmkf.noise.noisy_detections`
+    ``self.np_random`` by :func:`lmkf.noise.noisy_controls` (its float path) / :func:`lmkf.noise.noisy_detections`
     (the one noise implementation, shared with log replay). There is no task: the reward is 0
     and the episode never terminates (see ``LMKF/CarNav-v0`` for the navigation task).
 
@@ -368,6 +368,20 @@ class CarSensorsEnv(gym.Env):
         return obs, 0.0, False, info["sim_unstable"], info
 
     def _check_action(self, action):
+        if type(action) is np.ndarray and action.shape == (2,) and action.dtype.char == "d":
+            v, G = action.tolist()   # float64 already (what the spaces and the learners give)
+        else:
+            v, G = self._action_floats(action)
+        if not math.isfinite(v):
+            raise ValueError(f"action[0] (speed) must be finite, got {v!r}")
+        if not math.isfinite(G):
+            raise ValueError(f"action[1] (steering) must be finite, got {G!r}")
+        lo, hi = self._lo, self._hi
+        return min(max(v, lo[0]), hi[0]), min(max(G, lo[1]), hi[1])
+
+    @staticmethod
+    def _action_floats(action):
+        """Any action as its 2 Python floats, else ValueError (dtype and shape named)."""
         a = np.asarray(action)
         if a.dtype.kind not in "iuf":   # complex, bool, str, object: refused, not cast with a warning
             raise ValueError(f"action must be 2 real numbers [speed, steering], got dtype {a.dtype}: {action!r}")
@@ -376,13 +390,7 @@ class CarSensorsEnv(gym.Env):
             a = a.reshape(-1)
             if a.shape != (2,):
                 raise ValueError(f"action must have 2 elements [speed, steering], got shape {np.shape(action)}")
-        v, G = a.tolist()
-        if not math.isfinite(v):
-            raise ValueError(f"action[0] (speed) must be finite, got {v!r}")
-        if not math.isfinite(G):
-            raise ValueError(f"action[1] (steering) must be finite, got {G!r}")
-        lo, hi = self._lo, self._hi
-        return min(max(v, lo[0]), hi[0]), min(max(G, lo[1]), hi[1])
+        return a.tolist()
 
     # -- sensing --------------------------------------------------------------------------
     def _observe(self, unstable: bool):
@@ -402,7 +410,7 @@ class CarSensorsEnv(gym.Env):
             speed, G, heading, v_rear, pose = 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0)
         rng = self.seeds.noise_rng
         noise = self.noise
-        m_v, m_G, m_h = noisy_controls(speed, G, heading, noise, rng)
+        m_v, m_G, m_h = noisy_control_floats(speed, G, heading, noise, rng)
         epoch = self._k % self.steps_per_observation == 0
         det_range = self._zeros_f.copy()
         det_bearing = self._zeros_f.copy()
@@ -444,9 +452,9 @@ class CarSensorsEnv(gym.Env):
         # noise-free readings, turned into a SensorReadings only when asked for
         self._clean = (speed, G, heading, v_rear, pose, epoch, r, b, ids, clean_scan, collision)
         obs = {
-            "speed": np.array([float(m_v)]),
-            "steering": np.array([float(m_G)]),
-            "heading": np.array([float(m_h)]),
+            "speed": np.array([m_v]),
+            "steering": np.array([m_G]),
+            "heading": np.array([m_h]),
             "det_range": det_range,
             "det_bearing": det_bearing,
             "det_id": det_id,

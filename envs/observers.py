@@ -17,7 +17,9 @@ value and calls the same two methods::
     obs, info = observer.reset(setup, raw, info)      # raw, info: of the reset
     obs, info = observer.step(raw, info)              # every step
 
-``observer.failed`` (a class or instance attribute) tells the task to truncate the episode.
+``info`` is the step's own dict, fresh from the env: an observer adds its keys to it in place
+and returns it. ``observer.failed`` (a class or instance attribute) tells the task to truncate
+the episode.
 """
 
 from __future__ import annotations

@@ -27,6 +27,7 @@ Noise-free sensor values (the "readings" of one control step)
 from __future__ import annotations
 
 import math
+import operator
 
 import mujoco
 import numpy as np
@@ -102,6 +103,12 @@ class CarPhysics:
         self._D = float(self.params.wheelbase_m)
         self._half_track = 0.5 * float(self.params.track_m)
         self._radius = float(self.params.wheel_radius_m)
+        self._track = 2.0 * self._half_track
+        # the sensordata entries readings() needs, picked from one list in one call
+        self._pick = operator.itemgetter(
+            self._i_steer_l, self._i_steer_r, self._i_wheel_l, self._i_wheel_r, self._i_compass,
+            self._i_compass + 1, self._i_pos, self._i_pos + 1, self._i_quat, self._i_quat + 1, self._i_quat + 2,
+            self._i_quat + 3, self._i_enc_l, self._i_enc_r, self._i_bumper)
         self.reset(scenario.start_pose)
 
     # -- state ------------------------------------------------------------------------
@@ -214,15 +221,13 @@ class CarPhysics:
     def readings(self):
         """Instantaneous noise-free (speed, steering, heading, rear_speed, pose, collision,
         rear_distance), in one pass over sensordata."""
-        sd = self._sd.tolist()
-        G = bicycle_angle(sd[self._i_steer_l], sd[self._i_steer_r], self._D, 2.0 * self._half_track)
-        v_rear = 0.5 * self._radius * (sd[self._i_wheel_l] + sd[self._i_wheel_r])
-        c = self._i_compass
-        heading = heading_from_field(sd[c], sd[c + 1])
-        i, j = self._i_pos, self._i_quat
-        pose = (sd[i], sd[i + 1], yaw_from_quat(sd[j], sd[j + 1], sd[j + 2], sd[j + 3]))
-        s_rear = 0.5 * self._radius * (sd[self._i_enc_l] + sd[self._i_enc_r])
-        return v_rear / math.cos(G), G, heading, v_rear, pose, sd[self._i_bumper] > 0.0, s_rear
+        sl, sr, wl, wr, bx, by, px, py, qw, qx, qy, qz, el, er, bump = self._pick(self._sd.tolist())
+        G = bicycle_angle(sl, sr, self._D, self._track)
+        radius = self._radius
+        v_rear = 0.5 * radius * (wl + wr)
+        pose = (px, py, yaw_from_quat(qw, qx, qy, qz))
+        return (v_rear / math.cos(G), G, heading_from_field(bx, by), v_rear, pose, bump > 0.0,
+                0.5 * radius * (el + er))
 
 
 __all__ = ["CarPhysics", "ackermann_angles", "yaw_from_quat"]

@@ -112,19 +112,23 @@ class Route:
         the best: the result is the full loop's, bit for bit. A NaN or infinite p or distance
         fails every skip test, so then nothing is skipped.
         """
-        segs, bounds, best_d = self._segs, self._bounds, None
+        segs, bounds = self._segs, self._bounds
         margin = SKIP_MARGIN_M + 1e-12 * (abs(px) + abs(py) + self._extent)
-        for j in range(first, last + 1):
-            if best_d is not None:
-                mx, my, h = bounds[j]
-                ex, ey, reach = px - mx, py - my, best_d + h + margin
-                if ex * ex + ey * ey > reach * reach:
-                    continue
+        hypot = math.hypot
+        ax, ay, dx, dy, LL, _ = segs[first]
+        t = ((px - ax) * dx + (py - ay) * dy) / LL
+        t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+        best_j, best_t, best_d = first, t, hypot(ax + t * dx - px, ay + t * dy - py)
+        for j in range(first + 1, last + 1):
+            mx, my, h = bounds[j]
+            ex, ey, reach = px - mx, py - my, best_d + h + margin
+            if ex * ex + ey * ey > reach * reach:
+                continue
             ax, ay, dx, dy, LL, _ = segs[j]
             t = ((px - ax) * dx + (py - ay) * dy) / LL
             t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-            d = math.hypot(ax + t * dx - px, ay + t * dy - py)
-            if best_d is None or d < best_d:
+            d = hypot(ax + t * dx - px, ay + t * dy - py)
+            if d < best_d:
                 best_j, best_t, best_d = j, t, d
         return best_j, self._cum_f[best_j] + best_t * segs[best_j][5], best_d
 
@@ -158,20 +162,24 @@ class RouteTracker:
 
     def update(self, xy):
         """Project ``xy``; returns (progress_m, cross_track_m)."""
-        r = self.route
+        return self.update_xy(float(xy[0]), float(xy[1]))
+
+    def update_xy(self, x: float, y: float):
+        """:meth:`update` at the point (x, y) given as Python floats."""
         cum = self._cum
-        if len(cum) > 1:
+        n = len(cum)
+        if n > 1:
             first = self.segment
             # the segments starting less than lookahead_m past the current one's end
-            last = bisect.bisect_left(cum, cum[first + 1] + self.lookahead_m, first + 1, len(cum) - 1)
+            last = bisect.bisect_left(cum, cum[first + 1] + self.lookahead_m, first + 1, n - 1)
             if last - first < 32:
-                self.segment, self.progress_m, self.cross_track_m = r._project_few(
-                    float(xy[0]), float(xy[1]), first, min(last, len(cum) - 2))
+                self.segment, p, e = self.route._project_few(x, y, first, last if last < n - 2 else n - 2)
             else:
-                self.segment, self.progress_m, self.cross_track_m = r.project(xy, first, last)
+                self.segment, p, e = self.route.project((x, y), first, last)
         else:
-            _, self.progress_m, self.cross_track_m = r.project(xy)
-        return self.progress_m, self.cross_track_m
+            _, p, e = self.route.project((x, y))
+        self.progress_m, self.cross_track_m = p, e
+        return p, e
 
 
 #: arc lengths ahead of the projection at which :class:`RouteGuide` reports route points (m)
@@ -241,6 +249,7 @@ class RouteGuide:
         self.at_waypoint_m, self.at_goal_m = self.switch.at_waypoint_m, self.switch.at_goal_m
         self.lookahead_m = np.asarray(lookahead_m, dtype=float)
         self._lookahead = self.lookahead_m.tolist()
+        self._n_ahead = len(self._lookahead)
         self.set_route(route)
 
     index = property(lambda self: self.switch.index, doc="the current waypoint")
@@ -287,17 +296,18 @@ class RouteGuide:
         if self._shared:
             s_here = tr.progress_m
         elif self._started:
-            s_here, _ = tr.update((x, y))
+            s_here, _ = tr.update_xy(x, y)
         else:
             tr.reset((x, y))
             s_here, self._started = tr.progress_m, True
-        self._ahead = (s_here, tr.segment)  # last_points: the world-frame points, when drawn
+        segment = tr.segment
+        self._ahead = (s_here, segment)  # last_points: the world-frame points, when drawn
         gx, gy = self._goal[0] - x, self._goal[1] - y
         return {
             "waypoint": np.array([math.hypot(dx, dy), bearing]),
-            "waypoints": np.array(self._local_ahead(s_here, tr.segment, x, y, c, s)).reshape(-1, 2),
+            "waypoints": np.array(self._local_ahead(s_here, segment, x, y, c, s)).reshape(self._n_ahead, 2),
             "goal": np.array([c * gx + s * gy, -s * gx + c * gy]),
-            "route_done": np.array([1.0 if self.done else 0.0]),
+            "route_done": np.array([1.0 if self.switch.done else 0.0]),
         }
 
     def _local_ahead(self, s_here: float, segment: int, x: float, y: float, c: float, s: float) -> list:
@@ -311,6 +321,7 @@ class RouteGuide:
             qx, qy = self._pts[0][0] - x, self._pts[0][1] - y
             return [c * qx + s * qy, -s * qx + c * qy] * len(self._lookahead)
         j, ns, out = min(segment, last_seg), -s, []
+        append = out.append
         for a in self._lookahead:
             sa = s_here + a
             if sa > L:
@@ -320,8 +331,8 @@ class RouteGuide:
             ax, ay, ex, ey, c0, seg = segs[j]
             t = (sa - c0) / seg if seg > 0 else 0.0
             qx, qy = ax + t * ex - x, ay + t * ey - y
-            out.append(c * qx + s * qy)
-            out.append(ns * qx + c * qy)
+            append(c * qx + s * qy)
+            append(ns * qx + c * qy)
         return out
 
     @property

@@ -92,6 +92,41 @@ def _psd2_violation(a: float, b: float, c: float, d: float) -> str:
     return ""
 
 
+def _checked_pose_cov(name: str, full) -> float:
+    """Check a 3x3 pose covariance (finite, symmetric within PSD_TOL of its largest entry,
+    smallest eigenvalue of its lower triangle >= -PSD_TOL * max(1, trace)); its heading variance.
+
+    In Python floats, with the decisions of the numpy checks: a finite sum means finite entries,
+    max and abs are exact. ``np.linalg.eigvalsh`` (O(10 us)) runs only when an LDL^T
+    factorisation of the lower triangle has a pivot <= 0: positive pivots make the matrix
+    positive definite up to the factorisation's backward error, O(eps) of its largest entry,
+    so the eigenvalue LAPACK computes (with an error of the same order) is far above
+    -PSD_TOL * max(1, trace), and the check passes as it would have.
+    """
+    if type(full) is not np.ndarray or full.shape != (3, 3) or full.dtype.char != "d":
+        full = _shaped(name, "pose_cov", full, (3, 3))
+    flat = full.ravel().tolist()
+    a00, a01, a02, a10, a11, a12, a20, a21, a22 = flat
+    if not math.isfinite(sum(flat)) and not all(map(math.isfinite, flat)):
+        raise EstimatorFailure(f"{name}.pose_cov is not finite")
+    scale = max(1.0, max(map(abs, flat)))
+    if max(abs(a01 - a10), abs(a02 - a20), abs(a12 - a21)) > PSD_TOL * scale:
+        raise EstimatorFailure(f"{name}.pose_cov is not symmetric")
+    positive = False
+    if a00 > 0.0:
+        m10, m20 = a10 / a00, a20 / a00
+        d1 = a11 - m10 * a10
+        if d1 > 0.0:
+            e21 = a21 - m20 * a10
+            positive = a22 - m20 * a20 - e21 * e21 / d1 > 0.0
+    if not positive:
+        full = np.asarray(full, dtype=float)
+        lam = float(np.linalg.eigvalsh(full)[0])
+        if lam < -PSD_TOL * max(1.0, float(np.trace(full))):
+            raise EstimatorFailure(f"{name}.pose_cov is not positive semi-definite (eigenvalue {lam:.3g})")
+    return a22
+
+
 def _shaped(est_name: str, attr: str, value, shape) -> np.ndarray:
     """``value`` as a float array of ``shape`` (None: any length on that axis), else failure."""
     try:
@@ -275,6 +310,7 @@ class SlamObserver(Observer):
         # estimate_row() when it has one and no heading state (LMKF), and the heading variance
         self._row = None if cls.has_heading_state or not cls.has_estimate_row else est.estimate_row
         self._heading_state = bool(cls.has_heading_state)
+        self._map_fixed = bool(cls.map_fixed_in_predict)
         self._by_id = bool(getattr(getattr(est, "config", None), "known_association", True))
         self._heading_var_cfg = self.heading_var_assumed
         self._lm_rmse = 0.0
@@ -286,26 +322,28 @@ class SlamObserver(Observer):
         self._seen = np.zeros(len(self._true_landmarks), dtype=bool)
         self._mark_seen(info)
         readings = self._readings(raw)
-        ms = self._timed_fuse(raw, readings, predict=False)
+        ms = self._timed_fuse(raw, readings, False)
         self._pending = readings
         return self._observe(readings, info, ms)
 
     def step(self, raw: dict, info: dict):
         """One step: predict with the interval's odometry, then the step's data: (obs, info)."""
-        self._mark_seen(info)
-        readings = self._readings(raw)
-        ms = 0.0 if self._failure else self._timed_fuse(raw, readings, predict=True)
+        if info.get("n_detections") != 0:
+            self._mark_seen(info)
+        readings = (float(raw["speed"][0]), float(raw["steering"][0]), float(raw["heading"][0]))
+        ms = 0.0 if self._failure else self._timed_fuse(raw, readings, True)
         self._pending = readings
         return self._observe(readings, info, ms)
 
-    def _timed_fuse(self, raw, readings, *, predict: bool) -> float:
+    def _timed_fuse(self, raw, readings, predict: bool) -> float:
         """:meth:`_fuse`, a failure kept as the reason; returns the estimator's time (ms)."""
-        t0 = time.perf_counter()
+        clock = time.perf_counter
+        t0 = clock()
         try:
-            self._fuse(raw, readings, predict=predict)
+            self._fuse(raw, readings, predict)
         except EstimatorFailure as exc:
             self._failure = str(exc)
-        return 1e3 * (time.perf_counter() - t0)
+        return 1e3 * (clock() - t0)
 
     def draw(self, scene, _env=None) -> None:
         """The estimate in a scene (a render callback): the estimated pose (blue) with its
@@ -350,7 +388,7 @@ class SlamObserver(Observer):
     def _readings(raw):
         return (float(raw["speed"][0]), float(raw["steering"][0]), float(raw["heading"][0]))
 
-    def _fuse(self, raw, readings, *, predict: bool) -> None:
+    def _fuse(self, raw, readings, predict: bool) -> None:
         """The feeding loop's step (module docstring), then the estimate read and checked.
 
         ``readings`` are the step's (speed, steering, heading) as floats. Reads back the pose,
@@ -358,7 +396,6 @@ class SlamObserver(Observer):
         ``map_fixed_in_predict`` capability says predict leaves the map as is.
         """
         est = self.estimator
-        name = self.estimator_name
         epoch = bool(raw["epoch"][0])
         try:
             if predict:
@@ -379,11 +416,11 @@ class SlamObserver(Observer):
             else:
                 cov = est.position_cov
             full = est.pose_cov if self._heading_state else None
-            read_map = epoch or self._map_means is None or not type(est).map_fixed_in_predict
+            read_map = epoch or self._map_means is None or not self._map_fixed
             if read_map:
                 lm = (est.landmark_ids, est.landmark_means, est.landmark_covs)
         except Exception as exc:  # an estimator bug must end the episode, not the program
-            raise EstimatorFailure(f"{name} raised {type(exc).__name__}: {exc}") from exc
+            raise EstimatorFailure(f"{self.estimator_name} raised {type(exc).__name__}: {exc}") from exc
         pose = self._checked_pose(pose, cov, full)
         if read_map:
             self._map_ids, self._map_means, self._map_covs = self._checked_map(*lm)
@@ -410,16 +447,7 @@ class SlamObserver(Observer):
             raise EstimatorFailure(f"{name} diverged: position variance "
                                    f"{trace:.3g} m^2 > {self.max_position_var_m2:.3g}")
         if full is not None:
-            full = _shaped(name, "pose_cov", full, (3, 3))
-            if not np.all(np.isfinite(full)):
-                raise EstimatorFailure(f"{name}.pose_cov is not finite")
-            scale = max(1.0, float(np.abs(full).max()))
-            if np.abs(full - full.T).max() > PSD_TOL * scale:
-                raise EstimatorFailure(f"{name}.pose_cov is not symmetric")
-            lam = float(np.linalg.eigvalsh(full)[0])
-            if lam < -PSD_TOL * max(1.0, float(np.trace(full))):
-                raise EstimatorFailure(f"{name}.pose_cov is not positive semi-definite (eigenvalue {lam:.3g})")
-            self._heading_var = float(full[2, 2])
+            self._heading_var = _checked_pose_cov(name, full)
         else:
             self._heading_var = self._heading_var_cfg
         self._pose, self._cov = pose, cov  # Python floats: [x, y, theta], (P_xx, P_xy, P_yx, P_yy)
@@ -467,8 +495,7 @@ class SlamObserver(Observer):
         return landmark_errors(ids, means, self._true_landmarks, by_id=False, true_ids=seen).rmse_m
 
     def _observe(self, readings, info, ms):
-        info = dict(info)
-        true_pose = info["true_pose"]
+        true_pose = info["true_pose"]   # the step's info, fresh from the env: its keys added in place
         info["estimator_failed"] = bool(self._failure)
         info["estimator_failure"] = self._failure
         self.estimator_seconds += 1e-3 * ms
@@ -507,7 +534,7 @@ class SlamObserver(Observer):
             m = len(near)
             R = np.array([[c, -s], [s, c]])
             rel = (d_near @ R).ravel()                                         # rows R^T (l - p)
-            rel_cov = (R.T @ self._map_covs[near] @ R).ravel()                 # R^T C R
+            rel_cov = (R.T @ self._map_covs.take(near, axis=0) @ R).ravel()    # R^T C R
         if n >= k:  # k landmarks mapped: the products are the (fresh) keys
             lm, lm_cov, mask = rel, rel_cov, self._all_k.copy()
         else:
@@ -547,14 +574,19 @@ class SlamObserver(Observer):
         differently (numpy sorts it last), hence the fallback; a NaN term makes the sum of
         these non-negative terms NaN.
         """
-        if self._map_xy is None:
-            self._map_xy = self._map_means.tolist()
-        d = [(mx - x, my - y) for mx, my in self._map_xy]
-        dist2 = [dx * dx + dy * dy for dx, dy in d]
+        xy = self._map_xy
+        if xy is None:
+            xy = self._map_xy = self._map_means.tolist()
+        dist2 = [(mx - x) * (mx - x) + (my - y) * (my - y) for mx, my in xy]
         if math.isnan(sum(dist2)):
             return None
-        near = sorted(range(len(d)), key=dist2.__getitem__)[:k]
-        return near, np.array([d[i] for i in near])
+        near = sorted(range(len(dist2)), key=dist2.__getitem__)[:k]
+        flat = []
+        for i in near:
+            mx, my = xy[i]
+            flat.append(mx - x)
+            flat.append(my - y)
+        return near, np.array(flat).reshape(len(near), 2)
 
     @staticmethod
     def _nearest(dist2, k):

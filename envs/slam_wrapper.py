@@ -56,11 +56,12 @@ class SlamObservation(gym.Wrapper):
 
     def reset(self, *, seed=None, options=None):
         raw, info = self.env.reset(seed=seed, options=options)
-        return self.slam.reset(self.env.unwrapped.episode_setup(), raw, info)
+        # the observer adds its keys to the info in place: the wrapped env's own dict stays as it was
+        return self.slam.reset(self.env.unwrapped.episode_setup(), raw, dict(info))
 
     def step(self, action):
         raw, reward, terminated, truncated, info = self.env.step(action)
-        obs, info = self.slam.step(raw, info)
+        obs, info = self.slam.step(raw, dict(info))
         return obs, reward, terminated, truncated or self.slam.failed, info
 
     def render(self):

@@ -110,6 +110,7 @@ class NavigationTask:
         self.max_steps = int(math.ceil(self.time_limit_s / self.dt - 1e-9))
         self._goal = tuple(float(v) for v in route.goal)
         self._goal_progress = L - self.goal_radius_m
+        self._length = L
 
     def reset(self, true_pose, info: dict) -> dict:
         """A new episode at the true start pose; the task's keys added to ``info``."""
@@ -120,20 +121,20 @@ class NavigationTask:
     def step(self, true_pose, collision: bool, unstable: bool, info: dict):
         """After a control step: (reward, terminated, truncated, info with the task's keys);
         the observer's failure is added by :meth:`truncated`."""
-        self.steps += 1
+        self.steps = steps = self.steps + 1
         tr = self.tracker
         before = tr.progress_m
         x, y = float(true_pose[0]), float(true_pose[1])
-        progress, _ = tr.update((x, y))
+        progress, cross = tr.update_xy(x, y)
         r_progress = self.progress_weight * (progress - before)
         goal = bool(progress >= self._goal_progress
                     and math.hypot(x - self._goal[0], y - self._goal[1]) <= self.goal_radius_m)
         collision = bool(collision)
         r_goal = self.goal_bonus if goal else 0.0
         r_collision = -self.collision_penalty if collision else 0.0
-        r_cross = -self.cross_track_weight * min(abs(tr.cross_track_m), self.cross_track_cap_m) * self.dt
+        r_cross = -self.cross_track_weight * min(abs(cross), self.cross_track_cap_m) * self.dt
         terminated = goal or collision
-        time_limit = self.steps >= self.max_steps
+        time_limit = steps >= self.max_steps
         truncated = bool(unstable or time_limit) and not terminated
         info = self._info(info, goal, (r_progress, r_goal, r_collision, r_cross), time_limit)
         return float(r_progress + r_goal + r_collision + r_cross), terminated, truncated, info
@@ -144,8 +145,9 @@ class NavigationTask:
         return bool(truncated or observer_failed) and not terminated
 
     def _info(self, info, goal, terms, time_limit):
-        info.update(progress_m=float(self.tracker.progress_m), cross_track_m=float(self.tracker.cross_track_m),
-                    route_length_m=self.route.length, goal_reached=bool(goal), time_s=self.steps * self.dt,
+        tr = self.tracker
+        info.update(progress_m=float(tr.progress_m), cross_track_m=float(tr.cross_track_m),
+                    route_length_m=self._length, goal_reached=bool(goal), time_s=self.steps * self.dt,
                     time_limit=bool(time_limit), reward_progress=float(terms[0]),
                     reward_goal=float(terms[1]), reward_collision=float(terms[2]),
                     reward_cross_track=float(terms[3]))

@@ -93,4 +93,4 @@ def associate_known(ids, id_to_index):
     ``id_to_index`` is a dict from true id to map index. Ids < 0 are not handled here
     (the caller sends them through :func:`associate_nearest`).
     """
-    return np.array([id_to_index.get(int(i), NEW) for i in ids], dtype=np.int64)
+    return np.array([id_to_index.get(i, NEW) for i in np.asarray(ids, dtype=np.int64).tolist()], dtype=np.int64)

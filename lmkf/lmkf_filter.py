@@ -384,6 +384,11 @@ class LMKF(Estimator):
         ``zeta`` (m, 2) and ``Rz`` (m, 2, 2), arrays or nested lists.
         """
         m = len(ids)
+        if self.config.known_association:
+            listed = ids.tolist()
+            if all(i >= 0 for i in listed):   # every id known (the simulator's): no search
+                get = self._id_to_index.get
+                return np.array([get(i, NEW) for i in listed], dtype=np.int64)
         out = np.full(m, NEW, dtype=np.int64)
         if self.config.known_association:
             known = ids >= 0
@@ -462,7 +467,7 @@ class LMKF(Estimator):
         g0, g1, _ = whiten(s00, s01, s11, det, nu0, nu1, Wt)
         x += g0 * Wt[0] + g1 * Wt[1]
         # P -= V V^T on the lower triangle of P (= upper of the F-ordered P^T), in place
-        _dsyrk(-1.0, Wt.T, beta=1.0, c=P.T, lower=0, overwrite_c=1)
+        _dsyrk(-1.0, Wt.T, 1.0, P.T, 0, 0, 1)    # (alpha, a, beta, c, trans, lower, overwrite_c)
         self.stats.detections_used += 1
 
     def _add_new(self, new, zeta, Rz, ids) -> None:

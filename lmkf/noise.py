@@ -176,13 +176,7 @@ def noisy_controls(speed, steering, heading, noise: NoiseConfig, rng: np.random.
     returns the same 0-d arrays.
     """
     if type(speed) is float and type(steering) is float and type(heading) is float:
-        n_v, n_g, n_t = rng.standard_normal(3).tolist()
-        hx, hy = noise.hard_iron
-        psi = heading if (hx == 0.0 and hy == 0.0) else \
-            heading_from_field(math.cos(heading) + hx, -math.sin(heading) + hy)
-        h = psi + noise.compass_bias_rad + noise.sigma_theta_rad * n_t
-        return (np.array(speed + noise.sigma_v_mps * n_v), np.array(steering + noise.sigma_G_rad * n_g),
-                np.array(wrap_scalar(h)))
+        return tuple(map(np.array, noisy_control_floats(speed, steering, heading, noise, rng)))
     speed = np.asarray(speed, dtype=float)
     steering = np.asarray(steering, dtype=float)
     heading = np.asarray(heading, dtype=float)
@@ -194,6 +188,18 @@ def noisy_controls(speed, steering, heading, noise: NoiseConfig, rng: np.random.
     meas_head = wrap_angle(compass_error_free(heading, noise.hard_iron) + noise.compass_bias_rad
                            + noise.sigma_theta_rad * n_t)
     return meas_speed, meas_steer, np.asarray(meas_head, dtype=float)
+
+
+def noisy_control_floats(speed: float, steering: float, heading: float, noise: NoiseConfig,
+                         rng: np.random.Generator) -> tuple[float, float, float]:
+    """:func:`noisy_controls` of one control step's three Python floats, as Python floats (the
+    live env's path: the same three normals, ``standard_normal(3)``, and the same arithmetic)."""
+    n_v, n_g, n_t = rng.standard_normal(3).tolist()
+    hx, hy = noise.hard_iron
+    psi = heading if (hx == 0.0 and hy == 0.0) else \
+        heading_from_field(math.cos(heading) + hx, -math.sin(heading) + hy)
+    h = psi + noise.compass_bias_rad + noise.sigma_theta_rad * n_t
+    return speed + noise.sigma_v_mps * n_v, steering + noise.sigma_G_rad * n_g, wrap_scalar(h)
 
 
 def noisy_detections(ranges, bearings, ids, noise: NoiseConfig, rng: np.random.Generator):

@@ -84,7 +84,17 @@ def check_control(control: Control, dt: float) -> None:
         raise ValueError(f"dt must be a finite number > 0, got {dt!r}")
 
 
+_F8 = np.dtype(np.float64)
+_I8 = np.dtype(np.int64)
+_PI = math.pi
+_INF = math.inf
+#: epochs up to this many detections are checked in Python floats (clean_detections)
+_SMALL_EPOCH = 32
+
+
 def _real_array(name: str, value) -> np.ndarray:
+    if type(value) is np.ndarray and value.dtype is _F8 and value.ndim == 1:
+        return value                    # what astype(float, copy=False).reshape(-1) views
     a = np.asarray(value)
     if a.dtype.kind not in "iuf":
         if a.size == 0:
@@ -99,6 +109,10 @@ def check_ids(name: str, ids) -> np.ndarray:
     Integer-valued floats (1.0) are accepted; fractional, NaN/inf, bool or other ids are refused
     (they used to be truncated silently, and an id of -7 became a NaN landmark error).
     """
+    if type(ids) is np.ndarray and ids.dtype is _I8 and ids.ndim == 1:   # the common case, fast
+        if ids.shape[0] and ids.min() < -1:
+            raise ValueError(f"{name} must be -1 (unknown) or a landmark id >= 0, got {int(ids.min())}")
+        return ids
     a = np.asarray(ids).reshape(-1)
     if a.dtype.kind in "iu":
         out = a.astype(np.int64, copy=False)
@@ -133,6 +147,11 @@ def clean_detections(detections: Detections):
     if not (r.shape == b.shape == ids.shape):
         raise ValueError(f"Detections fields must have equal lengths, got ranges {r.shape[0]}, "
                          f"bearings {b.shape[0]}, ids {ids.shape[0]}")
+    if r.shape[0] <= _SMALL_EPOCH:   # a few: the same tests as below, in Python floats
+        if all(0.0 < x < _INF and abs(y) <= _PI for x, y in zip(r.tolist(), b.tolist())):
+            known = [i for i in ids.tolist() if i >= 0]
+            if len(set(known)) == len(known):   # no known id twice: nothing repeated_ids drops
+                return r.copy(), b.copy(), ids.copy(), 0
     ok = (r > 0) & (r < np.inf) & (np.abs(b) <= np.pi)   # False for NaN, no warning
     ok[ok] = ~repeated_ids(ids[ok])   # one rule for a repeated id (lmkf.association)
     n_bad = int(r.shape[0] - np.count_nonzero(ok))
