@@ -13,11 +13,13 @@ step::
                                     env.step_end(ok)           # sensors, task, observer (estimator)
                                     + its autoreset (SAME_STEP / NEXT_STEP) and the step limit
 
-the threaded part on ``physics_threads`` threads (this one and a pool's workers; 1: all in this thread), each
-taking the next sub-env from one shared counter when it is free (``dynamic_shares``; False:
-thread t takes sub-envs t, t + k, ...). While one thread runs a car's Python (GIL held), the
-other runs another car's ``mj_step`` (GIL released): what the threads gain is the physics hidden
-behind the Python of other cars; the Python itself runs one thread at a time. Sub-env i writes
+the threaded part on ``physics_threads`` threads (this one and a pool's workers; 1: all in this
+thread), each taking the next sub-env from one shared counter when it is free (measured against
+fixed shares, thread t taking sub-envs t, t + k, ..., and against a pipeline of this thread's
+Python and one worker's physics: docs/results/batched_env/shares.txt). While one thread runs a
+car's Python (GIL held), the other runs another car's ``mj_step`` (GIL released): what the
+threads gain is the physics hidden behind the Python of other cars; the Python itself runs one
+thread at a time, so a step costs at least its Python (docs/envs.md, "The batched env"). Sub-env i writes
 its observation into row i of this step's freshly allocated batch arrays (one ``np.empty`` per
 key: a reused batch breaks SAME_STEP, NOTES.md) and its info into slot i; the infos are batched
 after the join, in index order. So sub-env i reset with seed s_i and driven with the same
@@ -95,10 +97,6 @@ class BatchedEnv(VectorEnv):
     copy : return copies of the batched observation (as SyncVectorEnv's ``copy``).
     """
 
-    #: how the sub-envs are shared among the threads: True, each thread takes the next sub-env
-    #: from one counter when it is free; False, thread t steps sub-envs t, t + k, t + 2k, ...
-    dynamic_shares = True
-
     def __init__(self, env_fns, *, autoreset_mode=AutoresetMode.NEXT_STEP, physics_threads: int = 2,
                  max_episode_steps: int | None = None, copy: bool = True):
         self.envs = [fn() for fn in env_fns]
@@ -155,20 +153,13 @@ class BatchedEnv(VectorEnv):
             for i in range(n):
                 guarded(i)
         else:
-            if self.dynamic_shares:
-                order = iter(range(n))          # next() on it is atomic under the GIL
+            order = iter(range(n))          # next() on it is atomic under the GIL
 
-                def share(_):
-                    for i in order:
-                        guarded(i)
-            else:
-                k = self._n_threads
-
-                def share(t):
-                    for i in range(t, n, k):
-                        guarded(i)
-            futures = [self._pool.submit(share, t) for t in range(1, self._n_threads)]
-            share(0)
+            def share():
+                for i in order:
+                    guarded(i)
+            futures = [self._pool.submit(share) for _ in range(1, self._n_threads)]
+            share()
             for f in futures:
                 f.result()
         if errors:

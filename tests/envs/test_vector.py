@@ -196,10 +196,6 @@ def test_each_step_returns_fresh_arrays_shared_with_no_sub_env_or_earlier_step()
         venv.close()
 
 
-class _Interleaved(BatchedEnv):
-    dynamic_shares = False
-
-
 def _row(x, i):
     """Sub-env i's part of a vector env's output (obs, rewards, ..., infos) as a batch of one:
     arrays sliced to [i:i+1], info keys whose ``_key`` mask is False at i dropped."""
@@ -221,8 +217,7 @@ def _row(x, i):
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP], ids=lambda m: m.value)
-@pytest.mark.parametrize("cls", [BatchedEnv, _Interleaved], ids=["dynamic", "interleaved"])
-def test_two_threads_step_whole_sub_envs_each_as_if_alone(cls, mode):
+def test_two_threads_step_whole_sub_envs_each_as_if_alone(mode):
     """physics_threads=2 at N = 5 (two threads each running whole sub-env steps, resets
     included), 70 steps with autoresets: sub-env i's row of every output equals, bit for bit,
     what gym.make with reset(seed=11 + i) gives when run ALONE, all its steps before the next
@@ -231,7 +226,7 @@ def test_two_threads_step_whole_sub_envs_each_as_if_alone(cls, mode):
     env_id, n, steps = "LMKF/CarSlamNav-v0", 5, 70
     kw = dict(estimator="lmkf", scenario="random", difficulty=0, time_limit_s=3.0)
     rng = np.random.default_rng(3)
-    venv = cls([lambda: CarSlamNavEnv(**kw)] * n, autoreset_mode=mode, physics_threads=2)
+    venv = BatchedEnv([lambda: CarSlamNavEnv(**kw)] * n, autoreset_mode=mode, physics_threads=2)
     assert venv._n_threads == 2
     acts = [_actions(venv.single_action_space, rng, n) for _ in range(steps)]
     alone = []

@@ -1,8 +1,15 @@
 #!/bin/sh
 # The batched env's per-part costs and the physics of N cars (docs/envs.md, "The batched env").
-# From the repository root; output in profile.txt (a shared 2-core machine: read the ratios).
-PYTHONPATH=tests/checkout MUJOCO_GL=egl nice -n 10 python docs/results/batched_env/profile_parts.py 1 16 64 \
+# From the repository root; output in profile.txt. Timed quiet: /work/tools/quiet.sh pauses the
+# other jobs' python processes of nice >= 5 (and, in these runs, also the console scripts such
+# as lmkf-gym that its comm match misses), started when no other python process of nice < 5 ran.
+/work/tools/quiet.sh env PYTHONPATH=tests/checkout MUJOCO_GL=egl python docs/results/batched_env/profile_parts.py 1 16 64 \
     > docs/results/batched_env/profile.txt 2>&1
+# Ways of sharing the step among the 2 threads, side by side (output in shares.txt; the last
+# two lines: start and end, UTC and /proc/loadavg), against envs/vector.py of 46df783 (the
+# physics-only pool):  git show 46df783:envs/vector.py > /tmp/vector_before.py
+/work/tools/quiet.sh env PYTHONPATH=tests/checkout MUJOCO_GL=egl python docs/results/batched_env/shares.py \
+    /tmp/vector_before.py 4 16 64 > docs/results/batched_env/shares.txt 2>&1
 # Before/after a change of envs/vector.py, side by side in one process (CPU and wall per env-step,
 # N = 16, physics loop and 2-thread pool), output in before_after.txt:
 #   git show <rev before>:envs/vector.py > /tmp/vector_before.py

@@ -1,28 +1,31 @@
 """Per-part cost of the batched env per env-step, and the physics of N cars three ways.
 
 Run from a checkout:  PYTHONPATH=tests/checkout python docs/results/batched_env/profile_parts.py
-(commands.sh). Everything is measured side by side in one process. The machine is shared (load
-10-16 on 2 cores while these were taken), so the parts are CPU time, not wall time: the main
-thread's ``time.thread_time`` for the per-env parts, the process's ``time.process_time`` (both
-pool threads) for the physics; wall time is printed too. On a free 2-core machine the wall time
-of a step is about the serial parts plus the physics CPU over 2.
+[N ...] (commands.sh). Everything is measured side by side in one process.
 
-Parts (wall time per env-step, us): ``begin`` (action check, steering rate, controls),
-``physics`` (the control period's mj_step of every car, on the 2-thread pool), ``sensors``
-(odometry, compass and detection noise, ray casts), ``task`` (reward, termination),
-``estimator`` (the feeding loop: predict + compass + update), ``keys`` (the rest of the SLAM
-observer: checks, nearest landmarks, route keys, info), ``reset`` (the autoresets: a new random
-world, the estimator rebuilt), ``vector`` (the rest: batching the observations and infos, the
-pool's hand-off).
+Parts (CPU time per env-step, us, each thread's ``time.thread_time``, summed over the threads;
+exclusive: a part's time leaves out the parts timed inside it): ``begin`` (action check,
+steering rate, controls), ``physics`` (the control period's mj_step), ``sensors`` (odometry,
+compass and detection noise, ray casts), ``task`` (reward, termination), ``estimator`` (the
+feeding loop: predict + compass + update), ``keys`` (the rest of the SLAM observer: checks,
+nearest landmarks, route keys, info), ``reset`` (the autoresets: a new random world, the
+estimator rebuilt, less the parts above inside them), ``rest`` (the process's CPU less all of
+these: batching the observations and infos, the threads' hand-offs, the timers themselves, about
+1 us a timed call). ``CPU`` is the process's CPU per env-step with the default 2 threads;
+``wall`` its wall time; ``wall 1t`` the same env with ``physics_threads=1`` (every sub-env in
+this thread), in alternating blocks of 50 steps with the 2-thread one. ``python`` = CPU less
+physics (what holds the GIL); ``hidden`` = the share of the physics that ran beside another
+sub-env's Python, (python + physics - wall) / physics on the 2 threads (0 %: none; 100 %: all;
+a free 2-core machine bounds the wall by max(python, (python + physics) / 2)).
 
 Physics of N cars (the "ceiling": fixed controls, no sensors, no estimator): a Python loop of
-``mj_step(m, d, nstep=10)``, the same split over the 2-thread pool of envs.vector, and
+``mj_step(m, d, nstep=10)``, the same split over a 2-thread pool, and
 ``mujoco.rollout.Rollout(nthread=2)`` with one pooled model per car (a state in, the last
 state back each control period).
 """
 
-import functools
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -32,27 +35,35 @@ import mujoco.rollout as rollout
 import numpy as np
 
 import lmkf_gym.envs  # noqa: F401
-from lmkf_gym.envs import car_sensors, slam_observer, task
+from lmkf_gym.envs import car_nav, car_sensors, slam_observer, task
 from lmkf_gym.lmkf import feeding
 
 NS = [int(a) for a in sys.argv[1:]] or [1, 16, 64]
-STEPS = 300
+STEPS, BLOCK = 300, 50
+PARTS = ["begin", "physics", "sensors", "task", "estimator", "keys", "reset"]
 
-acc = {}
+acc = {}                    # (thread id, part) -> exclusive CPU seconds: one writer per key
+local = threading.local()   # per thread: the stack of nested timed calls' times
 
 
-def timed(cls, name, part, clock=time.thread_time):
+def timed(cls, name, part):
     fn = getattr(cls, name)
 
-    @functools.wraps(fn)
     def wrapper(*a, **k):
-        t = clock()
+        stack = local.__dict__.setdefault("stack", [])
+        stack.append(0.0)
+        t = time.thread_time()
         try:
             return fn(*a, **k)
         finally:
-            acc[part] = acc.get(part, 0.0) + clock() - t
+            dt = time.thread_time() - t
+            inner = stack.pop()
+            key = (threading.get_ident(), part)
+            acc[key] = acc.get(key, 0.0) + dt - inner
+            if stack:
+                stack[-1] += dt
+    wrapper.__wrapped__ = fn
     setattr(cls, name, wrapper)
-    return fn
 
 
 def rss_mb() -> float:
@@ -62,34 +73,41 @@ def rss_mb() -> float:
 
 def profile(n):
     before = rss_mb()
-    venv = gym.make_vec("LMKF/CarSlamNav-v0", num_envs=n, vectorization_mode="vector_entry_point",
-                        estimator="lmkf", scenario="random", difficulty=1)
+    venvs = {t: gym.make_vec("LMKF/CarSlamNav-v0", num_envs=n, vectorization_mode="vector_entry_point",
+                             estimator="lmkf", scenario="random", difficulty=1, physics_threads=t) for t in (2, 1)}
     rng = np.random.default_rng(0)
-    venv.reset(seed=0)
+    for v in venvs.values():
+        v.reset(seed=0)
     built = rss_mb()
-    acts = [np.column_stack([rng.uniform(1.0, 2.0, n), rng.uniform(-0.2, 0.2, n)]) for _ in range(STEPS)]
+    acts = [np.column_stack([rng.uniform(1.0, 2.0, n), rng.uniform(-0.2, 0.2, n)]) for _ in range(STEPS + 30)]
     for a in acts[:30]:
-        venv.step(a)
-    acc.clear()
-    t, c, m = time.perf_counter(), time.process_time(), time.thread_time()
-    for a in acts:
-        venv.step(a)
-    total = time.perf_counter() - t
-    cpu = time.process_time() - c
-    main_cpu = time.thread_time() - m
-    threads = venv.unwrapped._n_threads
+        for v in venvs.values():
+            v.step(a)
+    wall = {2: 0.0, 1: 0.0}
+    cpu, parts = 0.0, {}
+    for b in range(30, STEPS + 30, BLOCK):
+        block = acts[b:b + BLOCK]
+        for t in ((2, 1) if b % (2 * BLOCK) else (1, 2)):
+            acc.clear()
+            w, c = time.perf_counter(), time.process_time()
+            for a in block:
+                venvs[t].step(a)
+            wall[t] += time.perf_counter() - w
+            if t == 2:
+                cpu += time.process_time() - c
+                for (_, part), v in acc.items():
+                    parts[part] = parts.get(part, 0.0) + v
+    threads = venvs[2].unwrapped._n_threads
     after = rss_mb()
-    venv.close()
-    per = {k: 1e6 * v / (STEPS * n) for k, v in acc.items()}
-    per.setdefault("reset", 0.0)
-    per["keys"] = per.pop("observer") - per["estimator"]
-    serial = 1e6 * main_cpu / (STEPS * n)          # the main thread's CPU
-    if threads == 1:                                # the physics ran in the main thread
-        serial -= per["physics"]
-    per["vector"] = serial - sum(v for k, v in per.items() if k != "physics")
-    per["cpu"] = 1e6 * cpu / (STEPS * n)
-    per["free"] = serial + per["physics"] / threads   # the wall time on a free 2-core machine
-    per["total"] = 1e6 * total / (STEPS * n)
+    for v in venvs.values():
+        v.close()
+    us = 1e6 / (STEPS * n)
+    per = {k: parts.get(k, 0.0) * us for k in PARTS}
+    per["cpu"] = cpu * us
+    per["rest"] = per["cpu"] - sum(per[k] for k in PARTS)
+    per["wall"], per["wall 1t"] = wall[2] * us, wall[1] * us
+    per["python"] = per["cpu"] - per["physics"]
+    per["hidden"] = 100 * (per["python"] + per["physics"] - per["wall"]) / per["physics"] if threads > 1 else 0.0
     per["rss"] = (built - before, after - built)
     return per
 
@@ -173,16 +191,14 @@ def physics(n, reps=100):
 
 
 if __name__ == "__main__":
-    from lmkf_gym.envs import car_nav
     timed(car_nav.CarNavEnv, "reset", "reset")
     timed(car_sensors.CarSensorsEnv, "step_begin", "begin")
+    timed(car_sensors.CarSensorsEnv, "step_physics", "physics")
     timed(car_sensors.CarSensorsEnv, "_observe", "sensors")
     timed(task.NavigationTask, "step", "task")
-    timed(slam_observer.SlamObserver, "step", "observer")
+    timed(slam_observer.SlamObserver, "step", "keys")
     timed(feeding.Feeder, "data", "estimator")
     timed(feeding.Feeder, "motion", "estimator")
-    from lmkf_gym.envs import vector
-    timed(vector.BatchedEnv, "_physics", "physics", clock=time.process_time)
     single = gym.make("LMKF/CarSlamNav-v0", estimator="lmkf", scenario="random", difficulty=1)
     single.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -193,19 +209,20 @@ if __name__ == "__main__":
             single.reset()
     one_wall = 1e6 * (time.perf_counter() - t) / STEPS
     one = 1e6 * (time.process_time() - c) / STEPS
-    print(f"one CarSlamNav env (gym.make, lmkf, level 1): {one:.0f} us CPU per step ({one_wall:.0f} us wall)")
-    cols = ["begin", "physics", "sensors", "task", "estimator", "keys", "reset", "vector", "cpu", "free", "total"]
-    print("batched env, us per env-step (CPU; free = serial + physics / threads; total = wall): N  "
-          + "  ".join(f"{c:>9}" for c in cols) + "  one env CPU / free")
+    single.close()
+    print(f"one CarSlamNav env (gym.make, lmkf, level 1, timers on): {one:.0f} us CPU per step ({one_wall:.0f} us wall)")
+    cols = PARTS + ["rest", "cpu", "wall", "wall 1t", "python", "hidden"]
+    print("batched env, us per env-step (parts: CPU of all threads; hidden: % of the physics): N  "
+          + "  ".join(f"{c:>9}" for c in cols))
     for n in NS:
         p = profile(n)
-        print(f"{n:>31}  " + "  ".join(f"{p[c]:9.1f}" for c in cols) + f"  {one / p['free']:.2f}x"
-              f"   RSS +{p['rss'][0]:.0f} MB built, +{p['rss'][1]:.1f} MB over {STEPS} steps")
+        print(f"{n:>4}  " + "  ".join(f"{p[c]:9.1f}" for c in cols)
+              + f"   RSS +{p['rss'][0]:.0f} MB built (both), +{p['rss'][1]:.1f} MB over the steps", flush=True)
     print("a Python loop over N gym.make envs (no batching), us CPU per env-step: " +
           ", ".join(f"N={n}: {plain_loop(n):.0f}" for n in NS))
     print("physics of N cars, us CPU per car-step (10 substeps, fixed controls): N  loop  pool(2)  Rollout(2)")
     for n in NS:
         ph, timer = physics(n)
-        print(f"{n:>62}  {ph['loop']:6.1f}  {ph['pool2']:7.1f}  {ph['rollout2']:9.1f}")
+        print(f"{n:>4}  {ph['loop']:6.1f}  {ph['pool2']:7.1f}  {ph['rollout2']:9.1f}")
     print("MuJoCo timers of one level-1 car (126 tree slots), us per mj_step, least of 6 x 1000 steps: " +
           ", ".join(f"{k.lower()} {v:.1f}" for k, v in timer.items()))

@@ -14,8 +14,13 @@ load falls on every row alike:
 * ``loop of N``: a Python loop over N ``CarSlamNavEnv`` (``reset`` when done);
 * ``before``: BEFORE.py's BatchedEnv (physics_threads=2);
 * ``serial``: this checkout's BatchedEnv with physics_threads=1 (everything in this thread);
-* ``interleaved``: physics_threads=2, thread t steps sub-envs t, t + 2, ... whole;
-* ``dynamic``: physics_threads=2, each thread takes the next sub-env from a shared counter.
+* ``interleaved`` (a candidate, defined here): physics_threads=2, thread t steps sub-envs t,
+  t + 2, ... whole;
+* ``dynamic``: physics_threads=2, each thread takes the next sub-env from a shared counter (the
+  batched env's way);
+* ``pipeline`` (a candidate, defined here): this thread runs every sub-env's Python in index
+  order, the pool's one worker every sub-env's physics in the same order ahead of it (a
+  ``queue.SimpleQueue`` says which car is done): one thread holds the GIL for all the Python.
 
 Printed: wall and CPU (process_time: all threads) per env-step over all rounds, the CPU over
 the wall (how much of the 2 cores the row uses), the speed against one env (all rounds, and
@@ -25,10 +30,12 @@ row's (observations, rewards, terminations, truncations: np.array_equal).
 """
 
 import importlib.util
+import queue
 import sys
 import time
 
 import numpy as np
+from gymnasium.vector import AutoresetMode
 
 import lmkf_gym.envs  # noqa: F401
 from lmkf_gym.envs import vector
@@ -88,12 +95,59 @@ class Loop:
             e.close()
 
 
-class Dynamic(vector.BatchedEnv):
-    dynamic_shares = True
-
-
 class Interleaved(vector.BatchedEnv):
-    dynamic_shares = False
+    """The candidate ``interleaved``: thread t runs sub-envs t, t + k, ... (k threads)."""
+
+    def _run(self, fn):
+        n, k, errors = self.num_envs, self._n_threads, {}
+
+        def share(t):
+            for i in range(t, n, k):
+                try:
+                    fn(i)
+                except Exception as e:   # noqa: BLE001
+                    errors[i] = e
+        futures = [self._pool.submit(share, t) for t in range(1, k)]
+        share(0)
+        for f in futures:
+            f.result()
+        if errors:
+            raise errors[min(errors)]
+
+
+class Pipeline(vector.BatchedEnv):
+    """The candidate ``pipeline`` (module docstring); NEXT_STEP, no step limit."""
+
+    def step(self, actions):
+        actions = np.asarray(actions)
+        n, envs, env_obs = self.num_envs, self.envs, self._env_obs
+        assert self.autoreset_mode == AutoresetMode.NEXT_STEP and self.max_episode_steps is None
+        resetting = self._autoreset_envs.tolist()
+        stepping = [i for i in range(n) if not resetting[i]]
+        for i in stepping:
+            envs[i].step_begin(actions[i])
+        rows = self._fresh_rows()
+        rewards, terms, truncs = np.zeros(n), np.zeros(n, bool), np.zeros(n, bool)
+        env_infos, ok, done = [None] * n, [True] * n, queue.SimpleQueue()
+
+        def physics():
+            for i in stepping:
+                ok[i] = envs[i].step_physics()
+                done.put(i)
+        future = self._pool.submit(physics)
+        for i in range(n):
+            if resetting[i]:
+                obs, info = envs[i].reset()
+            else:
+                done.get()
+                obs, rewards[i], terms[i], truncs[i], info = envs[i].step_end(ok[i])
+            env_obs[i], env_infos[i] = obs, info
+            for key, batch in rows:
+                batch[i] = obs[key]
+        future.result()
+        infos = self._batched_infos({}, env_infos)
+        self._autoreset_envs = terms | truncs
+        return dict(rows), rewards, terms, truncs, infos
 
 
 def run(n, before):
@@ -101,7 +155,8 @@ def run(n, before):
             "before": before.BatchedEnv([lambda: CarSlamNavEnv(**KW)] * n, physics_threads=2),
             "serial": vector.BatchedEnv([lambda: CarSlamNavEnv(**KW)] * n, physics_threads=1),
             "interleaved": Interleaved([lambda: CarSlamNavEnv(**KW)] * n, physics_threads=2),
-            "dynamic": Dynamic([lambda: CarSlamNavEnv(**KW)] * n, physics_threads=2)}
+            "dynamic": vector.BatchedEnv([lambda: CarSlamNavEnv(**KW)] * n, physics_threads=2),
+            "pipeline": Pipeline([lambda: CarSlamNavEnv(**KW)] * n, physics_threads=2)}
     for e in rows.values():
         e.reset(seed=0)
     rng = np.random.default_rng(0)
