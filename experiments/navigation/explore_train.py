@@ -20,6 +20,9 @@ The recipe (issue 25 sec. 2; the BC-then-RL recipe of ``lmkf-gym imitate``, Raje
    observations only. Settings :data:`FINETUNE_PPO`: a smaller learning rate and clip range than
    PPO from scratch, so that the first updates (with a critic fitted to the teacher) do not
    undo the clone.
+   ``ppo_env_kwargs`` change PPO's env only: ``terminate_on_collision=True`` ends a training
+   episode at a touch (the clone drives into trees the teacher never came near, and without it
+   an episode can spend a minute pushing against one).
 
 Writes ``<out>/bc`` (the clone) and ``<out>/ppo`` (after PPO) as data-only policy directories
 (:mod:`agents.policy_files`) with ``config.json``; evaluate either with ``lmkf-gym evaluate --task
@@ -116,9 +119,11 @@ def _save(directory, model, venv, config) -> None:
 def train_explorer(out: str, estimator: str = "lmkf", seed: int = 0, *, teacher: str = "info_greedy",
                    demos: int = 40, noise: float = 0.1, epochs: int = 30, log_std: float = -1.6,
                    ppo_steps: int = 150_000, num_envs: int = 8, difficulty: int = 0, env_kwargs: dict | None = None,
-                   verbose: bool = True) -> dict:
+                   ppo_env_kwargs: dict | None = None, verbose: bool = True) -> dict:
     """The recipe of the module docstring; returns the run's summary (also ``<out>/done.json``;
-    a finished run is not redone)."""
+    a finished run is not redone). ``env_kwargs`` apply to the demonstrations and to PPO;
+    ``ppo_env_kwargs`` on top of them to PPO's env only (e.g. ``terminate_on_collision=True``:
+    a touch ends the training episode, so it costs the information still to be gained)."""
     done_path = os.path.join(out, "done.json")
     if os.path.exists(done_path):
         with open(done_path) as f:
@@ -130,7 +135,8 @@ def train_explorer(out: str, estimator: str = "lmkf", seed: int = 0, *, teacher:
                                                difficulty=difficulty, env_kwargs=env_kwargs, verbose=verbose)
     c_demo = time.process_time() - c0
     venv = VecNormalize(VecMonitor(SB3VecEnv(explore_vector(estimator, num_envs, difficulty=difficulty,
-                                                            env_kwargs=env_kwargs))),
+                                                            env_kwargs={**(env_kwargs or {}),
+                                                                        **(ppo_env_kwargs or {})}))),
                         norm_obs=True, norm_reward=False, clip_obs=10.0)
     set_obs_statistics(venv, obs)
     arch = list(NET_ARCH)
@@ -143,7 +149,7 @@ def train_explorer(out: str, estimator: str = "lmkf", seed: int = 0, *, teacher:
                   noise=float(noise), epochs=int(epochs), log_std=float(log_std), samples=int(len(actions)),
                   teacher_trees_mapped=float(np.mean([r["trees_mapped"] for r in demo_rows])),
                   teacher_collisions=int(sum(r["collisions"] for r in demo_rows)), env_kwargs=env_kwargs,
-                  num_envs=int(num_envs), ppo=dict(FINETUNE_PPO, net_arch=arch), **losses)
+                  ppo_env_kwargs=ppo_env_kwargs, num_envs=int(num_envs), ppo=dict(FINETUNE_PPO, net_arch=arch), **losses)
     _save(os.path.join(out, "bc"), model, venv, dict(config, stage="bc", ppo_steps=0))
     c1 = time.process_time()
     if ppo_steps > 0:
