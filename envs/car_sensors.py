@@ -16,7 +16,7 @@ from lmkf_gym.envs.render import CAR_RGBA, Overlay, draw_car, draw_legend, marke
 from lmkf_gym.envs.seeding import EpisodeSeeds
 from lmkf_gym.envs.sensors import LandmarkSensor, Lidar, LidarTreeDetector
 from lmkf_gym.envs.worlds import WorldSampler
-from lmkf_gym.lmkf.noise import NoiseConfig, noisy_control_floats, noisy_detections
+from lmkf_gym.lmkf.noise import NoiseConfig, noisy_control_normals, noisy_detections
 from lmkf_gym.models.car import CarParams
 from lmkf_gym.lmkf.validation import real_number
 from lmkf_gym.models.scenarios import load_scenario
@@ -284,9 +284,11 @@ class CarSensorsEnv(gym.Env):
         self.observation_space = spaces.Dict(obs)
 
         self._k = 0
+        self._normals, self._i_normal = [], 0
         self._G_cmd = 0.0
         self._lo = self.action_space.low.tolist()
         self._hi = self.action_space.high.tolist()
+        self._limits = (*self._lo, *self._hi)
         self._rate_step = self.params.steer_rate_rad_s * self.dt
         self._clean = None
         self._odometry_start = None
@@ -339,6 +341,7 @@ class CarSensorsEnv(gym.Env):
                              f"puts the car inside a tree (the chassis touches one); choose a free pose")
         self._odometry_start = None
         self._k = 0
+        self._normals, self._i_normal = [], 0   # the episode's noise stream is new: no block drawn
         self._G_cmd = 0.0
         self.physics.set_controls(0.0, 0.0)
         return self._observe(False)
@@ -352,8 +355,10 @@ class CarSensorsEnv(gym.Env):
     def step_begin(self, action) -> None:
         """Check the action, limit the steering rate, set the controls."""
         v, G = self._check_action(action)
-        lim = self._rate_step
-        G = min(max(G, self._G_cmd - lim), self._G_cmd + lim)
+        lim, g = self._rate_step, self._G_cmd
+        lo, hi = g - lim, g + lim
+        G = lo if lo > G else G          # min(max(G, lo), hi), the same value as the builtins give
+        G = hi if hi < G else G
         self._G_cmd = G
         self.physics.set_controls(v * math.cos(G), G)
 
@@ -376,8 +381,12 @@ class CarSensorsEnv(gym.Env):
             raise ValueError(f"action[0] (speed) must be finite, got {v!r}")
         if not math.isfinite(G):
             raise ValueError(f"action[1] (steering) must be finite, got {G!r}")
-        lo, hi = self._lo, self._hi
-        return min(max(v, lo[0]), hi[0]), min(max(G, lo[1]), hi[1])
+        # min(max(v, lo), hi) per component, as conditionals (the builtins' values: max keeps
+        # its first argument unless the second is larger, min unless the second is smaller)
+        v_lo, G_lo, v_hi, G_hi = self._limits
+        v = v_lo if v_lo > v else v
+        G = G_lo if G_lo > G else G
+        return (v_hi if v_hi < v else v), (G_hi if G_hi < G else G)
 
     @staticmethod
     def _action_floats(action):
@@ -410,8 +419,19 @@ class CarSensorsEnv(gym.Env):
             speed, G, heading, v_rear, pose = 0.0, 0.0, 0.0, 0.0, (0.0, 0.0, 0.0)
         rng = self.seeds.noise_rng
         noise = self.noise
-        m_v, m_G, m_h = noisy_control_floats(speed, G, heading, noise, rng)
-        epoch = self._k % self.steps_per_observation == 0
+        k = self._k
+        spo = self.steps_per_observation
+        epoch = k % spo == 0
+        # the step's three control normals (lmkf.noise.noisy_controls' standard_normal(3)), from a
+        # block drawn at once up to the next epoch's: the epoch's detection and lidar draws come
+        # after its control noise, so no other draw falls inside a block and every value is the
+        # one a call per step gives
+        normals, i = self._normals, self._i_normal
+        if i == len(normals):
+            normals = self._normals = rng.standard_normal(3 * ((-k) % spo + 1)).tolist()
+            i = 0
+        self._i_normal = i + 3
+        m_v, m_G, m_h = noisy_control_normals(speed, G, heading, noise, normals[i], normals[i + 1], normals[i + 2])
         det_range = self._zeros_f.copy()
         det_bearing = self._zeros_f.copy()
         det_id = self._minus_one.copy()

@@ -20,6 +20,9 @@ from lmkf_gym.lmkf.angles import wrap_scalar
 #: how much farther than the best projection so far a segment's distance bound must be for
 #: :meth:`Route._project_few` to skip the segment (m; the rounding is ~1e-13 m on these routes)
 SKIP_MARGIN_M = 1e-6
+#: segments per block of :meth:`Route._project_few`'s skip test (a block far enough is skipped
+#: by one test instead of one per segment)
+BLOCK = 4
 
 
 class Route:
@@ -49,6 +52,14 @@ class Route:
         # per segment its midpoint and half length (the bound by which _project_few skips it),
         # and a bound on the coordinates' magnitude (for the rounding margin of that test)
         self._bounds = [(ax + 0.5 * dx, ay + 0.5 * dy, 0.5 * L) for ax, ay, dx, dy, _, L in self._segs]
+        # per block of BLOCK consecutive segments (block b: segments BLOCK b ...) a disc holding
+        # all of them: centre, and radius max |m_j - centre| + h_j over its segments
+        self._blocks = []
+        for b in range(0, len(self._bounds), BLOCK):
+            part = self._bounds[b:b + BLOCK]
+            cx = sum(m[0] for m in part) / len(part)
+            cy = sum(m[1] for m in part) / len(part)
+            self._blocks.append((cx, cy, max(math.hypot(mx - cx, my - cy) + h for mx, my, h in part)))
         self._extent = float(np.abs(self.waypoints).max() + self.seg_len.max(initial=0.0))
 
     @property
@@ -109,8 +120,10 @@ class Route:
         the best distance by :data:`SKIP_MARGIN_M` plus 1e-12 of the coordinates' magnitude,
         far more than the rounding of either side (~1e-16 of it). The skipped segment's own
         distance would have been larger than the best, and only a strictly smaller one replaces
-        the best: the result is the full loop's, bit for bit. A NaN or infinite p or distance
-        fails every skip test, so then nothing is skipped.
+        the best: the result is the full loop's, bit for bit. The same test on the disc of a
+        whole block of :data:`BLOCK` segments skips them at once (segments far ahead of the car,
+        most of the window). A NaN or infinite p or distance fails every skip test, so then
+        nothing is skipped.
         """
         segs, bounds = self._segs, self._bounds
         margin = SKIP_MARGIN_M + 1e-12 * (abs(px) + abs(py) + self._extent)
@@ -119,17 +132,25 @@ class Route:
         t = ((px - ax) * dx + (py - ay) * dy) / LL
         t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
         best_j, best_t, best_d = first, t, hypot(ax + t * dx - px, ay + t * dy - py)
-        for j in range(first + 1, last + 1):
+        blocks = self._blocks
+        j = first + 1
+        while j <= last:
+            if not j % BLOCK and j + BLOCK - 1 <= last:   # a whole block: skipped at once if it can
+                cx, cy, rb = blocks[j // BLOCK]
+                ex, ey, reach = px - cx, py - cy, best_d + rb + margin
+                if ex * ex + ey * ey > reach * reach:
+                    j += BLOCK
+                    continue
             mx, my, h = bounds[j]
             ex, ey, reach = px - mx, py - my, best_d + h + margin
-            if ex * ex + ey * ey > reach * reach:
-                continue
-            ax, ay, dx, dy, LL, _ = segs[j]
-            t = ((px - ax) * dx + (py - ay) * dy) / LL
-            t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
-            d = hypot(ax + t * dx - px, ay + t * dy - py)
-            if d < best_d:
-                best_j, best_t, best_d = j, t, d
+            if ex * ex + ey * ey <= reach * reach:
+                ax, ay, dx, dy, LL, _ = segs[j]
+                t = ((px - ax) * dx + (py - ay) * dy) / LL
+                t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+                d = hypot(ax + t * dx - px, ay + t * dy - py)
+                if d < best_d:
+                    best_j, best_t, best_d = j, t, d
+            j += 1
         return best_j, self._cum_f[best_j] + best_t * segs[best_j][5], best_d
 
 

@@ -53,6 +53,8 @@ _PARTITION_FROM = 400
 #: fewer numpy calls, each of which costs more inside the env loop than its own arithmetic
 _PLAIN_UP_TO = 16
 
+_dot = np.dot   # 2-D float64 products: the BLAS gemm, without matmul's ufunc machinery
+
 #: tolerance of the output checks: a covariance C passes when it is symmetric to
 #: PSD_TOL * max(1, |C|) and its smallest eigenvalue is >= -PSD_TOL * max(1, trace C)
 PSD_TOL = 1e-9
@@ -318,6 +320,7 @@ class SlamObserver(Observer):
         self._last_obs = None
         self._map_means = None
         self._map_xy = None
+        self._map_covs_t = None
         self.estimator_seconds = 0.0
         self._seen = np.zeros(len(self._true_landmarks), dtype=bool)
         self._mark_seen(info)
@@ -425,6 +428,7 @@ class SlamObserver(Observer):
         if read_map:
             self._map_ids, self._map_means, self._map_covs = self._checked_map(*lm)
             self._map_xy = None  # the means as Python floats, listed when first searched
+            self._map_covs_t = None  # the covariances transposed and stacked, when first rotated
         if epoch:
             self._lm_rmse = self._landmark_rmse()
 
@@ -532,9 +536,7 @@ class SlamObserver(Observer):
                 near = dist2.argsort(kind="stable")[:k] if n <= max(_PARTITION_FROM, k) else self._nearest(dist2, k)
                 d_near = d[near]
             m = len(near)
-            R = np.array([[c, -s], [s, c]])
-            rel = (d_near @ R).ravel()                                         # rows R^T (l - p)
-            rel_cov = (R.T @ self._map_covs.take(near, axis=0) @ R).ravel()    # R^T C R
+            rel, rel_cov = self._rotated(near, d_near, np.array((c, -s, s, c)).reshape(2, 2))
         if n >= k:  # k landmarks mapped: the products are the (fresh) keys
             lm, lm_cov, mask = rel, rel_cov, self._all_k.copy()
         else:
@@ -561,6 +563,31 @@ class SlamObserver(Observer):
                     landmarks_mapped=int(n), nees=position_nees(ex, ey, pcov),
                     waypoint_index=self.guide.index)
         return obs, info
+
+    def _rotated(self, near, d_near, R):
+        """The landmarks ``near`` in the vehicle frame: their offsets ``d_near`` (m, 2) = l - p
+        rotated, rows R^T (l - p) = (l - p)^T R, and their covariances R^T C_i R, both flat
+        ((2m,), (4m,)): three matrix products in all, not two per landmark.
+
+        The same numbers as ``(d_near @ R).ravel()`` and ``(R.T @ C[near] @ R).ravel()``, bit
+        for bit: each entry of these products is one length-2 dot product, which the BLAS gemm
+        kernel accumulates in the same order whatever the number of rows (tested against the
+        per-landmark form, tests/envs/test_slam_observer.py). First the rows of every C_i^T
+        times R (C_i^T R = (R^T C_i)^T, the same two products per entry), from C^T stacked once
+        per map read; then the offsets and the rows of the chosen R^T C_i, stacked, times R. A
+        single offset row goes alone: numpy takes its vector-matrix product (gemv), which can
+        round otherwise.
+        """
+        ct = self._map_covs_t
+        if ct is None:
+            covs = self._map_covs
+            ct = self._map_covs_t = np.ascontiguousarray(covs.transpose(0, 2, 1)).reshape(-1, 2)
+        a = _dot(ct, R).reshape(-1, 2, 2).transpose(0, 2, 1).take(near, axis=0).reshape(-1, 2)  # R^T C_i
+        m = d_near.shape[0]
+        if m == 1:
+            return _dot(d_near, R).ravel(), _dot(a, R).ravel()
+        both = _dot(np.concatenate((d_near, a)), R)
+        return both[:m].ravel(), both[m:].ravel()
 
     def _nearest_plain(self, x, y, k):
         """The ``k`` mapped landmarks nearest to (x, y) of a small map, in Python floats: their

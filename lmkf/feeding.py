@@ -23,6 +23,21 @@ from __future__ import annotations
 
 from lmkf_gym.lmkf.estimator import Control, Detections, Estimator
 
+_new = object.__new__
+
+
+def _control(speed_mps: float, steering_rad: float, heading_rad: float) -> Control:
+    """``Control(speed_mps, steering_rad, heading_rad)``, built as its frozen-dataclass
+    ``__init__`` builds it (the three fields in the instance's ``__dict__``) without the three
+    ``object.__setattr__`` calls: an equal object at a third of the cost (the feeding loop
+    makes one per control step)."""
+    c = _new(Control)
+    d = c.__dict__
+    d["speed_mps"] = speed_mps
+    d["steering_rad"] = steering_rad
+    d["heading_rad"] = heading_rad
+    return c
+
 
 class Feeder:
     """Feeds one estimator, step by step (module docstring)."""
@@ -45,7 +60,7 @@ class Feeder:
 
     def motion(self, speed_mps: float, steering_rad: float, heading_rad: float, dt: float) -> None:
         """Propagate from step k to k + 1 with step k's odometry and compass reading."""
-        self._predict(Control(speed_mps, steering_rad, heading_rad), dt)
+        self._predict(_control(speed_mps, steering_rad, heading_rad), dt)
 
 
 __all__ = ["Feeder"]

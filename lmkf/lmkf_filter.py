@@ -587,7 +587,8 @@ class LMKF(Estimator):
     def pose(self) -> np.ndarray:
         """[x, y, theta_bar]: the position estimate and the compass reading last used."""
         self._flush()
-        return np.array([self._x[0], self._x[1], self._theta])
+        xi = self._x.item
+        return np.array((xi(0), xi(1), self._theta))
 
     @property
     def pose_cov(self) -> np.ndarray:

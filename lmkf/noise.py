@@ -195,6 +195,14 @@ def noisy_control_floats(speed: float, steering: float, heading: float, noise: N
     """:func:`noisy_controls` of one control step's three Python floats, as Python floats (the
     live env's path: the same three normals, ``standard_normal(3)``, and the same arithmetic)."""
     n_v, n_g, n_t = rng.standard_normal(3).tolist()
+    return noisy_control_normals(speed, steering, heading, noise, n_v, n_g, n_t)
+
+
+def noisy_control_normals(speed: float, steering: float, heading: float, noise: NoiseConfig,
+                          n_v: float, n_g: float, n_t: float) -> tuple[float, float, float]:
+    """:func:`noisy_control_floats` with its three standard normals given (speed, steering,
+    compass), e.g. from a block drawn ahead by one ``standard_normal`` call: a Generator's
+    normals come in the same sequence one call or many."""
     hx, hy = noise.hard_iron
     psi = heading if (hx == 0.0 and hy == 0.0) else \
         heading_from_field(math.cos(heading) + hx, -math.sin(heading) + hy)

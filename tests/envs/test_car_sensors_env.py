@@ -217,3 +217,29 @@ def test_rgb_array_frame_is_a_nonblank_top_down_view_with_landmarks_and_overlay(
     assert changed.sum() > 50 and magenta.sum() > 50 and calls
     env.close()
     assert u._renderer is None
+
+
+def test_control_noise_drawn_in_blocks_is_one_draw_per_step():
+    """The env draws its control noise in blocks reaching to the next epoch: every step's speed,
+    steering and compass, and every epoch's detections, equal what one standard_normal(3) per
+    step (lmkf.noise.noisy_control_floats) and then, on an epoch, noisy_detections give from the
+    same stream, across a reset without a seed (a new stream)."""
+    from lmkf_gym.lmkf.noise import NoiseConfig, noisy_control_floats, noisy_detections
+    env = CarSensorsEnv(scenario="closed_loop", noise=NoiseConfig(p_miss=0.2, clutter_per_epoch=1.0))
+    epochs = 0
+    for episode, seed in enumerate((7, None)):
+        obs, _ = env.reset(seed=seed)
+        rng = np.random.Generator(np.random.PCG64(env.seeds.noise_rng.bit_generator.seed_seq))
+        for k in range(2 * env.steps_per_observation + 5):
+            c = env.clean_readings
+            want = noisy_control_floats(c.speed, c.steering, c.heading, env.noise, rng)
+            assert (obs["speed"][0], obs["steering"][0], obs["heading"][0]) == want
+            if c.epoch:
+                epochs += 1
+                r, b, ids = noisy_detections(c.det_range, c.det_bearing, c.det_id, env.noise, rng)
+                n = len(r)
+                assert obs["det_mask"].sum() == n
+                assert obs["det_range"][:n].tolist() == r.tolist() and obs["det_id"][:n].tolist() == ids.tolist()
+                assert obs["det_bearing"][:n].tolist() == b.tolist()
+            obs, *_ = env.step(np.array([2.0, 0.1]))
+    assert epochs >= 6

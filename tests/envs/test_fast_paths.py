@@ -186,3 +186,26 @@ def test_plain_nearest_of_a_small_map_is_the_numpy_search():
         assert d_near.dtype == np.float64 and d_near.flags.c_contiguous
     est._map_means, est._map_xy = np.array([[1.0, np.nan], [0.0, 0.0]]), None
     assert est._nearest_plain(0.0, 0.0, 2) is None
+
+
+def test_rotated_landmarks_are_the_per_landmark_products_bit_for_bit():
+    """SlamObserver._rotated (three stacked matrix products) gives the bytes of
+    ``(d[near] @ R).ravel()`` and ``(R.T @ C[near] @ R).ravel()``: one landmark (numpy's
+    vector-matrix product) to 8, maps of 1 to 600, covariances over 11 orders of magnitude."""
+    rng = np.random.default_rng(11)
+    obs = SlamObserver.__new__(SlamObserver)
+    for trial in range(1500):
+        n = int(rng.integers(1, 600 if trial % 50 == 0 else 40))
+        m = int(rng.integers(1, min(n, 8) + 1))
+        th = float(rng.uniform(-7.0, 7.0))
+        c, s = math.cos(th), math.sin(th)
+        R = np.array((c, -s, s, c)).reshape(2, 2)
+        covs = rng.normal(size=(n, 2, 2)) * 10.0 ** rng.uniform(-8, 3, size=(n, 1, 1))
+        near = rng.permutation(n)[:m]
+        near = near.tolist() if trial % 2 else near     # the Python search's list, numpy's array
+        d_near = rng.normal(size=(m, 2)) * 10.0 ** rng.uniform(-3, 3)
+        obs._map_covs, obs._map_covs_t = covs, None
+        rel, rel_cov = obs._rotated(near, d_near, R)
+        assert rel.tobytes() == (d_near @ np.array([[c, -s], [s, c]])).ravel().tobytes()
+        assert rel_cov.tobytes() == (R.T @ covs[near] @ R).ravel().tobytes()
+        assert rel.shape == (2 * m,) and rel_cov.shape == (4 * m,)

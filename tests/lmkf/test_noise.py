@@ -66,3 +66,17 @@ def test_compass_bias_and_hard_iron():
 def test_invalid_configuration_names_the_field(field, value):
     with pytest.raises(ValueError, match=field):
         NoiseConfig(**{field: value})
+
+
+def test_control_noise_from_given_normals_is_the_drawn_path():
+    """noisy_control_normals with the three normals of standard_normal(3) is noisy_control_floats
+    (with and without hard iron), and a block of normals drawn at once is the same sequence as
+    one draw per step (what the env's block of control noise relies on)."""
+    from lmkf_gym.lmkf.noise import noisy_control_floats, noisy_control_normals
+    for noise in (NoiseConfig(), NoiseConfig(hard_iron=(0.05, -0.02), compass_bias_rad=0.01)):
+        a, b = np.random.default_rng(4), np.random.default_rng(4)
+        block = b.standard_normal(3 * 50).tolist()
+        for i in range(50):
+            speed, steer, head = 1.0 + 0.1 * i, 0.01 * i, 0.3 * i - 7.0
+            want = noisy_control_floats(speed, steer, head, noise, a)
+            assert noisy_control_normals(speed, steer, head, noise, *block[3 * i:3 * i + 3]) == want
