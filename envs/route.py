@@ -170,9 +170,22 @@ class RouteTracker:
 
     def __init__(self, route: Route, lookahead_m: float = 15.0):
         self.route = route
-        self.lookahead_m = float(lookahead_m)
         self._cum = [float(c) for c in route.cum]
+        self.lookahead_m = lookahead_m
         self.reset()
+
+    @property
+    def lookahead_m(self) -> float:
+        return self._lookahead_m
+
+    @lookahead_m.setter
+    def lookahead_m(self, value: float) -> None:
+        self._lookahead_m = float(value)
+        # per current segment f, the last segment searched: the segments starting less than
+        # lookahead_m past f's end (the search window of update_xy, computed once per route)
+        cum, n = self._cum, len(self._cum)
+        self._last = [bisect.bisect_left(cum, cum[f + 1] + self._lookahead_m, f + 1, n - 1)
+                      for f in range(n - 1)]
 
     def reset(self, xy=None) -> None:
         self.segment = 0
@@ -191,8 +204,7 @@ class RouteTracker:
         n = len(cum)
         if n > 1:
             first = self.segment
-            # the segments starting less than lookahead_m past the current one's end
-            last = bisect.bisect_left(cum, cum[first + 1] + self.lookahead_m, first + 1, n - 1)
+            last = self._last[first]
             if last - first < 32:
                 self.segment, p, e = self.route._project_few(x, y, first, last if last < n - 2 else n - 2)
             else:
@@ -300,6 +312,8 @@ class RouteGuide:
         # per segment: start, end - start, start arc length, arc length (the interpolation's terms)
         self._segs = [(ax, ay, bx - ax, by - ay, c0, c1 - c0)
                       for (ax, ay), (bx, by), c0, c1 in zip(pts, pts[1:], cum, cum[1:])]
+        # the end arc length of each segment, inf for the last (the walk's stop: never passed)
+        self._ends = cum[1:-1] + [math.inf] if len(cum) > 1 else []
         self.reset()
 
     def reset(self) -> None:
@@ -336,18 +350,19 @@ class RouteGuide:
         goal), walking the segments from ``segment``, in the frame of pose (x, y, theta) with
         c, s = cos theta, sin theta: a flat list [x'_1, y'_1, x'_2, ...] (plain floats: a
         handful of points)."""
-        cum, L, segs = self._cum, self._length, self._segs
+        L, segs = self._length, self._segs
         last_seg = len(segs) - 1
         if last_seg < 0:
             qx, qy = self._pts[0][0] - x, self._pts[0][1] - y
             return [c * qx + s * qy, -s * qx + c * qy] * len(self._lookahead)
         j, ns, out = min(segment, last_seg), -s, []
         append = out.append
+        ends = self._ends   # cum[j + 1], inf for the last segment: the walk stops there
         for a in self._lookahead:
             sa = s_here + a
             if sa > L:
                 sa = L
-            while j < last_seg and cum[j + 1] <= sa:
+            while ends[j] <= sa:
                 j += 1
             ax, ay, ex, ey, c0, seg = segs[j]
             t = (sa - c0) / seg if seg > 0 else 0.0

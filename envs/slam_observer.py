@@ -572,7 +572,7 @@ class SlamObserver(Observer):
         The same numbers as ``(d_near @ R).ravel()`` and ``(R.T @ C[near] @ R).ravel()``, bit
         for bit: each entry of these products is one length-2 dot product, which the BLAS gemm
         kernel accumulates in the same order whatever the number of rows (tested against the
-        per-landmark form, tests/envs/test_slam_observer.py). First the rows of every C_i^T
+        per-landmark form, tests/envs/test_fast_paths.py). First the rows of every C_i^T
         times R (C_i^T R = (R^T C_i)^T, the same two products per entry), from C^T stacked once
         per map read; then the offsets and the rows of the chosen R^T C_i, stacked, times R. A
         single offset row goes alone: numpy takes its vector-matrix product (gemv), which can
