@@ -18,3 +18,7 @@ for side in after before; do
     python docs/results/per_env_python/spy_summary.py /tmp/per_env_spy_$side.txt 40 \
         > docs/results/per_env_python/profile_lmkf_$side.txt
 done
+# 3. Every output bit for bit against BEFORE over 18 configurations (3 estimators x levels 0-2,
+#    lidar landmarks, the stored closed_loop scenario, CarNav, CarSensors with lidar), 1000 steps each
+PYTHONPATH=tests/checkout MUJOCO_GL=egl python docs/results/per_env_python/equivalence.py /tmp/per_env_before 1000 \
+    > docs/results/per_env_python/equivalence.txt 2>&1
