@@ -16,7 +16,8 @@ from lmkf_gym.envs.render import CAR_RGBA, Overlay, draw_car, draw_legend, marke
 from lmkf_gym.envs.seeding import EpisodeSeeds
 from lmkf_gym.envs.sensors import LandmarkSensor, Lidar, LidarTreeDetector
 from lmkf_gym.envs.worlds import WorldSampler
-from lmkf_gym.lmkf.noise import NoiseConfig, noisy_control_normals, noisy_detections
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.envs.sensor_noise import noisy_control_normals, noisy_detections
 from lmkf_gym.models.car import CarParams
 from lmkf_gym.lmkf.validation import real_number
 from lmkf_gym.models.scenarios import load_scenario
@@ -68,7 +69,7 @@ class CarSensorsEnv(gym.Env):
     landmark). Each control step (``noise.control_period_s``, 0.1 s by default) the action is
     applied and the physics advances ``control_period_s / timestep_s`` MuJoCo steps
     (10 at the defaults). The observation holds the readings of the step, with noise drawn from
-    ``self.np_random`` by :func:`lmkf.noise.noisy_controls` (its float path) / :func:`lmkf.noise.noisy_detections`
+    ``self.np_random`` by :func:`envs.sensor_noise.noisy_controls` (its float path) / :func:`envs.sensor_noise.noisy_detections`
     (the one noise implementation, shared with log replay). There is no task: the reward is 0
     and the episode never terminates (see ``LMKF/CarNav-v0`` for the navigation task).
 
@@ -422,7 +423,7 @@ class CarSensorsEnv(gym.Env):
         k = self._k
         spo = self.steps_per_observation
         epoch = k % spo == 0
-        # the step's three control normals (lmkf.noise.noisy_controls' standard_normal(3)), from a
+        # the step's three control normals (envs.sensor_noise.noisy_controls' standard_normal(3)), from a
         # block drawn at once up to the next epoch's: the epoch's detection and lidar draws come
         # after its control noise, so no other draw falls inside a block and every value is the
         # one a call per step gives

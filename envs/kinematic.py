@@ -23,7 +23,7 @@ def simulate_log(landmarks, driver, n_steps, *, start_pose=(0.0, 0.0, 0.0), nois
     """Drive ``driver(pose, dt) -> (speed, steering)`` for up to ``n_steps`` steps.
 
     Stops early when the driver has an attribute ``done`` that becomes True. The log holds
-    noise-free values; draw noise with :meth:`SensorLog.with_noise`.
+    noise-free values; draw noise with :func:`envs.sensor_noise.with_noise`.
     """
     noise = noise or NoiseConfig()
     landmarks = np.asarray(landmarks, dtype=float).reshape(-1, 2)

@@ -20,7 +20,7 @@ Noise-free sensor values (the "readings" of one control step)
   the period; an instantaneous reading at t_k would lag the motion eq. (1) integrates over
   [t_k, t_k + dt] (when the car accelerates from rest, by tens of centimetres).
 * **heading** from the ``magnetometer``: the world field is along +x, so in the compass frame
-  b = [cos psi, -sin psi, .] and psi = atan2(-b_y, b_x) (:func:`lmkf.noise.heading_from_field`).
+  b = [cos psi, -sin psi, .] and psi = atan2(-b_y, b_x) (:func:`envs.sensor_noise.heading_from_field`).
 * **pose** [x, y, theta] of the reference point from ``framepos``/``framequat`` (ground truth).
 """
 
@@ -32,7 +32,7 @@ import operator
 import mujoco
 import numpy as np
 
-from lmkf_gym.lmkf.noise import heading_from_field
+from lmkf_gym.envs.sensor_noise import heading_from_field
 from lmkf_gym.models.car import TREE_GROUP, CarParams, ackermann_angles, bicycle_angle
 from lmkf_gym.models.world import build_model, canopy_geom_ids, clutter_geom_ids, rear_axle_from_reference, set_clutter, \
     set_trees, tree_geom_ids

@@ -5,7 +5,7 @@ and compass heading at ``t[k]``, the noise-free odometry (mean speed and steerin
 interval [t_k, t_k + dt] that takes step k to step k + 1 (see
 :class:`envs.car_sensors.CarSensorsEnv` and :mod:`envs.physics` for their definitions), and at
 every observation epoch the noise-free detections (range, bearing, true id). Noise is drawn
-later, per seed, by :meth:`lmkf.log.SensorLog.with_noise`, so one physics run serves many
+later, per seed, by :func:`envs.sensor_noise.with_noise`, so one physics run serves many
 noise seeds and every estimator.
 """
 

@@ -23,7 +23,7 @@ Lidar
     -fov/2 + i fov/(n-1). A beam without a return within ``max_range_m`` reads ``max_range_m``.
     :meth:`Lidar.scan` is noise-free; :meth:`Lidar.noisy` adds the laser's noise model of
     :class:`lmkf.noise.NoiseConfig` (per-beam range noise of a SICK LMS-class laser, range
-    quantisation, beam dropouts; :func:`lmkf.noise.noisy_scan`) from the caller's generator.
+    quantisation, beam dropouts; :func:`envs.sensor_noise.noisy_scan`) from the caller's generator.
     The rays see every geom of the tree group: trunks and any clutter of the world.
 
 Landmarks from the lidar (``landmark_source="lidar"``)
@@ -40,7 +40,8 @@ import math
 import mujoco
 import numpy as np
 
-from lmkf_gym.lmkf.noise import NoiseConfig, noisy_scan
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.envs.sensor_noise import noisy_scan
 from lmkf_gym.lmkf.perception import TreeExtractor, TreeExtractorConfig, match_to_truth
 
 
@@ -132,7 +133,7 @@ class Lidar:
         return out
 
     def noisy(self, clean: np.ndarray, noise: NoiseConfig, rng: np.random.Generator) -> np.ndarray:
-        """The scan the laser reports: :func:`lmkf.noise.noisy_scan` of a clean scan, with this
+        """The scan the laser reports: :func:`envs.sensor_noise.noisy_scan` of a clean scan, with this
         lidar's ``max_range_m`` as the no-return value."""
         if noise.lidar_max_range_m != self.max_range_m:
             noise = noise.replace(lidar_max_range_m=self.max_range_m)

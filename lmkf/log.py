@@ -1,7 +1,7 @@
 """Sensor logs: one physics run recorded once, noise drawn at replay time from a seed.
 
 A :class:`SensorLog` holds the ground truth and the *noise-free* sensor values of one run,
-step by step. :meth:`SensorLog.with_noise` draws a noise sequence from a seed, so many noise
+step by step. :func:`envs.sensor_noise.with_noise` draws a noise sequence from a seed, so many noise
 seeds and every estimator reuse one physics run (``envs.record_log`` writes logs from the
 MuJoCo simulator; ``lmkf.datasets.victoria_park`` builds one from the real dataset).
 
@@ -53,9 +53,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lmkf_gym.lmkf.noise import NoiseConfig, noisy_controls, noisy_detections
 from lmkf_gym.lmkf.validation import (MAX_RANGE_LIMIT_M, MAX_SENSOR_OFFSET_M, MAX_SPEED_MPS, MAX_STEERING_RAD,
-                                      MAX_WHEELBASE_M, check_seed, real_number, real_vector)
+                                      MAX_WHEELBASE_M, real_number, real_vector)
 
 FORMAT_VERSION = 1
 
@@ -233,41 +232,8 @@ class SensorLog:
             det_range=self.det_range[d], det_bearing=self.det_bearing[d], det_id=self.det_id[d],
             ref_step=self.ref_step[r], ref_xy=self.ref_xy[r])
 
-    # -- noise ------------------------------------------------------------------------
-    def with_noise(self, noise: NoiseConfig, seed: int) -> "SensorLog":
-        """A new log whose sensor values carry noise drawn from ``seed``.
-
-        Speed, steering and heading get white noise (plus the compass bias and hard-iron
-        distortion of ``noise``); detections get range/bearing noise, missed detections and
-        clutter. Observation epochs are subsampled to ``noise.observation_period_s`` (which
-        must be a whole multiple of the recorded period) and detections beyond
-        ``noise.max_range_m`` are removed. Truth is unchanged. Same seed, same numbers.
-        """
-        if not isinstance(noise, NoiseConfig):
-            raise TypeError(f"noise must be a NoiseConfig, got {type(noise).__name__}")
-        seed = check_seed("SensorLog.with_noise", seed)
-        rng = np.random.default_rng(seed)
-        speed, steering, heading = noisy_controls(self.speed, self.steering, self.heading, noise, rng)
-        obs = self._subsampled_epochs(noise.observation_period_s)
-        steps, ranges, bearings, ids = [], [], [], []
-        for j in obs:
-            k, r, b, i = self.epoch(j)
-            keep = r <= noise.max_range_m
-            rr, bb, ii = noisy_detections(r[keep], b[keep], i[keep], noise, rng)
-            steps.append(np.full(rr.shape[0], k, dtype=np.int64))
-            ranges.append(rr)
-            bearings.append(bb)
-            ids.append(ii)
-        cat = lambda xs, dtype: np.concatenate(xs) if xs else np.zeros(0, dtype=dtype)  # noqa: E731
-        meta = dict(self.meta)
-        meta["noise"] = noise.to_dict()
-        meta["noise_seed"] = int(seed)
-        return dataclasses.replace(
-            self, speed=speed, steering=steering, heading=heading, obs_steps=self.obs_steps[obs],
-            det_step=cat(steps, np.int64), det_range=cat(ranges, float),
-            det_bearing=cat(bearings, float), det_id=cat(ids, np.int64), meta=meta)
-
-    def _subsampled_epochs(self, period_s: float) -> np.ndarray:
+    # -- observation epochs -----------------------------------------------------------
+    def subsampled_epochs(self, period_s: float) -> np.ndarray:
         """Indices into obs_steps that keep one epoch every ``period_s`` seconds."""
         E = self.obs_steps.shape[0]
         if E < 2:

@@ -78,7 +78,7 @@ def motion_residuals(log: SensorLog, min_speed_mps: float = 0.05) -> np.ndarray:
     """(M, 3) residuals [e_along, e_cross, e_theta] of eq. (1) per step (see the module doc).
 
     Steps without truth at k or k + 1, or slower than ``min_speed_mps``, are left out. ``log``
-    must hold noise-free odometry (a recorded log before :meth:`SensorLog.with_noise`).
+    must hold noise-free odometry (a recorded log before :func:`envs.sensor_noise.with_noise`).
     """
     return _residuals(log, min_speed_mps)[0]
 

@@ -8,9 +8,10 @@ Per control step k, through the one feeding loop :class:`lmkf.feeding.Feeder` (t
                                                # (or est.estimate_row(), if it has one)
     feeder.motion(speed[k], steering[k], heading[k], dt[k])
 
-The recorded estimate of step k is compared with ``log.true_pose[k]``. Noise is drawn from
-``seed`` by :meth:`SensorLog.with_noise` when ``noise`` is given, so the same (log, noise,
-seed, estimator) gives the same result bit for bit.
+The recorded estimate of step k is compared with ``log.true_pose[k]``. The log is replayed as
+it is: a noise-free recording gets its sensor noise from the simulators' generator first
+(:func:`envs.sensor_noise.with_noise`), so the same (log, noise, seed, estimator) gives the
+same result bit for bit.
 """
 
 from __future__ import annotations
@@ -158,18 +159,18 @@ def _reraise_with_step(exc: Exception, k: int, t: float, name: str):
     raise new from exc
 
 
-def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: int | None = None, *,
-           estimator_config: dict | None = None, progress: bool = False,
+def replay(log: SensorLog, estimator, *, seed: int | None = None, estimator_config: dict | None = None, progress: bool = False,
            landmark_gate_m: float = 5.0, model_error=None) -> RunResult:
     """Run ``estimator`` over ``log`` and compute the metrics of :mod:`lmkf.metrics`.
 
     Parameters
     ----------
-    log : the sensor log (noise-free values if ``noise`` is given, else used as is).
+    log : the sensor log, replayed as it is (noise is drawn before, by
+        :func:`envs.sensor_noise.with_noise`; the filter assumes the noise the log records).
     estimator : an :class:`~lmkf.estimator.Estimator` instance (used as is, consumed), or a
         registered name (built by :func:`build_estimator`).
-    noise, seed : when ``noise`` is given, ``log.with_noise(noise, seed)`` is replayed; the
-        seed is then required.
+    seed : the run's seed (the one the log's noise was drawn with): it seeds the estimator's own
+        draws when it has any (``uses_rng``: UnFS) and is stored in the result.
     estimator_config : field overrides when ``estimator`` is a name.
     model_error : None (default), or a :class:`lmkf.model_error.ModelError` added as process
         noise when ``estimator`` is a name (:func:`build_estimator`).
@@ -178,14 +179,11 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
 
     Errors raised by the estimator propagate, with the step in the message.
     """
-    if noise is not None:
-        if seed is None:
-            raise ValueError("replay: a seed is required when noise is given (reproducibility)")
+    if seed is not None:
         seed = check_seed("replay", seed)
-        log = log.with_noise(noise, seed)
     if isinstance(estimator, str):
         name = estimator
-        est = build_estimator(estimator, log, noise, estimator_config, model_error, seed=seed)
+        est = build_estimator(estimator, log, None, estimator_config, model_error, seed=seed)
     elif isinstance(estimator, Estimator):
         if estimator_config or model_error is not None:
             raise ValueError("replay: estimator_config and model_error apply only when the estimator is "
@@ -288,6 +286,6 @@ def replay(log: SensorLog, estimator, noise: NoiseConfig | None = None, seed: in
     return RunResult(estimator=name, pose=pose, position_cov=cov, true_pose=true_pose.copy(),
                      position_error=err, nees=eps, map_ids=ids, map_means=means, map_covs=covs,
                      metrics=metrics, stats=est.stats.as_dict(), runtime_s=runtime,
-                     seed=None if seed is None or noise is None else int(seed), config=config,
+                     seed=None if seed is None else int(seed), config=config,
                      t=log.t.copy(), has_heading_state=bool(est.has_heading_state),
                      smoothed_pose=smoothed, smoothed_map_means=smoothed_map)

@@ -60,6 +60,8 @@ def consistency_rows(log_dir, estimators, sigmas, runs, speed=3.0) -> list[dict]
     """The step-by-step NEES test at ``speed`` with the switch off / on, and on the kinematic log."""
     # deferred: loads scipy, kept out of the command's parser
     from lmkf_gym.experiments.analysis.dataset import stepwise_nees
+    # deferred: the envs package loads gymnasium and mujoco, kept out of the command's parser
+    from lmkf_gym.envs.sensor_noise import with_noise
     out = []
     for scenario in PATHS:
         _, mj, _ = get_log(LogKey("mujoco", scenario, speed, 1.0), log_dir, pin=True)
@@ -70,7 +72,7 @@ def consistency_rows(log_dir, estimators, sigmas, runs, speed=3.0) -> list[dict]
             for est in estimators:
                 row = dict(scenario=scenario, sigma_deg=sig, estimator=est)
                 for label, log, switch in (("off", mj, None), ("on", mj, me), ("kinematic", kin, None)):
-                    curves = {s: replay(log, est, noise=noise, seed=s, model_error=switch).nees for s in range(runs)}
+                    curves = {s: replay(with_noise(log, noise, s), est, seed=s, model_error=switch).nees for s in range(runs)}
                     row[label] = stepwise_nees(curves)
                 out.append(row)
     return out

@@ -670,7 +670,7 @@ def setup_section(ds) -> list[str]:
             logs[(r["log_source"], r["scenario"], r["speed_mps"])] = (r["log_digest"], r["n_steps"])
     L = ["## Set-up\n",
          "- Physics: one noise-free recording per path and speed (`experiments/logs.py`), replayed with the noise "
-         "of each seed (`SensorLog.with_noise`), so run i gives every estimator the same noisy data (paired). "
+         "of each seed (`envs.sensor_noise.with_noise`), so run i gives every estimator the same noisy data (paired). "
          "Recordings used (source, path, speed: control steps, content digest): "
          + "; ".join(f"{src} {sc} {v:g} m/s: {n} steps, {d}" for (src, sc, v), (d, n) in sorted(logs.items()))
          + ".",

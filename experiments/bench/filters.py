@@ -54,6 +54,7 @@ from lmkf_gym.experiments.bench.checks import Check
 from lmkf_gym.experiments.cli.args import positive_int
 from lmkf_gym.experiments.sweeps.log_cache import LogKey, get_log
 from lmkf_gym.lmkf.estimator import Control, Detections
+from lmkf_gym.envs.sensor_noise import with_noise
 
 SIZES = (50, 139, 500, 1000, 2000)
 QUICK_SIZES = (50, 139, 500)
@@ -188,7 +189,7 @@ def closed_loop_log(source="auto", quick=False):
 
 def replays(names, log, rounds):
     """Median wall and CPU time (s) of ``lmkf.replay`` per estimator, alternating rounds."""
-    noisy = log.with_noise(lmkf.NoiseConfig(), seed=0)
+    noisy = with_noise(log, lmkf.NoiseConfig(), seed=0)
     wall = {n: [] for n in names}
     cpu = {n: [] for n in names}
     rmse = {}
@@ -209,7 +210,7 @@ def profile(name, log, top=8):
     Returns rows (function, cumulative share, own share, calls) of the ``lmkf`` functions
     (``replay`` itself excluded) with the largest cumulative time, shares of the whole replay.
     """
-    noisy = log.with_noise(lmkf.NoiseConfig(), seed=0)
+    noisy = with_noise(log, lmkf.NoiseConfig(), seed=0)
     prof = cProfile.Profile()
     prof.enable()
     lmkf.replay(noisy, name)

@@ -20,6 +20,7 @@ import time
 import lmkf_gym.lmkf as lmkf
 from lmkf_gym.experiments.bench.filters import closed_loop_log
 from lmkf_gym.experiments.cli.args import positive_int
+from lmkf_gym.envs.sensor_noise import with_noise
 
 
 def measure(runs: int, source: str = "auto") -> dict:
@@ -37,8 +38,7 @@ def compare(log, runs: int, info=None) -> dict:
     for seed in range(runs):
         for mode in rmse:
             t0 = time.perf_counter()
-            res = lmkf.replay(log, "unfs", noise=noise, seed=seed,
-                              estimator_config={"proposal": mode, "seed": seed})
+            res = lmkf.replay(with_noise(log, noise, seed), "unfs", seed=seed, estimator_config={"proposal": mode, "seed": seed})
             secs[mode] += time.perf_counter() - t0
             rmse[mode].append(float(res.summary()["rmse_position_m"]))
     ratios = [b / s for b, s in zip(rmse["batch"], rmse["sequential"])]

@@ -2,7 +2,7 @@
 
 The paper's runs follow a fixed route: the true path does not depend on the estimator, so one
 physics run per path and speed serves every estimator and every noise seed
-(:meth:`lmkf.log.SensorLog.with_noise` draws the noise at replay). Logs are recorded once,
+(:func:`envs.sensor_noise.with_noise` draws the noise at replay). Logs are recorded once,
 noise-free, by the waypoint follower (``agents.WaypointFollower``) driving on ground truth, and
 cached as ``.npz`` under ``out/logs/`` with a file name keyed by a hash of the source, scenario,
 speed, wheelbase and the *code version* (the last git commit of the files that make the log),
@@ -47,10 +47,10 @@ ROOT = Path(__file__).resolve().parents[2]  # the checkout (this file is experim
 # files whose contents define each source's logs (the code version)
 _CODE = {
     "mujoco": ("envs", "models", "agents/waypoint_follower.py", "lmkf/log.py", "lmkf/noise.py"),
-    "kinematic": ("models", "agents/waypoint_follower.py", "envs/kinematic.py", "lmkf/vehicle.py",
-                  "lmkf/log.py", "lmkf/noise.py"),
-    "tiny": ("agents/waypoint_follower.py", "envs/kinematic.py", "lmkf/vehicle.py", "lmkf/log.py",
-             "lmkf/noise.py", "experiments/sweeps/log_cache.py"),
+    "kinematic": ("models", "agents/waypoint_follower.py", "envs/kinematic.py", "envs/sensor_noise.py",
+                  "lmkf/vehicle.py", "lmkf/log.py", "lmkf/noise.py"),
+    "tiny": ("agents/waypoint_follower.py", "envs/kinematic.py", "envs/sensor_noise.py", "lmkf/vehicle.py",
+             "lmkf/log.py", "lmkf/noise.py", "experiments/sweeps/log_cache.py"),
 }
 
 # the recorded geometry: noise-free, Table 1 sensing limits and timing

@@ -10,7 +10,7 @@ and an association mode:
     (gated nearest neighbour on the NIS, Bailey's gates);
 ``lidar`` + unknown ids
     the same odometry and compass noise, the detections from the tree extractor on the noisy
-    recorded scans (:func:`lmkf.perception.lidar_log.lidar_log`), the filter assuming the detection
+    recorded scans (:func:`envs.lidar_log.lidar_log`), the filter assuming the detection
     noise measured for the extractor (:func:`lmkf.perception.lidar_detection_sigmas`).
 
 Every run is wrapped in :class:`lmkf.perception.audit.AuditedEstimator`; its row adds
@@ -42,7 +42,6 @@ from lmkf_gym.experiments.sweeps.store import open_store
 from lmkf_gym.experiments.sweeps.tasks import config_record, replay_row, run_spec, with_perception_mode
 from lmkf_gym.lmkf.perception import lidar_detection_sigmas
 from lmkf_gym.lmkf.perception.audit import AuditedEstimator
-from lmkf_gym.lmkf.perception.lidar_log import lidar_log
 from lmkf_gym.lmkf.replay import build_estimator, replay
 
 _SCANS: dict[str, tuple] = {}
@@ -110,9 +109,12 @@ def load_scans(path):
 def perception_task(log, task, log_ref, *, trajectories=None, trajectory_seed_below=None) -> dict:
     """One run of a perception cell (see the module docstring): a row of metrics, with the
     curves and trajectories the task asks for (:func:`experiments.sweeps.tasks.replay_row`)."""
+    # deferred: the envs package loads gymnasium and mujoco, kept out of the command's parser
+    from lmkf_gym.envs.lidar_log import lidar_log
+    from lmkf_gym.envs.sensor_noise import with_noise
     base, overrides = run_spec(task)
     t0 = time.perf_counter()
-    noisy = log.with_noise(task.noise, int(task.seed))
+    noisy = with_noise(log, task.noise, int(task.seed))
     overrides = dict(overrides, known_association=bool(task.known_association))
     if task.landmarks == "lidar":
         steps, scans = load_scans(scans_path(log_ref))

@@ -1,7 +1,7 @@
 """One task of a sweep: (log, noise configuration, estimator, seed) -> one row of metrics.
 
 A task replays a recorded log through one estimator (``lmkf.replay``), with the noise of
-``NoiseConfig`` drawn from ``seed`` (:meth:`lmkf.log.SensorLog.with_noise`): the same log,
+``NoiseConfig`` drawn from ``seed`` (:func:`envs.sensor_noise.with_noise`): the same log,
 configuration and seed give every estimator the same noisy data (paired runs). The filter
 assumes the true noise (``FilterConfig.matching(noise)``), the log's wheelbase and sensor
 offset, and the true initial pose (the map frame, as in Bailey's simulator).
@@ -160,10 +160,12 @@ def replay_task(log, task: Task, *, trajectories=None, trajectory_seed_below=Non
     """Replay ``log`` through ``task.estimator`` with the task's noise and seed (a row); with
     ``trajectories`` (a directory) also write the run's TUM files and map
     (:meth:`lmkf.replay.RunResult.write_trajectories`) for seeds below ``trajectory_seed_below``."""
+    # deferred: the envs package loads gymnasium and mujoco, kept out of the command's parser
+    from lmkf_gym.envs.sensor_noise import with_noise
     t0 = time.perf_counter()
     # replay builds the filter with FilterConfig.matching(noise), the log's wheelbase and
     # sensor offset, the true initial pose and (uses_rng) the run's seed (lmkf.registry.build)
-    result = replay(log, task.estimator, noise=task.noise, seed=int(task.seed))
+    result = replay(with_noise(log, task.noise, int(task.seed)), task.estimator, seed=int(task.seed))
     runtime = time.perf_counter() - t0
     return replay_row(log, task, result, dict(result.summary()), runtime, trajectories=trajectories,
                       trajectory_seed_below=trajectory_seed_below)
@@ -214,6 +216,8 @@ def synthetic_task(log, task: Task, *, sleep_s: float = 0.0, fail: str = "") -> 
     Deterministic fake metrics from (log, estimator, seed); sleeps ``sleep_s``; raises for
     the estimator named ``fail``.
     """
+    # deferred: the envs package loads gymnasium and mujoco, kept out of the command's parser
+    from lmkf_gym.envs.sensor_noise import with_noise
     if task.estimator == fail:
         raise RuntimeError(f"synthetic failure of {fail}")
     h = int(hashlib.sha256(f"{task.config_hash}/{task.estimator}".encode()).hexdigest()[:8], 16)
@@ -222,7 +226,7 @@ def synthetic_task(log, task: Task, *, sleep_s: float = 0.0, fail: str = "") -> 
         # deferred: the envs package loads gymnasium and mujoco, kept out of the command's parser
         from lmkf_gym.envs.kinematic import simulate_log
         log = simulate_log(np.zeros((0, 2)), lambda pose, dt: (1.0, 0.0), 50)
-    noisy = log.with_noise(task.noise, int(task.seed))
+    noisy = with_noise(log, task.noise, int(task.seed))
     err = np.abs(noisy.speed - log.speed).mean() + rng.random()
     if sleep_s:
         time.sleep(sleep_s)

@@ -222,9 +222,10 @@ def test_rgb_array_frame_is_a_nonblank_top_down_view_with_landmarks_and_overlay(
 def test_control_noise_drawn_in_blocks_is_one_draw_per_step():
     """The env draws its control noise in blocks reaching to the next epoch: every step's speed,
     steering and compass, and every epoch's detections, equal what one standard_normal(3) per
-    step (lmkf.noise.noisy_control_floats) and then, on an epoch, noisy_detections give from the
+    step (envs.sensor_noise.noisy_control_floats) and then, on an epoch, noisy_detections give from the
     same stream, across a reset without a seed (a new stream)."""
-    from lmkf_gym.lmkf.noise import NoiseConfig, noisy_control_floats, noisy_detections
+    from lmkf_gym.envs.sensor_noise import noisy_control_floats, noisy_detections
+    from lmkf_gym.lmkf.noise import NoiseConfig
     env = CarSensorsEnv(scenario="closed_loop", noise=NoiseConfig(p_miss=0.2, clutter_per_epoch=1.0))
     epochs = 0
     for episode, seed in enumerate((7, None)):

@@ -10,6 +10,7 @@ from lmkf_gym.envs import NoiseConfig, record_log
 from lmkf_gym.lmkf.log import SensorLog
 from lmkf_gym.lmkf.vehicle import motion, observe
 from lmkf_gym.models import load_scenario
+from lmkf_gym.envs.sensor_noise import with_noise
 
 
 @pytest.fixture(scope="module")
@@ -54,8 +55,8 @@ def test_log_readings_are_noise_free_and_consistent_with_truth(open_log):
 
 
 def test_log_with_noise_is_reproducible_per_seed(open_log):
-    a = open_log.with_noise(NoiseConfig(observation_period_s=2.0), seed=1)
-    b = open_log.with_noise(NoiseConfig(observation_period_s=2.0), seed=1)
+    a = with_noise(open_log, NoiseConfig(observation_period_s=2.0), seed=1)
+    b = with_noise(open_log, NoiseConfig(observation_period_s=2.0), seed=1)
     np.testing.assert_array_equal(a.speed, b.speed)
     np.testing.assert_array_equal(a.det_range, b.det_range)
     assert np.all(np.diff(a.obs_steps) == 20)

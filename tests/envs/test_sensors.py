@@ -145,7 +145,7 @@ def test_lidar_noise_is_added_to_returns_only_and_quantised():
 
 
 def test_noisy_scan_statistics_match_the_configuration():
-    from lmkf_gym.lmkf.noise import noisy_scan
+    from lmkf_gym.envs.sensor_noise import noisy_scan
     noise = NoiseConfig(lidar_sigma_r_m=0.01, lidar_range_resolution_m=0.0, lidar_p_dropout=0.05)
     clean = np.full((400, 361), 12.0)
     clean[:, :10] = noise.lidar_max_range_m                       # no return: stays max range
@@ -174,7 +174,7 @@ def test_bad_lidar_noise_is_rejected_naming_the_field(field, value):
 
 @pytest.mark.parametrize("hard_iron,bias", [((0.0, 0.0), 0.0), ((0.1, -0.05), 0.03)])
 def test_scalar_fast_path_of_noisy_controls_equals_the_array_path(hard_iron, bias):
-    from lmkf_gym.lmkf.noise import noisy_controls
+    from lmkf_gym.envs.sensor_noise import noisy_controls
     noise = NoiseConfig(hard_iron=hard_iron, compass_bias_rad=bias, sigma_theta_rad=0.5)
     for seed, (v, G, h) in enumerate([(1.0, 0.1, 3.1), (2.5, -0.4, -3.14), (0.0, 0.0, 0.0)]):
         fast = noisy_controls(v, G, h, noise, np.random.default_rng(seed))

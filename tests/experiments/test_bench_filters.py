@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from lmkf_gym.experiments.bench import filters as B
+from lmkf_gym.envs.sensor_noise import with_noise
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "lmkf"))
 from lmkf_scenes import square_log  # noqa: E402
@@ -69,7 +70,7 @@ def test_replays_report_the_accuracy_of_the_seed_0_replay_and_a_time_per_estimat
     wall, cpu, rmse = B.replays(["lmkf", "ekf"], log, rounds=1)
     assert set(wall) == set(cpu) == set(rmse) == {"lmkf", "ekf"}
     for name in ("lmkf", "ekf"):
-        ref = lmkf.replay(log, name, noise=lmkf.NoiseConfig(), seed=0).metrics["rmse_position_m"]
+        ref = lmkf.replay(with_noise(log, lmkf.NoiseConfig(), 0), name, seed=0).metrics["rmse_position_m"]
         assert rmse[name] == pytest.approx(ref, rel=1e-12)
     assert all(t > 0 for t in (*wall.values(), *cpu.values()))
 

@@ -17,6 +17,7 @@ from lmkf_gym.agents import WaypointFollower
 from lmkf_gym.lmkf.estimator import Control, Detections
 from lmkf_gym.envs.kinematic import simulate_log
 from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.envs.sensor_noise import with_noise
 
 # A counter-clockwise square: heading 0, pi/2, +-pi (the west leg), -pi/2.
 SQUARE = np.array([[40.0, 0.0], [40.0, 40.0], [0.0, 40.0], [0.0, 0.0]])
@@ -28,7 +29,7 @@ def loop_log(n_landmarks=20, n_steps=2000, seed=0, noise=None, loops=20, speed=2
     landmarks = rng.uniform(-12.0, 52.0, (n_landmarks, 2))
     noise = noise or NoiseConfig()
     log = simulate_log(landmarks, WaypointFollower(SQUARE, speed, loops=loops), n_steps, noise=noise)
-    return log.with_noise(noise, noise_seed)
+    return with_noise(log, noise, noise_seed)
 
 
 def run(est, log, n_steps=None, every=None, check=None, start=0):

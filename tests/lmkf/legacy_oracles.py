@@ -30,6 +30,7 @@ import sys
 import tempfile
 
 import numpy as np
+from lmkf_gym.envs.sensor_noise import with_noise
 
 TAG = "oracle-legacy-v1"
 #: the commit the tag names (on main's history): used where a clone lacks the tag
@@ -63,8 +64,8 @@ def unfs_log(case: str):
     from lmkf_gym.lmkf.noise import NoiseConfig
     from lmkf_scenes import square_log
     if case == "large-noise":
-        return square_log(400).with_noise(NoiseConfig(), seed=2)
-    return square_log(800, loops=2).with_noise(NoiseConfig(), seed=4)
+        return with_noise(square_log(400), NoiseConfig(), seed=2)
+    return with_noise(square_log(800, loops=2), NoiseConfig(), seed=4)
 
 
 def gaussian_log():

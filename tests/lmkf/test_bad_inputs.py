@@ -15,6 +15,7 @@ from lmkf_gym.lmkf.log import LogNotFoundError, SensorLog
 from lmkf_gym.lmkf.noise import NoiseConfig
 from lmkf_gym.lmkf.validation import check_control, clean_detections
 from lmkf_scenes import square_log
+from lmkf_gym.envs.sensor_noise import with_noise
 
 
 @pytest.mark.parametrize("value", ["abc", "0.2", True, False, None, 1 + 0j, [0.1], math.nan, math.inf])
@@ -108,18 +109,18 @@ def test_numpy_controls_are_accepted():
 
 
 @pytest.mark.parametrize("seed", [1.5, -1, True, "3", None])
-def test_replay_refuses_a_seed_that_is_not_a_non_negative_integer(seed):
+def test_replay_and_with_noise_refuse_a_seed_that_is_not_a_non_negative_integer(seed):
     log = square_log(60)
-    with pytest.raises(ValueError, match=r"replay: seed must be an integer >= 0|a seed is required"):
-        lmkf.replay(log, "lmkf", NoiseConfig(), seed=seed)
-    if seed is not None:
-        with pytest.raises(ValueError, match=r"SensorLog\.with_noise: seed must be an integer >= 0"):
-            log.with_noise(NoiseConfig(), seed)
+    with pytest.raises(ValueError, match=r"with_noise: seed must be an integer >= 0"):
+        with_noise(log, NoiseConfig(), seed)
+    if seed is not None:   # replay's seed is optional: the estimator's own draws
+        with pytest.raises(ValueError, match=r"replay: seed must be an integer >= 0"):
+            lmkf.replay(log, "lmkf", seed=seed)
 
 
 def test_numpy_integer_seed_is_accepted():
     log = square_log(60)
-    assert lmkf.replay(log, "lmkf", NoiseConfig(), seed=np.int64(3)).seed == 3
+    assert lmkf.replay(with_noise(log, NoiseConfig(), np.int64(3)), "lmkf", seed=np.int64(3)).seed == 3
 
 
 def test_a_missing_log_is_a_value_error_naming_the_file(tmp_path):

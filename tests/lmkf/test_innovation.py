@@ -9,6 +9,7 @@ from lmkf_gym.lmkf.estimator import Control, Detections
 from lmkf_gym.lmkf.noise import NoiseConfig
 from lmkf_gym.lmkf.replay import build_estimator
 from lmkf_scenes import square_log
+from lmkf_gym.envs.sensor_noise import with_noise
 
 #: estimators consistent on this log: the mean NIS of 2-d innovations must be 2 (band below);
 #: measured 1.92 (lmkf), 1.96 (lmkf_corr), 1.97 (ekf), 1.98 (ekf_compass), 1.97 (ckf), 1.90 (ickf)
@@ -21,7 +22,7 @@ REPORTING = CONSISTENT + ("lmkf_nosteer", "unfs")
 def _nis_samples(name, seeds=(0, 1, 2)):
     out, sizes = [], []
     for seed in seeds:
-        log = square_log(1200).with_noise(NoiseConfig(), seed=seed)
+        log = with_noise(square_log(1200), NoiseConfig(), seed=seed)
         est = build_estimator(name, log)
         epoch = {int(k): j for j, k in enumerate(log.obs_steps)}
         for k in range(log.n_steps):

@@ -16,6 +16,7 @@ import lmkf_gym.lmkf as lmkf
 from lmkf_gym.lmkf.estimator import Control, Detections
 from lmkf_gym.lmkf.replay import build_estimator
 from lmkf_scenes import square_log
+from lmkf_gym.envs.sensor_noise import with_noise
 
 
 # dead reckoning drifts: no SLAM accuracy bound applies; isam2 (the smoothing reference, opt-in)
@@ -38,7 +39,7 @@ def long_noisy_log():
     """10,000 steps: 8+ laps of the square (headings cross +-pi on every west leg)."""
     log = square_log(10_000, loops=9)
     assert log.n_steps == 10_000
-    return log.with_noise(lmkf.NoiseConfig(), seed=4)
+    return with_noise(log, lmkf.NoiseConfig(), seed=4)
 
 
 @pytest.mark.parametrize("name", ESTIMATOR_PARAMS)

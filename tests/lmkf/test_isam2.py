@@ -11,6 +11,7 @@ import pytest
 import lmkf_gym.lmkf as lmkf
 from lmkf_gym.lmkf import registry
 from lmkf_scenes import square_log
+from lmkf_gym.envs.sensor_noise import with_noise
 
 gtsam = pytest.importorskip("gtsam")
 from scipy.optimize import least_squares  # noqa: E402
@@ -74,7 +75,7 @@ def _hand_batch(log, cfg):
 
 def test_batch_solve_agrees_with_a_hand_built_batch_solve_on_a_tiny_scene():
     noise = lmkf.NoiseConfig.from_degrees(sigma_v_mps=0.2, sigma_G_deg=3.0, sigma_theta_deg=3.0)
-    log = square_log(1200).truncated(81).with_noise(noise, 5)
+    log = with_noise(square_log(1200).truncated(81), noise, 5)
     res = lmkf.replay(log, "isam2")
     cfg = lmkf.estimator_class("isam2").config_class.matching(noise, wheelbase_m=log.wheelbase_m,
                                                               initial_pose=tuple(log.true_pose[0]))
@@ -96,7 +97,7 @@ def test_steps_without_a_measurement_share_one_composed_odometry_factor():
     are the odometry composed onto the epoch's optimum."""
     import dataclasses
     noise = lmkf.NoiseConfig.from_degrees(sigma_v_mps=0.2, sigma_G_deg=3.0, sigma_theta_deg=3.0)
-    log = square_log(1200).truncated(81).with_noise(noise, 5)
+    log = with_noise(square_log(1200).truncated(81), noise, 5)
     heading = np.full(log.n_steps, np.nan)
     heading[log.obs_steps] = log.heading[log.obs_steps]
     log = dataclasses.replace(log, heading=heading)
@@ -126,7 +127,7 @@ def test_isam2_estimate_equals_the_batch_optimum_of_the_same_graph():
     from lmkf_gym.lmkf.estimator import Control, Detections
     from lmkf_gym.lmkf.replay import build_estimator
 
-    log = square_log(1200).truncated(101).with_noise(lmkf.NoiseConfig.from_degrees(sigma_theta_deg=3.0), 6)
+    log = with_noise(square_log(1200).truncated(101), lmkf.NoiseConfig.from_degrees(sigma_theta_deg=3.0), 6)
     est = build_estimator("isam2", log, estimator_config=dict(relinearize_threshold=1e-9, relinearize_skip=1,
                                                                 iterations_per_epoch=6))
     for k in range(log.n_steps):
@@ -159,7 +160,7 @@ def test_association_computes_only_the_marginals_a_decision_needs(monkeypatch):
     this epoch's marginal. The same decisions, hence the same run, as computing every
     candidate's marginal at every epoch, with a fraction of the marginals."""
     from lmkf_gym.lmkf.isam2 import ISAM2SLAM
-    log = square_log(1200).with_noise(lmkf.NoiseConfig(), 3)
+    log = with_noise(square_log(1200), lmkf.NoiseConfig(), 3)
     calls = []
     real = gtsam.ISAM2.marginalCovariance
 
@@ -180,7 +181,7 @@ def test_association_computes_only_the_marginals_a_decision_needs(monkeypatch):
 
 
 def test_recorded_estimate_is_causal():
-    log = square_log(1200).with_noise(lmkf.NoiseConfig(), 2)
+    log = with_noise(square_log(1200), lmkf.NoiseConfig(), 2)
     full = lmkf.replay(log, "isam2")
     part = lmkf.replay(log.truncated(600), "isam2")
     np.testing.assert_array_equal(full.pose[:600], part.pose)
@@ -192,7 +193,7 @@ def test_close_to_ekf_compass_and_consistent_on_the_square():
     rows = {n: [] for n in ("isam2", "ekf_compass")}
     for seed in range(3):
         for n in rows:
-            rows[n].append(lmkf.replay(square_log(1200), n, lmkf.NoiseConfig(), seed=seed).metrics)
+            rows[n].append(lmkf.replay(with_noise(square_log(1200), lmkf.NoiseConfig(), seed), n, seed=seed).metrics)
     mean = lambda n, k: float(np.mean([m[k] for m in rows[n]]))  # noqa: E731
     # same information, no linearisation error to speak of here: within 20 % of the EKF,
     # the batch optimum better than both, NEES of the causal estimate near 2
@@ -202,7 +203,7 @@ def test_close_to_ekf_compass_and_consistent_on_the_square():
 
 
 def test_unknown_association_finds_the_same_map_as_known_ids():
-    log = square_log(1200).with_noise(lmkf.NoiseConfig(), 4)
+    log = with_noise(square_log(1200), lmkf.NoiseConfig(), 4)
     known = lmkf.replay(log, "isam2")
     unknown = lmkf.replay(log, "isam2", estimator_config=dict(known_association=False))
     # gated nearest neighbour on the marginals: (nearly) every tree once, none twice
@@ -242,7 +243,7 @@ def test_bad_config_is_a_clear_error():
 def test_factorization_is_checked_and_cholesky_still_available():
     with pytest.raises(ValueError, match="ISAM2Config.factorization must be 'QR' or 'CHOLESKY'"):
         lmkf.make_estimator("isam2", factorization="LU")
-    log = square_log(300).with_noise(lmkf.NoiseConfig(), 1)
+    log = with_noise(square_log(300), lmkf.NoiseConfig(), 1)
     qr = lmkf.replay(log, "isam2")
     ch = lmkf.replay(log, "isam2", estimator_config=dict(factorization="CHOLESKY"))
     np.testing.assert_allclose(qr.pose, ch.pose, atol=1e-6)   # the same solution, another elimination

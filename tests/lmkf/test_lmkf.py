@@ -14,6 +14,7 @@ from lmkf_gym.lmkf import metrics
 from lmkf_gym.lmkf.estimator import Control, Detections
 from lmkf_gym.lmkf.lmkf_filter import LMKF, LMKFConfig
 from lmkf_scenes import square_log
+from lmkf_gym.envs.sensor_noise import with_noise
 
 
 # -- independent dense reference (the paper's equations written out, no lmkf code) ---------
@@ -225,9 +226,8 @@ def test_paper_covariance_without_lever_arm():
 
 def test_accurate_on_a_noisy_loop_with_known_and_unknown_association():
     log = square_log(1200)
-    known = lmkf.replay(log, "lmkf", lmkf.NoiseConfig(), seed=3)
-    unknown = lmkf.replay(log, "lmkf", lmkf.NoiseConfig(), seed=3,
-                          estimator_config=dict(known_association=False))
+    known = lmkf.replay(with_noise(log, lmkf.NoiseConfig(), 3), "lmkf", seed=3)
+    unknown = lmkf.replay(with_noise(log, lmkf.NoiseConfig(), 3), "lmkf", seed=3, estimator_config=dict(known_association=False))
     seen = np.unique(log.det_id).size
     assert known.metrics["rmse_position_m"] < 0.3
     assert known.metrics["landmarks"] == seen
@@ -241,7 +241,7 @@ def test_accurate_on_a_noisy_loop_with_known_and_unknown_association():
 def test_lmkf_is_consistent_at_paper_noise_over_30_seeds():
     log = square_log(1200)
     noise = lmkf.NoiseConfig()   # Table 1: sigma_theta = sigma_G = 1 deg
-    E = np.array([lmkf.replay(log, "lmkf", noise, seed=s).nees for s in range(30)])
+    E = np.array([lmkf.replay(with_noise(log, noise, s), "lmkf", seed=s).nees for s in range(30)])
     c = metrics.nees_consistency(E)
     assert c.inside, c
     assert c.fraction_inside > 0.8, c
@@ -251,7 +251,7 @@ def test_lmkf_is_overconfident_at_five_degree_compass_noise():
     """The paper's filter is not consistent when sigma_theta grows (issue 3, section 2)."""
     log = square_log(1200)
     noise = lmkf.NoiseConfig.from_degrees(sigma_theta_deg=5.0, sigma_G_deg=5.0)
-    E = np.array([lmkf.replay(log, "lmkf", noise, seed=s).nees for s in range(30)])
+    E = np.array([lmkf.replay(with_noise(log, noise, s), "lmkf", seed=s).nees for s in range(30)])
     c = metrics.nees_consistency(E)
     assert c.mean > c.upper, c
 
@@ -299,8 +299,8 @@ def test_broken_covariance_is_repaired_and_counted_not_propagated():
 
 def test_capacity_growth_gives_the_same_numbers():
     log = square_log(600)
-    a = lmkf.replay(log, "lmkf", lmkf.NoiseConfig(), seed=5, estimator_config=dict(initial_capacity=1))
-    b = lmkf.replay(log, "lmkf", lmkf.NoiseConfig(), seed=5, estimator_config=dict(initial_capacity=500))
+    a = lmkf.replay(with_noise(log, lmkf.NoiseConfig(), 5), "lmkf", seed=5, estimator_config=dict(initial_capacity=1))
+    b = lmkf.replay(with_noise(log, lmkf.NoiseConfig(), 5), "lmkf", seed=5, estimator_config=dict(initial_capacity=500))
     np.testing.assert_allclose(a.pose, b.pose, atol=1e-12, rtol=0)
     np.testing.assert_allclose(a.map_covs, b.map_covs, atol=1e-12, rtol=0)
 

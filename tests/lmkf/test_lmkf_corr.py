@@ -14,6 +14,7 @@ from lmkf_gym.lmkf import metrics
 from lmkf_gym.lmkf.estimator import Control, Detections
 from lmkf_gym.lmkf.lmkf_corr import LMKFCorrConfig, LMKFCorrelated, polar_moment
 from lmkf_scenes import square_log
+from lmkf_gym.envs.sensor_noise import with_noise
 
 N_MC = 400_000
 OFFSET = (3.78, 0.5)
@@ -140,7 +141,7 @@ def test_nuisance_state_algebra_equals_dense_filterpy_on_x_and_e():
 def _mean_nees(name, deg, seeds=30):
     log = square_log(1200)
     noise = lmkf.NoiseConfig.from_degrees(sigma_theta_deg=deg, sigma_G_deg=deg)
-    return metrics.nees_consistency(np.array([lmkf.replay(log, name, noise, seed=s).nees
+    return metrics.nees_consistency(np.array([lmkf.replay(with_noise(log, noise, s), name, seed=s).nees
                                               for s in range(seeds)]))
 
 

@@ -1,4 +1,4 @@
-"""lmkf.log.SensorLog: save/load round trip, malformed files, noise at replay, truncation."""
+"""lmkf.log.SensorLog: save/load round trip, malformed files, truncation (its noise: tests/envs/test_sensor_noise.py)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-import lmkf_gym.lmkf as lmkf
 from lmkf_gym.lmkf.log import LogFormatError, SensorLog
 from lmkf_scenes import square_log
 
@@ -42,26 +41,6 @@ def test_inconsistent_arrays_are_rejected():
         dataclasses.replace(log, speed=log.speed[:-1])
     with pytest.raises(LogFormatError, match="dt"):
         dataclasses.replace(log, dt=-log.dt)
-
-
-def test_with_noise_is_reproducible_and_keeps_truth():
-    log = square_log(400)
-    noise = lmkf.NoiseConfig()
-    a, b, c = log.with_noise(noise, 5), log.with_noise(noise, 5), log.with_noise(noise, 6)
-    assert np.array_equal(a.speed, b.speed) and np.array_equal(a.det_bearing, b.det_bearing)
-    assert not np.array_equal(a.speed, c.speed)
-    assert np.array_equal(a.true_pose, log.true_pose)
-    assert a.meta["noise_seed"] == 5 and a.meta["noise"]["sigma_v_mps"] == noise.sigma_v_mps
-
-
-def test_with_noise_subsamples_epochs_and_limits_range():
-    log = square_log(400)
-    slow = log.with_noise(lmkf.NoiseConfig.noiseless(observation_period_s=4.0), 0)
-    assert np.array_equal(slow.obs_steps, log.obs_steps[::2])
-    near = log.with_noise(lmkf.NoiseConfig.noiseless(max_range_m=10.0), 0)
-    assert near.det_range.max() <= 10.0 and near.det_range.size < log.det_range.size
-    with pytest.raises(ValueError, match="whole multiple"):
-        log.with_noise(lmkf.NoiseConfig.noiseless(observation_period_s=3.0), 0)
 
 
 def test_truncated_keeps_the_first_steps():

@@ -13,6 +13,7 @@ from lmkf_gym.envs.kinematic import simulate_log
 from lmkf_gym.lmkf.model_error import ModelError, measure_model_error, motion_residuals
 from lmkf_gym.lmkf.noise import NoiseConfig
 from lmkf_gym.lmkf.replay import replay
+from lmkf_gym.envs.sensor_noise import with_noise
 
 
 def _straight(n=200, v=2.0, G=0.0):
@@ -53,7 +54,7 @@ def test_steering_reading_off_by_delta_is_a_direction_error_of_delta():
 
 
 def test_measuring_a_noisy_log_is_refused():
-    noisy = _straight().with_noise(NoiseConfig(), seed=1)
+    noisy = with_noise(_straight(), NoiseConfig(), seed=1)
     with pytest.raises(ValueError, match="noise-free"):
         measure_model_error(noisy)
 
@@ -78,8 +79,8 @@ def test_replay_passes_the_switch_to_the_filter():
     log = _straight(n=100)
     noise = NoiseConfig()
     me = ModelError(sigma_v_mps=0.5, sigma_G_rad=0.1)
-    off = replay(log, "ekf", noise=noise, seed=0)
-    on = replay(log, "ekf", noise=noise, seed=0, model_error=me)
+    off = replay(with_noise(log, noise, 0), "ekf", seed=0)
+    on = replay(with_noise(log, noise, 0), "ekf", seed=0, model_error=me)
     assert on.config["sigma_v_mps"] == pytest.approx(math.hypot(noise.sigma_v_mps, 0.5))
     # more process noise: a larger position covariance at the end of the run
     assert np.trace(on.position_cov[-1]) > 2 * np.trace(off.position_cov[-1])

@@ -1,4 +1,4 @@
-"""Lidar logs (lmkf.perception.lidar_log) and the association audit (lmkf.perception.audit)."""
+"""Lidar logs (envs.lidar_log) and the association audit (lmkf.perception.audit)."""
 
 import math
 
@@ -10,9 +10,10 @@ from lmkf_gym.envs.kinematic import simulate_log
 from lmkf_gym.lmkf.estimator import Detections, Estimator
 from lmkf_gym.lmkf.noise import NoiseConfig
 from lmkf_gym.lmkf.perception.audit import AuditedEstimator
-from lmkf_gym.lmkf.perception.lidar_log import lidar_log
+from lmkf_gym.envs.lidar_log import lidar_log
 from lmkf_gym.lmkf.perception.synthetic import synthetic_scan
 from lmkf_gym.lmkf.replay import build_estimator
+from lmkf_gym.envs.sensor_noise import with_noise
 
 LANDMARKS = np.array([[5, -6], [15, -6], [28, -2], [38, 10], [28, 22], [15, 26], [5, 26],
                       [-8, 22], [-18, 10], [-8, -2], [10, 10], [20, 10]], float)
@@ -36,7 +37,7 @@ def _tiny():
 def test_lidar_log_keeps_the_oracle_controls_and_replaces_the_detections():
     log, steps, scans = _tiny()
     noise = NoiseConfig()
-    oracle = log.with_noise(noise, 4)
+    oracle = with_noise(log, noise, 4)
     lid = lidar_log(oracle, steps, scans, noise, 4)
     for name in ("speed", "steering", "heading", "true_pose", "obs_steps"):
         np.testing.assert_array_equal(getattr(lid, name), getattr(oracle, name))
@@ -48,23 +49,23 @@ def test_lidar_log_keeps_the_oracle_controls_and_replaces_the_detections():
     py = y + lid.det_range * np.sin(th + lid.det_bearing)
     err = np.hypot(px - LANDMARKS[lid.det_id, 0], py - LANDMARKS[lid.det_id, 1])
     assert np.sqrt(np.mean(err ** 2)) < 0.06
-    again = lidar_log(log.with_noise(noise, 4), steps, scans, noise, 4)
+    again = lidar_log(with_noise(log, noise, 4), steps, scans, noise, 4)
     np.testing.assert_array_equal(again.det_range, lid.det_range)
-    other = lidar_log(log.with_noise(noise, 5), steps, scans, noise, 5)
+    other = lidar_log(with_noise(log, noise, 5), steps, scans, noise, 5)
     assert not np.array_equal(other.det_range[:5], lid.det_range[:5])
 
 
 def test_lidar_log_needs_a_scan_for_every_epoch():
     log, steps, scans = _tiny()
     with pytest.raises(ValueError, match="no recorded scan"):
-        lidar_log(log.with_noise(NoiseConfig(), 0), steps[1:], scans[1:], NoiseConfig(), 0)
+        lidar_log(with_noise(log, NoiseConfig(), 0), steps[1:], scans[1:], NoiseConfig(), 0)
     with pytest.raises(ValueError, match="one row per scan step"):
-        lidar_log(log.with_noise(NoiseConfig(), 0), steps, scans[1:], NoiseConfig(), 0)
+        lidar_log(with_noise(log, NoiseConfig(), 0), steps, scans[1:], NoiseConfig(), 0)
 
 
 def test_audit_counts_no_misassociation_with_known_ids():
     log, _, _ = _tiny()
-    noisy = log.with_noise(NoiseConfig(), 1)
+    noisy = with_noise(log, NoiseConfig(), 1)
     est = AuditedEstimator(build_estimator("lmkf", noisy, NoiseConfig()))
     res = replay(noisy, est)
     assert est.audit["attributed"] > 50 and est.misassociation_rate == 0.0

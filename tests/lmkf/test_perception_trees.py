@@ -5,7 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from lmkf_gym.lmkf.noise import NoiseConfig, noisy_scan
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.envs.sensor_noise import noisy_scan
 from lmkf_gym.lmkf.perception import TreeDetections, TreeExtractor, TreeExtractorConfig, extract_trees
 from lmkf_gym.lmkf.perception.synthetic import beam_angles, synthetic_scan
 

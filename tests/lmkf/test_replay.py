@@ -12,6 +12,7 @@ from lmkf_gym.lmkf.estimator import Estimator
 from lmkf_gym.lmkf.lmkf_filter import LMKF
 from lmkf_gym.lmkf.replay import build_estimator
 from lmkf_scenes import square_log
+from lmkf_gym.envs.sensor_noise import with_noise
 
 
 class Recorder(Estimator):
@@ -59,9 +60,9 @@ def test_update_then_record_then_predict_each_step():
 
 def test_same_seed_same_result_bit_for_bit_and_seeds_differ():
     log = square_log(600)
-    a = lmkf.replay(log, "lmkf", lmkf.NoiseConfig(), seed=11)
-    b = lmkf.replay(log, "lmkf", lmkf.NoiseConfig(), seed=11)
-    c = lmkf.replay(log, "lmkf", lmkf.NoiseConfig(), seed=12)
+    a = lmkf.replay(with_noise(log, lmkf.NoiseConfig(), 11), "lmkf", seed=11)
+    b = lmkf.replay(with_noise(log, lmkf.NoiseConfig(), 11), "lmkf", seed=11)
+    c = lmkf.replay(with_noise(log, lmkf.NoiseConfig(), 12), "lmkf", seed=12)
     assert np.array_equal(a.pose, b.pose) and np.array_equal(a.position_cov, b.position_cov)
     assert np.array_equal(a.map_means, b.map_means)
     sa, sb = a.summary(), b.summary()
@@ -73,7 +74,7 @@ def test_same_seed_same_result_bit_for_bit_and_seeds_differ():
 def test_named_estimator_is_configured_from_the_log():
     log = square_log(300)
     noise = lmkf.NoiseConfig.from_degrees(sigma_theta_deg=3.0)
-    res = lmkf.replay(log, "lmkf", noise, seed=0, estimator_config=dict(use_steering=False))
+    res = lmkf.replay(with_noise(log, noise, 0), "lmkf", seed=0, estimator_config=dict(use_steering=False))
     cfg = res.config
     assert cfg["sigma_theta_rad"] == pytest.approx(noise.sigma_theta_rad)
     assert cfg["use_steering"] is False
@@ -85,7 +86,7 @@ def test_named_estimator_is_configured_from_the_log():
 
 def test_result_shapes_metrics_and_json_summary():
     log = square_log(400)
-    res = lmkf.replay(log, "lmkf", lmkf.NoiseConfig(), seed=2)
+    res = lmkf.replay(with_noise(log, lmkf.NoiseConfig(), 2), "lmkf", seed=2)
     K = log.n_steps
     assert res.pose.shape == (K, 3) and res.position_cov.shape == (K, 2, 2)
     assert res.position_error.shape == (K,) and res.nees.shape == (K,)
@@ -109,10 +110,10 @@ def test_estimator_errors_propagate_with_the_step_in_the_message():
 
 def test_bad_arguments():
     log = square_log(100)
-    with pytest.raises(ValueError, match="seed"):
+    with pytest.raises(TypeError):   # replay draws no noise: envs.sensor_noise.with_noise does, before
         lmkf.replay(log, "lmkf", lmkf.NoiseConfig())
     with pytest.raises(ValueError, match="valid choices"):
-        lmkf.replay(log, "kalman", lmkf.NoiseConfig(), seed=0)
+        lmkf.replay(with_noise(log, lmkf.NoiseConfig(), 0), "kalman", seed=0)
     with pytest.raises(ValueError, match="by name"):
         lmkf.replay(log, LMKF(), estimator_config=dict(use_steering=False))
     with pytest.raises(TypeError):
@@ -124,5 +125,5 @@ def test_reference_positions_are_scored_when_present():
     log = square_log(200)
     steps = np.arange(0, log.n_steps, 10)
     log = dataclasses.replace(log, ref_step=steps, ref_xy=log.true_pose[steps, :2] + [1.0, 0.0])
-    res = lmkf.replay(log, "lmkf", lmkf.NoiseConfig.noiseless(), seed=0)
+    res = lmkf.replay(with_noise(log, lmkf.NoiseConfig.noiseless(), 0), "lmkf", seed=0)
     assert res.metrics["rmse_ref_m"] == pytest.approx(1.0, abs=0.05)

@@ -11,6 +11,7 @@ import lmkf_gym.lmkf as lmkf
 from lmkf_gym.lmkf import metrics as M
 from lmkf_gym.lmkf import trajectory_io as T
 from lmkf_scenes import square_log
+from lmkf_gym.envs.sensor_noise import with_noise
 
 
 def test_quaternion_round_trip_and_convention():
@@ -72,7 +73,7 @@ def test_run_result_files_load_in_evo_and_give_the_replay_metrics(tmp_path, name
     fi = pytest.importorskip("evo.tools.file_interface")
     from evo.core import metrics as em
 
-    res = lmkf.replay(square_log(900), name, lmkf.NoiseConfig(), seed=3)
+    res = lmkf.replay(with_noise(square_log(900), lmkf.NoiseConfig(), 3), name, seed=3)
     paths = res.write_trajectories(tmp_path)
     assert {p.name for p in paths.values()} == {f"{name}_seed3_est.tum", f"{name}_seed3_gt.tum",
                                                 f"{name}_seed3_map.csv"}

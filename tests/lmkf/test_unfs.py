@@ -19,6 +19,7 @@ from lmkf_gym.lmkf.replay import build_estimator, replay
 from lmkf_gym.lmkf.unfs import EPS, UnFSConfig, UnscentedFastSLAM, resample_indices, sut_weights
 from lmkf_gym.lmkf.vehicle import motion, observe
 from lmkf_scenes import square_log
+from lmkf_gym.envs.sensor_noise import with_noise
 
 ALPHA, BETA, KAPPA = 0.9, 2.0, 0.0
 
@@ -219,7 +220,7 @@ def test_resampling_triggers_only_below_half_the_particles():
 
 
 def test_resampled_particles_share_no_arrays():
-    log = square_log(1200).with_noise(NoiseConfig(), seed=2)
+    log = with_noise(square_log(1200), NoiseConfig(), seed=2)
     est = build_estimator("unfs", log)
     replay(log.truncated(400), est)
     assert est.n_landmarks > 0
@@ -269,7 +270,7 @@ def _psd(P, tol=1e-9):
 
 
 def test_long_replay_keeps_weights_finite_covariances_psd_and_headings_wrapped():
-    log = square_log(10_000, loops=9).with_noise(NoiseConfig(), seed=3)
+    log = with_noise(square_log(10_000, loops=9), NoiseConfig(), seed=3)
     assert log.n_steps == 10_000
     est = build_estimator("unfs", log)
     epoch = {int(k): j for j, k in enumerate(log.obs_steps)}
@@ -295,7 +296,7 @@ def test_long_replay_keeps_weights_finite_covariances_psd_and_headings_wrapped()
 
 
 def test_same_seed_same_result_other_seed_other_result():
-    log = square_log(1200).with_noise(NoiseConfig(), seed=5)
+    log = with_noise(square_log(1200), NoiseConfig(), seed=5)
     a = replay(log, build_estimator("unfs", log, estimator_config=dict(seed=11)))
     b = replay(log, build_estimator("unfs", log, estimator_config=dict(seed=11)))
     c = replay(log, build_estimator("unfs", log, estimator_config=dict(seed=12)))
@@ -312,7 +313,7 @@ def test_unknown_association_maps_each_landmark_once_and_tracks(seed):
     (At the loop closure of this square, a 5-particle UnFS whose pose has drifted by metres
     while its particles' pose covariances are centimetres makes duplicates; that is the
     algorithm, measured in the report, not tested here.)"""
-    log = square_log(1200).truncated(1000).with_noise(NoiseConfig(), seed=seed)
+    log = with_noise(square_log(1200).truncated(1000), NoiseConfig(), seed=seed)
     unknown = replay(log, "unfs", estimator_config=dict(known_association=False))
     n_true = np.unique(log.det_id).size
     assert abs(unknown.metrics["landmarks"] - n_true) <= 2

@@ -16,6 +16,7 @@ import lmkf_gym.lmkf as lmkf
 from lmkf_gym.lmkf import feeding
 from lmkf_gym.lmkf.log import SensorLog
 from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.envs.sensor_noise import with_noise
 
 LOGS = {"closed_loop 1 m/s": "docs/results/logs/mujoco-closed_loop-v1-D1-586e5bb5757a2e72.npz",
         "open_loop 1 m/s": "docs/results/logs/mujoco-open_loop-v1-D1-186d834f287ee05c.npz",
@@ -37,7 +38,7 @@ def run(log, seed, old):
     if old:
         lmkf.replay.__globals__["Feeder"] = OldOrder
     try:
-        return lmkf.replay(log, "ekf_compass", NoiseConfig(), seed=seed)
+        return lmkf.replay(with_noise(log, NoiseConfig(), seed), "ekf_compass", seed=seed)
     finally:
         lmkf.replay.__globals__["Feeder"] = saved
 

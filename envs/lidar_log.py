@@ -2,9 +2,9 @@
 
 A recorded run keeps its noise-free scans (one per observation epoch, ``scans[j]`` taken at
 step ``scan_steps[j]``). For a seed, :func:`lidar_log` draws the scan noise of
-:func:`lmkf.noise.noisy_scan`, runs the tree extractor on each scan and puts its detections
+:func:`envs.sensor_noise.noisy_scan`, runs the tree extractor on each scan and puts its detections
 (range, bearing of the fitted centres) in place of the oracle's in a log whose odometry and
-compass noise were drawn by :meth:`lmkf.log.SensorLog.with_noise` with the same seed: the
+compass noise were drawn by :func:`envs.sensor_noise.with_noise` with the same seed: the
 controls are then exactly those of the oracle runs of that seed (paired runs), only the
 landmark detections differ. The scan noise comes from its own stream,
 ``numpy.random.default_rng([seed, SCAN_STREAM])``.
@@ -19,7 +19,8 @@ import dataclasses
 
 import numpy as np
 
-from lmkf_gym.lmkf.noise import NoiseConfig, noisy_scan
+from lmkf_gym.lmkf.noise import NoiseConfig
+from lmkf_gym.envs.sensor_noise import noisy_scan
 from lmkf_gym.lmkf.perception.trees import TreeExtractor, TreeExtractorConfig
 from lmkf_gym.lmkf.perception.truth import match_to_truth
 
