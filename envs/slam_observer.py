@@ -54,6 +54,7 @@ _PARTITION_FROM = 400
 _PLAIN_UP_TO = 16
 
 _dot = np.dot   # 2-D float64 products: the BLAS gemm, without matmul's ufunc machinery
+_sum = np.add.reduce   # what ndarray.sum() calls
 
 #: tolerance of the output checks: a covariance C passes when it is symmetric to
 #: PSD_TOL * max(1, |C|) and its smallest eigenvalue is >= -PSD_TOL * max(1, trace C)
@@ -135,6 +136,8 @@ def _shaped(est_name: str, attr: str, value, shape) -> np.ndarray:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
         raise EstimatorFailure(f"{est_name}.{attr} is not a float array: {exc}") from None
+    if a.shape == shape:   # the usual case, without the general test's generator
+        return a
     if a.ndim != len(shape) or any(s is not None and s != n for s, n in zip(shape, a.shape)):
         want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
         raise EstimatorFailure(f"{est_name}.{attr} has shape {a.shape}, expected {want}")
@@ -467,19 +470,19 @@ class SlamObserver(Observer):
         n = ids.shape[0]
         means = _shaped(name, "landmark_means", means, (n, 2))
         covs = _shaped(name, "landmark_covs", covs, (n, 2, 2))
-        if n:
-            if not math.isfinite(float(means.sum())):
+        if n:   # (the ufuncs and reductions called directly: .sum() and np.any add a Python layer)
+            if not math.isfinite(float(_sum(means, None))):
                 raise EstimatorFailure(f"{name} diverged: non-finite landmark_means")
             a, b, c, d = covs[:, 0, 0], covs[:, 0, 1], covs[:, 1, 0], covs[:, 1, 1]
-            if not math.isfinite(float(covs.sum())):
+            if not math.isfinite(float(_sum(covs, None))):
                 raise EstimatorFailure(f"{name}.landmark_covs is not finite")
             scale = np.maximum(1.0, np.maximum(np.abs(a), np.abs(d)))
-            if np.any(np.abs(b - c) > PSD_TOL * np.maximum(scale, np.abs(b))):
+            if (np.abs(b - c) > PSD_TOL * np.maximum(scale, np.abs(b))).any():
                 raise EstimatorFailure(f"{name}.landmark_covs is not symmetric (landmark "
                                        f"{int(np.argmax(np.abs(b - c)))})")
             lam = 0.5 * (a + d) - np.hypot(0.5 * (a - d), b)
             low = lam < -PSD_TOL * np.maximum(1.0, a + d)
-            if np.any(low):
+            if low.any():
                 j = int(np.flatnonzero(low)[0])
                 raise EstimatorFailure(f"{name}.landmark_covs is not positive semi-definite (landmark {j}, "
                                        f"eigenvalue {lam[j]:.3g})")

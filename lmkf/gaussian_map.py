@@ -52,6 +52,7 @@ from scipy.linalg.blas import dgemm as _dgemm
 
 from lmkf_gym.lmkf.association import DROP, NEW, associate_known, associate_nearest, nis_and_logdet
 from lmkf_gym.lmkf.blas_threads import single_threaded
+from lmkf_gym.lmkf.blocks import diagonal_blocks
 from lmkf_gym.lmkf.config import FilterConfig
 from lmkf_gym.lmkf.estimator import Detections, Estimator, StateOverflowError
 from lmkf_gym.lmkf.validation import begin_update, check_control
@@ -426,9 +427,7 @@ class GaussianMap:
         L = self.n_landmarks
         if L == 0:
             return np.zeros((0, 2, 2))
-        Pmm = self.P[POSE_DIM:, POSE_DIM:].reshape(L, 2, L, 2)
-        ar = np.arange(L)
-        return Pmm[ar, :, ar, :]
+        return diagonal_blocks(self.P[POSE_DIM:, POSE_DIM:], L)
 
     def pose_landmark_blocks(self) -> np.ndarray:
         """Cross-covariances pose-landmark, (L, 3, 2), a copy: block j = P[0:3, 3+2j:5+2j]."""
@@ -469,8 +468,7 @@ class GaussianMap:
         L = self.n_landmarks
         if L == 0:
             return np.zeros((0, 2, 2))
-        ar = np.arange(L)
-        out = self._P[POSE_DIM:, POSE_DIM:].reshape(L, 2, L, 2)[ar, :, ar, :]
+        out = diagonal_blocks(self._P[POSE_DIM:, POSE_DIM:], L)
         if self.pending and self.c_theta > 0.0:
             m0 = self._P[2, 3:].reshape(L, 2)
             out -= self.c_theta * (m0[:, :, None] * m0[:, None, :])

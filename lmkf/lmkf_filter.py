@@ -90,6 +90,7 @@ from scipy.linalg import blas, lapack
 from lmkf_gym.lmkf.angles import wrap_scalar as _wrap
 from lmkf_gym.lmkf.association import NEW, associate_known, associate_nearest, nis_and_logdet
 from lmkf_gym.lmkf.blas_threads import single_threaded
+from lmkf_gym.lmkf.blocks import diagonal_blocks
 from lmkf_gym.lmkf.config import FilterConfig
 from lmkf_gym.lmkf.estimator import Control, Detections, Estimator
 from lmkf_gym.lmkf.validation import MAX_STEP_M, begin_update, check_control, check_step_length, real_number
@@ -409,9 +410,7 @@ class LMKF(Estimator):
         n, P, x = self._n, self._P, self._x
         L = (n - 2) // 2
         lm = x[2:].reshape(L, 2)
-        Pb = P[2:, 2:].reshape(L, 2, L, 2)
-        ar = np.arange(L)
-        Pll = Pb[ar, :, ar, :]                                   # (L, 2, 2)
+        Pll = diagonal_blocks(P[2:, 2:], L)                      # (L, 2, 2)
         Pll[:, 0, 1] = Pll[:, 1, 0]                              # from the lower triangle
         Plp = P[2:, 0:2].reshape(L, 2, 2)
         Sl = Pll - Plp - np.swapaxes(Plp, 1, 2) + self._robot_block()
@@ -620,8 +619,7 @@ class LMKF(Estimator):
     @property
     def landmark_covs(self) -> np.ndarray:
         L = (self._n - 2) // 2
-        ar = np.arange(L)
-        out = self._P[2:, 2:].reshape(L, 2, L, 2)[ar, :, ar, :]    # a fresh array
+        out = diagonal_blocks(self._P[2:, 2:], L)    # a fresh array
         out[:, 0, 1] = out[:, 1, 0]
         return out
 
