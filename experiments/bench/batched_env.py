@@ -346,13 +346,27 @@ def report(res: dict) -> str:
     return "\n".join(lines)
 
 
+def from_json(text: str) -> dict:
+    """:func:`measure`'s result from its ``--json`` line (JSON makes the N keys strings)."""
+    def ints(d):
+        return {int(k) if isinstance(k, str) and k.isdigit() else k: ints(v) if isinstance(v, dict) else v
+                for k, v in d.items()}
+    return ints(json.loads(text))
+
+
 def main(args) -> int:
     res = measure(args.steps, args.repeats, ppo_steps=args.ppo_steps)
     print(json.dumps(res) if args.json else report(res))
     return 0
 
 
-if __name__ == "__main__":  # python -m lmkf_gym.experiments.bench.batched_env rss N STEPS (rss_at's child)
-    if len(sys.argv) != 4 or sys.argv[1] != "rss":
-        raise SystemExit("usage: python -m lmkf_gym.experiments.bench.batched_env rss N STEPS")
-    print(json.dumps(_rss_child(int(sys.argv[2]), int(sys.argv[3]))))
+if __name__ == "__main__":
+    # python -m lmkf_gym.experiments.bench.batched_env rss N STEPS   (rss_at's child)
+    # python -m lmkf_gym.experiments.bench.batched_env report FILE   (the report of a --json run)
+    if len(sys.argv) == 3 and sys.argv[1] == "report":
+        with open(sys.argv[2]) as f:
+            print(report(from_json(f.read().strip().splitlines()[-1])))
+    elif len(sys.argv) == 4 and sys.argv[1] == "rss":
+        print(json.dumps(_rss_child(int(sys.argv[2]), int(sys.argv[3]))))
+    else:
+        raise SystemExit("usage: python -m lmkf_gym.experiments.bench.batched_env {rss N STEPS | report FILE}")

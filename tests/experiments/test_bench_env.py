@@ -108,6 +108,7 @@ def test_bench_env_batched_reports_the_batched_rows_beside_one_thread():
     assert res["rss_mib"]["n"] == 2 and res["rss_mib"]["stepped"] > res["rss_mib"]["before"] > 0
     text = batched_env.report(res)
     assert "1 thread" in text and "gain" in text and "RSS at N=2" in text and "n/a" not in text
+    assert batched_env.report(batched_env.from_json(json.dumps(res))) == text   # a --json run's report
     with pytest.raises(ValueError, match="mode must be"):
         batched_env.make_vector(1, "threads")
 
