@@ -8,7 +8,7 @@ from gymnasium.vector import AutoresetMode
 
 import lmkf_gym.envs  # noqa: F401  (registers the ids)
 from lmkf_gym.envs import VECTOR_ENTRY_POINTS
-from lmkf_gym.envs.car_nav import CarSlamNavEnv
+from lmkf_gym.envs.car_nav import CarNavEnv, CarSlamNavEnv
 from lmkf_gym.envs.vector import BatchedEnv
 
 
@@ -217,12 +217,12 @@ def _row(x, i):
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP], ids=lambda m: m.value)
-def test_two_threads_step_whole_sub_envs_each_as_if_alone(mode):
-    """physics_threads=2 at N = 5 (two threads each running whole sub-env steps, resets
-    included), 70 steps with autoresets: sub-env i's row of every output equals, bit for bit,
-    what gym.make with reset(seed=11 + i) gives when run ALONE, all its steps before the next
-    sub-env's first: so no two sub-envs share state that changes a number, and every thread
-    writes its sub-env's row and no other, whatever the threads' timing."""
+def test_two_threads_give_each_sub_env_as_if_alone(mode):
+    """physics_threads=2 at N = 5 (whole sub-env steps on both threads), 70 steps
+    with autoresets: sub-env i's row of every output equals, bit for bit, what gym.make with
+    reset(seed=11 + i) gives when run ALONE, all its steps before the next sub-env's first: so
+    no two sub-envs share state that changes a number, and each row is its own sub-env's,
+    whatever the threads' timing."""
     env_id, n, steps = "LMKF/CarSlamNav-v0", 5, 70
     kw = dict(estimator="lmkf", scenario="random", difficulty=0, time_limit_s=3.0)
     rng = np.random.default_rng(3)
@@ -264,3 +264,33 @@ def test_a_bad_action_is_refused_before_any_sub_env_steps():
         assert venv.unwrapped._elapsed.tolist() == [1, 1, 1, 1] and np.all(info["time_s"] > 0)
     finally:
         venv.close()
+
+
+class _FailingPhysics(CarNavEnv):
+    """A CarNav env whose physics raises on the 2nd step when ``fail`` is set."""
+
+    def __init__(self, fail, **kw):
+        super().__init__(**kw)
+        self.fail, self.calls = fail, 0
+
+    def step_physics(self):
+        self.calls += 1
+        if self.fail and self.calls == 2:
+            raise RuntimeError(f"physics of {self.fail}")
+        return super().step_physics()
+
+
+def test_an_exception_in_the_physics_is_raised_for_the_lowest_index_after_every_car_stepped():
+    """Sub-envs 1 and 3 of 6 raise in their 2nd physics step, on whichever thread runs it:
+    sub-env 1's error every time, and only after every car's physics of that step ran."""
+    for _ in range(4):
+        venv = BatchedEnv([lambda i=i: _FailingPhysics({1: "one", 3: "three"}.get(i)) for i in range(6)],
+                          physics_threads=2)
+        try:
+            venv.reset(seed=0)
+            venv.step(np.tile([1.0, 0.0], (6, 1)))
+            with pytest.raises(RuntimeError, match="physics of one"):
+                venv.step(np.tile([1.0, 0.0], (6, 1)))
+            assert [e.calls for e in venv.envs] == [2] * 6
+        finally:
+            venv.close()
