@@ -86,7 +86,7 @@ def _psd2_violation(a: float, b: float, c: float, d: float) -> str:
     """'' if [[a, b], [c, d]] is finite, symmetric and PSD within PSD_TOL, else what is wrong."""
     if not math.isfinite(a + b + c + d):
         return "is not finite"
-    if abs(b - c) > PSD_TOL * max(1.0, abs(a), abs(d), abs(b)):
+    if b != c and abs(b - c) > PSD_TOL * max(1.0, abs(a), abs(d), abs(b)):   # b == c: 0 > tol is False
         return f"is not symmetric ({b!r} != {c!r})"
     tr = a + d
     lam = 0.5 * tr - math.hypot(0.5 * (a - d), b)
