@@ -199,6 +199,8 @@ class CarNavEnv(CarSensorsEnv):
                                    time_limit_s=time_limit_s, pace=pace)
         self.task.set_route(Route(self.scenario.waypoints))
         self.observer = TruthObserver(at_waypoint_m, at_goal_m) if observer is None else observer
+        # an observer that keeps no raw key reads the raw arrays within the step only
+        self.raw_private = not self.observer.keeps_raw
         spaces_ = dict(self.observation_space.spaces) if self.observer.keeps_raw else {}
         self.observation_space = spaces.Dict({**spaces_, **self.observer.spaces})
         self.render_callbacks.append(draw_navigation)

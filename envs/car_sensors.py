@@ -58,6 +58,13 @@ _EMPTY_F = np.zeros(0)
 _EMPTY_I = np.zeros(0, dtype=np.int64)
 
 
+def _read_only(a: np.ndarray) -> np.ndarray:
+    """A read-only copy of ``a``."""
+    a = a.copy()
+    a.flags.writeable = False
+    return a
+
+
 class CarSensorsEnv(gym.Env):
     """A car-like robot driving among trees, observed through noisy odometry, compass and
     landmark (or lidar) sensors.
@@ -297,6 +304,13 @@ class CarSensorsEnv(gym.Env):
         self._minus_one = np.full(M, -1, dtype=np.int64)
         self._zeros_i8 = np.zeros(M, dtype=np.int8)
         self._epoch_flag = (np.zeros(1, dtype=np.int8), np.ones(1, dtype=np.int8))
+        #: the raw observation goes only to an observer that reads it during the step and keeps
+        #: none of its arrays (set by LMKF/CarNav-v0 for an observer without ``keeps_raw``): then a
+        #: step without detections gets shared read-only arrays instead of fresh copies
+        self.raw_private = False
+        self._no_detections = tuple(_read_only(a) for a in (self._zeros_f, self._zeros_f, self._minus_one,
+                                                            self._zeros_i8))
+        self._epoch_flag_shared = tuple(_read_only(a) for a in self._epoch_flag)
         self.seeds = EpisodeSeeds()
         self._renderer = None
         self._camera = None
@@ -433,14 +447,14 @@ class CarSensorsEnv(gym.Env):
             i = 0
         self._i_normal = i + 3
         m_v, m_G, m_h = noisy_control_normals(speed, G, heading, noise, normals[i], normals[i + 1], normals[i + 2])
-        det_range = self._zeros_f.copy()
-        det_bearing = self._zeros_f.copy()
-        det_id = self._minus_one.copy()
-        det_mask = self._zeros_i8.copy()
         dropped = 0
         scan = clean_scan = None
         r = b = ids = None
         if epoch and not unstable:
+            det_range = self._zeros_f.copy()
+            det_bearing = self._zeros_f.copy()
+            det_id = self._minus_one.copy()
+            det_mask = self._zeros_i8.copy()
             M = self.max_detections
             r, b, ids = self.landmark_sensor.detect(pose[2])
             if self.tree_detector is None:
@@ -466,6 +480,13 @@ class CarSensorsEnv(gym.Env):
                 clean_scan = self.lidar.scan(pose[2])
                 scan = self.lidar.noisy(clean_scan, noise, rng)
         else:
+            if self.raw_private:   # no detections, and nobody keeps the raw arrays: the shared ones
+                det_range, det_bearing, det_id, det_mask = self._no_detections
+            else:
+                det_range = self._zeros_f.copy()
+                det_bearing = self._zeros_f.copy()
+                det_id = self._minus_one.copy()
+                det_mask = self._zeros_i8.copy()
             true_ids = self._minus_one.copy()
             n = 0
         if self.lidar is not None and scan is None:
@@ -480,7 +501,7 @@ class CarSensorsEnv(gym.Env):
             "det_bearing": det_bearing,
             "det_id": det_id,
             "det_mask": det_mask,
-            "epoch": self._epoch_flag[epoch].copy(),
+            "epoch": self._epoch_flag_shared[epoch] if self.raw_private else self._epoch_flag[epoch].copy(),
         }
         if scan is not None:
             obs["scan"] = scan

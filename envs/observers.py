@@ -70,7 +70,9 @@ class Observer:
     spaces: dict
     #: the episode is to be truncated (the observer cannot go on: a failed estimator)
     failed: bool = False
-    #: the observer keeps the raw sensor keys in its observation
+    #: the observer keeps the raw sensor keys in its observation; one that does not must not
+    #: keep the raw arrays past the step (``LMKF/CarNav-v0`` then hands it shared read-only
+    #: arrays on steps without detections: ``CarSensorsEnv.raw_private``)
     keeps_raw: bool = False
 
     def reset(self, setup: EpisodeSetup, raw: dict, info: dict):

@@ -195,3 +195,25 @@ def test_bad_reset_options_are_refused_naming_the_key(options, match):
     env = gym.make("LMKF/CarSlamNav-v0")
     with pytest.raises(ValueError, match=match):
         env.reset(seed=0, options=options)
+
+
+def test_raw_arrays_are_shared_only_with_an_observer_that_keeps_none():
+    """CarSlamNav's SLAM observer keeps no raw key: on a step without detections it gets the
+    shared read-only raw arrays; CarNav returns its raw keys, fresh and writable every step."""
+    slam = CarSlamNavEnv("lmkf", scenario="closed_loop")
+    assert slam.raw_private and not CarNavEnv(scenario="closed_loop").raw_private
+    slam.reset(seed=0)
+    seen, step = [], slam.observer.step
+    slam.observer.step = lambda raw, info: (seen.append((raw, info["epoch"])), step(raw, info))[1]
+    for _ in range(3):
+        slam.step(np.array([1.0, 0.0]))
+    raw, epoch = seen[0]
+    assert not epoch and raw["det_range"] is slam._no_detections[0] and not raw["det_range"].flags.writeable
+    assert not raw["epoch"].flags.writeable
+    nav = CarNavEnv(scenario="closed_loop")
+    first, _ = nav.reset(seed=0)
+    for _ in range(2):
+        obs, *_ = nav.step(np.array([1.0, 0.0]))
+        for key in ("det_range", "det_bearing", "det_id", "det_mask", "epoch"):
+            assert obs[key] is not first[key] and obs[key].flags.writeable
+        first = obs
