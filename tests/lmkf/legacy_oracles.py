@@ -14,8 +14,13 @@ Regenerating the files (the old code lives only in the tag's tree)::
 checks the tag out into a temporary git worktree, runs this file there (``--record DIR``) with
 the tag's ``lmkf_gym`` and its frozen copies ``tests/lmkf/legacy_unfs.py`` and
 ``tests/lmkf/legacy_gaussian/`` on ``sys.path``, and writes the files into ``tests/lmkf/data``.
-Each file holds the digest of every log it was recorded on: a test that finds another log
-(the log generator changed) says so, rather than reporting an estimator that changed.
+The logs themselves are stored beside them (``tests/lmkf/data/legacy_logs/*.npz``, the tag's
+``SensorLog.save``), and the tests replay those: a log drawn again on another CPU differs in the
+last bits (numpy's float64 sin/cos/arctan2 run through SVML on AVX-512 and through libm
+elsewhere), which is not what these tests are about. Each reference file also holds the digest
+of every log it was recorded on (:func:`log_digest`); a test checks that the stored log is that
+one, and that today's generator still draws it to round-off (a changed generator is reported as
+such, not as an estimator that changed).
 """
 
 from __future__ import annotations
@@ -30,7 +35,14 @@ import sys
 import tempfile
 
 import numpy as np
-from lmkf_gym.envs.sensor_noise import with_noise
+
+from lmkf_gym.lmkf.log import SensorLog
+
+if hasattr(SensorLog, "with_noise"):   # the tag's tree (recording): its SensorLog draws the noise
+    def with_noise(log, noise, seed):
+        return log.with_noise(noise, seed=seed)
+else:
+    from lmkf_gym.envs.sensor_noise import with_noise
 
 TAG = "oracle-legacy-v1"
 #: the commit the tag names (on main's history): used where a clone lacks the tag
@@ -38,6 +50,7 @@ TAG_COMMIT = "3306da9590c2f332e409d33d600c868af20a6e1e"
 DATA_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
 UNFS_FILE = os.path.join(DATA_DIR, "legacy_unfs.npz")
 GAUSSIAN_FILE = os.path.join(DATA_DIR, "legacy_gaussian.npz")
+LOG_DIR = os.path.join(DATA_DIR, "legacy_logs")
 
 #: UnFS lock-step cases: name -> config changes on the log's own configuration
 UNFS_CASES = {
@@ -71,6 +84,34 @@ def unfs_log(case: str):
 def gaussian_log():
     from gaussian_slam_helpers import loop_log
     return loop_log(n_landmarks=15, n_steps=600, seed=21)
+
+
+def unfs_log_name(case: str) -> str:
+    """The stored log of an UnFS case: every case but ``large-noise`` drives the same one."""
+    return "unfs_large_noise" if case == "large-noise" else "unfs_square"
+
+
+def log_file(name: str, directory: str = LOG_DIR) -> str:
+    """A stored log: :func:`unfs_log_name` or ``gaussian`` (the Gaussian replays')."""
+    return os.path.join(directory, f"{name}.npz")
+
+
+def stored_log(name: str):
+    """The log a reference was recorded on, as stored (:func:`log_file`)."""
+    return SensorLog.load(log_file(name))
+
+
+def same_log_to_round_off(a, b) -> str | None:
+    """None when logs ``a`` and ``b`` have the same epochs, ids and steps and their values agree
+    to 1e-9 (a log drawn again on another CPU); else which field differs."""
+    for name in ("obs_steps", "det_step", "det_id"):
+        if not np.array_equal(getattr(a, name), getattr(b, name)):
+            return name
+    for name in ("dt", "speed", "steering", "heading", "det_range", "det_bearing"):
+        x, y = getattr(a, name), getattr(b, name)
+        if x.shape != y.shape or not np.allclose(x, y, rtol=0, atol=1e-9):
+            return name
+    return None
 
 
 def log_digest(log) -> str:
@@ -220,7 +261,11 @@ def record_gaussian() -> dict:
 
 
 def _record(directory: str) -> None:
-    os.makedirs(directory, exist_ok=True)
+    logs = os.path.join(directory, "legacy_logs")
+    os.makedirs(logs, exist_ok=True)
+    for case in UNFS_CASES:
+        unfs_log(case).save(log_file(unfs_log_name(case), logs))
+    gaussian_log().save(log_file("gaussian", logs))
     np.savez_compressed(os.path.join(directory, "legacy_unfs.npz"), **record_unfs())
     np.savez_compressed(os.path.join(directory, "legacy_gaussian.npz"), **record_gaussian())
 

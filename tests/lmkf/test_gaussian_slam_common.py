@@ -70,9 +70,9 @@ def test_replay_equals_the_previous_implementation_to_round_off(legacy_ref, name
     import json
 
     from lmkf_gym.lmkf.replay import replay
-    log = legacy_oracles.gaussian_log()
+    log = legacy_oracles.stored_log("gaussian")
     assert str(legacy_ref["log_digest"]) == legacy_oracles.log_digest(log), \
-        "the log differs from the one the reference was recorded on (regenerate: legacy_oracles.py)"
+        "the stored log is not the one the reference was recorded on (regenerate: legacy_oracles.py)"
     new = replay(log, make_estimator(name, capacity_landmarks=4, **legacy_oracles.GAUSSIAN_CASES[name, case]))
     old = {k.split("/")[-1]: v for k, v in legacy_ref.items() if k.startswith(f"{name}/{case}/")}
     assert new.stats == json.loads(str(old["stats"]))
@@ -85,6 +85,13 @@ def test_replay_equals_the_previous_implementation_to_round_off(legacy_ref, name
     np.testing.assert_allclose(new.map_means, old["map_means"], rtol=0, atol=1e-10)
     np.testing.assert_allclose(new.map_covs, old["map_covs"], rtol=1e-9, atol=1e-12)
     assert new.map_ids.shape[0] == 15 and new.stats["updates"] == 30     # the whole map, every epoch
+
+
+def test_the_stored_log_is_what_the_generator_draws_to_round_off():
+    # the replays above run on the stored log; today's generator must still draw it (to the
+    # last bits, which differ between CPUs: legacy_oracles' docstring)
+    assert legacy_oracles.same_log_to_round_off(legacy_oracles.gaussian_log(),
+                                                legacy_oracles.stored_log("gaussian")) is None
 
 
 # -- numerically valid under extreme valid input (issue 12), the minimal failing cases -------

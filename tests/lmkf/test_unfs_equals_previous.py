@@ -59,10 +59,12 @@ def _stats_equal(new, stored, skip=()):
 def replay_against(ref, case: str) -> dict:
     """Replay the case's log through the current UnFS (replay's order: update, record,
     predict); the largest differences from the stored trajectory."""
-    log = oracles.unfs_log(case)
+    log = oracles.stored_log(oracles.unfs_log_name(case))
     p = f"{case}/"
     assert str(ref[p + "log_digest"]) == oracles.log_digest(log), \
-        "the log differs from the one the reference was recorded on (regenerate: legacy_oracles.py)"
+        "the stored log is not the one the reference was recorded on (regenerate: legacy_oracles.py)"
+    assert oracles.same_log_to_round_off(oracles.unfs_log(case), log) is None, \
+        "the log generator no longer draws the stored log (to round-off)"
     new = UnscentedFastSLAM(oracles.unfs_config(log, case))
     epochs = {int(k): j for j, k in enumerate(log.obs_steps)}
     state = est = 0.0
