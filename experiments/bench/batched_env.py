@@ -292,7 +292,9 @@ def report(res: dict) -> str:
              f"{res['cpu_count']} CPUs, load average {res['load_avg_start']:.1f} at the start, "
              f"{res['load_avg_end']:.1f} at the end"]
     single = res["single_steps_per_s"]
-    lines.append(f"  {'one env':<44}{single:>10.0f} steps/s")
+    c1 = res["cpu_steps_per_s"]["single"]
+    lines.append(f"  {'one env':<44}{single:>10.0f} steps/s ({c1:.0f} per CPU-second: the one-thread rows ran at "
+                 f"{single / c1:.2f} of a core, 1.00 on a free one)")
     if not res["native_available"]:
         lines.append("  batched env: NOT AVAILABLE (LMKF/CarSlamNav-v0 registers no vector_entry_point in this "
                      "checkout); no batched row, ratio or RSS is reported")

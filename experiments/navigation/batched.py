@@ -5,7 +5,7 @@ Two ways to build it (:func:`make_policy_vector`, ``mode=``):
 
 * ``"native"`` (the default): the batched env :class:`envs.vector.BatchedEnv`
   (``gym.make_vec("LMKF/PolicyNav-v0", num_envs=N, vectorization_mode="vector_entry_point",
-  ...)``: each sub-env's own step phases, the physics of all cars on a thread pool);
+  ...)``: each sub-env's own step phases, run whole on 2 threads);
 * ``"sync"``: gymnasium's ``SyncVectorEnv`` of N ``PolicyNavEnv`` (a Python loop over single
   envs), the reference.
 
@@ -32,7 +32,7 @@ def make_policy_vector(estimator: str = "lmkf", difficulty: int = 0, num_envs: i
                        *, mode: str = "native", autoreset_mode: AutoresetMode = AutoresetMode.SAME_STEP,
                        physics_threads: int = 2, **policy_kwargs) -> gym.vector.VectorEnv:
     """``num_envs`` sub-envs of ``PolicyNavEnv(estimator, difficulty, world_split, **policy_kwargs)``
-    in one process (module docstring; ``physics_threads``: the native env's physics pool);
+    in one process (module docstring; ``physics_threads``: the native env's threads);
     ValueError naming a bad ``mode``, ``num_envs`` or env argument."""
     if mode not in VECTOR_MODES:
         raise ValueError(f"mode must be one of {list(VECTOR_MODES)}, got {mode!r}")

@@ -10,6 +10,13 @@
 # physics-only pool):  git show 46df783:envs/vector.py > /tmp/vector_before.py
 /work/tools/quiet.sh env PYTHONPATH=tests/checkout MUJOCO_GL=egl python docs/results/batched_env/shares.py \
     /tmp/vector_before.py 4 16 64 > docs/results/batched_env/shares.txt 2>&1
+# The physics ahead of the Python (physics_ahead.patch on 51bed62's envs/vector.py, applied in the
+# checkout) against 51bed62 (the whole-step threads, main's since) and 46df783 (the physics-only
+# pool); output in variants.txt:
+#   git show 51bed62:envs/vector.py > /tmp/vector_51bed62.py; git show 46df783:envs/vector.py > /tmp/vector_46df783.py
+#   patch envs/vector.py docs/results/batched_env/physics_ahead.patch   (on 51bed62's file; revert after)
+/work/tools/quiet.sh env PYTHONPATH=tests/checkout MUJOCO_GL=egl python docs/results/batched_env/variants.py \
+    physics-pool=/tmp/vector_46df783.py whole-step=/tmp/vector_51bed62.py 4 16 64 > docs/results/batched_env/variants.txt 2>&1
 # Before/after a change of envs/vector.py, side by side in one process (CPU and wall per env-step,
 # N = 16, physics loop and 2-thread pool), output in before_after.txt:
 #   git show <rev before>:envs/vector.py > /tmp/vector_before.py
