@@ -124,18 +124,19 @@ def learned_table() -> str:
              "collisions / episode: mean [95 % CI] | collision-free episodes | contact (s / episode) | area (m^2): IQM | "
              "map RMSE (m): mean of seeds | ATE (m): mean of seeds |", "|---" * 12 + "|"]
     for est, recipe, stage in ((e, r, s) for e in ESTIMATORS for r in RECIPES for s in ("bc", "ppo")):
-            runs = learned_runs(stage, est, recipe)
-            if not runs:
-                continue
-            trees = _matrix(runs, "trees_mapped")
-            coll = _matrix(runs, "collisions")
-            area = _matrix(runs, "area_covered_m2")
-            c = bootstrap_ci(coll.ravel())
-            rmse = np.mean([np.nanmean(column(rs, "map_rmse_m")) for rs in runs.values()])
-            ate = np.mean([np.nanmean(column(rs, "ate_m")) for rs in runs.values()])
-            lines.append(f"| {est} | {recipe} | {stage} | {len(runs)} | {fmt(*iqm_ci(trees))} | "
-                         f"{', '.join(f'{m:.2f}' for m in trees.mean(axis=1))} | {fmt(*c)} | "
-                         f"{np.mean(coll == 0):.2f} | {_matrix(runs, 'contact_s').mean():.1f} | {iqm_ci(area)[0]:.0f} | {rmse:.2f} | {ate:.2f} |")
+        runs = learned_runs(stage, est, recipe)
+        if not runs:
+            continue
+        trees = _matrix(runs, "trees_mapped")
+        coll = _matrix(runs, "collisions")
+        area = _matrix(runs, "area_covered_m2")
+        c = bootstrap_ci(coll.ravel())
+        rmse = np.mean([np.nanmean(column(rs, "map_rmse_m")) for rs in runs.values()])
+        ate = np.mean([np.nanmean(column(rs, "ate_m")) for rs in runs.values()])
+        lines.append(f"| {est} | {recipe} | {stage} | {len(runs)} | {fmt(*iqm_ci(trees))} | "
+                     f"{', '.join(f'{m:.2f}' for m in trees.mean(axis=1))} | {fmt(*c)} | "
+                     f"{np.mean(coll == 0):.2f} | {_matrix(runs, 'contact_s').mean():.1f} | {iqm_ci(area)[0]:.0f} | "
+                     f"{rmse:.2f} | {ate:.2f} |")
     return "\n".join(lines)
 
 
