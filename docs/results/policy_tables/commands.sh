@@ -18,3 +18,11 @@ ev truth_d0_imitation_seed0__truth__d0 --policy agents/policies/truth_d0_imitati
 ev lmkf_seed0__lmkf__d0 --policy agents/policies/lmkf_seed0 --estimator lmkf --difficulty 0 --episodes 100
 ev truth_seed0__truth__d0 --policy agents/policies/truth_seed0 --estimator truth --difficulty 0 --episodes 100
 ev follower__lmkf__d0 --policy follower --follower-speed 2 --estimator lmkf --difficulty 0 --episodes 100
+# the level-0 "policy fixed, the estimate varied" table of the 2026-12-16 afternoon (lmkf_seed0 on
+# every other estimator; its lmkf row is the first 50 episodes of lmkf_seed0__lmkf__d0.csv)
+for E in ekf_compass lmkf_corr lmkf_nosteer ekf ckf ickf dead_reckoning; do
+  ev lmkf_seed0__${E}__d0 --policy agents/policies/lmkf_seed0 --estimator $E --difficulty 0 --episodes 50
+done
+for E in unfs isam2; do
+  ev lmkf_seed0__${E}__d0 --policy agents/policies/lmkf_seed0 --estimator $E --difficulty 0 --episodes 30
+done
