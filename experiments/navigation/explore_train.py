@@ -48,7 +48,7 @@ import lmkf_gym.envs  # noqa: F401  (registers the ids)
 from lmkf_gym.agents import policy_files
 from lmkf_gym.envs.explore import CarExploreEnv
 from lmkf_gym.experiments.navigation.explore_eval import make_agent
-from lmkf_gym.experiments.navigation.imitate import clone, set_obs_statistics
+from lmkf_gym.experiments.navigation.imitate import clone, returns_to_go, set_obs_statistics
 from lmkf_gym.experiments.navigation.sb3_vec_env import SB3VecEnv
 
 EXPLORE_ID = "LMKF/CarExplore-v0"
@@ -95,11 +95,7 @@ def collect(estimator: str, teacher: str, episodes: int, seed0: int, *, noise: f
             rewards.append(r)
             if term or trunc:
                 break
-        g, rtg = 0.0, np.empty(len(rewards))
-        for k in range(len(rewards) - 1, -1, -1):   # no bootstrap at the time limit: time_left is observed
-            g = rewards[k] + gamma * g
-            rtg[k] = g
-        returns.append(rtg)
+        returns.append(returns_to_go(rewards, gamma))   # no bootstrap at the time limit: time_left is observed
         rows.append(dict(world_seed=int(info["world_seed"]), trees_mapped=int(info["trees_mapped"]),
                          collisions=int(info["collisions"]), steps=len(rewards)))
         if verbose:

@@ -71,11 +71,7 @@ def collect(estimator="lmkf", difficulty=1, episodes=40, seed=0, noise=0.1, foll
             rewards.append(r)
             if term or trunc:
                 break
-        g, rtg = 0.0, np.empty(len(rewards))
-        for k in range(len(rewards) - 1, -1, -1):  # no bootstrap: the follower's episodes end (goal, tree)
-            g = rewards[k] + gamma * g
-            rtg[k] = g
-        returns.append(rtg)
+        returns.append(returns_to_go(rewards, gamma))  # no bootstrap: the follower's episodes end (goal, tree)
         episodes_out.append(dict(world_seed=int(info["world_seed"]), success=bool(info["goal_reached"]),
                                  collision=bool(info["collision"]), steps=len(rewards)))
         if verbose:
@@ -84,6 +80,16 @@ def collect(estimator="lmkf", difficulty=1, episodes=40, seed=0, noise=0.1, foll
     env.close()
     return ({k: np.asarray(v, dtype=np.float64) for k, v in obs_rows.items()}, np.asarray(actions),
             np.concatenate(returns), episodes_out)
+
+
+def returns_to_go(rewards, gamma: float) -> np.ndarray:
+    """The discounted returns-to-go of one episode, G_k = r_k + gamma G_{k+1}, G_T = 0 (no
+    bootstrap at the end): the critic's targets when cloning."""
+    g, rtg = 0.0, np.empty(len(rewards))
+    for k in range(len(rewards) - 1, -1, -1):
+        g = rewards[k] + gamma * g
+        rtg[k] = g
+    return rtg
 
 
 def set_obs_statistics(venv, obs: dict) -> None:
