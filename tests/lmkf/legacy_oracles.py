@@ -51,6 +51,8 @@ DATA_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
 UNFS_FILE = os.path.join(DATA_DIR, "legacy_unfs.npz")
 GAUSSIAN_FILE = os.path.join(DATA_DIR, "legacy_gaussian.npz")
 LOG_DIR = os.path.join(DATA_DIR, "legacy_logs")
+#: the log fields the replays read: hashed in this order by log_digest, compared by same_log_to_round_off
+LOG_FIELDS = ("dt", "speed", "steering", "heading", "obs_steps", "det_step", "det_range", "det_bearing", "det_id")
 
 #: UnFS lock-step cases: name -> config changes on the log's own configuration
 UNFS_CASES = {
@@ -104,12 +106,11 @@ def stored_log(name: str):
 def same_log_to_round_off(a, b) -> str | None:
     """None when logs ``a`` and ``b`` have the same epochs, ids and steps and their values agree
     to 1e-9 (a log drawn again on another CPU); else which field differs."""
-    for name in ("obs_steps", "det_step", "det_id"):
-        if not np.array_equal(getattr(a, name), getattr(b, name)):
-            return name
-    for name in ("dt", "speed", "steering", "heading", "det_range", "det_bearing"):
+    for name in LOG_FIELDS:
         x, y = getattr(a, name), getattr(b, name)
-        if x.shape != y.shape or not np.allclose(x, y, rtol=0, atol=1e-9):
+        if x.shape != y.shape:
+            return name
+        if not (np.array_equal(x, y) if x.dtype.kind in "iu" else np.allclose(x, y, rtol=0, atol=1e-9)):
             return name
     return None
 
@@ -117,7 +118,7 @@ def same_log_to_round_off(a, b) -> str | None:
 def log_digest(log) -> str:
     """SHA-256 (16 hex digits) of the log's controls, epochs and detections."""
     h = hashlib.sha256()
-    for name in ("dt", "speed", "steering", "heading", "obs_steps", "det_step", "det_range", "det_bearing", "det_id"):
+    for name in LOG_FIELDS:
         h.update(np.ascontiguousarray(getattr(log, name)).tobytes())
     return h.hexdigest()[:16]
 
